@@ -1,0 +1,43 @@
+"""constraint_lab: prototype position-based-dynamics constraints from their error function.
+
+Write only ``C(points, **params)``; constraint_lab differentiates it (finite differences or
+sympy), projects it in an XPBD solver, and reports how good the finite differences are.
+
+>>> import numpy as np
+>>> import constraint_lab as cl
+>>> from constraint_lab import ops
+>>> @cl.constraint(arity=2)
+... def distance(a, b, rest):
+...     return ops.norm(a - b) - rest
+>>> distance.error(np.array([[0.0, 0.0], [3.0, 4.0]]), rest=5.0)
+array(0.)
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version as _version
+
+from . import ops
+from .authoring.constraint import Constraint, Matrix, ParamSpec, Scalar, Vector, constraint
+from .errors import (
+    ComplexStepWarning,
+    ConstraintError,
+    ConstraintLabError,
+    DuplicateConstraintError,
+    NotTraceable,
+    PluginError,
+)
+from .gradients.symbolic import SymbolicConstraint
+from .registry import PluginInfo, Registry, hookimpl, hookspec, load
+
+try:
+    __version__ = _version("constraint-lab")
+except PackageNotFoundError:  # running from a source checkout
+    __version__ = "0.0.0+source"
+
+__all__ = [
+    "ComplexStepWarning", "Constraint", "ConstraintError", "ConstraintLabError",
+    "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
+    "PluginInfo", "Registry", "Scalar", "SymbolicConstraint", "Vector", "constraint",
+    "hookimpl", "hookspec", "load", "ops", "__version__",
+]

@@ -1,0 +1,7 @@
+"""``python -m constraint_lab``."""
+
+import sys
+
+from .cli.main import main
+
+sys.exit(main())

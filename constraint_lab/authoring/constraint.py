@@ -1,0 +1,380 @@
+"""``@cl.constraint``: an error function becomes a :class:`Constraint`.
+
+The user writes only ``C(points..., **params)``; the constraint object validates calls,
+differentiates (finite differences or sympy) and solves missing params from a pose.
+
+Shapes, everywhere:
+
+* ``X`` is ``(..., arity, d)``: a batch of configurations, point after point;
+* ``error`` is ``(...)`` for ``rows == 1`` and ``(..., rows)`` otherwise;
+* ``gradient`` is ``(..., arity, d)`` or ``(..., rows, arity, d)``.
+
+Internally every value keeps a rows axis, ``(..., rows)``, so the gradient and solver code
+has one shape to handle; the public methods drop it when ``rows == 1``.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from ..errors import ConstraintError
+
+KINDS = ("equality", "inequality")
+GRADIENT_METHODS = ("forward", "central", "complex", "richardson", "symbolic")
+
+Vector = ("d",)
+"""Annotation for a param that is a vector of the point dimension: ``normal: cl.Vector``."""
+
+Matrix = ("d", "d")
+"""Annotation for a ``d x d`` matrix param."""
+
+Scalar = ()
+"""Annotation for a scalar param (the default)."""
+
+_MISSING = inspect.Parameter.empty
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """A keyword param of an error function: its name, per-instance shape and default.
+
+    ``shape`` entries are ints or ``"d"`` (the point dimension), e.g. ``("d",)`` for a normal.
+    """
+
+    name: str
+    shape: tuple = ()
+    default: Any = _MISSING
+
+    @property
+    def required(self) -> bool:
+        return self.default is _MISSING
+
+    def resolved_shape(self, d: int) -> tuple[int, ...]:
+        return tuple(d if s == "d" else int(s) for s in self.shape)
+
+
+def _annotation_shape(fn_name: str, pname: str, ann: Any) -> tuple:
+    if ann is _MISSING or ann is None:
+        return ()
+    if isinstance(ann, str):  # `from __future__ import annotations` left it unevaluated
+        tail = ann.rsplit(".", 1)[-1].strip()
+        return {"Vector": Vector, "Matrix": Matrix, "Scalar": Scalar}.get(tail, ())
+    if isinstance(ann, tuple) and all(s == "d" or isinstance(s, int) for s in ann):
+        return ann
+    if ann in (float, int):
+        return ()
+    raise TypeError(
+        f"constraint '{fn_name}': param '{pname}' has annotation {ann!r}; use cl.Scalar, "
+        "cl.Vector, cl.Matrix or a tuple of ints and 'd'"
+    )
+
+
+class Constraint:
+    """A constraint defined by its error function.
+
+    Made by :func:`constraint`; attributes ``name, arity, rows, kind, params, dims``.
+
+    >>> import numpy as np
+    >>> import constraint_lab as cl
+    >>> @cl.constraint(arity=2)
+    ... def distance(a, b, rest):
+    ...     return cl.ops.norm(a - b) - rest
+    >>> X = np.array([[[0.0, 0.0], [3.0, 4.0]]])
+    >>> distance.error(X, rest=1.0)
+    array([4.])
+    >>> np.round(distance.gradient(X, rest=1.0), 6)
+    array([[[-0.6, -0.8],
+            [ 0.6,  0.8]]])
+    """
+
+    def __init__(
+        self,
+        fn: Callable,
+        *,
+        arity: int,
+        name: str | None = None,
+        kind: str = "equality",
+        rows: int = 1,
+        dims: Iterable[int] = (2, 3),
+        sampler: Callable | None = None,
+    ):
+        self.fn = fn
+        self.name = name or fn.__name__
+        if not isinstance(arity, int) or isinstance(arity, bool) or arity < 1:
+            raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
+        if kind not in KINDS:
+            raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
+        if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+            raise TypeError(f"constraint '{self.name}': rows must be a positive int, got {rows!r}")
+        dims = tuple(int(x) for x in dims)
+        if not dims or any(x not in (1, 2, 3) for x in dims):
+            raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
+        self.arity = arity
+        self.kind = kind
+        self.rows = rows
+        self.dims = dims
+        self.sampler = sampler
+        self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)
+        self.params: tuple[str, ...] = tuple(self.param_specs)
+        self.doc = inspect.getdoc(fn) or ""
+        self.nonanalytic: set[str] = set()  # piecewise ops seen under complex step
+        self._symbolic: dict[int, Any] = {}
+        functools.update_wrapper(self, fn)
+
+    # ----------------------------------------------------------------- construction
+
+    def _inspect_signature(self, fn: Callable) -> dict[str, ParamSpec]:
+        try:
+            sig = inspect.signature(fn)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"constraint '{self.name}': cannot read the signature: {exc}") from None
+        try:
+            annotations = inspect.get_annotations(fn, eval_str=True)
+        except Exception:  # unresolvable string annotations: fall back to the raw strings
+            annotations = getattr(fn, "__annotations__", {}) or {}
+        positional, specs = [], {}
+        for p in sig.parameters.values():
+            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                raise TypeError(
+                    f"constraint '{self.name}': *args/**kwargs are not supported; name every "
+                    "point and param"
+                )
+            if len(positional) < self.arity and p.kind != p.KEYWORD_ONLY and p.default is _MISSING:
+                positional.append(p.name)
+                continue
+            shape = _annotation_shape(self.name, p.name, annotations.get(p.name, _MISSING))
+            specs[p.name] = ParamSpec(p.name, shape, p.default)
+        if len(positional) != self.arity:
+            raise TypeError(
+                f"constraint '{self.name}': arity={self.arity} but the function takes "
+                f"{len(positional)} point argument(s) ({', '.join(positional) or 'none'})"
+            )
+        self.point_names: tuple[str, ...] = tuple(positional)
+        return specs
+
+    # ----------------------------------------------------------------- describing
+
+    @property
+    def summary(self) -> str:
+        """First line of the docstring."""
+        return self.doc.strip().splitlines()[0] if self.doc.strip() else ""
+
+    def describe(self) -> dict[str, Any]:
+        """Plain-data description (used by ``list --json``)."""
+        return {
+            "name": self.name,
+            "arity": self.arity,
+            "rows": self.rows,
+            "kind": self.kind,
+            "params": list(self.params),
+            "dims": list(self.dims),
+            "doc": self.summary,
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"<Constraint {self.name!r} arity={self.arity} rows={self.rows} kind={self.kind} "
+            f"params={list(self.params)} dims={list(self.dims)}>"
+        )
+
+    def __call__(self, *points, **params):
+        """Call the raw error function (no validation)."""
+        return self.fn(*points, **params)
+
+    # ----------------------------------------------------------------- validation
+
+    def check_points(self, X: Any) -> np.ndarray:
+        """``X`` as an array ``(..., arity, d)``, or :class:`ConstraintError` saying why not."""
+        X = np.asarray(X)
+        if X.dtype.kind not in "fciub":
+            if X.dtype.kind == "O":
+                return X
+            raise ConstraintError(
+                f"constraint '{self.name}': positions must be numeric, got dtype {X.dtype}",
+                constraint=self.name,
+            )
+        if X.ndim < 2 or X.shape[-2] != self.arity:
+            raise ConstraintError(
+                f"constraint '{self.name}' takes {self.arity} point(s): X must be shaped "
+                f"(..., {self.arity}, d), got {X.shape}",
+                constraint=self.name,
+            )
+        if X.shape[-1] not in self.dims:
+            raise ConstraintError(
+                f"constraint '{self.name}' is declared for dims {self.dims}, got d={X.shape[-1]}",
+                constraint=self.name,
+            )
+        if X.dtype.kind in "iub":
+            X = X.astype(float)
+        return X
+
+    def resolve_params(self, params: Mapping[str, Any], *, partial: bool = False) -> dict:
+        """Fill defaults and check names; ``partial`` allows missing required params."""
+        unknown = sorted(set(params) - set(self.param_specs))
+        if unknown:
+            known = ", ".join(self.params) or "none"
+            raise ConstraintError(
+                f"constraint '{self.name}' has no param {', '.join(map(repr, unknown))} "
+                f"(its params: {known})",
+                constraint=self.name,
+            )
+        out = {}
+        for name, spec in self.param_specs.items():
+            if name in params:
+                out[name] = params[name]
+            elif not spec.required:
+                out[name] = spec.default
+            elif not partial:
+                raise ConstraintError(
+                    f"constraint '{self.name}' needs param '{name}'", constraint=self.name
+                )
+        return out
+
+    def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
+        """The error as ``(..., rows)``: the one place the user's function is called.
+
+        ``X`` must already be checked; ``params`` complete.  With ``check`` a NaN/inf output is
+        a :class:`ConstraintError`; without it non-finite values are returned for the caller
+        (the solver) to mask.
+        """
+        points = [X[..., i, :] for i in range(self.arity)]
+        try:
+            with np.errstate(all="ignore"):
+                out = self.fn(*points, **params)
+        except ConstraintError:
+            raise
+        except Exception as exc:
+            raise ConstraintError(
+                f"constraint '{self.name}': the error function raised "
+                f"{type(exc).__name__}: {exc}",
+                constraint=self.name,
+            ) from exc
+        return self._shape_output(out, X, check)
+
+    def _shape_output(self, out: Any, X: np.ndarray, check: bool) -> np.ndarray:
+        out = np.asarray(out)
+        batch = X.shape[:-2]
+        expected = batch + (self.rows,)
+        if out.dtype.kind == "O":
+            raise ConstraintError(
+                f"constraint '{self.name}' returned Python objects, not numbers (a math.* or "
+                "sympy call instead of constraint_lab.ops?)",
+                constraint=self.name,
+            )
+        if out.dtype.kind not in "fciub":
+            raise ConstraintError(
+                f"constraint '{self.name}' returned dtype {out.dtype}, not numbers",
+                constraint=self.name,
+            )
+        if X.dtype.kind == "c" and out.dtype.kind != "c":
+            raise ConstraintError(
+                f"constraint '{self.name}' dropped the imaginary part under complex step (a "
+                "non-analytic call such as np.abs, np.real or float()); use constraint_lab.ops",
+                constraint=self.name,
+            )
+        if self.rows == 1 and out.shape == batch:
+            out = out[..., None]
+        try:
+            out = np.broadcast_to(out, expected)
+        except ValueError:
+            want = batch if self.rows == 1 else expected
+            raise ConstraintError(
+                f"constraint '{self.name}' returned shape {out.shape} for points of shape "
+                f"{X.shape}; expected {want}",
+                constraint=self.name,
+            ) from None
+        if out.dtype.kind in "iub":
+            out = out.astype(float)
+        if check and not np.all(np.isfinite(out)):
+            bad = ~np.isfinite(out).reshape(-1, self.rows).all(axis=-1)
+            raise ConstraintError(
+                f"constraint '{self.name}' returned NaN or inf for {int(bad.sum())} of "
+                f"{bad.size} configuration(s)",
+                constraint=self.name,
+            )
+        return out
+
+    # ----------------------------------------------------------------- public API
+
+    def error(self, X: Any, **params) -> np.ndarray:
+        """``C(X)``: ``(...)`` for ``rows == 1``, ``(..., rows)`` otherwise."""
+        X = self.check_points(X)
+        out = self.evaluate(X, self.resolve_params(params))
+        return out[..., 0] if self.rows == 1 else np.array(out)
+
+    def gradient(self, X: Any, method: str = "central", step: float | None = None, **params) -> np.ndarray:
+        """``dC/dX``: ``(..., arity, d)`` (or ``(..., rows, arity, d)``).
+
+        ``method`` is one of ``forward | central | complex | richardson | symbolic``;
+        ``step`` overrides the default *relative* step (multiplied by the configuration's
+        length scale, see ``docs/gradients.md``).
+        """
+        from ..gradients import gradient as _gradient
+
+        X = self.check_points(X)
+        grad = _gradient(self, X, self.resolve_params(params), method=method, step=step)
+        if not np.all(np.isfinite(grad)):
+            bad = ~np.isfinite(grad).reshape(grad.shape[: X.ndim - 2] + (-1,)).all(axis=-1)
+            raise ConstraintError(
+                f"constraint '{self.name}': the {method} gradient is NaN or inf for "
+                f"{int(np.sum(bad))} of {max(bad.size, 1)} configuration(s) (a singular pose?)",
+                constraint=self.name,
+            )
+        return grad[..., 0, :, :] if self.rows == 1 else grad
+
+    def symbolic(self, d: int):
+        """The exact expression and lambdified gradient for dimension ``d`` (cached).
+
+        Raises :class:`constraint_lab.NotTraceable` with the reason when the function cannot
+        be traced with sympy.
+        """
+        from ..gradients.symbolic import trace
+
+        if d not in self._symbolic:
+            try:
+                self._symbolic[d] = trace(self, d)
+            except Exception as exc:  # cache the failure too: tracing is the slow part
+                self._symbolic[d] = exc
+        result = self._symbolic[d]
+        if isinstance(result, Exception):
+            raise result
+        return result
+
+    def solve_params(self, X: Any, **given) -> dict[str, np.ndarray]:
+        """All params, with the missing ones solved so that ``C = 0`` at pose ``X``."""
+        from .params import solve_params
+
+        return solve_params(self, self.check_points(X), given)
+
+
+def constraint(
+    arity: int,
+    name: str | None = None,
+    kind: str = "equality",
+    rows: int = 1,
+    dims: Iterable[int] = (2, 3),
+    sampler: Callable | None = None,
+) -> Callable[[Callable], Constraint]:
+    """Decorator: turn an error function into a :class:`Constraint`.
+
+    ``sampler(rng, n, d)`` may return ``X`` shaped ``(n, arity, d)`` or ``(X, params)``;
+    the comparison harness uses it instead of random poses.
+
+    >>> import constraint_lab as cl
+    >>> @cl.constraint(arity=2, kind="inequality")
+    ... def tether(a, b, max_length):
+    ...     '''Points stay within max_length of each other.'''
+    ...     return max_length - cl.ops.norm(a - b)
+    >>> tether.name, tether.arity, tether.kind, tether.params
+    ('tether', 2, 'inequality', ('max_length',))
+    """
+
+    def wrap(fn: Callable) -> Constraint:
+        return Constraint(fn, arity=arity, name=name, kind=kind, rows=rows, dims=dims, sampler=sampler)
+
+    return wrap

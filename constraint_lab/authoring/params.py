@@ -1,0 +1,83 @@
+"""Solve the params a user left out so that ``C = 0`` at the current pose.
+
+Rest lengths, angles, areas and volumes come free this way.  The unknowns (all missing params,
+flattened) must number exactly ``rows``.  The first Newton step uses a unit secant, which is
+the exact slope when ``C`` is affine in the params (``rest - |a - b|``), so those are solved
+exactly in one step; later steps use central differences for the nonlinear case.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Mapping
+
+import numpy as np
+
+from ..errors import ConstraintError
+
+if TYPE_CHECKING:
+    from .constraint import Constraint
+
+MAX_NEWTON_STEPS = 12
+
+
+def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """All params of ``c`` for the batch ``X``: the given ones, defaults, and solved ones."""
+    params = c.resolve_params(given, partial=True)
+    missing = [name for name in c.params if name not in params]
+    if not missing:
+        return params
+    d = X.shape[-1]
+    batch = X.shape[:-2]
+    shapes = [c.param_specs[name].resolved_shape(d) for name in missing]
+    sizes = [int(np.prod(s, dtype=int)) for s in shapes]
+    n = sum(sizes)
+    if n != c.rows:
+        raise ConstraintError(
+            f"constraint '{c.name}': cannot solve {', '.join(map(repr, missing))} from the pose "
+            f"({n} unknown(s) for {c.rows} equation(s)); give them explicitly",
+            constraint=c.name,
+        )
+
+    def unpack(p: np.ndarray) -> dict[str, np.ndarray]:
+        out, at = dict(params), 0
+        for name, shape, size in zip(missing, shapes, sizes):
+            out[name] = p[..., at:at + size].reshape(p.shape[:-1] + shape)
+            at += size
+        return out
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        # p is (m, *batch, n): m trial points stacked, evaluated in one call
+        return c.evaluate(np.broadcast_to(X, p.shape[:1] + X.shape), unpack(p), check=False)
+
+    p = np.zeros(batch + (n,))
+    for it in range(MAX_NEWTON_STEPS):
+        secant = it == 0  # unit secant: the exact slope of an affine C
+        delta = np.maximum(1.0, np.abs(p)) * (1.0 if secant else 1e-6)
+        probes = [p]
+        for j in range(n):
+            for sign in (1.0,) if secant else (1.0, -1.0):
+                q = p.copy()
+                q[..., j] += sign * delta[..., j]
+                probes.append(q)
+        vals = residual(np.stack(probes))
+        r = vals[0]
+        if secant:
+            cols = [(vals[1 + j] - r) / delta[..., j, None] for j in range(n)]
+        else:
+            cols = [(vals[1 + 2 * j] - vals[2 + 2 * j]) / (2 * delta[..., j, None]) for j in range(n)]
+            if np.all(np.abs(r) <= 1e-14 * (1.0 + np.abs(p).max(axis=-1, keepdims=True))):
+                break
+        J = np.stack(cols, axis=-1)  # (*batch, rows, n)
+        with np.errstate(all="ignore"):
+            step = -r / J[..., 0] if n == 1 else -(np.linalg.pinv(J) @ r[..., None])[..., 0]
+        ok = np.all(np.isfinite(step), axis=-1, keepdims=True)
+        p = p + np.where(ok, step, 0.0)
+    final = residual(p[None])[0]
+    bad = ~np.all(np.isfinite(final), axis=-1) | ~np.all(np.isfinite(p), axis=-1)
+    if np.any(bad):
+        raise ConstraintError(
+            f"constraint '{c.name}': solving {', '.join(map(repr, missing))} from the pose gave "
+            f"NaN or inf for {int(np.sum(bad))} instance(s) (a degenerate pose?)",
+            constraint=c.name,
+        )
+    return unpack(p)

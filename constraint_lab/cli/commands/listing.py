@@ -1,0 +1,36 @@
+"""``constraint-lab list``: the registered constraints (and scenes)."""
+
+from __future__ import annotations
+
+from ..exitcodes import ExitCode
+from ..table import render_table
+
+HELP = "list the registered constraints and scenes"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def run(args, ctx) -> int:
+    reg = ctx.registry()
+    constraints = []
+    for c in reg.values():
+        info = c.describe()
+        info["plugin"] = reg.plugin_of(c.name).source
+        constraints.append(info)
+    scenes = [
+        {"name": name, "plugin": reg.scene_plugin_of(name).source,
+         "doc": ((getattr(b, "__doc__", None) or "").strip().splitlines() or [""])[0]}
+        for name, b in reg.scenes.items()
+    ]
+    if args.json:
+        ctx.emit_json({"constraints": constraints, "scenes": scenes}, "-")
+        return ExitCode.OK
+    rows = [[c["name"], c["arity"], c["rows"], c["kind"], ", ".join(c["params"]) or "-",
+             "/".join(map(str, c["dims"])), c["doc"]] for c in constraints]
+    ctx.stdout.write(render_table(["constraint", "arity", "rows", "kind", "params", "dims", "description"], rows))
+    if scenes:
+        ctx.stdout.write("\n")
+        ctx.stdout.write(render_table(["scene", "description"], [[s["name"], s["doc"]] for s in scenes]))
+    return ExitCode.OK

@@ -1,0 +1,77 @@
+"""What every command gets: parsed arguments, streams, and the registry loaded once."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from ..errors import DuplicateConstraintError, PluginError
+from ..io import atomic_path, dumps_json, write_text
+from ..registry import Registry, load
+from .exitcodes import CLIError, ExitCode
+
+
+@dataclass
+class Context:
+    args: argparse.Namespace
+    stdout: TextIO = field(default_factory=lambda: sys.stdout)
+    stderr: TextIO = field(default_factory=lambda: sys.stderr)
+    _registry: Registry | None = None
+
+    def registry(self, *, warn: bool = True) -> Registry:
+        """Load plugins as the global options say; failures become warnings or exit 3."""
+        if self._registry is None:
+            a = self.args
+            try:
+                self._registry = load(
+                    plugins=a.plugin or (),
+                    plugins_dir=a.plugins_dir,
+                    entry_points=not a.no_entry_points,
+                    strict=a.strict_plugins,
+                )
+            except DuplicateConstraintError as exc:
+                raise CLIError(ExitCode.PLUGIN, str(exc)) from None
+            except PluginError as exc:
+                raise CLIError(ExitCode.PLUGIN, f"{exc} (--strict-plugins)") from None
+            if warn:
+                for info in self._registry.errors:
+                    self.warn(f"{info.error}; skipped")
+        return self._registry
+
+    def warn(self, message: str) -> None:
+        print(f"constraint-lab: warning: {message}", file=self.stderr)
+
+    def select(self, names: list[str] | tuple[str, ...]):
+        """The constraints named (globs allowed); exit 5 when a name matches nothing."""
+        reg = self.registry()
+        chosen, unmatched = reg.select(tuple(names or ()))
+        if unmatched:
+            known = ", ".join(sorted(reg)) or "none"
+            raise CLIError(ExitCode.NO_MATCH,
+                           f"no constraint matches {', '.join(map(repr, unmatched))} (registered: {known})")
+        if not chosen:
+            raise CLIError(ExitCode.NO_MATCH, "no constraint is registered")
+        return chosen
+
+    def emit_json(self, obj: Any, dest: str) -> None:
+        """Write JSON to ``dest`` (``-`` is stdout), atomically for files."""
+        text = dumps_json(obj)
+        if dest == "-":
+            self.stdout.write(text)
+        else:
+            self.write_file(dest, text)
+
+    def write_file(self, dest: str, text: str) -> None:
+        try:
+            write_text(dest, text)
+        except OSError as exc:
+            raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None
+
+    def output_path(self, dest: str):
+        """``atomic_path`` with write errors turned into one-sentence exit-2 failures."""
+        try:
+            return atomic_path(dest)
+        except OSError as exc:
+            raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None

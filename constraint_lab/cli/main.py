@@ -1,0 +1,115 @@
+"""``constraint-lab``: ``main(argv) -> int``.
+
+Each command is a module in :mod:`constraint_lab.cli.commands` with ``HELP``,
+``add_arguments(parser)`` and ``run(args, ctx) -> int``; :data:`COMMANDS` lists them in the
+order ``--help`` shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from typing import Sequence
+
+from ..errors import ConstraintLabError, PluginError
+from .context import Context
+from .exitcodes import CLIError, ExitCode
+
+COMMANDS: dict[str, str] = {
+    "plugins": "plugins",
+    "list": "listing",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so ``main`` returns the exit code."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise CLIError(ExitCode.USAGE, f"{message} (see '{self.prog} --help')")
+
+    def exit(self, status: int = 0, message: str | None = None):  # type: ignore[override]
+        if message:
+            (sys.stderr if status else sys.stdout).write(message)
+        raise _Exit(status)
+
+
+class _Exit(Exception):
+    def __init__(self, status: int):
+        self.status = status
+
+
+def _global_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
+    d = (lambda v: v) if defaults else (lambda v: argparse.SUPPRESS)
+    g = parser.add_argument_group("plugin options")
+    g.add_argument("--plugin", action="append", metavar="PATH|MODULE", default=d(None),
+                   help="load a plugin file, folder or importable module (repeatable)")
+    g.add_argument("--plugins-dir", metavar="DIR", default=d(None),
+                   help="folder of plugin files (default: ./plugins when present)")
+    g.add_argument("--no-entry-points", action="store_true", default=d(False),
+                   help="do not load plugins from installed entry points")
+    g.add_argument("--strict-plugins", action="store_true", default=d(False),
+                   help="a plugin that fails to load is fatal (exit 3)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    parser = _Parser(prog="constraint-lab",
+                     description="Prototype PBD constraints from their error function and "
+                                 "compare finite-difference gradients with exact ones.")
+    parser.add_argument("--version", action="version", version=f"constraint-lab {__version__}")
+    _global_options(parser, defaults=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(f"{__package__}.commands.{module_name}")
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        _global_options(p, defaults=False)  # global options also after the command
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (never raises, never prints a traceback)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ctx = None
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "command", None) is None:
+            parser.print_help(sys.stderr)
+            return ExitCode.USAGE
+        ctx = Context(args)
+        return int(args._run(args, ctx))
+    except _Exit as exc:
+        return exc.status
+    except CLIError as exc:
+        _fail(str(exc))
+        return exc.code
+    except PluginError as exc:
+        _fail(str(exc))
+        return ExitCode.PLUGIN
+    except ConstraintLabError as exc:
+        _fail(str(exc))
+        return ExitCode.USAGE
+    except KeyboardInterrupt:
+        _fail("interrupted")
+        return ExitCode.INTERRUPTED
+    except BrokenPipeError:
+        return ExitCode.OK
+    except Exception as exc:  # a bug of ours: one sentence, traceback only on request
+        if os.environ.get("CONSTRAINT_LAB_DEBUG"):
+            raise
+        _fail(f"internal error (please report; set CONSTRAINT_LAB_DEBUG=1 for details): "
+              f"{type(exc).__name__}: {exc}")
+        return ExitCode.INTERNAL
+
+
+def _fail(message: str) -> None:
+    print(f"constraint-lab: error: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

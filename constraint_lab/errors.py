@@ -1,0 +1,49 @@
+"""The exceptions constraint_lab raises, one family per kind of bad input.
+
+Every message is one sentence that names the constraint, plugin or file at fault, so the CLI
+can print ``str(exc)`` as it is and map the family to an exit code.
+"""
+
+from __future__ import annotations
+
+
+class ConstraintLabError(Exception):
+    """Base class of every error constraint_lab raises on purpose."""
+
+
+class ConstraintError(ConstraintLabError, ValueError):
+    """A constraint's error function misbehaved: it raised, returned the wrong shape or dtype,
+    or returned NaN/inf.  The message names the constraint."""
+
+    def __init__(self, message: str, *, constraint: str | None = None):
+        super().__init__(message)
+        self.constraint = constraint
+
+
+class NotTraceable(ConstraintLabError):
+    """The error function cannot be traced with sympy (a Python branch on a value, a numpy call
+    that rejects symbols, ...).  ``reason`` says why; finite differences still work."""
+
+    def __init__(self, constraint: str, reason: str):
+        super().__init__(f"constraint '{constraint}' cannot be traced with sympy: {reason}")
+        self.constraint = constraint
+        self.reason = reason
+
+
+class PluginError(ConstraintLabError):
+    """A plugin could not be loaded or one of its hooks failed.  ``source`` names the file,
+    module or entry point."""
+
+    def __init__(self, message: str, *, source: str | None = None):
+        super().__init__(message)
+        self.source = source
+
+
+class DuplicateConstraintError(PluginError):
+    """Two plugins registered a constraint (or scene) under one name; the message names both
+    sources."""
+
+
+class ComplexStepWarning(UserWarning):
+    """A constraint used an op that is only piecewise analytic (abs, minimum, maximum, clip,
+    where) under complex step: the derivative is right away from the kink, wrong on it."""

@@ -1,0 +1,178 @@
+"""Exact gradients: trace the same error function with sympy.
+
+The user's function is called once with points that are object arrays of real sympy symbols
+(and params that are symbols); whatever it returns is the exact expression of ``C``.  Its
+Jacobian is lambdified with common-subexpression elimination into a batched numpy function,
+and -- for references -- into an mpmath function evaluated at extended precision.
+
+A function that cannot be traced raises :class:`constraint_lab.NotTraceable` saying why.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Mapping
+
+import numpy as np
+import sympy
+
+from ..errors import NotTraceable
+from ..ops import TraceArray
+
+if TYPE_CHECKING:
+    from ..authoring.constraint import Constraint
+
+AXES = "xyz"
+
+
+def _why(exc: Exception) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    low = text.lower()
+    if "truth value" in low or "relational" in low:
+        return ("a Python branch (if/and/or/min/max/bool) on a traced value; use ops.where, "
+                f"ops.minimum or ops.maximum ({text})")
+    if "float" in low and ("convert" in low or "argument" in low):
+        return f"a conversion of a traced value to a number (float(), math.*) ({text})"
+    if isinstance(exc, (AttributeError, TypeError)):
+        return f"a numpy or math call that rejects symbols; use constraint_lab.ops ({text})"
+    return f"the error function raised {text}"
+
+
+class SymbolicConstraint:
+    """The traced constraint for one dimension ``d``.
+
+    Attributes: ``expr`` (``rows x 1`` sympy Matrix of C), ``jacobian`` (``rows x arity*d``),
+    ``point_symbols`` (``(arity, d)`` object array), ``param_symbols`` (name -> symbol or
+    object array).  Methods evaluate batched in float64 or, one configuration at a time, in
+    mpmath at ``dps`` digits.
+    """
+
+    def __init__(self, constraint: "Constraint", d: int, expr: sympy.Matrix,
+                 point_symbols: np.ndarray, param_symbols: dict[str, Any]):
+        self.constraint = constraint
+        self.d = d
+        self.expr = expr
+        self.point_symbols = point_symbols
+        self.param_symbols = param_symbols
+        self.coordinates = list(point_symbols.reshape(-1))
+        self.param_args = [s for v in param_symbols.values() for s in np.asarray(v, dtype=object).reshape(-1)]
+        self.args = self.coordinates + self.param_args
+        self.jacobian = expr.jacobian(self.coordinates)
+        outputs = list(expr) + list(self.jacobian)
+        self._numpy = sympy.lambdify(self.args, outputs, modules="numpy", cse=True)
+        self._mpmath = None
+        self._outputs = outputs
+
+    # ----------------------------------------------------------------- describing
+
+    @property
+    def scalar_expr(self) -> sympy.Expr:
+        """``C`` itself when ``rows == 1``."""
+        return self.expr[0] if self.expr.shape[0] == 1 else self.expr
+
+    def __repr__(self) -> str:
+        return f"<SymbolicConstraint {self.constraint.name!r} d={self.d}: {self.scalar_expr}>"
+
+    # ----------------------------------------------------------------- evaluation
+
+    def _flat_args(self, X: np.ndarray, params: Mapping[str, Any]) -> list:
+        c = self.constraint
+        args = [X[..., i, j] for i in range(c.arity) for j in range(self.d)]
+        for name, sym in self.param_symbols.items():
+            shape = np.shape(sym)
+            value = np.asarray(params[name], dtype=float)
+            if shape:
+                value = np.broadcast_to(value, value.shape[: value.ndim - len(shape)] + shape)
+                args.extend(value[(..., *idx)] for idx in np.ndindex(*shape))
+            else:
+                args.append(value)
+        return args
+
+    def value_and_gradient(self, X: np.ndarray, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``(C, dC/dX)`` shaped ``(..., rows)`` and ``(..., rows, arity, d)`` in float64."""
+        c = self.constraint
+        X = np.asarray(X, dtype=float)
+        args = self._flat_args(X, params)
+        with np.errstate(all="ignore"):
+            out = self._numpy(*args)
+        batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
+        out = np.stack([np.broadcast_to(np.asarray(o, dtype=float), batch) for o in out], axis=-1)
+        rows = c.rows
+        return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
+
+    def error(self, X: np.ndarray, **params) -> np.ndarray:
+        """Exact ``C`` shaped like :meth:`Constraint.error`."""
+        vals = self.value_and_gradient(X, self.constraint.resolve_params(params))[0]
+        return vals[..., 0] if self.constraint.rows == 1 else vals
+
+    def gradient(self, X: np.ndarray, **params) -> np.ndarray:
+        """Exact ``dC/dX`` shaped like :meth:`Constraint.gradient`."""
+        grad = self.value_and_gradient(X, self.constraint.resolve_params(params))[1]
+        return grad[..., 0, :, :] if self.constraint.rows == 1 else grad
+
+    def value_and_gradient_mp(self, X: np.ndarray, params: Mapping[str, Any], dps: int = 40,
+                              as_float: bool = True):
+        """``(C, dC/dX)`` evaluated in mpmath at ``dps`` digits, one configuration at a time.
+
+        The float64 inputs are taken exactly; the result is rounded once to float64 (or kept
+        as ``mpf`` object arrays with ``as_float=False``).
+        """
+        import mpmath
+
+        if self._mpmath is None:
+            self._mpmath = sympy.lambdify(self.args, self._outputs, modules="mpmath", cse=True)
+        c = self.constraint
+        X = np.asarray(X, dtype=float)
+        args = self._flat_args(X, params)
+        batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
+        flat_args = [np.broadcast_to(np.asarray(a, dtype=float), batch).reshape(-1) for a in args]
+        n = int(np.prod(batch, dtype=int))
+        out = np.empty((n, len(self._outputs)), dtype=object)
+        with mpmath.workdps(dps):
+            for i in range(n):
+                vals = self._mpmath(*(mpmath.mpf(float(a[i])) for a in flat_args))
+                out[i] = [mpmath.mpf(v) if not isinstance(v, mpmath.mpc) else v.real for v in vals]
+        if as_float:
+            out = out.astype(float)
+        out = out.reshape(batch + (len(self._outputs),))
+        rows = c.rows
+        return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
+
+
+def _symbols(prefix: str, shape: tuple[int, ...]):
+    if not shape:
+        return sympy.Symbol(prefix, real=True)
+    arr = np.empty(shape, dtype=object)
+    for idx in np.ndindex(*shape):
+        arr[idx] = sympy.Symbol(prefix + "_" + "_".join(map(str, idx)), real=True)
+    return arr.view(TraceArray)
+
+
+def trace(c: "Constraint", d: int) -> SymbolicConstraint:
+    """Trace ``c`` in dimension ``d`` (use :meth:`Constraint.symbolic`, which caches)."""
+    if d not in c.dims:
+        raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
+    points = np.empty((c.arity, d), dtype=object)
+    for i, pname in enumerate(c.point_names):
+        for j in range(d):
+            points[i, j] = sympy.Symbol(f"{pname}_{AXES[j]}", real=True)
+    points = points.view(TraceArray)
+    params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
+    try:
+        out = c.fn(*[points[i] for i in range(c.arity)], **params)
+        arr = np.asarray(out, dtype=object)
+        if arr.shape not in ((), (c.rows,)) and not (c.rows == 1 and arr.shape == (1,)):
+            raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
+                                       f"{'()' if c.rows == 1 else (c.rows,)}")
+        exprs = [sympy.sympify(e) for e in arr.reshape(-1)]
+    except NotTraceable:
+        raise
+    except Exception as exc:
+        raise NotTraceable(c.name, _why(exc)) from exc
+    if c.rows > 1 and len(exprs) == 1:
+        exprs = exprs * c.rows
+    for e in exprs:
+        if not isinstance(e, sympy.Expr):
+            raise NotTraceable(c.name, f"the traced output {e!r} is not an expression")
+        if e.has(sympy.I) or e.has(sympy.zoo, sympy.nan, sympy.oo):
+            raise NotTraceable(c.name, f"the traced output is not a finite real expression: {e}")
+    return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params)

@@ -1,0 +1,40 @@
+"""Hook specifications: what a constraint_lab plugin may implement.
+
+A plugin is any module or object with functions marked ``@cl.hookimpl`` whose names are
+below.  Every hook takes no arguments; a plugin implements only the hooks it needs.
+
+>>> import constraint_lab as cl
+>>> @cl.hookimpl
+... def constraint_lab_constraints():
+...     return []
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+PROJECT = "constraint_lab"
+
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def constraint_lab_constraints():
+    """Return an iterable of :class:`constraint_lab.Constraint` objects to register.
+
+    Each constraint is registered under its ``name``; two constraints with one name (from
+    one plugin or two) are an error naming both sources.
+    """
+
+
+@hookspec
+def constraint_lab_scenes():
+    """Return the scenes this plugin provides: a mapping ``name -> builder``, or an iterable
+    of builders (registered under ``builder.__name__``).
+
+    A builder is a callable taking keyword arguments (size, compliance, ...) with defaults and
+    returning a :class:`constraint_lab.Scene` or a ``(Scene, solver_settings)`` pair, where
+    ``solver_settings`` is a dict of :class:`constraint_lab.Solver` keyword arguments.  It is
+    what ``constraint-lab simulate NAME`` runs.
+    """

@@ -1,0 +1,317 @@
+"""Plugin discovery.
+
+Order (earlier wins nothing: a name defined twice is an error naming both):
+
+1. the built-in library (the repository's ``plugins/``, shipped in the wheel as
+   ``constraint_lab.library``);
+2. entry points of group ``constraint_lab``;
+3. every ``*.py`` in the plugins dir (``--plugins-dir``; default ``./plugins`` when present);
+4. each explicit plugin (``--plugin PATH|MODULE``).
+
+One broken plugin never stops the others: its error is recorded on its :class:`PluginInfo`
+with its file or entry point; ``strict=True`` makes it fatal.  A plugins-dir file that is the
+very file of the built-in library (or a byte-identical copy of it) is loaded once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.metadata
+import importlib.util
+import os
+import sys
+import types
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, Callable
+
+import pluggy
+
+from ..authoring.constraint import Constraint
+from ..errors import DuplicateConstraintError, PluginError
+from . import hookspecs
+from .registry import PluginInfo, Registry
+
+ENTRY_POINT_GROUP = "constraint_lab"
+_MISSING = object()
+
+
+def builtin_library_dir() -> Path | None:
+    """Where the standard library's plugin files are (installed or in a source checkout)."""
+    try:
+        spec = importlib.util.find_spec("constraint_lab.library")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        for loc in spec.submodule_search_locations:
+            if Path(loc).is_dir():
+                return Path(loc)
+    checkout = Path(__file__).resolve().parents[2] / "plugins"
+    return checkout if checkout.is_dir() else None
+
+
+def plugin_files(folder: Path) -> list[Path]:
+    """The plugin files of a folder: ``*.py`` not starting with ``_``, sorted."""
+    return sorted(p for p in folder.glob("*.py") if not p.name.startswith("_"))
+
+
+def _digest(path: Path) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
+def _load_file(path: Path) -> types.ModuleType:
+    """Execute a plugin file as a module of its own."""
+    resolved = path.resolve()
+    tag = hashlib.sha1(str(resolved).encode()).hexdigest()[:8]
+    modname = f"constraint_lab_plugin_{resolved.stem}_{tag}"
+    spec = importlib.util.spec_from_file_location(modname, resolved)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(modname, None)
+        raise
+    return module
+
+
+def _describe_exception(exc: BaseException, where: str) -> str:
+    if isinstance(exc, SyntaxError):
+        return f"{where}: syntax error at line {exc.lineno}: {exc.msg}"
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{where}: {type(exc).__name__}{': ' + text if text else ''}"
+
+
+class _Loader:
+    def __init__(self, strict: bool):
+        self.strict = strict
+        self.pm = pluggy.PluginManager(hookspecs.PROJECT)
+        self.pm.add_hookspecs(hookspecs)
+        self.registry = Registry()
+        self.duplicates: list[str] = []
+        self._files: set[Path] = set()
+        self._digests: set[str] = set()
+
+    # ----------------------------------------------------------------- one plugin
+
+    def add(self, info: PluginInfo, obtain: Callable[[], Any]) -> None:
+        """Load one plugin (``obtain()`` returns the plugin object) and call its hooks."""
+        self.registry.plugins.append(info)
+        try:
+            plugin = obtain()
+        except BaseException as exc:  # SystemExit/KeyboardInterrupt from an import, too
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            info.error = _describe_exception(exc, f"plugin {info.source}")
+            return
+        try:
+            self.pm.register(plugin, name=f"{info.kind}:{info.source}")
+        except pluggy.PluginValidationError as exc:
+            info.error = f"plugin {info.source}: invalid hook: {exc}"
+            return
+        except ValueError as exc:  # the same object registered twice
+            info.error = f"plugin {info.source}: {exc}"
+            return
+        unknown = [
+            hc.name for hc in (self.pm.get_hookcallers(plugin) or []) if not hc.has_spec()
+        ]
+        if unknown:
+            self.pm.unregister(plugin)
+            info.error = (
+                f"plugin {info.source}: unknown hook(s) {', '.join(unknown)} (known: "
+                "constraint_lab_constraints, constraint_lab_scenes)"
+            )
+            return
+        self._collect(plugin, info)
+
+    def _impls(self, hook_name: str, plugin: Any):
+        caller = getattr(self.pm.hook, hook_name)
+        return [impl for impl in caller.get_hookimpls() if impl.plugin is plugin]
+
+    def _call(self, hook_name: str, plugin: Any, info: PluginInfo) -> list[Any]:
+        results = []
+        for impl in self._impls(hook_name, plugin):
+            try:
+                results.append(impl.function())
+            except Exception as exc:
+                raise PluginError(_describe_exception(exc, f"plugin {info.source}: {hook_name}() raised"),
+                                  source=info.source) from exc
+        return results
+
+    def _collect(self, plugin: Any, info: PluginInfo) -> None:
+        constraints: list[Constraint] = []
+        scenes: list[tuple[str, Callable]] = []
+        try:
+            for result in self._call("constraint_lab_constraints", plugin, info):
+                constraints.extend(self._constraints_of(result, info))
+            for result in self._call("constraint_lab_scenes", plugin, info):
+                scenes.extend(self._scenes_of(result, info))
+        except PluginError as exc:
+            self.pm.unregister(plugin)
+            info.error = str(exc)
+            return
+        for c in constraints:
+            earlier = self.registry._add_constraint(c, info)
+            if earlier is not None:
+                self.duplicates.append(
+                    f"constraint '{c.name}' is defined twice: by {earlier.source} and by {info.source}"
+                )
+        for name, builder in scenes:
+            earlier = self.registry._add_scene(name, builder, info)
+            if earlier is not None:
+                self.duplicates.append(
+                    f"scene '{name}' is defined twice: by {earlier.source} and by {info.source}"
+                )
+
+    @staticmethod
+    def _constraints_of(result: Any, info: PluginInfo) -> list[Constraint]:
+        where = f"plugin {info.source}: constraint_lab_constraints()"
+        if result is None:
+            return []
+        if isinstance(result, Constraint):
+            result = [result]
+        if isinstance(result, (str, bytes, Mapping)) or not isinstance(result, Iterable):
+            raise PluginError(f"{where} must return an iterable of constraints, got "
+                              f"{type(result).__name__}", source=info.source)
+        out = []
+        for item in result:
+            if not isinstance(item, Constraint):
+                raise PluginError(
+                    f"{where} returned {item!r}, which is not a constraint (decorate the error "
+                    "function with @cl.constraint)", source=info.source)
+            out.append(item)
+        return out
+
+    @staticmethod
+    def _scenes_of(result: Any, info: PluginInfo) -> list[tuple[str, Callable]]:
+        where = f"plugin {info.source}: constraint_lab_scenes()"
+        if result is None:
+            return []
+        if isinstance(result, Mapping):
+            items = list(result.items())
+        elif isinstance(result, Iterable) and not isinstance(result, (str, bytes)):
+            items = [(getattr(b, "__name__", None), b) for b in result]
+        else:
+            raise PluginError(f"{where} must return a mapping name -> builder, got "
+                              f"{type(result).__name__}", source=info.source)
+        for name, builder in items:
+            if not isinstance(name, str) or not name or not callable(builder):
+                raise PluginError(f"{where}: entry {name!r} -> {builder!r} is not a named "
+                                  "callable scene builder", source=info.source)
+        return items
+
+    # ----------------------------------------------------------------- sources
+
+    def add_file(self, path: Path, kind: str) -> None:
+        resolved = path.resolve()
+        digest = _digest(resolved)
+        if resolved in self._files or (kind == "directory" and digest in self._digests):
+            return  # the built-in library's own file, reached again through ./plugins
+        self._files.add(resolved)
+        self._digests.add(digest)
+        self.add(PluginInfo(name=path.stem, kind=kind, source=str(path)), lambda: _load_file(path))
+
+    def add_builtin(self) -> None:
+        folder = builtin_library_dir()
+        if folder is not None:
+            for path in plugin_files(folder):
+                self.add_file(path, "builtin")
+
+    def add_entry_points(self) -> None:
+        eps = sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)
+        seen = set()
+        for ep in eps:
+            dist = getattr(ep, "dist", None)
+            dist_name = getattr(dist, "name", None) or "unknown distribution"
+            version = getattr(dist, "version", None)
+            key = (ep.name, ep.value, dist_name)
+            if key in seen:  # one distribution visible twice on sys.path
+                continue
+            seen.add(key)
+            source = f"entry point '{ep.name}' ({dist_name} {version or '?'})"
+            self.add(PluginInfo(name=ep.name, kind="entry point", source=source, version=version), ep.load)
+
+    def add_directory(self, folder: Path) -> None:
+        for path in plugin_files(folder):
+            self.add_file(path, "directory")
+
+    def add_explicit(self, spec: str) -> None:
+        looks_like_path = spec.endswith(".py") or os.sep in spec or "/" in spec or Path(spec).exists()
+        if looks_like_path:
+            path = Path(spec)
+            if path.is_dir():
+                self.add_directory(path)
+                return
+            if not path.is_file():
+                info = PluginInfo(name=path.stem, kind="file", source=spec,
+                                  error=f"plugin {spec}: no such file")
+                self.registry.plugins.append(info)
+                return
+            if path.suffix != ".py":
+                info = PluginInfo(name=path.stem, kind="file", source=spec,
+                                  error=f"plugin {spec}: not a .py file")
+                self.registry.plugins.append(info)
+                return
+            self.add_file(path, "file")
+            return
+        if not spec.replace(".", "").replace("_", "").isalnum():
+            self.registry.plugins.append(PluginInfo(
+                name=spec, kind="module", source=spec,
+                error=f"plugin {spec!r}: neither an existing .py file nor a module name"))
+            return
+        self.add(PluginInfo(name=spec, kind="module", source=f"module {spec}"),
+                 lambda: importlib.import_module(spec))
+
+
+def load(
+    plugins: Iterable[str | os.PathLike] = (),
+    plugins_dir: str | os.PathLike | None | bool = None,
+    entry_points: bool = True,
+    *,
+    strict: bool = False,
+    builtin: bool = True,
+) -> Registry:
+    """Discover plugins and return the :class:`Registry`.
+
+    ``plugins``: extra plugin files, folders or importable module names.  ``plugins_dir``:
+    a folder of plugin files; ``None`` means ``./plugins`` when it exists, ``False`` none.
+    ``strict``: raise :class:`PluginError` if any plugin failed.  Duplicate names always raise
+    :class:`DuplicateConstraintError`.
+
+    >>> import constraint_lab as cl
+    >>> reg = cl.load(plugins_dir=False, entry_points=False)
+    >>> sorted(reg)[:2]
+    ['angle', 'distance']
+    """
+    loader = _Loader(strict)
+    if builtin:
+        loader.add_builtin()
+    if entry_points:
+        loader.add_entry_points()
+    if plugins_dir is None:
+        default = Path("plugins")
+        if default.is_dir():
+            loader.add_directory(default)
+    elif plugins_dir is not False:
+        folder = Path(plugins_dir)
+        if not folder.is_dir():
+            loader.registry.plugins.append(PluginInfo(
+                name=str(folder), kind="directory", source=str(folder),
+                error=f"plugins dir {folder}: no such directory"))
+        else:
+            loader.add_directory(folder)
+    for spec in plugins:
+        loader.add_explicit(os.fspath(spec))
+    if loader.duplicates:
+        raise DuplicateConstraintError("; ".join(loader.duplicates))
+    failed = loader.registry.errors
+    if strict and failed:
+        more = f" (and {len(failed) - 1} more)" if len(failed) > 1 else ""
+        raise PluginError(f"{failed[0].error}{more}", source=failed[0].source)
+    return loader.registry

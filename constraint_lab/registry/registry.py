@@ -1,0 +1,123 @@
+"""The registry: name -> constraint, plus where each one came from."""
+
+from __future__ import annotations
+
+import fnmatch
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+from ..authoring.constraint import Constraint
+
+
+@dataclass
+class PluginInfo:
+    """One plugin that discovery found, loaded or not.
+
+    ``kind`` is ``builtin | entry point | directory | file | module``; ``source`` the file path
+    or ``entry point NAME (DIST VERSION)``; ``error`` why it failed, or None.
+    """
+
+    name: str
+    kind: str
+    source: str
+    version: str | None = None
+    constraints: list[str] = field(default_factory=list)
+    scenes: list[str] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "source": self.source,
+            "version": self.version,
+            "constraints": list(self.constraints),
+            "scenes": list(self.scenes),
+            "ok": self.ok,
+            "error": self.error,
+        }
+
+
+class Registry(Mapping):
+    """Read-only mapping ``name -> Constraint``; ``.plugins`` lists every plugin found,
+    ``.scenes`` maps scene names to builders, ``.errors`` holds plugin failures.
+
+    >>> import constraint_lab as cl
+    >>> reg = cl.load(plugins_dir=False, entry_points=False)
+    >>> "distance" in reg
+    True
+    >>> reg.plugin_of("distance").kind
+    'builtin'
+    """
+
+    def __init__(self) -> None:
+        self._constraints: dict[str, Constraint] = {}
+        self._owner: dict[str, PluginInfo] = {}
+        self.scenes: dict[str, Callable] = {}
+        self._scene_owner: dict[str, PluginInfo] = {}
+        self.plugins: list[PluginInfo] = []
+
+    # Mapping protocol
+    def __getitem__(self, name: str) -> Constraint:
+        return self._constraints[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._constraints)
+
+    def __len__(self) -> int:
+        return len(self._constraints)
+
+    def __repr__(self) -> str:
+        return f"<Registry {len(self)} constraints, {len(self.scenes)} scenes, {len(self.plugins)} plugins>"
+
+    @property
+    def errors(self) -> list[PluginInfo]:
+        """The plugins that failed to load."""
+        return [p for p in self.plugins if not p.ok]
+
+    def plugin_of(self, name: str) -> PluginInfo:
+        """The plugin that registered constraint ``name``."""
+        return self._owner[name]
+
+    def scene_plugin_of(self, name: str) -> PluginInfo:
+        """The plugin that registered scene ``name``."""
+        return self._scene_owner[name]
+
+    def select(self, patterns: list[str] | tuple[str, ...] = ()) -> tuple[list[Constraint], list[str]]:
+        """Constraints matching any of ``patterns`` (names or shell globs), in registry order,
+        and the patterns that matched nothing.  No patterns selects everything."""
+        if not patterns:
+            return list(self._constraints.values()), []
+        chosen: dict[str, Constraint] = {}
+        unmatched = []
+        for pat in patterns:
+            hits = [n for n in self._constraints if fnmatch.fnmatchcase(n, pat)]
+            if not hits:
+                unmatched.append(pat)
+            for n in hits:
+                chosen.setdefault(n, self._constraints[n])
+        order = list(self._constraints)
+        return sorted(chosen.values(), key=lambda c: order.index(c.name)), unmatched
+
+    # used by the loader
+    def _add_constraint(self, c: Constraint, plugin: PluginInfo) -> PluginInfo | None:
+        """Register ``c``; returns the earlier owner instead when the name is taken."""
+        if c.name in self._constraints:
+            return self._owner[c.name]
+        self._constraints[c.name] = c
+        self._owner[c.name] = plugin
+        plugin.constraints.append(c.name)
+        return None
+
+    def _add_scene(self, name: str, builder: Callable, plugin: PluginInfo) -> PluginInfo | None:
+        if name in self.scenes:
+            return self._scene_owner[name]
+        self.scenes[name] = builder
+        self._scene_owner[name] = plugin
+        plugin.scenes.append(name)
+        return None
