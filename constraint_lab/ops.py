@@ -42,13 +42,20 @@ __all__ = [
 class _Pi(float):
     """``pi`` as a float that sympy turns into the exact ``sympy.pi``."""
 
-    def _sympy_(self):  # called by sympify
-        import sympy
-
-        return sympy.pi
-
 
 pi = _Pi(math.pi)
+
+
+def _register_sympy_pi() -> None:
+    # sympify finds float's converter through the MRO before any hook on the instance, so the
+    # subclass gets a converter of its own.
+    from sympy import pi as sympy_pi
+    from sympy.core.sympify import converter
+
+    converter[_Pi] = lambda _: sympy_pi
+
+
+_register_sympy_pi()
 
 # --------------------------------------------------------------------------- backends
 

@@ -49,7 +49,16 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
         # p is (m, *batch, n): m trial points stacked, evaluated in one call
         return c.evaluate(np.broadcast_to(X, p.shape[:1] + X.shape), unpack(p), check=False)
 
-    p = np.zeros(batch + (n,))
+    # Start at 0 (exact for affine params); where C is not finite there (log(rest), 1/rest),
+    # start at the pose's own length scale, then at 1.
+    from ..gradients.steps import length_scale
+
+    starts = np.stack([np.zeros(batch + (n,)),
+                       np.broadcast_to(length_scale(X)[..., None], batch + (n,)),
+                       np.ones(batch + (n,))])
+    finite = np.all(np.isfinite(residual(starts)), axis=-1)  # (3, *batch)
+    first = np.argmax(finite, axis=0)
+    p = np.take_along_axis(starts, first[None, ..., None], axis=0)[0]
     for it in range(MAX_NEWTON_STEPS):
         secant = it == 0  # unit secant: the exact slope of an affine C
         delta = np.maximum(1.0, np.abs(p)) * (1.0 if secant else 1e-6)

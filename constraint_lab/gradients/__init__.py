@@ -21,4 +21,4 @@ __all__ = [
 def gradient(c, X: np.ndarray, params: Mapping[str, Any], method: str = "central",
              step: float | None = None) -> np.ndarray:
     """``dC/dX`` shaped ``(..., rows, arity, d)``, unvalidated (see :func:`value_and_gradient`)."""
-    return value_and_gradient(c, X, params, method=method, step=step)[1]
+    return value_and_gradient(c, X, params, method=method, step=step, with_value=False)[1]

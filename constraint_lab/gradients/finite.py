@@ -42,15 +42,16 @@ def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> 
     return np.moveaxis(D, 0, -1).reshape(batch + (rows, arity, d))
 
 
-def _real_differences(c: "Constraint", X, params, method, h):
+def _real_differences(c: "Constraint", X, params, method, h, with_value):
     batch = X.shape[:-2]
     arity, d = X.shape[-2:]
     k = arity * d
     stencil = _STENCILS[method]
     m = len(stencil)
-    Xp = np.empty((1 + m * k,) + X.shape)
+    nb = 1 if (with_value or method == "forward") else 0  # the unperturbed configuration
+    Xp = np.empty((nb + m * k,) + X.shape)
     Xp[...] = X
-    pert = Xp[1:].reshape((m, k) + batch + (k,))
+    pert = Xp[nb:].reshape((m, k) + batch + (k,))
     base = X.reshape(batch + (k,))
     taken = np.empty((m, k) + batch)
     for s, mult in enumerate(stencil):
@@ -58,8 +59,8 @@ def _real_differences(c: "Constraint", X, params, method, h):
             pert[s, j, ..., j] += mult * h
             taken[s, j] = pert[s, j, ..., j] - base[..., j]  # the step actually taken
     vals = c.evaluate(Xp, params, check=False)
-    f0 = vals[0]
-    fv = vals[1:].reshape((m, k) + batch + (c.rows,))
+    f0 = vals[0] if nb else None
+    fv = vals[nb:].reshape((m, k) + batch + (c.rows,))
     if method == "forward":
         D = (fv[0] - f0) / taken[0][..., None]
     else:
@@ -100,11 +101,14 @@ def value_and_gradient(
     params: Mapping[str, Any],
     method: str = "central",
     step: float | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    with_value: bool = True,
+) -> tuple[np.ndarray | None, np.ndarray]:
     """``(C, dC/dX)`` shaped ``(..., rows)`` and ``(..., rows, arity, d)``, unvalidated.
 
     Non-finite entries are returned as they are; callers decide (the public
-    ``Constraint.gradient`` raises, the solver skips the instance).
+    ``Constraint.gradient`` raises, the solver skips the instance).  ``with_value=False``
+    saves central/Richardson the evaluation of the unperturbed configuration and returns
+    ``None`` for ``C``.
     """
     if method == "symbolic":
         return c.symbolic(X.shape[-1]).value_and_gradient(X, params)
@@ -119,4 +123,4 @@ def value_and_gradient(
     with np.errstate(all="ignore"):
         if method == "complex":
             return _complex_step(c, X, params, h)
-        return _real_differences(c, X, params, method, h)
+        return _real_differences(c, X, params, method, h, with_value)

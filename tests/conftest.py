@@ -1,0 +1,26 @@
+"""Shared fixtures: hand-written constraints with known analytic gradients."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+from constraint_lab import ops
+
+# Test modules import the shared truth in tests/analytic.py as `analytic`.
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def stdlib():
+    """The standard library alone (no ./plugins, no entry points)."""
+    return cl.load(plugins_dir=False, entry_points=False)

@@ -1,0 +1,122 @@
+"""Exact gradients traced with sympy: equal to the analytic ones, extended precision, NotTraceable."""
+
+from __future__ import annotations
+
+import mpmath
+import numpy as np
+import pytest
+import sympy
+from analytic import angle_gradient, distance_gradient, relative_error
+
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+@cl.constraint(arity=3)
+def angle(a, b, c, rest):
+    return rest - ops.acos(ops.dot(ops.normalize(b - a), ops.normalize(c - b)))
+
+
+@cl.constraint(arity=2)
+def distance(a, b, rest):
+    return ops.norm(a - b) - rest
+
+
+@cl.constraint(arity=1, rows=3, dims=(3,))
+def attach(p, target: cl.Vector):
+    return p - target
+
+
+@cl.constraint(arity=2)
+def kinked(a, b):
+    return ops.where(a[..., 0] > b[..., 0], ops.abs(a[..., 1] - b[..., 1]), ops.maximum(a[..., 0], 0.0))
+
+
+def test_expression_is_the_seed_formula():
+    sym = angle.symbolic(2)
+    a = sympy.symbols("a_x a_y", real=True)
+    assert sym.coordinates[:2] == list(a)
+    assert sym.scalar_expr.has(sympy.acos)
+    assert sym.jacobian.shape == (1, 6)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_symbolic_equals_analytic(d, rng):
+    X = rng.normal(size=(100, 3, d))
+    g = angle.symbolic(d).gradient(X, rest=0.1)
+    err = relative_error(g, angle_gradient(X), 3, d)
+    # both sides round in float64; 1/sin(theta) amplifies that on near-straight samples
+    assert np.median(err) < 1e-14 and np.max(err) < 1e-9
+    g = distance.gradient(X[:, :2], method="symbolic", rest=0.1)
+    assert np.max(relative_error(g, distance_gradient(X[:, :2]), 2, d)) < 1e-13
+
+
+def test_cached_per_dimension():
+    assert angle.symbolic(3) is angle.symbolic(3)
+    assert angle.symbolic(2) is not angle.symbolic(3)
+
+
+def test_extended_precision_reference_agrees_with_mpmath_diff(rng):
+    X = rng.normal(size=(3, 2, 3))
+    vals, grads = distance.symbolic(3).value_and_gradient_mp(X, {"rest": 0.25}, dps=50, as_float=False)
+    with mpmath.workdps(50):
+        for i in range(3):
+            a = [mpmath.mpf(float(v)) for v in X[i, 0]]
+            b = [mpmath.mpf(float(v)) for v in X[i, 1]]
+            f = lambda x: mpmath.sqrt(sum((x - bj) ** 2 for bj, x in zip(b[:1], [x]))
+                                      + sum((aj - bj) ** 2 for aj, bj in zip(a[1:], b[1:]))) - mpmath.mpf(0.25)
+            assert abs(mpmath.diff(f, a[0]) - grads[i, 0, 0, 0]) < mpmath.mpf(10) ** -40
+            assert abs(f(a[0]) - vals[i, 0]) < mpmath.mpf(10) ** -40
+
+
+def test_vector_valued_with_vector_param(rng):
+    X = rng.normal(size=(4, 1, 3))
+    target = rng.normal(size=(4, 3))
+    sym = attach.symbolic(3)
+    assert [str(s) for s in sym.param_args] == ["target_0", "target_1", "target_2"]
+    np.testing.assert_allclose(sym.error(X, target=target), X[:, 0] - target)
+    g = attach.gradient(X, method="symbolic", target=target)
+    assert g.shape == (4, 3, 1, 3)
+    np.testing.assert_array_equal(g[:, :, 0, :], np.broadcast_to(np.eye(3), (4, 3, 3)))
+    np.testing.assert_allclose(attach.gradient(X, method="central", target=target), g, atol=1e-9)
+
+
+def test_piecewise_traces_and_matches_fd(rng):
+    X = rng.normal(size=(200, 2, 2))
+    exact = kinked.gradient(X, method="symbolic")
+    fd = kinked.gradient(X, method="central")
+    np.testing.assert_allclose(fd, exact, atol=1e-7)
+
+
+def test_python_branch_is_not_traceable_but_fd_works(rng):
+    @cl.constraint(arity=2)
+    def branchy(a, b, rest):
+        length = ops.norm(a - b)
+        if np.all(length > rest):  # a Python branch on a value
+            return length - rest
+        return rest - length
+
+    with pytest.raises(cl.NotTraceable) as info:
+        branchy.symbolic(3)
+    assert "Python branch" in info.value.reason
+    assert "branchy" in str(info.value)
+    with pytest.raises(cl.NotTraceable):  # cached, raised again
+        branchy.gradient(rng.normal(size=(3, 2, 3)), method="symbolic", rest=0.1)
+    X = rng.normal(size=(50, 2, 3)) * 3
+    g = branchy.gradient(X, method="central", rest=0.1)
+    assert np.median(relative_error(g, distance_gradient(X), 2, 3)) < 1e-9
+
+
+def test_numpy_call_is_not_traceable():
+    @cl.constraint(arity=2)
+    def numpy_norm(a, b):
+        return np.linalg.norm(a - b, axis=-1)
+
+    with pytest.raises(cl.NotTraceable, match="numpy_norm") as info:
+        numpy_norm.symbolic(2)
+    assert "ops" in info.value.reason
+
+
+def test_declared_dims_are_enforced():
+    with pytest.raises(ValueError, match="dims"):
+        attach.symbolic(2)
