@@ -104,7 +104,12 @@ class Constraint:
         sampler: Callable | None = None,
     ):
         self.fn = fn
-        self.name = name or fn.__name__
+        self.name = name or getattr(fn, "__name__", None)
+        if not isinstance(self.name, str) or not self.name.strip() or self.name != self.name.strip():
+            raise TypeError(f"constraint name must be a non-empty string without surrounding "
+                            f"spaces, got {self.name!r}")
+        if not callable(fn):
+            raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
         if not isinstance(arity, int) or isinstance(arity, bool) or arity < 1:
             raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
         if kind not in KINDS:

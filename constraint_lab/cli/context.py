@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from pathlib import Path
+from typing import Any, Iterator, TextIO
 
 from ..errors import DuplicateConstraintError, PluginError
 from ..io import atomic_path, dumps_json, write_text
@@ -69,9 +71,15 @@ class Context:
         except OSError as exc:
             raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None
 
-    def output_path(self, dest: str):
-        """``atomic_path`` with write errors turned into one-sentence exit-2 failures."""
+    @contextlib.contextmanager
+    def output_path(self, dest: str) -> Iterator[Path]:
+        """``atomic_path`` with write errors turned into one-sentence exit-2 failures.
+
+        ``atomic_path`` is a generator context manager: a missing folder only shows when the
+        ``with`` is entered, and a full disk while the body writes, so both are caught here.
+        """
         try:
-            return atomic_path(dest)
+            with atomic_path(dest) as tmp:
+                yield tmp
         except OSError as exc:
             raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None

@@ -79,8 +79,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         if getattr(args, "command", None) is None:
-            parser.print_help(sys.stderr)
-            return ExitCode.USAGE
+            parser.print_usage(sys.stderr)
+            raise CLIError(ExitCode.USAGE, f"a command is required: {', '.join(COMMANDS)} "
+                                           "(see 'constraint-lab --help')")
         ctx = Context(args)
         return int(args._run(args, ctx))
     except _Exit as exc:

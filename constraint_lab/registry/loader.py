@@ -15,10 +15,12 @@ very file of the built-in library (or a byte-identical copy of it) is loaded onc
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
+import inspect
 import os
 import sys
 import types
@@ -84,8 +86,48 @@ def _load_file(path: Path) -> types.ModuleType:
 def _describe_exception(exc: BaseException, where: str) -> str:
     if isinstance(exc, SyntaxError):
         return f"{where}: syntax error at line {exc.lineno}: {exc.msg}"
+    if isinstance(exc, SystemExit):  # a plugin never ends the run
+        return f"{where}: called sys.exit({exc.code!r})"
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     return f"{where}: {type(exc).__name__}{': ' + text if text else ''}"
+
+
+def _describe_validation(exc: pluggy.PluginValidationError, source: str) -> str:
+    """pluggy's message spans three lines; make it one sentence naming the hook."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    definition = next((ln.split(":", 1)[1].strip() for ln in lines
+                       if ln.startswith("hookimpl definition:")), None)
+    reason = lines[-1] if lines else "invalid hook"
+    if reason.startswith("Argument(s)"):
+        reason += " (constraint_lab hooks take no arguments)"
+    return f"plugin {source}: invalid hook{' ' + definition if definition else ''}: {reason}"
+
+
+def _unmarked_hooks(plugin: Any, registered: set[str]) -> list[str]:
+    """Functions named like a hook but not marked ``@cl.hookimpl``: pluggy would silently
+    ignore them, and the plugin's constraints would just be missing."""
+    names = []
+    for name in dir(plugin):
+        if name.startswith(f"{hookspecs.PROJECT}_") and name not in registered:
+            with contextlib.suppress(Exception):
+                if inspect.isroutine(getattr(plugin, name)):
+                    names.append(name)
+    return names
+
+
+def _short(obj: Any) -> str:
+    """A plugin's stray object, named briefly (no addresses, no megabyte reprs)."""
+    name = getattr(obj, "__name__", None)
+    if isinstance(name, str) and not isinstance(obj, str):
+        return f"{type(obj).__name__} {name!r}"
+    text = repr(obj)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _twice(what: str, name: str, earlier: PluginInfo, info: PluginInfo) -> str:
+    if earlier is info:
+        return f"{what} '{name}' is defined twice by {info.source}"
+    return f"{what} '{name}' is defined twice: by {earlier.source} and by {info.source}"
 
 
 class _Loader:
@@ -101,8 +143,15 @@ class _Loader:
     # ----------------------------------------------------------------- one plugin
 
     def add(self, info: PluginInfo, obtain: Callable[[], Any]) -> None:
-        """Load one plugin (``obtain()`` returns the plugin object) and call its hooks."""
+        """Load one plugin (``obtain()`` returns the plugin object) and call its hooks.
+
+        Whatever a plugin prints goes to stderr: stdout may be carrying ``--json -``.
+        """
         self.registry.plugins.append(info)
+        with contextlib.redirect_stdout(sys.stderr):
+            self._add(info, obtain)
+
+    def _add(self, info: PluginInfo, obtain: Callable[[], Any]) -> None:
         try:
             plugin = obtain()
         except BaseException as exc:  # SystemExit/KeyboardInterrupt from an import, too
@@ -113,14 +162,22 @@ class _Loader:
         try:
             self.pm.register(plugin, name=f"{info.kind}:{info.source}")
         except pluggy.PluginValidationError as exc:
-            info.error = f"plugin {info.source}: invalid hook: {exc}"
+            info.error = _describe_validation(exc, info.source)
             return
         except ValueError as exc:  # the same object registered twice
             info.error = f"plugin {info.source}: {exc}"
             return
-        unknown = [
-            hc.name for hc in (self.pm.get_hookcallers(plugin) or []) if not hc.has_spec()
-        ]
+        except Exception as exc:  # a module __getattr__ that raises while pluggy scans it
+            info.error = _describe_exception(exc, f"plugin {info.source}: registering failed")
+            return
+        callers = self.pm.get_hookcallers(plugin) or []
+        unmarked = _unmarked_hooks(plugin, {hc.name for hc in callers})
+        if unmarked:
+            self.pm.unregister(plugin)
+            info.error = (f"plugin {info.source}: {', '.join(unmarked)} is not marked with "
+                          "@cl.hookimpl, so it would never be called")
+            return
+        unknown = [hc.name for hc in callers if not hc.has_spec()]
         if unknown:
             self.pm.unregister(plugin)
             info.error = (
@@ -134,24 +191,27 @@ class _Loader:
         caller = getattr(self.pm.hook, hook_name)
         return [impl for impl in caller.get_hookimpls() if impl.plugin is plugin]
 
-    def _call(self, hook_name: str, plugin: Any, info: PluginInfo) -> list[Any]:
-        results = []
+    def _call(self, hook_name: str, plugin: Any, info: PluginInfo,
+              convert: Callable[[Any, PluginInfo], list]) -> list[Any]:
+        """Call the plugin's ``hook_name`` and ``convert`` each result.  Reading the result
+        is inside the guard too: a generator hook raises while it is iterated."""
+        out: list[Any] = []
         for impl in self._impls(hook_name, plugin):
             try:
-                results.append(impl.function())
-            except Exception as exc:
+                out.extend(convert(impl.function(), info))
+            except (PluginError, KeyboardInterrupt):
+                raise
+            except BaseException as exc:  # SystemExit too: a plugin never ends the run
                 raise PluginError(_describe_exception(exc, f"plugin {info.source}: {hook_name}() raised"),
                                   source=info.source) from exc
-        return results
+        return out
 
     def _collect(self, plugin: Any, info: PluginInfo) -> None:
-        constraints: list[Constraint] = []
-        scenes: list[tuple[str, Callable]] = []
         try:
-            for result in self._call("constraint_lab_constraints", plugin, info):
-                constraints.extend(self._constraints_of(result, info))
-            for result in self._call("constraint_lab_scenes", plugin, info):
-                scenes.extend(self._scenes_of(result, info))
+            constraints: list[Constraint] = self._call(
+                "constraint_lab_constraints", plugin, info, self._constraints_of)
+            scenes: list[tuple[str, Callable]] = self._call(
+                "constraint_lab_scenes", plugin, info, self._scenes_of)
         except PluginError as exc:
             self.pm.unregister(plugin)
             info.error = str(exc)
@@ -159,15 +219,11 @@ class _Loader:
         for c in constraints:
             earlier = self.registry._add_constraint(c, info)
             if earlier is not None:
-                self.duplicates.append(
-                    f"constraint '{c.name}' is defined twice: by {earlier.source} and by {info.source}"
-                )
+                self.duplicates.append(_twice("constraint", c.name, earlier, info))
         for name, builder in scenes:
             earlier = self.registry._add_scene(name, builder, info)
             if earlier is not None:
-                self.duplicates.append(
-                    f"scene '{name}' is defined twice: by {earlier.source} and by {info.source}"
-                )
+                self.duplicates.append(_twice("scene", name, earlier, info))
 
     @staticmethod
     def _constraints_of(result: Any, info: PluginInfo) -> list[Constraint]:
@@ -183,7 +239,7 @@ class _Loader:
         for item in result:
             if not isinstance(item, Constraint):
                 raise PluginError(
-                    f"{where} returned {item!r}, which is not a constraint (decorate the error "
+                    f"{where} returned {_short(item)}, which is not a constraint (decorate the error "
                     "function with @cl.constraint)", source=info.source)
             out.append(item)
         return out
@@ -202,7 +258,7 @@ class _Loader:
                               f"{type(result).__name__}", source=info.source)
         for name, builder in items:
             if not isinstance(name, str) or not name or not callable(builder):
-                raise PluginError(f"{where}: entry {name!r} -> {builder!r} is not a named "
+                raise PluginError(f"{where}: entry {_short(name)} -> {_short(builder)} is not a named "
                                   "callable scene builder", source=info.source)
         return items
 
@@ -242,6 +298,11 @@ class _Loader:
             self.add_file(path, "directory")
 
     def add_explicit(self, spec: str) -> None:
+        if not spec.strip():  # Path("") is the current folder: never load that by accident
+            self.registry.plugins.append(PluginInfo(
+                name=spec, kind="file", source=repr(spec),
+                error="plugin '': an empty --plugin value (give a .py file, a folder or a module name)"))
+            return
         looks_like_path = spec.endswith(".py") or os.sep in spec or "/" in spec or Path(spec).exists()
         if looks_like_path:
             path = Path(spec)
@@ -260,7 +321,7 @@ class _Loader:
                 return
             self.add_file(path, "file")
             return
-        if not spec.replace(".", "").replace("_", "").isalnum():
+        if not all(part.isidentifier() for part in spec.split(".")):
             self.registry.plugins.append(PluginInfo(
                 name=spec, kind="module", source=spec,
                 error=f"plugin {spec!r}: neither an existing .py file nor a module name"))
@@ -286,8 +347,8 @@ def load(
 
     >>> import constraint_lab as cl
     >>> reg = cl.load(plugins_dir=False, entry_points=False)
-    >>> sorted(reg)[:2]
-    ['angle', 'distance']
+    >>> {"angle", "distance"} <= set(reg)
+    True
     """
     loader = _Loader(strict)
     if builtin:

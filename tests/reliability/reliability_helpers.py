@@ -1,0 +1,52 @@
+"""Helpers for the reliability tests: plugin files, CLI results and how to judge them.
+
+The contract (DESIGN.md): exit 0 ok, 1 failed check, 2 usage or bad input, 3 plugin failure,
+5 no constraint matched; a failure is one clear sentence, never a traceback.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+CONTRACT_EXIT_CODES = {0, 1, 2, 3, 5}
+
+GOOD_PLUGIN = '''
+import constraint_lab as cl
+from constraint_lab import ops
+
+@cl.constraint(arity=2)
+def {name}(a, b, rest):
+    """A constraint that works."""
+    return ops.norm(a - b) - rest
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [{name}]
+'''
+
+
+@dataclass
+class Result:
+    code: int
+    out: str
+    err: str
+
+    def error_lines(self) -> list[str]:
+        return [ln for ln in self.err.splitlines() if ln.startswith("constraint-lab: error:")]
+
+
+def write_plugin(folder: Path, name: str, text: str) -> Path:
+    path = folder / f"{name}.py"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def assert_clean(result: Result, *, codes=CONTRACT_EXIT_CODES) -> None:
+    """An exit code of the contract, no traceback, and a failure told in one sentence."""
+    assert result.code in codes, result
+    assert "Traceback" not in result.out + result.err, result
+    assert "internal error" not in result.err, result
+    if result.code not in (0, 1):
+        assert len(result.error_lines()) == 1, result
