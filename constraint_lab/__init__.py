@@ -29,6 +29,7 @@ from .errors import (
 )
 from .gradients.symbolic import SymbolicConstraint
 from .registry import PluginInfo, Registry, hookimpl, hookspec, load
+from .solver import Scene, Solver
 
 try:
     __version__ = _version("constraint-lab")
@@ -38,6 +39,6 @@ except PackageNotFoundError:  # running from a source checkout
 __all__ = [
     "ComplexStepWarning", "Constraint", "ConstraintError", "ConstraintLabError",
     "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
-    "PluginInfo", "Registry", "Scalar", "SymbolicConstraint", "Vector", "constraint",
+    "PluginInfo", "Registry", "Scalar", "Scene", "Solver", "SymbolicConstraint", "Vector", "constraint",
     "hookimpl", "hookspec", "load", "ops", "__version__",
 ]
