@@ -1,0 +1,187 @@
+"""Convergence: what a gradient's error does to position-based projection.
+
+**Isolated projection.**  Every sampled configuration is its own one-constraint system with
+unit masses, projected from its perturbed pose with the PBD update (Müller et al. 2007;
+XPBD with zero compliance is the same step)::
+
+    x <- x - J^T (J J^T)^-1 C        (rows = 1:  x <- x - C grad C / |grad C|^2)
+
+which is Gauss-Newton on ``C(x) = 0``: quadratic with the exact gradient, linear with rate
+about the gradient's relative error with finite differences.  All configurations go through
+one batched gradient call per iteration.  The residual is dimensionless::
+
+    r_k = ||C(x_k)|| / (L * ||grad C_ref(x_0)||_F)
+
+(a first-order distance to the constraint surface relative to the configuration's length scale
+``L``), so one tolerance ``TOLERANCE`` fits every constraint.  Inequalities are projected as
+if active (onto ``C = 0``), which is what the solver does while they are violated.
+
+**Coupled system.**  ``COUPLED_INSTANCES`` instances glued into a tree (each shares one
+particle with an earlier one), unit masses, solved by the real solver (``cl.Solver``,
+scheme ``colored``) for ``COUPLED_SWEEPS`` sweeps; its linear rate
+(:func:`~.metrics.linear_rate`) per gradient method.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ComplexStepWarning
+from ..gradients import value_and_gradient
+from ..gradients.steps import length_scale
+from .metrics import convergence_order, linear_rate
+from .sampling import PERTURBATION, Samples, rng_for, take_params
+
+if TYPE_CHECKING:
+    from ..authoring.constraint import Constraint
+
+TOLERANCE = 1e-10
+"""Isolated projection has converged when the residual ``r_k`` is at most this."""
+
+MAX_ITERATIONS = 20
+"""Iterations of the isolated projection (all run, so ``final_residual`` shows the floor)."""
+
+COUPLED_INSTANCES = 24
+COUPLED_SWEEPS = 30
+
+
+def _value_and_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComplexStepWarning)
+        return value_and_gradient(c, X, params, method)
+
+
+def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
+    """``-J^T (J J^T)^-1 C`` per configuration: ``values (n, rows)``, ``grad (n, rows, arity,
+    d)`` -> ``(n, arity, d)``; zero where the step is singular or not finite."""
+    n, rows = values.shape
+    J = grad.reshape(n, rows, -1)
+    with np.errstate(all="ignore"):
+        if rows == 1:
+            lam = values[:, 0] / np.einsum("nk,nk->n", J[:, 0], J[:, 0])
+            dx = -lam[:, None] * J[:, 0]
+        else:
+            A = J @ np.swapaxes(J, 1, 2)
+            ok = np.isfinite(A).all(axis=(1, 2)) & (np.abs(np.linalg.det(np.where(np.isfinite(A), A, 0.0))) > 0)
+            lam = np.zeros((n, rows))
+            if np.any(ok):
+                lam[ok] = np.linalg.solve(A[ok], values[ok][..., None])[..., 0]
+            dx = -np.einsum("nrk,nr->nk", J, lam)
+    dx = np.where(np.all(np.isfinite(dx), axis=1, keepdims=True), dx, 0.0)
+    return dx.reshape(grad.shape[:1] + grad.shape[2:])
+
+
+def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: str,
+                        g_ref: np.ndarray) -> dict[str, Any]:
+    """Project every configuration of ``X0`` on its own with ``method``'s gradient.
+
+    Returns the JSON ``convergence.<method>`` fields (without the coupled rate) plus
+    ``history``: the median residual before each iteration and after the last.
+    """
+    n = X0.shape[0]
+    denom = length_scale(X0) * np.linalg.norm(g_ref.reshape(n, -1), axis=1)
+    denom = np.where(np.isfinite(denom) & (denom > 0), denom, np.nan)
+    X = np.array(X0, dtype=float)
+    residuals = np.empty((MAX_ITERATIONS + 1, n))
+    for k in range(MAX_ITERATIONS + 1):
+        if k == MAX_ITERATIONS:
+            values = c.evaluate(X, params, check=False)
+        else:
+            values, grad = _value_and_gradient(c, X, params, method)
+        residuals[k] = np.linalg.norm(values, axis=-1) / denom
+        if k < MAX_ITERATIONS:
+            X = X + pbd_update(values, grad)
+    valid = np.all(np.isfinite(residuals), axis=0)
+    if not np.any(valid):
+        return {"iterations": None, "converged": 0.0, "order": None, "final_residual": None,
+                "history": [None] * (MAX_ITERATIONS + 1)}
+    r = residuals[:, valid]
+    hit = r <= TOLERANCE
+    converged = hit.any(axis=0)
+    first = np.where(converged, np.argmax(hit, axis=0), MAX_ITERATIONS)
+    orders = [q for q in (convergence_order(r[:, i]) for i in range(r.shape[1])) if q is not None]
+    return {
+        "iterations": float(np.median(first)),
+        "converged": float(np.sum(converged) / n),
+        "order": float(np.median(orders)) if orders else None,
+        "final_residual": float(np.median(r[-1])),
+        "history": [float(v) for v in np.median(r, axis=1)],
+    }
+
+
+# --------------------------------------------------------------------------- coupled system
+
+
+def coupled_layout(c: "Constraint", samples: Samples, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Rest positions ``(P, d)``, indices ``(m, arity)`` and the given params of a tree of
+    instances sharing particles.
+
+    Instance ``j`` keeps the shape of rest pose ``j``, translated so that one of its points
+    (chosen at random) lands on a random particle of the instances before it; its other
+    points are new particles.  (Arity 1: every other instance reuses a particle.)  Params
+    the sampler gave are kept, except scalar ones the pose can determine, which are solved
+    again at the glued pose so that the rest pose satisfies every instance.
+    """
+    m = min(COUPLED_INSTANCES, samples.n)
+    rest = samples.rest[:m]
+    _, arity, d = rest.shape
+    rng = rng_for(seed, c.name, d, stream=10)
+    positions: list[np.ndarray] = []
+    indices = np.empty((m, arity), dtype=np.int64)
+    for j in range(m):
+        shape = rest[j]
+        share = j > 0 and (arity > 1 or j % 2 == 1)
+        if share:
+            s = int(rng.integers(arity))
+            q = int(rng.integers(len(positions)))
+            shape = shape - shape[s] + positions[q]
+        for i in range(arity):
+            if share and i == s:
+                indices[j, i] = q
+            else:
+                indices[j, i] = len(positions)
+                positions.append(shape[i])
+    keep = set(samples.given) - _resolvable(c, d, samples.given)
+    given = {k: v for k, v in take_params(samples.params, slice(0, m), samples.n).items() if k in keep}
+    return np.array(positions), indices, given
+
+
+def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
+    """Given scalar params to solve again at the glued pose (the translation moved it), as
+    many as ``C`` has rows, when the params missing anyway leave room for them."""
+    missing = sum(int(np.prod(c.param_specs[p].resolved_shape(d), dtype=int))
+                  for p in c.params if p not in given)
+    out: set[str] = set()
+    for p in given:
+        if missing + len(out) >= c.rows:
+            break
+        if not c.param_specs[p].resolved_shape(d):
+            out.add(p)
+    return out if missing + len(out) == c.rows else set()
+
+
+def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int) -> dict[str, dict]:
+    """``{method: {"coupled_rate", "coupled_history"}}`` from the real colored solver.
+
+    Every method starts from the same perturbed positions of the same scene.
+    """
+    import constraint_lab as cl
+
+    rest, indices, given = coupled_layout(c, samples, seed)
+    rng = rng_for(seed, c.name, rest.shape[1], stream=11)
+    L = float(length_scale(samples.rest[: len(indices)]).mean())
+    noise = PERTURBATION * L * rng.normal(size=rest.shape)
+    out = {}
+    for method in methods:
+        scene = cl.Scene(rest.copy(), inv_mass=np.ones(len(rest)))
+        scene.add(c, indices, **given)
+        scene.positions[...] = rest + noise
+        solver = cl.Solver(scene, gradient=method, scheme="colored")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ComplexStepWarning)
+            history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]
+        out[method] = {"coupled_rate": linear_rate(np.array(history)), "coupled_history": history}
+    return out

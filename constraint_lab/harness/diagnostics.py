@@ -1,0 +1,140 @@
+"""Warnings: what a reader of the report should not miss.
+
+Each check is a function returning a list of one-sentence warnings:
+
+* **kinks** -- forward and backward differences disagree (by more than ``KINK_TOLERANCE``
+  relative to the central gradient) at sampled rest or perturbed poses, or the traced
+  expression is piecewise (Abs, Min, Max, Piecewise, sign);
+* **non-analytic ops under complex step** -- ``abs``/``minimum``/``maximum``/``clip``/``where``
+  were called on complex input;
+* **complex step inconsistent with central differences** -- they differ by more than
+  ``COMPLEX_TOLERANCE`` (a non-analytic operation the ops did not flag, e.g. a branch);
+* **ill-conditioned reference** -- the float64 evaluation of the exact gradient differs from
+  the extended-precision one by more than ``ILL_CONDITIONED``: no float64 method can be
+  trusted at those poses;
+* **non-finite values** -- a method returned NaN or inf at sampled poses;
+* **observed order off** -- a method's observed order is more than ``ORDER_SLACK`` away from
+  its theory (a non-smooth function at the sampled poses);
+* **singular configurations** -- a degenerate probe where a gradient is not finite or the
+  central error is above ``PROBE_TOLERANCE``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .gradient_error import fd_gradient
+from .metrics import relative_errors
+
+if TYPE_CHECKING:
+    from ..authoring.constraint import Constraint
+
+KINK_STEP = 1e-5
+KINK_TOLERANCE = 0.1
+COMPLEX_TOLERANCE = 1e-5
+ILL_CONDITIONED = 1e-8
+ORDER_SLACK = 0.5
+PROBE_TOLERANCE = 1e-3
+
+_PIECEWISE = ("Piecewise", "Abs", "Min", "Max", "sign", "Heaviside")
+
+
+def _count(mask: np.ndarray) -> int:
+    return int(np.sum(mask))
+
+
+def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict,
+                  symbolic: Any) -> list[str]:
+    out = []
+    for label, X in poses:
+        fwd = fd_gradient(c, X, params, "forward", step=KINK_STEP)
+        central = fd_gradient(c, X, params, "central", step=KINK_STEP)
+        bwd = 2.0 * central - fwd  # (f(x) - f(x - h)) / h, from the same evaluations' pair
+        dis = _disagreement(fwd, bwd, central)
+        bad = dis > KINK_TOLERANCE
+        if np.any(bad):
+            out.append(f"kink: forward and backward differences disagree (by more than "
+                       f"{KINK_TOLERANCE:g} relative) at {_count(bad)} of {len(X)} {label} poses")
+    if symbolic is not None:
+        import sympy
+
+        found = sorted({name for name in _PIECEWISE if symbolic.expr.has(getattr(sympy, name))})
+        if found:
+            out.append(f"kink: the exact expression is piecewise ({', '.join(found)}); gradients "
+                       "are undefined on the switching surface")
+    return out
+
+
+def _disagreement(fwd: np.ndarray, bwd: np.ndarray, central: np.ndarray) -> np.ndarray:
+    n = fwd.shape[0]
+    with np.errstate(all="ignore"):
+        num = np.linalg.norm((fwd - bwd).reshape(n, -1), axis=1)
+        den = np.linalg.norm(central.reshape(n, -1), axis=1)
+        dis = num / den
+    return np.where(np.isfinite(dis), dis, 0.0)
+
+
+def complex_warnings(c: "Constraint", g_complex: np.ndarray | None, g_central: np.ndarray | None) -> list[str]:
+    out = []
+    if c.nonanalytic:
+        out.append(f"non-analytic ops under complex step ({', '.join(sorted(c.nonanalytic))}): the "
+                   "complex-step derivative is exact away from the kink, undefined on it")
+    if g_complex is not None and g_central is not None:
+        diff = relative_errors(g_complex, g_central)
+        bad = diff > COMPLEX_TOLERANCE
+        if np.any(bad):
+            out.append(f"complex step inconsistent with central differences (relative difference "
+                       f"above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
+                       "non-analytic operation")
+    return out
+
+
+def reference_warnings(ref, X: np.ndarray, params: dict) -> list[str]:
+    out = []
+    n = X.shape[0]
+    nonfinite = ~np.all(np.isfinite(ref.grad.reshape(n, -1)), axis=1)
+    if np.any(nonfinite):
+        out.append(f"non-finite values: the reference gradient is NaN or inf at "
+                   f"{_count(nonfinite)} of {n} sampled poses (excluded from the statistics)")
+    if ref.symbolic is not None:
+        g64 = ref.symbolic.value_and_gradient(X, params)[1]
+        bad = relative_errors(g64, ref.grad) > ILL_CONDITIONED
+        if np.any(bad):
+            out.append(f"ill-conditioned reference: the float64 exact gradient differs from the "
+                       f"extended-precision one by more than {ILL_CONDITIONED:g} at {_count(bad)} "
+                       f"of {n} poses")
+    else:
+        out.append(f"not traceable: {ref.reason}; the reference is {ref.label}")
+    return out
+
+
+def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
+    out = []
+    for method, e in gradient.items():
+        if not e["available"]:
+            out.append(f"{method}: not available ({e['reason']})")
+            continue
+        if e["nonfinite"]:
+            out.append(f"non-finite values: the {method} gradient is NaN or inf at {e['nonfinite']} "
+                       f"of {n} sampled poses")
+        if e["order"] is not None and abs(e["order"] - e["expected_order"]) > ORDER_SLACK:
+            out.append(f"{method}: observed order {e['order']:.2f}, expected {e['expected_order']}: "
+                       "the function may not be smooth at the sampled poses")
+    return out
+
+
+def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
+    out = []
+    for kind, p in degenerate.items():
+        nonfinite = {m: k for m, k in p["nonfinite"].items() if k}
+        central = p["gradient"].get("central", {}).get("median_error")
+        if nonfinite or (central is not None and central > PROBE_TOLERANCE):
+            parts = []
+            if central is not None:
+                parts.append(f"central median error {central:.1e}")
+            if nonfinite:
+                parts.append("non-finite " + ", ".join(f"{m} {k}/{p['samples']}" for m, k in nonfinite.items()))
+            out.append(f"singular configurations ({kind} probes): {'; '.join(parts)}")
+    return out

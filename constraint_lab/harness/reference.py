@@ -1,0 +1,108 @@
+"""The reference gradient every method is compared with.
+
+Traceable constraints: the sympy Jacobian evaluated in mpmath at ``DPS`` digits from the exact
+float64 inputs, rounded once -- so near a singularity, where the float64 evaluation of even
+the exact formula loses digits, the reference does not.
+
+Untraceable ones (``cl.NotTraceable``): the best finite difference, *labeled* as such.
+Complex step when it is valid (no piecewise op flagged, and it agrees with central
+differences to ``COMPLEX_AGREEMENT``), else Richardson extrapolation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ConstraintError, NotTraceable
+from ..gradients import value_and_gradient
+from .metrics import relative_errors
+
+if TYPE_CHECKING:
+    from ..authoring.constraint import Constraint
+
+DPS = 40
+"""Decimal digits of the mpmath reference."""
+
+COMPLEX_AGREEMENT = 1e-6
+"""Median relative difference between complex step and central differences under which the
+complex step counts as a valid reference for an untraceable constraint."""
+
+TRACE_AGREEMENT = 1e-8
+"""Relative difference between the traced expression and the float64 function beyond which
+the trace is not trusted (it baked in a branch taken at trace time, say)."""
+
+
+@dataclass
+class Reference:
+    """``grad`` is ``(n, rows, arity, d)`` float64; ``method`` is ``symbolic`` or the FD method
+    used; ``available``/``reason`` describe the symbolic gradient; ``symbolic`` is the
+    :class:`~constraint_lab.gradients.symbolic.SymbolicConstraint` or None."""
+
+    grad: np.ndarray
+    method: str
+    label: str
+    available: bool
+    reason: str | None
+    symbolic: Any = None
+
+    def evaluate(self, c: "Constraint", X: np.ndarray, params: dict) -> np.ndarray:
+        """The reference gradient at other configurations (degenerate probes), same kind."""
+        if self.method == "symbolic":
+            return self.symbolic.value_and_gradient_mp(X, params, dps=DPS)[1]
+        return value_and_gradient(c, X, params, self.method)[1]
+
+
+def fd_label(method: str) -> str:
+    name = {"complex": "complex step", "richardson": "richardson"}[method]
+    return f"{name} (FD, labeled: not traceable)"
+
+
+def symbolic_label() -> str:
+    return f"symbolic (mpmath {DPS} digits)"
+
+
+def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict):
+    """The traced constraint and its mp gradient at ``X``, or ``(None, reason)``."""
+    try:
+        sym = c.symbolic(d)
+    except NotTraceable as exc:
+        return None, None, exc.reason
+    try:
+        values, grad = sym.value_and_gradient_mp(X, params, dps=DPS)
+    except Exception as exc:  # an mpmath function the expression needs but lacks, say
+        return None, None, f"the traced expression cannot be evaluated in mpmath ({type(exc).__name__}: {exc})"
+    ours = c.evaluate(X, params, check=False)
+    with np.errstate(all="ignore"):
+        diff = np.abs(values - ours) / np.maximum(1.0, np.abs(ours))
+    bad = ~(diff <= TRACE_AGREEMENT)
+    if np.any(bad):
+        k = int(np.sum(np.any(bad, axis=-1)))
+        return None, None, (f"the traced expression disagrees with the float64 function at {k} of "
+                            f"{len(X)} configurations (a branch fixed at trace time?)")
+    return sym, grad, None
+
+
+def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str, np.ndarray]:
+    """Complex step where it is valid, else Richardson."""
+    central = value_and_gradient(c, X, params, "central")[1]
+    try:
+        cpx = value_and_gradient(c, X, params, "complex")[1]
+    except ConstraintError:
+        cpx = None
+    if cpx is not None and not c.nonanalytic:
+        err = relative_errors(cpx, central)
+        if np.all(np.isfinite(cpx)) and np.nanmedian(err) <= COMPLEX_AGREEMENT:
+            return "complex", cpx
+    return "richardson", value_and_gradient(c, X, params, "richardson")[1]
+
+
+def compute_reference(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference:
+    """The reference gradient at the configurations ``X`` (see the module docstring)."""
+    sym, grad, reason = _trace(c, d, X, params)
+    if sym is not None:
+        return Reference(grad, "symbolic", symbolic_label(), True, None, sym)
+    method, grad = best_fd_reference(c, X, params)
+    return Reference(grad, method, fd_label(method), False, reason)

@@ -1,0 +1,234 @@
+"""``run_report``: measure every constraint in every dimension; the JSON document.
+
+One entry per constraint and dimension, measured independently (its own random stream), so
+one broken constraint is a ``"status": "failed"`` entry with the reason and the others are
+still reported.  The document is plain Python data; ``constraint_lab.io.dumps_json`` writes it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Callable, Iterable
+
+import numpy as np
+
+from ..errors import ConstraintError, ConstraintLabError
+from ..gradients.steps import DEFAULT_RELATIVE_STEP
+from . import convergence as conv
+from . import diagnostics, sampling
+from .gradient_error import FD_METHODS, SWEEP_STEPS, method_error, seconds_per_gradient
+from .metrics import finite_max, finite_median, relative_errors
+from .reference import DPS, compute_reference
+
+if TYPE_CHECKING:
+    from ..authoring.constraint import Constraint
+    from ..registry import Registry
+
+SCHEMA_VERSION = 1
+
+Progress = Callable[[int, int, str], None]
+
+
+def harness_settings() -> dict[str, Any]:
+    """The fixed budgets of the harness (the top-level ``harness`` object of the JSON)."""
+    return {
+        "dps": DPS,
+        "default_steps": dict(DEFAULT_RELATIVE_STEP),
+        "sweep_steps": list(SWEEP_STEPS),
+        "perturbation": sampling.PERTURBATION,
+        "degenerate_offset": sampling.DEGENERATE_OFFSET,
+        "degenerate_samples": sampling.DEGENERATE_SAMPLES,
+        "tolerance": conv.TOLERANCE,
+        "max_iterations": conv.MAX_ITERATIONS,
+        "coupled_instances": conv.COUPLED_INSTANCES,
+        "coupled_sweeps": conv.COUPLED_SWEEPS,
+    }
+
+
+def check_settings(samples: Any, seed: Any, dims: Any) -> None:
+    """Raise ``ValueError`` (one sentence) for settings the harness cannot use."""
+    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) or samples < 1:
+        raise ValueError(f"samples must be a positive integer, got {samples!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if dims is not None and (not dims or any(d not in (2, 3) for d in dims)):
+        raise ValueError(f"dims must be drawn from 2 and 3, got {list(dims)!r}")
+
+
+def run_report(
+    constraints: Iterable["Constraint"] | Mapping[str, "Constraint"],
+    *,
+    registry: "Registry | None" = None,
+    dims: Iterable[int] | None = None,
+    samples: int = 64,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """The comparison report of ``constraints`` as the JSON document (plain Python data).
+
+    ``dims`` restricts the dimensions (default: each constraint's declared ones; a constraint
+    not declared for any of them is left out).  ``registry`` supplies each constraint's plugin
+    source.  ``progress(done, total, label)`` is called before each entry and once at the end.
+    The same ``seed`` gives the same numbers (the ``seconds*`` fields aside).
+
+    >>> import constraint_lab as cl
+    >>> reg = cl.load(plugins_dir=False, entry_points=False)
+    >>> doc = run_report([reg["distance"]], registry=reg, dims=[2], samples=8)
+    >>> e = doc["constraints"][0]
+    >>> e["name"], e["dim"], e["status"], e["reference"]
+    ('distance', 2, 'ok', 'symbolic (mpmath 40 digits)')
+    >>> 1e-14 < e["gradient"]["central"]["median_error"] < 1e-8
+    True
+    """
+    from .. import __version__
+
+    if isinstance(constraints, Mapping):
+        if registry is None and hasattr(constraints, "plugin_of"):
+            registry = constraints  # type: ignore[assignment]
+        constraints = list(constraints.values())
+    constraints = list(constraints)
+    dims = None if dims is None else [int(d) for d in dims]
+    check_settings(samples, seed, dims)
+    jobs = [(c, d) for c in constraints for d in c.dims if dims is None or d in dims]
+    t0 = time.perf_counter()
+    entries = []
+    for i, (c, d) in enumerate(jobs):
+        if progress is not None:
+            progress(i, len(jobs), f"{c.name} {d}D")
+        entries.append(report_entry(c, d, samples=int(samples), seed=int(seed), plugin=_plugin(c, registry)))
+    if progress is not None:
+        progress(len(jobs), len(jobs), "")
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "constraint_lab": __version__,
+        "settings": {"samples": int(samples), "seed": int(seed), "dims": dims},
+        "harness": harness_settings(),
+        "seconds": time.perf_counter() - t0,
+        "constraints": entries,
+    }
+
+
+def _plugin(c: "Constraint", registry) -> str | None:
+    if registry is not None and c.name in registry and registry[c.name] is c:
+        return registry.plugin_of(c.name).source
+    return getattr(c.fn, "__module__", None)
+
+
+def _skeleton(c: "Constraint", d: int, plugin: str | None) -> dict[str, Any]:
+    return {
+        "name": c.name, "plugin": plugin, "arity": c.arity, "rows": c.rows, "kind": c.kind,
+        "dim": d, "status": "ok", "failure": None,
+        "symbolic": {"available": False, "reason": None},
+        "reference": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},
+        "warnings": [], "seconds": 0.0,
+    }
+
+
+def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None) -> dict[str, Any]:
+    """One constraint in one dimension (the JSON ``constraints[]`` object)."""
+    t0 = time.perf_counter()
+    entry = _skeleton(c, d, plugin)
+    try:
+        _measure(entry, c, d, samples, seed)
+    except ConstraintLabError as exc:
+        _fail(entry, str(exc))
+    except Exception as exc:  # the user's code misbehaved in a way we did not foresee
+        _fail(entry, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
+    entry["seconds"] = time.perf_counter() - t0
+    return entry
+
+
+def _fail(entry: dict, reason: str) -> None:
+    entry.update(status="failed", failure=reason, gradient={}, convergence={}, degenerate={})
+    entry["warnings"] = [reason]
+
+
+def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
+    s = sampling.draw_samples(c, d, n, seed)
+    # check=True: NaN, inf, wrong shape or a raising function fail the entry here, clearly
+    c.evaluate(s.rest, s.params)
+    c.evaluate(s.X, s.params)
+    entry["samples"] = s.n
+
+    ref = compute_reference(c, d, s.X, s.params)
+    entry["reference"] = ref.label
+    entry["symbolic"] = _symbolic_entry(ref, s)
+    warnings: list[str] = []
+
+    gradient, g_default = {}, {}
+    for method in FD_METHODS:
+        gradient[method], g_default[method] = method_error(c, s.X, s.params, ref.grad, method)
+    entry["gradient"] = gradient
+
+    entry["convergence"] = _convergence(c, s, ref, [m for m in FD_METHODS if gradient[m]["available"]],
+                                        seed, warnings)
+    entry["degenerate"] = _degenerate(c, s, ref, seed)
+
+    warnings[:0] = (
+        diagnostics.reference_warnings(ref, s.X, s.params)
+        + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
+        + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
+        + diagnostics.method_warnings(gradient, s.n)
+    )
+    warnings += diagnostics.probe_warnings(entry["degenerate"])
+    entry["warnings"] = warnings
+
+
+def _symbolic_entry(ref, s: sampling.Samples) -> dict[str, Any]:
+    out: dict[str, Any] = {"available": ref.available, "reason": ref.reason}
+    if ref.symbolic is not None:
+        g64 = ref.symbolic.value_and_gradient(s.X, s.params)[1]
+        err = relative_errors(g64, ref.grad)
+        out.update(
+            float64_median_error=finite_median(err),
+            float64_max_error=finite_max(err),
+            seconds_per_gradient=seconds_per_gradient(
+                lambda: ref.symbolic.value_and_gradient(s.X, s.params), s.n),
+        )
+    return out
+
+
+def _convergence(c, s: sampling.Samples, ref, fd_methods: list[str], seed: int, warnings: list[str]) -> dict:
+    methods = fd_methods + (["symbolic"] if ref.available else [])
+    out = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
+    try:
+        coupled = conv.coupled_rates(c, s, methods, seed)
+    except (ImportError, AttributeError) as exc:
+        coupled = {}
+        warnings.append(f"coupled system not measured: the solver is not available ({exc})")
+    except (ValueError, ConstraintError) as exc:
+        coupled = {}
+        warnings.append(f"coupled system not measured: {exc}")
+    for m in methods:
+        out[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
+    return out
+
+
+def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:
+    """Gradient error at the degenerate probes, per kind (separate from the main statistics)."""
+    from .gradient_error import fd_gradient
+
+    out = {}
+    for kind in sampling.degenerate_kinds(c.arity, s.X.shape[-1]):
+        X, params = sampling.degenerate_probe(kind, s, seed, c.name)
+        m = len(X)
+        probe: dict[str, Any] = {"samples": m, "reference_nonfinite": None, "nonfinite": {}, "gradient": {},
+                                 "error": None}
+        try:
+            g_ref = ref.evaluate(c, X, params)
+        except Exception as exc:  # the reference itself may fail at a singular pose
+            probe["error"] = f"the reference cannot be evaluated: {type(exc).__name__}: {exc}"
+            out[kind] = probe
+            continue
+        probe["reference_nonfinite"] = int(np.sum(~np.all(np.isfinite(g_ref.reshape(m, -1)), axis=1)))
+        for method in FD_METHODS:
+            try:
+                g = fd_gradient(c, X, params, method)
+            except ConstraintError:
+                continue
+            err = relative_errors(g, g_ref)
+            probe["nonfinite"][method] = int(np.sum(~np.all(np.isfinite(g.reshape(m, -1)), axis=1)))
+            probe["gradient"][method] = {"median_error": finite_median(err), "max_error": finite_max(err)}
+        out[kind] = probe
+    return out
