@@ -18,6 +18,8 @@ if TYPE_CHECKING:
     from .constraint import Constraint
 
 MAX_NEWTON_STEPS = 12
+SOLVE_TOLERANCE = 1e-8
+"""|C| left at the solved params, relative to the size of the params and of C."""
 
 
 def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -87,6 +89,17 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
         raise ConstraintError(
             f"constraint '{c.name}': solving {', '.join(map(repr, missing))} from the pose gave "
             f"NaN or inf for {int(np.sum(bad))} instance(s) (a degenerate pose?)",
+            constraint=c.name,
+        )
+    # Newton can also stall with finite numbers (C does not depend on the param, or has no
+    # root): a param that leaves C != 0 must not pass for a solved one.
+    scale = 1.0 + np.abs(p).max(axis=-1) + np.abs(residual(np.zeros((1,) + p.shape))[0]).max(axis=-1)
+    stalled = np.abs(final).max(axis=-1) > SOLVE_TOLERANCE * np.where(np.isfinite(scale), scale, 1.0)
+    if np.any(stalled):
+        raise ConstraintError(
+            f"constraint '{c.name}': no value of {', '.join(map(repr, missing))} makes C = 0 at "
+            f"the pose for {int(np.sum(stalled))} instance(s) (C does not depend on it?); give "
+            "it explicitly",
             constraint=c.name,
         )
     return unpack(p)

@@ -175,4 +175,9 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
             raise NotTraceable(c.name, f"the traced output {e!r} is not an expression")
         if e.has(sympy.I) or e.has(sympy.zoo, sympy.nan, sympy.oo):
             raise NotTraceable(c.name, f"the traced output is not a finite real expression: {e}")
+    known = set(points.reshape(-1)) | {s for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
+    stray = sorted({str(s) for e in exprs for s in e.free_symbols} - {str(s) for s in known})
+    if stray:  # e.g. a returned string that sympify made a Symbol: its exact gradient would be 0
+        raise NotTraceable(c.name, f"the traced output depends on {', '.join(stray)}, which are "
+                                   "not its points or params")
     return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params)
