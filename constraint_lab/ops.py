@@ -315,7 +315,12 @@ def sum(x, axis: int = -1):  # noqa: A001
 
 def dot(a, b):
     """Dot product over the last axis: ``(..., d), (..., d) -> (...)``."""
-    return sum(np.asanyarray(a) * np.asanyarray(b))
+    a = np.asanyarray(a)
+    b = np.asanyarray(b)
+    if a.dtype.kind in "fc" and b.dtype.kind in "fc" and a.ndim and b.ndim:
+        # einsum avoids numpy's slow reduction over a length-2 or 3 inner axis
+        return np.einsum("...i,...i->...", a, b)
+    return sum(a * b)
 
 
 def stack(xs: Sequence[Any], axis: int = -1):

@@ -241,13 +241,19 @@ class Constraint:
         return out
 
     def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
-        """The error as ``(..., rows)``: the one place the user's function is called.
+        """The error as ``(..., rows)`` for checked points ``X`` and complete ``params``.
 
-        ``X`` must already be checked; ``params`` complete.  With ``check`` a NaN/inf output is
-        a :class:`ConstraintError`; without it non-finite values are returned for the caller
-        (the solver) to mask.
+        With ``check`` a NaN/inf output is a :class:`ConstraintError`; without it non-finite
+        values are returned for the caller (the solver) to mask.
         """
         points = [X[..., i, :] for i in range(self.arity)]
+        return self.evaluate_points(points, params, check=check)
+
+    def evaluate_points(self, points: list[np.ndarray], params: Mapping[str, Any], *,
+                        check: bool = True) -> np.ndarray:
+        """:meth:`evaluate` on one array ``(..., d)`` per point: the one place the user's
+        function is called.  Finite differences pass contiguous per-point stacks here, which
+        numpy evaluates markedly faster than strided views of an ``(..., arity, d)`` array."""
         try:
             with np.errstate(all="ignore"):
                 out = self.fn(*points, **params)
@@ -259,11 +265,11 @@ class Constraint:
                 f"{type(exc).__name__}: {exc}",
                 constraint=self.name,
             ) from exc
-        return self._shape_output(out, X, check)
+        return self._shape_output(out, points[0], check)
 
-    def _shape_output(self, out: Any, X: np.ndarray, check: bool) -> np.ndarray:
+    def _shape_output(self, out: Any, point: np.ndarray, check: bool) -> np.ndarray:
         out = np.asarray(out)
-        batch = X.shape[:-2]
+        batch = point.shape[:-1]
         expected = batch + (self.rows,)
         if out.dtype.kind == "O":
             raise ConstraintError(
@@ -276,7 +282,7 @@ class Constraint:
                 f"constraint '{self.name}' returned dtype {out.dtype}, not numbers",
                 constraint=self.name,
             )
-        if X.dtype.kind == "c" and out.dtype.kind != "c":
+        if point.dtype.kind == "c" and out.dtype.kind != "c":
             raise ConstraintError(
                 f"constraint '{self.name}' dropped the imaginary part under complex step (a "
                 "non-analytic call such as np.abs, np.real or float()); use constraint_lab.ops",
@@ -289,8 +295,8 @@ class Constraint:
         except ValueError:
             want = batch if self.rows == 1 else expected
             raise ConstraintError(
-                f"constraint '{self.name}' returned shape {out.shape} for points of shape "
-                f"{X.shape}; expected {want}",
+                f"constraint '{self.name}' returned shape {out.shape} for a batch of shape "
+                f"{batch}; expected {want}",
                 constraint=self.name,
             ) from None
         if out.dtype.kind in "iub":
@@ -349,6 +355,16 @@ class Constraint:
         if isinstance(result, Exception):
             raise result
         return result
+
+    def codegen(self, lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
+        """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99) or ``"python"`` (numpy).
+
+        ``dim`` defaults to the last declared dim.  Raises :class:`constraint_lab.NotTraceable`
+        when the function cannot be traced.  See :mod:`constraint_lab.codegen`.
+        """
+        from ..codegen import generate
+
+        return generate(self, lang, dim, function=function)
 
     def solve_params(self, X: Any, **given) -> dict[str, np.ndarray]:
         """All params, with the missing ones solved so that ``C = 0`` at pose ``X``."""

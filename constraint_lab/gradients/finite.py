@@ -15,6 +15,7 @@ Two details keep the quotients accurate far from the origin:
 
 from __future__ import annotations
 
+import threading
 import warnings
 from typing import TYPE_CHECKING, Any, Mapping
 
@@ -22,12 +23,18 @@ import numpy as np
 
 from .. import ops
 from ..errors import ComplexStepWarning
-from .steps import absolute_step
+from .steps import length_scale_of_points, relative_step
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
 
 FD_METHODS = ("forward", "central", "complex", "richardson")
+
+CHUNK_BYTES = 1 << 20
+"""Perturbed coordinates per point handed to one call of the error function.  A batch larger
+than this is split into blocks of instances (thousands each) so the error function's
+temporaries stay in cache: measured 25-35% faster than one huge call for angle and volume
+constraints at 10,000 instances.  A batch that fits is exactly one call."""
 
 # Multiples of the step in the stacked call, after the unperturbed base configuration.
 _STENCILS: dict[str, tuple[float, ...]] = {
@@ -42,23 +49,72 @@ def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> 
     return np.moveaxis(D, 0, -1).reshape(batch + (rows, arity, d))
 
 
-def _real_differences(c: "Constraint", X, params, method, h, with_value):
-    batch = X.shape[:-2]
-    arity, d = X.shape[-2:]
+class _Workspace(threading.local):
+    """Reused buffers for the perturbed stacks, one per point and dtype, grown on demand.
+
+    Fresh multi-megabyte arrays cost page faults on every call (measured: as much as the
+    error evaluation of a distance constraint); the solver calls this every sweep.  The
+    error function gets views of these buffers, valid until the next gradient call.
+    """
+
+    def __init__(self) -> None:
+        self.buffers: dict[tuple[int, str], np.ndarray] = {}
+
+    def get(self, i: int, shape: tuple, dtype) -> np.ndarray:
+        n = int(np.prod(shape, dtype=np.int64))
+        key = (i, np.dtype(dtype).str)
+        buf = self.buffers.get(key)
+        if buf is None or buf.size < n:
+            buf = self.buffers[key] = np.empty(max(n, 1), dtype=dtype)
+        return buf[:n].reshape(shape)
+
+
+_workspace = _Workspace()
+
+
+def _stacked_points(bases: list[np.ndarray], nb: int, offsets: tuple, h: np.ndarray, dtype) -> list[np.ndarray]:
+    """One contiguous ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies,
+    then for each stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
+
+    Per-point arrays, not one ``(..., arity, d)`` stack: the error function reads each point's
+    components, and contiguous arrays make those reads (and every temporary) dense.
+    """
+    arity, d = len(bases), bases[0].shape[-1]
+    k = arity * d
+    rows = nb + len(offsets) * k
+    points = []
+    shifts = [offset * h for offset in offsets]
+    for i, base in enumerate(bases):
+        P = _workspace.get(i, (rows,) + base.shape, dtype)
+        np.copyto(P, base)
+        for s, shift in enumerate(shifts):
+            for c in range(d):
+                P[nb + s * k + i * d + c, ..., c] += shift
+        points.append(P)
+    return points
+
+
+def _taken(bases: list[np.ndarray], offsets: tuple, h: np.ndarray) -> np.ndarray:
+    """The steps actually taken, ``(x + o*h) - x`` (exact in floating point, and bit-for-bit
+    what :func:`_stacked_points` added): ``(m, k, *batch)``."""
+    d = bases[0].shape[-1]
+    out = np.empty((len(offsets), len(bases) * d) + bases[0].shape[:-1])
+    shifts = np.multiply.outer(np.asarray(offsets), h)[..., None]  # (m, *batch, 1)
+    for i, base in enumerate(bases):
+        out[:, i * d:(i + 1) * d] = np.moveaxis((base + shifts) - base, -1, 1)
+    return out
+
+
+def _real_differences(c: "Constraint", bases, params, method, h, with_value):
+    batch = bases[0].shape[:-1]
+    arity, d = len(bases), bases[0].shape[-1]
     k = arity * d
     stencil = _STENCILS[method]
     m = len(stencil)
     nb = 1 if (with_value or method == "forward") else 0  # the unperturbed configuration
-    Xp = np.empty((nb + m * k,) + X.shape)
-    Xp[...] = X
-    pert = Xp[nb:].reshape((m, k) + batch + (k,))
-    base = X.reshape(batch + (k,))
-    taken = np.empty((m, k) + batch)
-    for s, mult in enumerate(stencil):
-        for j in range(k):
-            pert[s, j, ..., j] += mult * h
-            taken[s, j] = pert[s, j, ..., j] - base[..., j]  # the step actually taken
-    vals = c.evaluate(Xp, params, check=False)
+    points = _stacked_points(bases, nb, stencil, h, float)
+    taken = _taken(bases, stencil, h)
+    vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((m, k) + batch + (c.rows,))
     if method == "forward":
@@ -71,17 +127,12 @@ def _real_differences(c: "Constraint", X, params, method, h, with_value):
     return f0, _to_gradient(D, batch, c.rows, arity, d)
 
 
-def _complex_step(c: "Constraint", X, params, h):
-    batch = X.shape[:-2]
-    arity, d = X.shape[-2:]
-    k = arity * d
-    Xp = np.empty((k,) + X.shape, dtype=complex)
-    Xp[...] = X
-    pert = Xp.reshape((k,) + batch + (k,))
-    for j in range(k):
-        pert[j, ..., j] += 1j * h
+def _complex_step(c: "Constraint", bases, params, h):
+    batch = bases[0].shape[:-1]
+    arity, d = len(bases), bases[0].shape[-1]
+    points = _stacked_points(bases, 0, (1j,), h, complex)
     with ops.nonanalytic_ops() as used:
-        vals = c.evaluate(Xp, params, check=False)
+        vals = c.evaluate_points(points, params, check=False)
     if used - c.nonanalytic:
         c.nonanalytic |= used
         warnings.warn(
@@ -118,9 +169,50 @@ def value_and_gradient(
         )
     if np.iscomplexobj(X):
         raise ValueError("finite differences need real positions")
+    rel = relative_step(method, step)
     X = np.asarray(X, dtype=float)
-    h = absolute_step(method, X, step)
+    batch = X.shape[:-2]
+    arity, d = X.shape[-2:]
+    n = int(np.prod(batch, dtype=np.int64))
+    stacked = len(_STENCILS.get(method, (1,))) * arity * d + 1
+    block = max(1, CHUNK_BYTES // (stacked * d * (16 if method == "complex" else 8)))
+    if n > block:
+        flat = _flat_params(c, params, batch, d)
+        if flat is not None:
+            Xf = X.reshape((n, arity, d))
+            parts = [_block(c, Xf[s:s + block], {k: v[s:s + block] if np.ndim(v) else v for k, v in flat.items()},
+                            method, rel, with_value) for s in range(0, n, block)]
+            f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (c.rows,))
+            grad = np.concatenate([p[1] for p in parts]).reshape(batch + (c.rows, arity, d))
+            return f0, grad
+    return _block(c, X, params, method, rel, with_value)
+
+
+def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: int) -> dict | None:
+    """Params broadcast to the batch and flattened like it, or None when they don't broadcast
+    (then the batch is evaluated in one call and the error function decides)."""
+    n = int(np.prod(batch, dtype=np.int64))
+    out = {}
+    for name, value in params.items():
+        spec = c.param_specs.get(name)
+        trailing = spec.resolved_shape(d) if spec is not None else ()
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "fciub":
+            return None
+        if arr.ndim <= len(trailing):
+            out[name] = value  # the same for every instance
+            continue
+        try:
+            out[name] = np.broadcast_to(arr, batch + trailing).reshape((n,) + trailing)
+        except ValueError:
+            return None
+    return out
+
+
+def _block(c: "Constraint", X: np.ndarray, params, method: str, rel: float, with_value: bool):
+    bases = [np.ascontiguousarray(X[..., i, :]) for i in range(X.shape[-2])]
     with np.errstate(all="ignore"):
+        h = rel * length_scale_of_points(bases)
         if method == "complex":
-            return _complex_step(c, X, params, h)
-        return _real_differences(c, X, params, method, h, with_value)
+            return _complex_step(c, bases, params, h)
+        return _real_differences(c, bases, params, method, h, with_value)

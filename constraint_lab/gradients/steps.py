@@ -48,15 +48,30 @@ def length_scale(X: np.ndarray) -> np.ndarray:
 
     A single point (or coincident points) has no size of its own; its scale is 1.
     """
-    Xr = X.real if np.iscomplexobj(X) else X
-    centred = Xr - Xr.mean(axis=-2, keepdims=True)
-    scale = np.sqrt(np.mean(np.sum(centred * centred, axis=-1), axis=-1))
-    return np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    return length_scale_of_points([X[..., i, :] for i in range(X.shape[-2])])
+
+
+def length_scale_of_points(points: list[np.ndarray]) -> np.ndarray:
+    """:func:`length_scale` from one ``(..., d)`` array per point (the layout the finite
+    differences work in: a handful of dense vector ops instead of small-axis reductions)."""
+    points = [p.real if np.iscomplexobj(p) else p for p in points]
+    mean = sum(points) / len(points)
+    sq = sum(np.einsum("...i,...i->...", p - mean, p - mean) for p in points)
+    scale = np.sqrt(np.asarray(sq, dtype=float) / len(points))
+    bad = ~(scale > 0) | ~np.isfinite(scale)  # single or coincident points, NaN input
+    if bad.any():
+        scale = np.where(bad, 1.0, scale)
+    return scale
+
+
+def relative_step(method: str, step: float | None = None) -> float:
+    """The relative step: the method's default, or ``step`` after checking it."""
+    rel = DEFAULT_RELATIVE_STEP[method] if step is None else float(step)
+    if not np.isfinite(rel) or rel <= 0:
+        raise ValueError(f"step must be a positive finite number, got {step!r}")
+    return rel
 
 
 def absolute_step(method: str, X: np.ndarray, step: float | None = None) -> np.ndarray:
     """Per-configuration absolute step: relative step times :func:`length_scale`."""
-    rel = DEFAULT_RELATIVE_STEP[method] if step is None else float(step)
-    if not np.isfinite(rel) or rel <= 0:
-        raise ValueError(f"step must be a positive finite number, got {step!r}")
-    return rel * length_scale(X)
+    return relative_step(method, step) * length_scale(X)
