@@ -58,7 +58,8 @@ class SymbolicConstraint:
         self.args = self.coordinates + self.param_args
         self.jacobian = expr.jacobian(self.coordinates)
         outputs = list(expr) + list(self.jacobian)
-        self._numpy = sympy.lambdify(self.args, outputs, modules="numpy", cse=True)
+        # dummify: a param named like a module function (exp, numpy) must not shadow it
+        self._numpy = sympy.lambdify(self.args, outputs, modules="numpy", cse=True, dummify=True)
         self._mpmath = None
         self._outputs = outputs
 
@@ -119,7 +120,8 @@ class SymbolicConstraint:
         import mpmath
 
         if self._mpmath is None:
-            self._mpmath = sympy.lambdify(self.args, self._outputs, modules="mpmath", cse=True)
+            self._mpmath = sympy.lambdify(self.args, self._outputs, modules="mpmath", cse=True,
+                                          dummify=True)
         c = self.constraint
         X = np.asarray(X, dtype=float)
         args = self._flat_args(X, params)
