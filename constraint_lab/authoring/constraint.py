@@ -196,9 +196,7 @@ class Constraint:
     def check_points(self, X: Any) -> np.ndarray:
         """``X`` as an array ``(..., arity, d)``, or :class:`ConstraintError` saying why not."""
         X = np.asarray(X)
-        if X.dtype.kind not in "fciub":
-            if X.dtype.kind == "O":
-                return X
+        if X.dtype.kind not in "fciubO":
             raise ConstraintError(
                 f"constraint '{self.name}': positions must be numeric, got dtype {X.dtype}",
                 constraint=self.name,
@@ -216,7 +214,7 @@ class Constraint:
             )
         if X.dtype.kind in "iub":
             X = X.astype(float)
-        return X
+        return X  # object arrays (sympy, mpmath) pass as they are
 
     def resolve_params(self, params: Mapping[str, Any], *, partial: bool = False) -> dict:
         """Fill defaults and check names; ``partial`` allows missing required params."""
@@ -231,7 +229,7 @@ class Constraint:
         out = {}
         for name, spec in self.param_specs.items():
             if name in params:
-                out[name] = params[name]
+                out[name] = self._check_param(name, params[name])
             elif not spec.required:
                 out[name] = spec.default
             elif not partial:
@@ -239,6 +237,21 @@ class Constraint:
                     f"constraint '{self.name}' needs param '{name}'", constraint=self.name
                 )
         return out
+
+    def _check_param(self, name: str, value: Any) -> Any:
+        """A given param value must be numbers, and finite: a NaN rest length would otherwise
+        surface as "the error function returned NaN", blaming the wrong thing."""
+        arr = None if value is None else np.asarray(value)
+        if arr is None or arr.dtype.kind not in "fciubO":  # object: sympy or mpmath values
+            raise ConstraintError(
+                f"constraint '{self.name}': param '{name}' must be numeric, got {_brief(value)}",
+                constraint=self.name,
+            )
+        if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
+            raise ConstraintError(
+                f"constraint '{self.name}': param '{name}' is NaN or inf", constraint=self.name
+            )
+        return value
 
     def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
         """The error as ``(..., rows)`` for checked points ``X`` and complete ``params``.
@@ -254,18 +267,30 @@ class Constraint:
         """:meth:`evaluate` on one array ``(..., d)`` per point: the one place the user's
         function is called.  Finite differences pass contiguous per-point stacks here, which
         numpy evaluates markedly faster than strided views of an ``(..., arity, d)`` array."""
+        points = [_read_only(p) for p in points]
         try:
             with np.errstate(all="ignore"):
                 out = self.fn(*points, **params)
         except ConstraintError:
             raise
-        except Exception as exc:
+        except ValueError as exc:
+            if "read-only" not in str(exc):
+                raise self._raised(exc) from exc
             raise ConstraintError(
+                f"constraint '{self.name}': the error function modified its input points in "
+                "place (a -= b, a[..., 0] = ...); write a = a - b instead",
+                constraint=self.name,
+            ) from exc
+        except Exception as exc:
+            raise self._raised(exc) from exc
+        return self._shape_output(out, points[0], check)
+
+    def _raised(self, exc: Exception) -> ConstraintError:
+        return ConstraintError(
                 f"constraint '{self.name}': the error function raised "
                 f"{type(exc).__name__}: {exc}",
                 constraint=self.name,
-            ) from exc
-        return self._shape_output(out, points[0], check)
+            )
 
     def _shape_output(self, out: Any, point: np.ndarray, check: bool) -> np.ndarray:
         out = np.asarray(out)
@@ -282,6 +307,14 @@ class Constraint:
                 f"constraint '{self.name}' returned dtype {out.dtype}, not numbers",
                 constraint=self.name,
             )
+        if out.dtype.kind == "b":
+            raise ConstraintError(
+                f"constraint '{self.name}' returned booleans, not numbers (a comparison? an "
+                "inequality returns C, satisfied when C >= 0)",
+                constraint=self.name,
+            )
+        if point.dtype.kind != "c" and out.dtype.kind == "c":
+            out = self._real_part(out, check)
         if point.dtype.kind == "c" and out.dtype.kind != "c":
             raise ConstraintError(
                 f"constraint '{self.name}' dropped the imaginary part under complex step (a "
@@ -310,6 +343,20 @@ class Constraint:
             )
         return out
 
+    def _real_part(self, out: np.ndarray, check: bool) -> np.ndarray:
+        """Complex values for real points (np.emath.sqrt of a negative, complex arithmetic):
+        a zero imaginary part is dropped; a nonzero one is an error, or NaN unchecked."""
+        real = out.imag == 0
+        if np.all(real):
+            return out.real
+        if check:
+            raise ConstraintError(
+                f"constraint '{self.name}' returned complex values for real points in "
+                f"{int(np.sum(~real))} place(s) (the square root or log of a negative number?)",
+                constraint=self.name,
+            )
+        return np.where(real, out.real, np.nan)
+
     # ----------------------------------------------------------------- public API
 
     def error(self, X: Any, **params) -> np.ndarray:
@@ -328,7 +375,11 @@ class Constraint:
         from ..gradients import gradient as _gradient
 
         X = self.check_points(X)
-        grad = _gradient(self, X, self.resolve_params(params), method=method, step=step)
+        params = self.resolve_params(params)
+        # C itself first: where it is NaN, inf or complex the gradient means nothing, though
+        # complex step would still return finite numbers there.
+        self.evaluate(X, params)
+        grad = _gradient(self, X, params, method=method, step=step)
         if not np.all(np.isfinite(grad)):
             bad = ~np.isfinite(grad).reshape(grad.shape[: X.ndim - 2] + (-1,)).all(axis=-1)
             raise ConstraintError(
@@ -371,6 +422,20 @@ class Constraint:
         from .params import solve_params
 
         return solve_params(self, self.check_points(X), given)
+
+
+def _read_only(p: Any) -> Any:
+    """A read-only view: an error function that writes into its points (``a -= b``) would
+    corrupt the caller's positions or the reused finite-difference buffers."""
+    if isinstance(p, np.ndarray) and p.flags.writeable:
+        p = p.view()
+        p.flags.writeable = False
+    return p
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def constraint(

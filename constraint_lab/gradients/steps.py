@@ -66,7 +66,10 @@ def length_scale_of_points(points: list[np.ndarray]) -> np.ndarray:
 
 def relative_step(method: str, step: float | None = None) -> float:
     """The relative step: the method's default, or ``step`` after checking it."""
-    rel = DEFAULT_RELATIVE_STEP[method] if step is None else float(step)
+    try:
+        rel = DEFAULT_RELATIVE_STEP[method] if step is None else float(step)
+    except (TypeError, ValueError):
+        rel = float("nan")
     if not np.isfinite(rel) or rel <= 0:
         raise ValueError(f"step must be a positive finite number, got {step!r}")
     return rel

@@ -109,8 +109,9 @@ def test_one_stacked_call_per_method(rng):
     for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24)):
         calls.clear()
         counted.gradient(X, method=method, rest=1.0)
-        assert len(calls) == 1, method  # never a Python loop over instances
-        assert calls[0] == (k, 1000, 3)
+        # the public gradient first checks C itself (one plain call), then one stacked call:
+        # never a Python loop over instances
+        assert calls == [(1000, 3), (k, 1000, 3)], method
         assert steps.evaluations(method, 2, 3) == k
 
 
