@@ -1,0 +1,94 @@
+"""``constraint-lab report``: gradient error and convergence of each constraint, FD vs exact.
+
+Prints the terminal table (unless ``--json -`` claims stdout), writes the requested files
+atomically, and appends Markdown to ``$GITHUB_STEP_SUMMARY`` when that is set.  Exit 0 when
+every entry was measured, 1 when a constraint failed (its function raised, returned NaN or
+the wrong shape), 2 for bad arguments, 5 when no constraint matches.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..exitcodes import CLIError, ExitCode
+
+HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
+
+MAX_SAMPLES = 10000
+
+
+def _int_in(name: str, lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be between {lo} and {hi}, got {value}")
+        return value
+
+    return parse
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("names", nargs="*", metavar="NAMES",
+                        help="constraint names or shell globs (default: every registered constraint)")
+    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", metavar="D",
+                        help="only dimension D (2 or 3; repeatable; default: each constraint's declared dims)")
+    parser.add_argument("--samples", type=_int_in("--samples", 1, MAX_SAMPLES), default=64, metavar="N",
+                        help="random configurations per constraint and dimension (default 64)")
+    parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), default=0, metavar="S",
+                        help="random seed; the same seed gives the same numbers (default 0)")
+    parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
+                        help="write the JSON report to PATH ('-' or no PATH: stdout, which then holds only JSON)")
+    parser.add_argument("--markdown", metavar="PATH", help="write a Markdown summary to PATH")
+    parser.add_argument("--html", metavar="PATH", help="write a self-contained HTML report with plots")
+    parser.add_argument("--junit", metavar="PATH", help="write JUnit XML, one testcase per constraint and dimension")
+
+
+def _check_destinations(args) -> None:
+    """Fail before measuring (which takes a while) when an output folder does not exist."""
+    for opt in ("json", "markdown", "html", "junit"):
+        dest = getattr(args, opt)
+        if dest is None or (opt == "json" and dest == "-"):
+            continue
+        folder = Path(dest).parent
+        if not folder.is_dir():
+            raise CLIError(ExitCode.USAGE, f"cannot write --{opt} {dest}: the folder {folder} does not exist")
+        if Path(dest).is_dir():
+            raise CLIError(ExitCode.USAGE, f"cannot write --{opt} {dest}: it is a folder")
+
+
+def run(args, ctx) -> int:
+    from ...harness import run_report
+    from ...reports import html, junit, markdown, terminal
+
+    _check_destinations(args)
+    constraints = ctx.select(args.names)
+    dims = sorted(set(args.dim)) if args.dim else None
+    if dims is not None:
+        constraints = [c for c in constraints if set(c.dims) & set(dims)]
+        if not constraints:
+            raise CLIError(ExitCode.NO_MATCH,
+                           f"none of the selected constraints is declared for dim {'/'.join(map(str, dims))}")
+    doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
+                     seed=args.seed, progress=terminal.ProgressBar(ctx.stderr))
+
+    if args.json is not None:
+        ctx.emit_json(doc, args.json)
+    md = markdown.render(doc)
+    if args.markdown:
+        ctx.write_file(args.markdown, md)
+    if args.html:
+        ctx.write_file(args.html, html.render(doc))
+    if args.junit:
+        ctx.write_file(args.junit, junit.render(doc))
+    try:
+        markdown.append_step_summary(md)
+    except OSError as exc:
+        ctx.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
+    if args.json != "-":
+        ctx.stdout.write(terminal.render(doc))
+    failed = [e for e in doc["constraints"] if e["status"] != "ok"]
+    return ExitCode.FAILED if failed else ExitCode.OK

@@ -1,0 +1,120 @@
+"""The report as one self-contained HTML file: inline CSS, plots embedded as base64 PNG."""
+
+from __future__ import annotations
+
+import base64
+from html import escape
+
+from . import plots
+from .summary import HEADERS, METHODS, fmt_fixed, fmt_iterations, fmt_sci, notes, summary_row, verdict
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
+table { border-collapse: collapse; margin: 0.6em 0 1.2em; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.2em 0.6em; text-align: right; }
+th { background: #f3f3f3; }
+td:first-child, th:first-child { text-align: left; }
+.failed { color: #b00020; font-weight: bold; }
+.warn { color: #8a5a00; }
+section { border-top: 2px solid #ddd; margin-top: 2em; padding-top: 0.5em; }
+img { max-width: 100%; }
+code { background: #f6f6f6; padding: 0 0.2em; }
+"""
+
+
+def _table(headers, rows) -> str:
+    head = "".join(f"<th>{escape(str(h))}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
+
+
+def _anchor(entry: dict) -> str:
+    return escape(f"{entry['name']}-{entry['dim']}")
+
+
+def _gradient_table(entry: dict) -> str:
+    rows = []
+    for m in METHODS:
+        g = entry["gradient"].get(m)
+        if g is None:
+            continue
+        if not g.get("available", True):
+            rows.append([m, "not available: " + (g.get("reason") or "")] + [""] * 7)
+            continue
+        us = g["seconds_per_gradient"]
+        rows.append([m, fmt_sci(g["step"]), fmt_sci(g["median_error"], 2), fmt_sci(g["max_error"], 2),
+                     fmt_sci(g["best_step"]), fmt_sci(g["best_error"], 2),
+                     f"{fmt_fixed(g['order'])} ({g['expected_order']})", g["evaluations"],
+                     "-" if us is None else f"{us * 1e6:.2f}"])
+    return _table(["method", "step", "median error", "max error", "best step", "best error",
+                   "order (theory)", "evaluations", "µs/grad"], rows)
+
+
+def _convergence_table(entry: dict) -> str:
+    rows = [[m, fmt_iterations(c["iterations"]), fmt_fixed(c["converged"]), fmt_fixed(c["order"]),
+             fmt_sci(c["final_residual"]), fmt_fixed(c["coupled_rate"], 3)]
+            for m, c in entry["convergence"].items()]
+    return _table(["gradient", "iterations", "converged", "order", "final residual", "coupled rate"], rows)
+
+
+def _degenerate_table(entry: dict) -> str:
+    rows = []
+    for kind, p in entry["degenerate"].items():
+        if p.get("error"):
+            rows.append([kind, p["samples"], p["error"]] + [""] * 3)
+            continue
+        rows.append([kind, p["samples"]] + [
+            fmt_sci(p["gradient"].get(m, {}).get("median_error")) + (
+                f" ({p['nonfinite'][m]} non-finite)" if p["nonfinite"].get(m) else "")
+            for m in METHODS])
+    if not rows:
+        return ""
+    return "<h3>Degenerate probes (median error)</h3>\n" + _table(["probe", "samples", *METHODS], rows)
+
+
+def _section(entry: dict, tolerance: float | None) -> str:
+    title = f"{entry['name']} {entry['dim']}D"
+    out = [f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
+           f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
+           f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(str(entry['reference']))}</b>"]
+    if not entry["symbolic"]["available"] and entry["symbolic"].get("reason"):
+        out.append(f" · not traceable: {escape(entry['symbolic']['reason'])}")
+    out.append("</p>\n")
+    if entry["status"] != "ok":
+        out.append(f'<p class="failed">FAILED: {escape(str(entry["failure"]))}</p></section>\n')
+        return "".join(out)
+    out.append(_gradient_table(entry))
+    out.append(_convergence_table(entry))
+    out.append(_degenerate_table(entry))
+    if entry["warnings"]:
+        out.append("<ul>" + "".join(f'<li class="warn">{escape(w)}</li>' for w in entry["warnings"]) + "</ul>\n")
+    png = base64.b64encode(plots.entry_figure(entry, tolerance)).decode("ascii")
+    out.append(f'<img alt="{escape(title)}: error vs step, residual vs iteration" '
+               f'src="data:image/png;base64,{png}">\n</section>\n')
+    return "".join(out)
+
+
+def render(doc: dict) -> str:
+    """The whole HTML document."""
+    s = doc["settings"]
+    tolerance = doc.get("harness", {}).get("tolerance")
+    dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
+    rows = []
+    for e in doc["constraints"]:
+        rows.append(summary_row(e))
+    summary = _table(HEADERS, rows)
+    listed = notes(doc)
+    note_html = ("<ul>" + "".join(f"<li><b>{escape(l)}</b>: {escape(m)}</li>" for l, m in listed) + "</ul>\n"
+                 if listed else "")
+    sections = "".join(_section(e, tolerance) for e in doc["constraints"])
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        "<title>constraint_lab report</title>"
+        f"<style>{_CSS}</style></head><body>\n"
+        "<h1>constraint_lab report</h1>\n"
+        f"<p>constraint_lab {escape(str(doc['constraint_lab']))} · {s['samples']} samples · seed {s['seed']} · "
+        f"{escape(dims)} · {escape(verdict(doc))}. Errors are relative, "
+        "<code>||g − g_ref|| / ||g_ref||</code> per configuration; steps are relative to the "
+        "configuration's length scale (see docs/report.md).</p>\n"
+        f"{summary}{note_html}{sections}</body></html>\n"
+    )

@@ -1,0 +1,53 @@
+"""The report as JSON, and the keys other tools rely on (DESIGN.md, ``docs/report.md``).
+
+``check_document(doc)`` lists what a document lacks; tests and consumers use it rather than
+repeating the key lists.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..io import dumps_json
+
+TOP_KEYS = ("schema_version", "constraint_lab", "settings", "constraints")
+ENTRY_KEYS = ("name", "plugin", "arity", "rows", "kind", "dim", "status", "failure", "symbolic",
+              "reference", "gradient", "convergence", "degenerate", "warnings")
+GRADIENT_KEYS = ("step", "median_error", "max_error", "best_step", "best_error", "order",
+                 "evaluations", "seconds_per_gradient", "sweep")
+CONVERGENCE_KEYS = ("iterations", "converged", "order", "final_residual", "coupled_rate")
+FD_METHODS = ("forward", "central", "complex", "richardson")
+
+
+def dumps(doc: dict) -> str:
+    """Deterministic JSON text (sorted keys, round-trip floats, non-finite as null)."""
+    return dumps_json(doc)
+
+
+def check_document(doc: Any) -> list[str]:
+    """Every contract key missing from ``doc`` (empty when it is complete).
+
+    >>> check_document({"schema_version": 1})
+    ['missing constraint_lab', 'missing settings', 'missing constraints']
+    """
+    problems = [f"missing {k}" for k in TOP_KEYS if k not in doc]
+    for e in doc.get("constraints", []):
+        where = f"{e.get('name')} {e.get('dim')}D"
+        problems += [f"{where}: missing {k}" for k in ENTRY_KEYS if k not in e]
+        if e.get("status") != "ok":
+            continue
+        for k in ("available", "reason"):
+            if k not in e.get("symbolic", {}):
+                problems.append(f"{where}: missing symbolic.{k}")
+        for m in FD_METHODS:
+            g = e.get("gradient", {}).get(m)
+            if g is None:
+                problems.append(f"{where}: missing gradient.{m}")
+                continue
+            problems += [f"{where}: missing gradient.{m}.{k}" for k in GRADIENT_KEYS if k not in g]
+        conv = e.get("convergence", {})
+        if not conv:
+            problems.append(f"{where}: missing convergence")
+        for m, c in conv.items():
+            problems += [f"{where}: missing convergence.{m}.{k}" for k in CONVERGENCE_KEYS if k not in c]
+    return problems

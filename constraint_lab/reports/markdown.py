@@ -1,0 +1,56 @@
+"""The report as GitHub-flavoured Markdown (for ``--markdown`` and ``$GITHUB_STEP_SUMMARY``)."""
+
+from __future__ import annotations
+
+import os
+
+from ..io import write_text
+from .summary import HEADERS, notes, summary_row, verdict
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def table(headers, rows) -> str:
+    """A pipe table; numeric-looking columns right-aligned."""
+    out = ["| " + " | ".join(_cell(h) for h in headers) + " |",
+           "|" + "|".join("---" if i < 3 else "---:" for i in range(len(headers))) + "|"]
+    out += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def render(doc: dict) -> str:
+    """Heading, settings, the summary table, then failures and warnings as a list."""
+    s = doc["settings"]
+    dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
+    out = [
+        "## constraint_lab report\n\n",
+        f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}. "
+        "Errors are the median relative gradient error against the reference "
+        "(`||g - g_ref|| / ||g_ref||`); iterations of isolated projection to "
+        "tolerance with central differences / with the reference gradient.\n\n",
+        table(HEADERS, [summary_row(e) for e in doc["constraints"]]),
+    ]
+    listed = notes(doc)
+    if listed:
+        out.append("\n### Failures and warnings\n\n")
+        out.extend(f"- **{_cell(label)}**: {_cell(msg)}\n" for label, msg in listed)
+    out.append(f"\n{verdict(doc)}\n")
+    return "".join(out)
+
+
+def append_step_summary(text: str, environ=os.environ) -> str | None:
+    """Append ``text`` to ``$GITHUB_STEP_SUMMARY`` when it is set (atomically: the old
+    content plus the new is written beside it and renamed).  Returns the path written."""
+    path = environ.get("GITHUB_STEP_SUMMARY")
+    if not path:
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            old = f.read()
+    except FileNotFoundError:
+        old = ""
+    sep = "\n" if old and not old.endswith("\n") else ""
+    write_text(path, old + sep + text)
+    return path

@@ -1,0 +1,121 @@
+"""Figures of one report entry, as PNG bytes (matplotlib's object API: no pyplot, no global
+backend switch, safe to call from any program).
+
+Three panels: median gradient error against the relative step for every method (log-log,
+the default step marked), isolated-projection residual against iteration for every method and
+the reference gradient, and the coupled system's largest violation against sweep.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, NullLocator
+
+from .summary import exact_key
+
+METHOD_STYLE = {
+    "forward": dict(color="#d62728", marker="o"),
+    "central": dict(color="#1f77b4", marker="s"),
+    "complex": dict(color="#2ca02c", marker="^"),
+    "richardson": dict(color="#9467bd", marker="D"),
+    "symbolic": dict(color="black", marker="", linestyle="--"),
+}
+
+FLOOR = 1e-18
+"""Zeros are drawn at this value (a log axis has no zero)."""
+
+
+def _decade(value: float, _pos=None) -> str:
+    return f"1e{math.log10(value):+.0f}".replace("+", "") if value > 0 else ""
+
+
+def _clip(values):
+    return [FLOOR if (v is None or v <= FLOOR) else v for v in values]
+
+
+def _label(entry: dict, method: str) -> str:
+    if method == "symbolic":
+        return "exact (symbolic)"
+    if not entry["symbolic"]["available"] and exact_key(entry) == method:
+        return f"{method} (= reference)"
+    return method
+
+
+def error_vs_step(ax, entry: dict) -> None:
+    for method, g in entry["gradient"].items():
+        if not g.get("sweep"):
+            continue
+        style = METHOD_STYLE[method]
+        steps = [p["step"] for p in g["sweep"]]
+        ax.loglog(steps, _clip([p["median_error"] for p in g["sweep"]]), color=style["color"],
+                  marker=style["marker"], markersize=3, linewidth=1.2, label=_label(entry, method))
+        if g["median_error"] is not None and g["step"] >= 1e-16:
+            ax.loglog([g["step"]], _clip([g["median_error"]]), color=style["color"], marker="*",
+                      markersize=11, markeredgecolor="black", linestyle="")
+    ax.set_xlabel("relative step h / L")
+    ax.set_ylabel("median relative error")
+    ax.set_title("gradient error vs step (★ default step)", fontsize=9)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
+    for method, c in entry["convergence"].items():
+        if not c.get("history"):
+            continue
+        style = METHOD_STYLE[method]
+        ax.semilogy(range(len(c["history"])), _clip(c["history"]), color=style["color"],
+                    marker=style["marker"] or None, markersize=3, linestyle=style.get("linestyle", "-"),
+                    linewidth=1.2, label=_label(entry, method))
+    if tolerance:
+        ax.axhline(tolerance, color="grey", linewidth=0.8, linestyle=":", label="tolerance")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("median residual r_k")
+    ax.set_title("isolated projection: FD vs exact", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def coupled_vs_sweep(ax, entry: dict) -> None:
+    drawn = False
+    for method, c in entry["convergence"].items():
+        hist = c.get("coupled_history") or []
+        if not hist:
+            continue
+        drawn = True
+        style = METHOD_STYLE[method]
+        ax.semilogy(range(1, len(hist) + 1), _clip(hist), color=style["color"],
+                    linestyle=style.get("linestyle", "-"), linewidth=1.2, label=_label(entry, method))
+    ax.set_xlabel("sweep (colored Gauss-Seidel)")
+    ax.set_ylabel("max violation")
+    ax.set_title("coupled random system", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "not measured", ha="center", va="center", transform=ax.transAxes)
+
+
+def entry_figure(entry: dict, tolerance: float | None = None, dpi: int = 80) -> bytes:
+    """The three panels of ``entry`` as PNG bytes."""
+    fig = Figure(figsize=(12, 3.6), dpi=dpi)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    error_vs_step(axes[0], entry)
+    residual_vs_iteration(axes[1], entry, tolerance)
+    coupled_vs_sweep(axes[2], entry)
+    for ax in axes:
+        # plain "1e-08" labels: mathtext "10^{-8}" is most of the drawing time; no minor ticks
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() == "log":
+                axis.set_major_formatter(FuncFormatter(_decade))
+                axis.set_minor_locator(NullLocator())
+    fig.suptitle(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference')}", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.84, wspace=0.28)  # not tight_layout: 2x faster
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()

@@ -1,0 +1,98 @@
+"""The one-row-per-entry summary the terminal table and the Markdown table share.
+
+>>> fmt_sci(3.14159e-11), fmt_sci(None), fmt_sci(0.0)
+('3.1e-11', '-', '0')
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+HEADERS = ("constraint", "dim", "reference", "forward", "central", "complex", "richardson",
+           "best step", "order f/c", "iters FD/exact", "µs/grad")
+"""Median relative error per method (``(ref)`` marks the FD method that is the reference of
+an untraceable constraint); best step and µs per gradient of central differences; observed
+order of forward/central; iterations of the isolated projection with central differences and
+with the reference gradient."""
+
+METHODS = ("forward", "central", "complex", "richardson")
+
+
+def fmt_sci(x: Any, digits: int = 1) -> str:
+    """``1.2e-08`` style; ``-`` for missing values."""
+    if x is None:
+        return "-"
+    if x == 0:
+        return "0"
+    return f"{x:.{digits}e}"
+
+
+def fmt_fixed(x: Any, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def fmt_iterations(x: Any) -> str:
+    if x is None:
+        return "-"
+    return str(int(x)) if float(x).is_integer() else f"{x:.1f}"
+
+
+def short_reference(entry: dict) -> str:
+    """``symbolic`` or e.g. ``richardson (FD)`` for an untraceable constraint."""
+    ref = entry.get("reference") or "-"
+    if entry["symbolic"]["available"]:
+        return "symbolic"
+    return ref.split(" (")[0] + " (FD)" if ref != "-" else ref
+
+
+def exact_key(entry: dict) -> str | None:
+    """The convergence key of the reference gradient: ``symbolic``, or the FD method used as
+    the reference of an untraceable constraint."""
+    conv = entry.get("convergence", {})
+    if "symbolic" in conv:
+        return "symbolic"
+    ref = (entry.get("reference") or "").split(" (")[0]
+    return {"complex step": "complex", "richardson": "richardson"}.get(ref)
+
+
+def summary_row(entry: dict) -> list[str]:
+    """The summary cells of one entry (``FAILED`` rows carry only name and dim)."""
+    if entry["status"] != "ok":
+        return [entry["name"], str(entry["dim"]), "FAILED"] + [""] * (len(HEADERS) - 3)
+    g = entry["gradient"]
+    conv = entry["convergence"]
+    central = g.get("central", {})
+    exact = exact_key(entry)
+    iters = f"{fmt_iterations(conv.get('central', {}).get('iterations'))}/" \
+            f"{fmt_iterations(conv.get(exact, {}).get('iterations')) if exact else '-'}"
+    us = central.get("seconds_per_gradient")
+    ref_method = None if entry["symbolic"]["available"] else exact
+    return [
+        entry["name"], str(entry["dim"]), short_reference(entry),
+        *("(ref)" if m == ref_method else fmt_sci(g.get(m, {}).get("median_error")) for m in METHODS),
+        fmt_sci(central.get("best_step")),
+        f"{fmt_fixed(g.get('forward', {}).get('order'))}/{fmt_fixed(central.get('order'))}",
+        iters,
+        "-" if us is None else f"{us * 1e6:.2f}",
+    ]
+
+
+def notes(doc: dict) -> list[tuple[str, str]]:
+    """``(entry label, message)`` for every failure and warning, in report order."""
+    out = []
+    for e in doc["constraints"]:
+        label = f"{e['name']} {e['dim']}D"
+        if e["status"] != "ok":
+            out.append((label, f"FAILED: {e['failure']}"))
+            continue
+        out.extend((label, w) for w in e["warnings"])
+    return out
+
+
+def verdict(doc: dict) -> str:
+    """``"20 entries, 0 failed, 7 warnings"``."""
+    entries = doc["constraints"]
+    failed = sum(e["status"] != "ok" for e in entries)
+    warned = sum(len(e["warnings"]) for e in entries if e["status"] == "ok")
+    return (f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {failed} failed, "
+            f"{warned} warning{'' if warned == 1 else 's'}")

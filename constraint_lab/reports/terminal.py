@@ -1,0 +1,47 @@
+"""The report as a terminal table, with failures and warnings listed under it."""
+
+from __future__ import annotations
+
+import sys
+from typing import TextIO
+
+from ..cli.table import render_table
+from .summary import HEADERS, notes, summary_row, verdict
+
+
+def render(doc: dict) -> str:
+    """Header line, the summary table (median relative errors), notes and a verdict."""
+    s = doc["settings"]
+    dims = "declared" if s["dims"] is None else "/".join(map(str, s["dims"]))
+    out = [f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
+           f"dims {dims}; median relative gradient error per method\n\n"]
+    out.append(render_table(HEADERS, [summary_row(e) for e in doc["constraints"]]))
+    listed = notes(doc)
+    if listed:
+        out.append("\n")
+        out.extend(f"{label}: {msg}\n" for label, msg in listed)
+    out.append(f"\n{verdict(doc)}\n")
+    return "".join(out)
+
+
+class ProgressBar:
+    """``progress(done, total, label)`` drawing a one-line bar on ``stream`` -- only when it
+    is a terminal, so logs and pipes stay clean."""
+
+    WIDTH = 24
+
+    def __init__(self, stream: TextIO | None = None):
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.enabled = bool(isatty and isatty())
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if not self.enabled:
+            return
+        if done >= total:
+            self.stream.write("\r\033[K")
+        else:
+            fill = int(self.WIDTH * done / max(total, 1))
+            bar = "#" * fill + "." * (self.WIDTH - fill)
+            self.stream.write(f"\r\033[K[{bar}] {done}/{total} {label}")
+        self.stream.flush()
