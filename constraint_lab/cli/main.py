@@ -20,6 +20,7 @@ from .exitcodes import CLIError, ExitCode
 COMMANDS: dict[str, str] = {
     "plugins": "plugins",
     "list": "listing",
+    "report": "report",
 }
 
 
