@@ -45,9 +45,15 @@ DEGENERATE = 1e-300
 class Block:
     """Instances of one constraint type that share no particle, plus their buffers.
 
+    Coordinates are stored *coordinate-major*: row ``a * d + c`` of ``XT`` ``(arity * d, k)``
+    holds component ``c`` of point ``a`` of every instance.  Every elementwise operation of
+    the kernel then runs along the long instance axis (numpy is several times slower on the
+    short ``(arity, d)`` axes), and gather and scatter are single 1-D ``take``/assignments
+    into the flat position array through the element indices ``elem``.
+
     ``lam`` is a view into the solver's multiplier storage, so updating it in place updates
-    what :attr:`constraint_lab.Solver.lambdas` reports.  ``w``, ``at`` and ``scale`` depend on
-    the masses and the time step and are refreshed by the solver before each projection.
+    what :attr:`constraint_lab.Solver.lambdas` reports.  ``wT``, ``at`` and ``scale`` depend
+    on the masses and the time step and are refreshed before each projection.
     """
 
     constraint: Constraint
@@ -55,25 +61,45 @@ class Block:
     params: dict[str, np.ndarray]         # name -> (k, *shape)
     compliance: np.ndarray                # (k,)
     lam: np.ndarray                       # (k, rows) view
-    flat: np.ndarray = field(init=False)  # (k * arity,) particles, for gather/scatter
-    X: np.ndarray = field(init=False)     # (k, arity, d) gather buffer
-    w: np.ndarray | None = None           # (k, arity) inverse masses
+    d: int
+    elem: np.ndarray = field(init=False)  # (arity * d, k) flat element indices into x
+    XT: np.ndarray = field(init=False)    # (arity * d, k) gathered coordinates
+    X: np.ndarray = field(init=False)     # (k, arity, d) view of XT, for the gradient call
+    wT: np.ndarray | None = None          # (arity * d, k) inverse mass per coordinate
     at: np.ndarray | None = None          # (k,) alpha / dt^2, None when every alpha is 0
     scale: np.ndarray | None = None       # (k,) Jacobi under-relaxation, None for 1
-    d: int = 0
 
     def __post_init__(self) -> None:
-        self.flat = np.ascontiguousarray(self.particles.reshape(-1))
         k, arity = self.particles.shape
-        self.X = np.empty((k, arity, self.d))
+        d = self.d
+        self.elem = element_indices(self.particles, d)
+        self.XT = np.empty((arity * d, k))
+        self.X = self.XT.T.reshape(k, arity, d)
 
     def __len__(self) -> int:
         return int(self.particles.shape[0])
 
+    @property
+    def w(self) -> np.ndarray:
+        """``(k, arity)`` inverse masses."""
+        return self.wT[:: self.d].T
+
     def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
         """Gather the inverse masses and scale the compliance for a time step ``dt``."""
-        self.w = inv_mass[self.particles]
+        self.wT = np.ascontiguousarray(np.repeat(inv_mass[self.particles.T], self.d, axis=0))
         self.at = self.compliance * inv_dt2 if np.any(self.compliance > 0) else None
+
+    def gather(self, flat_x: np.ndarray) -> np.ndarray:
+        """Fill ``XT`` from the flat positions; returns it."""
+        return np.take(flat_x, self.elem, out=self.XT)
+
+
+def element_indices(particles: np.ndarray, d: int) -> np.ndarray:
+    """``(arity * d, k)`` indices into ``x.reshape(-1)`` of every coordinate of every instance."""
+    k, arity = particles.shape
+    return np.ascontiguousarray(
+        (particles.T[:, None, :] * d + np.arange(d)[None, :, None]).reshape(arity * d, k)
+    )
 
 
 class NumpyKernel:
@@ -85,47 +111,47 @@ class NumpyKernel:
 
     # ----------------------------------------------------------------- the seam
 
-    def project(self, block: Block, x: np.ndarray) -> None:
-        """Gauss-Seidel update of one block, in place on ``x`` ``(n, d)`` and ``block.lam``."""
-        X = block.X
-        np.take(x, block.flat, axis=0, out=X.reshape(-1, X.shape[-1]))
-        dx = self.correction(block, X)
-        dx += X
-        x[block.flat] = dx.reshape(-1, X.shape[-1])
+    def project(self, block: Block, flat_x: np.ndarray) -> None:
+        """Gauss-Seidel update of one block, in place on ``flat_x`` (``x.reshape(-1)``) and
+        ``block.lam``.  No particle repeats in a block: plain assignment scatters."""
+        XT = block.gather(flat_x)
+        XT += self.correction(block)
+        flat_x[block.elem] = XT
 
-    def correction(self, block: Block, X: np.ndarray) -> np.ndarray:
-        """Position corrections ``(k, arity, d)`` for the gathered ``X``; updates ``block.lam``.
-
-        Used directly by the Jacobi scheme, which accumulates them instead of scattering.
-        """
+    def correction(self, block: Block) -> np.ndarray:
+        """Position corrections ``(arity * d, k)`` for the gathered ``block.XT``; updates
+        ``block.lam``.  The Jacobi scheme accumulates these instead of scattering them."""
         c = block.constraint
-        C, G = value_and_gradient(c, X, block.params, self.method, self.step)
+        C, G = value_and_gradient(c, block.X, block.params, self.method, self.step)
         if c.rows == 1:
-            return _scalar_correction(block, C[:, 0], G[:, 0], c.kind == "inequality")
-        return _vector_correction(block, C, G, c.kind == "inequality")
+            return _scalar_correction(block, C[:, 0], G, c.kind == "inequality")
+        dx = _vector_correction(block, C, G, c.kind == "inequality")
+        return dx.reshape(len(block), -1).T
 
 
-def _scalar_correction(block: Block, C: np.ndarray, g: np.ndarray, inequality: bool) -> np.ndarray:
-    w, at, lam = block.w, block.at, block.lam[:, 0]
-    wg = g * w[:, :, None]                       # W grad C, (k, arity, d)
-    wg2 = np.einsum("kad,kad->k", wg, g)         # grad C^T W grad C
+def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: bool) -> np.ndarray:
+    k = len(block)
+    g = np.ascontiguousarray(G.reshape(k, -1).T)  # (arity * d, k)
+    at, lam = block.at, block.lam[:, 0]
+    wg = block.wT * g                            # W grad C
+    wg2 = np.einsum("jk,jk->k", wg, g)           # grad C^T W grad C
     with np.errstate(all="ignore"):
         if at is None:
             dlam = -C / wg2
         else:
             dlam = (-C - at * lam) / (wg2 + at)
-        # NaN compares False: a NaN/inf C or gradient, a zero gradient and all-pinned
-        # instances all fail this one test.
-        ok = (wg2 > DEGENERATE) & (wg2 < np.inf) & (np.abs(dlam) < np.inf)
+        # NaN compares False, and dlam * wg2 is finite only when C, the gradient and their
+        # product are: one test rejects NaN/inf values, zero gradients and all-pinned instances.
+        ok = (wg2 > DEGENERATE) & np.isfinite(dlam * wg2)
     if inequality:
         dlam = np.maximum(lam + dlam, 0.0) - lam
     if not ok.all():
         dlam = np.where(ok, dlam, 0.0)
-        wg = np.where(ok[:, None, None], wg, 0.0)
+        wg = np.where(ok, wg, 0.0)
     if block.scale is not None:
         dlam *= block.scale
     lam += dlam
-    wg *= dlam[:, None, None]
+    wg *= dlam
     return wg
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..authoring.constraint import Constraint
 
-__all__ = ["ConstraintGroup", "Scene"]
+__all__ = ["ConstraintGroup", "Scene", "violation"]
 
 
 @dataclass(eq=False)
@@ -55,13 +55,23 @@ class ConstraintGroup:
     def violation(self, positions: np.ndarray) -> np.ndarray:
         """Per-instance violation ``(k,)``: ``max |C|`` over the rows for an equality,
         ``max(0, -C)`` for an inequality; NaN where ``C`` cannot be evaluated (degenerate)."""
-        c = self.constraint
         if len(self) == 0:
             return np.zeros(0)
-        C = c.evaluate(positions[self.indices], self.params, check=False)
+        C = self.constraint.evaluate(positions[self.indices], self.params, check=False)
         with np.errstate(invalid="ignore"):
-            v = np.maximum(-C, 0.0) if c.kind == "inequality" else np.abs(C)
+            v = np.maximum(-C, 0.0) if self.constraint.kind == "inequality" else np.abs(C)
             return v.max(axis=-1)
+
+
+def violation(kind: str, C: np.ndarray) -> float:
+    """The largest violation among values ``C`` ``(k, rows)`` of one constraint kind.
+    Non-finite values (degenerate instances, which the solver skips too) are left out."""
+    v = -C if kind == "inequality" else np.abs(C)
+    worst = np.fmax.reduce(v, axis=None) if v.size else 0.0  # fmax ignores NaN, no warning
+    if not np.isfinite(worst):
+        v = v[np.isfinite(v)]
+        worst = v.max() if v.size else 0.0
+    return max(float(worst), 0.0)
 
 
 def _finite_array(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -252,11 +262,10 @@ class Scene:
         """The largest violation over all instances: ``|C|`` (max over rows) for equalities,
         ``max(0, -C)`` for inequalities.  Degenerate instances whose ``C`` is NaN are left out."""
         worst = 0.0
-        for v in self.violations():
-            if v.size:
-                with np.errstate(invalid="ignore"):
-                    m = np.nanmax(v) if not np.all(np.isnan(v)) else 0.0
-                worst = max(worst, float(m))
+        for g in self.groups:
+            if len(g):
+                C = g.constraint.evaluate(self._x[g.indices], g.params, check=False)
+                worst = max(worst, violation(g.constraint.kind, C))
         return worst
 
     def __repr__(self) -> str:

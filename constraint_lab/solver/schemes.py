@@ -30,8 +30,8 @@ import numpy as np
 
 from ..authoring.constraint import Constraint
 from .coloring import color_classes, greedy_colors
-from .kernel import Block, NumpyKernel
-from .scene import Scene
+from .kernel import Block, NumpyKernel, element_indices
+from .scene import Scene, violation
 
 SCHEMES = ("gauss-seidel", "colored", "jacobi")
 
@@ -54,11 +54,21 @@ class Batch:
     order: np.ndarray = field(default=None)
     lam: np.ndarray = field(default=None)
     blocks: list[Block] = field(default_factory=list)
+    elem: np.ndarray = field(default=None)   # (arity * d, K) for evaluating the whole batch
+    XT: np.ndarray = field(default=None)
+
+    def values(self, flat_x: np.ndarray) -> np.ndarray:
+        """``C`` of every instance ``(K, rows)`` at the flat positions (NaN where degenerate)."""
+        np.take(flat_x, self.elem, out=self.XT)
+        X = self.XT.T.reshape(self.indices.shape + (-1,))
+        return self.constraint.evaluate(X, self.params, check=False)
 
     def cut(self, parts: list[np.ndarray], d: int) -> None:
         """Lay the instances out block after block (``parts`` are batch instance ids)."""
         self.order = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
         self.lam = np.zeros((self.order.size, self.constraint.rows))
+        self.elem = element_indices(self.indices, d)
+        self.XT = np.empty(self.elem.shape)
         self.blocks, at = [], 0
         for ids in parts:
             self.blocks.append(Block(
@@ -67,7 +77,7 @@ class Batch:
                 {name: np.ascontiguousarray(v[ids]) for name, v in self.params.items()},
                 self.compliance[ids],
                 self.lam[at:at + ids.size],
-                d=d,
+                d,
             ))
             at += ids.size
 
@@ -118,7 +128,7 @@ class Plan:
         if scheme == "jacobi":
             every = np.concatenate([b.indices.reshape(-1) for b in self.batches]) if self.batches else np.zeros(0, int)
             self.touching = np.bincount(every, minlength=self.n).astype(float)
-            self.accumulator = np.zeros((self.n, self.d))
+            self.accumulator = np.zeros(self.n * self.d)
 
     # ----------------------------------------------------------------- per projection
 
@@ -133,20 +143,31 @@ class Plan:
             b.lam[...] = 0.0
 
     def sweep(self, kernel: NumpyKernel, x: np.ndarray) -> None:
-        """One pass over every instance."""
+        """One pass over every instance, in place on the C-contiguous ``x`` ``(n, d)``."""
+        flat = x.reshape(-1)
+        if not np.shares_memory(flat, x):
+            raise ValueError("solver positions must be a C-contiguous array")
         if self.scheme != "jacobi":
             for blk in self.blocks:
-                kernel.project(blk, x)
+                kernel.project(blk, flat)
             return
+        # Jacobi: every block sees the positions of the start of the sweep; the corrections
+        # are summed per coordinate (bincount is numpy's fastest scatter-add) and applied once.
         acc = self.accumulator
         acc[...] = 0.0
         for blk in self.blocks:
-            X = blk.X
-            np.take(x, blk.flat, axis=0, out=X.reshape(-1, self.d))
-            dx = kernel.correction(blk, X).reshape(-1, self.d)
-            for axis in range(self.d):  # bincount is the fastest scatter-add numpy has
-                acc[:, axis] += np.bincount(blk.flat, weights=dx[:, axis], minlength=self.n)
-        x += acc
+            blk.gather(flat)
+            dx = kernel.correction(blk)
+            acc += np.bincount(blk.elem.reshape(-1), weights=dx.reshape(-1), minlength=acc.size)
+        flat += acc
+
+    def residual(self, x: np.ndarray) -> float:
+        """:meth:`Scene.residual` for the planned instances, one evaluation per batch."""
+        flat = x.reshape(-1)
+        worst = 0.0
+        for b in self.batches:
+            worst = max(worst, violation(b.constraint.kind, b.values(flat)))
+        return worst
 
     # ----------------------------------------------------------------- reporting
 

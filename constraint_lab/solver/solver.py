@@ -148,7 +148,7 @@ class Solver:
         history = []
         for _ in range(n_iter):
             plan.sweep(self.kernel, scene.positions)
-            history.append(scene.residual())
+            history.append(plan.residual(scene.positions))
         return history
 
     def step(self, dt: float) -> None:
