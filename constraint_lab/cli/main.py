@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "plugins": "plugins",
     "list": "listing",
     "report": "report",
+    "codegen": "codegen",
 }
 
 

@@ -1,0 +1,42 @@
+"""``constraint-lab codegen NAME``: the exact C and gradient of a constraint as source.
+
+Prints (or writes atomically with ``--out``) the C99 function or numpy module of one
+constraint in one dimension; see ``docs/codegen.md`` for the layout.
+"""
+
+from __future__ import annotations
+
+from ...codegen import LANGUAGES, generate
+from ...errors import ConstraintError, NotTraceable
+from ..exitcodes import CLIError, ExitCode
+
+HELP = "print the exact C and gradient of a constraint as C99 or numpy source"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("name", metavar="NAME", help="the constraint (a glob must match one)")
+    parser.add_argument("--lang", choices=list(LANGUAGES), default="c",
+                        help="c: a C99 function; python: a numpy module (default: c)")
+    parser.add_argument("--dim", type=int, metavar="D",
+                        help="point dimension (default: the constraint's last declared dim)")
+    parser.add_argument("--out", metavar="FILE", help="write here (atomically) instead of stdout")
+    parser.add_argument("--function", metavar="IDENT",
+                        help="name of the generated function (default: the constraint's name "
+                             "made a valid identifier)")
+
+
+def run(args, ctx) -> int:
+    chosen = ctx.select([args.name])
+    if len(chosen) > 1:
+        raise CLIError(ExitCode.USAGE, f"'{args.name}' matches {len(chosen)} constraints "
+                                       f"({', '.join(c.name for c in chosen)}); codegen takes one")
+    c = chosen[0]
+    try:
+        source = generate(c, args.lang, args.dim, function=args.function)
+    except (NotTraceable, ConstraintError, ValueError) as exc:
+        raise CLIError(ExitCode.USAGE, " ".join(str(exc).split())) from None
+    if args.out:
+        ctx.write_file(args.out, source)
+    else:
+        ctx.stdout.write(source)
+    return ExitCode.OK

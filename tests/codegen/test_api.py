@@ -1,0 +1,89 @@
+"""``c.codegen(lang, dim)``: defaults, identifiers, and the errors a caller can act on."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+import codegen_cases
+import constraint_lab as cl
+from constraint_lab.codegen import LANGUAGES, CodegenError, generate
+from codegen_support import function_name
+
+
+def test_dim_defaults_to_the_last_declared():
+    c = codegen_cases.pair_rows
+    assert c.codegen() == c.codegen("c", 3) == generate(c, "c", 3)
+    assert "2 points in 3D" in c.codegen("python")
+
+
+@pytest.mark.parametrize("lang", list(LANGUAGES))
+def test_header_documents_the_layout(lang):
+    src = codegen_cases.pair_rows.codegen(lang, 2)
+    assert "Two rows and a vector param" in src  # the docstring
+    assert "2 points in 2D (declared dims: 2, 3); 2 rows" in src
+    assert re.search(r"axis = p\[(\.\.\., )?0(\.\.1|:2)\]; rest = p\[(\.\.\., )?2\]", src)
+    assert "dC_r/dx[j] at grad[4*r + j]" in src
+
+
+@pytest.mark.parametrize(("c", "lang", "expected"), [
+    (codegen_cases.clash, "c", "sin_"),              # math.h's sin
+    (codegen_cases.clash, "python", "sin"),          # fine in Python
+    (codegen_cases.soft_min, "c", "soft_min_2u00b0"),
+    (codegen_cases.soft_min, "python", "soft_min_2_"),
+])
+def test_constraint_names_become_identifiers(c, lang, expected):
+    assert function_name(c.codegen(lang, c.dims[0]), lang) == expected
+
+
+def test_inputs_that_clash_are_renamed():
+    src = codegen_cases.clash.codegen("c", 2)
+    for line in ("const double c_ = p[0];", "const double grad_ = p[1];", "const double t0 = p[2];",
+                 "const double fmax_ = p[3];", "const double pow_ = p[4];"):
+        assert line in src
+    assert re.search(r"const double t_0 = ", src)  # temporaries step around the param t0
+    py = codegen_cases.clash.codegen("python", 2)
+    assert "numpy_ = p[..., 5]" in py and "shape_ = p[..., 6]" in py
+
+
+def test_function_override():
+    src = codegen_cases.quadric.codegen("c", 2, function="quadric_2d")
+    assert function_name(src, "c") == "quadric_2d"
+    for bad in ("for", "fabs", "2d", "a-b", "x"):
+        with pytest.raises(ValueError, match="cannot name the generated C99 function"):
+            codegen_cases.quadric.codegen("c", 2, function=bad)
+
+
+def test_untraceable_raises_not_traceable():
+    with pytest.raises(cl.NotTraceable, match="untraceable.*Python branch"):
+        codegen_cases.untraceable.codegen("c")
+
+
+def test_undeclared_dim_and_unknown_language():
+    with pytest.raises(cl.ConstraintError, match="'soft-min 2°' is declared for dims 2, not 3"):
+        codegen_cases.soft_min.codegen("c", 3)
+    with pytest.raises(ValueError, match="unknown codegen language 'fortran'; choose from c, python"):
+        codegen_cases.quadric.codegen("fortran")
+
+
+def test_expression_without_a_c_equivalent_is_codegen_error():
+    @cl.constraint(arity=1, dims=(2,))
+    def special(a):  # traced only: a sympy function no C library has
+        import sympy
+
+        return sympy.besselj(0, a[0])
+
+    with pytest.raises(CodegenError, match="'special' cannot be written as C99: .*besselj") as info:
+        special.codegen("c")
+    assert isinstance(info.value, cl.NotTraceable)
+
+
+def test_ambiguous_symbols_are_refused():
+    """A param named like a coordinate traces to the same sympy symbol: say so, don't guess."""
+    @cl.constraint(arity=1, dims=(2,))
+    def aliased(a, a_x):
+        return a[..., 0] - a_x
+
+    with pytest.raises(CodegenError, match="'a_x' is both coordinate x of point 'a' and p\\[0\\]"):
+        aliased.codegen("c")
