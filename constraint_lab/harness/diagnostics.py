@@ -3,7 +3,7 @@
 Each check is a function returning a list of one-sentence warnings:
 
 * **kinks** -- forward and backward differences disagree (by more than ``KINK_TOLERANCE``
-  relative to the central gradient) at sampled rest or perturbed poses, or the traced
+  relative to their mean size) at sampled rest or perturbed poses, or the traced
   expression is piecewise (Abs, Min, Max, Piecewise, sign);
 * **non-analytic ops under complex step** -- ``abs``/``minimum``/``maximum``/``clip``/``where``
   were called on complex input;
@@ -52,7 +52,7 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
         fwd = fd_gradient(c, X, params, "forward", step=KINK_STEP)
         central = fd_gradient(c, X, params, "central", step=KINK_STEP)
         bwd = 2.0 * central - fwd  # (f(x) - f(x - h)) / h, from the same evaluations' pair
-        dis = _disagreement(fwd, bwd, central)
+        dis = _disagreement(fwd, bwd)
         bad = dis > KINK_TOLERANCE
         if np.any(bad):
             out.append(f"kink: forward and backward differences disagree (by more than "
@@ -67,12 +67,14 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
     return out
 
 
-def _disagreement(fwd: np.ndarray, bwd: np.ndarray, central: np.ndarray) -> np.ndarray:
+def _disagreement(fwd: np.ndarray, bwd: np.ndarray) -> np.ndarray:
+    """``||fwd - bwd|| / mean(||fwd||, ||bwd||)`` per configuration (0 where undefined).
+
+    Not relative to the central gradient: on a symmetric kink (``|x|`` at 0) it vanishes."""
     n = fwd.shape[0]
+    f, b = fwd.reshape(n, -1), bwd.reshape(n, -1)
     with np.errstate(all="ignore"):
-        num = np.linalg.norm((fwd - bwd).reshape(n, -1), axis=1)
-        den = np.linalg.norm(central.reshape(n, -1), axis=1)
-        dis = num / den
+        dis = np.linalg.norm(f - b, axis=1) / (0.5 * (np.linalg.norm(f, axis=1) + np.linalg.norm(b, axis=1)))
     return np.where(np.isfinite(dis), dis, 0.0)
 
 

@@ -31,8 +31,9 @@ COMPLEX_AGREEMENT = 1e-6
 complex step counts as a valid reference for an untraceable constraint."""
 
 TRACE_AGREEMENT = 1e-8
-"""Relative difference between the traced expression and the float64 function beyond which
-the trace is not trusted (it baked in a branch taken at trace time, say)."""
+"""Relative difference between the traced expression (in extended precision and in float64,
+whichever is closer) and the float64 function beyond which the trace is not trusted (it baked
+in a branch taken at trace time, say)."""
 
 
 @dataclass
@@ -74,9 +75,12 @@ def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict):
         values, grad = sym.value_and_gradient_mp(X, params, dps=DPS)
     except Exception as exc:  # an mpmath function the expression needs but lacks, say
         return None, None, f"the traced expression cannot be evaluated in mpmath ({type(exc).__name__}: {exc})"
+    # Compared with the float64 function both in extended precision and in float64: an
+    # ill-conditioned function differs from its exact value, not from its own float64 trace.
     ours = c.evaluate(X, params, check=False)
+    values64 = sym.value_and_gradient(X, params)[0]
     with np.errstate(all="ignore"):
-        diff = np.abs(values - ours) / np.maximum(1.0, np.abs(ours))
+        diff = np.minimum(np.abs(values - ours), np.abs(values64 - ours)) / np.maximum(1.0, np.abs(ours))
     bad = ~(diff <= TRACE_AGREEMENT)
     if np.any(bad):
         k = int(np.sum(np.any(bad, axis=-1)))

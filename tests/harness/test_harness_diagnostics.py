@@ -1,0 +1,63 @@
+"""Warnings: kinks, non-analytic complex step, ill-conditioned references, non-finite values."""
+
+import pytest
+
+from constraint_lab.harness import report_entry
+
+
+@pytest.fixture(scope="module")
+def entries(cases):
+    return {c.name: report_entry(c, 2, samples=12, seed=0)
+            for c in (cases.kinky, cases.conj, cases.ripple, cases.wavy)}
+
+
+def _has(entry, prefix):
+    return [w for w in entry["warnings"] if w.startswith(prefix)]
+
+
+def test_piecewise_expression_and_flagged_complex_ops_warn(entries):
+    e = entries["kinky"]
+    assert _has(e, "kink: the exact expression is piecewise (Abs)")
+    assert _has(e, "non-analytic ops under complex step (abs)")
+
+
+def test_kinks_at_sampled_poses_are_found_by_forward_backward_disagreement(stdlib):
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab.harness import diagnostics
+
+    c = cl.constraint(arity=2)(lambda a, b: cl.ops.abs(a[..., 0] - b[..., 0]))
+    X = np.random.default_rng(0).normal(size=(10, 2, 2))
+    X[:4, 1, 0] = X[:4, 0, 0]  # four poses right on the kink
+    out = diagnostics.kink_warnings(c, [("test", X)], {}, None)
+    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) "
+                   "at 4 of 10 test poses"]
+
+
+def test_unflagged_non_analytic_op_makes_complex_step_inconsistent(entries):
+    e = entries["conj"]
+    assert _has(e, "complex step inconsistent with central differences")
+    assert e["gradient"]["complex"]["median_error"] > 0.1
+
+
+def test_ill_conditioned_reference_is_flagged(entries):
+    assert _has(entries["ripple"], "ill-conditioned reference")
+
+
+def test_smooth_constraint_has_no_warnings_at_the_sampled_poses(entries):
+    # (its coincident probes do warn: the FD step is relative to the configuration's size,
+    # which collapses there, so the step underflows against the coordinates)
+    assert [w for w in entries["wavy"]["warnings"] if not w.startswith("singular configurations")] == []
+
+
+def test_method_warnings_count_non_finite_values_and_off_orders():
+    from constraint_lab.harness import diagnostics
+
+    entry = {"available": True, "nonfinite": 3, "order": 0.4, "expected_order": 1}
+    out = diagnostics.method_warnings({"forward": entry}, 64)
+    assert out == ["non-finite values: the forward gradient is NaN or inf at 3 of 64 sampled poses",
+                   "forward: observed order 0.40, expected 1: the function may not be smooth at "
+                   "the sampled poses"]
+    ok = {"available": True, "nonfinite": 0, "order": 1.1, "expected_order": 1}
+    assert diagnostics.method_warnings({"forward": ok}, 64) == []
