@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "list": "listing",
     "report": "report",
     "codegen": "codegen",
+    "baseline": "baseline",
+    "check": "check",
 }
 
 

@@ -1,0 +1,81 @@
+"""``constraint-lab baseline PATH [NAMES]``: measure and write a baseline for ``check``.
+
+With NAMES and an existing baseline at PATH, only those constraints are re-measured and the
+other entries are kept (with the file's own sampling settings, so the file stays consistent).
+Hand-tuned tolerances in an existing file are always kept.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ...regression import baseline as bl
+from ..exitcodes import CLIError, ExitCode
+
+HELP = "measure constraints and write a baseline file for 'check'"
+
+DEFAULT_SAMPLES = 64
+DEFAULT_SEED = 0
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON)")
+    parser.add_argument("names", nargs="*", metavar="NAMES",
+                        help="constraint names or shell globs (default: all registered)")
+    parser.add_argument("--dim", type=int, action="append", dest="dims", metavar="D",
+                        help="only this dimension (repeatable; default: each constraint's dims)")
+    parser.add_argument("--samples", type=int, metavar="N",
+                        help=f"random configurations per constraint (default {DEFAULT_SAMPLES})")
+    parser.add_argument("--seed", type=int, metavar="S", help=f"random seed (default {DEFAULT_SEED})")
+
+
+def _previous(path: str, ctx) -> bl.Baseline | None:
+    if not Path(path).exists():
+        return None
+    try:
+        return bl.read(path)
+    except bl.BaselineError as exc:
+        ctx.warn(f"{exc}; writing a new one in its place")
+        return None
+
+
+def run(args, ctx) -> int:
+    previous = _previous(args.path, ctx)
+    partial = bool(args.names) and previous is not None
+    given = {"samples": args.samples, "seed": args.seed,
+             "dims": sorted(set(args.dims)) if args.dims else None}
+    if partial:
+        kept = previous.settings
+        changed = [k for k, v in given.items() if v is not None and v != kept[k]]
+        if changed:
+            raise CLIError(ExitCode.USAGE, (
+                f"{args.path} was measured with {_describe(kept)}; to change "
+                f"{', '.join(changed)} re-baseline all of it (give no NAMES)"))
+        settings = dict(kept)
+    else:
+        settings = {"samples": DEFAULT_SAMPLES if args.samples is None else args.samples,
+                    "seed": DEFAULT_SEED if args.seed is None else args.seed,
+                    "dims": given["dims"]}
+    chosen = ctx.select(args.names)
+    from ...harness import run_report
+    from ...reports.terminal import ProgressBar
+
+    report = run_report(chosen, registry=ctx.registry(), dims=settings["dims"],
+                        samples=settings["samples"], seed=settings["seed"],
+                        progress=ProgressBar(ctx.stderr))
+    result = bl.from_report(report, previous=previous, keep_unselected=partial)
+    for r in report.get("constraints", []):
+        if r.get("status") != "ok":
+            ctx.warn(f"constraint '{r['name']}' (dim {r['dim']}) failed: {r.get('failure')}; "
+                     "baselined as failed")
+    ctx.write_file(args.path, result.dumps())
+    n_entries = sum(1 for _ in result.entries())
+    ctx.stdout.write(f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
+                     f"constraints ({_describe(result.settings)})\n")
+    return ExitCode.OK
+
+
+def _describe(settings: dict) -> str:
+    dims = settings.get("dims")
+    return (f"samples={settings['samples']}, seed={settings['seed']}, dims="
+            f"{'declared' if dims is None else '/'.join(map(str, dims))}")

@@ -1,0 +1,56 @@
+"""``constraint-lab check --baseline PATH [NAMES]``: fail when accuracy regressed.
+
+Re-runs the harness with the baseline's own sampling settings and compares the deterministic
+metrics as data.  Never writes the baseline.  Exit 1 on a regression (or, with ``--strict``, a
+missing or unused entry), 2 when the baseline is missing, unreadable or corrupt.
+"""
+
+from __future__ import annotations
+
+from ...regression import baseline as bl
+from ...regression import render
+from ...regression.check import run_check
+from ...reports.markdown import append_step_summary
+from ...reports.terminal import ProgressBar
+from ..exitcodes import CLIError, ExitCode
+
+HELP = "re-measure and compare with a baseline; exit 1 on a regression (never writes it)"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--baseline", required=True, metavar="PATH", help="baseline file to compare with")
+    parser.add_argument("names", nargs="*", metavar="NAMES",
+                        help="constraint names or shell globs (default: all registered)")
+    parser.add_argument("--strict", action="store_true",
+                        help="constraints missing from the baseline, and baseline entries with no "
+                             "constraint, fail the check too")
+    parser.add_argument("--verbose", "-v", action="store_true",
+                        help="show every compared metric, not only the regressions")
+    parser.add_argument("--markdown", metavar="PATH", help="also write the result as Markdown")
+    parser.add_argument("--junit", metavar="PATH", help="also write JUnit XML (a testcase per entry)")
+
+
+def run(args, ctx) -> int:
+    try:
+        baseline = bl.read(args.baseline)
+    except bl.BaselineError as exc:
+        raise CLIError(ExitCode.USAGE, str(exc)) from None
+    chosen = ctx.select(args.names)
+    result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
+                       progress=ProgressBar(ctx.stderr))
+
+    ctx.stdout.write(render.text(result, verbose=args.verbose))
+    if args.markdown:
+        ctx.write_file(args.markdown, render.markdown(result))
+    if args.junit:
+        ctx.write_file(args.junit, render.junit(result, strict=args.strict))
+    try:
+        append_step_summary(render.markdown(result))
+    except OSError as exc:
+        ctx.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
+
+    if not result.compared:
+        ctx.stderr.write(f"constraint-lab: check failed: none of the selected constraints has "
+                         f"an entry in {args.baseline}\n")
+        return ExitCode.FAILED
+    return ExitCode.OK if result.ok(strict=args.strict) else ExitCode.FAILED

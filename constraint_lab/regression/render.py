@@ -1,0 +1,115 @@
+"""A :class:`~.compare.Comparison` as a terminal diff table, Markdown, or JUnit XML.
+
+The same table serves ``check`` and the pytest plugin's failures, so a CI log reads the same
+whichever ran: constraint, dim, metric, baseline, now, allowed.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from typing import Iterable, Sequence
+
+from ..cli.table import render_table
+from .compare import Comparison, Finding
+from .tolerances import format_number
+
+HEADERS = ("constraint", "dim", "metric", "baseline", "now", "allowed")
+
+
+def _cells(f: Finding) -> list:
+    return [f.constraint, f.dim, f.metric, format_number(f.baseline), format_number(f.now), f.allowed]
+
+
+def findings_table(findings: Sequence[Finding]) -> str:
+    """The diff table, with each finding's note (a failure reason) on a line below it.
+
+    >>> print(findings_table([Finding("spring", 2, "gradient.central.median_error",
+    ...                               1e-10, 3e-9, "<= 1e-09", True)]), end="")
+    constraint  dim  metric                         baseline  now    allowed
+    ----------  ---  -----------------------------  --------  -----  --------
+    spring        2  gradient.central.median_error  1e-10     3e-09  <= 1e-09
+    """
+    text = render_table(HEADERS, [_cells(f) for f in findings])
+    notes = [f"  {f.constraint} (dim {f.dim}) {f.metric}: {f.note}" for f in findings if f.note]
+    return text + "".join(n + "\n" for n in notes)
+
+
+def _entries(items: Iterable[tuple[str, int | None]]) -> str:
+    return ", ".join(name if dim is None else f"{name} (dim {dim})" for name, dim in items)
+
+
+def text(result: Comparison, *, verbose: bool = False) -> str:
+    """What ``check`` prints: the regressions (every comparison when ``verbose``), the
+    entries that could not be compared, and the verdict last."""
+    out = []
+    shown = result.findings if verbose else result.regressions
+    if shown:
+        out.append(findings_table(shown))
+    if result.missing:
+        out.append(f"missing from the baseline: {_entries(result.missing)} (add them with "
+                   f"'constraint-lab baseline {result.baseline_path or 'PATH'} NAMES')\n")
+    if result.unused:
+        out.append(f"baseline entries with no constraint: {_entries(result.unused)}\n")
+    if result.improvements and not verbose:
+        n = len(result.improvements)
+        out.append(f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
+                   "the tolerance; re-baseline to lock the gain in\n")
+    out.append(result.verdict() + "\n")
+    return "".join(out)
+
+
+def markdown(result: Comparison) -> str:
+    """A GitHub-flavoured Markdown section (for ``$GITHUB_STEP_SUMMARY``)."""
+    from ..reports.markdown import table
+
+    icon = ":white_check_mark:" if not result.regressions else ":x:"
+    where = f" against `{result.baseline_path}`" if result.baseline_path else ""
+    lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict()}", ""]
+    if result.regressions:
+        rows = []
+        for f in result.regressions:
+            cells = [str(c) for c in _cells(f)]
+            cells[2] = f"`{f.metric}`"
+            rows.append(cells)
+        lines.append(table(HEADERS, rows))
+        lines += [f"- **{f.constraint}** (dim {f.dim}) `{f.metric}`: {f.note}"
+                  for f in result.regressions if f.note]
+    if result.missing:
+        lines += [f"Missing from the baseline: {_entries(result.missing)}", ""]
+    if result.unused:
+        lines += [f"Baseline entries with no constraint: {_entries(result.unused)}", ""]
+    return "\n".join(lines).rstrip("\n") + "\n\n"
+
+
+def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_lab.check") -> str:
+    """JUnit XML: a testcase per compared entry (failed when it regressed), and a skipped one
+    (failed when ``strict``) per missing or unused entry."""
+    root = ET.Element("testsuites")
+    ts = ET.SubElement(root, "testsuite", name=suite)
+    failures = skipped = tests = 0
+    by_entry = result.regressed_entries()
+    for name, dim in result.compared:
+        tests += 1
+        case = ET.SubElement(ts, "testcase", classname=suite, name=f"test_constraint[{name}-{dim}]")
+        bad = by_entry.get((name, dim))
+        if bad:
+            failures += 1
+            message = "; ".join(f"{f.metric} {format_number(f.now)} (allowed {f.allowed})" for f in bad)
+            ET.SubElement(case, "failure", message=message).text = findings_table(bad)
+    for items, why in ((result.missing, "no baseline entry"), (result.unused, "baseline entry with no constraint")):
+        for name, dim in items:
+            tests += 1
+            case = ET.SubElement(ts, "testcase", classname=suite,
+                                 name=f"test_constraint[{name}-{'?' if dim is None else dim}]")
+            if strict:
+                failures += 1
+                ET.SubElement(case, "failure", message=why)
+            else:
+                skipped += 1
+                ET.SubElement(case, "skipped", message=why)
+    ts.set("tests", str(tests))
+    ts.set("failures", str(failures))
+    ts.set("errors", "0")
+    ts.set("skipped", str(skipped))
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"

@@ -1,0 +1,161 @@
+"""``constraint-lab baseline`` and ``check`` end to end, on a throwaway plugin folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import xml.etree.ElementTree as ET
+
+from constraint_lab.cli.main import main
+
+
+def run(capsys, *argv):
+    code = main([*argv, "--no-entry-points"])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+def tamper(path, factor=1e-6):
+    """Make every gradient error metric ``factor`` times smaller (claims better accuracy)."""
+    data = json.loads(path.read_text())
+    for spec in data["constraints"].values():
+        for entry in spec["dims"].values():
+            for metrics in entry["gradient"].values():
+                for k in ("median_error", "max_error", "best_error"):
+                    if metrics.get(k):
+                        metrics[k] *= factor
+    path.write_text(json.dumps(data))
+
+
+def test_baseline_is_deterministic(project, capsys, spring_baseline):
+    code, out, _ = run(capsys, "baseline", "b.json", "spring", "branchy", "--samples", "8")
+    assert code == 0 and out == "wrote b.json: 3 entries for 2 constraints (samples=8, seed=0, dims=declared)\n"
+    assert (project / "b.json").read_bytes() == spring_baseline  # same seed, same bytes
+    data = json.loads(spring_baseline)
+    assert set(data["constraints"]) == {"spring", "branchy"}
+    assert data["constraints"]["branchy"]["dims"]["2"]["symbolic"] is False
+
+
+def test_check_passes_twice_and_never_writes(project, capsys, spring_baseline):
+    b = project / "b.json"
+    b.write_bytes(spring_baseline)
+    os.utime(b, ns=(1_000_000_000, 1_000_000_000))
+    outputs = []
+    for _ in range(2):
+        code, out, err = run(capsys, "check", "--baseline", "b.json")
+        assert code == 0, out + err
+        outputs.append(out)
+    assert outputs[0] == outputs[1]
+    assert outputs[0].splitlines()[-1].startswith("no regressions in 2 constraints")
+    assert b.read_bytes() == spring_baseline and b.stat().st_mtime_ns == 1_000_000_000
+    assert sorted(p.name for p in project.iterdir()) == ["b.json", "plugins"]
+
+
+def test_tampered_baseline_fails_naming_constraint_and_metric(project, capsys, spring_baseline):
+    b = project / "b.json"
+    b.write_bytes(spring_baseline)
+    tamper(b)
+    before = b.read_bytes()
+    code, out, err = run(capsys, "check", "--baseline", "b.json", "spring")
+    assert code == 1
+    header, rule, *rows = out.splitlines()
+    assert header.split() == ["constraint", "dim", "metric", "baseline", "now", "allowed"]
+    assert any(r.split()[:3] == ["spring", "2", "gradient.central.median_error"] for r in rows)
+    assert any(r.split()[:3] == ["spring", "3", "gradient.forward.max_error"] for r in rows)
+    assert "regressions in 1 constraint" in out.splitlines()[-1]
+    assert b.read_bytes() == before
+
+
+def test_bad_baselines_exit_2_with_one_sentence(project, capsys, spring_baseline):
+    (project / "corrupt.json").write_text('{"schema": "constraint_lab.baseline", ')
+    wrong = json.loads(spring_baseline)
+    wrong["schema_version"] = 7
+    (project / "wrong.json").write_text(json.dumps(wrong))
+    for name, words in (("corrupt.json", "not valid JSON"), ("missing.json", "does not exist"),
+                        ("wrong.json", "schema_version 7"), ("plugins", "is a directory")):
+        code, out, err = run(capsys, "check", "--baseline", name)
+        assert code == 2 and out == ""
+        assert err.count("\n") == 1 and name in err and words in err, err
+
+
+def test_step_summary_markdown_and_junit(project, capsys, spring_baseline, monkeypatch):
+    (project / "b.json").write_bytes(spring_baseline)
+    tamper(project / "b.json")
+    summary = project / "summary.md"
+    summary.write_text("# earlier step\n")
+    monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
+    code, _, _ = run(capsys, "check", "--baseline", "b.json", "--junit", "j.xml", "--markdown", "m.md")
+    assert code == 1
+    text = summary.read_text()
+    assert text.startswith("# earlier step\n## constraint_lab check against `b.json`")
+    assert "| spring | 2 | `gradient.central.median_error` |" in text
+    assert (project / "m.md").read_text() in text
+    suite = ET.parse(project / "j.xml").getroot().find("testsuite")
+    cases = {c.get("name"): c for c in suite.iter("testcase")}
+    assert cases["test_constraint[spring-2]"].find("failure") is not None
+    assert cases["test_constraint[branchy-2]"].find("failure") is not None
+    # the standard library has no entries in this baseline: skipped, not failed
+    assert cases["test_constraint[distance-2]"].find("skipped") is not None
+
+
+def test_missing_unused_and_strict(project, capsys, spring_baseline):
+    data = json.loads(spring_baseline)
+    data["constraints"]["ghost"] = {"dims": {"2": data["constraints"]["branchy"]["dims"]["2"]}}
+    del data["constraints"]["branchy"]
+    (project / "b.json").write_text(json.dumps(data))
+    code, out, _ = run(capsys, "check", "--baseline", "b.json", "spring", "branchy", "ghost*")
+    assert code == 5  # ghost is not registered: NAMES must match constraints
+    code, out, _ = run(capsys, "check", "--baseline", "b.json", "spring", "branchy")
+    assert code == 0
+    assert "missing from the baseline: branchy (dim 2)" in out
+    assert "baseline entries with no constraint" not in out  # ghost is outside the NAMES
+    code, out, _ = run(capsys, "check", "--baseline", "b.json", "--strict", "spring", "branchy")
+    assert code == 1
+    code, out, _ = run(capsys, "check", "--baseline", "b.json", "branchy")
+    assert code == 1 and "branchy (dim 2)" in out  # nothing compared is not a pass
+
+
+def test_unused_entries_listed_without_names(project, capsys, spring_baseline, monkeypatch):
+    data = json.loads(spring_baseline)
+    data["constraints"]["ghost"] = data["constraints"].pop("branchy")
+    data["constraints"]["spring"]["dims"]["4"] = data["constraints"]["spring"]["dims"]["3"]
+    (project / "b.json").write_text(json.dumps(data))
+    # the standard library has no entries: keep this fast by checking the plugins folder only
+    import constraint_lab.registry.loader as loader
+
+    monkeypatch.setattr(loader, "builtin_library_dir", lambda: None)
+    code, out, _ = run(capsys, "check", "--baseline", "b.json")
+    assert code == 0
+    assert "baseline entries with no constraint: ghost (dim 2), spring (dim 4)" in out
+    assert "missing from the baseline: branchy (dim 2)" in out
+
+
+def test_rebaseline_some_names_keeps_the_rest(project, capsys, spring_baseline):
+    b = project / "b.json"
+    data = json.loads(spring_baseline)
+    data["constraints"]["spring"]["tolerances"] = {"max_error": {"factor": 30.0}}
+    data["constraints"]["branchy"]["dims"]["2"]["gradient"]["central"]["median_error"] = 1.0
+    b.write_text(json.dumps(data))
+    code, out, _ = run(capsys, "baseline", "b.json", "branchy")
+    assert code == 0 and "3 entries for 2 constraints (samples=8" in out
+    new = json.loads(b.read_text())
+    assert new["constraints"]["spring"] == data["constraints"]["spring"]
+    assert new["constraints"]["branchy"] == json.loads(spring_baseline)["constraints"]["branchy"]
+    code, _, err = run(capsys, "baseline", "b.json", "branchy", "--samples", "9")
+    assert code == 2 and "b.json was measured with samples=8" in err
+
+
+def test_baseline_replaces_a_corrupt_file_with_a_warning(project, capsys):
+    (project / "b.json").write_text("garbage")
+    code, out, err = run(capsys, "baseline", "b.json", "branchy", "--samples", "4", "--seed", "3")
+    assert code == 0 and "not valid JSON" in err and "writing a new one" in err
+    assert json.loads((project / "b.json").read_text())["settings"] == {"samples": 4, "seed": 3, "dims": None}
+
+
+def test_baseline_write_errors_and_bad_settings(project, capsys):
+    code, _, err = run(capsys, "baseline", "no/such/dir/b.json", "branchy", "--samples", "4")
+    assert code == 2 and "no/such/dir/b.json" in err
+    code, _, err = run(capsys, "baseline", "b.json", "nothing-like-this")
+    assert code == 5
+    assert not (project / "b.json").exists()

@@ -1,0 +1,57 @@
+"""Theory thresholds of the pytest plugin's generated tests."""
+
+from __future__ import annotations
+
+from constraint_lab.gradients.steps import EPS, TRUNCATION_ORDER
+from constraint_lab.regression.theory import ITERATION_SLACK, MEDIAN_ERROR_LIMIT, theory_findings
+
+
+def test_limits_sit_above_the_attainable_error_of_each_method():
+    for method, limit in MEDIAN_ERROR_LIMIT.items():
+        p = TRUNCATION_ORDER[method]
+        attainable = EPS if method == "complex" else EPS ** (p / (p + 1))
+        assert 30 * attainable < limit < 1e4 * attainable, method
+
+
+def test_good_entry_passes(make_entry):
+    findings = theory_findings(make_entry())
+    assert findings and not [f for f in findings if f.regressed]
+    assert {f.metric for f in findings} >= {"gradient.forward.median_error", "convergence.forward.iterations"}
+
+
+def test_each_method_is_held_to_its_own_limit(make_entry):
+    e = make_entry(median=1e-11)
+    e["gradient"]["forward"]["median_error"] = 2e-5
+    e["gradient"]["complex"]["median_error"] = 1e-11
+    bad = {f.metric: f for f in theory_findings(e) if f.regressed}
+    assert set(bad) == {"gradient.forward.median_error", "gradient.complex.median_error"}
+    assert bad["gradient.forward.median_error"].allowed == "<= 1e-05"
+    assert bad["gradient.complex.median_error"].baseline == "theory"
+
+
+def test_fd_iterations_within_slack_of_exact(make_entry):
+    e = make_entry(iterations=3.0)
+    e["convergence"]["central"]["iterations"] = 3.0 + ITERATION_SLACK
+    assert not [f for f in theory_findings(e) if f.regressed]
+    e["convergence"]["central"]["iterations"] = 3.0 + ITERATION_SLACK + 1
+    [f] = [f for f in theory_findings(e) if f.regressed]
+    assert (f.metric, f.baseline, f.allowed) == ("convergence.central.iterations", "exact 3", "<= 5")
+
+
+def test_fd_reference_relaxes_to_richardson_and_skips_iterations(make_entry):
+    e = make_entry(symbolic=False)
+    del e["convergence"]["symbolic"]
+    e["gradient"]["complex"]["median_error"] = 5e-11  # vs a Richardson reference
+    assert not [f for f in theory_findings(e) if f.regressed]
+    assert not [f for f in theory_findings(e) if f.metric.startswith("convergence")]
+
+
+def test_unavailable_method_and_failed_entry(make_entry):
+    e = make_entry()
+    e["gradient"]["complex"] = {"available": False, "median_error": None}
+    assert not [f for f in theory_findings(e) if f.regressed]
+    [f] = theory_findings(make_entry(status="failed"))
+    assert f.regressed and f.note == "it raised"
+    e = make_entry()
+    e["gradient"]["central"]["median_error"] = None  # NaN gradients everywhere
+    assert [f.metric for f in theory_findings(e) if f.regressed] == ["gradient.central.median_error"]
