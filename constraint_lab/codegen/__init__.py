@@ -28,7 +28,7 @@ void distance(const double *x, const double *p, double *c, double *grad)
     const double t1 = a_y - b_y;
     const double t2 = sqrt((t0*t0) + (t1*t1));
     const double t3 = 1.0/t2;
-    c[0] = -rest + t2;
+    c[0] = t2 - rest;
     grad[0] = t0*t3;
     grad[1] = t1*t3;
     grad[2] = -t0*t3;

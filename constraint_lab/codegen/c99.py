@@ -153,7 +153,8 @@ def render(k: Kernel) -> str:
             body.append(f"    (void){array};")
     for inp in inputs:
         body.append(f"    const double {k.names[inp.symbol]} = {inp.array}[{inp.index}];")
-    body += k.statements(code, lambda name, text: f"    const double {name} = {text};",
+    body += k.statements(code, lambda name, text, is_condition:
+                         f"    const {'int' if is_condition else 'double'} {name} = {text};",
                          lambda array, j, text: f"    {array}[{j}] = {text};")
     return "\n".join([
         _comment(header_lines(k, span)),

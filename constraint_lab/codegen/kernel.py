@@ -91,10 +91,12 @@ class Kernel:
         yield from self.program.gradient
 
     def statements(self, code, temp, output) -> list[str]:
-        """The program body in order: ``temp(name, text)`` writes a temporary,
-        ``output(array, index, text)`` a store into ``c`` or ``grad``; ``code`` prints."""
+        """The program body in order: ``temp(name, text, is_condition)`` writes a temporary
+        (a condition when CSE shared a ``where`` test), ``output(array, index, text)`` a store
+        into ``c`` or ``grad``; ``code`` prints an expression."""
         prog = self.program
-        return ([temp(self.names[sym], code(e)) for sym, e in prog.temps]
+        return ([temp(self.names[sym], code(e), _is_condition(e))
+                 for sym, e in prog.temps]
                 + [output("c", r, code(e)) for r, e in enumerate(prog.values)]
                 + [output("grad", j, code(e)) for j, e in enumerate(prog.gradient)])
 
@@ -131,11 +133,22 @@ def program(c: "Constraint", d: int) -> Program:
                                                  f"{_describe(c, d, inp)}; rename the param")
         seen[inp.symbol] = inp
     outputs = list(s.expr) + list(s.jacobian)
-    temp_symbols = sympy.numbered_symbols("t", cls=sympy.Dummy, real=True)
+    # Plain symbols, not Dummy: terms print in sort order, and a Dummy sorts by a global
+    # counter, which would make the source depend on what ran before.
+    prefix = "_t"
+    while any(inp.symbol.name.startswith(prefix) for inp in inputs):
+        prefix += "_"
+    temp_symbols = sympy.numbered_symbols(prefix, real=True)
     temps, reduced = sympy.cse(outputs, symbols=temp_symbols, order="none")
     temps, reduced = _hoist_steps(list(temps), list(reduced), temp_symbols)
     rows = c.rows
     return Program(tuple(inputs), tuple(temps), tuple(reduced[:rows]), tuple(reduced[rows:]), s.expr)
+
+
+def _is_condition(e: sympy.Basic) -> bool:
+    """A comparison or logic expression (a Symbol is a sympy Boolean too, but a number here)."""
+    return isinstance(e, (sympy.core.relational.Relational, sympy.logic.boolalg.BooleanFunction,
+                          sympy.logic.boolalg.BooleanAtom))
 
 
 def _hoist_steps(temps, outputs, temp_symbols):

@@ -92,7 +92,7 @@ def render(k: Kernel) -> str:
     lines.append(f"    c = numpy.empty(shape + ({rows},))")
     lines.append(f"    grad = numpy.empty(shape + ({rows * n},))")
     lines.append("    with numpy.errstate(all=\"ignore\"):  # untaken where() branches")
-    lines += k.statements(code, lambda name, text: f"        {name} = {text}",
+    lines += k.statements(code, lambda name, text, is_condition: f"        {name} = {text}",
                           lambda array, j, text: f"        {array}[..., {j}] = {text}")
     lines.append("    return c, grad")
     return "\n".join(lines) + "\n"

@@ -43,6 +43,14 @@ def kinked(a, b, rest, width=0.75):
     return ops.clip(bend, -width, width) + turn * ops.abs(u[..., 0] - u[..., 1]) - rest
 
 
+@cl.constraint(arity=2, sampler=_with_arity(_params(rest=_scalar), 2))
+def gated(a, b, rest):
+    """A compound where condition (and, or, not) that the gradient rows share."""
+    u = b - a
+    inside = (u[..., 0] > 0) & ((u[..., 1] < 0.5) | ~(u[..., 0] > 1))
+    return ops.where(inside, ops.norm(u), ops.dot(u, u)) - rest
+
+
 @cl.constraint(arity=1, sampler=_with_arity(_params(), 1))
 def steps(a):
     """abs and max alone: the gradient is exactly sign(a_x) and Heaviside(a_y)."""
@@ -106,7 +114,7 @@ def untraceable(a, b, rest):
     return rest - ops.norm(a - b)
 
 
-TRACEABLE = [kinked, steps, pair_rows, quadric, powers, clash, soft_min]
+TRACEABLE = [kinked, gated, steps, pair_rows, quadric, powers, clash, soft_min]
 
 
 @cl.hookimpl

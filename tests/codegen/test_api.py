@@ -87,3 +87,32 @@ def test_ambiguous_symbols_are_refused():
 
     with pytest.raises(CodegenError, match="'a_x' is both coordinate x of point 'a' and p\\[0\\]"):
         aliased.codegen("c")
+
+
+def test_source_does_not_depend_on_what_ran_before():
+    """Regenerating gives the same bytes (sympy's Dummy symbols would sort by a global count)."""
+    import sympy
+
+    from constraint_lab.codegen.kernel import program
+
+    first = [codegen_cases.gated.codegen(lang, 2) for lang in LANGUAGES]
+    program.cache_clear()
+    _ = [sympy.Dummy() for _ in range(97)]
+    assert [codegen_cases.gated.codegen(lang, 2) for lang in LANGUAGES] == first
+
+
+def test_shared_condition_is_an_int_in_c():
+    src = codegen_cases.gated.codegen("c", 2)
+    assert re.search(r"const int t\d+ = .*&&", src)
+
+
+def test_sympy_failing_past_the_tracer_is_not_traceable():
+    """floor has no derivative sympy can print: one NotTraceable, not a printer exception."""
+    @cl.constraint(arity=1, dims=(2,))
+    def stepped(a):  # traced only
+        import sympy
+
+        return sympy.floor(a[0]) * a[1]
+
+    with pytest.raises(cl.NotTraceable, match="'stepped'"):
+        stepped.codegen("c")
