@@ -15,6 +15,7 @@ Two details keep the quotients accurate far from the origin:
 
 from __future__ import annotations
 
+import math
 import threading
 import warnings
 from typing import TYPE_CHECKING, Any, Mapping
@@ -46,7 +47,7 @@ _STENCILS: dict[str, tuple[float, ...]] = {
 
 def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> np.ndarray:
     """``(k, *batch, rows)`` difference quotients -> ``(*batch, rows, arity, d)``."""
-    return np.moveaxis(D, 0, -1).reshape(batch + (rows, arity, d))
+    return D.transpose(tuple(range(1, D.ndim)) + (0,)).reshape(batch + (rows, arity, d))
 
 
 class _Workspace(threading.local):
@@ -61,7 +62,7 @@ class _Workspace(threading.local):
         self.buffers: dict[tuple[int, str], np.ndarray] = {}
 
     def get(self, i: int, shape: tuple, dtype) -> np.ndarray:
-        n = int(np.prod(shape, dtype=np.int64))
+        n = math.prod(shape)
         key = (i, np.dtype(dtype).str)
         buf = self.buffers.get(key)
         if buf is None or buf.size < n:
@@ -72,37 +73,37 @@ class _Workspace(threading.local):
 _workspace = _Workspace()
 
 
-def _stacked_points(bases: list[np.ndarray], nb: int, offsets: tuple, h: np.ndarray, dtype) -> list[np.ndarray]:
+def _stacked_points(bases: list[np.ndarray], nb: int, offsets: tuple, h: np.ndarray, dtype,
+                    taken: np.ndarray | None = None) -> list[np.ndarray]:
     """One contiguous ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies,
     then for each stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
 
     Per-point arrays, not one ``(..., arity, d)`` stack: the error function reads each point's
     components, and contiguous arrays make those reads (and every temporary) dense.
+
+    The perturbed entries of point ``i`` -- row ``nb + s*k + i*d + c``, component ``c`` -- form
+    one strided ``(m, d, n)`` view, so all its shifts are a single add, and ``taken`` (when
+    given, ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``, exact in
+    floating point, in one subtraction.  Two ops per point instead of ``2 m d`` small ones.
     """
     arity, d = len(bases), bases[0].shape[-1]
     k = arity * d
     rows = nb + len(offsets) * k
+    n = math.prod(bases[0].shape[:-1])
+    m = len(offsets)
+    shifts = np.multiply.outer(np.asarray(offsets), np.reshape(h, -1))[:, None, :]  # (m, 1, n)
     points = []
-    shifts = [offset * h for offset in offsets]
     for i, base in enumerate(bases):
         P = _workspace.get(i, (rows,) + base.shape, dtype)
         np.copyto(P, base)
-        for s, shift in enumerate(shifts):
-            for c in range(d):
-                P[nb + s * k + i * d + c, ..., c] += shift
+        item = P.itemsize
+        diag = np.ndarray((m, d, n), dtype=P.dtype, buffer=P, offset=(nb + i * d) * n * d * item,
+                          strides=(k * n * d * item, (n * d + 1) * item, d * item))
+        diag += shifts
+        if taken is not None:
+            np.subtract(diag, base.reshape(n, d).T, out=taken[:, i * d:(i + 1) * d].reshape(m, d, n))
         points.append(P)
     return points
-
-
-def _taken(bases: list[np.ndarray], offsets: tuple, h: np.ndarray) -> np.ndarray:
-    """The steps actually taken, ``(x + o*h) - x`` (exact in floating point, and bit-for-bit
-    what :func:`_stacked_points` added): ``(m, k, *batch)``."""
-    d = bases[0].shape[-1]
-    out = np.empty((len(offsets), len(bases) * d) + bases[0].shape[:-1])
-    shifts = np.multiply.outer(np.asarray(offsets), h)[..., None]  # (m, *batch, 1)
-    for i, base in enumerate(bases):
-        out[:, i * d:(i + 1) * d] = np.moveaxis((base + shifts) - base, -1, 1)
-    return out
 
 
 def _real_differences(c: "Constraint", bases, params, method, h, with_value):
@@ -112,8 +113,8 @@ def _real_differences(c: "Constraint", bases, params, method, h, with_value):
     stencil = _STENCILS[method]
     m = len(stencil)
     nb = 1 if (with_value or method == "forward") else 0  # the unperturbed configuration
-    points = _stacked_points(bases, nb, stencil, h, float)
-    taken = _taken(bases, stencil, h)
+    taken = np.empty((m, k) + batch)
+    points = _stacked_points(bases, nb, stencil, h, float, taken)
     vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((m, k) + batch + (c.rows,))
@@ -173,7 +174,7 @@ def value_and_gradient(
     X = np.asarray(X, dtype=float)
     batch = X.shape[:-2]
     arity, d = X.shape[-2:]
-    n = int(np.prod(batch, dtype=np.int64))
+    n = math.prod(batch)
     stacked = len(_STENCILS.get(method, (1,))) * arity * d + 1
     block = max(1, CHUNK_BYTES // (stacked * d * (16 if method == "complex" else 8)))
     if n > block:
@@ -191,7 +192,7 @@ def value_and_gradient(
 def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: int) -> dict | None:
     """Params broadcast to the batch and flattened like it, or None when they don't broadcast
     (then the batch is evaluated in one call and the error function decides)."""
-    n = int(np.prod(batch, dtype=np.int64))
+    n = math.prod(batch)
     out = {}
     for name, value in params.items():
         spec = c.param_specs.get(name)

@@ -56,11 +56,14 @@ def length_scale_of_points(points: list[np.ndarray]) -> np.ndarray:
     differences work in: a handful of dense vector ops instead of small-axis reductions)."""
     points = [p.real if np.iscomplexobj(p) else p for p in points]
     mean = sum(points) / len(points)
-    sq = sum(np.einsum("...i,...i->...", p - mean, p - mean) for p in points)
+    sq = 0.0
+    for p in points:
+        centred = p - mean
+        sq = sq + np.einsum("...i,...i->...", centred, centred)
     scale = np.sqrt(np.asarray(sq, dtype=float) / len(points))
-    bad = ~(scale > 0) | ~np.isfinite(scale)  # single or coincident points, NaN input
-    if bad.any():
-        scale = np.where(bad, 1.0, scale)
+    good = (scale > 0) & (scale < np.inf)  # not single or coincident points, not NaN input
+    if not good.all():
+        scale = np.where(good, scale, 1.0)
     return scale
 
 
