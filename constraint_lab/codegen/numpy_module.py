@@ -49,6 +49,12 @@ class _Printer(KernelPrinting, NumPyPrinter):
             out = f"numpy.{fn}({a}, {out})"
         return out
 
+    def _print_And(self, expr):  # the stock logical_and.reduce((a, b)) breaks on ragged shapes
+        return self._nested("logical_and", expr.args)
+
+    def _print_Or(self, expr):
+        return self._nested("logical_or", expr.args)
+
     def _print_Min(self, expr):
         return self._nested("minimum", expr.args)
 

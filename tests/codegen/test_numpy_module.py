@@ -78,3 +78,24 @@ def test_untaken_where_branch_does_not_warn(tmp_path, recwarn):
     np.testing.assert_array_equal(values[:, 0], [2.0, 2.0])
     np.testing.assert_array_equal(grad, [[0.25, 0.0], [0.0, 1.0]])
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_steps_at_zero_and_nan(tmp_path):
+    """sign(0) = 0, Heaviside(0) = 1/2 as in sympy; NaN stays NaN."""
+    fn = load_python(codegen_cases.steps.codegen("python", 2), tmp_path / "steps.py")
+    values, grad = fn(np.array([[0.0, 0.0], [-2.0, 3.0], [np.nan, np.nan]]))
+    np.testing.assert_array_equal(grad[:2], [[0.0, 0.5], [-1.0, 1.0]])
+    np.testing.assert_array_equal(values[:2, 0], [0.0, 5.0])
+    assert np.isnan(values[2]).all() and np.isnan(grad[2]).all()
+
+
+def test_condition_on_a_param_broadcasts(tmp_path):
+    """A compound condition mixing a per-configuration coordinate and one shared param."""
+    @cl.constraint(arity=1, dims=(2,))
+    def lever(a, k):
+        return ops.where((a[..., 0] > 0) & (k > 1), a[..., 0] * k, a[..., 1])
+
+    fn = load_python(lever.codegen("python"), tmp_path / "lever.py")
+    values, grad = fn(np.array([[1.0, 5.0], [-1.0, 5.0]]), [2.0])
+    np.testing.assert_array_equal(values[:, 0], [2.0, 5.0])
+    np.testing.assert_array_equal(grad, [[2.0, 0.0], [0.0, 1.0]])
