@@ -1,0 +1,206 @@
+"""Schemes, gradient choice, coloring, the kernel seam and solver settings."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import constraint_lab as cl
+from constraint_lab.solver import NumpyKernel
+from constraint_lab.solver.coloring import color_classes, greedy_colors
+from solver_cases import angle, area, distance
+
+METHODS = ("forward", "central", "complex", "richardson", "symbolic")
+
+
+@pytest.mark.parametrize("scheme, sweeps", [("gauss-seidel", 250), ("colored", 250), ("jacobi", 900)])
+def test_pinned_chain_converges_under_every_scheme(scheme, sweeps, chain):
+    scene = chain(n=6)
+    history = cl.Solver(scene, scheme=scheme).project(iterations=sweeps)
+    assert history[0] > 1e-2
+    assert history[-1] < 1e-8
+    assert scene.positions[0].tolist() == [0.0, 0.0]
+    links = np.linalg.norm(np.diff(scene.positions, axis=0), axis=1)
+    np.testing.assert_allclose(links, 1.0, atol=1e-8)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_gradient_method_converges_to_the_same_pose(method, chain):
+    scene = chain(n=4)
+    history = cl.Solver(scene, gradient=method).project(iterations=150)
+    assert history[-1] < 1e-8
+    reference = chain(n=4)
+    cl.Solver(reference, gradient="symbolic").project(iterations=150)
+    tol = 1e-5 if method == "forward" else 1e-8  # forward FD errs by ~sqrt(eps) per step
+    np.testing.assert_allclose(scene.positions, reference.positions, atol=tol)
+
+
+def test_colored_equals_serial_gauss_seidel_when_the_coloring_keeps_the_order():
+    # even links first, then odd ones: greedy gives evens color 0 and odds color 1, which is
+    # exactly the serial order, so the two schemes must agree to the last bits
+    n = 9
+    x = np.stack([np.arange(n + 1.0), np.zeros(n + 1)], axis=1)
+    links = np.stack([np.arange(n), np.arange(1, n + 1)], axis=1)
+    runs = []
+    for scheme in ("gauss-seidel", "colored"):
+        scene = cl.Scene(x, inv_mass=np.r_[0.0, np.ones(n)])
+        scene.add(distance, links[0::2])
+        scene.add(distance, links[1::2])
+        scene.positions[1:, 1] = np.linspace(0.1, 2.0, n)
+        solver = cl.Solver(scene, scheme=scheme)
+        history = solver.project(iterations=7)
+        runs.append((scene.positions.copy(), history, solver.lambdas))
+    assert cl.Solver(scene, scheme="colored").plan.colors == {"distance": 2}
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=1e-12)
+    for a, b in zip(runs[0][2], runs[1][2]):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_colored_and_serial_reach_the_same_fixed_point_on_a_coupled_scene():
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(12, 2))
+    results = []
+    for scheme in ("gauss-seidel", "colored", "jacobi"):
+        scene = cl.Scene(x)
+        scene.add(distance, [[i, (i + 1) % 12] for i in range(12)])
+        scene.add(area, [[0, 4, 8]])
+        scene.add(angle, [[2, 3, 4]])
+        scene.positions[::3] += 0.05
+        history = cl.Solver(scene, scheme=scheme).project(iterations=400 if scheme == "jacobi" else 100)
+        assert history[-1] < 1e-8, scheme
+        results.append(scene.residual())
+    assert max(results) < 1e-8
+
+
+def test_jacobi_relaxation_trades_speed_for_damping(chain):
+    hist = {}
+    for omega in (0.5, 1.0, 1.5):
+        hist[omega] = cl.Solver(chain(n=6), scheme="jacobi", relaxation=omega).project(iterations=200)
+    assert hist[1.5][-1] < hist[1.0][-1] < hist[0.5][-1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 40), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_greedy_coloring_never_puts_two_instances_of_one_particle_in_a_color(n, arity, seed):
+    rng = np.random.default_rng(seed)
+    arity = min(arity, n)
+    k = int(rng.integers(1, 60))
+    indices = np.stack([rng.choice(n, size=arity, replace=False) for _ in range(k)])
+    colors = greedy_colors(indices)
+    classes = color_classes(colors)
+    assert sorted(np.concatenate(classes).tolist()) == list(range(k))
+    for ids in classes:
+        particles = indices[ids].reshape(-1)
+        assert len(set(particles.tolist())) == particles.size
+    degree = np.bincount(indices.reshape(-1), minlength=n).max()
+    assert colors.max() + 1 <= arity * (degree - 1) + 1  # greedy's bound
+
+
+def test_grid_cloth_gets_the_optimal_eight_colors():
+    N = 12
+    idx = np.arange(N * N).reshape(N, N)
+    edges = np.concatenate([
+        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+        np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
+        np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], 1),
+        np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], 1),
+    ])
+    assert greedy_colors(edges).max() + 1 == 8
+    chain = np.stack([np.arange(50), np.arange(1, 51)], 1)
+    assert greedy_colors(chain[::-1]).max() + 1 == 2
+
+
+def test_plan_is_rebuilt_when_the_scene_changes(chain):
+    scene = chain(n=3)
+    solver = cl.Solver(scene)
+    solver.project(iterations=2)
+    scene.add(distance, [[0, 3]], rest=2.5)
+    assert solver.plan.colors == {"distance": 2}  # 0-1, 2-3 | 1-2, 0-3
+    history = solver.project(iterations=80)
+    assert history[-1] < 1e-8
+    assert np.linalg.norm(scene.positions[3] - scene.positions[0]) == pytest.approx(2.5)
+    assert [lam.shape for lam in solver.lambdas] == [(3,), (1,)]
+
+
+def test_the_kernel_is_a_replaceable_seam(chain):
+    class CountingKernel(NumpyKernel):
+        calls = 0
+
+        def project(self, block, flat_x):
+            type(self).calls += 1
+            super().project(block, flat_x)
+
+    scene = chain(n=6)
+    solver = cl.Solver(scene)
+    solver.kernel = CountingKernel(solver.gradient)
+    history = solver.project(iterations=5)
+    assert CountingKernel.calls == 5 * 2  # one call per color per sweep
+    assert history[-1] < history[0]
+
+
+def test_sweeps_do_not_grow_memory():
+    N = 24
+    x = np.stack(np.meshgrid(np.arange(N), np.arange(N)), -1).reshape(-1, 2).astype(float)
+    idx = np.arange(N * N).reshape(N, N)
+    scene = cl.Scene(x)
+    scene.add(distance, np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1))
+    scene.add(distance, np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1))
+    scene.positions += np.random.default_rng(0).normal(scale=0.05, size=x.shape)
+    solver = cl.Solver(scene)
+    solver.project(iterations=5)
+    tracemalloc.start()
+    solver.project(iterations=5)
+    few = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    solver.project(iterations=40)
+    many = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert many[0] <= few[0] + 4096           # nothing retained per sweep
+    assert many[1] <= few[1] * 1.1 + 65536    # the peak does not grow with the sweep count
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"scheme": "sor"}, "unknown scheme 'sor'"),
+    ({"gradient": "backward"}, "unknown gradient method 'backward'"),
+    ({"iterations": -1}, "iterations must be an integer >= 0"),
+    ({"iterations": 2.5}, "iterations must be an integer"),
+    ({"substeps": 0}, "substeps must be an integer >= 1"),
+    ({"gravity": [0.0, -9.8, 0.0]}, "gravity must be a finite vector of length 2"),
+    ({"gravity": [0.0, np.nan]}, "gravity must be a finite vector"),
+    ({"damping": -1.0}, "damping must be finite and >= 0"),
+    ({"relaxation": 0.0}, "relaxation must be finite and > 0"),
+    ({"relaxation": 2.0}, "relaxation must be below 2"),
+    ({"step": -1e-6}, "step must be finite and > 0"),
+])
+def test_bad_solver_settings(kwargs, match, chain):
+    with pytest.raises(ValueError, match=match):
+        cl.Solver(chain(n=2), **kwargs)
+
+
+def test_bad_time_steps_and_state_set_in_place(chain):
+    scene = chain(n=2)
+    solver = cl.Solver(scene)
+    for dt in (0.0, -0.1, np.inf, "x"):
+        with pytest.raises(ValueError, match="dt must be"):
+            solver.step(dt)
+    scene.positions[1, 0] = np.nan
+    with pytest.raises(ValueError, match="positions contain NaN or inf"):
+        solver.project()
+    with pytest.raises(ValueError, match="Solver needs a cl.Scene"):
+        cl.Solver(scene.positions)
+
+
+def test_symbolic_gradient_of_an_untraceable_constraint_is_named():
+    @cl.constraint(arity=2)
+    def branchy(a, b, rest):
+        d = float(np.sqrt(np.sum((a - b) ** 2)))  # a conversion sympy cannot trace
+        return d - rest
+
+    scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
+    scene.add(branchy, [[0, 1]], rest=0.5)
+    with pytest.raises(cl.NotTraceable, match="branchy"):
+        cl.Solver(scene, gradient="symbolic")
