@@ -27,6 +27,8 @@ import constraint_lab as cl
 from constraint_lab.gradients import value_and_gradient
 from constraint_lab.harness.sampling import draw_samples
 
+from bench_gradients import best_time  # benchmarks/ is on sys.path when run as a script
+
 CASES = [("distance", 3), ("angle", 3), ("dihedral", 3), ("strain_triangle", 3)]
 
 # Calls the generated function once per configuration: what an engine's loop does.
@@ -39,16 +41,6 @@ void {fn}_batch(long n, const double *x, const double *p, double *c, double *gra
         {fn}(x + {nx} * i, p + {np} * i, c + {rows} * i, grad + {ng} * i);
 }}
 """
-
-
-def best_time(fn, repeats: int) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def flat(c, d, X, params):
