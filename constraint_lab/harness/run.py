@@ -7,6 +7,7 @@ still reported.  The document is plain Python data; ``constraint_lab.io.dumps_js
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Callable, Iterable
@@ -121,7 +122,7 @@ def _skeleton(c: "Constraint", d: int, plugin: str | None) -> dict[str, Any]:
         "dim": d, "status": "ok", "failure": None,
         "symbolic": {"available": False, "reason": None},
         "reference": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},
-        "warnings": [], "seconds": 0.0,
+        "warnings": [], "seconds": 0.0, "seconds_by_phase": {},
     }
 
 
@@ -144,34 +145,58 @@ def _fail(entry: dict, reason: str) -> None:
     entry["warnings"] = [reason]
 
 
+class _Phases:
+    """Wall time per phase of one entry (``seconds_by_phase``: where the budget goes)."""
+
+    def __init__(self, out: dict):
+        self.out = out
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.out[name] = self.out.get(name, 0.0) + time.perf_counter() - t0
+
+
 def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
-    s = sampling.draw_samples(c, d, n, seed)
-    # check=True: NaN, inf, wrong shape or a raising function fail the entry here, clearly
-    c.evaluate(s.rest, s.params)
-    c.evaluate(s.X, s.params)
+    phase = _Phases(entry.setdefault("seconds_by_phase", {}))
+    with phase("sampling"):
+        s = sampling.draw_samples(c, d, n, seed)
+        # check=True: NaN, inf, wrong shape or a raising function fail the entry here, clearly
+        c.evaluate(s.rest, s.params)
+        c.evaluate(s.X, s.params)
     entry["samples"] = s.n
 
-    ref = compute_reference(c, d, s.X, s.params)
-    entry["reference"] = ref.label
-    entry["symbolic"] = _symbolic_entry(ref, s)
+    with phase("reference"):
+        ref = compute_reference(c, d, s.X, s.params)
+        entry["reference"] = ref.label
+        entry["symbolic"] = _symbolic_entry(ref, s)
     warnings: list[str] = []
 
-    gradient, g_default = {}, {}
-    for method in FD_METHODS:
-        gradient[method], g_default[method] = method_error(c, s.X, s.params, ref.grad, method)
-    entry["gradient"] = gradient
+    with phase("gradient"):
+        gradient, g_default = {}, {}
+        for method in FD_METHODS:
+            gradient[method], g_default[method] = method_error(c, s.X, s.params, ref.grad, method)
+        entry["gradient"] = gradient
 
-    entry["convergence"] = _convergence(c, s, ref, [m for m in FD_METHODS if gradient[m]["available"]],
-                                        seed, warnings)
-    entry["degenerate"] = _degenerate(c, s, ref, seed)
+    methods = [m for m in FD_METHODS if gradient[m]["available"]] + (["symbolic"] if ref.available else [])
+    with phase("isolated"):
+        entry["convergence"] = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
+    with phase("coupled"):
+        _coupled(entry["convergence"], c, s, methods, seed, warnings)
+    with phase("degenerate"):
+        entry["degenerate"] = _degenerate(c, s, ref, seed)
 
-    warnings[:0] = (
-        diagnostics.reference_warnings(ref, s.X, s.params)
-        + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
-        + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
-        + diagnostics.method_warnings(gradient, s.n)
-    )
-    warnings += diagnostics.probe_warnings(entry["degenerate"])
+    with phase("warnings"):
+        warnings[:0] = (
+            diagnostics.reference_warnings(ref, s.X, s.params)
+            + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
+            + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
+            + diagnostics.method_warnings(gradient, s.n)
+        )
+        warnings += diagnostics.probe_warnings(entry["degenerate"])
     entry["warnings"] = warnings
 
 
@@ -189,20 +214,16 @@ def _symbolic_entry(ref, s: sampling.Samples) -> dict[str, Any]:
     return out
 
 
-def _convergence(c, s: sampling.Samples, ref, fd_methods: list[str], seed: int, warnings: list[str]) -> dict:
-    methods = fd_methods + (["symbolic"] if ref.available else [])
-    out = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
+def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed: int,
+             warnings: list[str]) -> None:
+    """Add ``coupled_rate``/``coupled_history`` to each method's convergence entry."""
     try:
         coupled = conv.coupled_rates(c, s, methods, seed)
-    except (ImportError, AttributeError) as exc:
-        coupled = {}
-        warnings.append(f"coupled system not measured: the solver is not available ({exc})")
-    except (ValueError, ConstraintError) as exc:
+    except (ValueError, ConstraintError) as exc:  # the solver refused the glued scene
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        out[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
-    return out
+        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
 
 
 def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:

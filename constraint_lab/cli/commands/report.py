@@ -40,8 +40,8 @@ def add_arguments(parser) -> None:
                         help="random configurations per constraint and dimension (default 64)")
     parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), default=0, metavar="S",
                         help="random seed; the same seed gives the same numbers (default 0)")
-    parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
-                        help="write the JSON report to PATH ('-' or no PATH: stdout, which then holds only JSON)")
+    parser.add_argument("--json", metavar="PATH|-",
+                        help="write the JSON report to PATH ('-': stdout, which then holds only JSON)")
     parser.add_argument("--markdown", metavar="PATH", help="write a Markdown summary to PATH")
     parser.add_argument("--html", metavar="PATH", help="write a self-contained HTML report with plots")
     parser.add_argument("--junit", metavar="PATH", help="write JUnit XML, one testcase per constraint and dimension")
