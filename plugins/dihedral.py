@@ -53,10 +53,11 @@ def dihedral(a, b, c, d, rest):
     dC/db = -t_c u_c - t_d u_d (they sum to zero, with zero torque).  Singular when a wing
     lies on the hinge line (n1 or n2 = 0) or a = b.
     """
-    e = b - a
-    n1 = ops.cross(e, c - a)
+    e, u = b - a, c - a
+    n1 = ops.cross(e, u)
     n2 = ops.cross(d - a, e)
-    s = ops.dot(ops.cross(n2, n1), e) / ops.norm(e)
+    # (n2 x n1) . e/|e| = |e| (n2 . u): n2 x n1 = e (n2 . u) since n1 = e x u
+    s = ops.norm(e) * ops.dot(n2, u)
     k = ops.dot(n1, n2)
     cr, sr = ops.cos(rest), ops.sin(rest)
     return ops.atan2(s * cr - k * sr, k * cr + s * sr)

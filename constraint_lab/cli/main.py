@@ -20,6 +20,7 @@ from .exitcodes import CLIError, ExitCode
 COMMANDS: dict[str, str] = {
     "plugins": "plugins",
     "list": "listing",
+    "simulate": "simulate",
     "report": "report",
     "codegen": "codegen",
     "baseline": "baseline",

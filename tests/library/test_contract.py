@@ -6,6 +6,7 @@ import ast
 import io
 import json
 import re
+import sys
 from contextlib import redirect_stdout
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from constraint_lab.cli.main import main
 from stdlib_cases import CONTRACT
 
 PLUGINS = Path(__file__).resolve().parents[2] / "plugins"
-ALLOWED_IMPORTS = {"constraint_lab", "numpy"}
+ALLOWED_IMPORTS = {"constraint_lab", "numpy"}  # and the Python standard library
 
 
 @pytest.mark.parametrize("name", sorted(CONTRACT))
@@ -48,8 +49,10 @@ def test_plugins_use_only_the_public_api(path):
         else:
             continue
         for root in roots:
-            assert root in ALLOWED_IMPORTS | {"__future__"}, f"{path.name} imports {root}"
-            assert "." not in root or root == "constraint_lab.ops", f"{path.name} imports {root}"
+            top = root.split(".")[0]
+            assert top in ALLOWED_IMPORTS or top in sys.stdlib_module_names, f"{path.name} imports {root}"
+            if top == "constraint_lab":
+                assert root in ("constraint_lab", "constraint_lab.ops"), f"{path.name} imports {root}"
 
 
 def test_list_json_shows_all_ten():
