@@ -191,7 +191,8 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
 
     with phase("warnings"):
         warnings[:0] = (
-            diagnostics.reference_warnings(ref, s.X, s.params)
+            list(s.notes)
+            + diagnostics.reference_warnings(ref, s.X, s.params)
             + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
             + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
             + diagnostics.method_warnings(gradient, s.n)

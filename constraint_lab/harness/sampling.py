@@ -17,7 +17,7 @@ report of one constraint gives the same numbers as the same constraint inside a 
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -61,6 +61,7 @@ class Samples:
     X: np.ndarray
     params: dict[str, Any]
     given: tuple[str, ...] = ()  # params not solved from the pose (sampler's, random vectors)
+    notes: list[str] = field(default_factory=list)  # warnings about how they were drawn
 
     @property
     def n(self) -> int:
@@ -80,22 +81,23 @@ def take_params(params: dict[str, Any], idx, n: int) -> dict[str, Any]:
     return out
 
 
-def _shape_ok(X: np.ndarray) -> np.ndarray:
-    """Per configuration: no near-coincident pairs, near-collinear triples, near-flat quads."""
+def _shape_ok(X: np.ndarray, relax: float = 1.0) -> np.ndarray:
+    """Per configuration: no near-coincident pairs, near-collinear triples, near-flat quads
+    (thresholds scaled by ``relax``)."""
     n, arity, d = X.shape
     scale = length_scale(X)
     ok = np.ones(n, dtype=bool)
     for i in range(arity):
         for j in range(i + 1, arity):
-            ok &= np.linalg.norm(X[:, i] - X[:, j], axis=-1) >= _MIN_SEPARATION * scale
-    if arity >= 3:
+            ok &= np.linalg.norm(X[:, i] - X[:, j], axis=-1) >= relax * _MIN_SEPARATION * scale
+    if arity >= 3 and d >= 2:
         for i in range(arity):
             for j in range(i + 1, arity):
                 for k in range(j + 1, arity):
                     e1, e2 = X[:, j] - X[:, i], X[:, k] - X[:, i]
                     edge = np.max([np.linalg.norm(e, axis=-1) for e in (e1, e2, X[:, k] - X[:, j])], axis=0)
                     area2 = _parallelogram(e1, e2)
-                    ok &= area2 >= _MIN_TRIANGLE * edge**2
+                    ok &= area2 >= relax * _MIN_TRIANGLE * edge**2
     if arity >= 4 and d == 3:
         for q in _quadruples(arity):
             i, j, k, m = q
@@ -103,7 +105,7 @@ def _shape_ok(X: np.ndarray) -> np.ndarray:
             vol6 = np.abs(np.einsum("ni,ni->n", e1, np.cross(e2, e3)))
             pts = X[:, list(q)]
             edge = np.max(np.linalg.norm(pts[:, :, None] - pts[:, None, :], axis=-1), axis=(1, 2))
-            ok &= vol6 >= _MIN_TETRAHEDRON * edge**3
+            ok &= vol6 >= relax * _MIN_TETRAHEDRON * edge**3
     return ok
 
 
@@ -121,17 +123,23 @@ def _quadruples(arity: int):
 
 def random_rest_poses(rng: np.random.Generator, n: int, arity: int, d: int) -> np.ndarray:
     """``n`` well-shaped random configurations: standard normal points around a random
-    centre in ``[-1, 1]^d``, rejecting near-degenerate ones (vectorized, in rounds)."""
+    centre in ``[-1, 1]^d``, rejecting near-degenerate ones (vectorized, in rounds).  Many
+    points rarely pass every test, so a round that keeps under a quarter of what is needed
+    halves the thresholds."""
     kept: list[np.ndarray] = []
-    have = 0
-    for _ in range(200):
+    have, relax = 0, 1.0
+    for _ in range(40):
         batch = rng.normal(size=(4 * n + 8, arity, d)) + rng.uniform(-1.0, 1.0, size=(4 * n + 8, 1, d))
-        good = batch[_shape_ok(batch)]
+        good = batch[_shape_ok(batch, relax)]
         kept.append(good)
         have += len(good)
         if have >= n:
-            return np.concatenate(kept)[:n]
-    raise RuntimeError(f"could not draw {n} well-shaped configurations of {arity} points in {d}D")
+            break
+        if len(good) < n / 4:
+            relax *= 0.5
+    else:  # thresholds down to nothing: take what the last round drew
+        kept.append(batch)
+    return np.concatenate(kept)[:n]
 
 
 def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
@@ -158,28 +166,47 @@ def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
     return X, given
 
 
-def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int, given: dict) -> dict:
-    """Random values for vector/matrix params the pose cannot determine (``C`` has ``rows``
-    equations: more unknowns than that cannot be solved).  Vectors are random unit vectors,
-    matrices random rotations-ish near the identity."""
+def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int,
+                    given: dict) -> tuple[dict, str | None]:
+    """Values for the params the pose cannot determine, and a note when some had to be guessed.
+
+    ``C`` has ``rows`` equations, so exactly ``rows`` unknown param entries can be solved from
+    a pose.  With more, vector params get random unit vectors and matrix params the identity
+    plus 0.1 noise (declared order), then scalar params 1.0 (last declared first: a rest
+    value usually comes first) until ``rows`` are left.  With fewer (but some), every missing
+    param is guessed that way and the rest pose does not satisfy ``C = 0``.
+    """
     missing = [p for p in c.params if p not in given and c.param_specs[p].required]
-    sizes = {p: int(np.prod(c.param_specs[p].resolved_shape(d), dtype=int)) for p in missing}
-    if sum(sizes.values()) <= c.rows:
-        return {}
-    out: dict[str, Any] = {}
-    for p in missing:
-        shape = c.param_specs[p].resolved_shape(d)
+    shapes = {p: c.param_specs[p].resolved_shape(d) for p in missing}
+    sizes = {p: int(np.prod(shapes[p], dtype=int)) for p in missing}
+    total = sum(sizes.values())
+    if total in (0, c.rows):
+        return {}, None
+
+    def guess(p):
+        shape = shapes[p]
         if not shape:
-            continue
+            return np.ones(n)
         if len(shape) == 1:
             v = rng.normal(size=(n,) + shape)
-            out[p] = v / np.linalg.norm(v, axis=-1, keepdims=True)
-        else:
-            out[p] = np.eye(*shape[-2:]) + 0.1 * rng.normal(size=(n,) + shape)
-        sizes.pop(p)
-        if sum(sizes.values()) <= c.rows:
+            return v / np.linalg.norm(v, axis=-1, keepdims=True)
+        return np.eye(*shape[-2:]) + 0.1 * rng.normal(size=(n,) + shape)
+
+    order = [p for p in missing if shapes[p]] + [p for p in reversed(missing) if not shapes[p]]
+    out: dict[str, Any] = {}
+    for p in order:
+        if total == c.rows:
             break
-    return out
+        out[p] = guess(p)
+        total -= sizes[p]
+    note = None
+    scalars = sorted(p for p in out if not shapes[p])
+    if total != c.rows or scalars:
+        note = (f"param{'s' if len(out) > 1 else ''} {', '.join(sorted(out))} cannot be solved from "
+                f"the pose ({c.rows} equation(s)); sampled with "
+                + ("random unit vectors" if not scalars else "1.0 for scalars")
+                + " (give a sampler= to choose them)")
+    return out, note
 
 
 def draw_samples(c: "Constraint", d: int, n: int, seed: int) -> Samples:
@@ -191,11 +218,12 @@ def draw_samples(c: "Constraint", d: int, n: int, seed: int) -> Samples:
         rest, given = random_rest_poses(rng, n, c.arity, d), {}
     rest = c.check_points(rest)
     given = dict(given)
-    given.update(_default_params(c, rng, n, d, given))
+    guessed, note = _default_params(c, rng, n, d, given)
+    given.update(guessed)
     params = c.solve_params(rest, **given)
     scale = length_scale(rest)
     X = rest + PERTURBATION * scale[:, None, None] * rng.normal(size=rest.shape)
-    return Samples(rest=rest, X=X, params=params, given=tuple(given))
+    return Samples(rest=rest, X=X, params=params, given=tuple(given), notes=[note] if note else [])
 
 
 # --------------------------------------------------------------------------- degenerate probes

@@ -88,3 +88,30 @@ def test_degenerate_kinds_depend_on_arity_and_dim():
     assert sampling.degenerate_kinds(2, 2) == ["coincident"]
     assert sampling.degenerate_kinds(4, 2) == ["coincident", "near-collinear"]
     assert sampling.degenerate_kinds(4, 3) == ["coincident", "near-collinear", "near-flat"]
+
+
+def test_surplus_scalar_params_are_set_to_one_and_noted():
+    @cl.constraint(arity=2)
+    def spring(a, b, rest, stiffness):
+        return stiffness * (cl.ops.norm(a - b) - rest)
+
+    s = sampling.draw_samples(spring, 2, 6, seed=0)
+    np.testing.assert_array_equal(s.params["stiffness"], 1.0)  # the last one is guessed
+    assert np.max(np.abs(spring.error(s.rest, **s.params))) < 1e-12  # rest is still solved
+    assert s.notes == ["param stiffness cannot be solved from the pose (1 equation(s)); sampled "
+                       "with 1.0 for scalars (give a sampler= to choose them)"]
+
+
+def test_too_few_params_for_the_rows_are_all_guessed():
+    @cl.constraint(arity=2, rows=2, dims=(2,))
+    def offset(a, b, scale):
+        return scale * (a - b)
+
+    s = sampling.draw_samples(offset, 2, 6, seed=0)
+    np.testing.assert_array_equal(s.params["scale"], 1.0)
+    assert len(s.notes) == 1
+
+
+def test_many_points_still_sample_quickly(rng):
+    X = sampling.random_rest_poses(rng, 64, 9, 3)
+    assert X.shape == (64, 9, 3) and np.all(np.isfinite(X))
