@@ -51,10 +51,22 @@ MATH_H_NAMES = frozenset(
     """.split()
 )
 
-# the generated function's own names
-LAYOUT_NAMES = frozenset({"x", "p", "c", "grad"})
+# Functions of the C library that GCC and Clang know as builtins: a function of ours with one
+# of these names draws "conflicting types for built-in function" even without the header.
+C_LIBRARY_BUILTINS = frozenset("""
+abs labs llabs imaxabs div ldiv exit _Exit abort atexit malloc calloc realloc free alloca
+memcpy memmove memset memcmp memchr strlen strnlen strcpy strncpy strcat strncat strcmp
+strncmp strchr strrchr strstr strpbrk strspn strcspn strdup strndup stpcpy stpncpy bzero
+bcopy bcmp index rindex ffs printf fprintf sprintf snprintf vprintf vfprintf vsprintf
+vsnprintf puts putchar putc fputs fputc fwrite scanf fscanf sscanf isalnum isalpha isascii
+isblank iscntrl isdigit isgraph islower isprint ispunct isspace isupper isxdigit toascii
+tolower toupper
+""".split())
 
-RESERVED = C99_KEYWORDS | MATH_H_NAMES | LAYOUT_NAMES
+# the generated function's own names, and main (a shared library must not define it)
+LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "main"})
+
+RESERVED = C99_KEYWORDS | MATH_H_NAMES | C_LIBRARY_BUILTINS | LAYOUT_NAMES
 
 _ATOM = PRECEDENCE["Mul"] + 1  # parenthesize a power's base unless it is an atom or call
 

@@ -14,6 +14,7 @@ warnings are silenced for that reason.  A NaN that is *returned* comes from the 
 
 from __future__ import annotations
 
+import builtins
 import keyword
 
 from sympy.printing.numpy import NumPyPrinter
@@ -23,11 +24,12 @@ from .printing import KernelPrinting
 
 LANGUAGE = "numpy"
 
-# names the module's own code uses, besides Python's keywords
-LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "numpy", "shape", "ValueError", "None",
-                          "True", "False"})
+# names the module's own code uses, besides Python's keywords and builtins (the printer may
+# call abs; a param or function named like a builtin would shadow it)
+LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "numpy", "shape"})
 
-RESERVED = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | LAYOUT_NAMES
+RESERVED = (frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(dir(builtins))
+            | LAYOUT_NAMES)
 
 
 class _Printer(KernelPrinting, NumPyPrinter):

@@ -87,6 +87,23 @@ def powers(a, b, c):
             + ops.sin(q) * ops.cos(q))
 
 
+@cl.constraint(arity=3, sampler=_with_arity(_params(gain=_scalar), 3))
+def every_op(a, b, c, gain):
+    """Every function of ops in one expression (asin/acos kept inside their domain)."""
+    u, v = b - a, c - b
+    w = ops.cross(u, v)
+    twist = ops.sum(w * w) if u.shape[-1] == 3 else w * w
+    squash = 0.9 * ops.tanh(ops.dot(ops.normalize(u), v))
+    trig = ops.sin(u[..., 0]) * ops.cos(v[..., 1]) + ops.tan(0.3 * u[..., 1])
+    inverse = ops.asin(squash) + ops.acos(0.5 * squash) + ops.atan(v[..., 0])
+    hyper = ops.sinh(0.5 * u[..., 0]) + ops.cosh(0.25 * v[..., 0])
+    logs = ops.log(1 + ops.norm(w)) + ops.exp(-ops.dot(u, u)) + ops.sqrt(1 + twist)
+    picks = ops.clip(ops.abs(u[..., 0]) - ops.minimum(v[..., 1], ops.maximum(u[..., 1], 0.0)), -1, 1)
+    angle = ops.atan2(v[..., 1], v[..., 0]) * ops.pi
+    rows = ops.stack([trig, inverse, hyper])
+    return gain * ops.sum(rows) + logs + ops.where(twist > 0.5, picks, angle)
+
+
 @cl.constraint(arity=2, name="sin", sampler=_with_arity(
     _params(c=_scalar, grad=_scalar, t0=_scalar, fmax=_scalar, pow=_scalar, numpy=_scalar,
             shape=_scalar), 2))
@@ -98,6 +115,12 @@ def clash(x, p, c, grad, t0, fmax, pow, numpy, shape):  # noqa: A002 - the point
     """
     peak = ops.maximum(fmax * x[..., 0], pow) ** 1.5
     return ops.norm(x - p) * c - grad * t0 + ops.exp(peak) - numpy * shape
+
+
+@cl.constraint(arity=1, name="abs", dims=(2,), sampler=_with_arity(_params(max=_scalar, int=_scalar), 1))
+def builtin_names(a, max, int):  # noqa: A002 - the point of the test
+    """Named like Python builtins that the numpy printer calls (abs) or that params shadow."""
+    return ops.abs(a[..., 0]) * max + int * a[..., 1]
 
 
 @cl.constraint(arity=2, name="soft-min 2°", dims=(2,), sampler=_with_arity(_params(), 2))
@@ -114,7 +137,8 @@ def untraceable(a, b, rest):
     return rest - ops.norm(a - b)
 
 
-TRACEABLE = [kinked, gated, steps, pair_rows, quadric, powers, clash, soft_min]
+TRACEABLE = [kinked, gated, steps, pair_rows, quadric, powers, every_op, clash, builtin_names,
+             soft_min]
 
 
 @cl.hookimpl

@@ -30,6 +30,8 @@ def test_header_documents_the_layout(lang):
 @pytest.mark.parametrize(("c", "lang", "expected"), [
     (codegen_cases.clash, "c", "sin_"),              # math.h's sin
     (codegen_cases.clash, "python", "sin"),          # fine in Python
+    (codegen_cases.builtin_names, "c", "abs_"),      # a GCC builtin
+    (codegen_cases.builtin_names, "python", "abs_"),  # the numpy module calls abs()
     (codegen_cases.soft_min, "c", "soft_min_2u00b0"),
     (codegen_cases.soft_min, "python", "soft_min_2_"),
 ])
@@ -45,6 +47,9 @@ def test_inputs_that_clash_are_renamed():
     assert re.search(r"const double t_0 = ", src)  # temporaries step around the param t0
     py = codegen_cases.clash.codegen("python", 2)
     assert "numpy_ = p[..., 5]" in py and "shape_ = p[..., 6]" in py
+    py = codegen_cases.builtin_names.codegen("python", 2)
+    assert "max_ = p[..., 0]" in py and "int_ = p[..., 1]" in py
+    assert "const double int_ = p[1];" in codegen_cases.builtin_names.codegen("c", 2)
 
 
 def test_function_override():
