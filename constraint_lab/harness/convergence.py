@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ComplexStepWarning
-from ..gradients import value_and_gradient
 from ..gradients.steps import length_scale
+from .gradient_error import quiet_value_and_gradient
 from .metrics import convergence_order, linear_rate
 from .sampling import PERTURBATION, Samples, rng_for, take_params
 
@@ -46,12 +46,6 @@ MAX_ITERATIONS = 20
 
 COUPLED_INSTANCES = 24
 COUPLED_SWEEPS = 30
-
-
-def _value_and_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ComplexStepWarning)
-        return value_and_gradient(c, X, params, method)
 
 
 def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
@@ -90,7 +84,7 @@ def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: s
         if k == MAX_ITERATIONS:
             values = c.evaluate(X, params, check=False)
         else:
-            values, grad = _value_and_gradient(c, X, params, method)
+            values, grad = quiet_value_and_gradient(c, X, params, method)
         residuals[k] = np.linalg.norm(values, axis=-1) / denom
         if k < MAX_ITERATIONS:
             X = X + pbd_update(values, grad)

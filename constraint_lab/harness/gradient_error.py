@@ -32,12 +32,18 @@ TIMING_SECONDS = 0.02
 """Minimum total wall time of the timing loop (best of the repeats is kept)."""
 
 
-def fd_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str, step: float | None = None) -> np.ndarray:
-    """``value_and_gradient(...)[1]`` with the complex-step warning silenced: the harness
-    reports non-analytic ops itself (``c.nonanalytic``)."""
+def quiet_value_and_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str,
+                             step: float | None = None):
+    """``value_and_gradient`` with the complex-step warning silenced: the harness reports
+    non-analytic ops itself (``c.nonanalytic``), once, in the report."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComplexStepWarning)
-        return value_and_gradient(c, X, params, method, step=step)[1]
+        return value_and_gradient(c, X, params, method, step=step)
+
+
+def fd_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str, step: float | None = None) -> np.ndarray:
+    """The gradient alone, ``(n, rows, arity, d)``, warnings silenced."""
+    return quiet_value_and_gradient(c, X, params, method, step)[1]
 
 
 def seconds_per_gradient(fn, n: int) -> float:

@@ -2,8 +2,9 @@
 
 >>> import numpy as np
 >>> g_ref = np.array([[[[3.0, 4.0]]]])
->>> float(relative_errors(g_ref * (1 + 1e-6), g_ref)[0])  # doctest: +ELLIPSIS
-1.0000...e-06
+>>> g = g_ref + np.array([0.0, 5e-6])  # off by 5e-6 in a gradient of norm 5
+>>> round(float(relative_errors(g, g_ref)[0]), 12)
+1e-06
 >>> steps = np.array([1e-1, 1e-2, 1e-3, 1e-4])
 >>> round(observed_order(steps, 0.5 * steps**2), 6)
 2.0

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConstraintError, NotTraceable
-from ..gradients import value_and_gradient
+from .gradient_error import fd_gradient
 from .metrics import relative_errors
 
 if TYPE_CHECKING:
@@ -53,7 +53,7 @@ class Reference:
         """The reference gradient at other configurations (degenerate probes), same kind."""
         if self.method == "symbolic":
             return self.symbolic.value_and_gradient_mp(X, params, dps=DPS)[1]
-        return value_and_gradient(c, X, params, self.method)[1]
+        return fd_gradient(c, X, params, self.method)
 
 
 def fd_label(method: str) -> str:
@@ -91,16 +91,16 @@ def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict):
 
 def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str, np.ndarray]:
     """Complex step where it is valid, else Richardson."""
-    central = value_and_gradient(c, X, params, "central")[1]
+    central = fd_gradient(c, X, params, "central")
     try:
-        cpx = value_and_gradient(c, X, params, "complex")[1]
+        cpx = fd_gradient(c, X, params, "complex")
     except ConstraintError:
         cpx = None
     if cpx is not None and not c.nonanalytic:
         err = relative_errors(cpx, central)
         if np.all(np.isfinite(cpx)) and np.nanmedian(err) <= COMPLEX_AGREEMENT:
             return "complex", cpx
-    return "richardson", value_and_gradient(c, X, params, "richardson")[1]
+    return "richardson", fd_gradient(c, X, params, "richardson")
 
 
 def compute_reference(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference:
