@@ -18,7 +18,7 @@ from ..errors import ConstraintError, ConstraintLabError
 from ..gradients.steps import DEFAULT_RELATIVE_STEP
 from . import convergence as conv
 from . import diagnostics, sampling
-from .gradient_error import FD_METHODS, SWEEP_STEPS, method_error, seconds_per_gradient
+from .gradient_error import FD_METHODS, SWEEP_STEPS, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, relative_errors
 from .reference import DPS, compute_reference
 
@@ -133,16 +133,20 @@ def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: st
     try:
         _measure(entry, c, d, samples, seed)
     except ConstraintLabError as exc:
-        _fail(entry, str(exc))
+        _fail(entry, c, d, str(exc))
     except Exception as exc:  # the user's code misbehaved in a way we did not foresee
-        _fail(entry, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
+        _fail(entry, c, d, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
     entry["seconds"] = time.perf_counter() - t0
     return entry
 
 
-def _fail(entry: dict, reason: str) -> None:
-    entry.update(status="failed", failure=reason, gradient={}, convergence={}, degenerate={})
-    entry["warnings"] = [reason]
+def _fail(entry: dict, c: "Constraint", d: int, reason: str) -> None:
+    """A failed entry keeps the document's shape: every method present, every metric null."""
+    entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
+    entry["gradient"] = {m: unavailable(m, c, d, reason) for m in FD_METHODS}
+    entry["convergence"] = {m: {"iterations": None, "converged": None, "order": None,
+                                "final_residual": None, "history": [], "coupled_rate": None,
+                                "coupled_history": []} for m in FD_METHODS}
 
 
 class _Phases:

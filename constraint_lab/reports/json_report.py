@@ -1,5 +1,8 @@
 """The report as JSON, and the keys other tools rely on (DESIGN.md, ``docs/report.md``).
 
+Failed entries have the same keys (metrics null), so consumers never need a special case to
+read them; ``status`` says whether the numbers mean anything.
+
 ``check_document(doc)`` lists what a document lacks; tests and consumers use it rather than
 repeating the key lists.
 """
@@ -34,8 +37,6 @@ def check_document(doc: Any) -> list[str]:
     for e in doc.get("constraints", []):
         where = f"{e.get('name')} {e.get('dim')}D"
         problems += [f"{where}: missing {k}" for k in ENTRY_KEYS if k not in e]
-        if e.get("status") != "ok":
-            continue
         for k in ("available", "reason"):
             if k not in e.get("symbolic", {}):
                 problems.append(f"{where}: missing symbolic.{k}")

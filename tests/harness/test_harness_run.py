@@ -45,6 +45,10 @@ def test_broken_constraints_fail_with_the_reason_and_the_others_are_reported(doc
         assert e["status"] == "failed"
         assert words in e["failure"] and name in e["failure"]
         assert e["warnings"] == [e["failure"]]
+        # same shape as a measured entry, every metric null
+        assert set(e["gradient"]) == {"forward", "central", "complex", "richardson"}
+        assert e["gradient"]["central"]["median_error"] is None
+        assert e["convergence"]["central"]["iterations"] is None
 
 
 def test_untraceable_constraint_is_labeled_and_has_fd_results(doc, cases):
