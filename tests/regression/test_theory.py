@@ -20,7 +20,7 @@ def test_good_entry_passes(make_entry):
 
 
 def test_each_method_is_held_to_its_own_limit(make_entry):
-    e = make_entry(median=1e-11)
+    e = make_entry(median=1e-10)
     e["gradient"]["forward"]["median_error"] = 2e-5
     e["gradient"]["complex"]["median_error"] = 1e-11
     bad = {f.metric: f for f in theory_findings(e) if f.regressed}
@@ -55,3 +55,10 @@ def test_unavailable_method_and_failed_entry(make_entry):
     e = make_entry()
     e["gradient"]["central"]["median_error"] = None  # NaN gradients everywhere
     assert [f.metric for f in theory_findings(e) if f.regressed] == ["gradient.central.median_error"]
+
+
+def test_complex_step_on_a_non_analytic_function_is_not_judged(make_entry):
+    e = make_entry(median=1e-11)
+    e["gradient"]["complex"]["median_error"] = 0.3  # np.abs of a complex number, say
+    assert not [f for f in theory_findings(e) if f.regressed]
+    assert "gradient.complex.median_error" not in {f.metric for f in theory_findings(e)}
