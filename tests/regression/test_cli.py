@@ -6,6 +6,8 @@ import json
 import os
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from constraint_lab.cli.main import main
 
 
@@ -153,9 +155,20 @@ def test_baseline_replaces_a_corrupt_file_with_a_warning(project, capsys):
     assert json.loads((project / "b.json").read_text())["settings"] == {"samples": 4, "seed": 3, "dims": None}
 
 
-def test_baseline_write_errors_and_bad_settings(project, capsys):
+def test_unwritable_destinations_fail_before_measuring(project, capsys, spring_baseline, monkeypatch):
+    import constraint_lab.harness as harness
+
+    monkeypatch.setattr(harness, "run_report", lambda *a, **k: pytest.fail("measured anyway"))
     code, _, err = run(capsys, "baseline", "no/such/dir/b.json", "branchy", "--samples", "4")
-    assert code == 2 and "no/such/dir/b.json" in err
+    assert code == 2 and "no/such/dir/b.json" in err and "does not exist" in err
+    code, _, err = run(capsys, "baseline", "plugins", "branchy")
+    assert code == 2 and "it is a folder" in err
+    (project / "b.json").write_bytes(spring_baseline)
+    code, _, err = run(capsys, "check", "--baseline", "b.json", "--junit", "nowhere/j.xml")
+    assert code == 2 and "--junit nowhere/j.xml" in err
+
+
+def test_baseline_bad_names(project, capsys):
     code, _, err = run(capsys, "baseline", "b.json", "nothing-like-this")
     assert code == 5
     assert not (project / "b.json").exists()

@@ -29,6 +29,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, metavar="S", help=f"random seed (default {DEFAULT_SEED})")
 
 
+def check_destination(dest: str, what: str) -> None:
+    """Fail before measuring (which takes a while) when ``dest`` cannot be written."""
+    target = Path(dest)
+    if target.is_dir():
+        raise CLIError(ExitCode.USAGE, f"cannot write {what} {dest}: it is a folder")
+    if not (target.parent if str(target.parent) else Path(".")).is_dir():
+        raise CLIError(ExitCode.USAGE, f"cannot write {what} {dest}: the folder {target.parent} does not exist")
+
+
 def _previous(path: str, ctx) -> bl.Baseline | None:
     if not Path(path).exists():
         return None
@@ -40,6 +49,7 @@ def _previous(path: str, ctx) -> bl.Baseline | None:
 
 
 def run(args, ctx) -> int:
+    check_destination(args.path, "the baseline")
     previous = _previous(args.path, ctx)
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed,

@@ -13,6 +13,7 @@ from ...regression.check import run_check
 from ...reports.markdown import append_step_summary
 from ...reports.terminal import ProgressBar
 from ..exitcodes import CLIError, ExitCode
+from .baseline import check_destination
 
 HELP = "re-measure and compare with a baseline; exit 1 on a regression (never writes it)"
 
@@ -35,6 +36,9 @@ def run(args, ctx) -> int:
         baseline = bl.read(args.baseline)
     except bl.BaselineError as exc:
         raise CLIError(ExitCode.USAGE, str(exc)) from None
+    for opt in ("markdown", "junit"):
+        if getattr(args, opt):
+            check_destination(getattr(args, opt), f"--{opt}")
     chosen = ctx.select(args.names)
     result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
                        progress=ProgressBar(ctx.stderr))
