@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..ops import dot
+
 EPS = float(np.finfo(np.float64).eps)
 
 DEFAULT_RELATIVE_STEP: dict[str, float] = {
@@ -55,11 +57,14 @@ def length_scale_of_points(points: list[np.ndarray]) -> np.ndarray:
     """:func:`length_scale` from one ``(..., d)`` array per point (the layout the finite
     differences work in: a handful of dense vector ops instead of small-axis reductions)."""
     points = [p.real if np.iscomplexobj(p) else p for p in points]
-    mean = sum(points) / len(points)
+    mean = points[0]
+    for p in points[1:]:
+        mean = mean + p
+    mean = mean / len(points)
     sq = 0.0
     for p in points:
         centred = p - mean
-        sq = sq + np.einsum("...i,...i->...", centred, centred)
+        sq = sq + dot(centred, centred)
     scale = np.sqrt(np.asarray(sq, dtype=float) / len(points))
     good = (scale > 0) & (scale < np.inf)  # not single or coincident points, not NaN input
     if not good.all():
