@@ -105,16 +105,13 @@ def every_op(a, b, c, gain):
 
 
 @cl.constraint(arity=2, name="sin", sampler=_with_arity(
-    _params(c=_scalar, grad=_scalar, t0=_scalar, fmax=_scalar, pow=_scalar, numpy=_scalar,
-            shape=_scalar), 2))
-def clash(x, p, c, grad, t0, fmax, pow, numpy, shape):  # noqa: A002 - the point of the test
+    _params(c=_scalar, grad=_scalar, t0=_scalar, fmax=_scalar, pow=_scalar, exp=_scalar,
+            numpy=_scalar, shape=_scalar), 2))
+def clash(x, p, c, grad, t0, fmax, pow, exp, numpy, shape):  # noqa: A002 - the point of the test
     """Names that collide with C, math.h and the generated code's own: points x and p,
-    params c, grad, t0, fmax, pow, numpy and shape, constraint name sin.
-
-    (Not ``exp`` or ``sqrt``: mpmath's namespace in the reference lambdify has those.)
-    """
+    params c, grad, t0, fmax, pow, exp, numpy and shape, constraint name sin."""
     peak = ops.maximum(fmax * x[..., 0], pow) ** 1.5
-    return ops.norm(x - p) * c - grad * t0 + ops.exp(peak) - numpy * shape
+    return ops.norm(x - p) * c - grad * t0 + exp * ops.exp(peak) - numpy * shape
 
 
 @cl.constraint(arity=1, name="abs", dims=(2,), sampler=_with_arity(_params(max=_scalar, int=_scalar), 1))

@@ -42,11 +42,12 @@ def test_constraint_names_become_identifiers(c, lang, expected):
 def test_inputs_that_clash_are_renamed():
     src = codegen_cases.clash.codegen("c", 2)
     for line in ("const double c_ = p[0];", "const double grad_ = p[1];", "const double t0 = p[2];",
-                 "const double fmax_ = p[3];", "const double pow_ = p[4];"):
+                 "const double fmax_ = p[3];", "const double pow_ = p[4];",
+                 "const double exp_ = p[5];"):
         assert line in src
     assert re.search(r"const double t_0 = ", src)  # temporaries step around the param t0
     py = codegen_cases.clash.codegen("python", 2)
-    assert "numpy_ = p[..., 5]" in py and "shape_ = p[..., 6]" in py
+    assert "numpy_ = p[..., 6]" in py and "shape_ = p[..., 7]" in py
     py = codegen_cases.builtin_names.codegen("python", 2)
     assert "max_ = p[..., 0]" in py and "int_ = p[..., 1]" in py
     assert "const double int_ = p[1];" in codegen_cases.builtin_names.codegen("c", 2)
