@@ -41,16 +41,13 @@ HELP = "run a scene; save its trajectory (.npz), an animation (.gif) or a filmst
 
 FORMATS = (".npz", ".gif", ".png")
 FILMSTRIP_PANELS = 6
-VIEW_AZIMUTH, VIEW_ELEVATION = math.radians(30.0), math.radians(20.0)  # 3D scenes, degrees
+VIEW_AZIMUTH, VIEW_ELEVATION = math.radians(30.0), math.radians(20.0)  # how 3D scenes are seen
 GIF_MIN_DELAY_MS = 20  # browsers play shorter GIF frame delays at 100 ms
 
 
 def _count(minimum: int):
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise ValueError from None
+        value = int(text)  # argparse turns the ValueError into "invalid <name> value"
         if value < minimum:
             raise ValueError
         return value
@@ -246,7 +243,6 @@ class Painter:
         from matplotlib.figure import Figure
         from matplotlib.patches import Polygon
 
-        self.traj = traj
         self.screen = project(traj)
         self.edges = edges
         lo, hi = traj.reshape(-1, traj.shape[-1]).min(axis=0), traj.reshape(-1, traj.shape[-1]).max(axis=0)
