@@ -153,12 +153,17 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
     """Trace ``c`` in dimension ``d`` (use :meth:`Constraint.symbolic`, which caches)."""
     if d not in c.dims:
         raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
+    params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
+    taken = {str(s) for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
     points = np.empty((c.arity, d), dtype=object)
     for i, pname in enumerate(c.point_names):
         for j in range(d):
-            points[i, j] = sympy.Symbol(f"{pname}_{AXES[j]}", real=True)
+            name = f"{pname}_{AXES[j]}"
+            while name in taken:  # a param named like a coordinate ('a_x') must stay distinct
+                name += "_"
+            taken.add(name)
+            points[i, j] = sympy.Symbol(name, real=True)
     points = points.view(TraceArray)
-    params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
     try:
         out = c.fn(*[points[i] for i in range(c.arity)], **params)
         arr = np.asarray(out, dtype=object)
@@ -182,4 +187,8 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
     if stray:  # e.g. a returned string that sympify made a Symbol: its exact gradient would be 0
         raise NotTraceable(c.name, f"the traced output depends on {', '.join(stray)}, which are "
                                    "not its points or params")
-    return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params)
+    try:
+        return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params)
+    except Exception as exc:  # differentiation or printing failed (e.g. floor, custom functions)
+        raise NotTraceable(c.name, f"sympy could not differentiate or compile the traced "
+                                   f"expression ({type(exc).__name__}: {exc})") from exc

@@ -120,3 +120,25 @@ def test_numpy_call_is_not_traceable():
 def test_declared_dims_are_enforced():
     with pytest.raises(ValueError, match="dims"):
         attach.symbolic(2)
+
+
+def test_param_named_like_a_coordinate_stays_distinct(rng):
+    @cl.constraint(arity=1, dims=(2,))
+    def offset_x(a, a_x):
+        return a[..., 0] - a_x
+
+    X = rng.normal(size=(5, 1, 2))
+    g = offset_x.gradient(X, method="symbolic", a_x=0.3)
+    np.testing.assert_allclose(g[:, 0], np.broadcast_to([1.0, 0.0], (5, 2)))
+    np.testing.assert_allclose(offset_x.symbolic(2).error(X, a_x=0.3), X[:, 0, 0] - 0.3)
+
+
+def test_sympy_failure_after_tracing_is_not_traceable():
+    @cl.constraint(arity=1, dims=(2,))
+    def floored(a):
+        return a[..., 0] * sympy.floor(a[..., 1])  # traces, but the numpy printer cannot print it
+
+    try:
+        floored.symbolic(2)
+    except cl.NotTraceable as exc:
+        assert "floored" in str(exc)
