@@ -37,4 +37,7 @@ def constraint_lab_scenes():
     returning a :class:`constraint_lab.Scene` or a ``(Scene, solver_settings)`` pair, where
     ``solver_settings`` is a dict of :class:`constraint_lab.Solver` keyword arguments.  It is
     what ``constraint-lab simulate NAME`` runs.
+
+    A builder that accepts a ``registry`` keyword is passed the registry ``simulate`` loaded,
+    so a scene can use constraints from any plugin by name (``registry["distance"]``).
     """
