@@ -186,14 +186,13 @@ class ConstraintItem(pytest.Item):
         theory = [f for f in theory_findings(entry) if f.regressed]
         regressed = []
         base = state.baseline
-        if base is not None and entry.get("status") == "ok":
-            b = base.entry(self.constraint, self.dim)
-            if b is None:
-                state.missing.append((self.constraint, self.dim))
-            else:
-                regressed = [f for f in compare_entry(self.constraint, self.dim, b, entry_of(entry),
-                                                      lambda path: base.tolerance(self.constraint, path))
-                             if f.regressed]
+        b = base.entry(self.constraint, self.dim) if base is not None else None
+        if base is not None and b is None:
+            state.missing.append((self.constraint, self.dim))
+        elif b is not None and entry.get("status") == "ok":  # a failed entry is a theory finding
+            regressed = [f for f in compare_entry(self.constraint, self.dim, b, entry_of(entry),
+                                                  lambda path: base.tolerance(self.constraint, path))
+                         if f.regressed]
         if theory or regressed:
             why = (["is less accurate than theory allows"] if theory else []) + (
                 [f"regressed against the baseline {base.path}"] if regressed else [])
