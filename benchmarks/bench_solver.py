@@ -126,13 +126,17 @@ def naive_sweep(x: np.ndarray, inv_mass: np.ndarray, edges: np.ndarray, rest: np
 # --------------------------------------------------------------------------- timing
 
 
-def best_of(repeats: int, run) -> tuple[float, object]:
-    best, out = float("inf"), None
+def race(runs: dict, repeats: int) -> dict:
+    """Best wall time and last result of each run, the runs interleaved round-robin so that
+    a machine busy with other work slows them all alike."""
+    best = {name: (float("inf"), None) for name in runs}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = run()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            out = run()
+            t = time.perf_counter() - t0
+            best[name] = (min(best[name][0], t), out)
+    return best
 
 
 def bench(N: int, sweeps: int, repeats: int, naive: bool) -> None:
@@ -150,47 +154,48 @@ def bench(N: int, sweeps: int, repeats: int, naive: bool) -> None:
             ref.sweep(x)
         return ref.residual(x)
 
-    t_ref, r_ref = best_of(repeats, run_ref)
-    print(f"{'implementation':34s} {'seconds':>9s} {'x analytic':>10s} {'residual':>10s} {'x res':>6s}")
-    print(f"{'analytic numpy colored (ref)':34s} {t_ref:9.4f} {1.0:10.2f} {r_ref:10.3e} {1.0:6.2f}")
-
-    def solver_row(label: str, gradient: str, scheme: str, n_sweeps: int = sweeps, scale: float = 1.0):
-        solver = cl.Solver(scene, gradient=gradient, scheme=scheme)
-
+    def projection(solver, n_sweeps=sweeps):
         def run():
             scene.positions[...] = x0
-            return solver.project(iterations=n_sweeps)
+            return solver.project(iterations=n_sweeps)[-1]
+        return run
 
-        t, hist = best_of(repeats if n_sweeps == sweeps else 1, run)
-        t *= scale
-        res = hist[-1] if n_sweeps == sweeps else float("nan")
-        print(f"{label:34s} {t:9.4f} {t / t_ref:10.2f} {res:10.3e} {res / r_ref:6.2f}")
-        return solver, t
-
-    solver, t_fd = solver_row("solver colored central", "central", "colored")
+    central = cl.Solver(scene, gradient="central", scheme="colored")
 
     def sweeps_only():
         scene.positions[...] = x0
-        plan = solver.plan
+        plan = central.plan
         plan.refresh(scene.inv_mass, 1.0)
         for _ in range(sweeps):
-            plan.sweep(solver.kernel, scene.positions)
+            plan.sweep(central.kernel, scene.positions)
+        return plan.residual(scene.positions)
 
-    t_sweeps, _ = best_of(repeats, sweeps_only)
-    print(f"{'  (sweeps only, no residual)':34s} {t_sweeps:9.4f} {t_sweeps / t_ref:10.2f}")
-    solver_row("solver colored forward", "forward", "colored")
-    solver_row("solver colored symbolic", "symbolic", "colored")
-    solver_row("solver jacobi central", "central", "jacobi")
-    if N <= 64:
-        solver_row("solver gauss-seidel (1 sweep x20)", "central", "gauss-seidel", 1, sweeps)
+    runs = {
+        "analytic numpy colored (ref)": run_ref,
+        "solver colored central": projection(central),
+        "  (sweeps only, no residual)": sweeps_only,
+        "solver colored forward": projection(cl.Solver(scene, gradient="forward")),
+        "solver colored symbolic": projection(cl.Solver(scene, gradient="symbolic")),
+        "solver jacobi central": projection(cl.Solver(scene, scheme="jacobi")),
+    }
+    results = race(runs, repeats)
+    if N <= 64:  # serial Gauss-Seidel is a Python loop over instances: one sweep, scaled
+        serial = cl.Solver(scene, scheme="gauss-seidel")
+        t, _ = race({"gs": projection(serial, 1)}, 1)["gs"]
+        results["solver gauss-seidel (1 sweep x20)"] = (t * sweeps, float("nan"))
+    t_ref, r_ref = results["analytic numpy colored (ref)"]
+    print(f"{'implementation':34s} {'seconds':>9s} {'x analytic':>10s} {'residual':>10s} {'x res':>6s}")
+    for name, (t, res) in results.items():
+        print(f"{name:34s} {t:9.4f} {t / t_ref:10.2f} {res:10.3e} {res / r_ref:6.2f}")
+    t_fd = results["solver colored central"][0]
 
-    # memory: the same 20 sweeps again must not allocate more than the first time
+    # memory: three times the sweeps must not allocate more than the first time
     scene.positions[...] = x0
     tracemalloc.start()
-    solver.project(iterations=sweeps)
+    central.project(iterations=sweeps)
     first = tracemalloc.get_traced_memory()[1]
     tracemalloc.reset_peak()
-    solver.project(iterations=sweeps * 3)
+    central.project(iterations=sweeps * 3)
     again = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     print(f"peak traced memory: {first / 2**20:.1f} MiB for {sweeps} sweeps, "
@@ -211,7 +216,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 256])
     ap.add_argument("--sweeps", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-naive", action="store_true", help="skip the slow Python-loop baseline")
     args = ap.parse_args()
     print(f"# bench_solver: {platform.machine()}, numpy {np.__version__}, python {platform.python_version()}")

@@ -34,7 +34,7 @@ def test_every_gradient_method_converges_to_the_same_pose(method, chain):
     assert history[-1] < 1e-8
     reference = chain(n=4)
     cl.Solver(reference, gradient="symbolic").project(iterations=150)
-    tol = 1e-5 if method == "forward" else 1e-8  # forward FD errs by ~sqrt(eps) per step
+    tol = 1e-8 if method == "forward" else 1e-11  # forward FD errs by ~sqrt(eps) per step
     np.testing.assert_allclose(scene.positions, reference.positions, atol=tol)
 
 
