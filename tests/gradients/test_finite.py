@@ -179,3 +179,14 @@ def test_property_translation_invariance_and_accuracy(seed, shift, scale):
     # accuracy degrades only by the digits lost to the shift
     lost = max(1.0, abs(shift) / scale)
     assert np.median(relative_error(g, ref, 3, 3)) < 1e-8 * lost
+
+
+
+def test_configuration_below_the_coordinate_resolution_is_reported_not_guessed():
+    # a 1e-8 triangle at 1e6: the forward step (1.5e-16) is below the ulp of 1e6 (1.2e-10), so
+    # no difference quotient can resolve it; that is an error naming the constraint, never a
+    # made-up gradient (the solver skips such an instance)
+    X = np.array([[[1e6, 1e6, 1e6], [1e6 + 1e-8, 1e6, 1e6], [1e6 + 1e-8, 1e6 + 1e-8, 1e6]]])
+    with pytest.raises(cl.ConstraintError, match="'angle'.*NaN or inf"):
+        angle.gradient(X, method="forward", rest=0.3)
+    assert np.all(np.isfinite(angle.gradient(X, method="symbolic", rest=0.3)))
