@@ -45,11 +45,14 @@ DEGENERATE = 1e-300
 class Block:
     """Instances of one constraint type that share no particle, plus their buffers.
 
-    Coordinates are stored *coordinate-major*: row ``a * d + c`` of ``XT`` ``(arity * d, k)``
+    Coordinates are gathered *coordinate-major*: row ``a * d + c`` of ``XT`` ``(arity * d, k)``
     holds component ``c`` of point ``a`` of every instance.  Every elementwise operation of
     the kernel then runs along the long instance axis (numpy is several times slower on the
     short ``(arity, d)`` axes), and gather and scatter are single 1-D ``take``/assignments
-    into the flat position array through the element indices ``elem``.
+    into the flat position array through the element indices ``elem``.  ``XT`` is a fresh
+    array per gather, not a buffer kept per block: a just-freed block of the same size comes
+    back hot from the allocator, while one buffer per block is cold by the time its color
+    comes round again (measured 2.4x slower gathers at 32k instances per color).
 
     ``lam`` is a view into the solver's multiplier storage, so updating it in place updates
     what :attr:`constraint_lab.Solver.lambdas` reports.  ``wT``, ``at`` and ``scale`` depend
@@ -63,18 +66,12 @@ class Block:
     lam: np.ndarray                       # (k, rows) view
     d: int
     elem: np.ndarray = field(init=False)  # (arity * d, k) flat element indices into x
-    XT: np.ndarray = field(init=False)    # (arity * d, k) gathered coordinates
-    X: np.ndarray = field(init=False)     # (k, arity, d) view of XT, for the gradient call
     wT: np.ndarray | None = None          # (arity * d, k) inverse mass per coordinate
     at: np.ndarray | None = None          # (k,) alpha / dt^2, None when every alpha is 0
     scale: np.ndarray | None = None       # (k,) Jacobi under-relaxation, None for 1
 
     def __post_init__(self) -> None:
-        k, arity = self.particles.shape
-        d = self.d
-        self.elem = element_indices(self.particles, d)
-        self.XT = np.empty((arity * d, k))
-        self.X = self.XT.T.reshape(k, arity, d)
+        self.elem = element_indices(self.particles, self.d)
 
     def __len__(self) -> int:
         return int(self.particles.shape[0])
@@ -90,8 +87,8 @@ class Block:
         self.at = self.compliance * inv_dt2 if np.any(self.compliance > 0) else None
 
     def gather(self, flat_x: np.ndarray) -> np.ndarray:
-        """Fill ``XT`` from the flat positions; returns it."""
-        return np.take(flat_x, self.elem, out=self.XT)
+        """``XT`` ``(arity * d, k)``: the block's coordinates from the flat positions."""
+        return np.take(flat_x, self.elem)
 
 
 def element_indices(particles: np.ndarray, d: int) -> np.ndarray:
@@ -115,14 +112,15 @@ class NumpyKernel:
         """Gauss-Seidel update of one block, in place on ``flat_x`` (``x.reshape(-1)``) and
         ``block.lam``.  No particle repeats in a block: plain assignment scatters."""
         XT = block.gather(flat_x)
-        XT += self.correction(block)
+        XT += self.correction(block, XT)
         flat_x[block.elem] = XT
 
-    def correction(self, block: Block) -> np.ndarray:
-        """Position corrections ``(arity * d, k)`` for the gathered ``block.XT``; updates
-        ``block.lam``.  The Jacobi scheme accumulates these instead of scattering them."""
+    def correction(self, block: Block, XT: np.ndarray) -> np.ndarray:
+        """Position corrections ``(arity * d, k)`` for the gathered coordinates ``XT``;
+        updates ``block.lam``.  The Jacobi scheme accumulates these instead of scattering."""
         c = block.constraint
-        C, G = value_and_gradient(c, block.X, block.params, self.method, self.step)
+        X = XT.T.reshape(len(block), c.arity, block.d)  # (k, arity, d) view
+        C, G = value_and_gradient(c, X, block.params, self.method, self.step)
         if c.rows == 1:
             return _scalar_correction(block, C[:, 0], G, c.kind == "inequality")
         dx = _vector_correction(block, C, G, c.kind == "inequality")

@@ -55,12 +55,10 @@ class Batch:
     lam: np.ndarray = field(default=None)
     blocks: list[Block] = field(default_factory=list)
     elem: np.ndarray = field(default=None)   # (arity * d, K) for evaluating the whole batch
-    XT: np.ndarray = field(default=None)
 
     def values(self, flat_x: np.ndarray) -> np.ndarray:
         """``C`` of every instance ``(K, rows)`` at the flat positions (NaN where degenerate)."""
-        np.take(flat_x, self.elem, out=self.XT)
-        X = self.XT.T.reshape(self.indices.shape + (-1,))
+        X = np.take(flat_x, self.elem).T.reshape(self.indices.shape + (-1,))
         return self.constraint.evaluate(X, self.params, check=False)
 
     def cut(self, parts: list[np.ndarray], d: int) -> None:
@@ -68,7 +66,6 @@ class Batch:
         self.order = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
         self.lam = np.zeros((self.order.size, self.constraint.rows))
         self.elem = element_indices(self.indices, d)
-        self.XT = np.empty(self.elem.shape)
         self.blocks, at = [], 0
         for ids in parts:
             self.blocks.append(Block(
@@ -156,8 +153,7 @@ class Plan:
         acc = self.accumulator
         acc[...] = 0.0
         for blk in self.blocks:
-            blk.gather(flat)
-            dx = kernel.correction(blk)
+            dx = kernel.correction(blk, blk.gather(flat))
             acc += np.bincount(blk.elem.reshape(-1), weights=dx.reshape(-1), minlength=acc.size)
         flat += acc
 
