@@ -73,37 +73,35 @@ class _Workspace(threading.local):
 _workspace = _Workspace()
 
 
-def _stacked_points(bases: list[np.ndarray], nb: int, offsets: tuple, h: np.ndarray, dtype,
+def _stacked_points(bases: np.ndarray, nb: int, offsets: tuple, h: np.ndarray, dtype,
                     taken: np.ndarray | None = None) -> list[np.ndarray]:
     """One contiguous ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies,
     then for each stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
 
-    Per-point arrays, not one ``(..., arity, d)`` stack: the error function reads each point's
-    components, and contiguous arrays make those reads (and every temporary) dense.
-
-    The perturbed entries of point ``i`` -- row ``nb + s*k + i*d + c``, component ``c`` -- form
-    one strided ``(m, d, n)`` view, so all its shifts are a single add, and ``taken`` (when
-    given, ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``, exact in
-    floating point, in one subtraction.  Two ops per point instead of ``2 m d`` small ones.
+    ``bases`` is ``(arity, *batch, d)``.  Per-point arrays, not one ``(..., arity, d)`` stack:
+    the error function reads each point's components, and contiguous arrays make those reads
+    (and every temporary) dense.  They are consecutive in one workspace buffer, so the
+    perturbed entries of every point -- row ``nb + s*k + i*d + c``, component ``c`` of point
+    ``i`` -- form one strided ``(arity, m, d, n)`` view: all shifts are a single add, and
+    ``taken`` (when given, ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``,
+    exact in floating point, in one subtraction.  Three ops whatever the arity.
     """
-    arity, d = len(bases), bases[0].shape[-1]
+    arity, d = bases.shape[0], bases.shape[-1]
     k = arity * d
-    rows = nb + len(offsets) * k
-    n = math.prod(bases[0].shape[:-1])
     m = len(offsets)
-    shifts = np.multiply.outer(np.asarray(offsets), np.reshape(h, -1))[:, None, :]  # (m, 1, n)
-    points = []
-    for i, base in enumerate(bases):
-        P = _workspace.get(i, (rows,) + base.shape, dtype)
-        np.copyto(P, base)
-        item = P.itemsize
-        diag = np.ndarray((m, d, n), dtype=P.dtype, buffer=P, offset=(nb + i * d) * n * d * item,
-                          strides=(k * n * d * item, (n * d + 1) * item, d * item))
-        diag += shifts
-        if taken is not None:
-            np.subtract(diag, base.reshape(n, d).T, out=taken[:, i * d:(i + 1) * d].reshape(m, d, n))
-        points.append(P)
-    return points
+    rows = nb + m * k
+    n = math.prod(bases.shape[1:-1])
+    W = _workspace.get(0, (arity, rows) + bases.shape[1:], dtype)
+    np.copyto(W, bases[:, None])
+    item = W.itemsize
+    nd = n * d
+    diag = np.ndarray((arity, m, d, n), dtype=W.dtype, buffer=W, offset=nb * nd * item,
+                      strides=((rows + d) * nd * item, k * nd * item, (nd + 1) * item, d * item))
+    diag += np.multiply.outer(np.asarray(offsets), np.reshape(h, -1))[None, :, None, :]
+    if taken is not None:
+        out = taken.reshape(m, arity, d, n).transpose(1, 0, 2, 3)
+        np.subtract(diag, bases.reshape(arity, n, d).transpose(0, 2, 1)[:, None], out=out)
+    return list(W)
 
 
 def _real_differences(c: "Constraint", bases, params, method, h, with_value):
@@ -211,7 +209,8 @@ def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: in
 
 
 def _block(c: "Constraint", X: np.ndarray, params, method: str, rel: float, with_value: bool):
-    bases = [np.ascontiguousarray(X[..., i, :]) for i in range(X.shape[-2])]
+    # (arity, *batch, d) in one copy; its rows are the contiguous per-point arrays
+    bases = np.ascontiguousarray(X.transpose((X.ndim - 2,) + tuple(range(X.ndim - 2)) + (X.ndim - 1,)))
     with np.errstate(all="ignore"):
         h = rel * length_scale_of_points(bases)
         if method == "complex":
