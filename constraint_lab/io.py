@@ -32,6 +32,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         if folder.exists():
             raise NotADirectoryError(errno.ENOTDIR, f"{folder} is not a folder", str(target))
         raise FileNotFoundError(errno.ENOENT, f"the folder {folder} does not exist", str(target))
+    if target.is_dir():  # os.replace would fail only after the whole file was written
+        raise IsADirectoryError(errno.EISDIR, f"{target} is a folder", str(target))
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
                                dir=folder)
     os.close(fd)

@@ -77,6 +77,8 @@ def violation(kind: str, C: np.ndarray) -> float:
 def _finite_array(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """``value`` as a fresh float64 array, or ``ValueError`` naming ``name``."""
     try:
+        if value is None:  # np.array(None, dtype=float) is NaN: say what is really wrong
+            raise TypeError
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"scene {name} must be numeric, got {type(value).__name__}") from None

@@ -58,6 +58,19 @@ def _finite_float(name: str, value: Any, lo: float = 0.0, lo_open: bool = False)
     return v
 
 
+DT_RANGE = (1e-100, 1e100)
+"""Substep lengths allowed: outside, ``1 / h**2`` (XPBD's compliance scale) or ``g h**2``
+leave floating-point range and a single step could write inf into the positions."""
+
+
+def _time_step(dt: Any, substeps: int) -> float:
+    dt = _finite_float("dt", dt, 0.0, lo_open=True)
+    if not DT_RANGE[0] <= dt / substeps <= DT_RANGE[1]:
+        raise ValueError(f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
+                         f"seconds, got dt={dt!r} with {substeps} substep(s)")
+    return dt
+
+
 class Solver:
     """XPBD solver for a :class:`~constraint_lab.Scene`.
 
@@ -140,7 +153,7 @@ class Solver:
         Returns the scene residual (largest violation) after each sweep.
         """
         n_iter = self.iterations if iterations is None else _positive_int("iterations", iterations, 0)
-        dt = _finite_float("dt", dt, 0.0, lo_open=True)
+        dt = _time_step(dt, 1)
         scene = self.scene
         scene.check_state()
         plan = self.plan
@@ -154,7 +167,7 @@ class Solver:
     def step(self, dt: float) -> None:
         """Advance the scene by ``dt``: predict with gravity and damping, project, update
         velocities, ``substeps`` times."""
-        dt = _finite_float("dt", dt, 0.0, lo_open=True)
+        dt = _time_step(dt, self.substeps)
         scene = self.scene
         scene.check_state()
         plan = self.plan

@@ -79,7 +79,7 @@ def test_success_uses_the_usual_file_mode(tmp_path):
 @pytest.mark.parametrize("where, error, words", [
     ("missing/out.json", FileNotFoundError, "the folder"),
     ("afile/out.json", NotADirectoryError, "is not a folder"),
-    ("adir", IsADirectoryError, ""),
+    ("adir", IsADirectoryError, "is a folder"),
 ])
 def test_bad_destinations(tmp_path, where, error, words):
     (tmp_path / "afile").write_text("x")
@@ -93,7 +93,7 @@ def test_bad_destinations(tmp_path, where, error, words):
 @pytest.mark.parametrize("where, fragment", [
     ("missing/out.json", "the folder"),
     ("afile/out.json", "is not a folder"),
-    ("adir", "Is a directory"),
+    ("adir", "is a folder"),
 ])
 def test_context_writers_exit_2_in_one_sentence(tmp_path, where, fragment):
     (tmp_path / "afile").write_text("x")
