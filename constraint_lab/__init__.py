@@ -27,7 +27,6 @@ from .errors import (
     NotTraceable,
     PluginError,
 )
-from .gradients.symbolic import SymbolicConstraint
 from .registry import PluginInfo, Registry, hookimpl, hookspec, load
 from .solver import Scene, Solver
 
@@ -42,3 +41,13 @@ __all__ = [
     "PluginInfo", "Registry", "Scalar", "Scene", "Solver", "SymbolicConstraint", "Vector", "constraint",
     "hookimpl", "hookspec", "load", "ops", "__version__",
 ]
+
+
+def __getattr__(name: str):
+    # sympy costs ~0.3 s to import; load it with the first trace, not with the package (the
+    # pytest plugin imports constraint_lab in every test run of every user)
+    if name == "SymbolicConstraint":
+        from .gradients.symbolic import SymbolicConstraint
+
+        return SymbolicConstraint
+    raise AttributeError(f"module 'constraint_lab' has no attribute {name!r}")

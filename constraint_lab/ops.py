@@ -28,6 +28,7 @@ import contextlib
 import contextvars
 import math
 import operator
+import sys
 from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
@@ -46,16 +47,21 @@ class _Pi(float):
 pi = _Pi(math.pi)
 
 
-def _register_sympy_pi() -> None:
-    # sympify finds float's converter through the MRO before any hook on the instance, so the
-    # subclass gets a converter of its own.
+def register_sympy_pi() -> None:
+    """Make ``sympify(ops.pi)`` the exact ``sympy.pi``.
+
+    sympify finds float's converter through the MRO before any hook on the instance, so the
+    subclass needs a converter of its own.  Called by the tracer (and here, if sympy is
+    already loaded): importing sympy at package import would cost every user ~0.3 s.
+    """
     from sympy import pi as sympy_pi
     from sympy.core.sympify import converter
 
     converter[_Pi] = lambda _: sympy_pi
 
 
-_register_sympy_pi()
+if "sympy" in sys.modules:
+    register_sympy_pi()
 
 # --------------------------------------------------------------------------- backends
 

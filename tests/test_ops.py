@@ -83,6 +83,13 @@ def test_sympy_where_becomes_piecewise():
 
 
 def test_pi_is_exact_in_sympy():
+    import constraint_lab as cl
+
+    @cl.constraint(arity=1, dims=(2,))
+    def half_turn(p):
+        return ops.atan2(p[..., 1], p[..., 0]) - ops.pi
+
+    assert half_turn.symbolic(2).scalar_expr.has(sympy.pi)
     assert sympy.sympify(ops.pi) is sympy.pi
     assert float(ops.pi) == math.pi
 

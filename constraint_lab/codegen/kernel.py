@@ -125,13 +125,6 @@ def program(c: "Constraint", d: int) -> Program:
                                    f"({type(exc).__name__}: {first})") from exc
     inputs = [Input(sym, "x", k) for k, sym in enumerate(s.coordinates)]
     inputs += [Input(sym, "p", k) for k, sym in enumerate(s.param_args)]
-    seen: dict = {}
-    for inp in inputs:
-        if inp.symbol in seen:  # e.g. a param named 'a_x' beside a point named 'a'
-            raise CodegenError(c.name, "source", f"the traced symbol '{inp.symbol}' is both "
-                                                 f"{_describe(c, d, seen[inp.symbol])} and "
-                                                 f"{_describe(c, d, inp)}; rename the param")
-        seen[inp.symbol] = inp
     outputs = list(s.expr) + list(s.jacobian)
     # Plain symbols, not Dummy: terms print in sort order, and a Dummy sorts by a global
     # counter, which would make the source depend on what ran before.
@@ -239,13 +232,6 @@ def check_dim(c: "Constraint", d: int | None) -> int:
 
 
 # --------------------------------------------------------------------------- header text
-
-
-def _describe(c: "Constraint", d: int, inp: Input) -> str:
-    if inp.array == "x":
-        point, axis = divmod(inp.index, d)
-        return f"coordinate {AXES[axis]} of point '{c.point_names[point]}'"
-    return f"p[{inp.index}]"
 
 
 def header_lines(k: Kernel, span) -> list[str]:

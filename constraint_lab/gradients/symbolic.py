@@ -16,7 +16,7 @@ import numpy as np
 import sympy
 
 from ..errors import NotTraceable
-from ..ops import TraceArray
+from ..ops import TraceArray, register_sympy_pi
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -153,6 +153,7 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
     """Trace ``c`` in dimension ``d`` (use :meth:`Constraint.symbolic`, which caches)."""
     if d not in c.dims:
         raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
+    register_sympy_pi()
     params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
     taken = {str(s) for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
     points = np.empty((c.arity, d), dtype=object)

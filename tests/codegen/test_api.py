@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 
 import codegen_cases
@@ -85,14 +86,17 @@ def test_expression_without_a_c_equivalent_is_codegen_error():
     assert isinstance(info.value, cl.NotTraceable)
 
 
-def test_ambiguous_symbols_are_refused():
-    """A param named like a coordinate traces to the same sympy symbol: say so, don't guess."""
+def test_param_named_like_a_coordinate_is_its_own_input():
+    """The tracer keeps a param named 'a_x' distinct from coordinate x of point 'a'."""
     @cl.constraint(arity=1, dims=(2,))
     def aliased(a, a_x):
         return a[..., 0] - a_x
 
-    with pytest.raises(CodegenError, match="'a_x' is both coordinate x of point 'a' and p\\[0\\]"):
-        aliased.codegen("c")
+    namespace: dict = {}
+    exec(aliased.codegen("python"), namespace)
+    c, grad = namespace["aliased"](np.array([2.0, 5.0]), np.array([0.5]))
+    np.testing.assert_allclose(c, [1.5])
+    np.testing.assert_allclose(grad, [1.0, 0.0])
 
 
 def test_source_does_not_depend_on_what_ran_before():
