@@ -16,10 +16,11 @@ plan calling the kernel.  The schemes differ only in how they cut the instances 
 ``jacobi``
     One block per constraint type holding every instance, all evaluated at the positions of
     the start of the sweep; the corrections are summed per particle and applied together.
-    To stay stable, instance ``j`` is under-relaxed by ``relaxation / n_j`` where ``n_j`` is the
-    largest number of instances touching one of its movable particles.  Scaling the
-    multiplier by the same factor keeps ``x - x_pred = W J^T lambda`` exact, so ``lambda``
-    still measures the constraint force.  Order-independent; converges more slowly.
+    To stay stable, instance ``j`` is scaled by ``min(1, relaxation / n_j)`` where ``n_j`` is
+    the largest number of instances touching one of its movable particles (an instance alone
+    on its particles takes the full Newton step).  Scaling the multiplier by the same factor
+    keeps ``x - x_pred = W J^T lambda`` exact, so ``lambda`` still measures the constraint
+    force.  Order-independent; converges more slowly.
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def _batch(constraint: Constraint, members: list[tuple[int, object]]) -> Batch:
 class Plan:
     """The blocks of one scheme for one scene topology, and the sweep over them."""
 
-    def __init__(self, scene: Scene, scheme: str, relaxation: float = 1.0):
+    def __init__(self, scene: Scene, scheme: str, relaxation: float = 1.5):
         if scheme not in SCHEMES:
             raise ValueError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
         self.scheme = scheme
@@ -135,7 +136,7 @@ class Plan:
             blk.refresh(inv_mass, inv_dt2)
             if self.scheme == "jacobi":
                 count = np.where(blk.w > 0, self.touching[blk.particles], 0.0).max(axis=1)
-                blk.scale = self.relaxation / np.maximum(count, 1.0)
+                blk.scale = np.minimum(1.0, self.relaxation / np.maximum(count, 1.0))
         for b in self.batches:
             b.lam[...] = 0.0
 
@@ -186,6 +187,6 @@ class Plan:
         return out
 
 
-def build_plan(scene: Scene, scheme: str, relaxation: float = 1.0) -> Plan:
+def build_plan(scene: Scene, scheme: str, relaxation: float = 1.5) -> Plan:
     """The :class:`Plan` of ``scheme`` for the current topology of ``scene``."""
     return Plan(scene, scheme, relaxation)

@@ -77,7 +77,7 @@ class Solver:
     ``gradient``: ``forward | central | complex | richardson | symbolic`` (the exact sympy
     gradient, for A/B runs against finite differences); ``step`` overrides the relative FD
     step.  ``scheme``: ``gauss-seidel | colored | jacobi``; ``relaxation`` is Jacobi's
-    over/under-relaxation factor ``omega`` (``0 < omega < 2``).  ``gravity`` is a ``(d,)``
+    relaxation factor ``omega`` (``0 < omega < 2``; 1.5 as in Macklin et al. 2014).  ``gravity`` is a ``(d,)``
     acceleration; ``damping`` a velocity decay rate in 1/s (``v *= exp(-damping h)``).
 
     Raises ``ValueError`` for bad settings and :class:`constraint_lab.NotTraceable` when
@@ -93,7 +93,7 @@ class Solver:
         substeps: int = 1,
         gravity: Any = None,
         damping: float = 0.0,
-        relaxation: float = 1.0,
+        relaxation: float = 1.5,
         step: float | None = None,
     ):
         if not isinstance(scene, Scene):

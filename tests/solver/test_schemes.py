@@ -151,16 +151,18 @@ def test_sweeps_do_not_grow_memory():
     scene.add(distance, np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1))
     scene.positions += np.random.default_rng(0).normal(scale=0.05, size=x.shape)
     solver = cl.Solver(scene)
-    solver.project(iterations=5)
+    solver.project(iterations=40)
     tracemalloc.start()
-    solver.project(iterations=5)
+    solver.project(iterations=40)
     few = tracemalloc.get_traced_memory()
     tracemalloc.reset_peak()
-    solver.project(iterations=40)
+    solver.project(iterations=400)
     many = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    assert many[0] <= few[0] + 4096           # nothing retained per sweep
-    assert many[1] <= few[1] * 1.1 + 65536    # the peak does not grow with the sweep count
+    # ten times the sweeps: nothing retained (a few KiB are CPython's float free list) and
+    # no higher peak -- the temporaries of one sweep are freed before the next
+    assert many[0] <= few[0] + 8192
+    assert many[1] <= few[1] * 1.1 + 65536
 
 
 @pytest.mark.parametrize("kwargs, match", [
