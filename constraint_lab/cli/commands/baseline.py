@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ...regression import baseline as bl
 from ..exitcodes import CLIError, ExitCode
+from .report import MAX_SAMPLES, _int_in  # the same argument rules as 'report'
 
 HELP = "measure constraints and write a baseline file for 'check'"
 
@@ -22,11 +23,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON)")
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: all registered)")
-    parser.add_argument("--dim", type=int, action="append", dest="dims", metavar="D",
+    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", dest="dims", metavar="D",
                         help="only this dimension (repeatable; default: each constraint's dims)")
-    parser.add_argument("--samples", type=int, metavar="N",
+    parser.add_argument("--samples", type=_int_in("--samples", 1, MAX_SAMPLES), metavar="N",
                         help=f"random configurations per constraint (default {DEFAULT_SAMPLES})")
-    parser.add_argument("--seed", type=int, metavar="S", help=f"random seed (default {DEFAULT_SEED})")
+    parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), metavar="S", help=f"random seed (default {DEFAULT_SEED})")
 
 
 def check_destination(dest: str, what: str) -> None:

@@ -332,7 +332,10 @@ def run(args, ctx) -> int:
     solver, used = make_solver(args.scene, scene, settings, args)
     progress = ProgressBar(ctx.stderr)
     started = time.perf_counter()
-    traj, residual = simulate(solver, args.frames, args.dt, progress)
+    try:
+        traj, residual = simulate(solver, args.frames, args.dt, progress)
+    except ValueError as exc:  # the solver refused: a dt out of range, a scene gone NaN
+        raise CLIError(ExitCode.USAGE, f"scene '{args.scene}': {exc}") from None
     seconds = time.perf_counter() - started
     times = args.dt * np.arange(args.frames)
     edges = drawing_edges(scene)
