@@ -131,9 +131,9 @@ def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
     k = len(block)
     g = np.ascontiguousarray(G.reshape(k, -1).T)  # (arity * d, k)
     at, lam = block.at, block.lam[:, 0]
-    wg = block.wT * g                            # W grad C
-    wg2 = np.einsum("jk,jk->k", wg, g)           # grad C^T W grad C
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):              # inf * 0 in a pinned slot: masked below
+        wg = block.wT * g                        # W grad C
+        wg2 = np.einsum("jk,jk->k", wg, g)       # grad C^T W grad C
         if at is None:
             dlam = -C / wg2
         else:
@@ -148,16 +148,21 @@ def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
         wg = np.where(ok, wg, 0.0)
     if block.scale is not None:
         dlam *= block.scale
+    with np.errstate(all="ignore"):
+        wg *= dlam                               # the corrections W grad C dlam
+    if not np.isfinite(wg).all():  # a finite but astronomically large step overflowed: skip it
+        bad = ~np.isfinite(wg).all(axis=0)
+        dlam[bad] = 0.0
+        wg[:, bad] = 0.0
     lam += dlam
-    wg *= dlam
     return wg
 
 
 def _vector_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: bool) -> np.ndarray:
     w, at, lam = block.w, block.at, block.lam
     k, rows = C.shape
-    WG = G * w[:, None, :, None]                 # (k, rows, arity, d)
     with np.errstate(all="ignore"):
+        WG = G * w[:, None, :, None]             # (k, rows, arity, d)
         A = np.einsum("krad,ksad->krs", WG, G)   # J W J^T, (k, rows, rows)
         rhs = -C if at is None else -C - at[:, None] * lam
         eye = np.eye(rows)
@@ -181,7 +186,12 @@ def _vector_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
         ok &= np.isfinite(dlam).all(axis=1)
         dlam = np.where(ok[:, None], dlam, 0.0)
         WG = np.where(ok[:, None, None, None], WG, 0.0)
-    if block.scale is not None:
-        dlam *= block.scale[:, None]
+        if block.scale is not None:
+            dlam *= block.scale[:, None]
+        dx = np.einsum("krad,kr->kad", WG, dlam)
+    bad = ~np.isfinite(dx).all(axis=(1, 2))  # overflow of an astronomically large step
+    if bad.any():
+        dlam[bad] = 0.0
+        dx[bad] = 0.0
     lam += dlam
-    return np.einsum("krad,kr->kad", WG, dlam)
+    return dx
