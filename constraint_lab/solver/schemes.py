@@ -131,12 +131,17 @@ class Plan:
     # ----------------------------------------------------------------- per projection
 
     def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
-        """Masses and time step for the coming sweeps; multipliers start at zero."""
+        """Masses and time step for the coming sweeps; multipliers start at zero (see
+        :meth:`reset`)."""
         for blk in self.blocks:
             blk.refresh(inv_mass, inv_dt2)
             if self.scheme == "jacobi":
                 count = np.where(blk.w > 0, self.touching[blk.particles], 0.0).max(axis=1)
                 blk.scale = np.minimum(1.0, self.relaxation / np.maximum(count, 1.0))
+        self.reset()
+
+    def reset(self) -> None:
+        """Multipliers to zero: XPBD accumulates them over the iterations of one substep."""
         for b in self.batches:
             b.lam[...] = 0.0
 

@@ -179,8 +179,10 @@ class Solver:
         x_prev = self._x_prev
         if x_prev.shape != x.shape:
             x_prev = self._x_prev = np.empty_like(x)
-        for _ in range(self.substeps):
-            plan.refresh(w, 1.0 / (h * h))
+        plan.refresh(w, 1.0 / (h * h))
+        for substep in range(self.substeps):
+            if substep:
+                plan.reset()
             if decay != 1.0:  # before the kick: damping must not weaken a static load
                 v *= decay
             v += kick
