@@ -6,9 +6,12 @@ The contract (DESIGN.md): exit 0 ok, 1 failed check, 2 usage or bad input, 3 plu
 
 from __future__ import annotations
 
+import os
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
+
+from constraint_lab.cli import main
 
 CONTRACT_EXIT_CODES = {0, 1, 2, 3, 5}
 
@@ -50,3 +53,22 @@ def assert_clean(result: Result, *, codes=CONTRACT_EXIT_CODES) -> None:
     assert "internal error" not in result.err, result
     if result.code not in (0, 1):
         assert len(result.error_lines()) == 1, result
+
+
+def bad_input_folder(d: Path) -> Path:
+    """``d`` with what bad command lines need: ``good.json`` (a small real baseline of
+    ``distance`` in 2-D), corrupt baselines, a file ``afile`` and an empty folder ``adir``."""
+    old = os.getcwd()
+    os.chdir(d)
+    try:
+        assert main(["--no-entry-points", "baseline", "good.json", "distance", "--dim", "2",
+                     "--samples", "2"]) == 0
+    finally:
+        os.chdir(old)
+    (d / "corrupt.json").write_text('{"schema_version": 1, "entries": [')
+    (d / "empty.json").write_text("")
+    (d / "list.json").write_text("[1, 2, 3]")
+    (d / "binary.json").write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    (d / "afile").write_text("not a folder")
+    (d / "adir").mkdir()
+    return d

@@ -4,14 +4,11 @@ sentence (never a traceback, never exit 4), and writes nothing."""
 from __future__ import annotations
 
 import json
-import os
 import shlex
-from pathlib import Path
 
 import pytest
 
-from constraint_lab.cli import main
-from reliability_helpers import GOOD_PLUGIN, assert_clean, write_plugin
+from reliability_helpers import GOOD_PLUGIN, assert_clean, bad_input_folder, write_plugin
 
 USAGE, NO_MATCH, PLUGIN, FAILED = 2, 5, 3, 1
 
@@ -19,20 +16,7 @@ USAGE, NO_MATCH, PLUGIN, FAILED = 2, 5, 3, 1
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
     """A folder with a small valid baseline, corrupt baselines, a file and a sub-folder."""
-    d = tmp_path_factory.mktemp("cli")
-    old = os.getcwd()
-    os.chdir(d)
-    try:
-        assert main(["--no-entry-points", "baseline", "good.json", "distance", "--dim", "2",
-                     "--samples", "2"]) == 0
-    finally:
-        os.chdir(old)
-    (d / "corrupt.json").write_text('{"schema_version": 1, "entries": [')
-    (d / "empty.json").write_text("")
-    (d / "list.json").write_text("[1, 2, 3]")
-    (d / "binary.json").write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
-    (d / "afile").write_text("not a folder")
-    (d / "adir").mkdir()
+    d = bad_input_folder(tmp_path_factory.mktemp("cli"))
     write_plugin(d, "good_plugin", GOOD_PLUGIN.format(name="from_cli_plugin"))
     return d
 

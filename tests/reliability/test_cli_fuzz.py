@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from constraint_lab.cli import main
-from reliability_helpers import GOOD_PLUGIN, Result, assert_clean, write_plugin
+from reliability_helpers import GOOD_PLUGIN, Result, assert_clean, bad_input_folder, write_plugin
 
 class Draw:
     """Seeded choices: mostly valid values (so the fuzz reaches past argument parsing into
@@ -124,17 +124,7 @@ def constraint_lab_constraints():
 
 @pytest.fixture(scope="module")
 def playground(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fuzz")
-    old = os.getcwd()
-    os.chdir(d)
-    try:
-        assert main(["--no-entry-points", "baseline", "good.json", "distance", "--dim", "2", "--samples", "1"]) == 0
-    finally:
-        os.chdir(old)
-    (d / "corrupt.json").write_text('{"entries": ')
-    (d / "empty.json").write_text("")
-    (d / "afile").write_text("x")
-    (d / "adir").mkdir()
+    d = bad_input_folder(tmp_path_factory.mktemp("fuzz"))
     (d / "plugdir").mkdir()
     write_plugin(d, "fuzz_good", GOOD_PLUGIN.format(name="fuzz_good"))
     write_plugin(d / "plugdir", "dir_good", GOOD_PLUGIN.format(name="fuzz_dir_good"))
