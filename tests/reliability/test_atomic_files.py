@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +160,48 @@ def test_real_process_interrupted_mid_write(tmp_path, sig):
         assert leftovers == []
     else:
         assert all(n.startswith(".out.txt.") for n in leftovers)
+
+
+SLOW_PLUGIN = '''
+import pathlib
+import time
+import constraint_lab as cl
+from constraint_lab import ops
+
+@cl.constraint(arity=2)
+def slow_distance(a, b, rest):
+    """A distance that takes its time (a very slow error function)."""
+    pathlib.Path("measuring").touch()  # tells the test the harness has started
+    time.sleep(0.02)
+    return ops.norm(a - b) - rest
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [slow_distance]
+'''
+
+
+def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path):
+    """A real Ctrl-C while the harness is measuring a slow constraint: exit 130 with one line,
+    no traceback, and none of the requested report files (not even half of one)."""
+    (tmp_path / "slow.py").write_text(SLOW_PLUGIN)
+    (tmp_path / "old.json").write_text('{"kept": true}')
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugin", "slow.py", "report",
+         "slow_distance", "--samples", "50", "--json", "old.json", "--html", "new.html",
+         "--junit", "new.xml"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (tmp_path / "measuring").exists():
+            time.sleep(0.05)
+        time.sleep(0.5)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, (out, err)
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "constraint-lab: error: interrupted"
+    assert json.loads((tmp_path / "old.json").read_text()) == {"kept": True}
+    assert listing(tmp_path) == ["measuring", "old.json", "slow.py"]
