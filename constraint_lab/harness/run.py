@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 import numpy as np
 
+from ..authoring.determinism import check_deterministic
 from ..errors import ConstraintError, ConstraintLabError
 from ..gradients.steps import DEFAULT_RELATIVE_STEP
 from . import convergence as conv
@@ -171,6 +172,7 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
         # check=True: NaN, inf, wrong shape or a raising function fail the entry here, clearly
         c.evaluate(s.rest, s.params)
         c.evaluate(s.X, s.params)
+        check_deterministic(c, s.X, s.params)  # noise that FD would divide by the step
     entry["samples"] = s.n
 
     with phase("reference"):

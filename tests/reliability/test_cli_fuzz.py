@@ -116,9 +116,16 @@ def fuzz_bad_raises(a, b, rest):
 def fuzz_bad_shape(a, b, rest):
     return a - b + rest
 
+_calls = []
+
+@cl.constraint(arity=2)
+def fuzz_bad_random(a, b, rest):
+    _calls.append(1)
+    return ops.norm(a - b) - rest + 1e-9 * len(_calls)
+
 @cl.hookimpl
 def constraint_lab_constraints():
-    return [fuzz_bad_nan, fuzz_bad_raises, fuzz_bad_shape]
+    return [fuzz_bad_nan, fuzz_bad_raises, fuzz_bad_shape, fuzz_bad_random]
 '''
 
 
@@ -182,7 +189,7 @@ def test_broken_error_functions_do_not_stop_the_report(playground, capsys):
     by_name = {c["name"]: c for c in doc["constraints"]}
     assert by_name["distance"]["status"] == "ok"
     for name, fragment in (("fuzz_bad_nan", "NaN"), ("fuzz_bad_raises", "not written yet"),
-                           ("fuzz_bad_shape", "shape")):
+                           ("fuzz_bad_shape", "shape"), ("fuzz_bad_random", "not deterministic")):
         entry = by_name[name]
         assert entry["status"] != "ok" and fragment in entry["failure"] and name in entry["failure"], entry
 
