@@ -239,8 +239,8 @@ def _validate(data: Any) -> Baseline:
     if not _is_int(seed) or seed < 0:
         raise ValueError(f"settings.seed must be a non-negative integer, got {seed!r}")
     if dims is not None and (not isinstance(dims, list) or not dims
-                             or not all(_is_int(d) and d > 0 for d in dims)):
-        raise ValueError(f"settings.dims must be null or a list of dimensions, got {dims!r}")
+                             or not all(_is_int(d) and d in (2, 3) for d in dims)):
+        raise ValueError(f"settings.dims must be null or a list of dimensions 2 and 3, got {dims!r}")
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
         raise ValueError("'metadata' is not an object")

@@ -139,3 +139,52 @@ def test_json_to_stdout_is_only_json(cli, workdir, monkeypatch):
     assert_clean(result, codes={0})
     doc = json.loads(result.out)
     assert [c["name"] for c in doc["constraints"]] == ["distance"]
+
+
+def _drop(key):
+    return lambda d: d.pop(key)
+
+
+def _set(path, value):
+    def mutate(d):
+        node = d
+        for k in path[:-1]:
+            node = node[k] if not callable(k) else k(node)
+        node[path[-1]] = value
+    return mutate
+
+
+def _entry(d):
+    name = next(iter(d["constraints"]))
+    return next(iter(d["constraints"][name]["dims"].values()))
+
+
+CORRUPTIONS = {
+    "no constraints": (_drop("constraints"), "'constraints' is missing or not an object"),
+    "constraints is a list": (_set(["constraints"], []), "'constraints' is missing"),
+    "no settings": (_drop("settings"), "'settings' is missing"),
+    "samples 0": (_set(["settings", "samples"], 0), "settings.samples must be a positive integer"),
+    "seed negative": (_set(["settings", "seed"], -5), "settings.seed must be a non-negative integer"),
+    "dims 4": (_set(["settings", "dims"], [4]), "settings.dims must be null or a list of dimensions 2 and 3"),
+    "future schema": (_set(["schema_version"], 99), "schema_version 99 is not supported"),
+    "other schema": (_set(["schema"], "something.else"), "'schema' is 'something.else'"),
+    "tolerance factor text": (_set(["tolerances", "best_error", "factor"], "x"), "must be a finite number"),
+    "metric text": (lambda d: _entry(d)["gradient"]["central"].__setitem__("median_error", "small"),
+                    "median_error must be a number or null"),
+    "status unknown": (lambda d: _entry(d).__setitem__("status", "meh"), "status must be"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CORRUPTIONS))
+def test_corrupt_baselines_exit_2_naming_the_file(cli, workdir, monkeypatch, tmp_path, name):
+    mutate, fragment = CORRUPTIONS[name]
+    data = json.loads((workdir / "good.json").read_text())
+    mutate(data)
+    path = tmp_path / "corrupted.json"
+    path.write_text(json.dumps(data))
+    before = path.read_bytes()
+    monkeypatch.chdir(tmp_path)
+    result = cli("--no-entry-points", "check", "--baseline", "corrupted.json")
+    assert_clean(result, codes={USAGE})
+    assert "baseline corrupted.json" in result.err and fragment in result.err, result.err
+    assert path.read_bytes() == before
