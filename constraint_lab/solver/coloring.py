@@ -5,11 +5,14 @@ conflict, so a whole color can be projected at once -- gathered, differentiated,
 scattered back with plain fancy-index assignment -- and the result is exactly what a serial
 Gauss-Seidel pass over that color would give (its instances do not see each other).
 
-The coloring is computed once per topology (it only depends on ``indices``).  Greedy in
-instance order gives the optimal 2 colors for a chain and 4 + 4 for the structural and shear
-springs of a grid cloth when they are added row by row; a second greedy pass visiting the
-colors largest-first (Culberson's iterated greedy) never uses more colors and often fewer
-when the instances arrive in an unlucky order.
+The coloring is computed once per topology (it only depends on ``indices``).  Greedy needs a
+good visiting order: in the order the instances were added it gives the optimal 2 colors for
+a chain and 4 + 4 for the structural and shear springs of a grid cloth added row by row, but
+11-12 colors (the last ones nearly empty) when the same springs arrive shuffled.  So greedy
+also runs in *particle order* (instances sorted by their sorted particle indices, which
+follow the mesh in any indexed geometry) and the coloring with fewer colors wins, the added
+order on a tie.  A last pass visiting the color classes largest-first (Culberson's iterated
+greedy) never uses more colors and sometimes fewer.
 """
 
 from __future__ import annotations
@@ -50,7 +53,14 @@ def greedy_colors(indices: np.ndarray) -> np.ndarray:
     k = indices.shape[0]
     if k == 0:
         return np.zeros(0, dtype=np.intp)
+    # the instances at the busiest particle need a color each: nothing can do better
+    optimal = int(np.bincount(indices.reshape(-1)).max())
     colors = _greedy(indices, np.arange(k))
+    if colors.max() + 1 == optimal:
+        return colors
+    by_particle = _greedy(indices, np.lexsort(np.sort(indices, axis=1).T[::-1]))
+    if by_particle.max() < colors.max():
+        colors = by_particle
     # Iterated greedy: revisit the instances color class by color class, largest class
     # first.  Each class is independent, so the new coloring uses at most as many colors.
     sizes = np.bincount(colors)

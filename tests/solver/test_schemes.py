@@ -110,6 +110,8 @@ def test_grid_cloth_gets_the_optimal_eight_colors():
         np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], 1),
     ])
     assert greedy_colors(edges).max() + 1 == 8
+    shuffled = edges[np.random.default_rng(0).permutation(len(edges))]
+    assert greedy_colors(shuffled).max() + 1 == 8  # particle order rescues a shuffled mesh
     chain = np.stack([np.arange(50), np.arange(1, 51)], 1)
     assert greedy_colors(chain[::-1]).max() + 1 == 2
 
