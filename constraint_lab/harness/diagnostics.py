@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .gradient_error import fd_gradient
-from .metrics import relative_errors
+from .metrics import nonfinite_count, relative_errors
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -93,16 +93,15 @@ def complex_warnings(c: "Constraint", g_complex: np.ndarray | None, g_central: n
     return out
 
 
-def reference_warnings(ref, X: np.ndarray, params: dict) -> list[str]:
+def reference_warnings(ref) -> list[str]:
     out = []
-    n = X.shape[0]
-    nonfinite = ~np.all(np.isfinite(ref.grad.reshape(n, -1)), axis=1)
-    if np.any(nonfinite):
+    n = ref.grad.shape[0]
+    nonfinite = nonfinite_count(ref.grad)
+    if nonfinite:
         out.append(f"non-finite values: the reference gradient is NaN or inf at "
-                   f"{_count(nonfinite)} of {n} sampled poses (excluded from the statistics)")
+                   f"{nonfinite} of {n} sampled poses (excluded from the statistics)")
     if ref.symbolic is not None:
-        g64 = ref.symbolic.value_and_gradient(X, params)[1]
-        bad = relative_errors(g64, ref.grad) > ILL_CONDITIONED
+        bad = relative_errors(ref.grad64, ref.grad) > ILL_CONDITIONED
         if np.any(bad):
             out.append(f"ill-conditioned reference: the float64 exact gradient differs from the "
                        f"extended-precision one by more than {ILL_CONDITIONED:g} at {_count(bad)} "

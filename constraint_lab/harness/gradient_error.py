@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ComplexStepWarning, ConstraintError
 from ..gradients import value_and_gradient
 from ..gradients.steps import DEFAULT_RELATIVE_STEP, TRUNCATION_ORDER, evaluations
-from .metrics import finite_max, finite_median, observed_order, relative_errors
+from .metrics import finite_max, finite_median, nonfinite_count, observed_order, relative_errors
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -86,33 +86,31 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
     except ConstraintError as exc:
         return unavailable(method, c, d, str(exc)), None
     err = relative_errors(g, g_ref)
-    nonfinite = int(np.sum(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
-    sweep = []
-    for h in SWEEP_STEPS:
-        e = relative_errors(fd_gradient(c, X, params, method, step=h), g_ref)
-        sweep.append({"step": h, "median_error": finite_median(e)})
-    steps = np.array([s["step"] for s in sweep] + [step])
-    medians = np.array([np.nan if s["median_error"] is None else s["median_error"] for s in sweep]
-                       + [np.nan if finite_median(err) is None else finite_median(err)])
+    median = finite_median(err)
+    sweep = [{"step": h,
+              "median_error": finite_median(relative_errors(fd_gradient(c, X, params, method, step=h), g_ref))}
+             for h in SWEEP_STEPS]
+    # the best step is looked for over the sweep and the default step
+    steps = np.array(SWEEP_STEPS + (step,))
+    medians = np.array([np.nan if e is None else e for e in [s["median_error"] for s in sweep] + [median]])
     if np.any(np.isfinite(medians)):
         best = int(np.nanargmin(medians))
         best_step, best_error = float(steps[best]), float(medians[best])
     else:
         best_step = best_error = None
-    order_steps = np.array(SWEEP_STEPS)
     entry = {
         "available": True,
         "reason": None,
         "step": step,
-        "median_error": finite_median(err),
+        "median_error": median,
         "max_error": finite_max(err),
         "best_step": best_step,
         "best_error": best_error,
-        "order": observed_order(order_steps, medians[: len(SWEEP_STEPS)]),
+        "order": observed_order(steps[:-1], medians[:-1]),
         "expected_order": TRUNCATION_ORDER[method],
         "evaluations": evaluations(method, c.arity, d),
         "seconds_per_gradient": seconds_per_gradient(lambda: fd_gradient(c, X, params, method), n),
-        "nonfinite": nonfinite,
+        "nonfinite": nonfinite_count(g),
         "sweep": sweep,
     }
     return entry, g

@@ -49,6 +49,12 @@ def relative_errors(g: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     return np.where(ok, err, np.nan)
 
 
+def nonfinite_count(g: np.ndarray) -> int:
+    """How many configurations (leading axis) have a NaN or inf anywhere in ``g``."""
+    g = np.asarray(g)
+    return int(np.sum(~np.all(np.isfinite(g.reshape(g.shape[0], -1)), axis=1)))
+
+
 def finite_median(x: np.ndarray) -> float | None:
     """Median of the finite entries, None when there are none."""
     x = np.asarray(x, dtype=float)

@@ -40,7 +40,8 @@ in a branch taken at trace time, say)."""
 class Reference:
     """``grad`` is ``(n, rows, arity, d)`` float64; ``method`` is ``symbolic`` or the FD method
     used; ``available``/``reason`` describe the symbolic gradient; ``symbolic`` is the
-    :class:`~constraint_lab.gradients.symbolic.SymbolicConstraint` or None."""
+    :class:`~constraint_lab.gradients.symbolic.SymbolicConstraint` or None, and ``grad64`` its
+    gradient evaluated in float64 at the same configurations (None without it)."""
 
     grad: np.ndarray
     method: str
@@ -48,6 +49,7 @@ class Reference:
     available: bool
     reason: str | None
     symbolic: Any = None
+    grad64: np.ndarray | None = None
 
     def evaluate(self, c: "Constraint", X: np.ndarray, params: dict) -> np.ndarray:
         """The reference gradient at other configurations (degenerate probes), same kind."""
@@ -65,28 +67,28 @@ def symbolic_label() -> str:
     return f"symbolic (mpmath {DPS} digits)"
 
 
-def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict):
-    """The traced constraint and its mp gradient at ``X``, or ``(None, reason)``."""
+def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference | str:
+    """The symbolic reference at ``X``, or the reason there is none."""
     try:
         sym = c.symbolic(d)
     except NotTraceable as exc:
-        return None, None, exc.reason
+        return exc.reason
     try:
         values, grad = sym.value_and_gradient_mp(X, params, dps=DPS)
     except Exception as exc:  # an mpmath function the expression needs but lacks, say
-        return None, None, f"the traced expression cannot be evaluated in mpmath ({type(exc).__name__}: {exc})"
+        return f"the traced expression cannot be evaluated in mpmath ({type(exc).__name__}: {exc})"
     # Compared with the float64 function both in extended precision and in float64: an
     # ill-conditioned function differs from its exact value, not from its own float64 trace.
     ours = c.evaluate(X, params, check=False)
-    values64 = sym.value_and_gradient(X, params)[0]
+    values64, grad64 = sym.value_and_gradient(X, params)
     with np.errstate(all="ignore"):
         diff = np.minimum(np.abs(values - ours), np.abs(values64 - ours)) / np.maximum(1.0, np.abs(ours))
     bad = ~(diff <= TRACE_AGREEMENT)
     if np.any(bad):
         k = int(np.sum(np.any(bad, axis=-1)))
-        return None, None, (f"the traced expression disagrees with the float64 function at {k} of "
-                            f"{len(X)} configurations (a branch fixed at trace time?)")
-    return sym, grad, None
+        return (f"the traced expression disagrees with the float64 function at {k} of "
+                f"{len(X)} configurations (a branch fixed at trace time?)")
+    return Reference(grad, "symbolic", symbolic_label(), True, None, sym, grad64)
 
 
 def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str, np.ndarray]:
@@ -105,8 +107,8 @@ def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str
 
 def compute_reference(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference:
     """The reference gradient at the configurations ``X`` (see the module docstring)."""
-    sym, grad, reason = _trace(c, d, X, params)
-    if sym is not None:
-        return Reference(grad, "symbolic", symbolic_label(), True, None, sym)
+    traced = _trace(c, d, X, params)
+    if isinstance(traced, Reference):
+        return traced
     method, grad = best_fd_reference(c, X, params)
-    return Reference(grad, method, fd_label(method), False, reason)
+    return Reference(grad, method, fd_label(method), False, traced)

@@ -19,8 +19,8 @@ from ..errors import ConstraintError, ConstraintLabError
 from ..gradients.steps import DEFAULT_RELATIVE_STEP
 from . import convergence as conv
 from . import diagnostics, sampling
-from .gradient_error import FD_METHODS, SWEEP_STEPS, method_error, seconds_per_gradient, unavailable
-from .metrics import finite_max, finite_median, relative_errors
+from .gradient_error import FD_METHODS, SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
+from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import DPS, compute_reference
 
 if TYPE_CHECKING:
@@ -198,7 +198,7 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
     with phase("warnings"):
         warnings[:0] = (
             list(s.notes)
-            + diagnostics.reference_warnings(ref, s.X, s.params)
+            + diagnostics.reference_warnings(ref)
             + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
             + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
             + diagnostics.method_warnings(gradient, s.n)
@@ -210,8 +210,7 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
 def _symbolic_entry(ref, s: sampling.Samples) -> dict[str, Any]:
     out: dict[str, Any] = {"available": ref.available, "reason": ref.reason}
     if ref.symbolic is not None:
-        g64 = ref.symbolic.value_and_gradient(s.X, s.params)[1]
-        err = relative_errors(g64, ref.grad)
+        err = relative_errors(ref.grad64, ref.grad)
         out.update(
             float64_median_error=finite_median(err),
             float64_max_error=finite_max(err),
@@ -235,8 +234,6 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
 
 def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:
     """Gradient error at the degenerate probes, per kind (separate from the main statistics)."""
-    from .gradient_error import fd_gradient
-
     out = {}
     for kind in sampling.degenerate_kinds(c.arity, s.X.shape[-1]):
         X, params = sampling.degenerate_probe(kind, s, seed, c.name)
@@ -249,14 +246,14 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:
             probe["error"] = f"the reference cannot be evaluated: {type(exc).__name__}: {exc}"
             out[kind] = probe
             continue
-        probe["reference_nonfinite"] = int(np.sum(~np.all(np.isfinite(g_ref.reshape(m, -1)), axis=1)))
+        probe["reference_nonfinite"] = nonfinite_count(g_ref)
         for method in FD_METHODS:
             try:
                 g = fd_gradient(c, X, params, method)
             except ConstraintError:
                 continue
             err = relative_errors(g, g_ref)
-            probe["nonfinite"][method] = int(np.sum(~np.all(np.isfinite(g.reshape(m, -1)), axis=1)))
+            probe["nonfinite"][method] = nonfinite_count(g)
             probe["gradient"][method] = {"median_error": finite_median(err), "max_error": finite_max(err)}
         out[kind] = probe
     return out

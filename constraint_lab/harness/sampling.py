@@ -16,6 +16,7 @@ report of one constraint gives the same numbers as the same constraint inside a 
 
 from __future__ import annotations
 
+import itertools
 import zlib
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -99,7 +100,7 @@ def _shape_ok(X: np.ndarray, relax: float = 1.0) -> np.ndarray:
                     area2 = _parallelogram(e1, e2)
                     ok &= area2 >= relax * _MIN_TRIANGLE * edge**2
     if arity >= 4 and d == 3:
-        for q in _quadruples(arity):
+        for q in itertools.combinations(range(arity), 4):
             i, j, k, m = q
             e1, e2, e3 = X[:, j] - X[:, i], X[:, k] - X[:, i], X[:, m] - X[:, i]
             vol6 = np.abs(np.einsum("ni,ni->n", e1, np.cross(e2, e3)))
@@ -113,12 +114,6 @@ def _parallelogram(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
     if e1.shape[-1] == 2:
         return np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
     return np.linalg.norm(np.cross(e1, e2), axis=-1)
-
-
-def _quadruples(arity: int):
-    import itertools
-
-    return itertools.combinations(range(arity), 4)
 
 
 def random_rest_poses(rng: np.random.Generator, n: int, arity: int, d: int) -> np.ndarray:
