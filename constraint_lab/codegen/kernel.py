@@ -114,15 +114,9 @@ class Kernel:
 
 @functools.lru_cache(maxsize=64)
 def program(c: "Constraint", d: int) -> Program:
-    """Trace ``c`` in ``d`` dimensions and factor it (raises :class:`NotTraceable`)."""
-    try:
-        s = c.symbolic(d)
-    except NotTraceable:
-        raise
-    except Exception as exc:  # sympy failing past the tracer (e.g. lambdifying an odd Jacobian)
-        first = (str(exc).strip().splitlines() or [""])[0]
-        raise NotTraceable(c.name, f"sympy failed on the traced expression "
-                                   f"({type(exc).__name__}: {first})") from exc
+    """Trace ``c`` in ``d`` dimensions and factor it (raises :class:`NotTraceable`: the tracer
+    turns sympy's own failures, past tracing, into one too)."""
+    s = c.symbolic(d)
     inputs = [Input(sym, "x", k) for k, sym in enumerate(s.coordinates)]
     inputs += [Input(sym, "p", k) for k, sym in enumerate(s.param_args)]
     outputs = list(s.expr) + list(s.jacobian)
