@@ -281,7 +281,7 @@ class Constraint:
                 "place (a -= b, a[..., 0] = ...); write a = a - b instead",
                 constraint=self.name,
             ) from exc
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # sys.exit() in an error function too
             raise self._raised(exc) from exc
         return self._shape_output(out, points[0], check)
 

@@ -148,7 +148,7 @@ class Plan:
     def sweep(self, kernel: NumpyKernel, x: np.ndarray) -> None:
         """One pass over every instance, in place on the C-contiguous ``x`` ``(n, d)``."""
         flat = x.reshape(-1)
-        if not np.shares_memory(flat, x):
+        if x.size and not np.shares_memory(flat, x):  # an empty scene shares no memory
             raise ValueError("solver positions must be a C-contiguous array")
         if self.scheme != "jacobi":
             for blk in self.blocks:

@@ -3,6 +3,8 @@ naming the constraint, never a bare numpy exception, never a silent NaN or a wro
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,7 @@ def make(fn, **kw):
 BROKEN = {
     "raises": (lambda a, b: 1 / 0, "the error function raised ZeroDivisionError"),
     "key_error": (lambda a, b: {}["rest"], "the error function raised KeyError"),
+    "exits": (lambda a, b: sys.exit("not yet"), "the error function raised SystemExit: not yet"),
     "nan": (lambda a, b: a[..., 0] * np.nan, "returned NaN or inf for 6 of 6"),
     "inf": (lambda a, b: ops.log(a[..., 0] * 0.0), "returned NaN or inf for 6 of 6"),
     "some_nan": (lambda a, b: ops.sqrt(a[..., 0]), "returned NaN or inf for"),

@@ -130,7 +130,7 @@ def build(name: str, params: dict[str, Any], ctx) -> tuple[Scene, dict[str, Any]
         kwargs["registry"] = reg
     try:
         result = builder(**kwargs)
-    except Exception as exc:  # a scene plugin's failure is bad input, not our crash
+    except (Exception, SystemExit) as exc:  # a scene plugin's failure is bad input, not our crash
         raise CLIError(ExitCode.USAGE, f"{where} could not be built: {type(exc).__name__}: {exc}") from None
     settings: Any = {}
     if isinstance(result, tuple) and len(result) == 2:
@@ -138,6 +138,8 @@ def build(name: str, params: dict[str, Any], ctx) -> tuple[Scene, dict[str, Any]
     if not isinstance(result, Scene) or not isinstance(settings, dict):
         raise CLIError(ExitCode.USAGE, f"{where}: the builder must return a cl.Scene or a (Scene, "
                                        f"solver settings dict) pair, got {type(result).__name__}")
+    if result.n == 0:
+        raise CLIError(ExitCode.USAGE, f"{where}: the builder returned a scene with no particles")
     return result, dict(settings)
 
 
