@@ -69,7 +69,29 @@ class Context:
         try:
             write_text(dest, text)
         except OSError as exc:
-            raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None
+            raise _cannot_write(dest, exc) from None
+
+    def check_destination(self, dest: str, what: str | None = None) -> None:
+        """Fail now (exit 2) when ``dest`` cannot be written -- its folder is missing or it is
+        a folder itself -- rather than after a long measurement.  ``what`` names it in the
+        message (``--json``, ``the baseline``)."""
+        target = Path(dest)
+        folder = target.parent if str(target.parent) else Path(".")
+        named = f"{what} {dest}" if what else dest
+        if target.is_dir():
+            raise CLIError(ExitCode.USAGE, f"cannot write {named}: it is a folder")
+        if not folder.is_dir():
+            raise CLIError(ExitCode.USAGE, f"cannot write {named}: the folder {folder} does not exist")
+
+    def append_step_summary(self, markdown: str) -> None:
+        """Append ``markdown`` to ``$GITHUB_STEP_SUMMARY`` when it is set; a failure is only a
+        warning (the command's outcome does not depend on the CI summary)."""
+        from ..reports.markdown import append_step_summary
+
+        try:
+            append_step_summary(markdown)
+        except OSError as exc:
+            self.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
 
     @contextlib.contextmanager
     def output_path(self, dest: str) -> Iterator[Path]:
@@ -82,4 +104,8 @@ class Context:
             with atomic_path(dest) as tmp:
                 yield tmp
         except OSError as exc:
-            raise CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}") from None
+            raise _cannot_write(dest, exc) from None
+
+
+def _cannot_write(dest, exc: OSError) -> CLIError:
+    return CLIError(ExitCode.USAGE, f"cannot write {dest}: {exc.strerror or exc}")

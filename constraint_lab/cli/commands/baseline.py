@@ -30,15 +30,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), metavar="S", help=f"random seed (default {DEFAULT_SEED})")
 
 
-def check_destination(dest: str, what: str) -> None:
-    """Fail before measuring (which takes a while) when ``dest`` cannot be written."""
-    target = Path(dest)
-    if target.is_dir():
-        raise CLIError(ExitCode.USAGE, f"cannot write {what} {dest}: it is a folder")
-    if not (target.parent if str(target.parent) else Path(".")).is_dir():
-        raise CLIError(ExitCode.USAGE, f"cannot write {what} {dest}: the folder {target.parent} does not exist")
-
-
 def _previous(path: str, ctx) -> bl.Baseline | None:
     if not Path(path).exists():
         return None
@@ -50,7 +41,7 @@ def _previous(path: str, ctx) -> bl.Baseline | None:
 
 
 def run(args, ctx) -> int:
-    check_destination(args.path, "the baseline")
+    ctx.check_destination(args.path, "the baseline")  # before measuring, which takes a while
     previous = _previous(args.path, ctx)
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed,

@@ -10,10 +10,8 @@ from __future__ import annotations
 from ...regression import baseline as bl
 from ...regression import render
 from ...regression.check import run_check
-from ...reports.markdown import append_step_summary
 from ...reports.terminal import ProgressBar
 from ..exitcodes import CLIError, ExitCode
-from .baseline import check_destination
 
 HELP = "re-measure and compare with a baseline; exit 1 on a regression (never writes it)"
 
@@ -38,7 +36,7 @@ def run(args, ctx) -> int:
         raise CLIError(ExitCode.USAGE, str(exc)) from None
     for opt in ("markdown", "junit"):
         if getattr(args, opt):
-            check_destination(getattr(args, opt), f"--{opt}")
+            ctx.check_destination(getattr(args, opt), f"--{opt}")
     chosen = ctx.select(args.names)
     result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
                        progress=ProgressBar(ctx.stderr))
@@ -48,10 +46,7 @@ def run(args, ctx) -> int:
         ctx.write_file(args.markdown, render.markdown(result))
     if args.junit:
         ctx.write_file(args.junit, render.junit(result, strict=args.strict))
-    try:
-        append_step_summary(render.markdown(result))
-    except OSError as exc:
-        ctx.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
+    ctx.append_step_summary(render.markdown(result))
 
     if not result.compared:
         ctx.stderr.write(f"constraint-lab: check failed: none of the selected constraints has "

@@ -9,7 +9,6 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..exitcodes import CLIError, ExitCode
 
@@ -47,24 +46,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--junit", metavar="PATH", help="write JUnit XML, one testcase per constraint and dimension")
 
 
-def _check_destinations(args) -> None:
-    """Fail before measuring (which takes a while) when an output folder does not exist."""
-    for opt in ("json", "markdown", "html", "junit"):
-        dest = getattr(args, opt)
-        if dest is None or (opt == "json" and dest == "-"):
-            continue
-        folder = Path(dest).parent
-        if not folder.is_dir():
-            raise CLIError(ExitCode.USAGE, f"cannot write --{opt} {dest}: the folder {folder} does not exist")
-        if Path(dest).is_dir():
-            raise CLIError(ExitCode.USAGE, f"cannot write --{opt} {dest}: it is a folder")
-
-
 def run(args, ctx) -> int:
     from ...harness import run_report
     from ...reports import html, junit, markdown, terminal
 
-    _check_destinations(args)
+    for opt in ("json", "markdown", "html", "junit"):  # before measuring, which takes a while
+        dest = getattr(args, opt)
+        if dest is not None and not (opt == "json" and dest == "-"):
+            ctx.check_destination(dest, f"--{opt}")
     constraints = ctx.select(args.names)
     dims = sorted(set(args.dim)) if args.dim else None
     if dims is not None:
@@ -84,10 +73,7 @@ def run(args, ctx) -> int:
         ctx.write_file(args.html, html.render(doc))
     if args.junit:
         ctx.write_file(args.junit, junit.render(doc))
-    try:
-        markdown.append_step_summary(md)
-    except OSError as exc:
-        ctx.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
+    ctx.append_step_summary(md)
     if args.json != "-":
         ctx.stdout.write(terminal.render(doc))
     failed = [e for e in doc["constraints"] if e["status"] != "ok"]
