@@ -117,13 +117,15 @@ def _wants_registry(builder) -> bool:
         return False
 
 
-def build(name: str, params: dict[str, Any], ctx) -> tuple[Scene, dict[str, Any]]:
-    """Call the builder of scene ``name``; any failure is one exit-2 sentence naming it."""
+def build(name: str, items: list[str], ctx) -> tuple[Scene, dict[str, Any], dict[str, Any]]:
+    """Call the builder of scene ``name`` with the ``--param`` ``items``; the scene, its solver
+    settings and the params used.  Any failure is one exit-2 sentence naming it."""
     reg = ctx.registry()
     if name not in reg.scenes:
         known = ", ".join(sorted(reg.scenes)) or "none"
         raise CLIError(ExitCode.USAGE, f"unknown scene '{name}' (registered scenes: {known})")
     builder = reg.scenes[name]
+    params = _scene_params(name, builder, items)
     where = f"scene '{name}' ({reg.scene_plugin_of(name).source})"
     kwargs = dict(params)
     if _wants_registry(builder):
@@ -140,7 +142,7 @@ def build(name: str, params: dict[str, Any], ctx) -> tuple[Scene, dict[str, Any]
                                        f"solver settings dict) pair, got {type(result).__name__}")
     if result.n == 0:
         raise CLIError(ExitCode.USAGE, f"{where}: the builder returned a scene with no particles")
-    return result, dict(settings)
+    return result, dict(settings), params
 
 
 def make_solver(name: str, scene: Scene, settings: dict[str, Any], args) -> tuple[Solver, dict[str, Any]]:
@@ -324,13 +326,8 @@ def run(args, ctx) -> int:
     if out is not None:
         if out.suffix.lower() not in FORMATS:
             raise CLIError(ExitCode.USAGE, f"--out {args.out}: the extension must be one of {', '.join(FORMATS)}")
-        folder = out.parent if str(out.parent) else Path(".")
-        if not folder.is_dir():
-            raise CLIError(ExitCode.USAGE, f"cannot write {args.out}: the folder {folder} does not exist")
-    reg = ctx.registry()
-    builder = reg.scenes.get(args.scene)
-    params = _scene_params(args.scene, builder, args.param) if builder is not None else {}
-    scene, settings = build(args.scene, params, ctx)
+        ctx.check_destination(args.out)  # before simulating, which takes a while
+    scene, settings, params = build(args.scene, args.param, ctx)
     solver, used = make_solver(args.scene, scene, settings, args)
     progress = ProgressBar(ctx.stderr)
     started = time.perf_counter()
