@@ -54,8 +54,9 @@ def builtin_library_dir() -> Path | None:
 
 
 def plugin_files(folder: Path) -> list[Path]:
-    """The plugin files of a folder: ``*.py`` not starting with ``_``, sorted."""
-    return sorted(p for p in folder.glob("*.py") if not p.name.startswith("_"))
+    """The plugin files of a folder: ``*.py`` not starting with ``_``, sorted (a folder named
+    ``x.py`` is not one; a dangling link is, so that it gets reported)."""
+    return sorted(p for p in folder.glob("*.py") if not p.name.startswith("_") and not p.is_dir())
 
 
 def _digest(path: Path) -> str:
@@ -266,11 +267,15 @@ class _Loader:
 
     def add_file(self, path: Path, kind: str) -> None:
         resolved = path.resolve()
-        digest = _digest(resolved)
-        if resolved in self._files or (kind == "directory" and digest in self._digests):
+        digest = _digest(resolved)  # "" when unreadable: never a reason to skip a file
+        if resolved in self._files or (kind == "directory" and digest and digest in self._digests):
             return  # the built-in library's own file, reached again through ./plugins
         self._files.add(resolved)
         self._digests.add(digest)
+        if not resolved.is_file():
+            self.registry.plugins.append(PluginInfo(name=path.stem, kind=kind, source=str(path),
+                                                    error=f"plugin {path}: no such file (a dangling link?)"))
+            return
         self.add(PluginInfo(name=path.stem, kind=kind, source=str(path)), lambda: _load_file(path))
 
     def add_builtin(self) -> None:

@@ -274,3 +274,26 @@ def test_broken_plugins_folder_in_a_real_process(broken_dir):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 3 and "Traceback" not in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1
+
+
+def test_odd_files_in_a_plugins_folder(tmp_path):
+    """Dangling links are each reported (not deduplicated as 'same content'), a folder named
+    x.py is not a plugin, bad encodings and BOMs are handled, an empty file is a plugin with
+    nothing in it."""
+    d = tmp_path / "plugins"
+    d.mkdir()
+    (d / "folder.py").mkdir()
+    (d / "dangling_one.py").symlink_to(tmp_path / "nowhere_1.py")
+    (d / "dangling_two.py").symlink_to(tmp_path / "nowhere_2.py")
+    (d / "latin1.py").write_bytes(b'x = "\xff\xfe"\n')
+    (d / "bom.py").write_bytes(b"\xef\xbb\xbf" + GOOD_PLUGIN.format(name="with_bom").encode())
+    (d / "empty.py").write_text("")
+    reg = cl.load(plugins_dir=d, entry_points=False)
+    errors = {Path(p.source).name: p.error for p in reg.errors}
+    assert set(errors) == {"dangling_one.py", "dangling_two.py", "latin1.py"}
+    assert "no such file (a dangling link?)" in errors["dangling_one.py"]
+    assert "no such file" in errors["dangling_two.py"]
+    assert "syntax error at line 1" in errors["latin1.py"]
+    assert "with_bom" in reg
+    assert "folder" not in {p.name for p in reg.plugins}
+    assert {p.name for p in reg.plugins if p.ok} >= {"bom", "empty"}
