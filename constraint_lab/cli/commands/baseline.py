@@ -10,24 +10,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from ...regression import baseline as bl
+from ..arguments import DEFAULT_SAMPLES, DEFAULT_SEED, add_sampling_arguments, chosen_dims
 from ..exitcodes import CLIError, ExitCode
-from .report import MAX_SAMPLES, _int_in  # the same argument rules as 'report'
 
 HELP = "measure constraints and write a baseline file for 'check'"
-
-DEFAULT_SAMPLES = 64
-DEFAULT_SEED = 0
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON)")
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: all registered)")
-    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", dest="dims", metavar="D",
-                        help="only this dimension (repeatable; default: each constraint's dims)")
-    parser.add_argument("--samples", type=_int_in("--samples", 1, MAX_SAMPLES), metavar="N",
-                        help=f"random configurations per constraint (default {DEFAULT_SAMPLES})")
-    parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), metavar="S", help=f"random seed (default {DEFAULT_SEED})")
+    add_sampling_arguments(parser, defaults=False)  # None when not given: NAMES keep the file's settings
 
 
 def _previous(path: str, ctx) -> bl.Baseline | None:
@@ -44,8 +37,7 @@ def run(args, ctx) -> int:
     ctx.check_destination(args.path, "the baseline")  # before measuring, which takes a while
     previous = _previous(args.path, ctx)
     partial = bool(args.names) and previous is not None
-    given = {"samples": args.samples, "seed": args.seed,
-             "dims": sorted(set(args.dims)) if args.dims else None}
+    given = {"samples": args.samples, "seed": args.seed, "dims": chosen_dims(args)}
     if partial:
         kept = previous.settings
         changed = [k for k, v in given.items() if v is not None and v != kept[k]]

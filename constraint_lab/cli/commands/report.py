@@ -8,37 +8,16 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 
 from __future__ import annotations
 
-import argparse
-
+from ..arguments import add_sampling_arguments, chosen_dims
 from ..exitcodes import CLIError, ExitCode
 
 HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
-
-MAX_SAMPLES = 10000
-
-
-def _int_in(name: str, lo: int, hi: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"{name} must be between {lo} and {hi}, got {value}")
-        return value
-
-    return parse
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: every registered constraint)")
-    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", metavar="D",
-                        help="only dimension D (2 or 3; repeatable; default: each constraint's declared dims)")
-    parser.add_argument("--samples", type=_int_in("--samples", 1, MAX_SAMPLES), default=64, metavar="N",
-                        help="random configurations per constraint and dimension (default 64)")
-    parser.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), default=0, metavar="S",
-                        help="random seed; the same seed gives the same numbers (default 0)")
+    add_sampling_arguments(parser)
     parser.add_argument("--json", metavar="PATH|-",
                         help="write the JSON report to PATH ('-': stdout, which then holds only JSON)")
     parser.add_argument("--markdown", metavar="PATH", help="write a Markdown summary to PATH")
@@ -55,7 +34,7 @@ def run(args, ctx) -> int:
         if dest is not None and not (opt == "json" and dest == "-"):
             ctx.check_destination(dest, f"--{opt}")
     constraints = ctx.select(args.names)
-    dims = sorted(set(args.dim)) if args.dim else None
+    dims = chosen_dims(args)
     if dims is not None:
         constraints = [c for c in constraints if set(c.dims) & set(dims)]
         if not constraints:

@@ -1,0 +1,50 @@
+"""Options shared by the commands that measure (``report``, ``baseline``): one set of names,
+rules and messages, so ``--samples 0`` is refused the same way by both."""
+
+from __future__ import annotations
+
+import argparse
+
+DEFAULT_SAMPLES = 64
+DEFAULT_SEED = 0
+MAX_SAMPLES = 10000
+MAX_SEED = 2**63 - 1
+
+
+def int_in(name: str, lo: int, hi: int):
+    """An argparse ``type``: an integer in ``lo..hi``, else one sentence naming ``name``.
+
+    >>> int_in("--samples", 1, 9)("3")
+    3
+    """
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be between {lo} and {hi}, got {value}")
+        return value
+
+    return parse
+
+
+def add_sampling_arguments(parser: argparse.ArgumentParser, *, defaults: bool = True) -> None:
+    """``--dim`` (repeatable), ``--samples`` and ``--seed``.
+
+    Without ``defaults`` an option not given is None, so a command can tell it from one given
+    with the default value (``baseline`` keeps an existing file's own settings).
+    """
+    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", metavar="D",
+                        help="only dimension D (2 or 3; repeatable; default: each constraint's declared dims)")
+    parser.add_argument("--samples", type=int_in("--samples", 1, MAX_SAMPLES),
+                        default=DEFAULT_SAMPLES if defaults else None, metavar="N",
+                        help=f"random configurations per constraint and dimension (default {DEFAULT_SAMPLES})")
+    parser.add_argument("--seed", type=int_in("--seed", 0, MAX_SEED),
+                        default=DEFAULT_SEED if defaults else None, metavar="S",
+                        help=f"random seed; the same seed gives the same numbers (default {DEFAULT_SEED})")
+
+
+def chosen_dims(args: argparse.Namespace) -> list[int] | None:
+    """The ``--dim`` values, sorted and once each; None when none was given."""
+    return sorted(set(args.dim)) if args.dim else None
