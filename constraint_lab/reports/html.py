@@ -6,7 +6,8 @@ import base64
 from html import escape
 
 from . import plots
-from .summary import HEADERS, METHODS, fmt_fixed, fmt_iterations, fmt_sci, notes, summary_row, verdict
+from .summary import (HEADERS, METHODS, fmt_fixed, fmt_iterations, fmt_sci, notes, settings_line,
+                      summary_row, verdict)
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
@@ -96,13 +97,8 @@ def _section(entry: dict, tolerance: float | None) -> str:
 
 def render(doc: dict) -> str:
     """The whole HTML document."""
-    s = doc["settings"]
     tolerance = doc.get("harness", {}).get("tolerance")
-    dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
-    rows = []
-    for e in doc["constraints"]:
-        rows.append(summary_row(e))
-    summary = _table(HEADERS, rows)
+    summary = _table(HEADERS, [summary_row(e) for e in doc["constraints"]])
     listed = notes(doc)
     note_html = ("<ul>" + "".join(f"<li><b>{escape(l)}</b>: {escape(m)}</li>" for l, m in listed) + "</ul>\n"
                  if listed else "")
@@ -112,8 +108,7 @@ def render(doc: dict) -> str:
         "<title>constraint_lab report</title>"
         f"<style>{_CSS}</style></head><body>\n"
         "<h1>constraint_lab report</h1>\n"
-        f"<p>constraint_lab {escape(str(doc['constraint_lab']))} · {s['samples']} samples · seed {s['seed']} · "
-        f"{escape(dims)} · {escape(verdict(doc))}. Errors are relative, "
+        f"<p>{escape(settings_line(doc))} · {escape(verdict(doc))}. Errors are relative, "
         "<code>||g − g_ref|| / ||g_ref||</code> per configuration; steps are relative to the "
         "configuration's length scale (see docs/report.md).</p>\n"
         f"{summary}{note_html}{sections}</body></html>\n"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from ..io import write_text
-from .summary import HEADERS, notes, summary_row, verdict
+from .summary import HEADERS, notes, settings_line, summary_row, verdict
 
 
 def _cell(text: str) -> str:
@@ -13,7 +13,7 @@ def _cell(text: str) -> str:
 
 
 def table(headers, rows) -> str:
-    """A pipe table; numeric-looking columns right-aligned."""
+    """A pipe table: the first three columns (names) left-aligned, the others (numbers) right."""
     out = ["| " + " | ".join(_cell(h) for h in headers) + " |",
            "|" + "|".join("---" if i < 3 else "---:" for i in range(len(headers))) + "|"]
     out += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
@@ -22,12 +22,9 @@ def table(headers, rows) -> str:
 
 def render(doc: dict) -> str:
     """Heading, settings, the summary table, then failures and warnings as a list."""
-    s = doc["settings"]
-    dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
     out = [
         "## constraint_lab report\n\n",
-        f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}. "
-        "Errors are the median relative gradient error against the reference "
+        f"{settings_line(doc)}. Errors are the median relative gradient error against the reference "
         "(`||g - g_ref|| / ||g_ref||`); iterations of isolated projection to "
         "tolerance with central differences / with the reference gradient.\n\n",
         table(HEADERS, [summary_row(e) for e in doc["constraints"]]),

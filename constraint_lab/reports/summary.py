@@ -77,6 +77,13 @@ def summary_row(entry: dict) -> list[str]:
     ]
 
 
+def settings_line(doc: dict) -> str:
+    """``constraint_lab 0.1.0 · 64 samples · seed 0 · declared dims`` (Markdown and HTML)."""
+    s = doc["settings"]
+    dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
+    return f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
+
+
 def notes(doc: dict) -> list[tuple[str, str]]:
     """``(entry label, message)`` for every failure and warning, in report order."""
     out = []
