@@ -52,9 +52,10 @@ def _gradient_table(entry: dict) -> str:
 
 
 def _convergence_table(entry: dict) -> str:
+    conv = entry["convergence"]  # in method order, like the gradient table, whatever the dict's order
     rows = [[m, fmt_iterations(c["iterations"]), fmt_fixed(c["converged"]), fmt_fixed(c["order"]),
              fmt_sci(c["final_residual"]), fmt_fixed(c["coupled_rate"], 3)]
-            for m, c in entry["convergence"].items()]
+            for m, c in ((m, conv[m]) for m in (*METHODS, "symbolic") if m in conv)]
     return _table(["gradient", "iterations", "converged", "order", "final residual", "coupled rate"], rows)
 
 
