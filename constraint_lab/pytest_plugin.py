@@ -270,15 +270,15 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     state = config.stash[_STATE]
     if state.baseline is None or not (state.missing or state.unused):
         return
-    from .regression.render import _entries
+    from .regression.render import entry_list
 
     tr = terminalreporter
     tr.section("constraint_lab baseline")
     if state.missing:
         tr.write_line(f"no entry in {state.baseline.path} (not checked for regressions): "
-                      f"{_entries(sorted(state.missing))}")
+                      f"{entry_list(sorted(state.missing))}")
     if state.unused:
-        tr.write_line(f"entries in {state.baseline.path} with no constraint: {_entries(state.unused)}")
+        tr.write_line(f"entries in {state.baseline.path} with no constraint: {entry_list(state.unused)}")
 
 
 # ----------------------------------------------------------------------------- fixture
@@ -299,15 +299,21 @@ class ConstraintLab:
         """The :class:`~constraint_lab.Registry` (built-in library, entry points, plugins/)."""
         return self._state.registry
 
-    def report(self, names=(), *, dims=None) -> dict:
-        """The harness report (JSON document) of the constraints matching ``names``."""
-        from .harness import run_report
-
+    def _select(self, names) -> list:
+        """The constraints matching ``names`` (globs; none: all); LookupError for a name that
+        matches nothing."""
         chosen, unmatched = self.registry.select(tuple(names))
         if unmatched:
             raise LookupError(f"no constraint matches {', '.join(map(repr, unmatched))} "
                               f"(registered: {', '.join(sorted(self.registry))})")
-        return run_report(chosen, registry=self.registry, dims=dims, samples=self.samples, seed=self.seed)
+        return chosen
+
+    def report(self, names=(), *, dims=None) -> dict:
+        """The harness report (JSON document) of the constraints matching ``names``."""
+        from .harness import run_report
+
+        return run_report(self._select(names), registry=self.registry, dims=dims, samples=self.samples,
+                          seed=self.seed)
 
     def entry(self, name: str, dim: int) -> dict:
         """The report entry of one constraint in one dimension."""
@@ -319,10 +325,8 @@ class ConstraintLab:
         from .regression import baseline as bl
         from .regression.check import run_check
 
-        chosen, unmatched = self.registry.select(tuple(names))
-        if unmatched:
-            raise LookupError(f"no constraint matches {', '.join(map(repr, unmatched))}")
-        return run_check(bl.read(baseline_path), chosen, registry=self.registry, patterns=tuple(names))
+        return run_check(bl.read(baseline_path), self._select(names), registry=self.registry,
+                         patterns=tuple(names))
 
     @staticmethod
     def explain(result) -> str:

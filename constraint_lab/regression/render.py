@@ -34,7 +34,8 @@ def findings_table(findings: Sequence[Finding]) -> str:
     return text + "".join(n + "\n" for n in notes)
 
 
-def _entries(items: Iterable[tuple[str, int | None]]) -> str:
+def entry_list(items: Iterable[tuple[str, int | None]]) -> str:
+    """``spring (dim 2), branchy`` (a None dim: the constraint as a whole)."""
     return ", ".join(name if dim is None else f"{name} (dim {dim})" for name, dim in items)
 
 
@@ -46,10 +47,10 @@ def text(result: Comparison, *, verbose: bool = False) -> str:
     if shown:
         out.append(findings_table(shown))
     if result.missing:
-        out.append(f"missing from the baseline: {_entries(result.missing)} (add them with "
+        out.append(f"missing from the baseline: {entry_list(result.missing)} (add them with "
                    f"'constraint-lab baseline {result.baseline_path or 'PATH'} NAMES')\n")
     if result.unused:
-        out.append(f"baseline entries with no constraint: {_entries(result.unused)}\n")
+        out.append(f"baseline entries with no constraint: {entry_list(result.unused)}\n")
     if result.improvements and not verbose:
         n = len(result.improvements)
         out.append(f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
@@ -75,9 +76,9 @@ def markdown(result: Comparison) -> str:
         lines += [f"- **{f.constraint}** (dim {f.dim}) `{f.metric}`: {f.note}"
                   for f in result.regressions if f.note]
     if result.missing:
-        lines += [f"Missing from the baseline: {_entries(result.missing)}", ""]
+        lines += [f"Missing from the baseline: {entry_list(result.missing)}", ""]
     if result.unused:
-        lines += [f"Baseline entries with no constraint: {_entries(result.unused)}", ""]
+        lines += [f"Baseline entries with no constraint: {entry_list(result.unused)}", ""]
     return "\n".join(lines).rstrip("\n") + "\n\n"
 
 
