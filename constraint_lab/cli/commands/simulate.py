@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import ast
 import inspect
-import json
 import math
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 from ... import __version__
 from ...errors import ConstraintLabError
 from ...gradients import METHODS
+from ...io import dumps_json
 from ...reports.terminal import ProgressBar
 from ...solver import SCHEMES, Scene, Solver
 from ..exitcodes import CLIError, ExitCode
@@ -355,7 +355,7 @@ def run(args, ctx) -> int:
 def _write(kind, tmp, traj, residual, times, edges, scene, record, progress) -> None:
     if kind == ".npz":
         np.savez_compressed(tmp, positions=traj, time=times, residual=residual, inv_mass=scene.inv_mass,
-                            edges=edges, settings=np.array(json.dumps(record, sort_keys=True)))
+                            edges=edges, settings=np.array(dumps_json(record)))
         return
     title = f"{record['scene']}  ({record['solver']['substeps']} substeps x {record['solver']['iterations']} it.)"
     panels = 1 if kind == ".gif" else min(FILMSTRIP_PANELS, len(times))
