@@ -27,6 +27,7 @@ numbers came from and is never compared.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import platform
@@ -155,14 +156,13 @@ def from_report(report: Mapping[str, Any], *, previous: Baseline | None = None,
     so re-baselining never loses hand-tuned tolerances; with ``keep_unselected`` its entries
     for constraints the report does not cover are kept too (re-baselining a few constraints).
     """
-    settings = dict(report.get("settings") or {})
-    settings = {"samples": settings.get("samples"), "seed": settings.get("seed"),
-                "dims": settings.get("dims")}
+    measured_with = report.get("settings") or {}
+    settings = {k: measured_with.get(k) for k in ("samples", "seed", "dims")}
     metadata = environment()
     metadata["report_schema_version"] = report.get("schema_version")
     constraints: dict[str, dict[str, Any]] = {}
     if previous is not None and keep_unselected:
-        constraints = {n: json.loads(json.dumps(v)) for n, v in previous.constraints.items()}
+        constraints = copy.deepcopy(previous.constraints)
     measured: dict[str, dict[str, Any]] = {}
     for result in report.get("constraints", []):
         measured.setdefault(result["name"], {})[str(int(result["dim"]))] = entry_of(result)
