@@ -87,6 +87,9 @@ CASES = [
     ("codegen volume --dim 2", USAGE, "declared for dims"),
     ("codegen distance --function 'two words'", USAGE, "cannot name the generated"),
     ("codegen distance --out missing/d.c", USAGE, "the folder missing does not exist"),
+    # a folder nobody may create files in (root included)
+    ("report distance --samples 1 --dim 2 --json /proc/r.json", USAGE, "cannot write /proc/r.json: "),
+    ("codegen distance --out /proc/self/d.c", USAGE, "cannot write /proc/self/d.c: "),
     # plugins
     ("--strict-plugins --plugin missing_plugin.py list", PLUGIN, "missing_plugin.py: no such file"),
     ("--plugin good_plugin.py --plugin ./good_plugin.py --plugin adir/../good_plugin.py list", 0, ""),

@@ -26,7 +26,7 @@ SCALES = (1e-9, 1e-3, 1.0, 1e3, 1e6)
 INTERNAL = ("distance", "angle", "area", "volume", "dihedral", "tether", "triangle_collision")
 MIX = INTERNAL + ("plane", "attachment")
 
-FUZZ = settings(max_examples=150, deadline=None, derandomize=True, database=None,
+FUZZ = settings(max_examples=250, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                        HealthCheck.function_scoped_fixture])
 
