@@ -16,14 +16,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ComplexStepWarning, ConstraintError
-from ..gradients import value_and_gradient
+from ..gradients import FD_METHODS, value_and_gradient
 from ..gradients.steps import DEFAULT_RELATIVE_STEP, TRUNCATION_ORDER, evaluations
 from .metrics import finite_max, finite_median, nonfinite_count, observed_order, relative_errors
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
-
-FD_METHODS = ("forward", "central", "complex", "richardson")
 
 SWEEP_STEPS = tuple(float(10.0 ** (-k / 2)) for k in range(2, 27))
 """Relative steps of the sweep: half decades from 1e-1 to 1e-13 (25 points)."""

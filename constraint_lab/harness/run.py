@@ -16,10 +16,10 @@ import numpy as np
 
 from ..authoring.determinism import check_deterministic
 from ..errors import ConstraintError, ConstraintLabError
-from ..gradients.steps import DEFAULT_RELATIVE_STEP
+from ..gradients import DEFAULT_RELATIVE_STEP, FD_METHODS
 from . import convergence as conv
 from . import diagnostics, sampling
-from .gradient_error import FD_METHODS, SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
+from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import DPS, compute_reference
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..gradients import FD_METHODS
 from ..io import dumps_json
 
 TOP_KEYS = ("schema_version", "constraint_lab", "settings", "constraints")
@@ -19,7 +20,6 @@ ENTRY_KEYS = ("name", "plugin", "arity", "rows", "kind", "dim", "status", "failu
 GRADIENT_KEYS = ("step", "median_error", "max_error", "best_step", "best_error", "order",
                  "evaluations", "seconds_per_gradient", "sweep")
 CONVERGENCE_KEYS = ("iterations", "converged", "order", "final_residual", "coupled_rate")
-FD_METHODS = ("forward", "central", "complex", "richardson")
 
 
 def dumps(doc: dict) -> str:

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from typing import Any
 
-HEADERS = ("constraint", "dim", "reference", "forward", "central", "complex", "richardson",
-           "best step", "order f/c", "iters FD/exact", "µs/grad")
+from ..gradients import FD_METHODS
+
+HEADERS = ("constraint", "dim", "reference", *FD_METHODS, "best step", "order f/c", "iters FD/exact",
+           "µs/grad")
 """Median relative error per method (``(ref)`` marks the FD method that is the reference of
 an untraceable constraint); best step and µs per gradient of central differences; observed
 order of forward/central; iterations of the isolated projection with central differences and
 with the reference gradient."""
-
-METHODS = ("forward", "central", "complex", "richardson")
 
 
 def fmt_sci(x: Any, digits: int = 1) -> str:
@@ -69,7 +69,7 @@ def summary_row(entry: dict) -> list[str]:
     ref_method = None if entry["symbolic"]["available"] else exact
     return [
         entry["name"], str(entry["dim"]), short_reference(entry),
-        *("(ref)" if m == ref_method else fmt_sci(g.get(m, {}).get("median_error")) for m in METHODS),
+        *("(ref)" if m == ref_method else fmt_sci(g.get(m, {}).get("median_error")) for m in FD_METHODS),
         fmt_sci(central.get("best_step")),
         f"{fmt_fixed(g.get('forward', {}).get('order'))}/{fmt_fixed(central.get('order'))}",
         iters,
