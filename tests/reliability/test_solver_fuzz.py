@@ -169,6 +169,8 @@ def scenes(draw, mix=MIX, pins=True, external=True):
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     x = rng.normal(size=(n, d)) * scale + draw(st.sampled_from((0.0, 1e3))) * scale
+    if draw(st.booleans()):  # mixed scales in one scene: particles from 1e-9 to 1e6 apart
+        x *= 10.0 ** rng.uniform(-9.0, 6.0, size=(n, 1)) / scale
     for i in range(n):  # glue some particles together, flatten others: degenerate poses
         trick = draw(st.sampled_from(("none", "none", "none", "coincide", "collinear")))
         if trick == "coincide":
@@ -234,7 +236,7 @@ def test_random_scenes_stay_finite(stdlib, case):
 def test_internal_constraints_conserve_momentum(stdlib, case):
     d, scale, x, w, parts, solver_settings, seed = case
     rng = np.random.default_rng(seed)
-    x = rng.normal(size=x.shape) * scale  # a well-conditioned pose: FD errors stay small
+    x = rng.normal(size=x.shape) * scale  # a well-conditioned pose at one scale: FD errors stay small
     scene = build(stdlib, d, scale, x, w, parts, seed)
     scene.velocities = rng.normal(size=x.shape) * scale
     p0, c0 = scene.velocities.sum(axis=0), scene.positions.mean(axis=0)
