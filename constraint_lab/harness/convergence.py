@@ -80,14 +80,11 @@ def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: s
     denom = np.where(np.isfinite(denom) & (denom > 0), denom, np.nan)
     X = np.array(X0, dtype=float)
     residuals = np.empty((MAX_ITERATIONS + 1, n))
-    for k in range(MAX_ITERATIONS + 1):
-        if k == MAX_ITERATIONS:
-            values = c.evaluate(X, params, check=False)
-        else:
-            values, grad = quiet_value_and_gradient(c, X, params, method)
+    for k in range(MAX_ITERATIONS):
+        values, grad = quiet_value_and_gradient(c, X, params, method)
         residuals[k] = np.linalg.norm(values, axis=-1) / denom
-        if k < MAX_ITERATIONS:
-            X = X + pbd_update(values, grad)
+        X = X + pbd_update(values, grad)
+    residuals[-1] = np.linalg.norm(c.evaluate(X, params, check=False), axis=-1) / denom  # no gradient needed
     valid = np.all(np.isfinite(residuals), axis=0)
     if not np.any(valid):
         return {"iterations": None, "converged": 0.0, "order": None, "final_residual": None,

@@ -88,25 +88,19 @@ def _shape_ok(X: np.ndarray, relax: float = 1.0) -> np.ndarray:
     n, arity, d = X.shape
     scale = length_scale(X)
     ok = np.ones(n, dtype=bool)
-    for i in range(arity):
-        for j in range(i + 1, arity):
-            ok &= np.linalg.norm(X[:, i] - X[:, j], axis=-1) >= relax * _MIN_SEPARATION * scale
-    if arity >= 3 and d >= 2:
-        for i in range(arity):
-            for j in range(i + 1, arity):
-                for k in range(j + 1, arity):
-                    e1, e2 = X[:, j] - X[:, i], X[:, k] - X[:, i]
-                    edge = np.max([np.linalg.norm(e, axis=-1) for e in (e1, e2, X[:, k] - X[:, j])], axis=0)
-                    area2 = _parallelogram(e1, e2)
-                    ok &= area2 >= relax * _MIN_TRIANGLE * edge**2
-    if arity >= 4 and d == 3:
-        for q in itertools.combinations(range(arity), 4):
-            i, j, k, m = q
-            e1, e2, e3 = X[:, j] - X[:, i], X[:, k] - X[:, i], X[:, m] - X[:, i]
-            vol6 = np.abs(np.einsum("ni,ni->n", e1, np.cross(e2, e3)))
-            pts = X[:, list(q)]
-            edge = np.max(np.linalg.norm(pts[:, :, None] - pts[:, None, :], axis=-1), axis=(1, 2))
-            ok &= vol6 >= relax * _MIN_TETRAHEDRON * edge**3
+    for i, j in itertools.combinations(range(arity), 2):
+        ok &= np.linalg.norm(X[:, i] - X[:, j], axis=-1) >= relax * _MIN_SEPARATION * scale
+    for i, j, k in itertools.combinations(range(arity), 3) if d >= 2 else ():
+        e1, e2 = X[:, j] - X[:, i], X[:, k] - X[:, i]
+        edge = np.max([np.linalg.norm(e, axis=-1) for e in (e1, e2, X[:, k] - X[:, j])], axis=0)
+        ok &= _parallelogram(e1, e2) >= relax * _MIN_TRIANGLE * edge**2
+    for q in itertools.combinations(range(arity), 4) if d == 3 else ():
+        i, j, k, m = q
+        e1, e2, e3 = X[:, j] - X[:, i], X[:, k] - X[:, i], X[:, m] - X[:, i]
+        vol6 = np.abs(np.einsum("ni,ni->n", e1, np.cross(e2, e3)))
+        pts = X[:, list(q)]
+        edge = np.max(np.linalg.norm(pts[:, :, None] - pts[:, None, :], axis=-1), axis=(1, 2))
+        ok &= vol6 >= relax * _MIN_TETRAHEDRON * edge**3
     return ok
 
 
