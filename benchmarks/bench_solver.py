@@ -16,7 +16,7 @@ Three implementations run in this one process on the same starting positions:
 Targets: colored central-FD ``project`` <= 3x the analytic reference at 64 and 256 with the
 final residual within 1.5x of it, and >= 100x faster than the naive loop.
 
-    python benchmarks/bench_solver.py [--sizes 64 256] [--sweeps 20] [--repeats 3]
+    python benchmarks/bench_solver.py [--sizes 64 256] [--dims 2 3] [--sweeps 20] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -56,11 +56,11 @@ def cloth_edges(N: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return structural, shear
 
 
-def cloth(N: int, seed: int = 0) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
+def cloth(N: int, seed: int = 0, dim: int = 2) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
     """The benchmark scene through the public API, the 8 color classes for the reference and
-    the rest pose."""
+    the rest pose (a flat sheet; in 3D it lies in the z = 0 plane and is perturbed off it)."""
     jj, ii = np.meshgrid(np.arange(N), np.arange(N))
-    x = np.stack([jj.ravel(), -ii.ravel()], 1) / (N - 1.0)
+    x = np.stack([jj.ravel(), -ii.ravel()] + [np.zeros(N * N)] * (dim - 2), 1) / (N - 1.0)
     inv_mass = np.ones(N * N)
     inv_mass[[0, N - 1]] = 0.0  # two top corners pinned
     structural, shear = cloth_edges(N)
@@ -139,11 +139,11 @@ def race(runs: dict, repeats: int) -> dict:
     return best
 
 
-def bench(N: int, sweeps: int, repeats: int, naive: bool) -> None:
-    scene, colors, grid = cloth(N)
+def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
+    scene, colors, grid = cloth(N, dim=dim)
     x0 = scene.positions.copy()
     n_con = sum(len(g) for g in scene.groups)
-    print(f"\n## {N}x{N} cloth: {scene.n} particles, {n_con} distance constraints, {sweeps} sweeps")
+    print(f"\n## {N}x{N} cloth, {dim}D: {scene.n} particles, {n_con} distance constraints, {sweeps} sweeps")
 
     rest_of = lambda x, e: np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1)  # noqa: E731
     ref = Analytic(grid, scene.inv_mass, colors, rest_of)
@@ -215,13 +215,15 @@ def bench(N: int, sweeps: int, repeats: int, naive: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 256])
+    ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
     ap.add_argument("--sweeps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-naive", action="store_true", help="skip the slow Python-loop baseline")
     args = ap.parse_args()
     print(f"# bench_solver: {platform.machine()}, numpy {np.__version__}, python {platform.python_version()}")
-    for N in args.sizes:
-        bench(N, args.sweeps, args.repeats, naive=not args.no_naive)
+    for dim in args.dims:
+        for N in args.sizes:  # the naive loop once per size, in the first dimension
+            bench(N, dim, args.sweeps, args.repeats, naive=not args.no_naive and dim == args.dims[0])
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ DEGENERATE = 1e-300
 
 @dataclass(eq=False)
 class Block:
-    """Instances of one constraint type that share no particle, plus their buffers.
+    """Instances of one constraint type that share no particle, and what the kernel needs.
 
     Coordinates are gathered *coordinate-major*: row ``a * d + c`` of ``XT`` ``(arity * d, k)``
     holds component ``c`` of point ``a`` of every instance.  Every elementwise operation of
