@@ -244,7 +244,9 @@ def test_internal_constraints_conserve_momentum(stdlib, case):
     for _ in range(3):
         solver.step(1 / 60)
     moved = np.abs(scene.positions - x).sum() + np.abs(scene.velocities).sum() / 60
-    tol = 1e-6 * moved + 1e-12 * scale * len(x)
+    # FD gradients sum to zero over the points only to their truncation error (~1e-8 for
+    # forward differences), and conflicting constraints correct far more than the net motion
+    tol = 1e-6 * (moved + scale * len(x))
     np.testing.assert_allclose(scene.velocities.sum(axis=0) / 60, p0 / 60, rtol=0, atol=tol)
     drift = (scene.positions.mean(axis=0) - c0) - 3 / 60 * p0 / len(x)
     np.testing.assert_allclose(drift, 0.0, rtol=0, atol=tol)
