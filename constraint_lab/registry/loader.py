@@ -372,6 +372,8 @@ def load(
                 error=f"plugins dir {folder}: no such directory"))
         else:
             loader.add_directory(folder)
+    if isinstance(plugins, (str, os.PathLike)):  # load(plugins="mine.py"), not its letters
+        plugins = [plugins]
     for spec in plugins:
         loader.add_explicit(os.fspath(spec))
     if loader.duplicates:

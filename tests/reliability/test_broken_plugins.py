@@ -297,3 +297,10 @@ def test_odd_files_in_a_plugins_folder(tmp_path):
     assert "with_bom" in reg
     assert "folder" not in {p.name for p in reg.plugins}
     assert {p.name for p in reg.plugins if p.ok} >= {"bom", "empty"}
+
+
+def test_a_single_plugin_path_as_a_string(tmp_path):
+    one = write_plugin(tmp_path, "solo", GOOD_PLUGIN.format(name="solo"))
+    for spec in (str(one), one):
+        reg = cl.load(plugins=spec, plugins_dir=False, entry_points=False)
+        assert "solo" in reg and not reg.errors
