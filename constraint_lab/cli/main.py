@@ -8,6 +8,7 @@ order ``--help`` shows.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -87,8 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_usage(sys.stderr)
             raise CLIError(ExitCode.USAGE, f"a command is required: {', '.join(COMMANDS)} "
                                            "(see 'constraint-lab --help')")
-        ctx = Context(args)
-        return int(args._run(args, ctx))
+        ctx = Context(args)  # binds the real stdout: the command's own output goes there
+        # whatever user code prints (plugins, error functions, scene builders) goes to stderr,
+        # so `--json -` and `codegen` output stay clean
+        with contextlib.redirect_stdout(sys.stderr):
+            return int(args._run(args, ctx))
     except _Exit as exc:
         return exc.status
     except CLIError as exc:

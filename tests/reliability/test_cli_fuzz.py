@@ -212,3 +212,50 @@ def test_real_processes(playground, argv, code):
     run = subprocess_run(playground, *argv)
     assert run.returncode == code, run
     assert "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
+CHATTY = '''
+import numpy as np
+import constraint_lab as cl
+from constraint_lab import ops
+
+@cl.constraint(arity=2)
+def chatty(a, b, rest):
+    print("debug: evaluating", a.shape)
+    return ops.norm(a - b) - rest
+
+def chatty_scene(n=3):
+    print("building the scene")
+    s = cl.Scene(np.c_[np.arange(float(n)), np.zeros(n)])
+    s.add(chatty, [[0, 1], [1, 2]])
+    return s
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [chatty]
+
+@cl.hookimpl
+def constraint_lab_scenes():
+    return [chatty_scene]
+'''
+
+
+@pytest.mark.parametrize("argv, parse", [
+    (["report", "chatty", "--dim", "2", "--samples", "2", "--json", "-"], json.loads),
+    (["list", "--json"], json.loads),
+    (["codegen", "chatty", "--lang", "python"], lambda text: compile(text, "generated", "exec")),
+])
+def test_prints_in_user_code_never_corrupt_stdout(capsys, tmp_path, argv, parse):
+    write_plugin(tmp_path, "chatty", CHATTY)
+    result = run_in(tmp_path, ["--no-entry-points", "--plugin", "chatty.py", *argv], capsys)
+    assert_clean(result, codes={0})
+    parse(result.out)
+    assert "debug: evaluating" in result.err or argv[0] == "list"
+
+
+def test_prints_in_a_scene_builder_go_to_stderr(capsys, tmp_path):
+    write_plugin(tmp_path, "chatty", CHATTY)
+    result = run_in(tmp_path, ["--no-entry-points", "--plugin", "chatty.py", "simulate", "chatty_scene",
+                               "--frames", "2"], capsys)
+    assert_clean(result, codes={0})
+    assert "building the scene" in result.err and "building" not in result.out
