@@ -45,8 +45,9 @@ class Context:
     def warn(self, message: str) -> None:
         print(f"constraint-lab: warning: {message}", file=self.stderr)
 
-    def select(self, names: list[str] | tuple[str, ...]):
-        """The constraints named (globs allowed); exit 5 when a name matches nothing."""
+    def select(self, names: list[str] | tuple[str, ...], dims: list[int] | None = None):
+        """The constraints named (globs allowed; none: all), only those declared for one of
+        ``dims`` when given; exit 5 when a name matches nothing or nothing is left."""
         reg = self.registry()
         chosen, unmatched = reg.select(tuple(names or ()))
         if unmatched:
@@ -55,6 +56,11 @@ class Context:
                            f"no constraint matches {', '.join(map(repr, unmatched))} (registered: {known})")
         if not chosen:
             raise CLIError(ExitCode.NO_MATCH, "no constraint is registered")
+        if dims is not None:
+            chosen = [c for c in chosen if set(c.dims) & set(dims)]
+            if not chosen:
+                raise CLIError(ExitCode.NO_MATCH, f"none of the selected constraints is declared for "
+                                                  f"dim {'/'.join(map(str, dims))}")
         return chosen
 
     def emit_json(self, obj: Any, dest: str) -> None:

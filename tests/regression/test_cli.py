@@ -172,3 +172,10 @@ def test_baseline_bad_names(project, capsys):
     code, _, err = run(capsys, "baseline", "b.json", "nothing-like-this")
     assert code == 5
     assert not (project / "b.json").exists()
+
+
+def test_baseline_of_no_declared_dim_exits_5_like_report(project, capsys):
+    """branchy is 2D only: a 3D baseline of it would hold nothing, so none is written."""
+    code, _, err = run(capsys, "baseline", "b.json", "branchy", "--dim", "3", "--samples", "2")
+    assert code == 5 and "declared for dim 3" in err
+    assert not (project / "b.json").exists()

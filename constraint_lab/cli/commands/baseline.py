@@ -50,7 +50,7 @@ def run(args, ctx) -> int:
         settings = {"samples": DEFAULT_SAMPLES if args.samples is None else args.samples,
                     "seed": DEFAULT_SEED if args.seed is None else args.seed,
                     "dims": given["dims"]}
-    chosen = ctx.select(args.names)
+    chosen = ctx.select(args.names, settings["dims"])
     from ...harness import run_report
     from ...reports.terminal import ProgressBar
 

@@ -9,7 +9,7 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 from __future__ import annotations
 
 from ..arguments import add_sampling_arguments, chosen_dims
-from ..exitcodes import CLIError, ExitCode
+from ..exitcodes import ExitCode
 
 HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
 
@@ -33,13 +33,8 @@ def run(args, ctx) -> int:
         dest = getattr(args, opt)
         if dest is not None and not (opt == "json" and dest == "-"):
             ctx.check_destination(dest, f"--{opt}")
-    constraints = ctx.select(args.names)
     dims = chosen_dims(args)
-    if dims is not None:
-        constraints = [c for c in constraints if set(c.dims) & set(dims)]
-        if not constraints:
-            raise CLIError(ExitCode.NO_MATCH,
-                           f"none of the selected constraints is declared for dim {'/'.join(map(str, dims))}")
+    constraints = ctx.select(args.names, dims)
     doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
                      seed=args.seed, progress=terminal.ProgressBar(ctx.stderr))
 
