@@ -12,9 +12,10 @@ import contextlib
 import importlib
 import os
 import sys
+import warnings
 from typing import Sequence
 
-from ..errors import ConstraintLabError, PluginError
+from ..errors import ComplexStepWarning, ConstraintLabError, PluginError
 from .context import Context
 from .exitcodes import CLIError, ExitCode
 
@@ -91,7 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ctx = Context(args)  # binds the real stdout: the command's own output goes there
         # whatever user code prints (plugins, error functions, scene builders) goes to stderr,
         # so `--json -` and `codegen` output stay clean
-        with contextlib.redirect_stdout(sys.stderr):
+        with contextlib.redirect_stdout(sys.stderr), warnings.catch_warnings():
+            warnings.showwarning = _show_warning
             return int(args._run(args, ctx))
     except _Exit as exc:
         return exc.status
@@ -115,6 +117,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         _fail(f"internal error (please report; set CONSTRAINT_LAB_DEBUG=1 for details): "
               f"{type(exc).__name__}: {exc}")
         return ExitCode.INTERNAL
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings (ours already read as sentences; numpy's, a plugin's) as one line, like
+    every other warning of the CLI."""
+    text = str(message) if issubclass(category, ComplexStepWarning) else f"{category.__name__}: {message}"
+    print(f"constraint-lab: warning: {' '.join(text.split())}", file=sys.stderr)
 
 
 def _fail(message: str) -> None:

@@ -259,3 +259,37 @@ def test_prints_in_a_scene_builder_go_to_stderr(capsys, tmp_path):
                                "--frames", "2"], capsys)
     assert_clean(result, codes={0})
     assert "building the scene" in result.err and "building" not in result.out
+
+
+KINKY_SCENE = '''
+import warnings
+import numpy as np
+import constraint_lab as cl
+from constraint_lab import ops
+
+@cl.constraint(arity=2)
+def kinky(a, b, rest):
+    return ops.abs(a[..., 0] - b[..., 0]) - rest
+
+def kinky_scene(n=3):
+    warnings.warn("this scene is\\nexperimental")
+    s = cl.Scene(np.c_[np.arange(float(n)), np.zeros(n)])
+    s.add(kinky, [[0, 1], [1, 2]])
+    return s
+
+@cl.hookimpl
+def constraint_lab_scenes():
+    return [kinky_scene]
+'''
+
+
+def test_python_warnings_are_one_line(capsys, tmp_path):
+    write_plugin(tmp_path, "kinky", KINKY_SCENE)
+    result = run_in(tmp_path, ["--no-entry-points", "--plugin", "kinky.py", "simulate", "kinky_scene",
+                               "--frames", "2", "--gradient", "complex"], capsys)
+    assert_clean(result, codes={0})
+    assert result.err.splitlines() == [
+        "constraint-lab: warning: UserWarning: this scene is experimental",
+        "constraint-lab: warning: constraint 'kinky' uses abs under complex step: the derivative is "
+        "exact away from the kink, undefined on it",
+    ]
