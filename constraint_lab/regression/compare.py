@@ -59,9 +59,12 @@ class Comparison:
     compared: list[tuple[str, int]] = field(default_factory=list)
     missing: list[tuple[str, int | None]] = field(default_factory=list)
     unused: list[tuple[str, int]] = field(default_factory=list)
-    constraints: list[str] = field(default_factory=list)
-    """Names of the constraints compared (with at least one baseline entry)."""
     baseline_path: str | None = None
+
+    @property
+    def constraints(self) -> list[str]:
+        """Names of the constraints compared (with at least one baseline entry)."""
+        return sorted({name for name, _ in self.compared})
 
     @property
     def regressions(self) -> list[Finding]:
@@ -161,7 +164,6 @@ def compare(baseline: Baseline, report: Mapping[str, Any], *,
         out.findings += compare_entry(name, dim, base, entry_of(r),
                                       lambda path, _n=name: baseline.tolerance(_n, path))
     out.missing += [m for m in unmeasured if m not in out.missing]
-    out.constraints = sorted({name for name, _ in out.compared})
 
     def in_scope(name: str) -> bool:
         return not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns)
