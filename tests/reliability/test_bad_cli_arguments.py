@@ -18,7 +18,23 @@ def workdir(tmp_path_factory):
     """A folder with a small valid baseline, corrupt baselines, a file and a sub-folder."""
     d = bad_input_folder(tmp_path_factory.mktemp("cli"))
     write_plugin(d, "good_plugin", GOOD_PLUGIN.format(name="from_cli_plugin"))
+    write_plugin(d, "untraceable", UNTRACEABLE)
     return d
+
+
+UNTRACEABLE = '''
+import constraint_lab as cl
+from constraint_lab import ops
+
+@cl.constraint(arity=2)
+def branchy(a, b, rest):
+    d = ops.norm(a - b)
+    return d - rest if float(d.sum()) > 0 else rest - d
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [branchy]
+'''
 
 
 CASES = [
@@ -87,6 +103,8 @@ CASES = [
     ("codegen volume --dim 2", USAGE, "declared for dims"),
     ("codegen distance --function 'two words'", USAGE, "cannot name the generated"),
     ("codegen distance --out missing/d.c", USAGE, "the folder missing does not exist"),
+    ("--plugin untraceable.py codegen branchy", USAGE, "constraint 'branchy' cannot be traced with sympy: "),
+    ("--plugin untraceable.py codegen branchy --lang python --out b.py", USAGE, "cannot be traced"),
     # a folder nobody may create files in (root included)
     ("report distance --samples 1 --dim 2 --json /proc/r.json", USAGE, "cannot write /proc/r.json: "),
     ("codegen distance --out /proc/self/d.c", USAGE, "cannot write /proc/self/d.c: "),
