@@ -100,15 +100,18 @@ def _count(n: int, one: str, many: str | None = None) -> str:
     return f"{n} {one if n == 1 else (many or one + 's')}"
 
 
+def failed_finding(name: str, dim: int, entry: Mapping[str, Any]) -> Finding:
+    """The regression of an entry that was measured before and now failed (its reason as note)."""
+    return Finding(name, dim, "status", "ok", "failed", "ok", True, note=str(entry.get("failure") or ""))
+
+
 def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any],
                   tolerance) -> list[Finding]:
     """Findings for one entry.  ``base`` and ``now`` are baseline-shaped entries
     (:func:`~.baseline.entry_of`); ``tolerance(path)`` gives each metric's tolerance."""
     findings: list[Finding] = []
     if base.get("status", "ok") == "ok" and now.get("status", "ok") != "ok":
-        findings.append(Finding(name, dim, "status", "ok", "failed", "ok", True,
-                                note=str(now.get("failure") or "")))
-        return findings  # a failed entry has no metrics to compare
+        return [failed_finding(name, dim, now)]  # a failed entry has no metrics to compare
     if base.get("symbolic") and not now.get("symbolic"):
         findings.append(Finding(name, dim, "symbolic", True, False, "true", True,
                                 note="the exact gradient is no longer available"))

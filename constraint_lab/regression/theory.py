@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from .compare import Finding
+from .compare import Finding, failed_finding
 from .tolerances import format_number
 
 MEDIAN_ERROR_LIMIT: dict[str, float] = {
@@ -50,8 +50,7 @@ def theory_findings(entry: Mapping[str, Any]) -> list[Finding]:
     """
     name, dim = entry["name"], int(entry["dim"])
     if entry.get("status", "ok") != "ok":
-        return [Finding(name, dim, "status", "ok", "failed", "ok", True,
-                        note=str(entry.get("failure") or ""))]
+        return [failed_finding(name, dim, entry)]
     exact = bool((entry.get("symbolic") or {}).get("available"))
     gradient = entry.get("gradient") or {}
     findings = []
