@@ -318,12 +318,15 @@ class Constraint:
         if point.dtype.kind == "c" and out.dtype.kind != "c":
             raise ConstraintError(
                 f"constraint '{self.name}' dropped the imaginary part under complex step (a "
-                "non-analytic call such as np.abs, np.real or float()); use constraint_lab.ops",
+                "non-analytic call such as np.abs, np.real or float(), or C does not depend on "
+                "its points at all); use constraint_lab.ops",
                 constraint=self.name,
             )
-        if self.rows == 1 and out.shape == batch:
-            out = out[..., None]
         try:
+            if self.rows == 1 and out.shape != expected:
+                # one value per configuration, broadcasting like the params do: `rest - 1.0`
+                # with a per-instance rest is (k,) against a stacked batch (m, k)
+                out = np.broadcast_to(out, batch)[..., None]
             out = np.broadcast_to(out, expected)
         except ValueError:
             want = batch if self.rows == 1 else expected
