@@ -31,11 +31,12 @@ if TYPE_CHECKING:
 
 FD_METHODS = ("forward", "central", "complex", "richardson")
 
-CHUNK_BYTES = 1 << 20
-"""Perturbed coordinates per point handed to one call of the error function.  A batch larger
-than this is split into blocks of instances (thousands each) so the error function's
-temporaries stay in cache: measured 25-35% faster than one huge call for angle and volume
-constraints at 10,000 instances.  A batch that fits is exactly one call."""
+CHUNK_BYTES = 1 << 21
+"""Perturbed coordinates per point handed to one call of the error function (about the L2
+cache).  A batch larger than this is split into equal blocks of instances (thousands each)
+so the error function's temporaries stay in cache: measured 25-35% faster than one huge call
+for angle and volume constraints at 10,000 instances, where 1 MiB blocks made the cheapest
+constraints (2D distance) 30% slower.  A batch that fits is exactly one call."""
 
 # Multiples of the step in the stacked call, after the unperturbed base configuration.
 _STENCILS: dict[str, tuple[float, ...]] = {
@@ -176,6 +177,7 @@ def value_and_gradient(
     stacked = len(_STENCILS.get(method, (1,))) * arity * d + 1
     block = max(1, CHUNK_BYTES // (stacked * d * (16 if method == "complex" else 8)))
     if n > block:
+        block = -(-n // -(-n // block))  # equal blocks: no small, overhead-bound remainder
         flat = _flat_params(c, params, batch, d)
         if flat is not None:
             Xf = X.reshape((n, arity, d))
