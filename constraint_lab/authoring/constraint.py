@@ -117,7 +117,7 @@ class Constraint:
         if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
             raise TypeError(f"constraint '{self.name}': rows must be a positive int, got {rows!r}")
         dims = tuple(int(x) for x in dims)
-        if not dims or any(x not in (1, 2, 3) for x in dims):
+        if not dims or any(x not in (2, 3) for x in dims):
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
         self.arity = arity
         self.kind = kind
