@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import ops
 from ..errors import ComplexStepWarning
-from .steps import length_scale_of_points, relative_step
+from .steps import EPS, length_scale_of_points, relative_step
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -118,13 +118,37 @@ def _real_differences(c: "Constraint", bases, params, method, h, with_value):
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((m, k) + batch + (c.rows,))
     if method == "forward":
-        D = (fv[0] - f0) / taken[0][..., None]
+        D = _quotient(fv[0], f0, taken[0])
     else:
-        D = (fv[0] - fv[1]) / (taken[0] - taken[1])[..., None]
+        D = _quotient(fv[0], fv[1], taken[0] - taken[1])
         if method == "richardson":
-            half = (fv[2] - fv[3]) / (taken[2] - taken[3])[..., None]
+            half = _quotient(fv[2], fv[3], taken[2] - taken[3])
             D = (4.0 * half - D) / 3.0  # cancels the h^2 term of the central quotient
     return f0, _to_gradient(D, batch, c.rows, arity, d)
+
+
+NOISE_ULPS = 4.0
+"""A difference ``f1 - f0`` within this many ulps of ``f1`` is rounding, not slope."""
+
+
+def _quotient(f1: np.ndarray, f0: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``(f1 - f0) / step``, with 0 where the difference is rounding noise.
+
+    At a kink the slope is undefined and the two sides cancel: ``|a - b|`` at coincident
+    points gives central differences of ``1e-22`` over a step of ``1e-5``.  Left as it is, that
+    noise is a gradient of ``1e-17`` and the XPBD step ``C / |grad C|^2`` throws the points
+    ``1e10`` away; as 0 it is a zero gradient, which the solver skips.  A difference that small
+    carries no information about the slope anyway.
+    """
+    num = f1 - f0
+    D = num / step[..., None]
+    np.abs(num, out=num)  # in place: this runs in every solver sweep (measured +3% per gradient)
+    floor = np.abs(f1)
+    floor *= NOISE_ULPS * EPS
+    np.copyto(D, 0.0, where=num <= floor)
+    if not step.all():  # no step taken (below the coordinate resolution): stays NaN, reported
+        D[step == 0] = np.nan
+    return D
 
 
 def _complex_step(c: "Constraint", bases, params, h):

@@ -146,16 +146,25 @@ def test_zero_length_edges_with_zero_rest(stdlib):
         np.testing.assert_array_equal(scene.positions, 0.0)
 
 
-def test_stretched_coincident_pair_is_skipped_not_exploded(stdlib):
-    """Coincident points with rest 1: no direction to push along, so the instance is skipped
-    (its gradient is zero or undefined) instead of dividing by zero."""
+@pytest.mark.parametrize("where", [0.0, 0.5, 1e6])
+def test_stretched_coincident_pair_is_skipped_not_exploded(stdlib, where):
+    """Coincident points with rest 1: no direction to push along.  Central differences (and
+    Richardson, and the exact gradient) see the kink as a zero slope and the instance is
+    skipped -- the rounding noise of |h| - |-h| used to be a 1e-17 'gradient' that threw the
+    points 1e10 away.  One-sided methods (forward, complex step) read a slope of 1 off the
+    kink: a bounded push, never an explosion."""
     for scheme, method in itertools.product(SCHEMES, METHODS):
-        scene = cl.Scene(np.array([[0.5, 0.5], [0.5, 0.5], [2.0, 0.5]]))
+        x = np.array([[0.5, 0.5], [0.5, 0.5], [2.0, 0.5]]) + where
+        scene = cl.Scene(x.copy())
         scene.add(stdlib["distance"], [[0, 1]], rest=1.0)
-        scene.add(stdlib["distance"], [[1, 2]])
         solver = cl.Solver(scene, gradient=method, scheme=scheme)
-        solver.step(1 / 60)
+        solver.project(3)
         assert_finite(scene, solver)
+        moved = np.abs(scene.positions - x).max()
+        if method in ("central", "richardson", "symbolic"):
+            assert moved == 0.0, (scheme, method, scene.positions)
+        else:
+            assert moved <= 1.0, (scheme, method, scene.positions)
 
 
 # ----------------------------------------------------------------- hypothesis scenes
