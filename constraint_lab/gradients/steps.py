@@ -50,22 +50,32 @@ def length_scale(X: np.ndarray) -> np.ndarray:
 
     A single point (or coincident points) has no size of its own; its scale is 1.
     """
-    return length_scale_of_points([X[..., i, :] for i in range(X.shape[-2])])
+    return length_scale_of_points(np.moveaxis(X, -2, 0))
 
 
-def length_scale_of_points(points: list[np.ndarray]) -> np.ndarray:
-    """:func:`length_scale` from one ``(..., d)`` array per point (the layout the finite
-    differences work in: a handful of dense vector ops instead of small-axis reductions)."""
-    points = [p.real if np.iscomplexobj(p) else p for p in points]
-    mean = points[0]
-    for p in points[1:]:
-        mean = mean + p
-    mean = mean / len(points)
-    sq = 0.0
-    for p in points:
-        centred = p - mean
-        sq = sq + dot(centred, centred)
-    scale = np.sqrt(np.asarray(sq, dtype=float) / len(points))
+def length_scale_of_points(points) -> np.ndarray:
+    """:func:`length_scale` from the points stacked first, ``(arity, ..., d)`` (the layout the
+    finite differences work in).
+
+    The solver calls this for every color of every sweep on a few thousand instances, where
+    numpy's per-call cost is what counts: components are summed explicitly (``ops.dot``),
+    and two points -- distance-like constraints, the most common -- take the closed form
+    ``|a - b| / 2``.
+    """
+    P = np.asarray(points)
+    if np.iscomplexobj(P):
+        P = P.real
+    if P.shape[0] == 2:
+        diff = P[0] - P[1]
+        scale = np.sqrt(dot(diff, diff))
+        scale *= 0.5
+    else:
+        mean = P.mean(axis=0)
+        sq = 0.0
+        for p in P:
+            centred = p - mean
+            sq = sq + dot(centred, centred)
+        scale = np.sqrt(np.asarray(sq, dtype=float) / P.shape[0])
     good = (scale > 0) & (scale < np.inf)  # not single or coincident points, not NaN input
     if not good.all():
         scale = np.where(good, scale, 1.0)
