@@ -29,6 +29,7 @@ is ``lam / h^2`` (``lam`` from :attr:`Solver.lambdas`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Any
 
@@ -69,6 +70,19 @@ def _time_step(dt: Any, substeps: int) -> float:
         raise ValueError(f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
                          f"seconds, got dt={dt!r} with {substeps} substep(s)")
     return dt
+
+
+@contextlib.contextmanager
+def _all_or_nothing(scene):
+    """A step or projection that raises (an error function failing mid-sweep, Ctrl-C) leaves
+    the scene as it was, not half-stepped: positions and velocities are restored."""
+    x, v = scene.positions.copy(), scene.velocities.copy()
+    try:
+        yield
+    except BaseException:
+        scene.positions[...] = x
+        scene.velocities[...] = v
+        raise
 
 
 class Solver:
@@ -159,9 +173,10 @@ class Solver:
         plan = self.plan
         plan.refresh(scene.inv_mass, 1.0 / (dt * dt))
         history = []
-        for _ in range(n_iter):
-            plan.sweep(self.kernel, scene.positions)
-            history.append(plan.residual(scene.positions))
+        with _all_or_nothing(scene):
+            for _ in range(n_iter):
+                plan.sweep(self.kernel, scene.positions)
+                history.append(plan.residual(scene.positions))
         return history
 
     def step(self, dt: float) -> None:
@@ -180,19 +195,20 @@ class Solver:
         if x_prev.shape != x.shape:
             x_prev = self._x_prev = np.empty_like(x)
         plan.refresh(w, 1.0 / (h * h))
-        for substep in range(self.substeps):
-            if substep:
-                plan.reset()
-            if decay != 1.0:  # before the kick: damping must not weaken a static load
-                v *= decay
-            v += kick
-            v *= movable
-            x_prev[...] = x
-            x += v * h
-            for _ in range(self.iterations):
-                plan.sweep(self.kernel, x)
-            np.subtract(x, x_prev, out=v)
-            v /= h
+        with _all_or_nothing(scene):
+            for substep in range(self.substeps):
+                if substep:
+                    plan.reset()
+                if decay != 1.0:  # before the kick: damping must not weaken a static load
+                    v *= decay
+                v += kick
+                v *= movable
+                x_prev[...] = x
+                x += v * h
+                for _ in range(self.iterations):
+                    plan.sweep(self.kernel, x)
+                np.subtract(x, x_prev, out=v)
+                v /= h
 
     def __repr__(self) -> str:
         return (f"<Solver scheme={self.scheme} gradient={self.gradient} iterations={self.iterations} "
