@@ -5,6 +5,8 @@ import pytest
 
 import constraint_lab as cl
 from constraint_lab import ops
+
+
 def test_a_failing_step_leaves_the_scene_as_it_was():
     """An error function that fails mid-step (here: only under complex step) must not leave
     the scene half-stepped."""
