@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import signal
 import sys
 import warnings
 from typing import Sequence
@@ -81,6 +82,34 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (never raises, never prints a traceback)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    ctx = None
+    try:
+        with _terminate_as_interrupt():
+            return _run(argv)
+    except KeyboardInterrupt:
+        _fail("interrupted")
+        return ExitCode.INTERRUPTED
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM (a CI job cancelled, ``kill``) unwinds like Ctrl-C, so the atomic writers remove
+    their temporary files instead of the process vanishing mid-write."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (main() called from a worker): leave it alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: list[str]) -> int:
     ctx = None
     try:
         parser = build_parser()

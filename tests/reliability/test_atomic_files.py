@@ -181,9 +181,11 @@ def constraint_lab_constraints():
 '''
 
 
-def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path):
-    """A real Ctrl-C while the harness is measuring a slow constraint: exit 130 with one line,
-    no traceback, and none of the requested report files (not even half of one)."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path, sig):
+    """A real Ctrl-C (or a kill, which the CLI unwinds the same way) while the harness is
+    measuring a slow constraint: exit 130 with one line, no traceback, and none of the
+    requested report files (not even half of one)."""
     (tmp_path / "slow.py").write_text(SLOW_PLUGIN)
     (tmp_path / "old.json").write_text('{"kept": true}')
     proc = subprocess.Popen(
@@ -197,7 +199,7 @@ def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path):
             time.sleep(0.05)
         time.sleep(0.5)
         assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
