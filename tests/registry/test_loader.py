@@ -6,22 +6,10 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from plugin_sources import GOOD_PLUGIN as GOOD
 
 import constraint_lab as cl
 
-GOOD = '''
-import constraint_lab as cl
-from constraint_lab import ops
-
-@cl.constraint(arity=2)
-def {name}(a, b, rest):
-    """A test constraint."""
-    return ops.norm(a - b) - rest
-
-@cl.hookimpl
-def constraint_lab_constraints():
-    return [{name}]
-'''
 
 
 def write(folder: Path, name: str, text: str) -> Path:

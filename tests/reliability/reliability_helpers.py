@@ -11,23 +11,12 @@ import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
+from plugin_sources import GOOD_PLUGIN  # noqa: F401  (re-exported for the tests here)
+
 from constraint_lab.cli import main
 
 CONTRACT_EXIT_CODES = {0, 1, 2, 3, 5}
 
-GOOD_PLUGIN = '''
-import constraint_lab as cl
-from constraint_lab import ops
-
-@cl.constraint(arity=2)
-def {name}(a, b, rest):
-    """A constraint that works."""
-    return ops.norm(a - b) - rest
-
-@cl.hookimpl
-def constraint_lab_constraints():
-    return [{name}]
-'''
 
 
 @dataclass
