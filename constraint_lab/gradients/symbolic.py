@@ -166,7 +166,8 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
             points[i, j] = sympy.Symbol(name, real=True)
     points = points.view(TraceArray)
     try:
-        out = c.fn(*[points[i] for i in range(c.arity)], **params)
+        with np.errstate(all="ignore"):  # a NaN constant (asin(2)) is reported below, not warned
+            out = c.fn(*[points[i] for i in range(c.arity)], **params)
         arr = np.asarray(out, dtype=object)
         if arr.shape not in ((), (c.rows,)) and not (c.rows == 1 and arr.shape == (1,)):
             raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "

@@ -18,7 +18,6 @@ from constraint_lab.cli import main
 CONTRACT_EXIT_CODES = {0, 1, 2, 3, 5}
 
 
-
 @dataclass
 class Result:
     code: int
