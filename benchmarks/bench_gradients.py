@@ -16,23 +16,13 @@ import time
 import numpy as np
 
 import constraint_lab as cl
-from constraint_lab import ops
 from constraint_lab.gradients import value_and_gradient
 
 
-@cl.constraint(arity=2)
-def distance(a, b, rest):
-    return ops.norm(a - b) - rest
-
-
-@cl.constraint(arity=3)
-def angle(a, b, c, rest):
-    return rest - ops.acos(ops.dot(ops.normalize(b - a), ops.normalize(c - b)))
-
-
-@cl.constraint(arity=4, dims=(3,))
-def volume(a, b, c, d, rest):
-    return ops.dot(ops.cross(b - a, c - a), d - a) / 6.0 - rest
+def standard_library():
+    """distance, angle and volume from the standard library, as a user would load them."""
+    reg = cl.load(plugins_dir=False, entry_points=False)
+    return reg["distance"], reg["angle"], reg["volume"]
 
 
 def best_time(fn, repeats: int) -> float:
@@ -64,7 +54,7 @@ def main() -> None:
           f"numpy {np.__version__}, batch {args.batch}")
     print(f"{'constraint':<10} {'d':>2} {'evals':>5} {'single ms':>10} {'central ms':>11} {'ratio':>6}")
     worst = 0.0
-    for c in (distance, angle, volume):
+    for c in standard_library():
         for d in c.dims:
             single, grad, ratio = measure(c, d, args.batch, args.repeats)
             worst = max(worst, ratio)
