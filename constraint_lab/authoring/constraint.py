@@ -99,7 +99,7 @@ class Constraint:
         arity: int,
         name: str | None = None,
         kind: str = "equality",
-        rows: int = 1,
+        rows: int | str = 1,
         dims: Iterable[int] = (2, 3),
         sampler: Callable | None = None,
     ):
@@ -114,8 +114,9 @@ class Constraint:
             raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
         if kind not in KINDS:
             raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
-        if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
-            raise TypeError(f"constraint '{self.name}': rows must be a positive int, got {rows!r}")
+        if rows != "d" and (not isinstance(rows, int) or isinstance(rows, bool) or rows < 1):
+            raise TypeError(f"constraint '{self.name}': rows must be a positive int or 'd' (one "
+                            f"row per coordinate), got {rows!r}")
         dims = tuple(int(x) for x in dims)
         if not dims or any(x not in (2, 3) for x in dims):
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
@@ -168,6 +169,11 @@ class Constraint:
     def summary(self) -> str:
         """First line of the docstring."""
         return self.doc.strip().splitlines()[0] if self.doc.strip() else ""
+
+    def rows_for(self, d: int) -> int:
+        """The number of rows in dimension ``d``: ``rows``, or ``d`` for ``rows="d"`` (a
+        vector-valued constraint with one row per coordinate, such as an attachment)."""
+        return d if self.rows == "d" else self.rows
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description (used by ``list --json``)."""
@@ -295,7 +301,8 @@ class Constraint:
     def _shape_output(self, out: Any, point: np.ndarray, check: bool) -> np.ndarray:
         out = np.asarray(out)
         batch = point.shape[:-1]
-        expected = batch + (self.rows,)
+        rows = self.rows_for(point.shape[-1])
+        expected = batch + (rows,)
         if out.dtype.kind == "O":
             raise ConstraintError(
                 f"constraint '{self.name}' returned Python objects, not numbers (a math.* or "
@@ -323,13 +330,13 @@ class Constraint:
                 constraint=self.name,
             )
         try:
-            if self.rows == 1 and out.shape != expected:
+            if rows == 1 and out.shape != expected:
                 # one value per configuration, broadcasting like the params do: `rest - 1.0`
                 # with a per-instance rest is (k,) against a stacked batch (m, k)
                 out = np.broadcast_to(out, batch)[..., None]
             out = np.broadcast_to(out, expected)
         except ValueError:
-            want = batch if self.rows == 1 else expected
+            want = batch if rows == 1 else expected
             raise ConstraintError(
                 f"constraint '{self.name}' returned shape {out.shape} for a batch of shape "
                 f"{batch}; expected {want}",
@@ -338,7 +345,7 @@ class Constraint:
         if out.dtype.kind in "iub":
             out = out.astype(float)
         if check and not np.all(np.isfinite(out)):
-            bad = ~np.isfinite(out).reshape(-1, self.rows).all(axis=-1)
+            bad = ~np.isfinite(out).reshape(-1, rows).all(axis=-1)
             raise ConstraintError(
                 f"constraint '{self.name}' returned NaN or inf for {int(bad.sum())} of "
                 f"{bad.size} configuration(s)",
@@ -366,7 +373,7 @@ class Constraint:
         """``C(X)``: ``(...)`` for ``rows == 1``, ``(..., rows)`` otherwise."""
         X = self.check_points(X)
         out = self.evaluate(X, self.resolve_params(params))
-        return out[..., 0] if self.rows == 1 else np.array(out)
+        return out[..., 0] if self.rows_for(X.shape[-1]) == 1 else np.array(out)
 
     def gradient(self, X: Any, method: str = "central", step: float | None = None, **params) -> np.ndarray:
         """``dC/dX``: ``(..., arity, d)`` (or ``(..., rows, arity, d)``).
@@ -390,7 +397,7 @@ class Constraint:
                 f"{int(np.sum(bad))} of {max(bad.size, 1)} configuration(s) (a singular pose?)",
                 constraint=self.name,
             )
-        return grad[..., 0, :, :] if self.rows == 1 else grad
+        return grad[..., 0, :, :] if self.rows_for(X.shape[-1]) == 1 else grad
 
     def symbolic(self, d: int):
         """The exact expression and lambdified gradient for dimension ``d`` (cached).
@@ -445,7 +452,7 @@ def constraint(
     arity: int,
     name: str | None = None,
     kind: str = "equality",
-    rows: int = 1,
+    rows: int | str = 1,
     dims: Iterable[int] = (2, 3),
     sampler: Callable | None = None,
 ) -> Callable[[Callable], Constraint]:

@@ -33,10 +33,11 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
     shapes = [c.param_specs[name].resolved_shape(d) for name in missing]
     sizes = [int(np.prod(s, dtype=int)) for s in shapes]
     n = sum(sizes)
-    if n != c.rows:
+    rows = c.rows_for(d)
+    if n != rows:
         raise ConstraintError(
             f"constraint '{c.name}': cannot solve {', '.join(map(repr, missing))} from the pose "
-            f"({n} unknown(s) for {c.rows} equation(s)); give them explicitly",
+            f"({n} unknown(s) for {rows} equation(s)); give them explicitly",
             constraint=c.name,
         )
 

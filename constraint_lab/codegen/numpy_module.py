@@ -72,7 +72,7 @@ def render(k: Kernel) -> str:
     """Source of the numpy module of a kernel."""
     pr = _Printer(k.names, k.constraint.name)
     c = k.constraint
-    n, n_params, rows = k.n_coordinates, k.n_params, c.rows
+    n, n_params, rows = k.n_coordinates, k.n_params, c.rows_for(k.d)
     code = pr.code
 
     def span(array, start, stop):

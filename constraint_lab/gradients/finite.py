@@ -116,7 +116,8 @@ def _real_differences(c: "Constraint", bases, params, method, h, with_value):
     points = _stacked_points(bases, nb, stencil, h, float, taken)
     vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
-    fv = vals[nb:].reshape((m, k) + batch + (c.rows,))
+    rows = c.rows_for(d)
+    fv = vals[nb:].reshape((m, k) + batch + (rows,))
     if method == "forward":
         D = _quotient(fv[0], f0, taken[0])
     else:
@@ -124,7 +125,7 @@ def _real_differences(c: "Constraint", bases, params, method, h, with_value):
         if method == "richardson":
             half = _quotient(fv[2], fv[3], taken[2] - taken[3])
             D = (4.0 * half - D) / 3.0  # cancels the h^2 term of the central quotient
-    return f0, _to_gradient(D, batch, c.rows, arity, d)
+    return f0, _to_gradient(D, batch, rows, arity, d)
 
 
 NOISE_ULPS = 4.0
@@ -167,7 +168,7 @@ def _complex_step(c: "Constraint", bases, params, h):
             stacklevel=4,
         )
     # Re f(x + ih) = f(x) + O(h^2): with h ~ 1e-20 that is f(x) to the last bit.
-    return vals[0].real, _to_gradient(vals.imag / h[..., None], batch, c.rows, arity, d)
+    return vals[0].real, _to_gradient(vals.imag / h[..., None], batch, c.rows_for(d), arity, d)
 
 
 def value_and_gradient(
@@ -207,8 +208,9 @@ def value_and_gradient(
             Xf = X.reshape((n, arity, d))
             parts = [_block(c, Xf[s:s + block], {k: v[s:s + block] if np.ndim(v) else v for k, v in flat.items()},
                             method, rel, with_value) for s in range(0, n, block)]
-            f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (c.rows,))
-            grad = np.concatenate([p[1] for p in parts]).reshape(batch + (c.rows, arity, d))
+            rows = c.rows_for(d)
+            f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (rows,))
+            grad = np.concatenate([p[1] for p in parts]).reshape(batch + (rows, arity, d))
             return f0, grad
     return _block(c, X, params, method, rel, with_value)
 

@@ -97,18 +97,18 @@ class SymbolicConstraint:
             out = self._numpy(*args)
         batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
         out = np.stack([np.broadcast_to(np.asarray(o, dtype=float), batch) for o in out], axis=-1)
-        rows = c.rows
+        rows = c.rows_for(self.d)
         return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
 
     def error(self, X: np.ndarray, **params) -> np.ndarray:
         """Exact ``C`` shaped like :meth:`Constraint.error`."""
         vals = self.value_and_gradient(X, self.constraint.resolve_params(params))[0]
-        return vals[..., 0] if self.constraint.rows == 1 else vals
+        return vals[..., 0] if self.constraint.rows_for(self.d) == 1 else vals
 
     def gradient(self, X: np.ndarray, **params) -> np.ndarray:
         """Exact ``dC/dX`` shaped like :meth:`Constraint.gradient`."""
         grad = self.value_and_gradient(X, self.constraint.resolve_params(params))[1]
-        return grad[..., 0, :, :] if self.constraint.rows == 1 else grad
+        return grad[..., 0, :, :] if self.constraint.rows_for(self.d) == 1 else grad
 
     def value_and_gradient_mp(self, X: np.ndarray, params: Mapping[str, Any], dps: int = 40,
                               as_float: bool = True):
@@ -136,7 +136,7 @@ class SymbolicConstraint:
         if as_float:
             out = out.astype(float)
         out = out.reshape(batch + (len(self._outputs),))
-        rows = c.rows
+        rows = c.rows_for(self.d)
         return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
 
 
@@ -154,6 +154,7 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
     if d not in c.dims:
         raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
     register_sympy_pi()
+    rows = c.rows_for(d)
     params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
     taken = {str(s) for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
     points = np.empty((c.arity, d), dtype=object)
@@ -169,16 +170,16 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
         with np.errstate(all="ignore"):  # a NaN constant (asin(2)) is reported below, not warned
             out = c.fn(*[points[i] for i in range(c.arity)], **params)
         arr = np.asarray(out, dtype=object)
-        if arr.shape not in ((), (c.rows,)) and not (c.rows == 1 and arr.shape == (1,)):
+        if arr.shape not in ((), (rows,)) and not (rows == 1 and arr.shape == (1,)):
             raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
-                                       f"{'()' if c.rows == 1 else (c.rows,)}")
+                                       f"{'()' if rows == 1 else (rows,)}")
         exprs = [sympy.sympify(e) for e in arr.reshape(-1)]
     except NotTraceable:
         raise
     except Exception as exc:
         raise NotTraceable(c.name, _why(exc)) from exc
-    if c.rows > 1 and len(exprs) == 1:
-        exprs = exprs * c.rows
+    if rows > 1 and len(exprs) == 1:
+        exprs = exprs * rows
     for e in exprs:
         if not isinstance(e, sympy.Expr):
             raise NotTraceable(c.name, f"the traced output {e!r} is not an expression")

@@ -147,11 +147,11 @@ def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
                   for p in c.params if p not in given)
     out: set[str] = set()
     for p in given:
-        if missing + len(out) >= c.rows:
+        if missing + len(out) >= c.rows_for(d):
             break
         if not c.param_specs[p].resolved_shape(d):
             out.add(p)
-    return out if missing + len(out) == c.rows else set()
+    return out if missing + len(out) == c.rows_for(d) else set()
 
 
 def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int) -> dict[str, dict]:

@@ -119,7 +119,7 @@ def _plugin(c: "Constraint", registry) -> str | None:
 
 def _skeleton(c: "Constraint", d: int, plugin: str | None) -> dict[str, Any]:
     return {
-        "name": c.name, "plugin": plugin, "arity": c.arity, "rows": c.rows, "kind": c.kind,
+        "name": c.name, "plugin": plugin, "arity": c.arity, "rows": c.rows_for(d), "kind": c.kind,
         "dim": d, "status": "ok", "failure": None,
         "symbolic": {"available": False, "reason": None},
         "reference": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},

@@ -169,7 +169,8 @@ def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int,
     shapes = {p: c.param_specs[p].resolved_shape(d) for p in missing}
     sizes = {p: int(np.prod(shapes[p], dtype=int)) for p in missing}
     total = sum(sizes.values())
-    if total in (0, c.rows):
+    rows = c.rows_for(d)
+    if total in (0, rows):
         return {}, None
 
     def guess(p):
@@ -184,15 +185,15 @@ def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int,
     order = [p for p in missing if shapes[p]] + [p for p in reversed(missing) if not shapes[p]]
     out: dict[str, Any] = {}
     for p in order:
-        if total == c.rows:
+        if total == rows:
             break
         out[p] = guess(p)
         total -= sizes[p]
     note = None
     scalars = sorted(p for p in out if not shapes[p])
-    if total != c.rows or scalars:
+    if total != rows or scalars:
         note = (f"param{'s' if len(out) > 1 else ''} {', '.join(sorted(out))} cannot be solved from "
-                f"the pose ({c.rows} equation(s)); sampled with "
+                f"the pose ({rows} equation(s)); sampled with "
                 + ("random unit vectors" if not scalars else "1.0 for scalars")
                 + " (give a sampler= to choose them)")
     return out, note

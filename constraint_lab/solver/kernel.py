@@ -121,7 +121,7 @@ class NumpyKernel:
         c = block.constraint
         X = XT.T.reshape(len(block), c.arity, block.d)  # (k, arity, d) view
         C, G = value_and_gradient(c, X, block.params, self.method, self.step)
-        if c.rows == 1:
+        if C.shape[-1] == 1:
             return _scalar_correction(block, C[:, 0], G, c.kind == "inequality")
         dx = _vector_correction(block, C, G, c.kind == "inequality")
         return dx.reshape(len(block), -1).T

@@ -77,7 +77,7 @@ class Batch:
     def cut(self, parts: list[np.ndarray], d: int) -> None:
         """Lay the instances out block after block (``parts`` are batch instance ids)."""
         self.order = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
-        self.lam = np.zeros((self.order.size, self.constraint.rows))
+        self.lam = np.zeros((self.order.size, self.constraint.rows_for(d)))
         elem = element_indices(self.indices, d)
         self.chunks = [
             (np.ascontiguousarray(elem[:, at:at + RESIDUAL_CHUNK]),
@@ -123,7 +123,7 @@ class Plan:
         self.version = scene.version
         self.n, self.d = scene.n, scene.dim
         live = [(i, g) for i, g in enumerate(scene.groups) if len(g)]
-        self.sizes = [(len(g), g.constraint.rows) for g in scene.groups]
+        self.sizes = [(len(g), g.constraint.rows_for(self.d)) for g in scene.groups]
         if scheme == "gauss-seidel":
             # one batch per group, in add order: the exact serial order
             self.batches = [_batch(g.constraint, [(i, g)]) for i, g in live]
@@ -197,7 +197,7 @@ class Plan:
             lam = np.empty_like(b.lam)
             lam[b.order] = b.lam
             for gid, start, stop in b.groups:
-                out[gid][...] = lam[start:stop, 0] if b.constraint.rows == 1 else lam[start:stop]
+                out[gid][...] = lam[start:stop, 0] if lam.shape[1] == 1 else lam[start:stop]
         return out
 
     @property

@@ -81,7 +81,7 @@ def reference(c: cl.Constraint, d: int, X: np.ndarray, params: dict):
 def assert_matches(c: cl.Constraint, values, grad, ref_values, ref_grad, rtol: float = RTOL):
     """Values within ``rtol`` of ``max(|C|, VALUE_FLOOR)``; each gradient row within ``rtol``
     of its largest entry (the precision the row is known to)."""
-    rows = c.rows
+    rows = np.shape(ref_values)[-1]
     values, ref_values = np.asarray(values), np.asarray(ref_values)
     assert np.all(np.isfinite(ref_values)) and np.all(np.isfinite(ref_grad))
     v_err = np.abs(values - ref_values) / np.maximum(np.abs(ref_values), VALUE_FLOOR)
@@ -131,8 +131,8 @@ def compile_shared(sources: list[Path], out: Path, flags=CFLAGS) -> Path:
 def call_c(fn, c: cl.Constraint, d: int, x: np.ndarray, p: np.ndarray):
     """Call the C function once per configuration; ``(values, grad)`` as for the reference."""
     n = x.shape[0]
-    values = np.full((n, c.rows), np.nan)
-    grad = np.full((n, c.rows * c.arity * d), np.nan)
+    values = np.full((n, c.rows_for(d)), np.nan)
+    grad = np.full((n, c.rows_for(d) * c.arity * d), np.nan)
     ptr = ctypes.POINTER(ctypes.c_double)
     p = p if p.shape[1] else np.zeros((n, 1))  # a valid pointer even with no params
     for i in range(n):

@@ -23,7 +23,7 @@ def test_values_and_gradients_match_the_reference(tmp_path, case):
     X, params = configurations(c, d)
     x, p = flat_inputs(c, d, X, params)
     values, grad = fn(x, p)
-    assert values.shape == (len(x), c.rows) and grad.shape == (len(x), c.rows * c.arity * d)
+    assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
     assert_matches(c, values, grad, *reference(c, d, X, params))
 
 

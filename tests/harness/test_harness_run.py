@@ -83,7 +83,7 @@ def test_same_seed_same_numbers_and_one_constraint_alone_matches_the_full_report
 
 
 def test_dims_filter_and_declared_dims(stdlib):
-    doc = run_report([stdlib["attachment"], stdlib["distance"]], samples=4, dims=[2])
+    doc = run_report([stdlib["volume"], stdlib["distance"]], samples=4, dims=[2])
     assert [(e["name"], e["dim"]) for e in doc["constraints"]] == [("distance", 2)]
     doc = run_report(stdlib, samples=4, dims=[3])  # a registry works too
     assert {e["dim"] for e in doc["constraints"]} == {3}

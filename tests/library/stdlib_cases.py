@@ -17,7 +17,7 @@ CONTRACT = {
     "dihedral": dict(arity=4, kind="equality", rows=1, dims=(3,)),
     "plane": dict(arity=1, kind="inequality", rows=1, dims=(2, 3)),
     "tether": dict(arity=2, kind="inequality", rows=1, dims=(2, 3)),
-    "attachment": dict(arity=1, kind="equality", rows=3, dims=(3,)),
+    "attachment": dict(arity=1, kind="equality", rows="d", dims=(2, 3)),
     "triangle_collision": dict(arity=4, kind="inequality", rows=1, dims=(3,)),
     "strain_triangle": dict(arity=3, kind="equality", rows=3, dims=(2, 3)),
 }

@@ -81,7 +81,8 @@ def hand_gradient(name, X, params):
         n = np.asarray(params["normal"], dtype=float)
         return (n / np.linalg.norm(n, axis=-1, keepdims=True))[..., None, :]
     if name == "attachment":  # identity: row r moves coordinate r
-        return np.broadcast_to(np.eye(3)[:, None, :], X.shape[:-2] + (3, 1, 3))
+        d = X.shape[-1]
+        return np.broadcast_to(np.eye(d)[:, None, :], X.shape[:-2] + (d, 1, d))
     if name == "triangle_collision":
         return triangle_collision_gradient(X)
     if name == "strain_triangle":
@@ -90,7 +91,7 @@ def hand_gradient(name, X, params):
 
 
 HAND = [("distance", 2), ("distance", 3), ("tether", 2), ("tether", 3), ("area", 2), ("area", 3),
-        ("volume", 3), ("dihedral", 3), ("plane", 2), ("plane", 3), ("attachment", 3),
+        ("volume", 3), ("dihedral", 3), ("plane", 2), ("plane", 3), ("attachment", 2), ("attachment", 3),
         ("triangle_collision", 3), ("strain_triangle", 2), ("strain_triangle", 3)]
 
 
@@ -101,10 +102,10 @@ def test_gradient_matches_hand_derived(stdlib, name, d, method, tol):
     X, params = typical_poses(c, d, 50, np.random.default_rng([3, d]))
     want = hand_gradient(name, X, params)
     got = c.gradient(X, method, **params)
-    if c.rows == 1:
+    if c.rows_for(d) == 1:
         err = relative_error(got, want, c.arity, d)
     else:
-        err = np.concatenate([relative_error(got[:, r], want[:, r], c.arity, d) for r in range(c.rows)])
+        err = np.concatenate([relative_error(got[:, r], want[:, r], c.arity, d) for r in range(c.rows_for(d))])
     assert np.median(err) < tol and np.max(err) < 100 * tol
 
 

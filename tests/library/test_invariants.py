@@ -37,7 +37,7 @@ def test_gradients_sum_to_zero_without_torque(stdlib, name, d):
     c = stdlib[name]
     X, params = typical_poses(c, d, 32, np.random.default_rng([11, d]))
     G = c.gradient(X, "symbolic", **params)
-    G = G.reshape((32, c.rows) + G.shape[-2:])
+    G = G.reshape((32, c.rows_for(d)) + G.shape[-2:])
     scale = np.max(np.abs(G))
     np.testing.assert_allclose(G.sum(axis=-2), 0.0, atol=1e-12 * scale)
     Xr = np.broadcast_to(X[:, None], G.shape)

@@ -191,7 +191,7 @@ def scenes(draw, mix=MIX, pins=True, external=True):
         w = np.array([draw(st.sampled_from((0.0, 1.0, 1.0, 1e-12, 1e-6, 1e6, 1e12))) for _ in range(n)])
     else:
         w = np.ones(n)
-    candidates = [name for name in mix if name != "attachment" or d == 3]
+    candidates = list(mix)
     parts = []
     for _ in range(draw(st.integers(1, 6))):
         name = draw(st.sampled_from(candidates))

@@ -79,7 +79,7 @@ def test_unknown_names_exit_5(capsys):
 
 
 def test_no_selected_constraint_declared_for_the_dim_exits_5(capsys):
-    code, _, err = run(capsys, "report", "attachment", "--dim", "2")
+    code, _, err = run(capsys, "report", "volume", "--dim", "2")
     assert code == 5 and "declared for dim 2" in err
 
 
