@@ -129,3 +129,20 @@ def test_callable_as_the_raw_function():
     c = make_angle()
     a, b, cc = np.array([0.0, 0]), np.array([1.0, 0]), np.array([1.0, 1])
     assert float(c(a, b, cc, rest=0.0)) == pytest.approx(-np.pi / 2)
+
+
+def test_rows_per_coordinate():
+    @cl.constraint(arity=1, rows="d")
+    def pin(p, target: cl.Vector):
+        return p - target
+
+    assert pin.rows == "d" and (pin.rows_for(2), pin.rows_for(3)) == (2, 3)
+    for d in (2, 3):
+        X = np.random.default_rng(d).normal(size=(4, 1, d))
+        assert pin.error(X, target=np.zeros(d)).shape == (4, d)
+        g = pin.gradient(X, target=np.zeros(d))
+        np.testing.assert_allclose(g[:, :, 0, :], np.broadcast_to(np.eye(d), (4, d, d)), atol=1e-9)
+        np.testing.assert_allclose(pin.solve_params(X)["target"], X[:, 0])
+        assert pin.symbolic(d).jacobian.shape == (d, d)
+    with pytest.raises(TypeError, match="rows must be a positive int or 'd'"):
+        cl.constraint(arity=1, rows="n")(lambda p: p)
