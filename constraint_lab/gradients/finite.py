@@ -74,46 +74,45 @@ class _Workspace(threading.local):
 _workspace = _Workspace()
 
 
-def _stacked_points(bases: np.ndarray, nb: int, offsets: tuple, h: np.ndarray, dtype,
-                    taken: np.ndarray | None = None) -> list[np.ndarray]:
-    """One contiguous ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies,
-    then for each stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
+def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offsets: tuple,
+                    h: np.ndarray, dtype, taken: np.ndarray | None = None) -> list[np.ndarray]:
+    """One ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies, then for each
+    stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
 
-    ``bases`` is ``(arity, *batch, d)``.  Per-point arrays, not one ``(..., arity, d)`` stack:
-    the error function reads each point's components, and contiguous arrays make those reads
-    (and every temporary) dense.  They are consecutive in one workspace buffer, so the
-    perturbed entries of every point -- row ``nb + s*k + i*d + c``, component ``c`` of point
-    ``i`` -- form one strided ``(arity, m, d, n)`` view: all shifts are a single add, and
-    ``taken`` (when given, ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``,
-    exact in floating point, in one subtraction.  Three ops whatever the arity.
+    ``coords`` is coordinate-major, ``(k, n)``.  The stacks live component-major in one
+    workspace buffer, ``(arity, d, rows, n)``, and the error function gets them as views with
+    ``d`` last: ``p[..., 0]`` -- how every error function reads a point -- is then a dense
+    array, and so is every temporary numpy makes from it (measured 2x faster elementwise
+    arithmetic than interleaved ``(..., d)`` storage).  The perturbed entries -- row
+    ``nb + s*k + i*d + c``, component ``c`` of point ``i`` -- form one strided
+    ``(arity, m, d, n)`` view: all shifts are a single add, and ``taken`` (when given,
+    ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``, exact in floating
+    point, in one subtraction.  Three ops whatever the arity.
     """
-    arity, d = bases.shape[0], bases.shape[-1]
-    k = arity * d
+    k, n = coords.shape
+    d = k // arity
     m = len(offsets)
     rows = nb + m * k
-    n = math.prod(bases.shape[1:-1])
-    W = _workspace.get(0, (arity, rows) + bases.shape[1:], dtype)
-    np.copyto(W, bases[:, None])
+    W = _workspace.get(0, (arity, d, rows, n), dtype)
+    np.copyto(W, coords.reshape(arity, d, 1, n))
     item = W.itemsize
-    nd = n * d
-    diag = np.ndarray((arity, m, d, n), dtype=W.dtype, buffer=W, offset=nb * nd * item,
-                      strides=((rows + d) * nd * item, k * nd * item, (nd + 1) * item, d * item))
+    diag = np.ndarray((arity, m, d, n), dtype=W.dtype, buffer=W, offset=nb * n * item,
+                      strides=((d * rows + d) * n * item, k * n * item, (rows + 1) * n * item, item))
     diag += np.multiply.outer(np.asarray(offsets), np.reshape(h, -1))[None, :, None, :]
     if taken is not None:
         out = taken.reshape(m, arity, d, n).transpose(1, 0, 2, 3)
-        np.subtract(diag, bases.reshape(arity, n, d).transpose(0, 2, 1)[:, None], out=out)
-    return list(W)
+        np.subtract(diag, coords.reshape(arity, 1, d, n), out=out)
+    return [np.moveaxis(W[i].reshape((d, rows) + batch), 0, -1) for i in range(arity)]
 
 
-def _real_differences(c: "Constraint", bases, params, method, h, with_value):
-    batch = bases[0].shape[:-1]
-    arity, d = len(bases), bases[0].shape[-1]
-    k = arity * d
+def _real_differences(c: "Constraint", coords, arity, batch, params, method, h, with_value):
+    k = coords.shape[0]
+    d = k // arity
     stencil = _STENCILS[method]
     m = len(stencil)
     nb = 1 if (with_value or method == "forward") else 0  # the unperturbed configuration
     taken = np.empty((m, k) + batch)
-    points = _stacked_points(bases, nb, stencil, h, float, taken)
+    points = _stacked_points(coords, arity, batch, nb, stencil, h, float, taken)
     vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
     rows = c.rows_for(d)
@@ -152,10 +151,9 @@ def _quotient(f1: np.ndarray, f0: np.ndarray, step: np.ndarray) -> np.ndarray:
     return D
 
 
-def _complex_step(c: "Constraint", bases, params, h):
-    batch = bases[0].shape[:-1]
-    arity, d = len(bases), bases[0].shape[-1]
-    points = _stacked_points(bases, 0, (1j,), h, complex)
+def _complex_step(c: "Constraint", coords, arity, batch, params, h):
+    d = coords.shape[0] // arity
+    points = _stacked_points(coords, arity, batch, 0, (1j,), h, complex)
     with ops.nonanalytic_ops() as used:
         vals = c.evaluate_points(points, params, check=False)
     if used - c.nonanalytic:
@@ -237,10 +235,13 @@ def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: in
 
 
 def _block(c: "Constraint", X: np.ndarray, params, method: str, rel: float, with_value: bool):
-    # (arity, *batch, d) in one copy; its rows are the contiguous per-point arrays
-    bases = np.ascontiguousarray(X.transpose((X.ndim - 2,) + tuple(range(X.ndim - 2)) + (X.ndim - 1,)))
+    batch = X.shape[:-2]
+    arity, d = X.shape[-2:]
+    # coordinate-major (k, n) in one copy: for the solver's coordinate-major blocks, no copy
+    coords = np.ascontiguousarray(X.reshape((math.prod(batch), arity * d)).T)
     with np.errstate(all="ignore"):
-        h = rel * length_scale_of_points(bases)
+        h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
+        h = h.reshape(batch)
         if method == "complex":
-            return _complex_step(c, bases, params, h)
-        return _real_differences(c, bases, params, method, h, with_value)
+            return _complex_step(c, coords, arity, batch, params, h)
+        return _real_differences(c, coords, arity, batch, params, method, h, with_value)
