@@ -52,7 +52,8 @@ def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> 
 
 
 class _Workspace(threading.local):
-    """Reused buffers for the perturbed stacks, one per point and dtype, grown on demand.
+    """Reused buffers for the perturbed stacks (all points in one), one per dtype, grown on
+    demand.
 
     Fresh multi-megabyte arrays cost page faults on every call (measured: as much as the
     error evaluation of a distance constraint); the solver calls this every sweep.  The
@@ -60,11 +61,11 @@ class _Workspace(threading.local):
     """
 
     def __init__(self) -> None:
-        self.buffers: dict[tuple[int, str], np.ndarray] = {}
+        self.buffers: dict[str, np.ndarray] = {}
 
-    def get(self, i: int, shape: tuple, dtype) -> np.ndarray:
+    def get(self, shape: tuple, dtype) -> np.ndarray:
         n = math.prod(shape)
-        key = (i, np.dtype(dtype).str)
+        key = np.dtype(dtype).str
         buf = self.buffers.get(key)
         if buf is None or buf.size < n:
             buf = self.buffers[key] = np.empty(max(n, 1), dtype=dtype)
@@ -93,7 +94,7 @@ def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offse
     d = k // arity
     m = len(offsets)
     rows = nb + m * k
-    W = _workspace.get(0, (arity, d, rows, n), dtype)
+    W = _workspace.get((arity, d, rows, n), dtype)
     np.copyto(W, coords.reshape(arity, d, 1, n))
     item = W.itemsize
     diag = np.ndarray((arity, m, d, n), dtype=W.dtype, buffer=W, offset=nb * n * item,

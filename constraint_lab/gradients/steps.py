@@ -91,8 +91,3 @@ def relative_step(method: str, step: float | None = None) -> float:
     if not np.isfinite(rel) or rel <= 0:
         raise ValueError(f"step must be a positive finite number, got {step!r}")
     return rel
-
-
-def absolute_step(method: str, X: np.ndarray, step: float | None = None) -> np.ndarray:
-    """Per-configuration absolute step: relative step times :func:`length_scale`."""
-    return relative_step(method, step) * length_scale(X)
