@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -13,6 +14,11 @@ from constraint_lab import ops
 
 # Test modules import the shared truth in tests/analytic.py as `analytic`.
 sys.path.insert(0, str(Path(__file__).parent))
+
+# Subprocesses the tests start (pytester's runpytest_subprocess, the CLI) import the checkout
+# under test, not whatever copy of constraint_lab happens to be installed.
+_CHECKOUT = str(Path(__file__).resolve().parents[1])
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [_CHECKOUT, os.environ.get("PYTHONPATH")]))
 
 
 @pytest.fixture
