@@ -1,4 +1,4 @@
-"""Codegen: the exact ``C`` and ``dC/dx`` of a traced constraint as C99 or numpy source.
+"""Codegen: the exact ``C`` and ``dC/dx`` of a traced constraint as C99, numpy or Warp source.
 
 Prototype a constraint with finite differences, then ship its exact gradient: the same
 error function, traced with sympy, is factored (common subexpressions) and printed as a
@@ -41,13 +41,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from . import c99, numpy_module
+from . import c99, numpy_module, warp_module
 from .kernel import CodegenError
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
 
-LANGUAGES = {"c": c99.generate, "python": numpy_module.generate}
+LANGUAGES = {"c": c99.generate, "python": numpy_module.generate, "warp": warp_module.generate}
 """``lang`` -> generator; the CLI's ``--lang`` choices."""
 
 __all__ = ["CodegenError", "LANGUAGES", "generate"]
@@ -55,7 +55,8 @@ __all__ = ["CodegenError", "LANGUAGES", "generate"]
 
 def generate(c: "Constraint", lang: str = "c", dim: int | None = None, *,
              function: str | None = None) -> str:
-    """Source of the exact ``C`` and ``dC/dx`` of ``c`` in ``lang`` (``"c"`` or ``"python"``).
+    """Source of the exact ``C`` and ``dC/dx`` of ``c`` in ``lang`` (``"c"``, ``"python"`` or
+    ``"warp"``).
 
     ``dim`` defaults to the constraint's last declared dim; ``function`` names the generated
     function (default: the constraint's name made a valid identifier).  Raises

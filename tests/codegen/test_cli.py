@@ -1,4 +1,4 @@
-"""``constraint-lab codegen NAME --lang c|python [--dim D] [--out FILE]``."""
+"""``constraint-lab codegen NAME --lang c|python|warp [--dim D] [--out FILE]``."""
 
 from __future__ import annotations
 
@@ -62,3 +62,10 @@ def test_failed_write_keeps_the_old_file(capsys, tmp_path):
     dest.write_text("old")
     code, _, _ = run(capsys, "codegen", "untraceable", "--out", str(dest))
     assert code == ExitCode.USAGE and dest.read_text() == "old"
+
+
+def test_warp_module(capsys):
+    code, out, err = run(capsys, "codegen", "quadric", "--lang", "warp", "--dim", "2")
+    assert code == ExitCode.OK and err == ""
+    assert out == codegen_cases.quadric.codegen("warp", 2)
+    assert "@wp.func\ndef quadric_value(x: quadric_x, p: quadric_p):" in out

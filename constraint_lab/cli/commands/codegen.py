@@ -1,6 +1,6 @@
 """``constraint-lab codegen NAME``: the exact C and gradient of a constraint as source.
 
-Prints (or writes atomically with ``--out``) the C99 function or numpy module of one
+Prints (or writes atomically with ``--out``) the C99 function, numpy module or Warp module of one
 constraint in one dimension; see ``docs/codegen.md`` for the layout.
 """
 
@@ -10,13 +10,14 @@ from ...codegen import LANGUAGES, generate
 from ...errors import ConstraintError, NotTraceable
 from ..exitcodes import CLIError, ExitCode
 
-HELP = "print the exact C and gradient of a constraint as C99 or numpy source"
+HELP = "print the exact C and gradient of a constraint as C99, numpy or Warp source"
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("name", metavar="NAME", help="the constraint (a glob must match one)")
     parser.add_argument("--lang", choices=list(LANGUAGES), default="c",
-                        help="c: a C99 function; python: a numpy module (default: c)")
+                        help="c: a C99 function; python: a numpy module; warp: NVIDIA Warp @wp.funcs "
+                             "and a numpy-in/out function (default: c)")
     parser.add_argument("--dim", type=int, metavar="D",
                         help="point dimension (default: the constraint's last declared dim)")
     parser.add_argument("--out", metavar="FILE", help="write here (atomically) instead of stdout")
