@@ -14,15 +14,12 @@ arithmetic; this printer overrides what it gets wrong or verbose for straight-li
 
 from __future__ import annotations
 
-import sympy
 from sympy.printing.c import C99CodePrinter
-from sympy.printing.precedence import PRECEDENCE
 
 from .kernel import Kernel, header_lines, make_kernel
-from .printing import KernelPrinting
+from .printing import ExpandedPowers, KernelPrinting
 
 LANGUAGE = "C99"
-MAX_EXPANDED_POWER = 4  # x**n with |n| <= 4 becomes multiplications
 
 C99_KEYWORDS = frozenset("""
 auto break case char const continue default do double else enum extern float for goto if
@@ -68,10 +65,7 @@ LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "main"})
 
 RESERVED = C99_KEYWORDS | MATH_H_NAMES | C_LIBRARY_BUILTINS | LAYOUT_NAMES
 
-_ATOM = PRECEDENCE["Mul"] + 1  # parenthesize a power's base unless it is an atom or call
-
-
-class _Printer(KernelPrinting, C99CodePrinter):
+class _Printer(ExpandedPowers, KernelPrinting, C99CodePrinter):
     """C99CodePrinter with kernel identifiers and one-line, NaN-preserving control flow."""
 
     LANGUAGE = LANGUAGE
@@ -106,28 +100,6 @@ class _Printer(KernelPrinting, C99CodePrinter):
         u = self._print(expr.args[0])
         h0 = self._print(expr.args[1]) if len(expr.args) > 1 else "0.5"
         return f"({u} > 0.0 ? 1.0 : ({u} < 0.0 ? 0.0 : {h0} + {u}))"
-
-    # --- powers
-    def _print_Pow(self, expr):
-        base, e = expr.base, expr.exp
-        if e.is_Float and abs(float(e)) <= 8 and float(e) * 2 == int(float(e) * 2):  # x**1.5
-            e = sympy.Rational(int(float(e) * 2), 2)
-        if e.is_Integer and 2 <= abs(int(e)) <= MAX_EXPANDED_POWER:
-            b = self.parenthesize(base, _ATOM)
-            prod = "*".join([b] * abs(int(e)))
-            return f"({prod})" if e > 0 else f"(1.0/({prod}))"
-        if e == -1:
-            return f"(1.0/{self.parenthesize(base, _ATOM)})"
-        if e.is_Rational and e.q == 2 and abs(e.p) <= 2 * MAX_EXPANDED_POWER - 1:
-            root = f"sqrt({self._print(base)})"
-            whole = abs(int(e.p)) // 2
-            if whole:
-                b = self.parenthesize(base, _ATOM)
-                root = f"({'*'.join([b] * whole)}*{root})"
-            return root if e > 0 else f"(1.0/{root})"
-        if e == sympy.Rational(1, 3):
-            return f"cbrt({self._print(base)})"
-        return f"pow({self._print(base)}, {self._print(e)})"
 
 
 def strip_parentheses(text: str) -> str:

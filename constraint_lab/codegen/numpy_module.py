@@ -68,6 +68,26 @@ class _Printer(KernelPrinting, NumPyPrinter):
         return f"numpy.heaviside({self._print(expr.args[0])}, {h0})"
 
 
+def argument_lines(k: Kernel) -> list[str]:
+    """The generated function's first lines: ``x`` and ``p`` as float64 arrays, each checked
+    to end in its layout's length (one sentence naming the function otherwise), and ``shape``,
+    their broadcast leading axes.  Shared by the numpy and Warp modules."""
+    c, f = k.constraint, k.function
+    n, n_params = k.n_coordinates, k.n_params
+    lines = ["    x = numpy.asarray(x, dtype=numpy.float64)"]
+    if n_params:
+        lines.append("    p = numpy.asarray(p, dtype=numpy.float64)")
+    else:
+        lines.append("    p = numpy.zeros((0,)) if p is None else numpy.asarray(p, dtype=numpy.float64)")
+    for array, size, what in (("x", n, f"{plural(c.arity, 'point')} in {k.d}D"),
+                              ("p", n_params, f"the params of {c.name!r}")):
+        message = repr(f"{f}: {array} must be shaped (..., {size}) ({what}), got ")
+        lines.append(f"    if {array}.ndim == 0 or {array}.shape[-1] != {size}:")
+        lines.append(f"        raise ValueError({message} + str({array}.shape))")
+    lines.append("    shape = numpy.broadcast_shapes(x.shape[:-1], p.shape[:-1])")
+    return lines
+
+
 def render(k: Kernel) -> str:
     """Source of the numpy module of a kernel."""
     pr = _Printer(k.names, k.constraint.name)
@@ -84,17 +104,7 @@ def render(k: Kernel) -> str:
     lines.append(f"def {f}(x, p{'=None' if not n_params else ''}):")
     lines.append("    " + repr(f"C and dC/dx of {c.name!r} in {k.d}D: x (..., {n}), p (..., "
                               f"{n_params}) -> c (..., {rows}), grad (..., {rows * n})."))
-    lines.append("    x = numpy.asarray(x, dtype=numpy.float64)")
-    if n_params:
-        lines.append("    p = numpy.asarray(p, dtype=numpy.float64)")
-    else:
-        lines.append("    p = numpy.zeros((0,)) if p is None else numpy.asarray(p, dtype=numpy.float64)")
-    for array, size, what in (("x", n, f"{plural(c.arity, 'point')} in {k.d}D"),
-                              ("p", n_params, f"the params of {c.name!r}")):
-        message = repr(f"{f}: {array} must be shaped (..., {size}) ({what}), got ")
-        lines.append(f"    if {array}.ndim == 0 or {array}.shape[-1] != {size}:")
-        lines.append(f"        raise ValueError({message} + str({array}.shape))")
-    lines.append("    shape = numpy.broadcast_shapes(x.shape[:-1], p.shape[:-1])")
+    lines += argument_lines(k)
     for inp in k.inputs:
         lines.append(f"    {k.names[inp.symbol]} = {inp.array}[..., {inp.index}]")
     lines.append(f"    c = numpy.empty(shape + ({rows},))")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sympy
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
+from sympy.printing.precedence import PRECEDENCE
 
 from .kernel import CodegenError
 
@@ -59,3 +60,37 @@ class KernelPrinting:
 
     def _print_DiracDelta(self, expr):
         return "0.0"  # the derivative of a step, away from the step
+
+
+MAX_EXPANDED_POWER = 4  # x**n with |n| <= 4 becomes multiplications
+_ATOM = PRECEDENCE["Mul"] + 1  # parenthesize a power's base unless it is an atom or call
+
+
+class ExpandedPowers:
+    """Mixin for the C-like printers (C99, Warp): small integer and half-integer powers as
+    multiplications and square roots -- exact where ``pow`` may not be inlined, and much
+    faster.  A subclass names its ``ONE`` literal and its ``SQRT``, ``CBRT``, ``POW``."""
+
+    ONE, SQRT, CBRT, POW = "1.0", "sqrt", "cbrt", "pow"
+
+    def _print_Pow(self, expr, rational=False):
+        base, e = expr.base, expr.exp
+        if e.is_Float and abs(float(e)) <= 8 and float(e) * 2 == int(float(e) * 2):  # x**1.5
+            e = sympy.Rational(int(float(e) * 2), 2)
+        one = self.ONE
+        if e.is_Integer and 2 <= abs(int(e)) <= MAX_EXPANDED_POWER:
+            b = self.parenthesize(base, _ATOM)
+            prod = "*".join([b] * abs(int(e)))
+            return f"({prod})" if e > 0 else f"({one}/({prod}))"
+        if e == -1:
+            return f"({one}/{self.parenthesize(base, _ATOM)})"
+        if e.is_Rational and e.q == 2 and abs(e.p) <= 2 * MAX_EXPANDED_POWER - 1:
+            root = f"{self.SQRT}({self._print(base)})"
+            whole = abs(int(e.p)) // 2
+            if whole:
+                b = self.parenthesize(base, _ATOM)
+                root = f"({'*'.join([b] * whole)}*{root})"
+            return root if e > 0 else f"({one}/{root})"
+        if e == sympy.Rational(1, 3):
+            return f"{self.CBRT}({self._print(base)})"
+        return f"{self.POW}({self._print(base)}, {self._print(e)})"

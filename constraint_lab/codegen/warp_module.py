@@ -21,15 +21,13 @@ from __future__ import annotations
 import builtins
 import keyword
 
-import sympy
-from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
 from .kernel import Kernel, header_lines, make_kernel, plural
-from .printing import KernelPrinting
+from .numpy_module import argument_lines
+from .printing import ExpandedPowers, KernelPrinting
 
 LANGUAGE = "Warp"
-MAX_EXPANDED_POWER = 4  # x**n with |n| <= 4 becomes multiplications (as in the C printer)
 
 # Names the generated module uses itself, besides Python's keywords and builtins.
 LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "wp", "warp", "numpy", "shape", "i", "n",
@@ -38,8 +36,6 @@ RESERVED = (frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozense
             | LAYOUT_NAMES)
 SUFFIXES = ("_x", "_p", "_c", "_grad", "_value", "_gradient", "_value_and_gradient", "_kernel")
 """The generated function name ``f`` also defines ``f`` + each of these."""
-
-_ATOM = PRECEDENCE["Mul"] + 1
 
 _FUNCTIONS = {name: f"wp.{name}" for name in (
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
@@ -52,12 +48,13 @@ def f64(value: float) -> str:
     return f"wp.float64({float(value)!r})"
 
 
-class _Printer(KernelPrinting, PythonCodePrinter):
-    """Python syntax, Warp's builtins, float64 constants."""
+class _Printer(ExpandedPowers, KernelPrinting, PythonCodePrinter):
+    """Python syntax, Warp's builtins, float64 constants; powers as in C."""
 
     LANGUAGE = LANGUAGE
     NO_BRANCH = "(wp.float64(0.0) / wp.float64(0.0))"  # NaN: no Piecewise condition held
     _kf = _FUNCTIONS
+    ONE, SQRT, CBRT, POW = "wp.float64(1.0)", "wp.sqrt", "wp.cbrt", "wp.pow"
 
     def __init__(self, names: dict, constraint: str):
         super().__init__(names, constraint, {"fully_qualified_modules": True})
@@ -118,28 +115,6 @@ class _Printer(KernelPrinting, PythonCodePrinter):
         u = self._print(expr.args[0])
         h0 = self._print(expr.args[1]) if len(expr.args) > 1 else f64(0.5)
         return f"wp.where({u} > {f64(0)}, {f64(1)}, wp.where({u} < {f64(0)}, {f64(0)}, {h0} + {u}))"
-
-    def _print_Pow(self, expr, rational=False):
-        base, e = expr.base, expr.exp
-        if e.is_Float and abs(float(e)) <= 8 and float(e) * 2 == int(float(e) * 2):  # x**1.5
-            e = sympy.Rational(int(float(e) * 2), 2)
-        one = f64(1)
-        if e.is_Integer and 2 <= abs(int(e)) <= MAX_EXPANDED_POWER:
-            b = self.parenthesize(base, _ATOM)
-            prod = "*".join([b] * abs(int(e)))
-            return f"({prod})" if e > 0 else f"({one}/({prod}))"
-        if e == -1:
-            return f"({one}/{self.parenthesize(base, _ATOM)})"
-        if e.is_Rational and e.q == 2 and abs(e.p) <= 2 * MAX_EXPANDED_POWER - 1:
-            root = f"wp.sqrt({self._print(base)})"
-            whole = abs(int(e.p)) // 2
-            if whole:
-                b = self.parenthesize(base, _ATOM)
-                root = f"({'*'.join([b] * whole)}*{root})"
-            return root if e > 0 else f"({one}/{root})"
-        if e == sympy.Rational(1, 3):
-            return f"wp.cbrt({self._print(base)})"
-        return f"wp.pow({self._print(base)}, {self._print(e)})"
 
 
 def _needed(k: Kernel, outputs) -> list:
@@ -236,19 +211,9 @@ def render(k: Kernel) -> str:
         f"def {f}(x, p{'=None' if not n_params else ''}, device=None):",
         "    " + repr(f"C and dC/dx of {c.name!r} in {k.d}D on a Warp device: x (..., {n}), p "
                       f"(..., {n_params}) -> c (..., {rows}), grad (..., {rows * n})."),
-        "    x = numpy.asarray(x, dtype=numpy.float64)",
     ]
-    if n_params:
-        lines.append("    p = numpy.asarray(p, dtype=numpy.float64)")
-    else:
-        lines.append("    p = numpy.zeros((0,)) if p is None else numpy.asarray(p, dtype=numpy.float64)")
-    for array, size, what in (("x", n, f"{plural(c.arity, 'point')} in {k.d}D"),
-                              ("p", n_params, f"the params of {c.name!r}")):
-        message = repr(f"{f}: {array} must be shaped (..., {size}) ({what}), got ")
-        lines.append(f"    if {array}.ndim == 0 or {array}.shape[-1] != {size}:")
-        lines.append(f"        raise ValueError({message} + str({array}.shape))")
+    lines += argument_lines(k)
     lines += [
-        "    shape = numpy.broadcast_shapes(x.shape[:-1], p.shape[:-1])",
         "    n = int(numpy.prod(shape, dtype=numpy.int64))",
         f"    xs = numpy.ascontiguousarray(numpy.broadcast_to(x, shape + ({n},)).reshape(n, {n}))",
     ]
