@@ -26,9 +26,11 @@ from .errors import (
     DuplicateConstraintError,
     NotTraceable,
     PluginError,
+    SceneError,
 )
 from .registry import PluginInfo, Registry, hookimpl, hookspec, load
 from .solver import Scene, Solver
+from .simulation import DrawingHints, TrackedGroup, Trajectory, simulate
 
 try:
     __version__ = _version("constraint-lab")
@@ -38,8 +40,9 @@ except PackageNotFoundError:  # running from a source checkout
 __all__ = [
     "ComplexStepWarning", "Constraint", "ConstraintError", "ConstraintLabError",
     "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
-    "PluginInfo", "Registry", "Scalar", "Scene", "Solver", "SymbolicConstraint", "Vector", "constraint",
-    "hookimpl", "hookspec", "load", "ops", "__version__",
+    "PluginInfo", "Registry", "Scalar", "Scene", "SceneError", "Solver", "SymbolicConstraint", "Vector", "constraint",
+    "DrawingHints", "TrackedGroup", "Trajectory",
+    "hookimpl", "hookspec", "load", "ops", "simulate", "__version__",
 ]
 
 

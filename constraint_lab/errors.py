@@ -20,6 +20,13 @@ class ConstraintError(ConstraintLabError, ValueError):
         self.constraint = constraint
 
 
+class SceneError(ConstraintLabError, ValueError):
+    """A scene, its builder or a simulation of it is invalid: an unknown scene name, a
+    builder that fails or returns something that is not a scene, bad solver settings, a
+    solver that refuses to step.  Still a ``ValueError`` for callers that catch that; the CLI
+    maps it to exit 2.  The message names the scene (and its plugin when it has one)."""
+
+
 class NotTraceable(ConstraintLabError):
     """The error function cannot be traced with sympy (a Python branch on a value, a numpy call
     that rejects symbols, ...).  ``reason`` says why; finite differences still work."""

@@ -1,6 +1,8 @@
 """The standard scenes: chain, pendulum, cloth and softbody (``constraint-lab simulate NAME``).
 
-Each builder takes keyword parameters with defaults and returns ``(scene, solver_settings)``.
+Each builder takes keyword parameters with defaults and returns ``(scene, solver_settings)``,
+or ``(scene, solver_settings, cl.DrawingHints(...))`` when a picture needs more than the
+constraints' edges (softbody's floor).
 The constraints come from the registry the scene is built for: ``simulate`` passes its own as
 ``registry=``; called without one, a builder loads the standard library (``cl.load``).  Like
 every file in ``plugins/`` this one uses only the public API.
@@ -207,8 +209,9 @@ def softbody(cells=3, width=0.5, height=0.6, tilt=25.0, edge_compliance=1e-4, vo
     pairs = np.sort(tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2), axis=1)
     scene.add(distance, np.unique(pairs, axis=0), compliance=edge_compliance)
     scene.add(volume, tets, compliance=volume_compliance)
-    scene.add(plane, np.arange(len(x))[:, None], normal=[0.0, 1.0, 0.0], offset=0.0)
-    return scene, settings
+    floor_point, floor_normal = [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+    scene.add(plane, np.arange(len(x))[:, None], normal=floor_normal, offset=0.0)
+    return scene, settings, cl.DrawingHints(planes=[(floor_point, floor_normal)])
 
 
 @cl.hookimpl

@@ -100,6 +100,15 @@ class Context:
             self.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
 
     @contextlib.contextmanager
+    def writing(self, dest: str) -> Iterator[None]:
+        """Turn a write error inside the block (a writer that is atomic itself, such as
+        :meth:`Trajectory.to_gif`) into the one-sentence exit-2 failure naming ``dest``."""
+        try:
+            yield
+        except OSError as exc:
+            raise _cannot_write(dest, exc) from None
+
+    @contextlib.contextmanager
     def output_path(self, dest: str) -> Iterator[Path]:
         """``atomic_path`` with write errors turned into one-sentence exit-2 failures.
 

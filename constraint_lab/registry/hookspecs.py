@@ -34,10 +34,19 @@ def constraint_lab_scenes():
     of builders (registered under ``builder.__name__``).
 
     A builder is a callable taking keyword arguments (size, compliance, ...) with defaults and
-    returning a :class:`constraint_lab.Scene` or a ``(Scene, solver_settings)`` pair, where
-    ``solver_settings`` is a dict of :class:`constraint_lab.Solver` keyword arguments.  It is
-    what ``constraint-lab simulate NAME`` runs.
+    returning one of
+
+    * a :class:`constraint_lab.Scene`;
+    * a ``(Scene, solver_settings)`` pair, where ``solver_settings`` is a dict of
+      :class:`constraint_lab.Solver` keyword arguments;
+    * a ``(Scene, solver_settings, hints)`` triple, ``hints`` a
+      :class:`constraint_lab.DrawingHints` (or ``None``): what pictures and players draw --
+      floor ``planes`` as ``(point, normal)``, the ``edges`` drawn as lines -- so that nothing
+      guesses from constraint names.
+
+    It is what ``constraint-lab simulate NAME`` and ``cl.simulate("NAME")`` run.
 
     A builder that accepts a ``registry`` keyword is passed the registry ``simulate`` loaded,
-    so a scene can use constraints from any plugin by name (``registry["distance"]``).
+    so a scene can use constraints from any plugin by name (``registry["distance"]``); so is
+    a builder called by ``cl.simulate(name, registry=...)``.
     """

@@ -20,7 +20,8 @@ def test_registered_by_the_standard_library(stdlib):
 
 @pytest.mark.parametrize("name", SCENES)
 def test_builds_and_steps_finitely(stdlib, name):
-    scene, settings = stdlib.scenes[name](registry=stdlib, **SMALL[name])
+    scene, settings, *hints = stdlib.scenes[name](registry=stdlib, **SMALL[name])
+    assert all(isinstance(h, cl.DrawingHints) for h in hints)
     assert isinstance(scene, cl.Scene) and set(settings) >= {"gravity", "substeps", "iterations"}
     assert scene.residual() < 1e-9  # built at rest: params solved from (or given for) the pose
     solver = cl.Solver(scene, **settings)
@@ -68,8 +69,11 @@ def test_cloth_with_strain_triangles(stdlib):
 
 
 def test_softbody_lands_on_the_floor_and_keeps_its_volume(stdlib):
-    scene, settings = stdlib.scenes["softbody"](cells=2, registry=stdlib)
+    scene, settings, hints = stdlib.scenes["softbody"](cells=2, registry=stdlib)
     edges, volumes, floor = scene.groups
+    (point, normal), = hints.planes  # the floor drawn is the floor the plane constraints hold
+    np.testing.assert_array_equal(normal, floor.params["normal"][0])
+    assert point @ normal == floor.params["offset"][0] == 0.0
     assert len(volumes) == 6 * 2**3 and np.all(volumes.params["rest"] > 0)  # positively oriented
     assert len(floor) == scene.n and floor.constraint.kind == "inequality"
     solver = cl.Solver(scene, **settings)
