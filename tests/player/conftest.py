@@ -1,0 +1,42 @@
+"""Trajectories of small standard scenes, and one headless Chromium for the browser tests."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))  # chromium.py and trajectories.py beside this file
+
+import chromium  # noqa: E402
+from trajectories import FLOOR, Trajectory, run_scene  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def small_cloth() -> Trajectory:
+    return run_scene("cloth", frames=30, size=8)
+
+
+@pytest.fixture(scope="session")
+def small_softbody() -> Trajectory:
+    return run_scene("softbody", frames=30, cells=2, planes=FLOOR)
+
+
+@pytest.fixture(scope="session")
+def chain2d() -> Trajectory:
+    return run_scene("chain", frames=20, n=8)
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """One headless Chromium for the session; the tests that need it skip, saying why, when
+    there is none (``.ci/run`` installs Debian's ``chromium``; ``CONSTRAINT_LAB_CHROMIUM``
+    names another executable)."""
+    exe = chromium.find()
+    if exe is None:
+        pytest.skip("no Chromium found (apt-get install chromium, or set CONSTRAINT_LAB_CHROMIUM): "
+                    "the player's browser tests did not run")
+    b = chromium.Browser(exe)
+    yield b
+    b.close()

@@ -1,0 +1,168 @@
+"""The player's page without a browser: its data round-trip, its size, what it may contain."""
+
+from __future__ import annotations
+
+import html
+import json
+import re
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+from constraint_lab.reports import player
+
+from trajectories import Group, Hints, Trajectory
+
+
+def _data(page: str) -> dict:
+    """The JSON document inlined in a player page."""
+    m = re.search(r'<script type="application/json" id="[^"]+">(.*?)</script>', page, re.S)
+    assert m, "no data element"
+    return json.loads(m.group(1))
+
+
+def test_positions_and_indices_round_trip_as_float32(small_cloth):
+    doc = player.encode(small_cloth)
+    got = player.decode(doc)
+    assert got.positions.dtype == np.float32
+    np.testing.assert_array_equal(got.positions, small_cloth.positions.astype(np.float32))
+    for g, idx in zip(small_cloth.groups, got.indices):
+        np.testing.assert_array_equal(idx, g.indices)
+    assert [g["name"] for g in doc["groups"]] == ["distance", "distance", "dihedral"]
+    assert doc["pinned"] == [0, 7]
+
+
+def test_violations_round_trip_within_the_code_resolution(small_cloth):
+    doc = player.encode(small_cloth)
+    got = player.decode(doc)
+    vmax = max(np.nanmax(g.violation) for g in small_cloth.groups)
+    floor = vmax * 10.0 ** -player.DECADES
+    for g, v in zip(small_cloth.groups, got.violation):
+        truth = np.abs(g.violation)
+        above = truth > floor
+        # 65533 levels over 12 decades: a relative step of 4.2e-4, half of it at most
+        np.testing.assert_allclose(v[above], truth[above], rtol=2.2e-4)
+        assert np.all(v[(truth > 0) & ~above] == pytest.approx(floor, rel=1e-9))
+        assert np.all(v[truth == 0] == 0)
+
+
+def test_violation_codes_keep_zero_nan_and_order():
+    values = np.array([0.0, np.nan, 1e-20, 1e-9, 2e-9, 0.5, 1.0])
+    codes, lo, hi = player.encode_violation(values)
+    assert codes[0] == 0 and codes[1] == 65535 and codes[2] == 1  # zero, NaN, below the floor
+    assert hi == pytest.approx(0.0) and lo == pytest.approx(-12.0)
+    assert list(codes[2:]) == sorted(codes[2:])
+    back = player.decode_violation(codes, lo, hi)
+    assert back[0] == 0 and np.isnan(back[1])
+    np.testing.assert_allclose(back[3:], values[3:], rtol=2.2e-4)
+    # all zero: nothing to scale, still decodable
+    codes, lo, hi = player.encode_violation(np.zeros(3))
+    assert codes.tolist() == [0, 0, 0] and player.decode_violation(codes, lo, hi).tolist() == [0, 0, 0]
+
+
+def _synthetic_cloth(size: int, frames: int) -> Trajectory:
+    """The standard cloth's particles and constraints with made-up motion and violations: the
+    file's size depends on the shapes only, and simulating 32 x 32 takes 20 s."""
+    reg = cl.load(plugins_dir=False, entry_points=False)
+    scene, _ = reg.scenes["cloth"](size=size, registry=reg)
+    rng = np.random.default_rng(0)
+    x = scene.positions + rng.normal(0, 0.01, (frames,) + scene.positions.shape)
+    groups = [Group(g.constraint.name, g.constraint.kind, g.constraint.arity, g.indices,
+                    10.0 ** rng.uniform(-9, -1, (frames, len(g)))) for g in scene.groups]
+    return Trajectory("cloth", 3, np.arange(frames) / 60, x, scene.inv_mass, rng.uniform(0, 1, frames),
+                      groups, Hints(), {})
+
+
+def test_a_60_frame_32x32_cloth_fits_in_3_mb_whole():
+    traj = _synthetic_cloth(32, 60)
+    page = player.render(traj)
+    doc = _data(page)
+    assert len(page.encode()) < 3_000_000
+    assert doc["frames"] == list(range(60)) and doc["note"] is None
+
+
+def test_long_runs_keep_evenly_spaced_frames_and_say_so():
+    traj = _synthetic_cloth(12, 400)
+    page = player.render(traj, max_bytes=1_000_000)
+    doc = _data(page)
+    kept = doc["frames"]
+    assert len(page.encode()) <= 1_000_000
+    assert 2 < len(kept) < 400 and kept[0] == 0 and kept[-1] == 399
+    gaps = np.diff(kept)
+    assert gaps.max() - gaps.min() <= 1
+    assert f"Showing {len(kept)} of 400 frames" in doc["note"]
+    np.testing.assert_array_equal(player.decode(doc).positions, traj.positions[kept].astype(np.float32))
+    assert doc["times"] == pytest.approx(traj.times[kept].tolist())
+
+
+def test_the_page_is_self_contained(small_softbody):
+    page = player.render(small_softbody)
+    assert not re.search(r"https?://|//cdn|<link|<img|<iframe|\bsrc=", page), "the page must load nothing"
+    assert "default-src 'none'" in page  # and the browser is told so: CSP forbids any fetch
+    assert not re.search(r"\{\{[A-Z]+\}\}", page)  # every placeholder filled
+    doc = _data(page)
+    assert doc["planes"] == [{"point": [0.0, 0.0, 0.0], "normal": [0.0, 1.0, 0.0]}]
+    assert doc["dim"] == 3 and doc["n"] == 27
+
+
+def test_the_script_can_be_inlined_as_it_is():
+    js = player._asset("player.js")
+    assert "</" not in js and "<!--" not in js  # either would end or corrupt its <script> element
+
+
+def test_settings_text_cannot_break_the_page(chain2d):
+    traj = Trajectory(**{**chain2d.__dict__, "settings": {"note": "</script><script>alert(1)</script> {{JS}}",
+                                                         "array": np.arange(3), "nan": float("nan")}})
+    page = player.render(traj)
+    assert page.count("</script>") == 2  # the data's and the player's, nothing from the settings
+    doc = _data(page)
+    assert doc["settings"] == {"note": "</script><script>alert(1)</script> {{JS}}", "array": [0, 1, 2], "nan": None}
+
+
+def test_two_dimensional_scenes_keep_two_components(chain2d):
+    doc = player.encode(chain2d)
+    assert doc["dim"] == 2
+    assert player.decode(doc).positions.shape == (20, 8, 2)
+
+
+def test_color_range_and_scale_are_checked(chain2d):
+    assert player.encode(chain2d, color_range=(1e-6, 1e-2), scale="linear")["color"] == {
+        "scale": "linear", "range": [1e-6, 1e-2], "map": player._colormap()}
+    with pytest.raises(ValueError, match="scale must be 'log' or 'linear'"):
+        player.encode(chain2d, scale="sqrt")
+    with pytest.raises(ValueError, match="color_range"):
+        player.encode(chain2d, color_range=(1.0, 0.5))
+
+
+def test_bad_trajectories_are_one_sentence_and_write_nothing(chain2d, tmp_path):
+    out = tmp_path / "run.html"
+    out.write_text("old")
+    x = chain2d.positions.copy()
+    x[5, 2, 0] = np.nan
+    with pytest.raises(ValueError, match=r"trajectory 'chain': positions are not finite at frame 5"):
+        player.write(Trajectory(**{**chain2d.__dict__, "positions": x}), out)
+    bad = Group("distance", "equality", 2, chain2d.groups[0].indices + 100, chain2d.groups[0].violation)
+    with pytest.raises(ValueError, match=r"group 'distance': indices out of range 0..7"):
+        player.write(Trajectory(**{**chain2d.__dict__, "groups": [bad]}), out)
+    assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["run.html"]
+
+
+def test_write_is_atomic_and_complete(chain2d, tmp_path):
+    out = tmp_path / "run.html"
+    player.write(chain2d, out)
+    page = out.read_text(encoding="utf-8")
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.html"]
+
+
+def test_notebook_html_is_the_same_player_in_an_iframe(chain2d):
+    cell = player.notebook_html(chain2d)
+    m = re.fullmatch(r'<iframe class="constraint-lab-player" [^>]*srcdoc="([^"]*)"></iframe>', cell)
+    assert m
+    inner = html.unescape(m.group(1))
+    assert _data(inner) == _data(player.render(chain2d))
+    # every cell its own document and id: several players live in one notebook
+    ids = {re.search(r'class="clp" id="([^"]+)"', html.unescape(player.notebook_html(chain2d))).group(1)
+           for _ in range(3)}
+    assert len(ids) == 3
