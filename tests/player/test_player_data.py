@@ -166,3 +166,22 @@ def test_notebook_html_is_the_same_player_in_an_iframe(chain2d):
     ids = {re.search(r'class="clp" id="([^"]+)"', html.unescape(player.notebook_html(chain2d))).group(1)
            for _ in range(3)}
     assert len(ids) == 3
+
+
+def test_the_assets_ship_as_package_data():
+    """setup.py's package_data patterns cover every file the player reads (a wheel without
+    them would render nothing)."""
+    import ast
+    import fnmatch
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    call = next(n for n in ast.walk(ast.parse((root / "setup.py").read_text())) if isinstance(n, ast.Call)
+                and getattr(n.func, "id", "") == "setup")
+    package_data = ast.literal_eval(next(k.value for k in call.keywords if k.arg == "package_data"))
+    patterns = package_data["constraint_lab.reports"]
+    assets = sorted(p.relative_to(root / "constraint_lab" / "reports").as_posix()
+                    for p in (root / "constraint_lab" / "reports" / "player_assets").iterdir())
+    assert {"player_assets/player.js", "player_assets/player.css", "player_assets/template.html"} <= set(assets)
+    for asset in assets:
+        assert any(fnmatch.fnmatch(asset, pat) for pat in patterns), f"{asset} would not ship in the wheel"
