@@ -10,21 +10,22 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))  # chromium.py and trajectories.py beside this file
 
 import chromium  # noqa: E402
-from trajectories import FLOOR, Trajectory, run_scene  # noqa: E402
+import constraint_lab as cl  # noqa: E402
+from trajectories import run_scene  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def small_cloth() -> Trajectory:
+def small_cloth() -> cl.Trajectory:
     return run_scene("cloth", frames=30, size=8)
 
 
 @pytest.fixture(scope="session")
-def small_softbody() -> Trajectory:
-    return run_scene("softbody", frames=30, cells=2, planes=FLOOR)
+def small_softbody() -> cl.Trajectory:
+    return run_scene("softbody", frames=30, cells=2)  # its builder hints the floor
 
 
 @pytest.fixture(scope="session")
-def chain2d() -> Trajectory:
+def chain2d() -> cl.Trajectory:
     return run_scene("chain", frames=20, n=8)
 
 

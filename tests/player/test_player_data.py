@@ -12,7 +12,7 @@ import pytest
 import constraint_lab as cl
 from constraint_lab.reports import player
 
-from trajectories import Group, Hints, Trajectory
+from trajectories import STDLIB, replace
 
 
 def _data(page: str) -> dict:
@@ -61,17 +61,15 @@ def test_violation_codes_keep_zero_nan_and_order():
     assert codes.tolist() == [0, 0, 0] and player.decode_violation(codes, lo, hi).tolist() == [0, 0, 0]
 
 
-def _synthetic_cloth(size: int, frames: int) -> Trajectory:
+def _synthetic_cloth(size: int, frames: int) -> cl.Trajectory:
     """The standard cloth's particles and constraints with made-up motion and violations: the
     file's size depends on the shapes only, and simulating 32 x 32 takes 20 s."""
-    reg = cl.load(plugins_dir=False, entry_points=False)
-    scene, _ = reg.scenes["cloth"](size=size, registry=reg)
+    traj = cl.simulate("cloth", frames=1, registry=STDLIB, params={"size": size})
     rng = np.random.default_rng(0)
-    x = scene.positions + rng.normal(0, 0.01, (frames,) + scene.positions.shape)
-    groups = [Group(g.constraint.name, g.constraint.kind, g.constraint.arity, g.indices,
-                    10.0 ** rng.uniform(-9, -1, (frames, len(g)))) for g in scene.groups]
-    return Trajectory("cloth", 3, np.arange(frames) / 60, x, scene.inv_mass, rng.uniform(0, 1, frames),
-                      groups, Hints(), {})
+    x = traj.positions + rng.normal(0, 0.01, (frames,) + traj.positions.shape[1:])
+    groups = [replace(g, violation=10.0 ** rng.uniform(-9, -1, (frames, len(g.indices)))) for g in traj.groups]
+    return replace(traj, times=np.arange(frames) / 60, positions=x, residual=rng.uniform(0, 1, frames),
+                   groups=groups)
 
 
 def test_a_60_frame_32x32_cloth_fits_in_3_mb_whole():
@@ -112,8 +110,8 @@ def test_the_script_can_be_inlined_as_it_is():
 
 
 def test_settings_text_cannot_break_the_page(chain2d):
-    traj = Trajectory(**{**chain2d.__dict__, "settings": {"note": "</script><script>alert(1)</script> {{JS}}",
-                                                         "array": np.arange(3), "nan": float("nan")}})
+    traj = replace(chain2d, settings={"note": "</script><script>alert(1)</script> {{JS}}",
+                                      "array": np.arange(3), "nan": float("nan")})
     page = player.render(traj)
     assert page.count("</script>") == 2  # the data's and the player's, nothing from the settings
     doc = _data(page)
@@ -141,10 +139,10 @@ def test_bad_trajectories_are_one_sentence_and_write_nothing(chain2d, tmp_path):
     x = chain2d.positions.copy()
     x[5, 2, 0] = np.nan
     with pytest.raises(ValueError, match=r"trajectory 'chain': positions are not finite at frame 5"):
-        player.write(Trajectory(**{**chain2d.__dict__, "positions": x}), out)
-    bad = Group("distance", "equality", 2, chain2d.groups[0].indices + 100, chain2d.groups[0].violation)
+        player.write(replace(chain2d, positions=x), out)
+    bad = replace(chain2d.groups[0], indices=chain2d.groups[0].indices + 100)
     with pytest.raises(ValueError, match=r"group 'distance': indices out of range 0..7"):
-        player.write(Trajectory(**{**chain2d.__dict__, "groups": [bad]}), out)
+        player.write(replace(chain2d, groups=[bad]), out)
     assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["run.html"]
 
 
