@@ -164,11 +164,11 @@ def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
 
     def sweeps_only():
         scene.positions[...] = x0
-        plan = central.plan
-        plan.refresh(scene.inv_mass, 1.0)
+        backend = central.backend
+        backend.refresh(scene.inv_mass, 1.0)
         for _ in range(sweeps):
-            plan.sweep(central.kernel, scene.positions)
-        return plan.residual(scene.positions)
+            backend.sweep(scene.positions)
+        return backend.residual(scene.positions)
 
     runs = {
         "analytic numpy colored (ref)": run_ref,

@@ -21,10 +21,12 @@ class ConstraintError(ConstraintLabError, ValueError):
 
 
 class SceneError(ConstraintLabError, ValueError):
-    """A scene, its builder or a simulation of it is invalid: an unknown scene name, a
-    builder that fails or returns something that is not a scene, bad solver settings, a
-    solver that refuses to step.  Still a ``ValueError`` for callers that catch that; the CLI
-    maps it to exit 2.  The message names the scene (and its plugin when it has one)."""
+    """A scene, its settings or a simulation of it is invalid: positions, masses, indices,
+    compliance or params of a scene; bad solver settings (scheme, backend, device, iterations,
+    time step, ...); an unknown scene name, a builder that fails or returns something that is
+    not a scene; a solver that refuses to step.  Still a ``ValueError`` for callers that catch
+    that; the CLI maps it to exit 2.  The message names the setting and the constraint or
+    scene (and its plugin when it has one) at fault."""
 
 
 class NotTraceable(ConstraintLabError):

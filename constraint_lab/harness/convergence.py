@@ -1,8 +1,8 @@
 """Convergence: what a gradient's error does to position-based projection.
 
 **Isolated projection.**  Every sampled configuration is its own one-constraint system with
-unit masses, projected from its perturbed pose with the PBD update (Müller et al. 2007;
-XPBD with zero compliance is the same step)::
+unit masses, projected from its perturbed pose with the solver kernel's update (the PBD
+step of Müller et al. 2007; XPBD with zero compliance is the same step)::
 
     x <- x - J^T (J J^T)^-1 C        (rows = 1:  x <- x - C grad C / |grad C|^2)
 
@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import ComplexStepWarning
 from ..gradients.steps import length_scale
+from ..solver.kernel import xpbd_update
 from .gradient_error import quiet_value_and_gradient
 from .metrics import convergence_order, linear_rate
 from .sampling import PERTURBATION, Samples, rng_for, take_params
@@ -50,22 +51,15 @@ COUPLED_SWEEPS = 30
 
 def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
     """``-J^T (J J^T)^-1 C`` per configuration: ``values (n, rows)``, ``grad (n, rows, arity,
-    d)`` -> ``(n, arity, d)``; zero where the step is singular or not finite."""
+    d)`` -> ``(n, arity, d)``; zero where the step is singular or not finite.
+
+    This is the solver kernel's own update (:func:`constraint_lab.solver.kernel.xpbd_update`)
+    with unit masses, no compliance and every row active, so the report calls converged
+    exactly what the solver projects, and skips what the solver skips (a singular block)."""
     n, rows = values.shape
-    J = grad.reshape(n, rows, -1)
-    with np.errstate(all="ignore"):
-        if rows == 1:
-            lam = values[:, 0] / np.einsum("nk,nk->n", J[:, 0], J[:, 0])
-            dx = -lam[:, None] * J[:, 0]
-        else:
-            A = J @ np.swapaxes(J, 1, 2)
-            ok = np.isfinite(A).all(axis=(1, 2)) & (np.abs(np.linalg.det(np.where(np.isfinite(A), A, 0.0))) > 0)
-            lam = np.zeros((n, rows))
-            if np.any(ok):
-                lam[ok] = np.linalg.solve(A[ok], values[ok][..., None])[..., 0]
-            dx = -np.einsum("nrk,nr->nk", J, lam)
-    dx = np.where(np.all(np.isfinite(dx), axis=1, keepdims=True), dx, 0.0)
-    return dx.reshape(grad.shape[:1] + grad.shape[2:])
+    arity, d = grad.shape[2:]
+    dx = xpbd_update(values, grad, np.ones((arity * d, n)), np.zeros((n, rows)))
+    return dx.T.reshape(n, arity, d)
 
 
 def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: str,

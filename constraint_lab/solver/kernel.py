@@ -1,8 +1,11 @@
 """The per-block XPBD kernel: gather -> gradient -> correction -> scatter.
 
-This module is the *backend seam*.  Everything a sweep does to positions goes through the two
-methods of :class:`NumpyKernel`; scenes and schemes only build :class:`Block` objects and call
-them, so a compiled backend can replace this file without touching either.
+This module is the one place that does the XPBD math of a sweep: everything the numpy
+backend (:mod:`.backends`) does to positions goes through the two methods of
+:class:`NumpyKernel`; scenes and schemes only build :class:`Block` objects and call them.  A
+compiled backend (one module registered in :data:`.backends.BACKENDS`) reproduces exactly
+these steps and rules in its own kernels, reading the same blocks of the host plan; the
+harness's isolated projection calls :func:`xpbd_update` here rather than keeping a copy.
 
 A block is a set of instances of one constraint type in which no particle repeats (one color
 of the colored scheme, one instance of serial Gauss-Seidel).  For each block the kernel
@@ -34,7 +37,7 @@ import numpy as np
 from ..authoring.constraint import Constraint
 from ..gradients import value_and_gradient
 
-__all__ = ["Block", "NumpyKernel"]
+__all__ = ["Block", "NumpyKernel", "xpbd_update"]
 
 # A gradient whose weighted squared norm is below this is treated as zero: the Newton step
 # C / |grad C| would be meaningless (and overflow) there.
@@ -100,7 +103,7 @@ def element_indices(particles: np.ndarray, d: int) -> np.ndarray:
 
 
 class NumpyKernel:
-    """The reference backend: vectorized numpy over the instances of a block."""
+    """The numpy backend's kernel (the reference): vectorized numpy over the instances of a block."""
 
     def __init__(self, method: str = "central", step: float | None = None):
         self.method = method
@@ -121,18 +124,35 @@ class NumpyKernel:
         c = block.constraint
         X = XT.T.reshape(len(block), c.arity, block.d)  # (k, arity, d) view
         C, G = value_and_gradient(c, X, block.params, self.method, self.step)
-        if C.shape[-1] == 1:
-            return _scalar_correction(block, C[:, 0], G, c.kind == "inequality")
-        dx = _vector_correction(block, C, G, c.kind == "inequality")
-        return dx.reshape(len(block), -1).T
+        return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality")
 
 
-def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: bool) -> np.ndarray:
-    k = len(block)
+def xpbd_update(C: np.ndarray, G: np.ndarray, wT: np.ndarray, lam: np.ndarray,
+                at: np.ndarray | None = None, scale: np.ndarray | None = None,
+                inequality: bool = False) -> np.ndarray:
+    """The XPBD correction of ``k`` independent instances from their values and gradients:
+    steps 2 and 3 of the module docstring and the degenerate-instance rule.
+
+    ``C`` ``(k, rows)``, ``G`` ``(k, rows, arity, d)``, ``wT`` ``(arity * d, k)`` inverse
+    masses per coordinate, ``lam`` ``(k, rows)`` multipliers (updated in place), ``at``
+    ``(k,)`` alpha / dt^2 or ``None`` for 0, ``scale`` ``(k,)`` multiplier scaling or
+    ``None`` for 1.  Returns the corrections ``(arity * d, k)`` (coordinate-major, like
+    ``Block.gather``).  The harness's isolated projection uses this too (unit masses, no
+    compliance), so its report and the solver agree on which instances are projected.
+    """
+    if C.shape[-1] == 1:
+        return _scalar_correction(C[:, 0], G, wT, at, lam[:, 0], scale, inequality)
+    d = G.shape[-1]
+    dx = _vector_correction(C, G, wT[::d].T, at, lam, scale, inequality)
+    return dx.reshape(C.shape[0], -1).T
+
+
+def _scalar_correction(C: np.ndarray, G: np.ndarray, wT: np.ndarray, at: np.ndarray | None,
+                       lam: np.ndarray, scale: np.ndarray | None, inequality: bool) -> np.ndarray:
+    k = C.shape[0]
     g = np.ascontiguousarray(G.reshape(k, -1).T)  # (arity * d, k)
-    at, lam = block.at, block.lam[:, 0]
     with np.errstate(all="ignore"):              # inf * 0 in a pinned slot: masked below
-        wg = block.wT * g                        # W grad C
+        wg = wT * g                              # W grad C
         wg2 = np.einsum("jk,jk->k", wg, g)       # grad C^T W grad C
         if at is None:
             dlam = -C / wg2
@@ -146,8 +166,8 @@ def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
     if not ok.all():
         dlam = np.where(ok, dlam, 0.0)
         wg = np.where(ok, wg, 0.0)
-    if block.scale is not None:
-        dlam *= block.scale
+    if scale is not None:
+        dlam *= scale
     with np.errstate(all="ignore"):
         wg *= dlam                               # the corrections W grad C dlam
     if not np.isfinite(wg).all():  # a finite but astronomically large step overflowed: skip it
@@ -158,8 +178,8 @@ def _scalar_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
     return wg
 
 
-def _vector_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: bool) -> np.ndarray:
-    w, at, lam = block.w, block.at, block.lam
+def _vector_correction(C: np.ndarray, G: np.ndarray, w: np.ndarray, at: np.ndarray | None,
+                       lam: np.ndarray, scale: np.ndarray | None, inequality: bool) -> np.ndarray:
     k, rows = C.shape
     with np.errstate(all="ignore"):
         WG = G * w[:, None, :, None]             # (k, rows, arity, d)
@@ -186,8 +206,8 @@ def _vector_correction(block: Block, C: np.ndarray, G: np.ndarray, inequality: b
         ok &= np.isfinite(dlam).all(axis=1)
         dlam = np.where(ok[:, None], dlam, 0.0)
         WG = np.where(ok[:, None, None, None], WG, 0.0)
-        if block.scale is not None:
-            dlam *= block.scale[:, None]
+        if scale is not None:
+            dlam *= scale[:, None]
         dx = np.einsum("krad,kr->kad", WG, dlam)
     bad = ~np.isfinite(dx).all(axis=(1, 2))  # overflow of an astronomically large step
     if bad.any():

@@ -33,8 +33,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..authoring.constraint import Constraint
+from ..errors import SceneError
+from ..validation import real_array
 
-__all__ = ["ConstraintGroup", "Scene", "violation"]
+__all__ = ["ConstraintGroup", "Scene", "instance_violations", "largest_violation", "violation_of"]
 
 
 @dataclass(eq=False)
@@ -53,20 +55,34 @@ class ConstraintGroup:
         return f"<ConstraintGroup {self.constraint.name!r} x{len(self)}>"
 
     def violation(self, positions: np.ndarray) -> np.ndarray:
-        """Per-instance violation ``(k,)``: ``max |C|`` over the rows for an equality,
-        ``max(0, -C)`` for an inequality; NaN where ``C`` cannot be evaluated (degenerate)."""
+        """Per-instance violation ``(k,)`` (:func:`instance_violations`) at ``positions``."""
         if len(self) == 0:
             return np.zeros(0)
         C = self.constraint.evaluate(positions[self.indices], self.params, check=False)
-        with np.errstate(invalid="ignore"):
-            v = np.maximum(-C, 0.0) if self.constraint.kind == "inequality" else np.abs(C)
-            return v.max(axis=-1)
+        return instance_violations(self.constraint.kind, C)
 
 
-def violation(kind: str, C: np.ndarray) -> float:
+# The one definition of a violation; the scene, the solver's residual, its plan and the
+# reports all measure through these three functions.
+
+def violation_of(kind: str, C: np.ndarray) -> np.ndarray:
+    """How far values ``C`` of one constraint kind are from satisfied, entry by entry:
+    ``|C|`` for an equality, ``max(0, -C)`` for an inequality (satisfied when ``C >= 0``).
+    NaN stays NaN (a degenerate instance)."""
+    return np.maximum(-C, 0.0) if kind == "inequality" else np.abs(C)
+
+
+def instance_violations(kind: str, C: np.ndarray) -> np.ndarray:
+    """Per-instance violation ``(k,)`` of values ``C`` ``(k, rows)``: the largest over the
+    rows; NaN where ``C`` cannot be evaluated (degenerate)."""
+    with np.errstate(invalid="ignore"):
+        return violation_of(kind, C).max(axis=-1)
+
+
+def largest_violation(kind: str, C: np.ndarray) -> float:
     """The largest violation among values ``C`` ``(k, rows)`` of one constraint kind.
     Non-finite values (degenerate instances, which the solver skips too) are left out."""
-    v = -C if kind == "inequality" else np.abs(C)
+    v = violation_of(kind, C)
     worst = np.fmax.reduce(v, axis=None) if v.size else 0.0  # fmax ignores NaN, no warning
     if not np.isfinite(worst):
         v = v[np.isfinite(v)]
@@ -75,19 +91,14 @@ def violation(kind: str, C: np.ndarray) -> float:
 
 
 def _finite_array(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    """``value`` as a fresh float64 array, or ``ValueError`` naming ``name``."""
-    try:
-        if value is None:  # np.array(None, dtype=float) is NaN: say what is really wrong
-            raise TypeError
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"scene {name} must be numeric, got {type(value).__name__}") from None
+    """``value`` as a fresh C-ordered float64 array, or :class:`SceneError` naming ``name``."""
+    arr = real_array(f"scene {name}", value)
     if shape is not None and arr.shape != shape:
-        raise ValueError(f"scene {name} must have shape {shape}, got {arr.shape}")
+        raise SceneError(f"scene {name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr.reshape(arr.shape[0], -1) if arr.ndim else arr[None]))
         where = f" (first at particle {int(bad[0][0])})" if arr.ndim and bad.size else ""
-        raise ValueError(f"scene {name} contain NaN or inf{where}")
+        raise SceneError(f"scene {name} contain NaN or inf{where}")
     return arr
 
 
@@ -103,7 +114,7 @@ class Scene:
     def __init__(self, positions: Any, inv_mass: Any = None):
         x = _finite_array("positions", positions)
         if x.ndim != 2 or x.shape[1] < 1:
-            raise ValueError(f"scene positions must be shaped (n, d), got {x.shape}")
+            raise SceneError(f"scene positions must be shaped (n, d), got {x.shape}")
         self._x = x
         self._v = np.zeros_like(x)
         self._w = self._check_inv_mass(1.0 if inv_mass is None else inv_mass)
@@ -154,19 +165,19 @@ class Scene:
         if w.ndim == 0:
             w = np.full(self.n, float(w))
         if w.shape != (self.n,):
-            raise ValueError(f"scene inv_mass must be a scalar or shaped ({self.n},), got {w.shape}")
+            raise SceneError(f"scene inv_mass must be a scalar or shaped ({self.n},), got {w.shape}")
         if np.any(w < 0):
             i = int(np.argmax(w < 0))
-            raise ValueError(f"scene inv_mass must be >= 0 (0 pins a particle), got {w[i]} at particle {i}")
+            raise SceneError(f"scene inv_mass must be >= 0 (0 pins a particle), got {w[i]} at particle {i}")
         return w
 
     def check_state(self) -> None:
-        """Raise ``ValueError`` if positions or velocities were set to NaN/inf in place."""
+        """Raise :class:`~constraint_lab.SceneError` if positions or velocities were set to NaN/inf in place."""
         for name, arr in (("positions", self._x), ("velocities", self._v), ("inv_mass", self._w)):
             if not np.all(np.isfinite(arr)):
-                raise ValueError(f"scene {name} contain NaN or inf (set in place?)")
+                raise SceneError(f"scene {name} contain NaN or inf (set in place?)")
         if np.any(self._w < 0):
-            raise ValueError("scene inv_mass must be >= 0 (set in place?)")
+            raise SceneError("scene inv_mass must be >= 0 (set in place?)")
 
     # ----------------------------------------------------------------- constraints
 
@@ -176,10 +187,10 @@ class Scene:
         ``compliance`` (XPBD ``alpha``, inverse stiffness; ``0`` is rigid) and every param are a
         scalar or one value per instance (``(k,)``, or ``(k, *shape)`` for vector params).
         Params not given are solved from the current pose so that ``C = 0`` there.  Returns the
-        new :class:`ConstraintGroup`; raises ``ValueError`` saying what is wrong.
+        new :class:`ConstraintGroup`; raises :class:`~constraint_lab.SceneError` (a ``ValueError``) saying what is wrong.
         """
         if not isinstance(constraint, Constraint):
-            raise ValueError(
+            raise SceneError(
                 f"Scene.add needs a constraint made by @cl.constraint, got {type(constraint).__name__}"
             )
         name = constraint.name
@@ -187,7 +198,7 @@ class Scene:
         k = idx.shape[0]
         alpha = self._per_instance(name, "compliance", compliance, k, ())
         if np.any(alpha < 0) or not np.all(np.isfinite(alpha)):
-            raise ValueError(f"constraint '{name}': compliance must be finite and >= 0")
+            raise SceneError(f"constraint '{name}': compliance must be finite and >= 0")
         X = constraint.check_points(self._x[idx] if k else np.zeros((1, constraint.arity, self.dim)))
         given = constraint.resolve_params(params, partial=True)  # unknown names -> ValueError
         shapes = {p: spec.resolved_shape(self.dim) for p, spec in constraint.param_specs.items()}
@@ -209,7 +220,7 @@ class Scene:
             if raw.dtype.kind == "f" and raw.size and np.all(np.isfinite(raw)) and np.all(raw == np.round(raw)):
                 pass  # integral floats (e.g. from np.linspace) are accepted
             elif raw.size or raw.dtype.kind not in "fb":
-                raise ValueError(f"constraint '{c.name}': indices must be integers, got dtype {raw.dtype}")
+                raise SceneError(f"constraint '{c.name}': indices must be integers, got dtype {raw.dtype}")
         idx = raw.astype(np.intp)
         if idx.ndim == 1:
             if c.arity == 1:
@@ -217,13 +228,13 @@ class Scene:
             elif idx.shape[0] == c.arity:
                 idx = idx[None, :]
         if idx.ndim != 2 or idx.shape[1] != c.arity:
-            raise ValueError(
+            raise SceneError(
                 f"constraint '{c.name}' takes {c.arity} particle(s) per instance: indices must be "
                 f"shaped (k, {c.arity}), got {raw.shape}"
             )
         if idx.size and (idx.min() < 0 or idx.max() >= self.n):
             bad = int(idx[(idx < 0) | (idx >= self.n)][0])
-            raise ValueError(
+            raise SceneError(
                 f"constraint '{c.name}': index {bad} is out of range for a scene of {self.n} particle(s)"
             )
         if c.arity > 1 and idx.size:
@@ -231,7 +242,7 @@ class Scene:
             dup = np.any(s[:, 1:] == s[:, :-1], axis=1)
             if np.any(dup):
                 i = int(np.argmax(dup))
-                raise ValueError(
+                raise SceneError(
                     f"constraint '{c.name}': instance {i} uses one particle twice ({idx[i].tolist()}); "
                     "the points of an instance must be distinct particles"
                 )
@@ -239,19 +250,16 @@ class Scene:
 
     @staticmethod
     def _per_instance(cname: str, what: str, value: Any, k: int, shape: tuple[int, ...]) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"constraint '{cname}': {what} must be numeric, got {value!r}") from None
+        arr = real_array(f"constraint '{cname}': {what}", value, got="repr")
         try:
             out = np.array(np.broadcast_to(arr, (k,) + shape))
         except ValueError:
             want = f"({k},)" if not shape else f"{shape} or ({k}, {', '.join(map(str, shape))})"
-            raise ValueError(
+            raise SceneError(
                 f"constraint '{cname}': {what} must be a scalar or shaped {want}, got shape {arr.shape}"
             ) from None
         if np.any(np.isnan(out)):
-            raise ValueError(f"constraint '{cname}': {what} contains NaN")
+            raise SceneError(f"constraint '{cname}': {what} contains NaN")
         return out
 
     # ----------------------------------------------------------------- measuring
@@ -267,7 +275,7 @@ class Scene:
         for g in self.groups:
             if len(g):
                 C = g.constraint.evaluate(self._x[g.indices], g.params, check=False)
-                worst = max(worst, violation(g.constraint.kind, C))
+                worst = max(worst, largest_violation(g.constraint.kind, C))
         return worst
 
     def __repr__(self) -> str:

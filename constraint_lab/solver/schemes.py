@@ -1,19 +1,34 @@
 """Iteration schemes: which instances are projected together, and in what order.
 
-A scheme turns the scene's constraint groups into a :class:`Plan` -- batches of
-:class:`~constraint_lab.solver.kernel.Block` -- once per topology, and a sweep walks the
-plan calling the kernel.  The schemes differ only in how they cut the instances into blocks:
+A scheme is a small class with three jobs, and :data:`SCHEMES` maps its name to it (the
+way :data:`constraint_lab.codegen.LANGUAGES` maps a language to its generator):
 
-``gauss-seidel``
-    One block per instance, in the order they were added: the serial reference.  Each
-    projection sees every correction made before it.  Slow (a Python call per instance);
-    kept beside the vectorized path for A/B tests.
-``colored``
+* **partition** (once per topology): :meth:`Scheme.batches` merges the scene's constraint
+  groups into :class:`Batch` es and :meth:`Scheme.partition` cuts each batch into blocks
+  (instance ids; inside a block no particle repeats).  The result is a :class:`Plan`.
+* **refresh** (once per projection, when masses or the time step may have changed):
+  :meth:`Scheme.refresh` sets per-block factors the kernel applies (``Block.scale``).
+* **sweep**: :meth:`Scheme.sweep` walks the blocks calling the kernel
+  (:class:`~constraint_lab.solver.kernel.NumpyKernel`).  Schemes that project block after
+  block (each block sees the corrections before it) keep the default; a scheme whose blocks
+  all start from the positions of the start of the sweep sets ``simultaneous = True`` and
+  sums the corrections.  Device backends (see :mod:`.backends`) read ``simultaneous`` and
+  the blocks of the plan instead of calling :meth:`Scheme.sweep`.
+
+A new scheme is one subclass here with a ``name``, registered in :data:`SCHEMES`
+(``cl.Solver(scene, scheme=name)`` then finds it, and so do the CLI's ``--scheme`` choices
+and the tests that run every scheme).  The standard ones:
+
+:class:`GaussSeidel`
+    One batch per scene group, one block per instance, in the order they were added: the
+    serial reference.  Each projection sees every correction made before it.  Slow (a
+    Python call per instance); kept beside the vectorized path for A/B tests.
+:class:`Colored`
     Graph-colored Gauss-Seidel.  Groups of the same constraint are merged into one batch,
     the batch is colored so that no two instances of a color share a particle, and each color
     is one vectorized block.  Same fixed point and nearly the same convergence as serial
     Gauss-Seidel (only the order changes), at numpy speed.
-``jacobi``
+:class:`Jacobi`
     One block per constraint type holding every instance, all evaluated at the positions of
     the start of the sweep; the corrections are summed per particle and applied together.
     To stay stable, instance ``j`` is scaled by ``min(1, relaxation / n_j)`` where ``n_j`` is
@@ -26,20 +41,25 @@ plan calling the kernel.  The schemes differ only in how they cut the instances 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from ..authoring.constraint import Constraint
+from ..errors import SceneError
+from ..validation import number
 from .coloring import color_classes, greedy_colors
-from .kernel import Block, NumpyKernel, element_indices
-from .scene import Scene, violation
+from .kernel import Block, element_indices
+from .scene import largest_violation
 
-SCHEMES = ("gauss-seidel", "colored", "jacobi")
+if TYPE_CHECKING:
+    from .kernel import NumpyKernel
+    from .scene import Scene
 
 RESIDUAL_CHUNK = 4096
 """Instances per error-function call when measuring the residual (see :meth:`Batch.violation`)."""
 
-__all__ = ["SCHEMES", "Batch", "Plan", "build_plan"]
+__all__ = ["Batch", "Colored", "GaussSeidel", "Jacobi", "Plan", "SCHEMES", "Scheme", "make_scheme"]
 
 
 @dataclass(eq=False)
@@ -60,18 +80,35 @@ class Batch:
     blocks: list[Block] = field(default_factory=list)
     chunks: list[tuple[np.ndarray, dict]] = field(default_factory=list)  # for the residual
 
+    @classmethod
+    def of(cls, constraint: Constraint, members: list[tuple[int, Any]]) -> "Batch":
+        """The batch of the scene groups ``members`` (``(group id, group)``, all of
+        ``constraint``), concatenated in the given order."""
+        groups, at = [], 0
+        for gid, g in members:
+            groups.append((gid, at, at + len(g)))
+            at += len(g)
+        gs = [g for _, g in members]
+        return cls(
+            constraint,
+            groups,
+            np.concatenate([g.indices for g in gs]),
+            {p: np.concatenate([g.params[p] for g in gs]) for p in constraint.params},
+            np.concatenate([g.compliance for g in gs]),
+        )
+
     def violation(self, flat_x: np.ndarray) -> float:
-        """The largest violation of the batch at the flat positions (see :func:`violation`).
+        """The largest violation of the batch at the flat positions (see
+        :func:`~.scene.largest_violation`).
 
         Evaluated in chunks of :data:`RESIDUAL_CHUNK` instances: the error function's
         temporaries then stay below glibc's mmap threshold, and are not returned to the OS
-        and page-faulted back on every call (measured 1.7x faster than one call at 16k
-        instances, 1.5x at 260k)."""
+        and page-faulted back on every call (see docs/performance.md)."""
         worst = 0.0
         kind, arity = self.constraint.kind, self.constraint.arity
         for elem, params in self.chunks:
             X = np.take(flat_x, elem).T.reshape(elem.shape[1], arity, -1)
-            worst = max(worst, violation(kind, self.constraint.evaluate(X, params, check=False)))
+            worst = max(worst, largest_violation(kind, self.constraint.evaluate(X, params, check=False)))
         return worst
 
     def cut(self, parts: list[np.ndarray], d: int) -> None:
@@ -97,64 +134,167 @@ class Batch:
             at += ids.size
 
 
-def _batch(constraint: Constraint, members: list[tuple[int, object]]) -> Batch:
-    groups, at = [], 0
-    for gid, g in members:
-        groups.append((gid, at, at + len(g)))
-        at += len(g)
-    gs = [g for _, g in members]
-    return Batch(
-        constraint,
-        groups,
-        np.concatenate([g.indices for g in gs]),
-        {p: np.concatenate([g.params[p] for g in gs]) for p in constraint.params},
-        np.concatenate([g.compliance for g in gs]),
-    )
+# --------------------------------------------------------------------------- the protocol
+
+
+class Scheme:
+    """The scheme protocol; subclass it, set ``name`` and register it in :data:`SCHEMES`.
+
+    An instance serves one :class:`Plan` (the solver makes a new one per topology), so it may
+    keep per-topology state set in :meth:`prepare`.
+    """
+
+    name: ClassVar[str]
+    simultaneous: ClassVar[bool] = False
+    """``False``: blocks are projected one after the other, each seeing the corrections of
+    the blocks before it.  ``True``: every block starts from the positions of the start of the
+    sweep and the corrections (scaled by ``Block.scale``) are summed, then applied at once."""
+
+    @classmethod
+    def from_settings(cls, **settings: Any) -> "Scheme":
+        """The scheme for the solver's settings (:func:`make_scheme`); the default takes none."""
+        return cls()
+
+    def batches(self, scene: "Scene") -> list[Batch]:
+        """The scene's non-empty groups merged per constraint type (first-added type first),
+        so each type is cut into as few blocks as possible."""
+        by_type: dict[int, list] = {}
+        for i, g in enumerate(scene.groups):
+            if len(g):
+                by_type.setdefault(id(g.constraint), []).append((i, g))
+        return [Batch.of(m[0][1].constraint, m) for m in by_type.values()]
+
+    def partition(self, batch: Batch) -> list[np.ndarray]:
+        """Batch instance ids per block, in sweep order; no particle may repeat in a block
+        unless the scheme is ``simultaneous``."""
+        raise NotImplementedError
+
+    def prepare(self, plan: "Plan") -> None:
+        """Per-topology state, once the plan's blocks exist (default: none)."""
+
+    def refresh(self, plan: "Plan") -> None:
+        """Per-block factors after ``Block.refresh`` (masses, time step); default: none."""
+
+    def sweep(self, plan: "Plan", kernel: "NumpyKernel", flat_x: np.ndarray) -> None:
+        """One pass over every block, in place on the flat positions ``x.reshape(-1)``."""
+        for blk in plan.blocks:
+            kernel.project(blk, flat_x)
+
+    def __repr__(self) -> str:
+        return f"<scheme {self.name}>"
+
+
+class GaussSeidel(Scheme):
+    """Serial Gauss-Seidel: every instance on its own, in the order added."""
+
+    name = "gauss-seidel"
+
+    def batches(self, scene: "Scene") -> list[Batch]:
+        # one batch per group, in add order: the exact serial order
+        return [Batch.of(g.constraint, [(i, g)]) for i, g in enumerate(scene.groups) if len(g)]
+
+    def partition(self, batch: Batch) -> list[np.ndarray]:
+        return [np.array([j]) for j in range(len(batch.indices))]
+
+
+class Colored(Scheme):
+    """Graph-colored Gauss-Seidel: one vectorized block per color."""
+
+    name = "colored"
+
+    def partition(self, batch: Batch) -> list[np.ndarray]:
+        return color_classes(greedy_colors(batch.indices))
+
+
+def check_relaxation(value: Any) -> float:
+    """Jacobi's relaxation factor ``omega`` as a float, or :class:`SceneError`: ``0 < omega < 2``."""
+    omega = number("solver relaxation", value, low=0.0, low_open=True)
+    if omega >= 2.0:
+        raise SceneError(f"solver relaxation must be below 2, got {value!r}")
+    return omega
+
+
+class Jacobi(Scheme):
+    """Jacobi with under-relaxation ``min(1, relaxation / n_j)`` per instance."""
+
+    name = "jacobi"
+    simultaneous = True
+
+    def __init__(self, relaxation: float = 1.5):
+        self.relaxation = check_relaxation(relaxation)
+
+    @classmethod
+    def from_settings(cls, relaxation: float = 1.5, **settings: Any) -> "Jacobi":
+        return cls(relaxation)
+
+    def partition(self, batch: Batch) -> list[np.ndarray]:
+        return [np.arange(len(batch.indices))]
+
+    def prepare(self, plan: "Plan") -> None:
+        every = (np.concatenate([b.indices.reshape(-1) for b in plan.batches]) if plan.batches
+                 else np.zeros(0, int))
+        self.touching = np.bincount(every, minlength=plan.n).astype(float)
+        self.accumulator = np.zeros(plan.n * plan.d)
+
+    def refresh(self, plan: "Plan") -> None:
+        for blk in plan.blocks:
+            count = np.where(blk.w > 0, self.touching[blk.particles], 0.0).max(axis=1)
+            blk.scale = np.minimum(1.0, self.relaxation / np.maximum(count, 1.0))
+
+    def sweep(self, plan: "Plan", kernel: "NumpyKernel", flat_x: np.ndarray) -> None:
+        # every block sees the positions of the start of the sweep; the corrections are
+        # summed per coordinate (bincount is numpy's fastest scatter-add) and applied once
+        acc = self.accumulator
+        acc[...] = 0.0
+        for blk in plan.blocks:
+            dx = kernel.correction(blk, blk.gather(flat_x))
+            acc += np.bincount(blk.elem.reshape(-1), weights=dx.reshape(-1), minlength=acc.size)
+        flat_x += acc
+
+    def __repr__(self) -> str:
+        return f"<scheme {self.name} relaxation={self.relaxation:g}>"
+
+
+SCHEMES: dict[str, type[Scheme]] = {s.name: s for s in (GaussSeidel, Colored, Jacobi)}
+"""``name`` -> scheme class; ``Solver(scheme=...)`` and the CLI's ``--scheme`` choices."""
+
+
+def make_scheme(name: Any, **settings: Any) -> Scheme:
+    """The registered scheme ``name`` built from the solver's settings (``relaxation``)."""
+    try:
+        cls = SCHEMES[name]
+    except (KeyError, TypeError):
+        raise SceneError(f"unknown scheme {name!r}; choose from {', '.join(SCHEMES)}") from None
+    return cls.from_settings(**settings)
+
+
+# --------------------------------------------------------------------------- the plan
 
 
 class Plan:
-    """The blocks of one scheme for one scene topology, and the sweep over them."""
+    """The host-side layout of one scene topology under one scheme: batches, blocks (colors
+    for the colored scheme), indices, params, compliance and the multiplier storage.
 
-    def __init__(self, scene: Scene, scheme: str, relaxation: float = 1.5):
-        if scheme not in SCHEMES:
-            raise ValueError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
+    Built once per topology (``scene.version``); backends receive it (see :mod:`.backends`).
+    """
+
+    def __init__(self, scene: "Scene", scheme: Scheme):
         self.scheme = scheme
-        self.relaxation = relaxation
         self.version = scene.version
         self.n, self.d = scene.n, scene.dim
-        live = [(i, g) for i, g in enumerate(scene.groups) if len(g)]
         self.sizes = [(len(g), g.constraint.rows_for(self.d)) for g in scene.groups]
-        if scheme == "gauss-seidel":
-            # one batch per group, in add order: the exact serial order
-            self.batches = [_batch(g.constraint, [(i, g)]) for i, g in live]
-            for b in self.batches:
-                b.cut([np.array([j]) for j in range(len(b.indices))], self.d)
-        else:
-            by_type: dict[int, list] = {}
-            for i, g in live:
-                by_type.setdefault(id(g.constraint), []).append((i, g))
-            self.batches = [_batch(m[0][1].constraint, m) for m in by_type.values()]
-            for b in self.batches:
-                if scheme == "colored":
-                    b.cut(color_classes(greedy_colors(b.indices)), self.d)
-                else:
-                    b.cut([np.arange(len(b.indices))], self.d)
+        self.batches = scheme.batches(scene)
+        for b in self.batches:
+            b.cut(scheme.partition(b), self.d)
         self.blocks = [blk for b in self.batches for blk in b.blocks]
-        if scheme == "jacobi":
-            every = np.concatenate([b.indices.reshape(-1) for b in self.batches]) if self.batches else np.zeros(0, int)
-            self.touching = np.bincount(every, minlength=self.n).astype(float)
-            self.accumulator = np.zeros(self.n * self.d)
-
-    # ----------------------------------------------------------------- per projection
+        scheme.prepare(self)
 
     def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
-        """Masses and time step for the coming sweeps; multipliers start at zero (see
-        :meth:`reset`)."""
+        """Masses and time step for the coming sweeps (``Block.refresh``, then the scheme's
+        factors); multipliers start at zero (see :meth:`reset`)."""
         for blk in self.blocks:
             blk.refresh(inv_mass, inv_dt2)
-            if self.scheme == "jacobi":
-                count = np.where(blk.w > 0, self.touching[blk.particles], 0.0).max(axis=1)
-                blk.scale = np.minimum(1.0, self.relaxation / np.maximum(count, 1.0))
+        self.scheme.refresh(self)
         self.reset()
 
     def reset(self) -> None:
@@ -162,40 +302,24 @@ class Plan:
         for b in self.batches:
             b.lam[...] = 0.0
 
-    def sweep(self, kernel: NumpyKernel, x: np.ndarray) -> None:
-        """One pass over every instance, in place on the C-contiguous ``x`` ``(n, d)``."""
-        flat = x.reshape(-1)
-        if x.size and not np.shares_memory(flat, x):  # an empty scene shares no memory
-            raise ValueError("solver positions must be a C-contiguous array")
-        if self.scheme != "jacobi":
-            for blk in self.blocks:
-                kernel.project(blk, flat)
-            return
-        # Jacobi: every block sees the positions of the start of the sweep; the corrections
-        # are summed per coordinate (bincount is numpy's fastest scatter-add) and applied once.
-        acc = self.accumulator
-        acc[...] = 0.0
-        for blk in self.blocks:
-            dx = kernel.correction(blk, blk.gather(flat))
-            acc += np.bincount(blk.elem.reshape(-1), weights=dx.reshape(-1), minlength=acc.size)
-        flat += acc
-
-    def residual(self, x: np.ndarray) -> float:
-        """:meth:`Scene.residual` for the planned instances, one evaluation per batch."""
-        flat = x.reshape(-1)
+    def residual(self, flat_x: np.ndarray) -> float:
+        """:meth:`Scene.residual` for the planned instances at the flat positions, one
+        evaluation per chunk of a batch."""
         worst = 0.0
         for b in self.batches:
-            worst = max(worst, b.violation(flat))
+            worst = max(worst, b.violation(flat_x))
         return worst
 
-    # ----------------------------------------------------------------- reporting
+    def lambdas(self, lams: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        """Multipliers per scene group, in instance order: ``(k,)`` or ``(k, rows)``.
 
-    def lambdas(self) -> list[np.ndarray]:
-        """Multipliers per scene group, in instance order: ``(k,)`` or ``(k, rows)``."""
+        ``lams`` are the multipliers per batch in block order (default: the plan's own
+        ``Batch.lam``; a device backend passes the arrays it copied back)."""
+        lams = [b.lam for b in self.batches] if lams is None else lams
         out = [np.zeros((k,) if rows == 1 else (k, rows)) for k, rows in self.sizes]
-        for b in self.batches:
-            lam = np.empty_like(b.lam)
-            lam[b.order] = b.lam
+        for b, blam in zip(self.batches, lams):
+            lam = np.empty_like(blam)
+            lam[b.order] = blam
             for gid, start, stop in b.groups:
                 out[gid][...] = lam[start:stop, 0] if lam.shape[1] == 1 else lam[start:stop]
         return out
@@ -207,8 +331,3 @@ class Plan:
         for b in self.batches:
             out[b.constraint.name] = out.get(b.constraint.name, 0) + len(b.blocks)
         return out
-
-
-def build_plan(scene: Scene, scheme: str, relaxation: float = 1.5) -> Plan:
-    """The :class:`Plan` of ``scheme`` for the current topology of ``scene``."""
-    return Plan(scene, scheme, relaxation)

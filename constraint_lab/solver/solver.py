@@ -30,33 +30,19 @@ is ``lam / h^2`` (``lam`` from :attr:`Solver.lambdas`).
 from __future__ import annotations
 
 import contextlib
-import math
+import functools
 from typing import Any
 
 import numpy as np
 
+from ..errors import SceneError
 from ..gradients import METHODS
-from .kernel import NumpyKernel
+from ..validation import integer, number, real_array
+from .backends import Backend, backend_class
 from .scene import Scene
-from .schemes import SCHEMES, Plan
+from .schemes import SCHEMES, Plan, check_relaxation, make_scheme
 
 __all__ = ["Solver"]
-
-
-def _positive_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"solver {name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _finite_float(name: str, value: Any, lo: float = 0.0, lo_open: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"solver {name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < lo or (lo_open and v == lo):
-        raise ValueError(f"solver {name} must be finite and {'>' if lo_open else '>='} {lo}, got {value!r}")
-    return v
 
 
 DT_RANGE = (1e-100, 1e100)
@@ -65,9 +51,9 @@ leave floating-point range and a single step could write inf into the positions.
 
 
 def _time_step(dt: Any, substeps: int) -> float:
-    dt = _finite_float("dt", dt, 0.0, lo_open=True)
+    dt = number("solver dt", dt, low=0.0, low_open=True)
     if not DT_RANGE[0] <= dt / substeps <= DT_RANGE[1]:
-        raise ValueError(f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
+        raise SceneError(f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
                          f"seconds, got dt={dt!r} with {substeps} substep(s)")
     return dt
 
@@ -88,14 +74,18 @@ def _all_or_nothing(scene):
 class Solver:
     """XPBD solver for a :class:`~constraint_lab.Scene`.
 
-    ``gradient``: ``forward | central | complex | richardson | symbolic`` (the exact sympy
-    gradient, for A/B runs against finite differences); ``step`` overrides the relative FD
-    step.  ``scheme``: ``gauss-seidel | colored | jacobi``; ``relaxation`` is Jacobi's
-    relaxation factor ``omega`` (``0 < omega < 2``; 1.5 as in Macklin et al. 2014).  ``gravity`` is a ``(d,)``
+    ``gradient``: a method of :data:`constraint_lab.gradients.METHODS` or ``symbolic`` (the
+    exact sympy gradient, for A/B runs against finite differences); ``step`` overrides the
+    relative FD step.  ``scheme``: a name of :data:`~.schemes.SCHEMES` (default ``colored``);
+    ``relaxation`` is the Jacobi scheme's relaxation factor ``omega`` (``0 < omega < 2``; 1.5
+    as in Macklin et al. 2014), passed to the scheme.  ``gravity`` is a ``(d,)``
     acceleration; ``damping`` a velocity decay rate in 1/s (``v *= exp(-damping h)``).
+    ``backend``: a name of :data:`~.backends.BACKENDS` (``numpy``, the reference, runs on the
+    host: ``device`` must be ``None``).
 
-    Raises ``ValueError`` for bad settings and :class:`constraint_lab.NotTraceable` when
-    ``gradient="symbolic"`` and a constraint of the scene cannot be traced.
+    Raises :class:`constraint_lab.SceneError` (a ``ValueError``) for bad settings and
+    :class:`constraint_lab.NotTraceable` when ``gradient="symbolic"`` and a constraint of the
+    scene cannot be traced.
     """
 
     def __init__(
@@ -109,54 +99,69 @@ class Solver:
         damping: float = 0.0,
         relaxation: float = 1.5,
         step: float | None = None,
+        backend: str = "numpy",
+        device: str | None = None,
     ):
         if not isinstance(scene, Scene):
-            raise ValueError(f"Solver needs a cl.Scene, got {type(scene).__name__}")
+            raise SceneError(f"Solver needs a cl.Scene, got {type(scene).__name__}")
         if gradient not in METHODS:
-            raise ValueError(f"unknown gradient method {gradient!r}; choose from {', '.join(METHODS)}")
+            raise SceneError(f"unknown gradient method {gradient!r}; choose from {', '.join(METHODS)}")
         if scheme not in SCHEMES:
-            raise ValueError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
+            raise SceneError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
         self.scene = scene
         self.gradient = gradient
         self.scheme = scheme
-        self.iterations = _positive_int("iterations", iterations, 0)
-        self.substeps = _positive_int("substeps", substeps, 1)
-        self.damping = _finite_float("damping", damping)
-        self.relaxation = _finite_float("relaxation", relaxation, 0.0, lo_open=True)
-        if self.relaxation >= 2.0:
-            raise ValueError(f"solver relaxation must be below 2, got {relaxation!r}")
+        self.iterations = integer("solver iterations", iterations, 0)
+        self.substeps = integer("solver substeps", substeps, 1)
+        self.damping = number("solver damping", damping, low=0.0)
+        # the Jacobi scheme owns its relaxation (the solver passes it on); it is checked
+        # whatever the scheme, so a bad value is never silently ignored
+        check_relaxation(relaxation)
+        self._make_scheme = functools.partial(make_scheme, scheme, relaxation=relaxation)
         if step is not None:
-            step = _finite_float("step", step, 0.0, lo_open=True)
+            step = number("solver step", step, low=0.0, low_open=True)
+        self.step_size = step
         if gravity is None:
             self.gravity = np.zeros(scene.dim)
         else:
-            g = np.asarray(gravity, dtype=float)
+            g = real_array("solver gravity", gravity, got="repr")
             if g.shape != (scene.dim,) or not np.all(np.isfinite(g)):
-                raise ValueError(f"solver gravity must be a finite vector of length {scene.dim}, got {gravity!r}")
+                raise SceneError(f"solver gravity must be a finite vector of length {scene.dim}, got {gravity!r}")
             self.gravity = g
-        self.kernel = NumpyKernel(gradient, step)
+        self.backend_name = backend
+        self._backend_class = backend_class(backend)
+        self.device = self._backend_class.check_device(device)
         self._plan: Plan | None = None
-        self._x_prev = np.empty_like(scene.positions)
-        self.plan  # build now: bad topologies and untraceable constraints fail here
+        self._backend: Backend | None = None
+        self.backend  # build now: bad topologies and untraceable constraints fail here
 
     # ----------------------------------------------------------------- plan
 
     @property
-    def plan(self) -> Plan:
-        """The blocks of the current topology (rebuilt after :meth:`Scene.add`)."""
-        if self._plan is None or self._plan.version != self.scene.version:
+    def backend(self) -> Backend:
+        """The backend running the plan of the current topology (both rebuilt after
+        :meth:`Scene.add`)."""
+        if self._backend is None or self._plan.version != self.scene.version:
             if self.gradient == "symbolic":
                 for g in self.scene.groups:
                     g.constraint.symbolic(self.scene.dim)  # raises NotTraceable with the reason
-            self._plan = Plan(self.scene, self.scheme, self.relaxation)
-        return self._plan
+            plan = Plan(self.scene, self._make_scheme())
+            self._backend = self._backend_class(plan, gradient=self.gradient, step=self.step_size,
+                                                device=self.device)
+            self._plan = plan
+        return self._backend
+
+    @property
+    def plan(self) -> Plan:
+        """The blocks of the current topology (see :class:`~.schemes.Plan`)."""
+        return self.backend.plan
 
     @property
     def lambdas(self) -> list[np.ndarray]:
         """XPBD multipliers of the last projection, one array per scene group (in
         ``scene.groups`` order): ``(k,)``, or ``(k, rows)`` for vector-valued constraints.
         The force an instance applied during the last substep is ``lam / h**2``."""
-        return self.plan.lambdas()
+        return self.backend.lambdas()
 
     # ----------------------------------------------------------------- solving
 
@@ -166,50 +171,26 @@ class Solver:
 
         Returns the scene residual (largest violation) after each sweep.
         """
-        n_iter = self.iterations if iterations is None else _positive_int("iterations", iterations, 0)
+        n_iter = self.iterations if iterations is None else integer("solver iterations", iterations, 0)
         dt = _time_step(dt, 1)
         scene = self.scene
         scene.check_state()
-        plan = self.plan
-        plan.refresh(scene.inv_mass, 1.0 / (dt * dt))
-        history = []
+        backend = self.backend
         with _all_or_nothing(scene):
-            for _ in range(n_iter):
-                plan.sweep(self.kernel, scene.positions)
-                history.append(plan.residual(scene.positions))
-        return history
+            return backend.project(scene.positions, scene.inv_mass, n_iter, 1.0 / (dt * dt))
 
     def step(self, dt: float) -> None:
         """Advance the scene by ``dt``: predict with gravity and damping, project, update
-        velocities, ``substeps`` times."""
+        velocities, ``substeps`` times (the loop in the module docstring)."""
         dt = _time_step(dt, self.substeps)
         scene = self.scene
         scene.check_state()
-        plan = self.plan
-        h = dt / self.substeps
-        x, v, w = scene.positions, scene.velocities, scene.inv_mass
-        movable = (w > 0)[:, None]
-        kick = np.where(movable, self.gravity * h, 0.0)
-        decay = math.exp(-self.damping * h)
-        x_prev = self._x_prev
-        if x_prev.shape != x.shape:
-            x_prev = self._x_prev = np.empty_like(x)
-        plan.refresh(w, 1.0 / (h * h))
+        backend = self.backend
         with _all_or_nothing(scene):
-            for substep in range(self.substeps):
-                if substep:
-                    plan.reset()
-                if decay != 1.0:  # before the kick: damping must not weaken a static load
-                    v *= decay
-                v += kick
-                v *= movable
-                x_prev[...] = x
-                x += v * h
-                for _ in range(self.iterations):
-                    plan.sweep(self.kernel, x)
-                np.subtract(x, x_prev, out=v)
-                v /= h
+            backend.step(scene.positions, scene.velocities, scene.inv_mass, h=dt / self.substeps,
+                         substeps=self.substeps, iterations=self.iterations,
+                         gravity=self.gravity, damping=self.damping)
 
     def __repr__(self) -> str:
         return (f"<Solver scheme={self.scheme} gradient={self.gradient} iterations={self.iterations} "
-                f"substeps={self.substeps}>")
+                f"substeps={self.substeps} backend={self.backend_name}>")

@@ -93,3 +93,27 @@ def test_coupled_rates_use_the_real_solver(stdlib):
         assert len(out[m]["coupled_history"]) == conv.COUPLED_SWEEPS
         assert 0.0 < out[m]["coupled_rate"] < 1.0
     assert out["central"]["coupled_rate"] == pytest.approx(out["symbolic"]["coupled_rate"], rel=1e-3)
+
+
+def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
+    """Two nearly parallel rows: det(J J^T) = 1e-14 is > 0 but below the solver kernel's
+    singularity test, so the solver leaves the instance alone -- and so must the report's
+    isolated projection (it once solved the block and called it converged)."""
+    import constraint_lab as cl
+    from constraint_lab import ops
+
+    @cl.constraint(arity=1, rows=2, dims=(2,))
+    def nearly_parallel(p, a, b):
+        return ops.stack([p[..., 0] - a, p[..., 0] + 1e-7 * p[..., 1] - b], axis=-1)
+
+    scene = cl.Scene([[0.0, 0.0]])
+    scene.add(nearly_parallel, [0], a=1e-3, b=2e-3)
+    cl.Solver(scene, gradient="symbolic").project(iterations=1)
+    assert scene.positions.tolist() == [[0.0, 0.0]]
+    values = np.array([[-1e-3, -2e-3]])
+    grad = np.array([[[[1.0, 0.0]], [[1.0, 1e-7]]]])
+    assert np.all(conv.pbd_update(values, grad) == 0.0)
+    # a well-conditioned block of the same size is still solved exactly
+    grad[0, 1, 0, 1] = 1.0
+    dx = conv.pbd_update(values, grad)
+    np.testing.assert_allclose(dx[0, 0], [1e-3, 1e-3], rtol=1e-12)

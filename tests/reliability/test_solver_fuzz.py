@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 import constraint_lab as cl
 
-SCHEMES = ("gauss-seidel", "colored", "jacobi")
+SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
 METHODS = ("forward", "central", "complex", "richardson", "symbolic")
 SCALES = (1e-9, 1e-3, 1.0, 1e3, 1e6)
 

@@ -10,7 +10,7 @@ import constraint_lab as cl
 from solver_cases import angle, area, distance, half_space, offset, tether
 
 METHODS = ("forward", "central", "complex", "richardson", "symbolic")
-SCHEMES = ("gauss-seidel", "colored", "jacobi")
+SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
 
 
 @st.composite

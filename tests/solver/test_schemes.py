@@ -138,7 +138,7 @@ def test_the_kernel_is_a_replaceable_seam(chain):
 
     scene = chain(n=6)
     solver = cl.Solver(scene)
-    solver.kernel = CountingKernel(solver.gradient)
+    solver.backend.kernel = CountingKernel(solver.gradient)
     history = solver.project(iterations=5)
     assert CountingKernel.calls == 5 * 2  # one call per color per sweep
     assert history[-1] < history[0]

@@ -10,7 +10,7 @@ import constraint_lab as cl
 from constraint_lab import ops
 from solver_cases import angle, area, distance, half_space, offset, tether
 
-SCHEMES = ("gauss-seidel", "colored", "jacobi")
+SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
 G = 9.81
 
 
