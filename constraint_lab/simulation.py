@@ -377,7 +377,7 @@ def simulate(
     label = "scene" if name == "scene" else f"scene '{name}'"
     try:
         solver = Solver(built, **settings)
-    except (TypeError, ValueError, ConstraintLabError) as exc:
+    except (TypeError, ConstraintLabError) as exc:  # TypeError: a setting Solver has no keyword for
         raise SceneError(f"{label}: bad solver settings: {exc}") from None
 
     positions = np.empty((frames,) + built.positions.shape)

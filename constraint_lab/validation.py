@@ -92,6 +92,8 @@ def real_array(what: str, value: Any, *, got: str = "type",
         # e.g. Fractions or Python ints too large for int64: numbers, but no numeric dtype
         if not all(_is_real_scalar(v) for v in raw.reshape(-1)):
             raise reject()
+    elif raw.dtype.kind == "c":
+        raise error(f"{what} must be real numbers, got complex values")
     elif raw.dtype.kind not in REAL_KINDS:
         raise reject()
     try:

@@ -23,6 +23,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from ..errors import ConstraintError
+from ..validation import is_integer
 
 KINDS = ("equality", "inequality")
 GRADIENT_METHODS = ("forward", "central", "complex", "richardson", "symbolic")
@@ -110,19 +111,19 @@ class Constraint:
                             f"spaces, got {self.name!r}")
         if not callable(fn):
             raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
-        if not isinstance(arity, int) or isinstance(arity, bool) or arity < 1:
+        if not is_integer(arity) or arity < 1:
             raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
         if kind not in KINDS:
             raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
-        if rows != "d" and (not isinstance(rows, int) or isinstance(rows, bool) or rows < 1):
+        if rows != "d" and (not is_integer(rows) or rows < 1):
             raise TypeError(f"constraint '{self.name}': rows must be a positive int or 'd' (one "
                             f"row per coordinate), got {rows!r}")
         dims = tuple(int(x) for x in dims)
         if not dims or any(x not in (2, 3) for x in dims):
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
-        self.arity = arity
+        self.arity = int(arity)
         self.kind = kind
-        self.rows = rows
+        self.rows = rows if rows == "d" else int(rows)
         self.dims = dims
         self.sampler = sampler
         self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)

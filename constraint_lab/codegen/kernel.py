@@ -27,6 +27,7 @@ import numpy as np
 import sympy
 
 from ..errors import ConstraintError, NotTraceable
+from ..validation import is_integer
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -219,7 +220,7 @@ def check_dim(c: "Constraint", d: int | None) -> int:
     when it is not declared."""
     if d is None:
         return c.dims[-1]
-    if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d not in c.dims:
+    if not is_integer(d) or d not in c.dims:
         raise ConstraintError(f"constraint '{c.name}' is declared for dims "
                               f"{', '.join(map(str, c.dims))}, not {d!r}", constraint=c.name)
     return int(d)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..authoring.determinism import check_deterministic
 from ..errors import ConstraintError, ConstraintLabError
+from ..validation import is_integer
 from ..gradients import DEFAULT_RELATIVE_STEP, FD_METHODS
 from . import convergence as conv
 from . import diagnostics, sampling
@@ -50,9 +51,9 @@ def harness_settings() -> dict[str, Any]:
 
 def check_settings(samples: Any, seed: Any, dims: Any) -> None:
     """Raise ``ValueError`` (one sentence) for settings the harness cannot use."""
-    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) or samples < 1:
+    if not is_integer(samples) or samples < 1:
         raise ValueError(f"samples must be a positive integer, got {samples!r}")
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+    if not is_integer(seed) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if dims is not None and (not dims or any(d not in (2, 3) for d in dims)):
         raise ValueError(f"dims must be drawn from 2 and 3, got {list(dims)!r}")

@@ -38,6 +38,7 @@ from typing import Any, Iterator, Mapping
 
 from ..errors import ConstraintLabError
 from ..io import dumps_json, write_text
+from ..validation import is_integer
 from . import tolerances as tol
 
 SCHEMA = "constraint_lab.baseline"
@@ -234,12 +235,12 @@ def _validate(data: Any) -> Baseline:
     if not isinstance(settings, dict):
         raise ValueError("'settings' is missing or not an object")
     samples, seed, dims = settings.get("samples"), settings.get("seed"), settings.get("dims")
-    if not _is_int(samples) or samples < 1:
+    if not is_integer(samples) or samples < 1:
         raise ValueError(f"settings.samples must be a positive integer, got {samples!r}")
-    if not _is_int(seed) or seed < 0:
+    if not is_integer(seed) or seed < 0:
         raise ValueError(f"settings.seed must be a non-negative integer, got {seed!r}")
     if dims is not None and (not isinstance(dims, list) or not dims
-                             or not all(_is_int(d) and d in (2, 3) for d in dims)):
+                             or not all(is_integer(d) and d in (2, 3) for d in dims)):
         raise ValueError(f"settings.dims must be null or a list of dimensions 2 and 3, got {dims!r}")
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
@@ -281,10 +282,6 @@ def _validate_entry(entry: Any, where: str) -> None:
                                           or not isinstance(value, (int, float))):
                     raise ValueError(f"{where}: {section}.{method}.{name} must be a number or "
                                      f"null, got {_kind(value)}")
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _kind(v: Any) -> str:
