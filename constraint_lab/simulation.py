@@ -372,8 +372,7 @@ def simulate(
     except SceneError as exc:
         raise SceneError(f"scene '{name}': {exc}") from None
     settings.update(solver_settings)
-    if backend != "numpy" or device is not None:  # only then: Solver gains these keywords
-        settings.update(backend=backend, device=device)
+    settings.update(backend=backend, device=device)
     label = "scene" if name == "scene" else f"scene '{name}'"
     try:
         solver = Solver(built, **settings)
