@@ -26,7 +26,6 @@ from ..errors import ConstraintError
 from ..validation import is_integer
 
 KINDS = ("equality", "inequality")
-GRADIENT_METHODS = ("forward", "central", "complex", "richardson", "symbolic")
 
 Vector = ("d",)
 """Annotation for a param that is a vector of the point dimension: ``normal: cl.Vector``."""
@@ -129,8 +128,6 @@ class Constraint:
         self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)
         self.params: tuple[str, ...] = tuple(self.param_specs)
         self.doc = inspect.getdoc(fn) or ""
-        self.nonanalytic: set[str] = set()  # piecewise ops seen under complex step
-        self._symbolic: dict[int, Any] = {}
         functools.update_wrapper(self, fn)
 
     # ----------------------------------------------------------------- construction
@@ -376,15 +373,17 @@ class Constraint:
         out = self.evaluate(X, self.resolve_params(params))
         return out[..., 0] if self.rows_for(X.shape[-1]) == 1 else np.array(out)
 
-    def gradient(self, X: Any, method: str = "central", step: float | None = None, **params) -> np.ndarray:
+    def gradient(self, X: Any, method: str | None = None, step: float | None = None, **params) -> np.ndarray:
         """``dC/dX``: ``(..., arity, d)`` (or ``(..., rows, arity, d)``).
 
-        ``method`` is one of ``forward | central | complex | richardson | symbolic``;
-        ``step`` overrides the default *relative* step (multiplied by the configuration's
-        length scale, see ``docs/gradients.md``).
+        ``method`` is a name of ``constraint_lab.gradients.METHODS`` (``forward | central |
+        complex | richardson | symbolic``; default central); ``step`` overrides the default
+        *relative* step (multiplied by the configuration's length scale, see
+        ``docs/gradients.md``).
         """
-        from ..gradients import gradient as _gradient
+        from ..gradients import DEFAULT_METHOD, gradient as _gradient
 
+        method = DEFAULT_METHOD if method is None else method
         X = self.check_points(X)
         params = self.resolve_params(params)
         # C itself first: where it is NaN, inf or complex the gradient means nothing, though
@@ -406,17 +405,17 @@ class Constraint:
         Raises :class:`constraint_lab.NotTraceable` with the reason when the function cannot
         be traced with sympy.
         """
-        from ..gradients.symbolic import trace
+        from ..gradients.symbolic import traced
 
-        if d not in self._symbolic:
-            try:
-                self._symbolic[d] = trace(self, d)
-            except Exception as exc:  # cache the failure too: tracing is the slow part
-                self._symbolic[d] = exc
-        result = self._symbolic[d]
-        if isinstance(result, Exception):
-            raise result
-        return result
+        return traced(self, d)
+
+    @property
+    def nonanalytic(self) -> frozenset[str]:
+        """Piecewise-analytic ops (``abs``, ``minimum``, ...) seen under complex step (the
+        finite differences record them; see ``docs/gradients.md``)."""
+        from ..gradients.finite import nonanalytic_ops
+
+        return nonanalytic_ops(self)
 
     def codegen(self, lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
         """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99) or ``"python"`` (numpy).

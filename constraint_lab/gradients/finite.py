@@ -18,18 +18,18 @@ from __future__ import annotations
 import math
 import threading
 import warnings
+import weakref
 from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from .. import ops
 from ..errors import ComplexStepWarning
-from .steps import EPS, length_scale_of_points, relative_step
+from .methods import DEFAULT_METHOD, METHODS, Method
+from .steps import length_scale_of_points, relative_step
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
-
-FD_METHODS = ("forward", "central", "complex", "richardson")
 
 CHUNK_BYTES = 1 << 21
 """Perturbed coordinates per point handed to one call of the error function (about the L2
@@ -37,14 +37,6 @@ cache).  A batch larger than this is split into equal blocks of instances (thous
 so the error function's temporaries stay in cache: measured 25-35% faster than one huge call
 for angle and volume constraints at 10,000 instances, where 1 MiB blocks made the cheapest
 constraints (2D distance) 30% slower.  A batch that fits is exactly one call."""
-
-# Multiples of the step in the stacked call, after the unperturbed base configuration.
-_STENCILS: dict[str, tuple[float, ...]] = {
-    "forward": (1.0,),
-    "central": (1.0, -1.0),
-    "richardson": (1.0, -1.0, 0.5, -0.5),
-}
-
 
 def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> np.ndarray:
     """``(k, *batch, rows)`` difference quotients -> ``(*batch, rows, arity, d)``."""
@@ -106,75 +98,66 @@ def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offse
     return [np.moveaxis(W[i].reshape((d, rows) + batch), 0, -1) for i in range(arity)]
 
 
-def _real_differences(c: "Constraint", coords, arity, batch, params, method, h, with_value):
+_NONANALYTIC: "weakref.WeakKeyDictionary[Constraint, frozenset[str]]" = weakref.WeakKeyDictionary()
+_NONANALYTIC_LOCK = threading.Lock()
+
+
+def nonanalytic_ops(c: "Constraint") -> frozenset[str]:
+    """The piecewise-analytic ops (``abs``, ``minimum``, ...) ``c`` has been seen to call
+    under complex step.  Kept here, by the layer that observes them, not on the constraint
+    (``Constraint.nonanalytic`` reads it)."""
+    return _NONANALYTIC.get(c, frozenset())
+
+
+def _note_nonanalytic(c: "Constraint", used: set[str]) -> None:
+    """Record ``used`` for ``c``; warn (once per new op) so the user knows the derivative is
+    undefined on the kink."""
+    with _NONANALYTIC_LOCK:
+        seen = _NONANALYTIC.get(c, frozenset())
+        new = used - seen
+        if not new:
+            return
+        _NONANALYTIC[c] = seen | used
+    warnings.warn(
+        ComplexStepWarning(
+            f"constraint '{c.name}' uses {', '.join(sorted(used))} under complex step: "
+            "the derivative is exact away from the kink, undefined on it"
+        ),
+        stacklevel=5,
+    )
+
+
+def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
+    """``(C or None, dC/dX)`` of one block by the stencil of ``m`` (one stacked call)."""
     k = coords.shape[0]
     d = k // arity
-    stencil = _STENCILS[method]
-    m = len(stencil)
-    nb = 1 if (with_value or method == "forward") else 0  # the unperturbed configuration
-    taken = np.empty((m, k) + batch)
-    points = _stacked_points(coords, arity, batch, nb, stencil, h, float, taken)
-    vals = c.evaluate_points(points, params, check=False)
-    f0 = vals[0] if nb else None
-    rows = c.rows_for(d)
-    fv = vals[nb:].reshape((m, k) + batch + (rows,))
-    if method == "forward":
-        D = _quotient(fv[0], f0, taken[0])
+    complex_step = m.dtype is complex
+    offsets = m.offsets
+    n_off = len(offsets)
+    # the unperturbed configuration: when the quotient needs it, or the value is asked for
+    # and the stencil does not give it (complex step's real part does)
+    nb = 1 if (m.base or (with_value and not complex_step)) else 0
+    taken = None if complex_step else np.empty((n_off, k) + batch)
+    points = _stacked_points(coords, arity, batch, nb, offsets, h, m.dtype, taken)
+    if complex_step:
+        with ops.nonanalytic_ops() as used:
+            vals = c.evaluate_points(points, params, check=False)
+        if used:
+            _note_nonanalytic(c, used)
     else:
-        D = _quotient(fv[0], fv[1], taken[0] - taken[1])
-        if method == "richardson":
-            half = _quotient(fv[2], fv[3], taken[2] - taken[3])
-            D = (4.0 * half - D) / 3.0  # cancels the h^2 term of the central quotient
-    return f0, _to_gradient(D, batch, rows, arity, d)
-
-
-NOISE_ULPS = 4.0
-"""A difference ``f1 - f0`` within this many ulps of ``f1`` is rounding, not slope."""
-
-
-def _quotient(f1: np.ndarray, f0: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """``(f1 - f0) / step``, with 0 where the difference is rounding noise.
-
-    At a kink the slope is undefined and the two sides cancel: ``|a - b|`` at coincident
-    points gives central differences of ``1e-22`` over a step of ``1e-5``.  Left as it is, that
-    noise is a gradient of ``1e-17`` and the XPBD step ``C / |grad C|^2`` throws the points
-    ``1e10`` away; as 0 it is a zero gradient, which the solver skips.  A difference that small
-    carries no information about the slope anyway.
-    """
-    num = f1 - f0
-    D = num / step[..., None]
-    np.abs(num, out=num)  # in place: this runs in every solver sweep (measured +3% per gradient)
-    floor = np.abs(f1)
-    floor *= NOISE_ULPS * EPS
-    np.copyto(D, 0.0, where=num <= floor)
-    if not step.all():  # no step taken (below the coordinate resolution): stays NaN, reported
-        D[step == 0] = np.nan
-    return D
-
-
-def _complex_step(c: "Constraint", coords, arity, batch, params, h):
-    d = coords.shape[0] // arity
-    points = _stacked_points(coords, arity, batch, 0, (1j,), h, complex)
-    with ops.nonanalytic_ops() as used:
         vals = c.evaluate_points(points, params, check=False)
-    if used - c.nonanalytic:
-        c.nonanalytic |= used
-        warnings.warn(
-            ComplexStepWarning(
-                f"constraint '{c.name}' uses {', '.join(sorted(used))} under complex step: "
-                "the derivative is exact away from the kink, undefined on it"
-            ),
-            stacklevel=4,
-        )
-    # Re f(x + ih) = f(x) + O(h^2): with h ~ 1e-20 that is f(x) to the last bit.
-    return vals[0].real, _to_gradient(vals.imag / h[..., None], batch, c.rows_for(d), arity, d)
+    rows = c.rows_for(d)
+    f0 = vals[0] if nb else None
+    fv = vals[nb:].reshape((n_off, k) + batch + (rows,))
+    value, D = m.combine(f0, fv, taken, h)
+    return value, _to_gradient(D, batch, rows, arity, d)
 
 
 def value_and_gradient(
     c: "Constraint",
     X: np.ndarray,
     params: Mapping[str, Any],
-    method: str = "central",
+    method: str = DEFAULT_METHOD,
     step: float | None = None,
     with_value: bool = True,
 ) -> tuple[np.ndarray | None, np.ndarray]:
@@ -185,33 +168,32 @@ def value_and_gradient(
     saves central/Richardson the evaluation of the unperturbed configuration and returns
     ``None`` for ``C``.
     """
-    if method == "symbolic":
+    m = METHODS.get(method)
+    if m is None:
+        raise ValueError(METHODS.unknown(method))
+    if m.exact:
         return c.symbolic(X.shape[-1]).value_and_gradient(X, params)
-    if method not in FD_METHODS:
-        raise ValueError(
-            f"unknown gradient method {method!r}; choose from {', '.join(FD_METHODS + ('symbolic',))}"
-        )
     if np.iscomplexobj(X):
         raise ValueError("finite differences need real positions")
-    rel = relative_step(method, step)
+    rel = relative_step(m.default_step, step)
     X = np.asarray(X, dtype=float)
     batch = X.shape[:-2]
     arity, d = X.shape[-2:]
     n = math.prod(batch)
-    stacked = len(_STENCILS.get(method, (1,))) * arity * d + 1
-    block = max(1, CHUNK_BYTES // (stacked * d * (16 if method == "complex" else 8)))
+    stacked = len(m.offsets) * arity * d + 1
+    block = max(1, CHUNK_BYTES // (stacked * d * np.dtype(m.dtype).itemsize))
     if n > block:
         block = -(-n // -(-n // block))  # equal blocks: no small, overhead-bound remainder
         flat = _flat_params(c, params, batch, d)
         if flat is not None:
             Xf = X.reshape((n, arity, d))
             parts = [_block(c, Xf[s:s + block], {k: v[s:s + block] if np.ndim(v) else v for k, v in flat.items()},
-                            method, rel, with_value) for s in range(0, n, block)]
+                            m, rel, with_value) for s in range(0, n, block)]
             rows = c.rows_for(d)
             f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (rows,))
             grad = np.concatenate([p[1] for p in parts]).reshape(batch + (rows, arity, d))
             return f0, grad
-    return _block(c, X, params, method, rel, with_value)
+    return _block(c, X, params, m, rel, with_value)
 
 
 def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: int) -> dict | None:
@@ -235,7 +217,7 @@ def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: in
     return out
 
 
-def _block(c: "Constraint", X: np.ndarray, params, method: str, rel: float, with_value: bool):
+def _block(c: "Constraint", X: np.ndarray, params, m: Method, rel: float, with_value: bool):
     batch = X.shape[:-2]
     arity, d = X.shape[-2:]
     # coordinate-major (k, n) in one copy: for the solver's coordinate-major blocks, no copy
@@ -243,6 +225,4 @@ def _block(c: "Constraint", X: np.ndarray, params, method: str, rel: float, with
     with np.errstate(all="ignore"):
         h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
         h = h.reshape(batch)
-        if method == "complex":
-            return _complex_step(c, coords, arity, batch, params, h)
-        return _real_differences(c, coords, arity, batch, params, method, h, with_value)
+        return _differences(c, coords, arity, batch, params, m, h, with_value)

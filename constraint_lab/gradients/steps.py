@@ -1,17 +1,7 @@
 """Step rules for finite differences.
 
-A difference quotient has two errors: truncation, which grows with the step ``h``, and
-rounding, which grows as ``eps / h``.  Balancing them gives the classic optimal steps
-(see ``docs/gradients.md``):
-
-============  ==========================  ===============  ======================
-method        default relative step       truncation       best attainable error
-============  ==========================  ===============  ======================
-forward       ``sqrt(eps)``   ~ 1.5e-8     O(h)             ~ sqrt(eps)   ~ 1e-8
-central       ``eps**(1/3)``  ~ 6.1e-6     O(h^2)           ~ eps**(2/3)  ~ 4e-11
-richardson    ``eps**(1/5)``  ~ 7.4e-4     O(h^4)           ~ eps**(4/5)  ~ 3e-13
-complex       ``1e-20``                    O(h^2), no cancellation        ~ eps
-============  ==========================  ===============  ======================
+The default relative step of each method is in its entry of :data:`.methods.METHODS`
+(with the truncation/rounding balance that gives it).
 
 The step is *relative*: it is multiplied by the configuration's own length scale
 (:func:`length_scale`, the RMS distance of the points from their centroid), so a
@@ -26,23 +16,6 @@ import numpy as np
 from ..ops import dot
 
 EPS = float(np.finfo(np.float64).eps)
-
-DEFAULT_RELATIVE_STEP: dict[str, float] = {
-    "forward": EPS ** 0.5,
-    "central": EPS ** (1.0 / 3.0),
-    "richardson": EPS ** 0.2,
-    "complex": 1e-20,
-}
-
-TRUNCATION_ORDER: dict[str, int] = {"forward": 1, "central": 2, "richardson": 4, "complex": 2}
-
-EVALUATIONS_PER_COORDINATE: dict[str, int] = {"forward": 1, "central": 2, "richardson": 4, "complex": 1}
-
-
-def evaluations(method: str, arity: int, d: int) -> int:
-    """Error-function evaluations per gradient (forward also evaluates the base point)."""
-    k = arity * d
-    return EVALUATIONS_PER_COORDINATE[method] * k + (1 if method == "forward" else 0)
 
 
 def length_scale(X: np.ndarray) -> np.ndarray:
@@ -82,10 +55,10 @@ def length_scale_of_points(points) -> np.ndarray:
     return scale
 
 
-def relative_step(method: str, step: float | None = None) -> float:
-    """The relative step: the method's default, or ``step`` after checking it."""
+def relative_step(default: float, step: float | None = None) -> float:
+    """The relative step: the method's ``default``, or ``step`` after checking it."""
     try:
-        rel = DEFAULT_RELATIVE_STEP[method] if step is None else float(step)
+        rel = default if step is None else float(step)
     except (TypeError, ValueError):
         rel = float("nan")
     if not np.isfinite(rel) or rel <= 0:

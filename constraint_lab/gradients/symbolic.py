@@ -10,6 +10,8 @@ A function that cannot be traced raises :class:`constraint_lab.NotTraceable` say
 
 from __future__ import annotations
 
+import threading
+import weakref
 from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
@@ -149,8 +151,31 @@ def _symbols(prefix: str, shape: tuple[int, ...]):
     return arr.view(TraceArray)
 
 
+_TRACES: "weakref.WeakKeyDictionary[Constraint, dict[int, SymbolicConstraint | Exception]]" = \
+    weakref.WeakKeyDictionary()
+_TRACES_LOCK = threading.Lock()
+
+
+def traced(c: "Constraint", d: int) -> SymbolicConstraint:
+    """:func:`trace`, cached per constraint and dimension (failures too: tracing is the slow
+    part).  The cache lives here, in the layer that traces, not on the constraint; it goes
+    with the constraint (weak keys)."""
+    with _TRACES_LOCK:
+        per_dim = _TRACES.setdefault(c, {})
+    if d not in per_dim:
+        try:
+            per_dim[d] = trace(c, d)
+        except Exception as exc:
+            per_dim[d] = exc
+    result = per_dim[d]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
 def trace(c: "Constraint", d: int) -> SymbolicConstraint:
-    """Trace ``c`` in dimension ``d`` (use :meth:`Constraint.symbolic`, which caches)."""
+    """Trace ``c`` in dimension ``d`` (use :func:`traced` or :meth:`Constraint.symbolic`,
+    which cache)."""
     if d not in c.dims:
         raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
     register_sympy_pi()

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..gradients import DEFAULT_METHOD, METHODS
 from .gradient_error import fd_gradient
 from .metrics import nonfinite_count, relative_errors
 
@@ -78,17 +79,23 @@ def _disagreement(fwd: np.ndarray, bwd: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(dis), dis, 0.0)
 
 
-def complex_warnings(c: "Constraint", g_complex: np.ndarray | None, g_central: np.ndarray | None) -> list[str]:
+def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -> list[str]:
+    """Non-analytic ops flagged under complex step, and each method that assumes an analytic
+    function (complex step) against the default method, from the gradients at the default
+    steps ``g_default`` (None where a method could not run)."""
     out = []
     if c.nonanalytic:
         out.append(f"non-analytic ops under complex step ({', '.join(sorted(c.nonanalytic))}): the "
                    "complex-step derivative is exact away from the kink, undefined on it")
-    if g_complex is not None and g_central is not None:
-        diff = relative_errors(g_complex, g_central)
+    base = g_default.get(DEFAULT_METHOD)
+    for method, g in g_default.items():
+        if g is None or base is None or not METHODS[method].analytic_only:
+            continue
+        diff = relative_errors(g, base)
         bad = diff > COMPLEX_TOLERANCE
         if np.any(bad):
-            out.append(f"complex step inconsistent with central differences (relative difference "
-                       f"above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
+            out.append(f"{METHODS[method].label} inconsistent with {DEFAULT_METHOD} differences (relative "
+                       f"difference above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
                        "non-analytic operation")
     return out
 
@@ -130,11 +137,11 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
     out = []
     for kind, p in degenerate.items():
         nonfinite = {m: k for m, k in p["nonfinite"].items() if k}
-        central = p["gradient"].get("central", {}).get("median_error")
+        central = p["gradient"].get(DEFAULT_METHOD, {}).get("median_error")
         if nonfinite or (central is not None and central > PROBE_TOLERANCE):
             parts = []
             if central is not None:
-                parts.append(f"central median error {central:.1e}")
+                parts.append(f"{DEFAULT_METHOD} median error {central:.1e}")
             if nonfinite:
                 parts.append("non-finite " + ", ".join(f"{m} {k}/{p['samples']}" for m, k in nonfinite.items()))
             out.append(f"singular configurations ({kind} probes): {'; '.join(parts)}")

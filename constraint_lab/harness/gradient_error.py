@@ -16,8 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ComplexStepWarning, ConstraintError
-from ..gradients import FD_METHODS, value_and_gradient
-from ..gradients.steps import DEFAULT_RELATIVE_STEP, TRUNCATION_ORDER, evaluations
+from ..gradients import METHODS, value_and_gradient
 from .metrics import finite_max, finite_median, nonfinite_count, observed_order, relative_errors
 
 if TYPE_CHECKING:
@@ -64,11 +63,12 @@ def seconds_per_gradient(fn, n: int) -> float:
 def unavailable(method: str, c: "Constraint", d: int, reason: str) -> dict[str, Any]:
     """The entry of a method that cannot run on this constraint (complex step on a function
     that drops the imaginary part, say)."""
+    m = METHODS[method]
     return {
-        "available": False, "reason": reason, "step": DEFAULT_RELATIVE_STEP[method],
+        "available": False, "reason": reason, "step": m.default_step,
         "median_error": None, "max_error": None, "best_step": None, "best_error": None,
-        "order": None, "expected_order": TRUNCATION_ORDER[method],
-        "evaluations": evaluations(method, c.arity, d), "seconds_per_gradient": None,
+        "order": None, "expected_order": m.order,
+        "evaluations": m.evaluations(c.arity, d), "seconds_per_gradient": None,
         "nonfinite": None, "sweep": [],
     }
 
@@ -78,7 +78,8 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
     """The gradient entry of ``method`` (the JSON ``gradient.<method>`` object) and the
     gradient at the default step (None when the method cannot run)."""
     n, _, d = X.shape
-    step = DEFAULT_RELATIVE_STEP[method]
+    m = METHODS[method]
+    step = m.default_step
     try:
         g = fd_gradient(c, X, params, method)
     except ConstraintError as exc:
@@ -105,8 +106,8 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
         "best_step": best_step,
         "best_error": best_error,
         "order": observed_order(steps[:-1], medians[:-1]),
-        "expected_order": TRUNCATION_ORDER[method],
-        "evaluations": evaluations(method, c.arity, d),
+        "expected_order": m.order,
+        "evaluations": m.evaluations(c.arity, d),
         "seconds_per_gradient": seconds_per_gradient(lambda: fd_gradient(c, X, params, method), n),
         "nonfinite": nonfinite_count(g),
         "sweep": sweep,

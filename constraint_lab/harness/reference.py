@@ -4,9 +4,11 @@ Traceable constraints: the sympy Jacobian evaluated in mpmath at ``DPS`` digits 
 float64 inputs, rounded once -- so near a singularity, where the float64 evaluation of even
 the exact formula loses digits, the reference does not.
 
-Untraceable ones (``cl.NotTraceable``): the best finite difference, *labeled* as such.
-Complex step when it is valid (no piecewise op flagged, and it agrees with central
-differences to ``COMPLEX_AGREEMENT``), else Richardson extrapolation.
+Untraceable ones (``cl.NotTraceable``): the best finite difference, *labeled* as such: the
+first of ``gradients.REFERENCE_CANDIDATES`` that is valid (it runs, returns finite values,
+no piecewise op was flagged where the method assumes an analytic function, and it agrees with
+the default method to ``COMPLEX_AGREEMENT``), else the last candidate -- complex step, else
+Richardson extrapolation.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConstraintError, NotTraceable
+from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS, REFERENCE_CANDIDATES
 from .gradient_error import fd_gradient
 from .metrics import relative_errors
 
@@ -27,8 +30,8 @@ DPS = 40
 """Decimal digits of the mpmath reference."""
 
 COMPLEX_AGREEMENT = 1e-6
-"""Median relative difference between complex step and central differences under which the
-complex step counts as a valid reference for an untraceable constraint."""
+"""Median relative difference from the default method (central differences) under which a
+reference candidate (complex step) counts as a valid reference for an untraceable constraint."""
 
 TRACE_AGREEMENT = 1e-8
 """Relative difference between the traced expression (in extended precision and in float64,
@@ -53,14 +56,13 @@ class Reference:
 
     def evaluate(self, c: "Constraint", X: np.ndarray, params: dict) -> np.ndarray:
         """The reference gradient at other configurations (degenerate probes), same kind."""
-        if self.method == "symbolic":
+        if self.method == EXACT_METHOD:
             return self.symbolic.value_and_gradient_mp(X, params, dps=DPS)[1]
         return fd_gradient(c, X, params, self.method)
 
 
 def fd_label(method: str) -> str:
-    name = {"complex": "complex step", "richardson": "richardson"}[method]
-    return f"{name} (FD, labeled: not traceable)"
+    return f"{METHODS[method].label} (FD, labeled: not traceable)"
 
 
 def symbolic_label() -> str:
@@ -88,21 +90,24 @@ def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference | 
         k = int(np.sum(np.any(bad, axis=-1)))
         return (f"the traced expression disagrees with the float64 function at {k} of "
                 f"{len(X)} configurations (a branch fixed at trace time?)")
-    return Reference(grad, "symbolic", symbolic_label(), True, None, sym, grad64)
+    return Reference(grad, EXACT_METHOD, symbolic_label(), True, None, sym, grad64)
 
 
 def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str, np.ndarray]:
-    """Complex step where it is valid, else Richardson."""
-    central = fd_gradient(c, X, params, "central")
-    try:
-        cpx = fd_gradient(c, X, params, "complex")
-    except ConstraintError:
-        cpx = None
-    if cpx is not None and not c.nonanalytic:
-        err = relative_errors(cpx, central)
-        if np.all(np.isfinite(cpx)) and np.nanmedian(err) <= COMPLEX_AGREEMENT:
-            return "complex", cpx
-    return "richardson", fd_gradient(c, X, params, "richardson")
+    """The first valid of ``REFERENCE_CANDIDATES`` (complex step), else the last (Richardson)."""
+    default = fd_gradient(c, X, params, DEFAULT_METHOD)
+    *candidates, fallback = REFERENCE_CANDIDATES
+    for method in candidates:
+        try:
+            g = fd_gradient(c, X, params, method)
+        except ConstraintError:
+            continue
+        if METHODS[method].analytic_only and c.nonanalytic:  # read after the call: it records them
+            continue
+        err = relative_errors(g, default)
+        if np.all(np.isfinite(g)) and np.nanmedian(err) <= COMPLEX_AGREEMENT:
+            return method, g
+    return fallback, fd_gradient(c, X, params, fallback)
 
 
 def compute_reference(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference:

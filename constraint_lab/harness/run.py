@@ -17,7 +17,7 @@ import numpy as np
 from ..authoring.determinism import check_deterministic
 from ..errors import ConstraintError, ConstraintLabError
 from ..validation import is_integer
-from ..gradients import DEFAULT_RELATIVE_STEP, FD_METHODS
+from ..gradients import EXACT_METHOD, METHODS
 from . import convergence as conv
 from . import diagnostics, sampling
 from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
@@ -37,7 +37,7 @@ def harness_settings() -> dict[str, Any]:
     """The fixed budgets of the harness (the top-level ``harness`` object of the JSON)."""
     return {
         "dps": DPS,
-        "default_steps": dict(DEFAULT_RELATIVE_STEP),
+        "default_steps": {m: METHODS[m].default_step for m in METHODS.fd},
         "sweep_steps": list(SWEEP_STEPS),
         "perturbation": sampling.PERTURBATION,
         "degenerate_offset": sampling.DEGENERATE_OFFSET,
@@ -123,7 +123,7 @@ def _skeleton(c: "Constraint", d: int, plugin: str | None) -> dict[str, Any]:
         "name": c.name, "plugin": plugin, "arity": c.arity, "rows": c.rows_for(d), "kind": c.kind,
         "dim": d, "status": "ok", "failure": None,
         "symbolic": {"available": False, "reason": None},
-        "reference": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},
+        "reference": None, "reference_method": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},
         "warnings": [], "seconds": 0.0, "seconds_by_phase": {},
     }
 
@@ -145,10 +145,10 @@ def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: st
 def _fail(entry: dict, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
     entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
-    entry["gradient"] = {m: unavailable(m, c, d, reason) for m in FD_METHODS}
+    entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}
     entry["convergence"] = {m: {"iterations": None, "converged": None, "order": None,
                                 "final_residual": None, "history": [], "coupled_rate": None,
-                                "coupled_history": []} for m in FD_METHODS}
+                                "coupled_history": []} for m in METHODS.fd}
 
 
 class _Phases:
@@ -179,16 +179,17 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
     with phase("reference"):
         ref = compute_reference(c, d, s.X, s.params)
         entry["reference"] = ref.label
+        entry["reference_method"] = ref.method
         entry["symbolic"] = _symbolic_entry(ref, s)
     warnings: list[str] = []
 
     with phase("gradient"):
         gradient, g_default = {}, {}
-        for method in FD_METHODS:
+        for method in METHODS.fd:
             gradient[method], g_default[method] = method_error(c, s.X, s.params, ref.grad, method)
         entry["gradient"] = gradient
 
-    methods = [m for m in FD_METHODS if gradient[m]["available"]] + (["symbolic"] if ref.available else [])
+    methods = [m for m in METHODS.fd if gradient[m]["available"]] + ([EXACT_METHOD] if ref.available else [])
     with phase("isolated"):
         entry["convergence"] = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
     with phase("coupled"):
@@ -201,7 +202,7 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
             list(s.notes)
             + diagnostics.reference_warnings(ref)
             + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
-            + diagnostics.complex_warnings(c, g_default["complex"], g_default["central"])
+            + diagnostics.complex_warnings(c, g_default)
             + diagnostics.method_warnings(gradient, s.n)
         )
         warnings += diagnostics.probe_warnings(entry["degenerate"])
@@ -248,7 +249,7 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:
             out[kind] = probe
             continue
         probe["reference_nonfinite"] = nonfinite_count(g_ref)
-        for method in FD_METHODS:
+        for method in METHODS.fd:
             try:
                 g = fd_gradient(c, X, params, method)
             except ConstraintError:

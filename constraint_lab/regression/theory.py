@@ -1,15 +1,15 @@
 """What finite differences should achieve, from their theory, as checks on a report entry.
 
 A difference quotient with relative step ``h`` has truncation error ``O(h^p)`` and rounding
-error ``O(eps / h)``; at the default steps of :mod:`constraint_lab.gradients.steps` the two
-balance at ``eps^(p/(p+1))``: about 1e-8 for forward (p = 1), 4e-11 for central (p = 2),
-3e-13 for Richardson (p = 4), and eps for complex step, which has no cancellation.  The
-thresholds below allow the median error a factor of roughly 300 over that for conditioning
-(an error function that loses two or three digits on its own is still a good constraint);
-a median beyond them means the step rule, the method or the constraint is broken.
+error ``O(eps / h)``; at the default steps the two balance at ``eps^(p/(p+1))``.  Each
+method's limit, ``error_limit`` in :data:`constraint_lab.gradients.METHODS`, allows the median
+error a factor of roughly 300 over that for conditioning; a median beyond it means the step
+rule, the method or the constraint is broken.  A method of the report that the table does
+not know is a regressed finding, never silently skipped.
 
-Complex step is judged only where it beats central differences: an error worse than
-central's means a non-analytic operation, outside complex step's theory (the report warns).
+A method whose theory assumes an analytic function (complex step) is judged only where it
+beats the default method (central differences): an error worse than that means a
+non-analytic operation, outside its theory (the report warns).
 
 Convergence: with a gradient that good, Gauss-Newton projection loses at most a couple of
 iterations to the exact gradient, so FD may need at most ``ITERATION_SLACK`` more.
@@ -25,16 +25,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS, REFERENCE_CANDIDATES
 from .compare import Finding, failed_finding
 from .tolerances import format_number
-
-MEDIAN_ERROR_LIMIT: dict[str, float] = {
-    "forward": 1e-5,
-    "central": 1e-8,
-    "richardson": 1e-10,
-    "complex": 1e-12,
-}
-"""Largest acceptable median relative gradient error at the default step, per method."""
 
 ITERATION_SLACK = 2
 """FD projection may take this many more iterations than projection with the exact gradient."""
@@ -45,8 +38,8 @@ def theory_findings(entry: Mapping[str, Any]) -> list[Finding]:
     limit, and each FD method's iterations against the exact gradient's.
 
     Without the exact gradient the reference is itself a finite difference (complex step or
-    Richardson), so no method can be judged finer than Richardson's limit, and there are no
-    exact iterations to compare with.
+    Richardson), so no method can be judged finer than the coarsest reference candidate's
+    limit (Richardson's), and there are no exact iterations to compare with.
     """
     name, dim = entry["name"], int(entry["dim"])
     if entry.get("status", "ok") != "ok":
@@ -54,21 +47,27 @@ def theory_findings(entry: Mapping[str, Any]) -> list[Finding]:
     exact = bool((entry.get("symbolic") or {}).get("available"))
     gradient = entry.get("gradient") or {}
     findings = []
+    reference_floor = max(METHODS[m].error_limit for m in REFERENCE_CANDIDATES)
     for method, metrics in sorted(gradient.items()):
-        if method not in MEDIAN_ERROR_LIMIT or not metrics.get("available", True):
-            continue  # a method that cannot run here (complex step on a real-only op) is reported, not judged
-        if method == "complex" and not _analytic(gradient):
-            continue  # complex step's theory assumes an analytic function; this one is not
-        limit = MEDIAN_ERROR_LIMIT[method] if exact else max(MEDIAN_ERROR_LIMIT[method],
-                                                             MEDIAN_ERROR_LIMIT["richardson"])
+        m = METHODS.get(method)
         now = metrics.get("median_error")
+        if m is None or m.exact:
+            findings.append(Finding(name, dim, f"gradient.{method}.median_error", "theory", now,
+                                    "a finite-difference method of gradients.METHODS", True,
+                                    note=f"no theoretical limit for {method!r}: not an FD method of this version"))
+            continue
+        if not metrics.get("available", True):
+            continue  # a method that cannot run here (complex step on a real-only op) is reported, not judged
+        if m.analytic_only and not _analytic(gradient, method):
+            continue  # the method's theory assumes an analytic function; this one is not
+        limit = m.error_limit if exact else max(m.error_limit, reference_floor)
         findings.append(Finding(name, dim, f"gradient.{method}.median_error", "theory", now,
                                 f"<= {format_number(limit)}", now is None or now > limit))
     conv = entry.get("convergence") or {}
-    ref = (conv.get("symbolic") or {}).get("iterations") if exact else None
+    ref = (conv.get(EXACT_METHOD) or {}).get("iterations") if exact else None
     if ref is not None:
         for method, metrics in sorted(conv.items()):
-            if method == "symbolic":
+            if method == EXACT_METHOD:
                 continue
             now = metrics.get("iterations")
             limit = ref + ITERATION_SLACK
@@ -78,11 +77,11 @@ def theory_findings(entry: Mapping[str, Any]) -> list[Finding]:
     return findings
 
 
-def _analytic(gradient: Mapping[str, Any]) -> bool:
-    """Is complex step plausibly valid here?  On an analytic function it beats central
-    differences by orders of magnitude (no cancellation); an error *worse* than central's
-    means an operation that is not analytic (``np.abs`` of a complex number, ``.real``), for
-    which complex step has no theory to hold it to.  The report warns about it."""
-    cpx = (gradient.get("complex") or {}).get("median_error")
-    central = (gradient.get("central") or {}).get("median_error")
+def _analytic(gradient: Mapping[str, Any], method: str) -> bool:
+    """Is ``method`` (complex step) plausibly valid here?  On an analytic function it beats
+    central differences by orders of magnitude (no cancellation); an error *worse* than
+    central's means an operation that is not analytic (``np.abs`` of a complex number,
+    ``.real``), for which complex step has no theory to hold it to.  The report warns."""
+    cpx = (gradient.get(method) or {}).get("median_error")
+    central = (gradient.get(DEFAULT_METHOD) or {}).get("median_error")
     return cpx is None or central is None or cpx <= central

@@ -39,7 +39,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping
 
-from ..gradients import FD_METHODS, METHODS
+from ..gradients import METHODS
 
 ERROR_FLOOR = 1e-14
 """Noise floor of relative gradient errors: ~64 ulp at 1.0.  An error function of a handful of
@@ -216,7 +216,7 @@ def resolve(path: str, scopes: Iterable[Mapping[str, Mapping[str, Any]]]) -> Tol
 
 def known_paths() -> list[str]:
     """Every metric path a tolerance key could name (for validating tables)."""
-    methods = {"gradient": FD_METHODS, "convergence": METHODS}
+    methods = {"gradient": METHODS.fd, "convergence": tuple(METHODS)}
     return [f"{m.section}.{method}.{m.name}" for m in METRICS for method in methods[m.section]]
 
 

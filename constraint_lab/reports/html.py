@@ -5,9 +5,9 @@ from __future__ import annotations
 import base64
 from html import escape
 
-from ..gradients import FD_METHODS
+from ..gradients import METHODS
 from . import plots
-from .summary import (HEADERS, fmt_fixed, fmt_iterations, fmt_sci, notes, settings_line,
+from .summary import (fmt_fixed, fmt_iterations, fmt_sci, headers, notes, settings_line,
                       summary_row, verdict)
 
 _CSS = """
@@ -36,7 +36,7 @@ def _anchor(entry: dict) -> str:
 
 def _gradient_table(entry: dict) -> str:
     rows = []
-    for m in FD_METHODS:
+    for m in METHODS.fd:
         g = entry["gradient"].get(m)
         if g is None:
             continue
@@ -56,7 +56,7 @@ def _convergence_table(entry: dict) -> str:
     conv = entry["convergence"]  # in method order, like the gradient table, whatever the dict's order
     rows = [[m, fmt_iterations(c["iterations"]), fmt_fixed(c["converged"]), fmt_fixed(c["order"]),
              fmt_sci(c["final_residual"]), fmt_fixed(c["coupled_rate"], 3)]
-            for m, c in ((m, conv[m]) for m in (*FD_METHODS, "symbolic") if m in conv)]
+            for m, c in ((m, conv[m]) for m in METHODS if m in conv)]
     return _table(["gradient", "iterations", "converged", "order", "final residual", "coupled rate"], rows)
 
 
@@ -69,10 +69,10 @@ def _degenerate_table(entry: dict) -> str:
         rows.append([kind, p["samples"]] + [
             fmt_sci(p["gradient"].get(m, {}).get("median_error")) + (
                 f" ({p['nonfinite'][m]} non-finite)" if p["nonfinite"].get(m) else "")
-            for m in FD_METHODS])
+            for m in METHODS.fd])
     if not rows:
         return ""
-    return "<h3>Degenerate probes (median error)</h3>\n" + _table(["probe", "samples", *FD_METHODS], rows)
+    return "<h3>Degenerate probes (median error)</h3>\n" + _table(["probe", "samples", *METHODS.fd], rows)
 
 
 def _section(entry: dict, tolerance: float | None) -> str:
@@ -100,7 +100,7 @@ def _section(entry: dict, tolerance: float | None) -> str:
 def render(doc: dict) -> str:
     """The whole HTML document."""
     tolerance = doc.get("harness", {}).get("tolerance")
-    summary = _table(HEADERS, [summary_row(e) for e in doc["constraints"]])
+    summary = _table(headers(), [summary_row(e) for e in doc["constraints"]])
     listed = notes(doc)
     note_html = ("<ul>" + "".join(f"<li><b>{escape(l)}</b>: {escape(m)}</li>" for l, m in listed) + "</ul>\n"
                  if listed else "")

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..gradients import FD_METHODS
+from ..gradients import METHODS
 from ..io import dumps_json
 
 TOP_KEYS = ("schema_version", "constraint_lab", "settings", "constraints")
 ENTRY_KEYS = ("name", "plugin", "arity", "rows", "kind", "dim", "status", "failure", "symbolic",
-              "reference", "gradient", "convergence", "degenerate", "warnings")
+              "reference", "reference_method", "gradient", "convergence", "degenerate", "warnings")
 GRADIENT_KEYS = ("step", "median_error", "max_error", "best_step", "best_error", "order",
                  "evaluations", "seconds_per_gradient", "sweep")
 CONVERGENCE_KEYS = ("iterations", "converged", "order", "final_residual", "coupled_rate")
@@ -40,7 +40,7 @@ def check_document(doc: Any) -> list[str]:
         for k in ("available", "reason"):
             if k not in e.get("symbolic", {}):
                 problems.append(f"{where}: missing symbolic.{k}")
-        for m in FD_METHODS:
+        for m in METHODS.fd:
             g = e.get("gradient", {}).get(m)
             if g is None:
                 problems.append(f"{where}: missing gradient.{m}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from .summary import HEADERS, summary_row, verdict
+from .summary import headers, summary_row, verdict
 
 SUITE = "constraint_lab.report"
 
@@ -37,7 +37,7 @@ def render(doc: dict) -> str:
             fail = ET.SubElement(case, "failure", message=str(e["failure"]), type="ConstraintError")
             fail.text = str(e["failure"])
             continue
-        lines = [f"{h}: {c}" for h, c in zip(HEADERS, summary_row(e))]
+        lines = [f"{h}: {c}" for h, c in zip(headers(), summary_row(e))]
         lines += [f"warning: {w}" for w in e["warnings"]]
         ET.SubElement(case, "system-out").text = "\n".join(lines)
     ET.SubElement(suite, "system-out").text = verdict(doc)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from ..io import write_text
-from .summary import HEADERS, notes, settings_line, summary_row, verdict
+from .summary import headers, notes, settings_line, summary_row, verdict
 
 
 def _cell(text: str) -> str:
@@ -27,7 +27,7 @@ def render(doc: dict) -> str:
         f"{settings_line(doc)}. Errors are the median relative gradient error against the reference "
         "(`||g - g_ref|| / ||g_ref||`); iterations of isolated projection to "
         "tolerance with central differences / with the reference gradient.\n\n",
-        table(HEADERS, [summary_row(e) for e in doc["constraints"]]),
+        table(headers(), [summary_row(e) for e in doc["constraints"]]),
     ]
     listed = notes(doc)
     if listed:

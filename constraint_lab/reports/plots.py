@@ -15,15 +15,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, NullLocator
 
-from .summary import exact_key
-
-METHOD_STYLE = {
-    "forward": dict(color="#d62728", marker="o"),
-    "central": dict(color="#1f77b4", marker="s"),
-    "complex": dict(color="#2ca02c", marker="^"),
-    "richardson": dict(color="#9467bd", marker="D"),
-    "symbolic": dict(color="black", marker="", linestyle="--"),
-}
+from ..gradients import METHODS
 
 FLOOR = 1e-18
 """Zeros are drawn at this value (a log axis has no zero)."""
@@ -38,18 +30,19 @@ def _clip(values):
 
 
 def _label(entry: dict, method: str) -> str:
-    if method == "symbolic":
-        return "exact (symbolic)"
-    if not entry["symbolic"]["available"] and exact_key(entry) == method:
+    m = METHODS.get(method)
+    if m is not None and m.exact:
+        return m.legend
+    if entry.get("reference_method") == method:
         return f"{method} (= reference)"
-    return method
+    return METHODS.legend(method)
 
 
 def error_vs_step(ax, entry: dict) -> None:
     for method, g in entry["gradient"].items():
         if not g.get("sweep"):
             continue
-        style = METHOD_STYLE[method]
+        style = METHODS.style(method)
         steps = [p["step"] for p in g["sweep"]]
         ax.loglog(steps, _clip([p["median_error"] for p in g["sweep"]]), color=style["color"],
                   marker=style["marker"], markersize=3, linewidth=1.2, label=_label(entry, method))
@@ -67,9 +60,9 @@ def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
     for method, c in entry["convergence"].items():
         if not c.get("history"):
             continue
-        style = METHOD_STYLE[method]
+        style = METHODS.style(method)
         ax.semilogy(range(len(c["history"])), _clip(c["history"]), color=style["color"],
-                    marker=style["marker"] or None, markersize=3, linestyle=style.get("linestyle", "-"),
+                    marker=style["marker"] or None, markersize=3, linestyle=style["linestyle"],
                     linewidth=1.2, label=_label(entry, method))
     if tolerance:
         ax.axhline(tolerance, color="grey", linewidth=0.8, linestyle=":", label="tolerance")
@@ -87,9 +80,9 @@ def coupled_vs_sweep(ax, entry: dict) -> None:
         if not hist:
             continue
         drawn = True
-        style = METHOD_STYLE[method]
+        style = METHODS.style(method)
         ax.semilogy(range(1, len(hist) + 1), _clip(hist), color=style["color"],
-                    linestyle=style.get("linestyle", "-"), linewidth=1.2, label=_label(entry, method))
+                    linestyle=style["linestyle"], linewidth=1.2, label=_label(entry, method))
     ax.set_xlabel("sweep (colored Gauss-Seidel)")
     ax.set_ylabel("max violation")
     ax.set_title("coupled random system", fontsize=9)

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..gradients import FD_METHODS
+from ..gradients import DEFAULT_METHOD, METHODS
 
-HEADERS = ("constraint", "dim", "reference", *FD_METHODS, "best step", "order f/c", "iters FD/exact",
-           "µs/grad")
-"""Median relative error per method (``(ref)`` marks the FD method that is the reference of
-an untraceable constraint); best step and µs per gradient of central differences; observed
-order of forward/central; iterations of the isolated projection with central differences and
-with the reference gradient."""
+
+def headers() -> tuple[str, ...]:
+    """Median relative error per FD method of the table (``(ref)`` marks the FD method that is
+    the reference of an untraceable constraint); best step and µs per gradient of central
+    differences; observed order of forward/central; iterations of the isolated projection
+    with central differences and with the reference gradient."""
+    return ("constraint", "dim", "reference", *METHODS.fd, "best step", "order f/c", "iters FD/exact",
+            "µs/grad")
 
 
 def fmt_sci(x: Any, digits: int = 1) -> str:
@@ -39,37 +41,28 @@ def fmt_iterations(x: Any) -> str:
 
 def short_reference(entry: dict) -> str:
     """``symbolic`` or e.g. ``richardson (FD)`` for an untraceable constraint."""
-    ref = entry.get("reference") or "-"
-    if entry["symbolic"]["available"]:
-        return "symbolic"
-    return ref.split(" (")[0] + " (FD)" if ref != "-" else ref
-
-
-def exact_key(entry: dict) -> str | None:
-    """The convergence key of the reference gradient: ``symbolic``, or the FD method used as
-    the reference of an untraceable constraint."""
-    conv = entry.get("convergence", {})
-    if "symbolic" in conv:
-        return "symbolic"
-    ref = (entry.get("reference") or "").split(" (")[0]
-    return {"complex step": "complex", "richardson": "richardson"}.get(ref)
+    method = entry.get("reference_method")
+    if method is None:
+        return "-"
+    m = METHODS.get(method)
+    label = method if m is None else m.label
+    return label if m is not None and m.exact else f"{label} (FD)"
 
 
 def summary_row(entry: dict) -> list[str]:
     """The summary cells of one entry (``FAILED`` rows carry only name and dim)."""
     if entry["status"] != "ok":
-        return [entry["name"], str(entry["dim"]), "FAILED"] + [""] * (len(HEADERS) - 3)
+        return [entry["name"], str(entry["dim"]), "FAILED"] + [""] * (len(headers()) - 3)
     g = entry["gradient"]
     conv = entry["convergence"]
-    central = g.get("central", {})
-    exact = exact_key(entry)
-    iters = f"{fmt_iterations(conv.get('central', {}).get('iterations'))}/" \
+    central = g.get(DEFAULT_METHOD, {})
+    exact = entry.get("reference_method")
+    iters = f"{fmt_iterations(conv.get(DEFAULT_METHOD, {}).get('iterations'))}/" \
             f"{fmt_iterations(conv.get(exact, {}).get('iterations')) if exact else '-'}"
     us = central.get("seconds_per_gradient")
-    ref_method = None if entry["symbolic"]["available"] else exact
     return [
         entry["name"], str(entry["dim"]), short_reference(entry),
-        *("(ref)" if m == ref_method else fmt_sci(g.get(m, {}).get("median_error")) for m in FD_METHODS),
+        *("(ref)" if m == exact else fmt_sci(g.get(m, {}).get("median_error")) for m in METHODS.fd),
         fmt_sci(central.get("best_step")),
         f"{fmt_fixed(g.get('forward', {}).get('order'))}/{fmt_fixed(central.get('order'))}",
         iters,

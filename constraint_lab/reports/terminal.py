@@ -6,7 +6,7 @@ import sys
 from typing import TextIO
 
 from ..cli.table import render_table
-from .summary import HEADERS, notes, summary_row, verdict
+from .summary import headers, notes, summary_row, verdict
 
 
 def render(doc: dict) -> str:
@@ -15,7 +15,7 @@ def render(doc: dict) -> str:
     dims = "declared" if s["dims"] is None else "/".join(map(str, s["dims"]))
     out = [f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
            f"dims {dims}; median relative gradient error per method\n\n"]
-    out.append(render_table(HEADERS, [summary_row(e) for e in doc["constraints"]]))
+    out.append(render_table(headers(), [summary_row(e) for e in doc["constraints"]]))
     listed = notes(doc)
     if listed:
         out.append("\n")

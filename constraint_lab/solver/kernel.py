@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..authoring.constraint import Constraint
-from ..gradients import value_and_gradient
+from ..gradients import DEFAULT_METHOD, value_and_gradient
 
 __all__ = ["Block", "NumpyKernel", "xpbd_update"]
 
@@ -105,7 +105,7 @@ def element_indices(particles: np.ndarray, d: int) -> np.ndarray:
 class NumpyKernel:
     """The numpy backend's kernel (the reference): vectorized numpy over the instances of a block."""
 
-    def __init__(self, method: str = "central", step: float | None = None):
+    def __init__(self, method: str = DEFAULT_METHOD, step: float | None = None):
         self.method = method
         self.step = step
 

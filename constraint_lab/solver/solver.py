@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SceneError
-from ..gradients import METHODS
+from ..gradients import DEFAULT_METHOD, METHODS
 from ..validation import integer, number, real_array
 from .backends import Backend, backend_class
 from .scene import Scene
@@ -91,7 +91,7 @@ class Solver:
     def __init__(
         self,
         scene: Scene,
-        gradient: str = "central",
+        gradient: str = DEFAULT_METHOD,
         scheme: str = "colored",
         iterations: int = 10,
         substeps: int = 1,
@@ -105,7 +105,7 @@ class Solver:
         if not isinstance(scene, Scene):
             raise SceneError(f"Solver needs a cl.Scene, got {type(scene).__name__}")
         if gradient not in METHODS:
-            raise SceneError(f"unknown gradient method {gradient!r}; choose from {', '.join(METHODS)}")
+            raise SceneError(METHODS.unknown(gradient))
         if scheme not in SCHEMES:
             raise SceneError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
         self.scene = scene
@@ -142,7 +142,7 @@ class Solver:
         """The backend running the plan of the current topology (both rebuilt after
         :meth:`Scene.add`)."""
         if self._backend is None or self._plan.version != self.scene.version:
-            if self.gradient == "symbolic":
+            if METHODS[self.gradient].exact:
                 for g in self.scene.groups:
                     g.constraint.symbolic(self.scene.dim)  # raises NotTraceable with the reason
             plan = Plan(self.scene, self._make_scheme())

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import constraint_lab as cl
 from constraint_lab import ops
-from constraint_lab.gradients import steps
+from constraint_lab.gradients import METHODS
 
 # Median relative error each method must reach on smooth, well-conditioned poses.
 BOUNDS = {"forward": 1e-6, "central": 1e-9, "richardson": 1e-11, "complex": 1e-13, "symbolic": 1e-13}
@@ -112,7 +112,7 @@ def test_one_stacked_call_per_method(rng):
         # the public gradient first checks C itself (one plain call), then one stacked call:
         # never a Python loop over instances
         assert calls == [(1000, 3), (k, 1000, 3)], method
-        assert steps.evaluations(method, 2, 3) == k
+        assert METHODS[method].evaluations(2, 3) == k
 
 
 def test_explicit_step_is_relative_to_length_scale(rng):

@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
-from constraint_lab.gradients.steps import EPS, TRUNCATION_ORDER
-from constraint_lab.regression.theory import ITERATION_SLACK, MEDIAN_ERROR_LIMIT, theory_findings
+from constraint_lab.gradients import METHODS
+from constraint_lab.gradients.steps import EPS
+from constraint_lab.regression.theory import ITERATION_SLACK, theory_findings
 
 
 def test_limits_sit_above_the_attainable_error_of_each_method():
-    for method, limit in MEDIAN_ERROR_LIMIT.items():
-        p = TRUNCATION_ORDER[method]
-        attainable = EPS if method == "complex" else EPS ** (p / (p + 1))
-        assert 30 * attainable < limit < 1e4 * attainable, method
+    for name in METHODS.fd:
+        m = METHODS[name]
+        # no cancellation (complex step): rounding only; else truncation balanced with rounding
+        attainable = EPS if m.dtype is complex else EPS ** (m.order / (m.order + 1))
+        assert 30 * attainable < m.error_limit < 1e4 * attainable, name
+
+
+def test_a_method_the_table_does_not_know_is_a_finding_not_a_skip(make_entry):
+    e = make_entry()
+    e["gradient"]["from_the_future"] = {"available": True, "median_error": 1e-12}
+    bad = [f for f in theory_findings(e) if f.regressed]
+    assert [f.metric for f in bad] == ["gradient.from_the_future.median_error"]
+    assert "no theoretical limit" in bad[0].note
 
 
 def test_good_entry_passes(make_entry):

@@ -7,7 +7,7 @@ import re
 import xml.etree.ElementTree as ET
 
 from constraint_lab.reports import html, json_report, junit, markdown, terminal
-from constraint_lab.reports.summary import HEADERS
+from constraint_lab.reports.summary import headers
 
 
 def _entries(doc):
@@ -60,7 +60,7 @@ def test_progress_bar_draws_only_on_a_terminal():
 def test_markdown_has_a_table_and_the_warnings(doc):
     md = markdown.render(doc)
     rows = [l for l in md.splitlines() if l.startswith("|")]
-    assert rows[0] == "| " + " | ".join(HEADERS) + " |"
+    assert rows[0] == "| " + " | ".join(headers()) + " |"
     assert set(rows[1]) <= set("|-:")
     assert len(rows) == 2 + len(doc["constraints"])
     assert "- **raiser 2D**: FAILED:" in md
