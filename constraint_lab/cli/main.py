@@ -91,22 +91,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         return ExitCode.INTERRUPTED
 
 
+class _Interrupted(KeyboardInterrupt):
+    """What SIGINT and SIGTERM raise under the CLI.  A subclass on purpose: CPython remembers
+    a plain ``KeyboardInterrupt`` that passed through ``exec``/``eval`` of a string (sympy's
+    lambdify imports its modules that way) and then kills the process with SIGINT at exit,
+    even after the CLI caught it -- exit status -2 instead of 130.  It checks the exact type."""
+
+
 @contextlib.contextmanager
 def _terminate_as_interrupt():
     """SIGTERM (a CI job cancelled, ``kill``) unwinds like Ctrl-C, so the atomic writers remove
     their temporary files instead of the process vanishing mid-write."""
     def handler(signum, frame):
-        raise KeyboardInterrupt
+        raise _Interrupted
 
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, handler)}
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not when ignored (nohup, &)
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, handler)
     except ValueError:  # not the main thread (main() called from a worker): leave it alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _run(argv: list[str]) -> int:
