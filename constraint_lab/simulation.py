@@ -204,6 +204,25 @@ class Trajectory:
         with atomic_path(path) as tmp:
             write_png(self, tmp)
 
+    def to_html(self, path: str | Path, *, color_range: tuple[float, float] | None = None,
+                scale: str = "log", max_bytes: int | None = None) -> None:
+        """Write the interactive player, one self-contained HTML page, atomically: 3D
+        playback (orbit, zoom, pan, time slider, speed), every constraint instance coloured by
+        its violation, a legend with toggles (see ``docs/scenes.md``).  ``color_range=(lo,
+        hi)`` fixes the colour bar (the same range for two runs compares them); ``scale`` is
+        the initial one, ``"log"`` or ``"linear"``; a run larger than ``max_bytes`` (3 MB)
+        keeps evenly spaced frames and says so on the page."""
+        from .reports import player
+
+        player.write(self, path, **_player_options(color_range, scale, max_bytes))
+
+    def _repr_html_(self) -> str:
+        """The same player inline in a notebook (an ``<iframe srcdoc>``, so several players
+        keep their own ids, styles and scripts)."""
+        from .reports import player
+
+        return player.notebook_html(self)
+
     def save(self, path: str | Path, progress: Progress | None = None) -> None:
         """Write ``path`` in the format its extension names (:data:`WRITERS`)."""
         suffix = Path(path).suffix.lower()
@@ -216,8 +235,15 @@ class Trajectory:
             method(path)
 
 
-WRITERS: dict[str, str] = {".npz": "to_npz", ".gif": "to_gif", ".png": "to_png"}
+WRITERS: dict[str, str] = {".npz": "to_npz", ".gif": "to_gif", ".png": "to_png", ".html": "to_html"}
 """Output extension -> the :class:`Trajectory` method writing it (``simulate --out``)."""
+
+
+def _player_options(color_range, scale, max_bytes) -> dict[str, Any]:
+    options: dict[str, Any] = {"color_range": color_range, "scale": scale}
+    if max_bytes is not None:
+        options["max_bytes"] = max_bytes
+    return options
 
 
 # --------------------------------------------------------------------------- building

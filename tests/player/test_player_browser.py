@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+from constraint_lab.cli.main import main
 from constraint_lab.reports import player
 
 from trajectories import run_scene
@@ -43,11 +44,14 @@ def _open(browser, path):
     return page
 
 
-@pytest.mark.parametrize("scene", ["small_cloth", "small_softbody"])
-def test_loads_offline_draws_and_plays(browser, tmp_path, scene, request):
-    traj = request.getfixturevalue(scene)
+@pytest.mark.parametrize("scene, fixture, param", [("cloth", "small_cloth", "size=8"),
+                                                   ("softbody", "small_softbody", "cells=2")])
+def test_loads_offline_draws_and_plays(browser, tmp_path, scene, fixture, param, request):
+    """``constraint-lab simulate SCENE --out run.html``, opened with networking off."""
     path = tmp_path / f"{scene}.html"
-    player.write(traj, path)
+    assert main(["--no-entry-points", "--plugins-dir", str(tmp_path), "simulate", scene, "-p", param,
+                 "--frames", "30", "--out", str(path)]) == 0
+    traj = request.getfixturevalue(fixture)  # the same run, from Python
     page = _open(browser, path)
     try:
         first_frame = page.evaluate(f"{P}.frame")

@@ -183,3 +183,30 @@ def test_the_assets_ship_as_package_data():
     assert {"player_assets/player.js", "player_assets/player.css", "player_assets/template.html"} <= set(assets)
     for asset in assets:
         assert any(fnmatch.fnmatch(asset, pat) for pat in patterns), f"{asset} would not ship in the wheel"
+
+
+def test_trajectory_writes_and_shows_the_player(small_softbody, tmp_path):
+    small_softbody.to_html(tmp_path / "s.html", color_range=(1e-8, 1e-2), scale="linear")
+    doc = _data((tmp_path / "s.html").read_text(encoding="utf-8"))
+    assert doc["color"]["range"] == [1e-8, 1e-2] and doc["color"]["scale"] == "linear"
+    small_softbody.save(tmp_path / "t.HTML")  # by extension, as simulate --out does
+    assert _data((tmp_path / "t.HTML").read_text(encoding="utf-8"))["name"] == "softbody"
+    cell = small_softbody._repr_html_()
+    assert cell.startswith('<iframe class="constraint-lab-player"')
+    assert _data(html.unescape(cell)) == _data(player.render(small_softbody))
+
+
+def test_simulate_out_html(tmp_path, monkeypatch, capsys):
+    from constraint_lab.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["--no-entry-points", "simulate", "chain", "-p", "n=6", "--frames", "4", "--out", "run.html"]) == 0
+    assert "wrote run.html" in capsys.readouterr().out
+    doc = _data((tmp_path / "run.html").read_text(encoding="utf-8"))
+    assert doc["name"] == "chain" and doc["n"] == 6 and len(doc["frames"]) == 4
+    assert doc["settings"]["solver"]["substeps"] == 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.html"]
+    # a folder that does not exist: one sentence, exit 2, before simulating
+    assert main(["--no-entry-points", "simulate", "chain", "--out", "nowhere/run.html"]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -97,7 +97,7 @@ def test_without_out_it_only_reports(cli, tmp_path):
     (["simulate", "chain", "-p", "colour=red"], "scene 'chain' has no parameter 'colour'"),
     (["simulate", "chain", "-p", "n"], "--param needs NAME=VALUE"),
     (["simulate", "chain", "-p", "n=1"], "could not be built: ValueError: n must be an integer >= 2"),
-    (["simulate", "chain", "--out", "x.mp4"], "the extension must be one of .npz, .gif, .png"),
+    (["simulate", "chain", "--out", "x.mp4"], "the extension must be one of .npz, .gif, .png, .html"),
     (["simulate", "chain", "--out", "missing/x.npz"], "the folder missing does not exist"),
     (["simulate", "chain", "--frames", "0"], "--frames"),
     (["simulate", "chain", "--dt", "-1"], "--dt"),

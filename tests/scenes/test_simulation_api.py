@@ -202,7 +202,7 @@ def test_writers_are_atomic_and_pick_the_format(stdlib, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "b.gif", "c.data", "d.PNG"]
     with pytest.raises(OSError):
         traj.to_png(tmp_path / "missing" / "x.png")
-    with pytest.raises(cl.SceneError, match="the extension must be one of .npz, .gif, .png"):
+    with pytest.raises(cl.SceneError, match="the extension must be one of .npz, .gif, .png, .html"):
         traj.save(tmp_path / "x.mp4")
     assert not (tmp_path / "missing").exists() and len(list(tmp_path.iterdir())) == 4
 

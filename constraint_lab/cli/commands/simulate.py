@@ -10,7 +10,8 @@ the pose after ``i`` steps of ``--dt``.
 
 Outputs, chosen by the extension of ``--out`` (:data:`constraint_lab.simulation.WRITERS`)
 and written atomically: ``.npz`` (the trajectory's arrays and a JSON ``settings`` record),
-``.gif`` (an animation), ``.png`` (a filmstrip of up to six frames).
+``.gif`` (an animation), ``.png`` (a filmstrip of up to six frames), ``.html`` (the
+interactive 3D player, coloured by each constraint instance's violation).
 
 An unknown scene, a builder that fails or returns something that is not a scene, and bad
 arguments are usage errors (exit 2).
@@ -30,7 +31,8 @@ from ...simulation import WRITERS, simulate
 from ...solver import SCHEMES
 from ..exitcodes import CLIError, ExitCode
 
-HELP = "run a scene; save its trajectory (.npz), an animation (.gif) or a filmstrip (.png)"
+HELP = ("run a scene; save its trajectory (.npz), an animation (.gif), a filmstrip (.png) "
+        "or an interactive player (.html)")
 
 SOLVER_FLAGS = ("substeps", "iterations", "gradient", "scheme")
 

@@ -413,7 +413,7 @@ var ConstraintLabPlayer = (function () {
       var a = Math.log10(lo), b = Math.log10(hi), step = Math.max(1, Math.ceil((b - a) / 6));
       for (var e = Math.ceil(a); e <= Math.floor(b); e += step) {
         var frac = (e - a) / (b - a);
-        if (frac > 0.08 && frac < 0.92) put(frac, "1e" + e);
+        if (frac > 0.1 && frac < 0.9) put(frac, "1e" + e);  // clear of the end labels
       }
     } else {
       for (var j = 1; j < 4; j++) put(j / 4, fmt(lo + (hi - lo) * j / 4));
