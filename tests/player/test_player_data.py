@@ -210,3 +210,13 @@ def test_simulate_out_html(tmp_path, monkeypatch, capsys):
     assert main(["--no-entry-points", "simulate", "chain", "--out", "nowhere/run.html"]) == 2
     err = capsys.readouterr().err
     assert "nowhere" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_bare_scene_of_one_frame_still_makes_a_page():
+    """No constraints, no hints, nothing to play: the page has particles and no colour scale
+    to divide by zero."""
+    traj = cl.simulate(cl.Scene(np.random.default_rng(1).normal(size=(5, 3))), frames=1)
+    doc = _data(player.render(traj))
+    assert doc["groups"] == [] and doc["frames"] == [0] and doc["planes"] == []
+    assert doc["color"]["range"][1] > doc["color"]["range"][0] > 0
+    np.testing.assert_array_equal(player.decode(doc).positions, traj.positions.astype(np.float32))
