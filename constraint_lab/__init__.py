@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version as _version
 
-from . import ops
+from . import ops, sampling
 from .authoring.constraint import Constraint, Matrix, ParamSpec, Scalar, Vector, constraint
 from .errors import (
     ComplexStepWarning,
@@ -42,7 +42,7 @@ __all__ = [
     "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
     "PluginInfo", "Registry", "Scalar", "Scene", "SceneError", "Solver", "SymbolicConstraint", "Vector", "constraint",
     "DrawingHints", "TrackedGroup", "Trajectory",
-    "hookimpl", "hookspec", "load", "ops", "simulate", "__version__",
+    "hookimpl", "hookspec", "load", "ops", "sampling", "simulate", "__version__",
 ]
 
 

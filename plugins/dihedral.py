@@ -29,9 +29,7 @@ def _sample(rng, n, d):
     X[:, 2] = np.stack([t_c, h_c, 0 * h_c], axis=-1)             # wing c in the plane z = 0
     # wing d: flat (theta = 0) is y = -h_d; folding by theta rotates it about the hinge
     X[:, 3] = np.stack([t_d, -h_d * np.cos(theta), h_d * np.sin(theta)], axis=-1)
-    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    q *= np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]   # a uniform rotation
-    q[np.linalg.det(q) < 0, :, 0] *= -1                          # proper: keeps the sign of theta
+    q = cl.sampling.random_rotation(rng, n, 3)                    # proper: keeps the sign of theta
     return X @ np.swapaxes(q, 1, 2) + rng.normal(size=(n, 1, 3))
 
 

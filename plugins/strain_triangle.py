@@ -19,8 +19,7 @@ def _sample(rng, n, d):
     edges = np.stack([flat[:, 1] - flat[:, 0], flat[:, 2] - flat[:, 0]], axis=-1)  # Dm, columns
     X = np.zeros((n, 3, d))
     X[..., :2] = flat
-    q, r = np.linalg.qr(rng.normal(size=(n, d, d)))
-    q *= np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    q = cl.sampling.random_rotation(rng, n, d, proper=False)  # strain is reflection-invariant
     X = X @ np.swapaxes(q, 1, 2) + rng.normal(size=(n, 1, d))
     return X, {"rest_inverse": np.linalg.inv(edges)}
 

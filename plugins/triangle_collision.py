@@ -19,9 +19,7 @@ def _sample(rng, n, d):
     w = rng.dirichlet([2.0, 2.0, 2.0], size=n)                  # inside the triangle
     X[:, 0] = np.einsum("nk,nkj->nj", w, X[:, 1:])
     X[:, 0, 2] = rng.uniform(0.05, 1.0, size=n)                  # above it
-    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    q *= np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
-    q[np.linalg.det(q) < 0, :, 0] *= -1                          # proper rotation: keeps "above"
+    q = cl.sampling.random_rotation(rng, n, 3)                    # proper rotation: keeps "above"
     return X @ np.swapaxes(q, 1, 2) + rng.normal(size=(n, 1, 3))
 
 

@@ -1,4 +1,4 @@
-"""Exit codes of ``constraint-lab`` (the contract in DESIGN.md)."""
+"""Exit codes of ``constraint-lab`` (the table in ``docs/errors.md``)."""
 
 from enum import IntEnum
 

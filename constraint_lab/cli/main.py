@@ -82,7 +82,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (never raises, never prints a traceback)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    ctx = None
     try:
         with _terminate_as_interrupt():
             return _run(argv)
@@ -120,7 +119,6 @@ def _terminate_as_interrupt():
 
 
 def _run(argv: list[str]) -> int:
-    ctx = None
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

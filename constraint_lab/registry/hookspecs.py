@@ -50,3 +50,10 @@ def constraint_lab_scenes():
     so a scene can use constraints from any plugin by name (``registry["distance"]``); so is
     a builder called by ``cl.simulate(name, registry=...)``.
     """
+
+
+HOOK_NAMES: tuple[str, ...] = tuple(
+    name for name, obj in list(globals().items())
+    if callable(obj) and hasattr(obj, f"{PROJECT}_spec")  # what @hookspec marks
+)
+"""Every hook a plugin may implement, in definition order (the loader names them in errors)."""

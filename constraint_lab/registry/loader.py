@@ -36,7 +36,6 @@ from . import hookspecs
 from .registry import PluginInfo, Registry
 
 ENTRY_POINT_GROUP = "constraint_lab"
-_MISSING = object()
 
 
 def builtin_library_dir() -> Path | None:
@@ -132,8 +131,7 @@ def _twice(what: str, name: str, earlier: PluginInfo, info: PluginInfo) -> str:
 
 
 class _Loader:
-    def __init__(self, strict: bool):
-        self.strict = strict
+    def __init__(self):
         self.pm = pluggy.PluginManager(hookspecs.PROJECT)
         self.pm.add_hookspecs(hookspecs)
         self.registry = Registry()
@@ -181,10 +179,8 @@ class _Loader:
         unknown = [hc.name for hc in callers if not hc.has_spec()]
         if unknown:
             self.pm.unregister(plugin)
-            info.error = (
-                f"plugin {info.source}: unknown hook(s) {', '.join(unknown)} (known: "
-                "constraint_lab_constraints, constraint_lab_scenes)"
-            )
+            info.error = (f"plugin {info.source}: unknown hook(s) {', '.join(unknown)} "
+                          f"(known: {', '.join(hookspecs.HOOK_NAMES)})")
             return
         self._collect(plugin, info)
 
@@ -210,9 +206,9 @@ class _Loader:
     def _collect(self, plugin: Any, info: PluginInfo) -> None:
         try:
             constraints: list[Constraint] = self._call(
-                "constraint_lab_constraints", plugin, info, self._constraints_of)
+                hookspecs.constraint_lab_constraints.__name__, plugin, info, self._constraints_of)
             scenes: list[tuple[str, Callable]] = self._call(
-                "constraint_lab_scenes", plugin, info, self._scenes_of)
+                hookspecs.constraint_lab_scenes.__name__, plugin, info, self._scenes_of)
         except PluginError as exc:
             self.pm.unregister(plugin)
             info.error = str(exc)
@@ -228,7 +224,7 @@ class _Loader:
 
     @staticmethod
     def _constraints_of(result: Any, info: PluginInfo) -> list[Constraint]:
-        where = f"plugin {info.source}: constraint_lab_constraints()"
+        where = f"plugin {info.source}: {hookspecs.constraint_lab_constraints.__name__}()"
         if result is None:
             return []
         if isinstance(result, Constraint):
@@ -247,7 +243,7 @@ class _Loader:
 
     @staticmethod
     def _scenes_of(result: Any, info: PluginInfo) -> list[tuple[str, Callable]]:
-        where = f"plugin {info.source}: constraint_lab_scenes()"
+        where = f"plugin {info.source}: {hookspecs.constraint_lab_scenes.__name__}()"
         if result is None:
             return []
         if isinstance(result, Mapping):
@@ -355,7 +351,7 @@ def load(
     >>> {"angle", "distance"} <= set(reg)
     True
     """
-    loader = _Loader(strict)
+    loader = _Loader()
     if builtin:
         loader.add_builtin()
     if entry_points:

@@ -1,4 +1,4 @@
-"""The report as JSON, and the keys other tools rely on (DESIGN.md, ``docs/report.md``).
+"""The report as JSON, and the keys other tools rely on (``docs/report.md``).
 
 Failed entries have the same keys (metrics null), so consumers never need a special case to
 read them; ``status`` says whether the numbers mean anything.

@@ -1,6 +1,6 @@
 """Helpers for the reliability tests: plugin files, CLI results and how to judge them.
 
-The contract (DESIGN.md): exit 0 ok, 1 failed check, 2 usage or bad input, 3 plugin failure,
+The contract (docs/errors.md): exit 0 ok, 1 failed check, 2 usage or bad input, 3 plugin failure,
 5 no constraint matched; a failure is one clear sentence, never a traceback.
 """
 
