@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +10,16 @@ import pytest
 
 import constraint_lab as cl
 from constraint_lab import ops
+from constraint_lab.cli import main
+from reliability_helpers import Result
 
-# Test modules import the shared truth in tests/analytic.py as `analytic`.
-sys.path.insert(0, str(Path(__file__).parent))
+# Test modules import shared helpers (tests/analytic.py, tests/*/..._cases.py) by name: their
+# folders are on the import path by `pythonpath` in pyproject.toml, the one place it is set.
+
+# Fixtures shared across folders: the regression fixtures (spring plugin, hand-built reports,
+# a measured baseline) serve tests/regression and the CLI tests in tests/cli; ``cli`` below
+# serves tests/cli and tests/reliability.
+pytest_plugins = ["regression_fixtures"]
 
 # Subprocesses the tests start (pytester's runpytest_subprocess, the CLI) import the checkout
 # under test, not whatever copy of constraint_lab happens to be installed.
@@ -24,6 +30,19 @@ os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [_CHECKOUT, os.environ.g
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(*argv)`` runs ``main(argv)`` in-process with captured streams -> ``Result``."""
+
+    def run(*argv: str) -> Result:
+        capsys.readouterr()
+        code = main([str(a) for a in argv])
+        out, err = capsys.readouterr()
+        return Result(int(code), out, err)
+
+    return run
 
 
 @pytest.fixture(scope="session")

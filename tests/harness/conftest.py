@@ -1,13 +1,8 @@
 """Fixtures of the harness tests: the known-answer constraints of ``harness_cases.py``."""
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-import harness_cases  # noqa: E402
+import harness_cases
 
 
 @pytest.fixture(scope="session")

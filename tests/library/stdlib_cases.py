@@ -1,7 +1,7 @@
 """The ten constraints of the standard library and how their typical poses are drawn.
 
-Imported by the library and scene tests as ``stdlib_cases`` (tests/library is put on
-sys.path by its conftest).
+Imported by the library and scene tests as ``stdlib_cases`` (tests/library is on the
+import path by ``pythonpath`` in pyproject.toml).
 """
 
 from __future__ import annotations

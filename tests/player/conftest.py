@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))  # chromium.py and trajectories.py beside this file
-
-import chromium  # noqa: E402
-import constraint_lab as cl  # noqa: E402
-from trajectories import run_scene  # noqa: E402
+import chromium
+import constraint_lab as cl
+from trajectories import run_scene
 
 
 @pytest.fixture(scope="session")

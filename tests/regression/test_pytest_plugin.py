@@ -30,7 +30,7 @@ WIGGLY = textwrap.dedent('''
 
 @pytest.fixture
 def user_project(pytester, spring_source, monkeypatch):
-    """A pytester project whose plugins/ holds spring and branchy (see conftest)."""
+    """A pytester project whose plugins/ holds spring and branchy (see regression_fixtures.py)."""
     monkeypatch.delenv("GITHUB_STEP_SUMMARY", raising=False)
     pytester.mkdir("plugins")
     (pytester.path / "plugins" / "spring.py").write_text(spring_source)

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import constraint_lab as cl
 
-sys.path.insert(0, str(Path(__file__).parent))  # test modules import solver_cases
-
-from solver_cases import distance  # noqa: E402
+from solver_cases import distance
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
-"""Fixtures of the regression tests: small hand-built reports and a throwaway plugin folder."""
+"""Fixtures of the regression and CLI tests (a pytest plugin module: tests/conftest.py loads it):
+small hand-built reports and a throwaway plugin folder."""
 
 from __future__ import annotations
 
