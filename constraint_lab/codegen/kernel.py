@@ -27,12 +27,12 @@ import numpy as np
 import sympy
 
 from ..errors import ConstraintError, NotTraceable
+from ..gradients.symbolic import AXES
 from ..validation import is_integer
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
 
-AXES = "xyz"
 EXPRESSION_IN_HEADER = 400  # the traced C goes into the header comment up to this length
 HEADER_WIDTH = 92
 

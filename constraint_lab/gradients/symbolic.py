@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
 
 AXES = "xyz"
+"""Coordinate names of the traced symbols (``a_x``, ``rest_y``): the generated code's too."""
 
 
 def _why(exc: Exception) -> str:
