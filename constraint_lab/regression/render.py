@@ -9,9 +9,8 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from typing import Iterable, Sequence
 
-from ..cli.table import render_table
 from .compare import Comparison, Finding
-from .tolerances import format_number
+from ..reports.formatting import format_number, markdown_table, render_table
 
 HEADERS = ("constraint", "dim", "metric", "baseline", "now", "allowed")
 
@@ -61,8 +60,6 @@ def text(result: Comparison, *, verbose: bool = False) -> str:
 
 def markdown(result: Comparison) -> str:
     """A GitHub-flavoured Markdown section (for ``$GITHUB_STEP_SUMMARY``)."""
-    from ..reports.markdown import table
-
     icon = ":white_check_mark:" if not result.regressions else ":x:"
     where = f" against `{result.baseline_path}`" if result.baseline_path else ""
     lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict()}", ""]
@@ -72,7 +69,7 @@ def markdown(result: Comparison) -> str:
             cells = [str(c) for c in _cells(f)]
             cells[2] = f"`{f.metric}`"
             rows.append(cells)
-        lines.append(table(HEADERS, rows))
+        lines.append(markdown_table(HEADERS, rows))
         lines += [f"- **{f.constraint}** (dim {f.dim}) `{f.metric}`: {f.note}"
                   for f in result.regressions if f.note]
     if result.missing:

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS, REFERENCE_CANDIDATES
 from .compare import Finding, failed_finding
-from .tolerances import format_number
+from ..reports.formatting import format_number
 
 ITERATION_SLACK = 2
 """FD projection may take this many more iterations than projection with the exact gradient."""

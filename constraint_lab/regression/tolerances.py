@@ -40,6 +40,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping
 
 from ..gradients import METHODS
+from ..reports.formatting import format_number
 
 ERROR_FLOOR = 1e-14
 """Noise floor of relative gradient errors: ~64 ulp at 1.0.  An error function of a handful of
@@ -161,25 +162,6 @@ class Tolerance:
             return "-"
         op = "<=" if self.better == LOWER else ">="
         return f"{op} {format_number(self.limit(base))}"
-
-
-def format_number(v: Any) -> str:
-    """Short, unambiguous numbers for tables: 3 significant digits, integers as integers.
-
-    >>> format_number(1.23456e-11), format_number(3.0), format_number(None), format_number(True)
-    ('1.23e-11', '3', 'none', 'true')
-    """
-    if v is None:
-        return "none"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if v.is_integer() and abs(v) < 1e6:
-            return str(int(v))
-        return f"{v:.3g}"
-    return str(v)
 
 
 # ----------------------------------------------------------------------------- key matching

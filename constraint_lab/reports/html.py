@@ -7,8 +7,8 @@ from html import escape
 
 from ..gradients import METHODS
 from . import plots
-from .summary import (fmt_fixed, fmt_iterations, fmt_sci, headers, notes, settings_line,
-                      summary_row, verdict)
+from .formatting import fmt_fixed, fmt_iterations, fmt_sci
+from .summary import headers, notes, settings_line, summary_row, verdict
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }

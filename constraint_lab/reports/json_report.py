@@ -22,9 +22,12 @@ GRADIENT_KEYS = ("step", "median_error", "max_error", "best_step", "best_error",
 CONVERGENCE_KEYS = ("iterations", "converged", "order", "final_residual", "coupled_rate")
 
 
-def dumps(doc: dict) -> str:
+def render(doc: dict) -> str:
     """Deterministic JSON text (sorted keys, round-trip floats, non-finite as null)."""
     return dumps_json(doc)
+
+
+dumps = render
 
 
 def check_document(doc: Any) -> list[str]:

@@ -5,19 +5,8 @@ from __future__ import annotations
 import os
 
 from ..io import write_text
+from .formatting import markdown_cell as _cell, markdown_table
 from .summary import headers, notes, settings_line, summary_row, verdict
-
-
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
-def table(headers, rows) -> str:
-    """A pipe table: the first three columns (names) left-aligned, the others (numbers) right."""
-    out = ["| " + " | ".join(_cell(h) for h in headers) + " |",
-           "|" + "|".join("---" if i < 3 else "---:" for i in range(len(headers))) + "|"]
-    out += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
-    return "\n".join(out) + "\n"
 
 
 def render(doc: dict) -> str:
@@ -27,7 +16,7 @@ def render(doc: dict) -> str:
         f"{settings_line(doc)}. Errors are the median relative gradient error against the reference "
         "(`||g - g_ref|| / ||g_ref||`); iterations of isolated projection to "
         "tolerance with central differences / with the reference gradient.\n\n",
-        table(headers(), [summary_row(e) for e in doc["constraints"]]),
+        markdown_table(headers(), [summary_row(e) for e in doc["constraints"]]),
     ]
     listed = notes(doc)
     if listed:

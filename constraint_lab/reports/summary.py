@@ -1,14 +1,9 @@
-"""The one-row-per-entry summary the terminal table and the Markdown table share.
-
->>> fmt_sci(3.14159e-11), fmt_sci(None), fmt_sci(0.0)
-('3.1e-11', '-', '0')
-"""
+"""The one-row-per-entry summary the terminal table and the Markdown table share."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from ..gradients import DEFAULT_METHOD, METHODS
+from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 
 
 def headers() -> tuple[str, ...]:
@@ -18,25 +13,6 @@ def headers() -> tuple[str, ...]:
     with central differences and with the reference gradient."""
     return ("constraint", "dim", "reference", *METHODS.fd, "best step", "order f/c", "iters FD/exact",
             "µs/grad")
-
-
-def fmt_sci(x: Any, digits: int = 1) -> str:
-    """``1.2e-08`` style; ``-`` for missing values."""
-    if x is None:
-        return "-"
-    if x == 0:
-        return "0"
-    return f"{x:.{digits}e}"
-
-
-def fmt_fixed(x: Any, digits: int = 2) -> str:
-    return "-" if x is None else f"{x:.{digits}f}"
-
-
-def fmt_iterations(x: Any) -> str:
-    if x is None:
-        return "-"
-    return str(int(x)) if float(x).is_integer() else f"{x:.1f}"
 
 
 def short_reference(entry: dict) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
-from ..cli.table import render_table
+from .formatting import render_table
 from .summary import headers, notes, summary_row, verdict
 
 

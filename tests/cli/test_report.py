@@ -86,3 +86,20 @@ def test_no_selected_constraint_declared_for_the_dim_exits_5(capsys):
 def test_missing_output_folder_exits_2_before_measuring(capsys, tmp_path):
     code, out, err = run(capsys, "report", "distance", "--html", str(tmp_path / "nope" / "r.html"))
     assert code == 2 and "does not exist" in err and out == ""
+
+
+def render(doc) -> str:
+    """The throw-away format of the test below: one line per entry."""
+    return "".join(f"{e['name']},{e['dim']},{e['reference_method']}\n" for e in doc["constraints"])
+
+
+def test_a_format_registered_in_formats_alone_becomes_an_option(capsys, tmp_path, monkeypatch):
+    """A new report format is one module with render(doc) plus one FORMATS line."""
+    from constraint_lab.reports import FORMATS, Format
+
+    monkeypatch.setitem(FORMATS, "csv", Format("csv", __name__, "one line per entry"))
+    code, out, _ = run(capsys, "report", "distance", "--dim", "2", "--samples", "4", "--csv", "r.csv")
+    assert code == 0 and out.splitlines()[2].startswith("constraint")
+    assert (tmp_path / "r.csv").read_text() == "distance,2,symbolic\n"
+    code, _, err = run(capsys, "report", "distance", "--csv", str(tmp_path / "no" / "r.csv"))
+    assert code == 2 and "--csv" in err  # checked before measuring, like the built-in formats

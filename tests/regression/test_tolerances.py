@@ -131,5 +131,5 @@ def test_everything_below_ten_floors_is_noise(base, now):
 
 
 def test_format_number():
-    f = tol.format_number
+    from constraint_lab.reports.formatting import format_number as f
     assert (f(3.0), f(3.5), f(12), f(1e-300), f(None), f(False)) == ("3", "3.5", "12", "1e-300", "none", "false")

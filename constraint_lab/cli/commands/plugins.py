@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..exitcodes import ExitCode
-from ..table import render_table
+from ...reports.formatting import render_table
 
 HELP = "list the plugins found, their sources and what each registered"
 

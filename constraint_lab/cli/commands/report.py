@@ -8,6 +8,7 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 
 from __future__ import annotations
 
+from ...reports import FORMATS
 from ..arguments import add_sampling_arguments, chosen_dims
 from ..exitcodes import ExitCode
 
@@ -18,37 +19,33 @@ def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: every registered constraint)")
     add_sampling_arguments(parser)
-    parser.add_argument("--json", metavar="PATH|-",
-                        help="write the JSON report to PATH ('-': stdout, which then holds only JSON)")
-    parser.add_argument("--markdown", metavar="PATH", help="write a Markdown summary to PATH")
-    parser.add_argument("--html", metavar="PATH", help="write a self-contained HTML report with plots")
-    parser.add_argument("--junit", metavar="PATH", help="write JUnit XML, one testcase per constraint and dimension")
+    for f in FORMATS.values():
+        parser.add_argument(f"--{f.name}", metavar="PATH|-" if f.stdout else "PATH", help=f.help)
 
 
 def run(args, ctx) -> int:
     from ...harness import run_report
-    from ...reports import html, junit, markdown, terminal
+    from ...reports import markdown, terminal
 
-    for opt in ("json", "markdown", "html", "junit"):  # before measuring, which takes a while
-        dest = getattr(args, opt)
-        if dest is not None and not (opt == "json" and dest == "-"):
-            ctx.check_destination(dest, f"--{opt}")
+    formats = [(f, getattr(args, f.name, None)) for f in FORMATS.values()]
+    formats = [(f, dest) for f, dest in formats if dest is not None]
+    to_stdout = any(f.stdout and dest == "-" for f, dest in formats)
+    for f, dest in formats:  # before measuring, which takes a while
+        if not (f.stdout and dest == "-"):
+            ctx.check_destination(dest, f"--{f.name}")
     dims = chosen_dims(args)
     constraints = ctx.select(args.names, dims)
     doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
                      seed=args.seed, progress=terminal.ProgressBar(ctx.stderr))
 
-    if args.json is not None:
-        ctx.emit_json(doc, args.json)
-    md = markdown.render(doc)
-    if args.markdown:
-        ctx.write_file(args.markdown, md)
-    if args.html:
-        ctx.write_file(args.html, html.render(doc))
-    if args.junit:
-        ctx.write_file(args.junit, junit.render(doc))
-    ctx.append_step_summary(md)
-    if args.json != "-":
+    for f, dest in formats:
+        text = f.render(doc)
+        if f.stdout and dest == "-":
+            ctx.stdout.write(text)
+        else:
+            ctx.write_file(dest, text)
+    ctx.append_step_summary(markdown.render(doc))
+    if not to_stdout:
         ctx.stdout.write(terminal.render(doc))
     failed = [e for e in doc["constraints"] if e["status"] != "ok"]
     return ExitCode.FAILED if failed else ExitCode.OK
