@@ -3,9 +3,11 @@ against the exact gradient and what that does to convergence.
 
 :func:`run_report` returns the JSON document (``docs/report.md`` defines every field); the
 renderers in :mod:`constraint_lab.reports` turn it into a terminal table, Markdown, HTML and
-JUnit XML.
+JUnit XML.  Its schema -- every key of the document and which are the contract -- is
+:mod:`.schema`.
 """
 
-from .run import SCHEMA_VERSION, report_entry, run_report
+from .run import report_entry, run_report
+from .schema import SCHEMA_VERSION, Document, Entry
 
-__all__ = ["SCHEMA_VERSION", "report_entry", "run_report"]
+__all__ = ["SCHEMA_VERSION", "Document", "Entry", "report_entry", "run_report"]

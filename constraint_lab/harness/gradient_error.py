@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import ComplexStepWarning, ConstraintError
 from ..gradients import METHODS, value_and_gradient
 from .metrics import finite_max, finite_median, nonfinite_count, observed_order, relative_errors
+from .schema import GradientEntry, SweepPoint
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -60,21 +61,21 @@ def seconds_per_gradient(fn, n: int) -> float:
     return best / max(n, 1)
 
 
-def unavailable(method: str, c: "Constraint", d: int, reason: str) -> dict[str, Any]:
+def unavailable(method: str, c: "Constraint", d: int, reason: str) -> GradientEntry:
     """The entry of a method that cannot run on this constraint (complex step on a function
     that drops the imaginary part, say)."""
     m = METHODS[method]
-    return {
-        "available": False, "reason": reason, "step": m.default_step,
-        "median_error": None, "max_error": None, "best_step": None, "best_error": None,
-        "order": None, "expected_order": m.order,
-        "evaluations": m.evaluations(c.arity, d), "seconds_per_gradient": None,
-        "nonfinite": None, "sweep": [],
-    }
+    return GradientEntry(
+        available=False, reason=reason, step=m.default_step,
+        median_error=None, max_error=None, best_step=None, best_error=None,
+        order=None, expected_order=m.order,
+        evaluations=m.evaluations(c.arity, d), seconds_per_gradient=None,
+        nonfinite=None, sweep=[],
+    )
 
 
 def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray,
-                 method: str) -> tuple[dict[str, Any], np.ndarray | None]:
+                 method: str) -> tuple[GradientEntry, np.ndarray | None]:
     """The gradient entry of ``method`` (the JSON ``gradient.<method>`` object) and the
     gradient at the default step (None when the method cannot run)."""
     n, _, d = X.shape
@@ -86,8 +87,8 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
         return unavailable(method, c, d, str(exc)), None
     err = relative_errors(g, g_ref)
     median = finite_median(err)
-    sweep = [{"step": h,
-              "median_error": finite_median(relative_errors(fd_gradient(c, X, params, method, step=h), g_ref))}
+    sweep = [SweepPoint(step=h, median_error=finite_median(
+                 relative_errors(fd_gradient(c, X, params, method, step=h), g_ref)))
              for h in SWEEP_STEPS]
     # the best step is looked for over the sweep and the default step
     steps = np.array(SWEEP_STEPS + (step,))
@@ -97,19 +98,19 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
         best_step, best_error = float(steps[best]), float(medians[best])
     else:
         best_step = best_error = None
-    entry = {
-        "available": True,
-        "reason": None,
-        "step": step,
-        "median_error": median,
-        "max_error": finite_max(err),
-        "best_step": best_step,
-        "best_error": best_error,
-        "order": observed_order(steps[:-1], medians[:-1]),
-        "expected_order": m.order,
-        "evaluations": m.evaluations(c.arity, d),
-        "seconds_per_gradient": seconds_per_gradient(lambda: fd_gradient(c, X, params, method), n),
-        "nonfinite": nonfinite_count(g),
-        "sweep": sweep,
-    }
+    entry = GradientEntry(
+        available=True,
+        reason=None,
+        step=step,
+        median_error=median,
+        max_error=finite_max(err),
+        best_step=best_step,
+        best_error=best_error,
+        order=observed_order(steps[:-1], medians[:-1]),
+        expected_order=m.order,
+        evaluations=m.evaluations(c.arity, d),
+        seconds_per_gradient=seconds_per_gradient(lambda: fd_gradient(c, X, params, method), n),
+        nonfinite=nonfinite_count(g),
+        sweep=sweep,
+    )
     return entry, g

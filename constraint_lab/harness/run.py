@@ -2,7 +2,8 @@
 
 One entry per constraint and dimension, measured independently (its own random stream), so
 one broken constraint is a ``"status": "failed"`` entry with the reason and the others are
-still reported.  The document is plain Python data; ``constraint_lab.io.dumps_json`` writes it.
+still reported.  The document is plain Python data of the schema in :mod:`.schema`;
+``constraint_lab.io.dumps_json`` writes it.
 """
 
 from __future__ import annotations
@@ -23,12 +24,11 @@ from . import diagnostics, sampling
 from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import DPS, compute_reference
+from .schema import SCHEMA_VERSION, Document, Entry, Probe, Settings, SymbolicInfo, failed_convergence
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
     from ..registry import Registry
-
-SCHEMA_VERSION = 1
 
 Progress = Callable[[int, int, str], None]
 
@@ -67,7 +67,7 @@ def run_report(
     samples: int = 64,
     seed: int = 0,
     progress: Progress | None = None,
-) -> dict[str, Any]:
+) -> Document:
     """The comparison report of ``constraints`` as the JSON document (plain Python data).
 
     ``dims`` restricts the dimensions (default: each constraint's declared ones; a constraint
@@ -102,14 +102,14 @@ def run_report(
         entries.append(report_entry(c, d, samples=int(samples), seed=int(seed), plugin=_plugin(c, registry)))
     if progress is not None:
         progress(len(jobs), len(jobs), "")
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "constraint_lab": __version__,
-        "settings": {"samples": int(samples), "seed": int(seed), "dims": dims},
-        "harness": harness_settings(),
-        "seconds": time.perf_counter() - t0,
-        "constraints": entries,
-    }
+    return Document(
+        schema_version=SCHEMA_VERSION,
+        constraint_lab=__version__,
+        settings=Settings(samples=int(samples), seed=int(seed), dims=dims),
+        harness=harness_settings(),
+        seconds=time.perf_counter() - t0,
+        constraints=entries,
+    )
 
 
 def _plugin(c: "Constraint", registry) -> str | None:
@@ -118,17 +118,17 @@ def _plugin(c: "Constraint", registry) -> str | None:
     return getattr(c.fn, "__module__", None)
 
 
-def _skeleton(c: "Constraint", d: int, plugin: str | None) -> dict[str, Any]:
-    return {
-        "name": c.name, "plugin": plugin, "arity": c.arity, "rows": c.rows_for(d), "kind": c.kind,
-        "dim": d, "status": "ok", "failure": None,
-        "symbolic": {"available": False, "reason": None},
-        "reference": None, "reference_method": None, "samples": 0, "gradient": {}, "convergence": {}, "degenerate": {},
-        "warnings": [], "seconds": 0.0, "seconds_by_phase": {},
-    }
+def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
+    return Entry(
+        name=c.name, plugin=plugin, arity=c.arity, rows=c.rows_for(d), kind=c.kind,
+        dim=d, status="ok", failure=None,
+        symbolic=SymbolicInfo(available=False, reason=None),
+        reference=None, reference_method=None, samples=0, gradient={}, convergence={}, degenerate={},
+        warnings=[], seconds=0.0, seconds_by_phase={},
+    )
 
 
-def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None) -> dict[str, Any]:
+def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None) -> Entry:
     """One constraint in one dimension (the JSON ``constraints[]`` object)."""
     t0 = time.perf_counter()
     entry = _skeleton(c, d, plugin)
@@ -142,13 +142,11 @@ def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: st
     return entry
 
 
-def _fail(entry: dict, c: "Constraint", d: int, reason: str) -> None:
+def _fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
     entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
     entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}
-    entry["convergence"] = {m: {"iterations": None, "converged": None, "order": None,
-                                "final_residual": None, "history": [], "coupled_rate": None,
-                                "coupled_history": []} for m in METHODS.fd}
+    entry["convergence"] = {m: failed_convergence() for m in METHODS.fd}
 
 
 class _Phases:
@@ -166,7 +164,7 @@ class _Phases:
             self.out[name] = self.out.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
+def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
     phase = _Phases(entry.setdefault("seconds_by_phase", {}))
     with phase("sampling"):
         s = sampling.draw_samples(c, d, n, seed)
@@ -209,8 +207,8 @@ def _measure(entry: dict, c: "Constraint", d: int, n: int, seed: int) -> None:
     entry["warnings"] = warnings
 
 
-def _symbolic_entry(ref, s: sampling.Samples) -> dict[str, Any]:
-    out: dict[str, Any] = {"available": ref.available, "reason": ref.reason}
+def _symbolic_entry(ref, s: sampling.Samples) -> SymbolicInfo:
+    out = SymbolicInfo(available=ref.available, reason=ref.reason)
     if ref.symbolic is not None:
         err = relative_errors(ref.grad64, ref.grad)
         out.update(
@@ -234,14 +232,13 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
         convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
 
 
-def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, dict]:
+def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
     """Gradient error at the degenerate probes, per kind (separate from the main statistics)."""
     out = {}
     for kind in sampling.degenerate_kinds(c.arity, s.X.shape[-1]):
         X, params = sampling.degenerate_probe(kind, s, seed, c.name)
         m = len(X)
-        probe: dict[str, Any] = {"samples": m, "reference_nonfinite": None, "nonfinite": {}, "gradient": {},
-                                 "error": None}
+        probe = Probe(samples=m, reference_nonfinite=None, nonfinite={}, gradient={}, error=None)
         try:
             g_ref = ref.evaluate(c, X, params)
         except Exception as exc:  # the reference itself may fail at a singular pose

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 from ..errors import ConstraintLabError
+from ..harness.schema import Entry
 from ..io import dumps_json, write_text
 from ..validation import is_integer
 from . import tolerances as tol
@@ -120,7 +121,7 @@ def environment() -> dict[str, str]:
     }
 
 
-def entry_of(result: Mapping[str, Any]) -> dict[str, Any]:
+def entry_of(result: Entry) -> dict[str, Any]:
     """The baselined part of one report entry: state plus deterministic metrics only."""
     entry: dict[str, Any] = {
         "status": result.get("status", "ok"),

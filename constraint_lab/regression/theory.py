@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS, REFERENCE_CANDIDATES
+from ..harness.schema import Entry
 from .compare import Finding, failed_finding
 from ..reports.formatting import format_number
 
@@ -33,7 +34,7 @@ ITERATION_SLACK = 2
 """FD projection may take this many more iterations than projection with the exact gradient."""
 
 
-def theory_findings(entry: Mapping[str, Any]) -> list[Finding]:
+def theory_findings(entry: Entry) -> list[Finding]:
     """Findings for one report entry: each FD method's median error against its theoretical
     limit, and each FD method's iterations against the exact gradient's.
 

@@ -6,6 +6,7 @@ import base64
 from html import escape
 
 from ..gradients import METHODS
+from ..harness.schema import Document, Entry
 from . import plots
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 from .summary import headers, notes, settings_line, summary_row, verdict
@@ -30,11 +31,11 @@ def _table(headers, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
 
 
-def _anchor(entry: dict) -> str:
+def _anchor(entry: Entry) -> str:
     return escape(f"{entry['name']}-{entry['dim']}")
 
 
-def _gradient_table(entry: dict) -> str:
+def _gradient_table(entry: Entry) -> str:
     rows = []
     for m in METHODS.fd:
         g = entry["gradient"].get(m)
@@ -52,7 +53,7 @@ def _gradient_table(entry: dict) -> str:
                    "order (theory)", "evaluations", "µs/grad"], rows)
 
 
-def _convergence_table(entry: dict) -> str:
+def _convergence_table(entry: Entry) -> str:
     conv = entry["convergence"]  # in method order, like the gradient table, whatever the dict's order
     rows = [[m, fmt_iterations(c["iterations"]), fmt_fixed(c["converged"]), fmt_fixed(c["order"]),
              fmt_sci(c["final_residual"]), fmt_fixed(c["coupled_rate"], 3)]
@@ -60,7 +61,7 @@ def _convergence_table(entry: dict) -> str:
     return _table(["gradient", "iterations", "converged", "order", "final residual", "coupled rate"], rows)
 
 
-def _degenerate_table(entry: dict) -> str:
+def _degenerate_table(entry: Entry) -> str:
     rows = []
     for kind, p in entry["degenerate"].items():
         if p.get("error"):
@@ -75,7 +76,7 @@ def _degenerate_table(entry: dict) -> str:
     return "<h3>Degenerate probes (median error)</h3>\n" + _table(["probe", "samples", *METHODS.fd], rows)
 
 
-def _section(entry: dict, tolerance: float | None) -> str:
+def _section(entry: Entry, tolerance: float | None) -> str:
     title = f"{entry['name']} {entry['dim']}D"
     out = [f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
            f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
@@ -97,7 +98,7 @@ def _section(entry: dict, tolerance: float | None) -> str:
     return "".join(out)
 
 
-def render(doc: dict) -> str:
+def render(doc: Document) -> str:
     """The whole HTML document."""
     tolerance = doc.get("harness", {}).get("tolerance")
     summary = _table(headers(), [summary_row(e) for e in doc["constraints"]])

@@ -1,4 +1,5 @@
-"""The report as JSON, and the keys other tools rely on (``docs/report.md``).
+"""The report as JSON, and the keys other tools rely on (``docs/report.md``): the keys marked
+``Contract`` in the schema, :mod:`constraint_lab.harness.schema`.
 
 Failed entries have the same keys (metrics null), so consumers never need a special case to
 read them; ``status`` says whether the numbers mean anything.
@@ -12,17 +13,17 @@ from __future__ import annotations
 from typing import Any
 
 from ..gradients import METHODS
+from ..harness.schema import ConvergenceEntry, Document, Entry, GradientEntry, SymbolicInfo, contract_keys
 from ..io import dumps_json
 
-TOP_KEYS = ("schema_version", "constraint_lab", "settings", "constraints")
-ENTRY_KEYS = ("name", "plugin", "arity", "rows", "kind", "dim", "status", "failure", "symbolic",
-              "reference", "reference_method", "gradient", "convergence", "degenerate", "warnings")
-GRADIENT_KEYS = ("step", "median_error", "max_error", "best_step", "best_error", "order",
-                 "evaluations", "seconds_per_gradient", "sweep")
-CONVERGENCE_KEYS = ("iterations", "converged", "order", "final_residual", "coupled_rate")
+TOP_KEYS = contract_keys(Document)
+ENTRY_KEYS = contract_keys(Entry)
+SYMBOLIC_KEYS = contract_keys(SymbolicInfo)
+GRADIENT_KEYS = contract_keys(GradientEntry)
+CONVERGENCE_KEYS = contract_keys(ConvergenceEntry)
 
 
-def render(doc: dict) -> str:
+def render(doc: Document) -> str:
     """Deterministic JSON text (sorted keys, round-trip floats, non-finite as null)."""
     return dumps_json(doc)
 
@@ -40,7 +41,7 @@ def check_document(doc: Any) -> list[str]:
     for e in doc.get("constraints", []):
         where = f"{e.get('name')} {e.get('dim')}D"
         problems += [f"{where}: missing {k}" for k in ENTRY_KEYS if k not in e]
-        for k in ("available", "reason"):
+        for k in SYMBOLIC_KEYS:
             if k not in e.get("symbolic", {}):
                 problems.append(f"{where}: missing symbolic.{k}")
         for m in METHODS.fd:

@@ -9,17 +9,18 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
+from ..harness.schema import Document, Entry
 from .summary import headers, summary_row, verdict
 
 SUITE = "constraint_lab.report"
 
 
-def testcase_name(entry: dict) -> str:
+def testcase_name(entry: Entry) -> str:
     """``distance[2D]``."""
     return f"{entry['name']}[{entry['dim']}D]"
 
 
-def render(doc: dict) -> str:
+def render(doc: Document) -> str:
     entries = doc["constraints"]
     failures = sum(e["status"] != "ok" for e in entries)
     total = sum(float(e.get("seconds") or 0.0) for e in entries)

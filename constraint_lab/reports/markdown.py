@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import os
 
+from ..harness.schema import Document
 from ..io import write_text
 from .formatting import markdown_cell as _cell, markdown_table
 from .summary import headers, notes, settings_line, summary_row, verdict
 
 
-def render(doc: dict) -> str:
+def render(doc: Document) -> str:
     """Heading, settings, the summary table, then failures and warnings as a list."""
     out = [
         "## constraint_lab report\n\n",

@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, NullLocator
 
 from ..gradients import METHODS
+from ..harness.schema import Entry
 
 FLOOR = 1e-18
 """Zeros are drawn at this value (a log axis has no zero)."""
@@ -29,7 +30,7 @@ def _clip(values):
     return [FLOOR if (v is None or v <= FLOOR) else v for v in values]
 
 
-def _label(entry: dict, method: str) -> str:
+def _label(entry: Entry, method: str) -> str:
     m = METHODS.get(method)
     if m is not None and m.exact:
         return m.legend
@@ -93,7 +94,7 @@ def coupled_vs_sweep(ax, entry: dict) -> None:
         ax.text(0.5, 0.5, "not measured", ha="center", va="center", transform=ax.transAxes)
 
 
-def entry_figure(entry: dict, tolerance: float | None = None, dpi: int = 80) -> bytes:
+def entry_figure(entry: Entry, tolerance: float | None = None, dpi: int = 80) -> bytes:
     """The three panels of ``entry`` as PNG bytes."""
     fig = Figure(figsize=(12, 3.6), dpi=dpi)
     FigureCanvasAgg(fig)

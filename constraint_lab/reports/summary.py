@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..gradients import DEFAULT_METHOD, METHODS
+from ..harness.schema import Document, Entry
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 
 
@@ -15,7 +16,7 @@ def headers() -> tuple[str, ...]:
             "µs/grad")
 
 
-def short_reference(entry: dict) -> str:
+def short_reference(entry: Entry) -> str:
     """``symbolic`` or e.g. ``richardson (FD)`` for an untraceable constraint."""
     method = entry.get("reference_method")
     if method is None:
@@ -25,7 +26,7 @@ def short_reference(entry: dict) -> str:
     return label if m is not None and m.exact else f"{label} (FD)"
 
 
-def summary_row(entry: dict) -> list[str]:
+def summary_row(entry: Entry) -> list[str]:
     """The summary cells of one entry (``FAILED`` rows carry only name and dim)."""
     if entry["status"] != "ok":
         return [entry["name"], str(entry["dim"]), "FAILED"] + [""] * (len(headers()) - 3)
@@ -46,14 +47,14 @@ def summary_row(entry: dict) -> list[str]:
     ]
 
 
-def settings_line(doc: dict) -> str:
+def settings_line(doc: Document) -> str:
     """``constraint_lab 0.1.0 · 64 samples · seed 0 · declared dims`` (Markdown and HTML)."""
     s = doc["settings"]
     dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
     return f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
 
 
-def notes(doc: dict) -> list[tuple[str, str]]:
+def notes(doc: Document) -> list[tuple[str, str]]:
     """``(entry label, message)`` for every failure and warning, in report order."""
     out = []
     for e in doc["constraints"]:
@@ -65,7 +66,7 @@ def notes(doc: dict) -> list[tuple[str, str]]:
     return out
 
 
-def verdict(doc: dict) -> str:
+def verdict(doc: Document) -> str:
     """``"20 entries, 0 failed, 7 warnings"``."""
     entries = doc["constraints"]
     failed = sum(e["status"] != "ok" for e in entries)

@@ -5,11 +5,12 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
+from ..harness.schema import Document
 from .formatting import render_table
 from .summary import headers, notes, summary_row, verdict
 
 
-def render(doc: dict) -> str:
+def render(doc: Document) -> str:
     """Header line, the summary table (median relative errors), notes and a verdict."""
     s = doc["settings"]
     dims = "declared" if s["dims"] is None else "/".join(map(str, s["dims"]))

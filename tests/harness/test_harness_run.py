@@ -137,3 +137,31 @@ def test_measurement_errors_we_did_not_foresee_fail_the_entry(stdlib, monkeypatc
     e = report_entry(stdlib["distance"], 2, samples=4, seed=0)
     assert e["status"] == "failed" and "ZeroDivisionError: surprise" in e["failure"]
     assert np.isfinite(e["seconds"])
+
+
+def test_every_entry_has_exactly_the_schema_keys(doc):
+    """Producer and schema cannot drift apart: ok, failed and untraceable entries alike."""
+    from constraint_lab.harness import schema
+
+    assert set(doc) == set(schema.keys(schema.Document))
+    assert {e["status"] for e in doc["constraints"]} == {"ok", "failed"}
+    for e in doc["constraints"]:
+        assert set(e) == set(schema.keys(schema.Entry)), e["name"]
+        assert schema.required_keys(schema.SymbolicInfo) <= set(e["symbolic"]) <= set(schema.keys(schema.SymbolicInfo))
+        for g in e["gradient"].values():
+            assert set(g) == set(schema.keys(schema.GradientEntry)), e["name"]
+        for c in e["convergence"].values():
+            assert set(c) == set(schema.keys(schema.ConvergenceEntry)), e["name"]
+        for p in e["degenerate"].values():
+            assert set(p) == set(schema.keys(schema.Probe)), e["name"]
+
+
+def test_reference_method_names_the_reference(doc):
+    """``reference_method`` is the method's name (what renderers read), the label is prose."""
+    by_name = {e["name"]: e for e in doc["constraints"]}
+    assert by_name["distance"]["reference_method"] == "symbolic"
+    npnorm = by_name["npnorm"]  # np.linalg.norm: not traceable, FD reference
+    assert not npnorm["symbolic"]["available"]
+    assert npnorm["reference_method"] in cl.gradients.REFERENCE_CANDIDATES
+    assert npnorm["reference"].startswith(cl.gradients.METHODS[npnorm["reference_method"]].label)
+    assert by_name["raiser"]["reference_method"] is None

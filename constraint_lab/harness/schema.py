@@ -1,0 +1,148 @@
+"""The report document's schema, defined once.
+
+:func:`constraint_lab.harness.run_report` produces a :class:`Document`; the renderers
+(``reports/``), ``reports.json_report.check_document`` and ``regression/`` read it.  The
+documents are plain JSON data (dicts and lists), so the schema is a set of ``TypedDict``\\ s:
+a type checker holds the producer and the readers to it, and the tests check every produced
+entry has exactly these keys.  Keys marked :data:`Contract` are the ones other tools may rely
+on (``docs/report.md``); the others (timings, histories, per-phase seconds) are informational.
+
+Every entry has every key, failed entries too (metrics ``None``), so a reader never needs a
+special case; ``status`` says whether the numbers mean anything.
+"""
+
+# No ``from __future__ import annotations``: TypedDict reads ``NotRequired`` from evaluated
+# annotations (``__required_keys__``).
+from typing import Annotated, Any, NotRequired, Optional, TypedDict, TypeVar, get_type_hints
+
+T = TypeVar("T")
+
+CONTRACT = "contract"
+Contract = Annotated[T, CONTRACT]
+"""``Contract[int]``: a key of the JSON contract (``docs/report.md``)."""
+
+SCHEMA_VERSION = 1
+
+
+class SweepPoint(TypedDict):
+    step: float
+    median_error: Optional[float]
+
+
+class GradientEntry(TypedDict):
+    """``gradient.<method>``: one FD method against the reference."""
+
+    available: bool
+    reason: Optional[str]
+    step: Contract[float]
+    median_error: Contract[Optional[float]]
+    max_error: Contract[Optional[float]]
+    best_step: Contract[Optional[float]]
+    best_error: Contract[Optional[float]]
+    order: Contract[Optional[float]]
+    expected_order: int
+    evaluations: Contract[int]
+    seconds_per_gradient: Contract[Optional[float]]
+    nonfinite: Optional[int]
+    sweep: Contract[list[SweepPoint]]
+
+
+class ConvergenceEntry(TypedDict):
+    """``convergence.<method or "symbolic">``: isolated projection and the coupled system."""
+
+    iterations: Contract[Optional[float]]
+    converged: Contract[Optional[float]]
+    order: Contract[Optional[float]]
+    final_residual: Contract[Optional[float]]
+    history: list[Optional[float]]
+    coupled_rate: Contract[Optional[float]]
+    coupled_history: list[float]
+
+
+class SymbolicInfo(TypedDict):
+    """``symbolic``: whether the exact gradient exists (and its float64 quality when it does)."""
+
+    available: Contract[bool]
+    reason: Contract[Optional[str]]
+    float64_median_error: NotRequired[Optional[float]]
+    float64_max_error: NotRequired[Optional[float]]
+    seconds_per_gradient: NotRequired[float]
+
+
+class ProbeGradient(TypedDict):
+    median_error: Optional[float]
+    max_error: Optional[float]
+
+
+class Probe(TypedDict):
+    """``degenerate.<kind>``: the gradient error at near-singular poses."""
+
+    samples: int
+    reference_nonfinite: Optional[int]
+    nonfinite: dict[str, int]
+    gradient: dict[str, ProbeGradient]
+    error: Optional[str]
+
+
+class Entry(TypedDict):
+    """``constraints[]``: one constraint in one dimension."""
+
+    name: Contract[str]
+    plugin: Contract[Optional[str]]
+    arity: Contract[int]
+    rows: Contract[int]
+    kind: Contract[str]
+    dim: Contract[int]
+    status: Contract[str]
+    failure: Contract[Optional[str]]
+    symbolic: Contract[SymbolicInfo]
+    reference: Contract[Optional[str]]
+    """The reference's label, for people (``symbolic (mpmath 40 digits)``)."""
+    reference_method: Contract[Optional[str]]
+    """The reference's method name, for programs: ``symbolic`` or the FD method used."""
+    samples: int
+    gradient: Contract[dict[str, GradientEntry]]
+    convergence: Contract[dict[str, ConvergenceEntry]]
+    degenerate: Contract[dict[str, Probe]]
+    warnings: Contract[list[str]]
+    seconds: float
+    seconds_by_phase: dict[str, float]
+
+
+class Settings(TypedDict):
+    samples: int
+    seed: int
+    dims: Optional[list[int]]
+
+
+class Document(TypedDict):
+    """The whole report."""
+
+    schema_version: Contract[int]
+    constraint_lab: Contract[str]
+    settings: Contract[Settings]
+    harness: dict[str, Any]
+    seconds: float
+    constraints: Contract[list[Entry]]
+
+
+def keys(schema: type) -> tuple[str, ...]:
+    """Every key of ``schema`` (a TypedDict above), in definition order."""
+    return tuple(get_type_hints(schema))
+
+
+def contract_keys(schema: type) -> tuple[str, ...]:
+    """The keys of ``schema`` marked :data:`Contract`, in definition order."""
+    hints = get_type_hints(schema, include_extras=True)
+    return tuple(k for k, v in hints.items() if CONTRACT in getattr(v, "__metadata__", ()))
+
+
+def required_keys(schema: type) -> frozenset[str]:
+    """The keys every instance of ``schema`` has (``NotRequired`` ones left out)."""
+    return schema.__required_keys__
+
+
+def failed_convergence() -> ConvergenceEntry:
+    """The convergence entry of a method that was not measured (every metric ``None``)."""
+    return ConvergenceEntry(iterations=None, converged=None, order=None, final_residual=None,
+                            history=[], coupled_rate=None, coupled_history=[])
