@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "constraint_lab"
 
 LAYERS: list[tuple[str, ...]] = [
     ("errors", "validation", "io"),   # foundations: no constraint_lab imports but each other
-    ("ops",),                         # array ops error functions are written with
+    ("ops", "sampling"),              # what error functions and samplers are written with
     ("authoring",),                   # Constraint, params, @cl.constraint
     ("registry",),                    # plugin discovery: yields constraints and scene builders
     ("gradients",),                   # the method table, finite differences, symbolic traces
