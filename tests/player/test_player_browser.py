@@ -38,6 +38,14 @@ def _drawn(pixels: np.ndarray) -> float:
     return float((np.abs(pixels - BACKGROUND).sum(axis=-1) > 40).mean())
 
 
+def _screenshot_at(page, frame: str):
+    """A screenshot of the paused player showing ``frame``, a JS expression over the player
+    ``p`` (``"0"``, ``"p.m - 1"``), taken after the page has painted it."""
+    page.evaluate(f"(p => {{ p.pause(); p.seek({frame}); p.draw(); }})({P})")
+    page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    return page.screenshot()
+
+
 def _open(browser, path):
     page = browser.open(path)
     page.wait_for(f"document.querySelector('.clp') && {P} && {P}.drawCount > 0")
@@ -54,11 +62,14 @@ def test_loads_offline_draws_and_plays(browser, tmp_path, scene, fixture, param,
     traj = request.getfixturevalue(fixture)  # the same run, from Python
     page = _open(browser, path)
     try:
+        # it plays: the frame advances by itself ...
         first_frame = page.evaluate(f"{P}.frame")
-        a = _canvas(page, page.screenshot())
         page.wait_for(f"{P}.frame !== {first_frame} && {P}.playing")
-        time.sleep(0.3)
-        b = _canvas(page, page.screenshot())
+        # ... and two moments look different.  The moments are chosen (paused, drawn) rather
+        # than caught in flight: on a loaded machine two screenshots of a playing page can
+        # show one and the same composited frame.
+        a = _canvas(page, _screenshot_at(page, "0"))
+        b = _canvas(page, _screenshot_at(page, "p.m - 1"))
         assert _drawn(a) > 0.01 and _drawn(b) > 0.01, "the canvas is blank"
         assert len(np.unique(a.reshape(-1, 3), axis=0)) > 50, "a scene has edges, markers, a colour map"
         changed = float((np.abs(a - b).sum(axis=-1) > 40).mean())
