@@ -30,6 +30,7 @@ import numpy as np
 from .errors import ConstraintLabError, SceneError
 from .io import atomic_path, dumps_json
 from .solver import Scene, Solver
+from .validation import integer, number
 
 if TYPE_CHECKING:
     from .registry import Registry
@@ -337,11 +338,11 @@ def _jsonable(value: Any) -> Any:
 
 
 def _check_run(frames: Any, dt: Any) -> tuple[int, float]:
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
-        raise SceneError(f"simulate: frames must be an integer >= 1, got {frames!r}")
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.number)) or not math.isfinite(dt) or dt <= 0:
-        raise SceneError(f"simulate: dt must be a positive number of seconds, got {dt!r}")
-    return int(frames), float(dt)
+    frames = integer("simulate: frames", frames, 1)
+    try:
+        return frames, number("simulate: dt", dt, low=0.0, low_open=True)
+    except SceneError:  # one sentence for every way of missing (a string, NaN, 0, complex)
+        raise SceneError(f"simulate: dt must be a positive number of seconds, got {dt!r}") from None
 
 
 # --------------------------------------------------------------------------- running

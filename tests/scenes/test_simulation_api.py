@@ -97,6 +97,8 @@ def test_solver_settings_override_the_builder(stdlib):
     (lambda reg: cl.simulate("chain", frames=0, registry=reg), "frames must be an integer >= 1, got 0"),
     (lambda reg: cl.simulate("chain", frames=True, registry=reg), "frames must be an integer >= 1, got True"),
     (lambda reg: cl.simulate("chain", dt=float("nan"), registry=reg), "dt must be a positive number"),
+    (lambda reg: cl.simulate("chain", dt=1j, registry=reg), "dt must be a positive number"),
+    (lambda reg: cl.simulate("chain", dt="0.01", registry=reg), "dt must be a positive number"),
     (lambda reg: cl.simulate("chain", dt=1e-300, frames=2, registry=reg), "scene 'chain': solver dt must give substeps"),
     (lambda reg: cl.simulate(42), "simulate needs a cl.Scene or a scene name, got int"),
     (lambda reg: cl.simulate(_falling(), params={"n": 2}), "params are for scene builders"),
