@@ -50,7 +50,11 @@ __all__ = ["BACKENDS", "Backend", "NumpyBackend", "backend_class"]
 
 class Backend:
     """The backend protocol (see the module docstring).  ``x``, ``v`` ``(n, d)`` and
-    ``inv_mass`` ``(n,)`` are the scene's own float64 arrays, updated in place."""
+    ``inv_mass`` ``(n,)`` are the scene's own float64 arrays, updated in place.
+
+    The constructor keeps ``plan``, ``gradient`` (a method name or ``"symbolic"``),
+    ``step_size`` (the ``step=`` relative FD step override, ``None`` for the method's
+    default) and ``device`` (as returned by :meth:`check_device`)."""
 
     name: ClassVar[str]
 
