@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import ComplexStepWarning
 from ..gradients.steps import length_scale
+from ..solver.backends import backend_class
 from ..solver.kernel import xpbd_update
 from .gradient_error import quiet_value_and_gradient
 from .metrics import convergence_order, linear_rate
@@ -148,10 +149,13 @@ def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
     return out if missing + len(out) == c.rows_for(d) else set()
 
 
-def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int) -> dict[str, dict]:
+def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int, *,
+                  backend: str = "numpy", device: str | None = None) -> dict[str, dict]:
     """``{method: {"coupled_rate", "coupled_history"}}`` from the real colored solver.
 
-    Every method starts from the same perturbed positions of the same scene.
+    Every method starts from the same perturbed positions of the same scene.  ``backend``
+    and ``device`` choose what runs it (``cl.Solver``'s); a method the backend does not
+    have (complex step on ``warp``) is left out of the result.
     """
     import constraint_lab as cl
 
@@ -160,11 +164,14 @@ def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: i
     L = float(length_scale(samples.rest[: len(indices)]).mean())
     noise = PERTURBATION * L * rng.normal(size=rest.shape)
     out = {}
+    if backend != "numpy":
+        available = getattr(backend_class(backend), "GRADIENTS", None)
+        methods = [m for m in methods if available is None or m in available]
     for method in methods:
         scene = cl.Scene(rest.copy(), inv_mass=np.ones(len(rest)))
         scene.add(c, indices, **given)
         scene.positions[...] = rest + noise
-        solver = cl.Solver(scene, gradient=method, scheme="colored")
+        solver = cl.Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]

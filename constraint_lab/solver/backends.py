@@ -164,6 +164,7 @@ class NumpyBackend(Backend):
 
 BACKENDS: dict[str, type[Backend] | str] = {
     "numpy": NumpyBackend,
+    "warp": "constraint_lab.solver.warp_backend:WarpBackend",  # NVIDIA Warp, the [warp] extra
 }
 """``name`` -> backend class, or ``"package.module:Class"`` imported on first use."""
 

@@ -4,7 +4,8 @@ Argument parsing and one call: building, validating and running the scene is
 :func:`constraint_lab.simulate`; the files are the :class:`~constraint_lab.Trajectory`'s
 writers (pictures drawn by :mod:`constraint_lab.reports.animation`).  Solver settings are
 layered: the :class:`~constraint_lab.Solver` defaults, then what the builder returns, then
-``--substeps``, ``--iterations``, ``--gradient`` and ``--scheme``.  ``--param NAME=VALUE``
+``--substeps``, ``--iterations``, ``--gradient`` and ``--scheme``; ``--backend``/``--device``
+choose what runs the solver (``--backend warp --device cpu|cuda[:N]``).  ``--param NAME=VALUE``
 passes builder parameters (``--param size=8``).  Frame 0 is the initial pose; frame ``i`` is
 the pose after ``i`` steps of ``--dt``.
 
@@ -28,7 +29,7 @@ from typing import Any
 from ...gradients import METHODS
 from ...reports.terminal import ProgressBar
 from ...simulation import WRITERS, simulate
-from ...solver import SCHEMES
+from ...solver import BACKENDS, SCHEMES
 from ..exitcodes import CLIError, ExitCode
 
 HELP = ("run a scene; save its trajectory (.npz), an animation (.gif), a filmstrip (.png) "
@@ -69,6 +70,11 @@ def add_arguments(parser) -> None:
                         help="solver iterations per substep (default: the scene's)")
     parser.add_argument("--gradient", choices=METHODS, help="gradient method (default: central)")
     parser.add_argument("--scheme", choices=SCHEMES, help="iteration scheme (default: colored)")
+    parser.add_argument("--backend", choices=list(BACKENDS), default="numpy",
+                        help="solver backend: numpy (the reference, default) or warp (compiled "
+                             "kernels; needs the [warp] extra)")
+    parser.add_argument("--device", metavar="D",
+                        help="backend device, e.g. cpu, cuda, cuda:1 (warp; default: Warp's default)")
     parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
                         help="a scene parameter, e.g. size=8 or stretch=strain (repeatable)")
     parser.add_argument("--out", metavar="PATH", help=f"write PATH{', PATH'.join(WRITERS)}")
@@ -102,7 +108,7 @@ def run(args, ctx) -> int:
     started = time.perf_counter()
     # SceneError (a ConstraintLabError) is one exit-2 sentence naming the scene, via main()
     traj = simulate(args.scene, args.frames, args.dt, registry=ctx.registry(), params=params,
-                    progress=progress, **flags)
+                    progress=progress, backend=args.backend, device=args.device, **flags)
     seconds = time.perf_counter() - started
     if out is not None:
         with ctx.writing(args.out):
@@ -112,6 +118,8 @@ def run(args, ctx) -> int:
     ctx.stdout.write(
         f"{args.scene}: {traj.positions.shape[1]} particles in {traj.dim}D ({groups}); {args.frames} frames of "
         f"{args.dt:.4g} s, {used['substeps']} substeps x {used['iterations']} iterations, "
-        f"{used['gradient']} gradient, {used['scheme']}; final residual {traj.residual[-1]:.3g}; "
+        f"{used['gradient']} gradient, {used['scheme']}"
+        + (f", {args.backend} backend" + (f" on {args.device}" if args.device else "") if args.backend != "numpy" else "")
+        + f"; final residual {traj.residual[-1]:.3g}; "
         f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n")
     return ExitCode.OK

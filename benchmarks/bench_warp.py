@@ -1,0 +1,223 @@
+"""Warp backend speed: the user's error function as compiled kernels against a hand-written one.
+
+Scene as in ``bench_solver.py`` (issue 12): an N x N cloth in 3D of structural and shear
+distance constraints, two corners pinned, perturbed by 10% of the spacing, 20 colored sweeps
+(alpha = 0), device ``cpu``.  In one process, on the same starting positions:
+
+* **analytic warp (ref)**: a hand-written Warp kernel with the analytic distance gradient,
+  one launch per color (the 8 grid colors), float64 -- what a Warp user would write by hand;
+* **warp <scheme> <method>**: ``cl.Solver(scene, backend="warp", device="cpu", ...)`` through
+  the public API, ``project(20)`` (which also evaluates the residual after every sweep: one
+  more evaluation per instance) and "sweeps" (the same 20 sweeps without the residual);
+* **numpy colored central**: the numpy backend, the same two columns.
+
+Compile time is excluded from the timings (every solver is built and run once first) and
+measured separately with ``--compile``: a fresh process with empty kernel caches (first
+compile), then another with the caches filled (cached start), each building the solver and
+running one projection.
+
+Timings are the process's CPU time (``time.process_time``), the minimum over ``--repeats``
+interleaved rounds (one run of every implementation per round), so a busy machine slows
+every column alike.  Targets: colored
+central on warp >= 5x faster than numpy's colored central and <= 1.5x the analytic kernel;
+symbolic <= 1.2x; serial gauss-seidel on warp <= 3x warp colored.
+
+    python benchmarks/bench_warp.py [--sizes 64 256] [--sweeps 20] [--repeats 5] [--compile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+import constraint_lab as cl
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_solver import cloth  # noqa: E402  (the same scene)
+
+wp.config.log_level = wp.LOG_WARNING
+
+
+@wp.kernel
+def analytic_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
+                   rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64), offset: int):
+    """One color of PBD distance constraints, analytic gradient (a - b) / |a - b|."""
+    t = offset + wp.tid()
+    a = i[t]
+    b = j[t]
+    d = x[a] - x[b]
+    length = wp.length(d)
+    s = (length - rest[t]) / ((w[a] + w[b]) * length)
+    if wp.isfinite(s):
+        x[a] = x[a] - (w[a] * s) * d
+        x[b] = x[b] + (w[b] * s) * d
+
+
+class AnalyticWarp:
+    """The reference: the hand-written kernel, one recorded launch per color."""
+
+    def __init__(self, x0: np.ndarray, inv_mass: np.ndarray, colors: list[np.ndarray]):
+        i = np.concatenate([c[:, 0] for c in colors]).astype(np.int32)
+        j = np.concatenate([c[:, 1] for c in colors]).astype(np.int32)
+        self.x = wp.zeros(len(x0), dtype=wp.vec3d, device="cpu")
+        args = [self.x, wp.array(i, device="cpu"), wp.array(j, device="cpu"),
+                wp.array(np.linalg.norm(x0[i] - x0[j], axis=1), dtype=wp.float64, device="cpu"),
+                wp.array(inv_mass, dtype=wp.float64, device="cpu")]
+        offsets = np.cumsum([0] + [len(c) for c in colors])
+        self.cmds = [wp.launch(analytic_color, dim=int(offsets[k + 1] - offsets[k]), inputs=[*args, int(offsets[k])],
+                               device="cpu", record_cmd=True) for k in range(len(colors))]
+
+    def run(self, start: np.ndarray, sweeps: int) -> np.ndarray:
+        self.x.assign(start)
+        for _ in range(sweeps):
+            for cmd in self.cmds:
+                cmd.launch()
+        wp.synchronize_device("cpu")
+        return self.x.numpy()
+
+
+def timed(fn, rounds: list[float]) -> None:
+    """CPU time of this process (Warp's CPU device runs a launch on the calling thread): on a
+    shared machine, wall-clock minima favour the short runs, which fit between other
+    processes' time slices, over the long ones."""
+    t = time.process_time()
+    fn()
+    rounds.append(time.process_time() - t)
+
+
+def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
+    scene, colors, x0 = cloth(N, dim=3)
+    start = scene.positions.copy()
+    k = sum(len(c) for c in colors)
+    ref = AnalyticWarp(x0, scene.inv_mass, colors)
+
+    def solver_runs(backend: str, scheme: str, gradient: str):
+        kw = {"device": "cpu"} if backend == "warp" else {}
+        solver = cl.Solver(scene, gradient=gradient, scheme=scheme, backend=backend, **kw)
+        out = {}
+
+        def project():
+            scene.positions[...] = start
+            out["residual"] = solver.project(sweeps)[-1]
+
+        def sweeps_only():
+            b = solver.backend
+            b.refresh(scene.inv_mass, 1.0)
+            if backend == "warp":
+                b._put(b.x, start)
+                for _ in range(sweeps):
+                    b._sweep()
+                wp.synchronize_device("cpu")
+            else:
+                x = start.copy()
+                for _ in range(sweeps):
+                    b.sweep(x)
+        return project, sweeps_only, out
+
+    impls = {}
+    for scheme, gradient in [("colored", "central"), ("colored", "forward"), ("colored", "richardson"),
+                             ("colored", "symbolic"), ("gauss-seidel", "central"), ("jacobi", "central")]:
+        impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient)
+    impls["numpy colored central"] = solver_runs("numpy", "colored", "central")
+
+    times: dict[str, list[float]] = {"analytic warp (ref)": []}
+    for name in impls:
+        times[name + " | project"] = []
+        times[name + " | sweeps"] = []
+    ref.run(start, sweeps)  # warm (compiled before timing)
+    for name, (project, sweeps_only, _) in impls.items():
+        project()
+        sweeps_only()
+    ref_x = ref.run(start, sweeps)
+    for r in range(repeats):  # interleaved rounds: load on a shared machine hits every column
+        timed(lambda: ref.run(start, sweeps), times["analytic warp (ref)"])
+        for name, (project, sweeps_only, _) in impls.items():
+            if name.startswith("numpy") and r >= numpy_repeats:
+                continue
+            timed(project, times[name + " | project"])
+            timed(sweeps_only, times[name + " | sweeps"])
+    best = {name: min(ts) for name, ts in times.items()}
+    t_ref = best["analytic warp (ref)"]
+    ci = k * sweeps
+    print(f"\n{N}x{N} cloth, 3D: {k} constraints, {len(colors)} colors, {sweeps} sweeps, "
+          f"device cpu ({ci} constraint-iterations)")
+    print(f"{'implementation':44s} {'ms':>9s} {'ns/c-it':>8s} {'x ref':>7s}  final residual")
+    print(f"{'analytic warp (ref)':44s} {t_ref * 1e3:9.2f} {t_ref / ci * 1e9:8.1f} {1.0:7.2f}")
+    for name, (_, _, out) in impls.items():
+        for col in ("project", "sweeps"):
+            t = best[f"{name} | {col}"]
+            res = f"  {out['residual']:.2e}" if col == "project" else ""
+            print(f"{name + ' | ' + col:44s} {t * 1e3:9.2f} {t / ci * 1e9:8.1f} {t / t_ref:7.2f}{res}")
+    scene.positions[...] = start
+    print(f"reference final residual {max(np.abs(np.linalg.norm(ref_x[c[:, 0]] - ref_x[c[:, 1]], axis=1) - np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1)).max() for c in colors):.2e}")
+
+    def ratio(a, b):
+        return best[a] / best[b]
+
+    s = "sweeps"
+    print("targets (sweeps only; project in brackets):")
+    print(f"  numpy colored central / warp colored central = "
+          f"{ratio(f'numpy colored central | {s}', f'warp colored central | {s}'):.1f}x  (>= 5) "
+          f"[{ratio('numpy colored central | project', 'warp colored central | project'):.1f}x]")
+    print(f"  warp colored central / analytic = {ratio(f'warp colored central | {s}', 'analytic warp (ref)'):.2f}  (<= 1.5) "
+          f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]")
+    print(f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
+          f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]")
+    print(f"  warp gauss-seidel / warp colored (central) = "
+          f"{ratio(f'warp gauss-seidel central | {s}', f'warp colored central | {s}'):.2f}  (<= 3)")
+
+
+COMPILE_SNIPPET = """
+import time, sys
+t0, c0 = time.perf_counter(), time.process_time()
+import numpy as np, constraint_lab as cl
+sys.path.insert(0, {bench!r})
+from bench_solver import cloth
+scene, _, _ = cloth(64, dim=3)
+t1, c1 = time.perf_counter(), time.process_time()
+solver = cl.Solver(scene, backend="warp", device="cpu")
+solver.project(1)
+t2, c2 = time.perf_counter(), time.process_time()
+print(f"{{t1 - t0:.2f}} {{t2 - t1:.2f}} {{c2 - c1:.2f}}")
+"""
+
+
+def compile_times() -> None:
+    """First compile (empty caches) and cached start, each in a fresh process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, WARP_CACHE_PATH=os.path.join(tmp, "warp"),
+                   CONSTRAINT_LAB_WARP_CACHE=os.path.join(tmp, "cl"))
+        code = COMPILE_SNIPPET.format(bench=str(Path(__file__).parent))
+        for label in ("first compile (empty caches)", "cached start"):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                 check=True).stdout.split()
+            print(f"{label:30s}: imports + scene {float(out[0]):.2f} s; Solver(backend='warp') + "
+                  f"first project {float(out[1]):.2f} s wall, {float(out[2]):.2f} s CPU")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[64, 256])
+    ap.add_argument("--sweeps", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--compile", action="store_true", help="also measure first-compile and cached-start times")
+    args = ap.parse_args()
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}")
+    if args.compile:
+        compile_times()
+    for N in args.sizes:
+        bench(N, args.sweeps, args.repeats, numpy_repeats=args.repeats if N <= 64 else 2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,745 @@
+"""The Warp backend: the traced error function as compiled kernels, on CPU or CUDA.
+
+``cl.Solver(scene, ..., backend="warp", device=None)`` runs the same plan as the numpy
+backend (the same batches, colors and order, from :class:`~.schemes.Plan`) with NVIDIA Warp
+(``pip install 'constraint-lab[warp]'``).  Per constraint type and dimension ONE Warp module is
+generated (:func:`module_source`) from the sympy trace the codegen uses
+(:func:`constraint_lab.codegen.warp_module.function_source`): the ``@wp.func`` of ``C`` and of
+its exact gradient, the finite differences of ``C`` in the kernel with the numpy backend's
+step rule, the XPBD update of :func:`~.kernel.xpbd_update`, and per gradient method two
+kernels:
+
+* ``block_<method>`` -- thread ``i`` projects instance ``i`` of a block: gather, ``C`` and
+  the gradient, the correction, then scatter.  ``colored`` launches it once per color (no
+  particle repeats in a color, so plain stores scatter); ``jacobi`` once over every instance
+  from the positions of the start of the sweep, the corrections accumulated with atomic adds
+  and applied by one more launch;
+* ``serial_<method>`` -- one thread walks a batch in its exact order: serial Gauss-Seidel,
+  the reference order at compiled speed.
+
+One module (compiled once per machine, then served from Warp's kernel cache) holds every
+method and scheme.  Everything is float64.
+
+The generated source is written to a real file (Warp reads a kernel's source) under
+:func:`source_folder` and is deterministic per (constraint, dimension): Warp's on-disk kernel
+cache then serves later processes without compiling.  ``project`` and ``step`` copy the
+scene's positions, velocities and masses to the device at the start of the call and back at
+the end; in between everything stays on the device, and nothing is allocated per sweep.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import NotTraceable, SceneError
+from ..gradients import EXACT_METHOD, METHODS
+from ..gradients.quotients import NOISE_ULPS
+from ..gradients.steps import EPS, relative_step
+from .backends import Backend
+from .kernel import DEGENERATE
+from .schemes import Plan, Scheme
+
+__all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
+
+_COMBINE = {  # gradients.quotients, written for one coordinate: v<k> = C(x + offsets[k] h)
+    "forward": ["g[r * N + j] = quotient(v0[r], f0[r], y0 - xj)"],
+    "central": ["g[r * N + j] = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))"],
+    "richardson": ["full = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))",
+                   "half = quotient(v2[r], v3[r], (y2 - xj) - (y3 - xj))",
+                   "g[r * N + j] = (wp.float64(4.0) * half - full) / wp.float64(3.0)"],
+}
+FD_KERNELS = tuple(m for m in METHODS.fd if m in _COMBINE)
+"""Finite-difference methods of the method table computed in the kernel (with the exact
+gradient, :data:`~constraint_lab.gradients.EXACT_METHOD`): the table's offsets and default
+steps, the quotients of :mod:`constraint_lab.gradients.quotients`.  Complex step has no Warp
+type; a method added to the table later runs on numpy until it has a combine line here."""
+
+
+NOISE = NOISE_ULPS * EPS  # a difference below this is rounding (gradients.quotients.quotient)
+
+
+def warp_module():
+    """``import warp`` (quiet: Warp's greeting and per-module load lines are for Warp's own
+    users), or :class:`SceneError` saying how to install it."""
+    try:
+        import warp as wp
+    except ImportError as exc:
+        raise SceneError(f"solver backend 'warp' needs NVIDIA Warp, which is not importable ({exc}); "
+                         "pip install 'constraint-lab[warp]' (or warp-lang)") from None
+    if not getattr(wp, "_constraint_lab_quiet", False):
+        if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
+            wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+        else:  # older Warp
+            wp.config.quiet = True
+        wp._constraint_lab_quiet = True
+    return wp
+
+
+def source_folder() -> Path:
+    """Where generated modules are written: ``$CONSTRAINT_LAB_WARP_CACHE``, else
+    ``$XDG_CACHE_HOME/constraint_lab/warp`` (``~/.cache/constraint_lab/warp``)."""
+    env = os.environ.get("CONSTRAINT_LAB_WARP_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "constraint_lab" / "warp"
+
+
+# --------------------------------------------------------------------------- source
+
+
+def _lines(*parts: str) -> str:
+    return "\n".join(parts)
+
+
+def module_source(constraint, d: int) -> str:
+    """The Warp module of one constraint in ``d`` dimensions (deterministic text).
+
+    Raises :class:`constraint_lab.NotTraceable` when the error function cannot be traced or
+    printed as Warp."""
+    from ..codegen.warp_module import function_source, make
+
+    k = make(constraint, d, "cl")
+    arity, rows = constraint.arity, constraint.rows_for(d)
+    n = arity * d
+    n_params = k.n_params
+    inequality = constraint.kind == "inequality"
+    F = "cl"
+    src = [
+        f'"""Generated by constraint_lab for constraint {constraint.name!r} in {d}D; do not edit."""',
+        "",
+        "import warp as wp",
+        "",
+        function_source(k),
+        "",
+        f"ARITY = {arity}",
+        f"D = {d}",
+        f"N = {n}",
+        f"ROWS = {rows}",
+        f"NP = {max(n_params, 1)}",
+        f"cl_w = wp.types.vector(length={arity}, dtype=wp.float64)",
+    ]
+    if rows > 1:
+        src.append(f"cl_m = wp.types.matrix(shape=({rows}, {rows}), dtype=wp.float64)")
+    f64 = "wp.float64"
+    zero, one = f"{f64}(0.0)", f"{f64}(1.0)"
+
+    # --- the length scale: gradients.steps.length_scale_of_points, operation for operation
+    ls = ["", "", "@wp.func", f"def length_scale(x: {F}_x):"]
+    if arity == 2:
+        terms = " + ".join(f"(x[{c}] - x[{d + c}]) * (x[{c}] - x[{d + c}])" for c in range(d))
+        ls += [f"    scale = wp.sqrt({terms}) * {f64}(0.5)"]
+    else:
+        for c in range(d):
+            total = " + ".join(f"x[{a * d + c}]" for a in range(arity))
+            ls.append(f"    m{c} = ({total}) / {f64}({float(arity)!r})")
+        ls.append(f"    sq = {zero}")
+        for a in range(arity):
+            ls.append("    sq = sq + " + " + ".join(f"(x[{a * d + c}] - m{c}) * (x[{a * d + c}] - m{c})"
+                                                    for c in range(d)))
+        ls.append(f"    scale = wp.sqrt(sq / {f64}({float(arity)!r}))")
+    ls += [f"    if not (scale > {zero} and wp.isfinite(scale)):",
+           f"        scale = {one}",
+           "    return scale"]
+    src += ls
+
+    src += [
+        "", "",
+        "@wp.func",
+        "def quotient(f1: wp.float64, f0: wp.float64, step: wp.float64):",
+        "    # gradients.finite._quotient: rounding noise is no slope; no step taken is NaN",
+        "    num = f1 - f0",
+        "    q = num / step",
+        f"    if wp.abs(num) <= wp.abs(f1) * {f64}({NOISE!r}):",
+        f"        q = {zero}",
+        f"    if step == {zero}:",
+        f"        q = {zero} / {zero}",
+        "    return q",
+        "", "",
+        "@wp.func",
+        f"def shifted(y: {F}_x, j: int, v: wp.float64):",
+        "    z = y",
+        "    z[j] = v",
+        "    return z",
+        "", "",
+    ]
+    # --- finite differences, one function per method; every loop has a constant trip count
+    # (unrolled by Warp: vector indices become constants and the vectors live in registers)
+    for method in FD_KERNELS:
+        offsets = [float(o.real) for o in METHODS[method].offsets]
+        src += ["", "", "@wp.func",
+                f"def fd_{method}(x: {F}_x, p: {F}_p, f0: {F}_c, rel: wp.float64):",
+                f"    # gradients.finite, {method}: the step is relative to the length scale and",
+                "    # the divisor is the step actually taken, (x + o h) - x",
+                "    h = rel * length_scale(x)",
+                f"    g = {F}_grad()",
+                "    for j in range(N):",
+                "        xj = x[j]"]
+        for k, o in enumerate(offsets):
+            shift = "h" if o == 1.0 else f"({f64}({o!r}) * h)"
+            src += [f"        y{k} = xj + {shift}",
+                    f"        v{k} = {F}_value(shifted(x, j, y{k}), p)"]
+        src.append("        for r in range(ROWS):")
+        src += ["            " + line for line in _COMBINE[method]]
+        src.append("    return g")
+
+    def overflow_check(no_dlam: str) -> list[str]:
+        # a finite but astronomically large step overflowed: skip it (x - x is 0 for every
+        # finite x, NaN for inf and NaN, so one test covers all coordinates)
+        return [f"    probe = {zero}",
+                "    for j in range(N):",
+                "        probe = probe + (dx[j] - dx[j])",
+                "    if not wp.isfinite(probe):",
+                f"        dlam = {no_dlam}",
+                f"        dx = {F}_x()"]
+
+    # --- the XPBD correction: kernel.xpbd_update for one instance
+    src += ["", "", "@wp.func",
+            f"def correction(C: {F}_c, G: {F}_grad, w: {F}_w, lam: {F}_c, at: wp.float64, "
+            "scale: wp.float64):"]
+    if rows == 1:
+        src += [
+            f"    wg = {F}_x()",
+            f"    wg2 = {zero}",
+            "    for j in range(N):",
+            "        wg[j] = w[j // D] * G[j]",
+            "    for j in range(N):",
+            "        wg2 = wg2 + wg[j] * G[j]",
+            "    dlam = (-C[0] - at * lam[0]) / (wg2 + at)",
+            f"    ok = wg2 > {f64}({DEGENERATE!r}) and wp.isfinite(dlam * wg2)",
+        ]
+        if inequality:
+            src.append(f"    dlam = wp.max(lam[0] + dlam, {zero}) - lam[0]")
+        src += [
+            "    if not ok:",
+            f"        dlam = {zero}",
+            f"        wg = {F}_x()",
+            "    dlam = dlam * scale",
+            "    dx = wg * dlam",
+            *overflow_check(zero),
+            f"    out = {F}_c()",
+            "    out[0] = dlam",
+            "    return dx, out",
+        ]
+    else:
+        src += [
+            f"    WG = {F}_grad()",
+            "    for r in range(ROWS):",
+            "        for j in range(N):",
+            "            WG[r * N + j] = G[r * N + j] * w[j // D]",
+            f"    A = cl_m()",
+            "    for r in range(ROWS):",
+            "        for s in range(ROWS):",
+            f"            acc = {zero}",
+            "            for j in range(N):",
+            "                acc = acc + WG[r * N + j] * G[s * N + j]",
+            "            A[r, s] = acc",
+            f"    rhs = {F}_c()",
+            "    for r in range(ROWS):",
+            "        rhs[r] = -C[r] - at * lam[r]",
+        ]
+        if inequality:
+            src += [
+                "    # rows that are satisfied and carry no push drop out of the block system",
+                f"    active = {F}_c()",
+                "    for r in range(ROWS):",
+                f"        active[r] = wp.where(C[r] < {zero} or lam[r] > {zero}, {one}, {zero})",
+                "    for r in range(ROWS):",
+                "        for s in range(ROWS):",
+                f"            A[r, s] = A[r, s] * (active[r] * active[s]) + wp.where(r == s, {one} - active[r], {zero})",
+                "        rhs[r] = wp.where(active[r] > " + zero + ", rhs[r], " + zero + ")",
+                "        for j in range(N):",
+                "            WG[r * N + j] = WG[r * N + j] * active[r]",
+            ]
+        src += [
+            "    for r in range(ROWS):",
+            "        A[r, r] = A[r, r] + at",
+            f"    size = {zero}",
+            "    for r in range(ROWS):",
+            "        size = size + A[r, r]",
+            f"    size = size / {f64}({float(rows)!r})",
+            f"    ok = size > {f64}({DEGENERATE!r})",
+            "    for r in range(ROWS):",
+            "        if not wp.isfinite(rhs[r]):",
+            "            ok = bool(False)",
+            "        for s in range(ROWS):",
+            "            if not wp.isfinite(A[r, s]):",
+            "                ok = bool(False)",
+            "    if not ok:",
+            "        A = wp.identity(n=ROWS, dtype=wp.float64)",
+            "        size = " + one,
+            "    # Gaussian elimination with partial pivoting (LAPACK's gesv); det from the pivots",
+            "    LU = A",
+            "    b = rhs",
+            f"    det = {one}",
+            "    for kk in range(ROWS):",
+            "        piv = kk",
+            "        best = wp.abs(LU[kk, kk])",
+            "        for r in range(kk + 1, ROWS):",
+            "            if wp.abs(LU[r, kk]) > best:",
+            "                best = wp.abs(LU[r, kk])",
+            "                piv = r",
+            "        if piv != kk:",
+            "            det = -det",
+            "            for s in range(ROWS):",
+            "                t = LU[kk, s]",
+            "                LU[kk, s] = LU[piv, s]",
+            "                LU[piv, s] = t",
+            "            t = b[kk]",
+            "            b[kk] = b[piv]",
+            "            b[piv] = t",
+            "        det = det * LU[kk, kk]",
+            "        for r in range(kk + 1, ROWS):",
+            "            f = LU[r, kk] / LU[kk, kk]",
+            "            for s in range(kk, ROWS):",
+            "                LU[r, s] = LU[r, s] - f * LU[kk, s]",
+            "            b[r] = b[r] - f * b[kk]",
+            f"    bound = {f64}(1e-12)",
+            "    for r in range(ROWS):",
+            "        bound = bound * size",
+            "    if not wp.abs(det) > bound:",
+            "        ok = bool(False)",
+            f"    dlam = {F}_c()",
+            "    if ok:",
+            "        for q in range(ROWS):",
+            "            kk = ROWS - 1 - q",
+            "            acc = b[kk]",
+            "            for s in range(kk + 1, ROWS):",
+            "                acc = acc - LU[kk, s] * dlam[s]",
+            "            dlam[kk] = acc / LU[kk, kk]",
+        ]
+        if inequality:
+            src += ["    for r in range(ROWS):",
+                    f"        dlam[r] = wp.max(lam[r] + dlam[r], {zero}) - lam[r]"]
+        src += [
+            "    for r in range(ROWS):",
+            "        if not wp.isfinite(dlam[r]):",
+            "            ok = bool(False)",
+            "    if not ok:",
+            f"        dlam = {F}_c()",
+            f"        WG = {F}_grad()",
+            "    dlam = dlam * scale",
+            f"    dx = {F}_x()",
+            "    for j in range(N):",
+            f"        acc = {zero}",
+            "        for r in range(ROWS):",
+            "            acc = acc + WG[r * N + j] * dlam[r]",
+            "        dx[j] = acc",
+            *overflow_check(f"{F}_c()"),
+            "    return dx, dlam",
+        ]
+
+    arrays = ("pos: wp.array(dtype=wp.float64), idx: wp.array2d(dtype=wp.int32), "
+              "prm: wp.array2d(dtype=wp.float64), comp: wp.array(dtype=wp.float64), "
+              "lam: wp.array2d(dtype=wp.float64), scale: wp.array(dtype=wp.float64), "
+              "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
+    # Per gradient method two kernels: one block (a color, or Jacobi's all-at-once) and the
+    # serial walk.  Each holds only its own method's code; all live in this one module (one
+    # compile per constraint and dimension).
+    src += ["", "", "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})"]
+
+    def body(indent: str, grad: list[str], store: list[str]) -> list[str]:
+        lines = [
+            f"x = {F}_x()",
+            f"w = {F}_w()",
+            "for a in range(ARITY):",
+            "    q = idx[i, a]",
+            "    w[a] = inv_mass[q]",
+            "    for c in range(D):",
+            "        x[a * D + c] = pos[q * D + c]",
+            f"p = {F}_p()",
+            "for k in range(NP):",
+            "    p[k] = prm[i, k]",
+            f"lam_i = {F}_c()",
+            "for r in range(ROWS):",
+            "    lam_i[r] = lam[i, r]",
+            *grad,
+            "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, scale[i])",
+            "for r in range(ROWS):",
+            "    lam[i, r] = lam_i[r] + dlam[r]",
+            "for a in range(ARITY):",
+            "    q = idx[i, a]",
+            "    for c in range(D):",
+            *["        " + line for line in store],
+        ]
+        return [indent + line for line in lines]
+
+    for method in FD_KERNELS + (EXACT_METHOD,):
+        if method == EXACT_METHOD:
+            grad = [f"C, G = {F}_value_and_gradient(x, p)"]
+        else:
+            grad = [f"C = {F}_value(x, p)", f"G = fd_{method}(x, p, C, rel)"]
+        src += [
+            "", "",
+            "@wp.kernel",
+            f"def block_{method}(simultaneous: int, offset: int, {arrays}, acc: wp.array(dtype=wp.float64)):",
+            "    # one block: thread i projects instance offset + i.  A color (simultaneous = 0):",
+            "    # no particle repeats, plain stores scatter.  Jacobi (1): every instance from the",
+            "    # start-of-sweep positions, corrections summed into acc (applied by the caller).",
+            "    i = offset + wp.tid()",
+            *body("    ", grad, ["if simultaneous != 0:",
+                                 "    wp.atomic_add(acc, q * D + c, dx[a * D + c])",
+                                 "else:",
+                                 "    pos[q * D + c] = x[a * D + c] + dx[a * D + c]"]),
+            "", "",
+            "@wp.kernel",
+            f"def serial_{method}(start: int, stop: int, {arrays}):",
+            "    # serial Gauss-Seidel: one thread walks the instances in their exact order",
+            "    for i in range(start, stop):",
+            *body("        ", grad, ["pos[q * D + c] = x[a * D + c] + dx[a * D + c]"]),
+        ]
+    src += ["", ""]
+    src += [
+        "@wp.kernel",
+        "def violation(pos: wp.array(dtype=wp.float64), idx: wp.array2d(dtype=wp.int32), "
+        "prm: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.float64), slot: int):",
+        "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
+        "    # non-finite instance is left out",
+        "    i = wp.tid()",
+        f"    x = {F}_x()",
+        "    for a in range(ARITY):",
+        "        q = idx[i, a]",
+        "        for c in range(D):",
+        "            x[a * D + c] = pos[q * D + c]",
+        f"    p = {F}_p()",
+        "    for k in range(NP):",
+        "        p[k] = prm[i, k]",
+        f"    C = {F}_value(x, p)",
+        f"    v = {zero}",
+        "    finite = bool(True)",
+        "    for r in range(ROWS):",
+        (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
+        "        if not wp.isfinite(C[r]):",
+        "            finite = bool(False)",
+        "        v = wp.max(v, e)",
+        "    if finite:",
+        "        wp.atomic_max(out, slot, v)",
+        "",
+    ]
+    return _lines(*src)
+
+
+STEP_SOURCE = '''"""Generated by constraint_lab: the Warp backend's time-stepping kernels; do not edit."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def predict(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+            x_prev: wp.array(dtype=wp.float64), kick: wp.array(dtype=wp.float64),
+            movable: wp.array(dtype=wp.float64), decay: wp.float64, damped: int, h: wp.float64):
+    # solver.step: v *= exp(-damping h) (before the kick); v += g h; pins keep v = 0; predict
+    k = wp.tid()
+    vk = v[k]
+    if damped != 0:
+        vk = vk * decay
+    vk = (vk + kick[k]) * movable[k]
+    v[k] = vk
+    x_prev[k] = x[k]
+    x[k] = x[k] + vk * h
+
+
+@wp.kernel
+def velocities(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+               x_prev: wp.array(dtype=wp.float64), h: wp.float64):
+    k = wp.tid()
+    v[k] = (x[k] - x_prev[k]) / h
+
+
+@wp.kernel
+def apply(x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
+    k = wp.tid()
+    x[k] = x[k] + acc[k]
+'''
+
+
+_MODULES: dict[str, Any] = {}
+
+
+def load_source(source: str, stem: str):
+    """Import generated source as a module of its own (written once, atomically, to a file
+    named after its hash: Warp reads a kernel's source from its file)."""
+    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    name = f"cl_warp_{stem}_{digest}"
+    if name in _MODULES:
+        return _MODULES[name]
+    folder = source_folder()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{name}.py"
+        if not path.is_file() or path.read_text() != source:
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(source)
+            os.replace(tmp, path)
+    except OSError as exc:
+        raise SceneError(f"the warp backend cannot write its generated kernels to {folder} ({exc}); "
+                         "set CONSTRAINT_LAB_WARP_CACHE to a writable folder") from None
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # Warp looks a kernel's module up by name
+    spec.loader.exec_module(module)
+    _MODULES[name] = module
+    return module
+
+
+def _stem(name: str) -> str:
+    return "".join(ch if ch.isascii() and (ch.isalnum() or ch == "_") else "_" for ch in name)[:40]
+
+
+_BY_CONSTRAINT: "weakref.WeakKeyDictionary[Any, dict[int, Any]]" = weakref.WeakKeyDictionary()
+"""Per constraint object and dimension, its loaded module: printing the trace is the slow
+part of building a solver once the kernels are in Warp's cache."""
+
+
+def constraint_module(constraint, d: int):
+    """The compiled-on-first-launch Warp module of ``constraint`` in ``d`` dims; raises
+    :class:`NotTraceable` naming the constraint, the reason, and that numpy runs it."""
+    known = _BY_CONSTRAINT.setdefault(constraint, {})
+    if d in known:
+        return known[d]
+    try:
+        source = module_source(constraint, d)
+    except NotTraceable as exc:
+        reason = getattr(exc, "reason", str(exc))
+        raise NotTraceable(constraint.name, f"{reason}. The warp backend compiles the traced "
+                                            "error function; the numpy backend (backend='numpy') "
+                                            "runs this constraint as it is") from None
+    known[d] = load_source(source, f"{_stem(constraint.name)}_{d}d")
+    return known[d]
+
+
+# --------------------------------------------------------------------------- the backend
+
+
+class _Batch:
+    """Device arrays of one plan batch, in block order."""
+
+    def __init__(self, wp, module, batch, d: int, device):
+        c = batch.constraint
+        order = batch.order
+        self.module = module
+        self.rows = c.rows_for(d)
+        self.size = int(order.size)
+        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32), dtype=wp.int32,
+                            device=device)
+        cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1)
+                for name in c.param_specs]
+        prm = np.concatenate(cols, axis=1) if cols else np.zeros((self.size, 0))
+        if prm.shape[1] == 0:
+            prm = np.zeros((self.size, 1))  # the unused slot
+        self.prm = wp.array(np.ascontiguousarray(prm), dtype=wp.float64, device=device)
+        self.comp = wp.array(np.ascontiguousarray(batch.compliance[order], dtype=float), dtype=wp.float64,
+                             device=device)
+        self.lam = wp.zeros((self.size, self.rows), dtype=wp.float64, device=device)
+        self.scale = wp.array(np.ones(self.size), dtype=wp.float64, device=device)
+        # blocks as (offset, count) into the batch's block order
+        self.blocks, at = [], 0
+        for blk in batch.blocks:
+            if len(blk):
+                self.blocks.append((at, len(blk)))
+            at += len(blk)
+        # Blocks of one instance each (serial Gauss-Seidel, or colors of one) are projected by
+        # one thread walking the batch: the same order, one launch instead of one per instance.
+        self.serial = len(self.blocks) > 1 and all(count == 1 for _, count in self.blocks)
+
+
+class WarpBackend(Backend):
+    """The plan as Warp kernels (see the module docstring)."""
+
+    name = "warp"
+    GRADIENTS = FD_KERNELS + (EXACT_METHOD,)
+    """The gradient methods this backend runs (no complex step: Warp has no complex type)."""
+
+    @classmethod
+    def check_device(cls, device: Any) -> str:
+        wp = warp_module()
+        wp.init()
+        try:
+            dev = wp.get_device(device)
+        except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
+            available = ", ".join(str(x) for x in wp.get_devices())
+            raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
+                             f"{available})") from None
+        return str(dev)
+
+    def __init__(self, plan: Plan, *, gradient: str, step: float | None, device: Any = None):
+        super().__init__(plan, gradient=gradient, step=step, device=device)
+        if gradient not in self.GRADIENTS:
+            available = ", ".join(self.GRADIENTS)
+            raise SceneError(f"gradient {gradient!r} is not available on the warp backend ("
+                             + ("Warp has no complex type; " if gradient == "complex" else "")
+                             + f"choose from {available}, or use backend='numpy')")
+        self.rel = 0.0 if gradient == EXACT_METHOD else relative_step(METHODS[gradient].default_step, step)
+        wp = self.wp = warp_module()
+        dev = self.device = self.check_device(device)
+        modules = {}
+        for b in plan.batches:  # every constraint is compiled-or-refused before anything moves
+            key = id(b.constraint)
+            if key not in modules:
+                modules[key] = constraint_module(b.constraint, plan.d)
+        self.steps = load_source(STEP_SOURCE, "steps")
+        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev) for b in plan.batches]
+        for db in self.batches:
+            db.block = getattr(db.module, f"block_{gradient}")
+            db.serial_kernel = getattr(db.module, f"serial_{gradient}")
+        size = plan.n * plan.d
+        self.x = wp.zeros(size, dtype=wp.float64, device=dev)
+        self.v = wp.zeros(size, dtype=wp.float64, device=dev)
+        self.x_prev = wp.zeros(size, dtype=wp.float64, device=dev)
+        self.kick = wp.zeros(size, dtype=wp.float64, device=dev)
+        self.movable = wp.zeros(size, dtype=wp.float64, device=dev)
+        self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
+        self.acc = wp.zeros(size if plan.scheme.simultaneous else 0, dtype=wp.float64, device=dev)
+        self.history = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.inv_dt2 = 1.0
+        self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
+        self._record()
+
+    def _record(self) -> None:
+        """Record every launch of a sweep once (``wp.launch(..., record_cmd=True)``): replaying
+        a recorded launch skips packing its arguments, which for a launch per color costs as
+        much as a small color's work.  Only ``inv_dt2`` (per refresh) and the residual's slot
+        (per sweep) change afterwards."""
+        wp, dev = self.wp, self.device
+
+        def record(kernel, dim, inputs):
+            return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True)
+
+        self._sweep_cmds = []
+        if self.plan.scheme.simultaneous:
+            for db in self.batches:
+                for offset, count in db.blocks:
+                    self._sweep_cmds.append(record(db.block, count, [1, offset, *self._inputs(db), self.acc]))
+        else:
+            for db in self.batches:  # block after block, each seeing the corrections before it
+                if db.serial:
+                    self._sweep_cmds.append(record(db.serial_kernel, 1, [0, db.size, *self._inputs(db)]))
+                    continue
+                for offset, count in db.blocks:
+                    self._sweep_cmds.append(record(db.block, count, [0, offset, *self._inputs(db), self.acc]))
+        self._apply_cmd = (record(self.steps.apply, self.acc.shape[0], [self.x, self.acc])
+                           if self.acc.shape[0] else None)
+        self._residual_cmds = [record(db.module.violation, db.size, [self.x, db.idx, db.prm, self.history, 0])
+                               for db in self.batches if db.size]
+
+    # ----------------------------------------------------------------- transfers
+
+    def _put(self, dst, host: np.ndarray) -> None:
+        dst.assign(np.ascontiguousarray(host, dtype=float).reshape(-1))
+
+    def _get(self, src, host: np.ndarray) -> None:
+        host.reshape(-1)[...] = src.numpy()
+
+    # ----------------------------------------------------------------- the seam
+
+    def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
+        if float(inv_dt2) != self.inv_dt2:
+            self.inv_dt2 = float(inv_dt2)
+            for cmd in self._sweep_cmds:
+                cmd.set_param_by_name("inv_dt2", self.inv_dt2)
+        self._put(self.inv_mass, inv_mass)
+        if self._scheme_refresh:  # the scheme's per-block factors (Jacobi's relaxation)
+            plan = self.plan
+            for blk in plan.blocks:
+                blk.refresh(inv_mass, inv_dt2)
+            plan.scheme.refresh(plan)
+            for b, db in zip(plan.batches, self.batches):
+                scale = np.concatenate([np.ones(len(blk)) if blk.scale is None else blk.scale
+                                        for blk in b.blocks]) if b.blocks else np.ones(0)
+                self._put(db.scale, scale)
+        self.reset()
+
+    def reset(self) -> None:
+        for db in self.batches:
+            db.lam.zero_()
+
+    def sweep(self, x: np.ndarray) -> None:
+        self._put(self.x, x)
+        self._sweep()
+        self._get(self.x, x)
+
+    def residual(self, x: np.ndarray) -> float:
+        self._put(self.x, x)
+        self._ensure_history(1)
+        self.history.zero_()
+        self._residual(0)
+        return float(self.history.numpy()[0])
+
+    def lambdas(self) -> list[np.ndarray]:
+        return self.plan.lambdas([db.lam.numpy().copy() for db in self.batches])
+
+    # ----------------------------------------------------------------- device loops
+
+    def _inputs(self, db):
+        return [self.x, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
+                self.rel]
+
+    def _sweep(self) -> None:
+        if self.plan.scheme.simultaneous:
+            self.acc.zero_()
+        for cmd in self._sweep_cmds:
+            cmd.launch()
+        if self._apply_cmd is not None:
+            self._apply_cmd.launch()
+
+    def _ensure_history(self, n: int) -> None:
+        if self.history.shape[0] < n:
+            self.history = self.wp.zeros(n, dtype=self.wp.float64, device=self.device)
+            for cmd in self._residual_cmds:
+                cmd.set_param_by_name("out", self.history)
+
+    def _residual(self, slot: int) -> None:
+        for cmd in self._residual_cmds:
+            cmd.set_param_by_name("slot", slot)
+            cmd.launch()
+
+    # ----------------------------------------------------------------- whole calls
+
+    def project(self, x: np.ndarray, inv_mass: np.ndarray, iterations: int, inv_dt2: float) -> list[float]:
+        self.refresh(inv_mass, inv_dt2)
+        self._put(self.x, x)
+        self._ensure_history(iterations)
+        self.history.zero_()
+        for s in range(iterations):
+            self._sweep()
+            self._residual(s)
+        self._get(self.x, x)
+        return [float(r) for r in self.history.numpy()[:iterations]]
+
+    def step(self, x: np.ndarray, v: np.ndarray, inv_mass: np.ndarray, *, h: float, substeps: int,
+             iterations: int, gravity: np.ndarray, damping: float) -> None:
+        wp, dev = self.wp, self.device
+        movable = (inv_mass > 0)[:, None]
+        self._put(self.kick, np.broadcast_to(np.where(movable, gravity * h, 0.0), x.shape))
+        self._put(self.movable, np.broadcast_to(movable, x.shape).astype(float))
+        decay = math.exp(-damping * h)
+        self.refresh(inv_mass, 1.0 / (h * h))
+        self._put(self.x, x)
+        self._put(self.v, v)
+        size = self.x.shape[0]
+        if not size:
+            return
+        for substep in range(substeps):
+            if substep:
+                self.reset()
+            wp.launch(self.steps.predict, dim=size, inputs=[self.x, self.v, self.x_prev, self.kick,
+                                                            self.movable, decay, int(decay != 1.0), h],
+                      device=dev)
+            for _ in range(iterations):
+                self._sweep()
+            wp.launch(self.steps.velocities, dim=size, inputs=[self.x, self.v, self.x_prev, h], device=dev)
+        self._get(self.x, x)
+        self._get(self.v, v)

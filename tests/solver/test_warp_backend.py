@@ -1,0 +1,231 @@
+"""The Warp backend reproduces the numpy backend (the reference) to rounding.
+
+Every standard constraint, every scheme, every gradient method both backends have: the same
+scene projected 15 sweeps on each must end within ``1e-9`` of the scene's size; time steps
+(gravity, damping, substeps, pins) likewise.  Plus the XPBD hanging spring on Warp, the refusals
+(an untraceable constraint, complex step, an unknown device) and the CUDA device when there is
+one.  Warp compiles one module per (constraint, dimension), once per machine (Warp's kernel
+cache); the solvers are shared by the tests of a module, so the whole file costs a few compiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+from constraint_lab.harness.sampling import draw_samples
+from constraint_lab.solver import SCHEMES
+
+wp = pytest.importorskip("warp")
+from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402  (needs warp)
+
+WARP_METHODS = list(WarpBackend.GRADIENTS)  # every method of the table the backend has
+SWEEPS = 15
+TOLERANCE = 1e-9  # max position difference after SWEEPS sweeps, relative to the scene's size
+FORWARD_TOLERANCE = 3 * np.finfo(float).eps ** 0.5
+"""Forward differences carry the O(sqrt(eps)) rounding noise of the value itself: the two
+backends evaluate C with differently rounded formulas (the user's numpy code, the traced
+expression), so their forward gradients differ by ~sqrt(eps) relative, and so do the
+corrections (docs/backends.md).  Central, Richardson and the exact gradient meet 1e-9."""
+INSTANCES = 6
+
+needs_cuda = pytest.mark.skipif(not any(d.is_cuda for d in wp.get_devices()),
+                                reason="no CUDA device (the same kernels run on the CPU device)")
+
+
+def _cases():
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    # every standard constraint in its last declared dim, and distance in 2D too: one module
+    # (one compile) per case
+    return [(c, c.dims[-1]) for c in stdlib.values()] + [(stdlib["distance"], 2)]
+
+
+CASES = _cases()
+
+
+def build_scene(c: cl.Constraint, d: int, seed: int = 3) -> cl.Scene:
+    """``INSTANCES`` sampled configurations of ``c`` on their own particles (the sampler's
+    params), plus as many instances linking neighbouring configurations (sharing particles, so
+    the colored scheme has more than one color and Jacobi more than one instance per
+    particle), at the harness's perturbed poses; random masses, one pin."""
+    s = draw_samples(c, d, INSTANCES, seed)
+    a = c.arity
+    rest = s.rest.reshape(-1, d)
+    rng = np.random.default_rng(seed)
+    inv_mass = rng.uniform(0.5, 2.0, len(rest))
+    inv_mass[0] = 0.0
+    scene = cl.Scene(rest, inv_mass=inv_mass)
+    own = np.arange(INSTANCES * a).reshape(INSTANCES, a)
+    params = {k: np.asarray(v) for k, v in s.params.items()}
+    scene.add(c, own, compliance=np.where(np.arange(INSTANCES) % 2, 1e-3, 0.0), **params)
+    if a > 1:
+        links = np.concatenate([own[:-1, :a - 1], own[1:, :1]], axis=1)  # share particles
+        given = {k: params[k][: INSTANCES - 1] for k in s.given if np.ndim(params[k])}
+        scene.add(c, links, compliance=1e-4, **given)
+    scene.positions[...] = s.X.reshape(-1, d)
+    return scene
+
+
+def size_of(scene: cl.Scene) -> float:
+    x = scene.positions
+    return float(np.max(np.ptp(x, axis=0))) or 1.0
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    """Warm every case's module once (compiles on the first run on a machine, then Warp's
+    cache), so the parametrized tests below only launch."""
+    for c, d in CASES:
+        cl.Solver(build_scene(c, d), backend="warp", device="cpu")
+    return True
+
+
+@pytest.mark.parametrize("method", WARP_METHODS)
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
+def test_projection_matches_numpy(compiled, case, scheme, method):
+    c, d = case
+    a, b = build_scene(c, d), build_scene(c, d)
+    ha = cl.Solver(a, gradient=method, scheme=scheme).project(SWEEPS)
+    sb = cl.Solver(b, gradient=method, scheme=scheme, backend="warp", device="cpu")
+    start = b.positions.copy()
+    hb = sb.project(SWEEPS)
+    scale = size_of(a) * (FORWARD_TOLERANCE if method == "forward" else TOLERANCE)
+    assert np.all(np.isfinite(b.positions))
+    assert np.max(np.abs(a.positions - b.positions)) <= scale
+    np.testing.assert_allclose(hb, ha, rtol=1e-6, atol=scale)
+    assert not np.array_equal(b.positions, start)  # it projected something
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_steps_match_numpy(compiled, scheme):
+    """Gravity, damping, substeps, pins and the velocity update, on two constraint types at
+    once; multipliers too."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    scenes = []
+    for _ in range(2):
+        scene = build_scene(stdlib["distance"], 3)
+        n = scene.n
+        scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
+        scenes.append(scene)
+    a, b = scenes
+    kw = dict(scheme=scheme, iterations=5, substeps=3, gravity=[0.0, -9.81, 0.0], damping=0.3)
+    sa, sb = cl.Solver(a, **kw), cl.Solver(b, backend="warp", device="cpu", **kw)
+    for frame in range(4):
+        sa.step(1 / 60)
+        sb.step(1 / 60)
+        if frame == 1:  # a user's edit between steps is honoured
+            for s in (a, b):
+                s.positions[3] += 0.01
+                s.velocities[4] = 0.5
+    scale = size_of(a)
+    assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * scale
+    assert np.max(np.abs(a.velocities - b.velocities)) <= TOLERANCE * scale * 60
+    for la, lb in zip(sa.lambdas, sb.lambdas):
+        np.testing.assert_allclose(lb, la, rtol=1e-6, atol=1e-12)
+    assert b.positions[0].tolist() == a.positions[0].tolist()  # the pin
+
+
+G = 9.81
+
+
+def test_hanging_spring_settles_at_m_g_alpha_on_warp(compiled):
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    alpha, mass, dt, substeps = 1e-3, 2.0, 1 / 60, 2
+    scene = cl.Scene([[0.0, 0.0], [0.0, -1.0]], inv_mass=[0.0, 1.0 / mass])
+    scene.add(distance, [[0, 1]], compliance=alpha)
+    solver = cl.Solver(scene, iterations=20, substeps=substeps, gravity=[0.0, -G], damping=2.0,
+                       backend="warp", device="cpu")
+    for _ in range(600):
+        solver.step(dt)
+    extension = -scene.positions[1, 1] - 1.0
+    assert extension == pytest.approx(mass * G * alpha, rel=1e-3)
+    h = dt / substeps
+    assert -solver.lambdas[0][0] / h**2 == pytest.approx(mass * G, rel=1e-3)
+
+
+@cl.constraint(arity=2, dims=(2,))
+def hypot_link(a, b, rest):
+    """numpy's hypot: runs on float batches, rejects sympy symbols (cannot be traced)."""
+    u = b - a
+    return np.hypot(u[..., 0], u[..., 1]) - rest
+
+
+def test_untraceable_is_refused_when_the_solver_is_built():
+    scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
+    scene.add(hypot_link, [[0, 1]], rest=0.5)
+    before = scene.positions.copy()
+    with pytest.raises(cl.NotTraceable, match=r"constraint 'hypot_link' cannot be traced.*numpy "
+                                              r"or math call that rejects symbols.*numpy backend "
+                                              r"\(backend='numpy'\) runs this constraint"):
+        cl.Solver(scene, backend="warp", device="cpu")
+    assert np.array_equal(scene.positions, before)
+    cl.Solver(scene).project(3)  # numpy runs it
+
+
+def test_complex_step_is_a_clear_error():
+    scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]])
+    with pytest.raises(ValueError, match=r"gradient 'complex' is not available on the warp "
+                                         r"backend \(Warp has no complex type; choose from forward, "
+                                         r"central, richardson.*symbolic, or use backend='numpy'\)"):
+        cl.Solver(scene, gradient="complex", backend="warp", device="cpu")
+
+
+def test_unknown_device_is_a_clear_error():
+    scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match=r"solver device 'cuda:7' is not a Warp device here"):
+        cl.Solver(scene, backend="warp", device="cuda:7")
+
+
+def test_empty_scene_and_zero_iterations(compiled):
+    scene = cl.Scene(np.zeros((0, 3)))
+    solver = cl.Solver(scene, backend="warp", device="cpu")
+    assert solver.project(3) == [0.0, 0.0, 0.0]
+    solver.step(0.1)
+    c, d = CASES[0]
+    scene = build_scene(c, d)
+    before = scene.positions.copy()
+    assert cl.Solver(scene, backend="warp", device="cpu").project(0) == []
+    assert np.array_equal(scene.positions, before)
+
+
+@needs_cuda
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_cuda_matches_cpu(compiled, scheme):
+    """The same kernels on a CUDA device (skipped without one)."""
+    c, d = CASES[0]
+    a, b = build_scene(c, d), build_scene(c, d)
+    cl.Solver(a, scheme=scheme, backend="warp", device="cpu").project(SWEEPS)
+    cl.Solver(b, scheme=scheme, backend="warp", device="cuda").project(SWEEPS)
+    assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
+
+
+def test_simulate_command_runs_on_warp(compiled, tmp_path, monkeypatch, capsys):
+    """``constraint-lab simulate SCENE --backend warp --device cpu``: the numpy trajectory."""
+    from constraint_lab.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    base = ["--no-entry-points", "simulate", "chain", "--frames", "4"]
+    assert main([*base, "--out", "numpy.npz"]) == 0
+    assert main([*base, "--out", "warp.npz", "--backend", "warp", "--device", "cpu"]) == 0
+    out = capsys.readouterr().out
+    assert "central gradient, colored, warp backend on cpu; final residual" in out
+    with np.load(tmp_path / "numpy.npz") as a, np.load(tmp_path / "warp.npz") as b:
+        assert np.max(np.abs(a["positions"] - b["positions"])) <= TOLERANCE
+    assert main([*base, "--device", "cpu"]) == 2  # the numpy backend runs on the host
+    assert "solver device must be None" in capsys.readouterr().err
+
+
+def test_harness_coupled_rates_on_warp(compiled):
+    """The harness's coupled-system run takes the backend; complex step is left out there."""
+    from constraint_lab.harness import convergence
+
+    c = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    s = draw_samples(c, 3, 24, 5)
+    on_numpy = convergence.coupled_rates(c, s, ["central", "complex"], 5)
+    on_warp = convergence.coupled_rates(c, s, ["central", "complex"], 5, backend="warp", device="cpu")
+    assert set(on_warp) == {"central"}
+    np.testing.assert_allclose(on_warp["central"]["coupled_history"], on_numpy["central"]["coupled_history"],
+                               rtol=1e-6, atol=1e-12)
