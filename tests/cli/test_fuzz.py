@@ -20,6 +20,8 @@ from pathlib import Path
 import pytest
 
 from constraint_lab.cli import main
+from constraint_lab.gradients import METHODS
+from constraint_lab.solver import SCHEMES
 from reliability_helpers import GOOD_PLUGIN, Result, assert_clean, bad_input_folder, write_plugin
 
 class Draw:
@@ -54,8 +56,8 @@ OPTIONS = {
     "simulate": [("--frames", ["2", "3"], ["0", "-1", "x"]),
                  ("--dt", ["0.01", "0.1"], ["0", "-1", "1e-300", "1e300", "nan", "x"]),
                  ("--substeps", ["1", "2"], ["0", "x"]), ("--iterations", ["1", "3"], ["0", "-3"]),
-                 ("--gradient", ["central", "complex", "symbolic", "forward", "richardson"], ["bogus"]),
-                 ("--scheme", ["jacobi", "colored", "gauss-seidel"], ["bogus"]),
+                 ("--gradient", list(METHODS), ["bogus"]),  # every method and scheme the CLI offers
+                 ("--scheme", list(SCHEMES), ["bogus"]),
                  ("--param", ["n=3", "n=5", "size=3"], ["n=0", "n=-2", "n=abc", "nosuch=1", "n"]),
                  ("--out", *OUTPUTS)],
     "codegen": [("--lang", ["c", "python"], ["fortran"]), ("--dim", ["2", "3"], ["4", "x"]),

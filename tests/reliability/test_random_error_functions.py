@@ -21,6 +21,8 @@ from hypothesis import strategies as st
 
 import constraint_lab as cl
 from constraint_lab import ops
+from constraint_lab.gradients import METHODS
+from constraint_lab.solver import SCHEMES
 
 UNARY = {
     "sqrt": ops.sqrt, "log": ops.log, "exp": ops.exp, "sin": ops.sin, "cos": ops.cos,
@@ -110,8 +112,8 @@ def test_generated_error_functions_fail_clearly(tree, d, seed):
 
 
 @settings(SETTINGS, max_examples=60)
-@given(tree=Tree, seed=st.integers(0, 2**16), scheme=st.sampled_from(("gauss-seidel", "colored", "jacobi")),
-       method=st.sampled_from(("forward", "central", "complex", "richardson", "symbolic")))
+@given(tree=Tree, seed=st.integers(0, 2**16), scheme=st.sampled_from(tuple(SCHEMES)),
+       method=st.sampled_from(tuple(METHODS)))  # every registered scheme and method
 def test_generated_constraints_never_poison_a_scene(tree, seed, scheme, method):
     c = make(tree)
     rng = np.random.default_rng(seed)

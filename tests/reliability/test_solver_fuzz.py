@@ -16,9 +16,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import constraint_lab as cl
+from constraint_lab import gradients
 
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
-METHODS = ("forward", "central", "complex", "richardson", "symbolic")
+METHODS = tuple(gradients.METHODS)  # every gradient method, a new one included
 SCALES = (1e-9, 1e-3, 1.0, 1e3, 1e6)
 
 # Constraints whose C depends only on differences of the points: their corrections conserve

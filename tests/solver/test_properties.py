@@ -7,9 +7,10 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 import constraint_lab as cl
+from constraint_lab import gradients
 from solver_cases import angle, area, distance, half_space, offset, tether
 
-METHODS = ("forward", "central", "complex", "richardson", "symbolic")
+METHODS = tuple(gradients.METHODS)  # every gradient method, a new one included
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
 
 

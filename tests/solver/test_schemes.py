@@ -9,11 +9,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import constraint_lab as cl
-from constraint_lab.solver import NumpyKernel
+from constraint_lab import gradients
+from constraint_lab.solver import SCHEMES, NumpyKernel
 from constraint_lab.solver.coloring import color_classes, greedy_colors
 from solver_cases import angle, area, distance
 
-METHODS = ("forward", "central", "complex", "richardson", "symbolic")
+METHODS = tuple(gradients.METHODS)  # every gradient method, a new one included
 
 
 @pytest.mark.parametrize("scheme, sweeps", [("gauss-seidel", 250), ("colored", 250), ("jacobi", 900)])
@@ -64,13 +65,13 @@ def test_colored_and_serial_reach_the_same_fixed_point_on_a_coupled_scene():
     rng = np.random.default_rng(7)
     x = rng.normal(size=(12, 2))
     results = []
-    for scheme in ("gauss-seidel", "colored", "jacobi"):
+    for scheme in SCHEMES:  # every registered scheme reaches it
         scene = cl.Scene(x)
         scene.add(distance, [[i, (i + 1) % 12] for i in range(12)])
         scene.add(area, [[0, 4, 8]])
         scene.add(angle, [[2, 3, 4]])
         scene.positions[::3] += 0.05
-        history = cl.Solver(scene, scheme=scheme).project(iterations=400 if scheme == "jacobi" else 100)
+        history = cl.Solver(scene, scheme=scheme).project(iterations=400)
         assert history[-1] < 1e-8, scheme
         results.append(scene.residual())
     assert max(results) < 1e-8

@@ -8,6 +8,7 @@ import pytest
 
 import constraint_lab as cl
 from constraint_lab import ops
+from constraint_lab.gradients import METHODS
 from solver_cases import angle, area, distance, half_space, offset, tether
 
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
@@ -168,7 +169,7 @@ def test_area_rest_solved_from_the_pose_is_restored():
     np.testing.assert_allclose(C, 0.0, atol=1e-10)
 
 
-@pytest.mark.parametrize("gradient", ["forward", "central", "complex", "richardson", "symbolic"])
+@pytest.mark.parametrize("gradient", list(METHODS))  # every method, a new one included
 def test_coincident_points_are_skipped_never_nan(gradient):
     x = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [3.0, 0.0], [3.5, 0.0]])
     scene = cl.Scene(x)
