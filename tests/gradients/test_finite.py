@@ -56,7 +56,7 @@ def test_angle_matches_analytic(method, d, rng):
     assert np.median(relative_error(g, angle_gradient(X), 3, d)) < BOUNDS[method]
 
 
-@pytest.mark.parametrize("method", ["forward", "central", "richardson", "complex"])
+@pytest.mark.parametrize("method", METHODS.fd)  # a new FD method needs its BOUNDS entry
 def test_far_from_origin_keeps_accuracy(method, rng):
     """Steps scale with the configuration, not its distance from the origin."""
     X = bent_triples(rng, 200, 3)
@@ -89,7 +89,7 @@ def test_batched_shapes_and_params_broadcast(rng):
     rest = np.linspace(0.1, 0.4, 4)  # broadcasts over the last batch axis
     e = angle.error(X, rest=rest)
     assert e.shape == (3, 4)
-    for method in ("forward", "central", "complex", "richardson", "symbolic"):
+    for method in METHODS:
         assert angle.gradient(X, method=method, rest=rest).shape == (3, 4, 3, 3)
     # values are exact: batched equals one-at-a-time
     flat = X.reshape(12, 3, 3)

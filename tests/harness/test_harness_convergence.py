@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from constraint_lab.gradients import METHODS
 from constraint_lab.harness import convergence as conv
 from constraint_lab.harness import sampling
 from constraint_lab.harness.reference import compute_reference
@@ -23,7 +24,7 @@ def test_exact_gradient_converges_quadratically_on_an_isolated_constraint(stdlib
     assert len(h) == conv.MAX_ITERATIONS + 1 and h[0] > 1e-3
 
 
-@pytest.mark.parametrize("method", ["forward", "central", "complex", "richardson"])
+@pytest.mark.parametrize("method", METHODS.fd)
 def test_fd_converges_within_two_iterations_of_exact(stdlib, method):
     exact = _isolated(stdlib["dihedral"], 3, "symbolic")
     fd = _isolated(stdlib["dihedral"], 3, method)

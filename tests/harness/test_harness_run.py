@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import constraint_lab as cl
+from constraint_lab.gradients import METHODS
 from constraint_lab.harness import SCHEMA_VERSION, report_entry, run_report
 from constraint_lab.io import dumps_json
 from constraint_lab.reports.json_report import check_document
@@ -46,7 +47,7 @@ def test_broken_constraints_fail_with_the_reason_and_the_others_are_reported(doc
         assert words in e["failure"] and name in e["failure"]
         assert e["warnings"] == [e["failure"]]
         # same shape as a measured entry, every metric null
-        assert set(e["gradient"]) == {"forward", "central", "complex", "richardson"}
+        assert set(e["gradient"]) == set(METHODS.fd)
         assert e["gradient"]["central"]["median_error"] is None
         assert e["convergence"]["central"]["iterations"] is None
 

@@ -11,8 +11,9 @@ import pytest
 import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.authoring.determinism import check_deterministic, nondeterminism
+from constraint_lab.gradients import METHODS
 
-FD = ("forward", "central", "complex", "richardson")
+FD = METHODS.fd  # every finite-difference method, a new one included
 
 
 @pytest.fixture

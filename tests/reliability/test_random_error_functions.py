@@ -96,7 +96,7 @@ def test_generated_error_functions_fail_clearly(tree, d, seed):
         assert "'generated'" in str(exc), (show(tree), exc)
     else:
         assert values.shape == (5,) and values.dtype == float and np.all(np.isfinite(values)), show(tree)
-    for method in ("forward", "central", "complex", "richardson"):
+    for method in METHODS.fd:
         try:
             g = c.gradient(X, method=method, rest=0.25)
         except cl.ConstraintError as exc:

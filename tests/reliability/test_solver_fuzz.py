@@ -39,6 +39,13 @@ def _quiet_complex_step():
         yield
 
 
+def _reads_no_slope_at_a_kink(method: str) -> bool:
+    """The exact gradient and symmetric stencils (offsets come in +-h pairs: central,
+    richardson) see |a - b| = 0 as a zero slope; one-sided ones (forward, complex step) do not."""
+    m = gradients.METHODS[method]
+    return m.exact or set(m.offsets) == {-o for o in m.offsets}
+
+
 def assert_finite(scene: cl.Scene, solver: cl.Solver | None = None) -> None:
     assert np.all(np.isfinite(scene.positions)), scene.positions
     assert np.all(np.isfinite(scene.velocities)), scene.velocities
@@ -162,7 +169,7 @@ def test_stretched_coincident_pair_is_skipped_not_exploded(stdlib, where):
         solver.project(3)
         assert_finite(scene, solver)
         moved = np.abs(scene.positions - x).max()
-        if method in ("central", "richardson", "symbolic"):
+        if _reads_no_slope_at_a_kink(method):
             assert moved == 0.0, (scheme, method, scene.positions)
         else:
             assert moved <= 1.0, (scheme, method, scene.positions)
