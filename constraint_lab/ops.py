@@ -327,8 +327,8 @@ def dot(a, b):
         d = a.shape[-1]
         if 1 <= d <= 3 and b.shape[-1] == d:
             # Points are 2D or 3D: summing the components explicitly runs along the long
-            # batch axis, 1.5-2.7x faster than einsum's tiny inner loop (measured on
-            # (9, 2000, d) stacks, the solver's finite-difference calls).
+            # batch axis, much faster than einsum's tiny inner loop on the solver's
+            # finite-difference stacks (docs/performance.md).
             out = a[..., 0] * b[..., 0]
             for i in range(1, d):
                 out += a[..., i] * b[..., i]

@@ -34,9 +34,8 @@ if TYPE_CHECKING:
 CHUNK_BYTES = 1 << 21
 """Perturbed coordinates per point handed to one call of the error function (about the L2
 cache).  A batch larger than this is split into equal blocks of instances (thousands each)
-so the error function's temporaries stay in cache: measured 25-35% faster than one huge call
-for angle and volume constraints at 10,000 instances, where 1 MiB blocks made the cheapest
-constraints (2D distance) 30% slower.  A batch that fits is exactly one call."""
+so the error function's temporaries stay in cache; smaller blocks slow the cheapest
+constraints down (figures: ``docs/performance.md``).  A batch that fits is exactly one call."""
 
 def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> np.ndarray:
     """``(k, *batch, rows)`` difference quotients -> ``(*batch, rows, arity, d)``."""
@@ -47,8 +46,8 @@ class _Workspace(threading.local):
     """Reused buffers for the perturbed stacks (all points in one), one per dtype, grown on
     demand.
 
-    Fresh multi-megabyte arrays cost page faults on every call (measured: as much as the
-    error evaluation of a distance constraint); the solver calls this every sweep.  The
+    Fresh multi-megabyte arrays cost page faults on every call (about as much as evaluating
+    a cheap constraint, ``docs/performance.md``); the solver calls this every sweep.  The
     error function gets views of these buffers, valid until the next gradient call.
     """
 
@@ -75,8 +74,8 @@ def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offse
     ``coords`` is coordinate-major, ``(k, n)``.  The stacks live component-major in one
     workspace buffer, ``(arity, d, rows, n)``, and the error function gets them as views with
     ``d`` last: ``p[..., 0]`` -- how every error function reads a point -- is then a dense
-    array, and so is every temporary numpy makes from it (measured 2x faster elementwise
-    arithmetic than interleaved ``(..., d)`` storage).  The perturbed entries -- row
+    array, and so is every temporary numpy makes from it (elementwise arithmetic is much
+    faster than on interleaved ``(..., d)`` storage, ``docs/performance.md``).  The perturbed entries -- row
     ``nb + s*k + i*d + c``, component ``c`` of point ``i`` -- form one strided
     ``(arity, m, d, n)`` view: all shifts are a single add, and ``taken`` (when given,
     ``(m, k, n)``) receives the steps actually taken, ``(x + o*h) - x``, exact in floating

@@ -36,7 +36,7 @@ def quotient(f1: np.ndarray, f0: np.ndarray, step: np.ndarray) -> np.ndarray:
     """
     num = f1 - f0
     D = num / step[..., None]
-    np.abs(num, out=num)  # in place: this runs in every solver sweep (measured +3% per gradient)
+    np.abs(num, out=num)  # in place: this runs in every solver sweep (docs/performance.md)
     floor = np.abs(f1)
     floor *= NOISE_ULPS * EPS
     np.copyto(D, 0.0, where=num <= floor)

@@ -109,7 +109,7 @@ def entry_figure(entry: Entry, tolerance: float | None = None, dpi: int = 80) ->
                 axis.set_major_formatter(FuncFormatter(_decade))
                 axis.set_minor_locator(NullLocator())
     fig.suptitle(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference')}", fontsize=10)
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.84, wspace=0.28)  # not tight_layout: 2x faster
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.84, wspace=0.28)  # not tight_layout: faster (docs/performance.md)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

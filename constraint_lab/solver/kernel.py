@@ -55,7 +55,7 @@ class Block:
     into the flat position array through the element indices ``elem``.  ``XT`` is a fresh
     array per gather, not a buffer kept per block: a just-freed block of the same size comes
     back hot from the allocator, while one buffer per block is cold by the time its color
-    comes round again (measured 2.4x slower gathers at 32k instances per color).
+    comes round again (the figures are in ``docs/performance.md``).
 
     ``lam`` is a view into the solver's multiplier storage, so updating it in place updates
     what :attr:`constraint_lab.Solver.lambdas` reports.  ``wT``, ``at`` and ``scale`` depend
