@@ -30,8 +30,13 @@ expression), so their forward gradients differ by ~sqrt(eps) relative, and so do
 corrections (docs/backends.md).  Central, Richardson and the exact gradient meet 1e-9."""
 INSTANCES = 6
 
-needs_cuda = pytest.mark.skipif(not any(d.is_cuda for d in wp.get_devices()),
-                                reason="no CUDA device (the same kernels run on the CPU device)")
+_skip_without_cuda = pytest.mark.skipif(not any(d.is_cuda for d in wp.get_devices()),
+                                        reason="no CUDA device (the same kernels run on the CPU device)")
+
+
+def needs_cuda(test):
+    """Marked ``cuda`` (select with ``-m cuda``) and skipped without a CUDA device."""
+    return pytest.mark.cuda(_skip_without_cuda(test))
 
 
 def _cases():
