@@ -234,3 +234,26 @@ def test_harness_coupled_rates_on_warp(compiled):
     assert set(on_warp) == {"central"}
     np.testing.assert_allclose(on_warp["central"]["coupled_history"], on_numpy["central"]["coupled_history"],
                                rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", WARP_METHODS)
+def test_degenerate_instances_are_skipped_as_on_numpy(compiled, method):
+    """Coincident points (zero gradient), an all-pinned instance and a scene far from the
+    origin: nothing non-finite enters the positions, and warp still agrees with numpy (the FD
+    step is relative to the configuration, not to its distance from the origin)."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(8, 3)) + 1e6
+    x[1] = x[0]  # coincident
+    scenes = []
+    for _ in range(2):
+        scene = cl.Scene(x.copy(), inv_mass=[1, 1, 0, 0, 1, 1, 1, 1])
+        scene.add(distance, [[0, 1], [2, 3], [3, 4], [4, 5], [5, 6], [6, 7], [1, 7]], rest=0.8)
+        scenes.append(scene)
+    a, b = scenes
+    cl.Solver(a, gradient=method).project(SWEEPS)
+    cl.Solver(b, gradient=method, backend="warp", device="cpu").project(SWEEPS)
+    assert np.all(np.isfinite(b.positions))
+    assert np.array_equal(b.positions[2:4], x[2:4])  # the all-pinned instance never moves
+    tol = (FORWARD_TOLERANCE if method == "forward" else TOLERANCE) * size_of(a)
+    assert np.max(np.abs(a.positions - b.positions)) <= tol
