@@ -257,3 +257,14 @@ def test_degenerate_instances_are_skipped_as_on_numpy(compiled, method):
     assert np.array_equal(b.positions[2:4], x[2:4])  # the all-pinned instance never moves
     tol = (FORWARD_TOLERANCE if method == "forward" else TOLERANCE) * size_of(a)
     assert np.max(np.abs(a.positions - b.positions)) <= tol
+
+
+def test_missing_warp_is_a_clear_error(monkeypatch):
+    """Without Warp importable, backend='warp' says how to install it (one sentence)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "warp", None)  # `import warp` now raises ImportError
+    scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match=r"solver backend 'warp' needs NVIDIA Warp, which is not "
+                                         r"importable .*pip install 'constraint-lab\[warp\]'"):
+        cl.Solver(scene, backend="warp")
