@@ -6,10 +6,15 @@ installed, so it imports nothing but pytest at import time and does no work at a
 markers and the ``constraint_lab`` fixture.
 
 ``pytest --constraint-lab`` adds one test per registered constraint and dimension,
-``constraint_lab::test_constraint[<name>-<dim>]``, with plugins loaded as the CLI loads them,
-from the rootdir: the built-in library, entry points, the rootdir's ``plugins/`` folder, and
-each ``--constraint-lab-plugin PATH|MODULE``.  Each test measures its constraint with the
-harness and asserts
+``constraint_lab::test_constraint[<name>-<dim>]``, with plugins loaded as the CLI loads them:
+the built-in library, entry points, the plugins folder, and each
+``--constraint-lab-plugin PATH|MODULE``.  The plugins folder is the ini option
+``constraint_lab_plugins_dir`` (relative to the ini file) when set, else the one the CLI would
+use from the folder pytest was started in (the nearest ``plugins/`` there or above, up to the
+project root) -- never derived from the rootdir, which pytest moves to the common ancestor
+of the arguments (a baseline outside the project would lose the user's plugins).  The run
+header says which folder was used.  Each test measures its constraint with the harness and
+asserts
 
 * each finite-difference method's median gradient error within its theoretical limit
   (:mod:`constraint_lab.regression.theory`);
@@ -69,6 +74,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                          "a baseline brings its own)")
     group.addoption("--constraint-lab-seed", metavar="S", type=int, default=None,
                     dest="constraint_lab_seed", help="random seed (default 0)")
+
+
+    parser.addini("constraint_lab_plugins_dir",
+                  "folder of constraint_lab plugin files for --constraint-lab (relative to the ini "
+                  "file; default: ./plugins or the nearest plugins/ above, as the CLI finds it)",
+                  default=None)
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -132,18 +143,46 @@ class _State:
             import constraint_lab as cl
             from .errors import DuplicateConstraintError
 
-            root = self.config.rootpath
-            folder = root / "plugins"
             here = self.config.invocation_params.dir
             extra = [str(here / p) if not os.path.isabs(p) and (here / p).exists() else p
                      for p in self.config.getoption("constraint_lab_plugin", [])]
+            folder = self.plugins_dir()
             try:
-                self._registry = cl.load(plugins=extra,
-                                         plugins_dir=folder if folder.is_dir() else False,
+                self._registry = cl.load(plugins=extra, plugins_dir=False if folder is None else folder,
                                          entry_points=True)
             except DuplicateConstraintError as exc:
                 raise pytest.UsageError(str(exc)) from None
         return self._registry
+
+    def plugins_dir(self) -> Path | None:
+        """The plugins folder: the ini option, else the CLI's default seen from the folder
+        pytest was started in; records the folders searched for the run header."""
+        from .registry.loader import find_plugins_dir
+
+        configured = self.config.getini("constraint_lab_plugins_dir")
+        if configured:
+            base = self.config.inipath.parent if self.config.inipath else self.config.rootpath
+            folder = Path(configured) if Path(configured).is_absolute() else base / configured
+            if not folder.is_dir():
+                raise pytest.UsageError(f"constraint_lab_plugins_dir = {configured} (in "
+                                        f"{self.config.inipath}): no such folder {folder}")
+            self.searched: list[Path] = []
+            return folder
+        folder, self.searched = find_plugins_dir(self.config.invocation_params.dir)
+        return folder
+
+    def header(self) -> str:
+        """The run-header line: which plugins folder the generated tests use."""
+        from .registry.loader import describe_search
+
+        reg = self.registry
+        if reg.plugins_dir is not None:
+            where = f"plugins folder {reg.plugins_dir}"
+        else:
+            where = (f"no plugins folder (searched {describe_search(self.searched)} for plugins/*.py; "
+                     "set constraint_lab_plugins_dir in the ini file)")
+        base = f"; baseline {self.baseline.path}" if self.baseline is not None else ""
+        return f"constraint_lab: {len(reg)} constraints, {where}{base}"
 
     def entry(self, name: str, dim: int, samples: int | None = None, seed: int | None = None) -> dict:
         """The harness report entry of constraint ``name`` in ``dim``."""
@@ -159,6 +198,18 @@ def _state(config: pytest.Config) -> _State:
     if _STATE not in config.stash:
         config.stash[_STATE] = _State(config)
     return config.stash[_STATE]
+
+
+def pytest_report_header(config: pytest.Config) -> list[str] | None:
+    if not _enabled(config):
+        return None
+    try:
+        state = _state(config)
+    except pytest.UsageError:
+        return None  # raised again, as a usage error, when the tests are collected
+    lines = [state.header()]
+    lines += [f"constraint_lab: warning: {w}" for w in state.registry.warnings]
+    return lines
 
 
 # ----------------------------------------------------------------------------- generated tests
@@ -183,13 +234,15 @@ class ConstraintItem(pytest.Item):
 
         state = _state(self.config)
         entry = state.entry(self.constraint, self.dim)
-        theory = [f for f in theory_findings(entry) if f.regressed]
-        regressed = []
         base = state.baseline
         b = base.entry(self.constraint, self.dim) if base is not None else None
         if base is not None and b is None:
             state.missing.append((self.constraint, self.dim))
-        elif b is not None and entry.get("status") == "ok":  # a failed entry is a theory finding
+        if entry.get("status", "ok") != "ok":
+            raise AccuracyFailure(crash_message(self.constraint, self.dim, entry, base, b))
+        theory = [f for f in theory_findings(entry) if f.regressed]
+        regressed = []
+        if b is not None:
             regressed = [f for f in compare_entry(self.constraint, self.dim, b, entry_of(entry),
                                                   lambda path: base.tolerance(self.constraint, path))
                          if f.regressed]
@@ -211,6 +264,42 @@ class ConstraintItem(pytest.Item):
     def reportinfo(self):
         where = Path(self.source) if self.source and os.path.isfile(self.source) else self.path
         return where, None, f"constraint_lab {self.constraint} ({self.dim}D)"
+
+
+def crash_message(name: str, dim: int, entry: dict, base, b) -> str:
+    """A constraint that could not be measured at all: what happened, not a metrics table
+    (there are no metrics, and no baseline may be involved)."""
+    reason = str(entry.get("failure") or "no reason recorded")
+    prefix = f"constraint '{name}': "
+    if reason.startswith(prefix):  # the harness's sentence names the constraint already
+        reason = reason[len(prefix):]
+    text = f"constraint '{name}' ({dim}D) could not be measured: {reason}"
+    if b is not None and b.get("status", "ok") == "ok":
+        text += f" (it was measured fine when the baseline {base.path} was written)"
+    return text
+
+
+class BaselineEntryItem(pytest.Item):
+    """``test_baseline_entry[<name>-<dim>]``: a baseline entry whose constraint is gone fails,
+    like an unused snapshot (made only when ``-k`` did not select a subset)."""
+
+    def __init__(self, *, constraint: str, dim: int, baseline: str, **kw):
+        super().__init__(**kw)
+        self.constraint, self.dim, self.baseline = constraint, dim, baseline
+        self.add_marker("constraint_lab")
+
+    def runtest(self) -> None:
+        raise AccuracyFailure(
+            f"the baseline {self.baseline} has an entry for constraint '{self.constraint}' "
+            f"({self.dim}D), but no such constraint is registered in {self.dim}D: it was removed "
+            "or renamed, lost that dimension, or its plugin no longer loads (see the plugin "
+            f"tests); if that is on purpose, re-baseline with 'constraint-lab baseline {self.baseline}'")
+
+    def repr_failure(self, excinfo, style=None):
+        return str(excinfo.value) if isinstance(excinfo.value, AccuracyFailure) else super().repr_failure(excinfo)
+
+    def reportinfo(self):
+        return self.path, None, self.name
 
 
 class PluginItem(pytest.Item):
@@ -255,13 +344,17 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     state = _state(config)
     collector = ConstraintLabCollector.from_parent(session, name="constraint_lab", nodeid="constraint_lab")
     generated = list(collector.collect())
+    if state.baseline is not None:
+        made = {(i.constraint, i.dim) for i in generated if isinstance(i, ConstraintItem)}
+        state.unused = sorted((n, d) for n, d, _ in state.baseline.entries() if (n, d) not in made)
+        if not config.getoption("keyword", ""):  # -k selected a subset: an unused entry may be outside it
+            generated += [BaselineEntryItem.from_parent(collector, name=f"test_baseline_entry[{n}-{d}]",
+                                                        constraint=n, dim=d, baseline=state.baseline.path)
+                          for n, d in state.unused]
     items.extend(generated)
     # so that "collected N items" and the -k/-m deselection counts include them
     session.ihook.pytest_collectreport(report=pytest.CollectReport(
         collector.nodeid, "passed", None, generated))
-    if state.baseline is not None:
-        made = {(i.constraint, i.dim) for i in generated if isinstance(i, ConstraintItem)}
-        state.unused = sorted((n, d) for n, d, _ in state.baseline.entries() if (n, d) not in made)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
@@ -278,7 +371,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
         tr.write_line(f"no entry in {state.baseline.path} (not checked for regressions): "
                       f"{entry_list(sorted(state.missing))}")
     if state.unused:
-        tr.write_line(f"entries in {state.baseline.path} with no constraint: {entry_list(state.unused)}")
+        subset = " (not failed: -k selected a subset)" if config.getoption("keyword", "") else ""
+        tr.write_line(f"entries in {state.baseline.path} with no constraint: {entry_list(state.unused)}{subset}")
 
 
 # ----------------------------------------------------------------------------- fixture
@@ -304,8 +398,7 @@ class ConstraintLab:
         matches nothing."""
         chosen, unmatched = self.registry.select(tuple(names))
         if unmatched:
-            raise LookupError(f"no constraint matches {', '.join(map(repr, unmatched))} "
-                              f"(registered: {', '.join(sorted(self.registry))})")
+            raise LookupError(self.registry.no_match_message(unmatched))
         return chosen
 
     def report(self, names=(), *, dims=None) -> dict:

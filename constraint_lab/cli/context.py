@@ -40,6 +40,12 @@ class Context:
             if warn:
                 for info in self._registry.errors:
                     self.warn(f"{info.error}; skipped")
+                for message in self._registry.warnings:
+                    self.warn(message)
+                found = self._registry.plugins_dir
+                if a.plugins_dir is None and found is not None and found != Path("plugins"):
+                    print(f"constraint-lab: using the plugins folder {found} (the nearest one "
+                          "above the current folder)", file=self.stderr)
         return self._registry
 
     def warn(self, message: str) -> None:
@@ -51,9 +57,7 @@ class Context:
         reg = self.registry()
         chosen, unmatched = reg.select(tuple(names or ()))
         if unmatched:
-            known = ", ".join(sorted(reg)) or "none"
-            raise CLIError(ExitCode.NO_MATCH,
-                           f"no constraint matches {', '.join(map(repr, unmatched))} (registered: {known})")
+            raise CLIError(ExitCode.NO_MATCH, reg.no_match_message(unmatched))
         if not chosen:
             raise CLIError(ExitCode.NO_MATCH, "no constraint is registered")
         if dims is not None:

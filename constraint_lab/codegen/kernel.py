@@ -245,7 +245,9 @@ def header_lines(k: Kernel, span) -> list[str]:
     satisfied = "C = 0" if c.kind == "equality" else "C >= 0"
     lines += ["", f"{c.kind} constraint (satisfied where {satisfied}); {plural(c.arity, 'point')} "
                   f"in {d}D (declared dims: {', '.join(map(str, c.dims))}); {plural(rows, 'row')}."]
-    points = ", ".join(f"{name} = {span('x', i * d, (i + 1) * d)}"
+    # "point p = x[0..1]", "param k = p[0]": a point named p (or a param named x) must not
+    # read as the params (or coordinates) array of the signature
+    points = ", ".join(f"point {name} = {span('x', i * d, (i + 1) * d)}"
                        for i, name in enumerate(c.point_names))
     lines.append(f"x     {n} coordinates, point after point: {points} (components "
                  f"{', '.join(AXES[:d])})")
@@ -257,7 +259,7 @@ def header_lines(k: Kernel, span) -> list[str]:
             where = span("p", at, at + size) if shape else span("p", at, None)
             extra = f" ({'x'.join(map(str, shape))}, row-major)" if len(shape) > 1 else ""
             default = "" if spec.required else f" (default {spec.default!r})"
-            parts.append(f"{name} = {where}{extra}{default}")
+            parts.append(f"param {name} = {where}{extra}{default}")
             at += size
         lines.append(f"p     {plural(k.n_params, 'param value')} in declared order: {'; '.join(parts)}")
     else:

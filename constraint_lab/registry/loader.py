@@ -5,7 +5,9 @@ Order (earlier wins nothing: a name defined twice is an error naming both):
 1. the built-in library (the repository's ``plugins/``, shipped in the wheel as
    ``constraint_lab.library``);
 2. entry points of group ``constraint_lab``;
-3. every ``*.py`` in the plugins dir (``--plugins-dir``; default ``./plugins`` when present);
+3. every ``*.py`` in the plugins dir (``--plugins-dir``; default: the nearest ``plugins/``
+   folder holding a plugin file, in the current folder or above it up to the project root,
+   as git and pytest find their root -- see :func:`find_plugins_dir`);
 4. each explicit plugin (``--plugin PATH|MODULE``).
 
 One broken plugin never stops the others: its error is recorded on its :class:`PluginInfo`
@@ -36,6 +38,56 @@ from . import hookspecs
 from .registry import PluginInfo, Registry
 
 ENTRY_POINT_GROUP = "constraint_lab"
+
+PROJECT_ROOT_MARKERS = (".git", "pyproject.toml", "setup.py", "setup.cfg", "pytest.ini", "tox.ini")
+"""A folder holding one of these is a project root: the search for ``plugins/`` stops there."""
+
+
+def find_plugins_dir(start: str | os.PathLike | None = None) -> tuple[Path | None, list[Path]]:
+    """The default plugins folder seen from ``start`` (default: the current folder), and the
+    folders that were searched.
+
+    The first of ``start``, its parent, its grandparent ... that has a ``plugins/`` folder with
+    at least one plugin file wins, so ``constraint-lab report`` run from ``tests/`` finds the
+    project's plugins as ``git`` finds its repository.  The search stops at a project root
+    (a folder holding ``.git``, ``pyproject.toml``, ``setup.py``, ``setup.cfg``, ``pytest.ini``
+    or ``tox.ini``), at the home folder and at the file-system root, so it never wanders into
+    an unrelated project.
+
+    >>> import tempfile, pathlib
+    >>> root = pathlib.Path(tempfile.mkdtemp())
+    >>> (root / "plugins").mkdir(); (root / "plugins" / "mine.py").write_text("")
+    0
+    >>> (root / "tests").mkdir(); (root / "pyproject.toml").write_text("")
+    0
+    >>> found, searched = find_plugins_dir(root / "tests")
+    >>> found == root / "plugins", searched == [root / "tests", root]
+    (True, True)
+    """
+    here = Path.cwd() if start is None else Path(start)
+    here = here.absolute()
+    try:
+        home: Path | None = Path.home().absolute()
+    except RuntimeError:  # no home folder known
+        home = None
+    searched: list[Path] = []
+    for folder in [here, *here.parents]:
+        searched.append(folder)
+        candidate = folder / "plugins"
+        if candidate.is_dir() and plugin_files(candidate):
+            # relative to the current folder when searching from it, so that plugin sources
+            # read "plugins/mine.py" or "../plugins/mine.py" in every table and message
+            return (Path(os.path.relpath(candidate)) if start is None else candidate), searched
+        if any((folder / m).exists() for m in PROJECT_ROOT_MARKERS) or folder == home:
+            break
+    return None, searched
+
+
+def describe_search(searched: list[Path]) -> str:
+    """``/p/tests and the folders above it up to /p`` (or the one folder)."""
+    if len(searched) <= 1:
+        return str(searched[0]) if searched else "."
+    return f"{searched[0]} and the folders above it up to {searched[-1]}"
 
 
 def builtin_library_dir() -> Path | None:
@@ -213,6 +265,8 @@ class _Loader:
             self.pm.unregister(plugin)
             info.error = str(exc)
             return
+        if not self._impls("constraint_lab_constraints", plugin):
+            self._orphans(plugin, info)
         for c in constraints:
             earlier = self.registry._add_constraint(c, info)
             if earlier is not None:
@@ -221,6 +275,24 @@ class _Loader:
             earlier = self.registry._add_scene(name, builder, info)
             if earlier is not None:
                 self.duplicates.append(_twice("scene", name, earlier, info))
+
+    @staticmethod
+    def _orphans(plugin: Any, info: PluginInfo) -> None:
+        """Constraints a plugin module defines while it has no ``constraint_lab_constraints``
+        hook: a forgotten hook, which would otherwise only show as "no constraint matches"."""
+        module = getattr(plugin, "__name__", None)
+        names = []
+        with contextlib.suppress(Exception):
+            for value in vars(plugin).values():
+                if isinstance(value, Constraint) and getattr(value.fn, "__module__", None) == module:
+                    names.append(value.name)
+        if names:
+            info.unregistered = sorted(set(names))
+            listed = ", ".join(info.unregistered)
+            info.warnings.append(
+                f"plugin {info.source} defines constraint(s) {listed} but has no "
+                f"constraint_lab_constraints hook, so none is registered (add: @cl.hookimpl "
+                f"def constraint_lab_constraints(): return [{listed}])")
 
     @staticmethod
     def _constraints_of(result: Any, info: PluginInfo) -> list[Constraint]:
@@ -342,7 +414,10 @@ def load(
     """Discover plugins and return the :class:`Registry`.
 
     ``plugins``: extra plugin files, folders or importable module names.  ``plugins_dir``:
-    a folder of plugin files; ``None`` means ``./plugins`` when it exists, ``False`` none.
+    a folder of plugin files; ``None`` means the nearest ``plugins/`` folder of the current
+    folder or its parents up to the project root (:func:`find_plugins_dir`), ``False`` none.
+    The folder used is ``registry.plugins_dir`` (None: none), the folders searched for it
+    ``registry.plugins_dir_searched``.
     ``strict``: raise :class:`PluginError` if any plugin failed.  Duplicate names always raise
     :class:`DuplicateConstraintError`.
 
@@ -357,11 +432,13 @@ def load(
     if entry_points:
         loader.add_entry_points()
     if plugins_dir is None:
-        default = Path("plugins")
-        if default.is_dir():
+        default, loader.registry.plugins_dir_searched = find_plugins_dir()
+        if default is not None:
+            loader.registry.plugins_dir = default
             loader.add_directory(default)
     elif plugins_dir is not False:
         folder = Path(plugins_dir)
+        loader.registry.plugins_dir = folder
         if not folder.is_dir():
             loader.registry.plugins.append(PluginInfo(
                 name=str(folder), kind="directory", source=str(folder),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import fnmatch
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from ..authoring.constraint import Constraint
@@ -15,7 +16,9 @@ class PluginInfo:
     """One plugin that discovery found, loaded or not.
 
     ``kind`` is ``builtin | entry point | directory | file | module``; ``source`` the file path
-    or ``entry point NAME (DIST VERSION)``; ``error`` why it failed, or None.
+    or ``entry point NAME (DIST VERSION)``; ``error`` why it failed, or None; ``warnings``
+    what loaded but looks like a mistake (constraints defined but never registered);
+    ``unregistered`` the names of those constraints.
     """
 
     name: str
@@ -25,6 +28,8 @@ class PluginInfo:
     constraints: list[str] = field(default_factory=list)
     scenes: list[str] = field(default_factory=list)
     error: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    unregistered: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -40,6 +45,7 @@ class PluginInfo:
             "scenes": list(self.scenes),
             "ok": self.ok,
             "error": self.error,
+            "warnings": list(self.warnings),
         }
 
 
@@ -61,6 +67,10 @@ class Registry(Mapping):
         self.scenes: dict[str, Callable] = {}
         self._scene_owner: dict[str, PluginInfo] = {}
         self.plugins: list[PluginInfo] = []
+        self.plugins_dir: Path | None = None
+        """The plugins folder that was loaded (given or found); None when there was none."""
+        self.plugins_dir_searched: list[Path] = []
+        """The folders searched for the default ``plugins/`` (empty when one was given)."""
 
     # Mapping protocol
     def __getitem__(self, name: str) -> Constraint:
@@ -79,6 +89,37 @@ class Registry(Mapping):
     def errors(self) -> list[PluginInfo]:
         """The plugins that failed to load."""
         return [p for p in self.plugins if not p.ok]
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every plugin's load-time warnings."""
+        return [w for p in self.plugins for w in p.warnings]
+
+    def unregistered(self, pattern: str) -> list[PluginInfo]:
+        """The plugins defining a constraint matching ``pattern`` without registering it."""
+        return [p for p in self.plugins if any(fnmatch.fnmatchcase(n, pattern) for n in p.unregistered)]
+
+    def plugins_dir_note(self) -> str:
+        """Where the plugins folder came from, for a "no constraint matches" message."""
+        from .loader import describe_search
+
+        if self.plugins_dir is not None:
+            return f"plugins folder: {self.plugins_dir}"
+        if self.plugins_dir_searched:
+            return (f"no plugins folder found: searched {describe_search(self.plugins_dir_searched)} "
+                    "for plugins/*.py (give --plugins-dir DIR)")
+        return "no plugins folder loaded"
+
+    def no_match_message(self, unmatched: list[str]) -> str:
+        """``no constraint matches 'x' (registered: ...)``, with what a user most likely got
+        wrong: a plugin that defines the constraint but never registers it, or else the
+        plugins folder that was (or was not) found."""
+        known = ", ".join(sorted(self)) or "none"
+        text = f"no constraint matches {', '.join(map(repr, unmatched))} (registered: {known})"
+        near = {id(i): i for pat in unmatched for i in self.unregistered(pat)}.values()
+        hints = [f"{info.source} defines {', '.join(info.unregistered)} but has no "
+                 "constraint_lab_constraints hook" for info in near]
+        return text + "; " + "; ".join(hints or [self.plugins_dir_note()])
 
     def plugin_of(self, name: str) -> PluginInfo:
         """The plugin that registered constraint ``name``."""

@@ -60,6 +60,12 @@ class Comparison:
     missing: list[tuple[str, int | None]] = field(default_factory=list)
     unused: list[tuple[str, int]] = field(default_factory=list)
     baseline_path: str | None = None
+    subset: bool = False
+    """NAMES (or dims) selected part of the registry: then an unused entry may simply be
+    outside the selection, and fails only with ``strict``."""
+    reference_changed: list[tuple[str, int, Any, Any]] = field(default_factory=list)
+    """Entries whose reference (the truth the errors are measured against) is not the
+    baseline's: (constraint, dim, baseline reference, now)."""
 
     @property
     def constraints(self) -> list[str]:
@@ -75,8 +81,36 @@ class Comparison:
         return [f for f in self.findings if f.improved]
 
     def ok(self, strict: bool = False) -> bool:
-        """No regression (and, when ``strict``, no missing or unused entry)."""
-        return not self.regressions and not (strict and (self.missing or self.unused))
+        """No regression, no baseline entry whose constraint is gone (unless NAMES selected a
+        subset), and, when ``strict``, no missing or unused entry at all."""
+        return not self.failure_reasons(strict)
+
+    def failure_reasons(self, strict: bool = False) -> list[str]:
+        """Why the check fails, one phrase each (empty: it passes).
+
+        A baseline entry with no constraint fails like an unused snapshot: the constraint
+        was removed, renamed, lost a dimension or its plugin no longer loads -- exactly what a
+        CI check must not pass over.  Only a run restricted by NAMES or ``--dim`` is exempt,
+        since the entry may just be outside the selection.
+        """
+        out = []
+        if self.regressions:
+            out.append(_count(len(self.regressions), "regression"))
+        if self.unused and (strict or not self.subset):
+            out.append(f"{_count(len(self.unused), 'baseline entry', 'baseline entries')} "
+                       "with no constraint (re-baseline if it was removed on purpose)")
+        if self.missing and strict:
+            out.append(f"{_count(len(self.missing), 'entry', 'entries')} missing from the "
+                       "baseline (--strict)")
+        return out
+
+    @property
+    def advise_rebaseline(self) -> bool:
+        """Whether "better than the baseline, re-baseline to lock the gain in" is sound advice:
+        only when something improved, nothing regressed and every entry was measured against
+        the reference it was baselined with -- a gain because the exact gradient was lost
+        (a finite difference became the reference) is no gain."""
+        return bool(self.improvements) and not self.failure_reasons() and not self.reference_changed
 
     def regressed_entries(self) -> dict[tuple[str, int], list[Finding]]:
         out: dict[tuple[str, int], list[Finding]] = {}
@@ -84,8 +118,13 @@ class Comparison:
             out.setdefault((f.constraint, f.dim), []).append(f)
         return out
 
-    def verdict(self) -> str:
-        """One line: ``2 regressions in 14 constraints``, then what had nothing to compare."""
+    def verdict(self, strict: bool = False) -> str:
+        """One line: ``2 regressions in 14 constraints``, then what had nothing to compare,
+        then -- when the check fails for something other than a regression -- why.
+
+        >>> Comparison(compared=[("spring", 2)], missing=[("rod", 2)]).verdict(strict=True)
+        'no regressions in 1 constraint; 1 entry missing from the baseline; check failed: 1 entry missing from the baseline (--strict)'
+        """
         n, m = len(self.regressions), len(self.constraints)
         text = (f"{_count(n, 'regression') if n else 'no regressions'} in "
                 f"{_count(m, 'constraint')}")
@@ -93,6 +132,9 @@ class Comparison:
             text += f"; {_count(len(self.missing), 'entry', 'entries')} missing from the baseline"
         if self.unused:
             text += f"; {_count(len(self.unused), 'baseline entry', 'baseline entries')} with no constraint"
+        reasons = [r for r in self.failure_reasons(strict) if not r.endswith(("regression", "regressions"))]
+        if reasons:
+            text += "; check failed: " + ", ".join(reasons)
         return text
 
 
@@ -144,19 +186,23 @@ def _improved(t: tol.Tolerance, base: Any, now: Any) -> bool:
 
 def compare(baseline: Baseline, report: Mapping[str, Any], *,
             patterns: Iterable[str] = (),
-            unmeasured: Iterable[tuple[str, int | None]] = ()) -> Comparison:
+            unmeasured: Iterable[tuple[str, int | None]] = (),
+            dims: Iterable[int] | None = None) -> Comparison:
     """Compare ``report`` with ``baseline``.
 
     ``patterns``: the NAMES the check was given (globs; none means everything).  Baseline
     entries within them that the report did not measure are *unused*: the constraint is gone,
     or no longer declares that dimension.  ``unmeasured``: selected constraints that were not
     run because the baseline has no entry for them; they are *missing*, like the report's own
-    entries that have no baseline entry.
+    entries that have no baseline entry.  ``dims``: the dimensions the check was restricted to
+    (none: all); with ``patterns`` it makes the comparison a *subset*
+    (:attr:`Comparison.subset`).
     """
     patterns = tuple(patterns)
+    dims = None if dims is None else {int(d) for d in dims}
     results = sorted(report.get("constraints", []), key=lambda r: (r["name"], int(r["dim"])))
     measured = {(r["name"], int(r["dim"])) for r in results}
-    out = Comparison(baseline_path=baseline.path)
+    out = Comparison(baseline_path=baseline.path, subset=bool(patterns) or dims is not None)
     for r in results:
         name, dim = r["name"], int(r["dim"])
         base = baseline.entry(name, dim)
@@ -164,13 +210,31 @@ def compare(baseline: Baseline, report: Mapping[str, Any], *,
             out.missing.append((name, dim))
             continue
         out.compared.append((name, dim))
-        out.findings += compare_entry(name, dim, base, entry_of(r),
+        now = entry_of(r)
+        out.findings += compare_entry(name, dim, base, now,
                                       lambda path, _n=name: baseline.tolerance(_n, path))
+        if _reference_changed(base, now):
+            out.reference_changed.append((name, dim, base.get("reference"), now.get("reference")))
     out.missing += [m for m in unmeasured if m not in out.missing]
 
-    def in_scope(name: str) -> bool:
-        return not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns)
+    def in_scope(name: str, dim: int) -> bool:
+        return ((not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns))
+                and (dims is None or dim in dims))
 
     out.unused = [(name, dim) for name, dim, _ in baseline.entries()
-                  if in_scope(name) and (name, dim) not in measured]
+                  if in_scope(name, dim) and (name, dim) not in measured]
     return out
+
+
+def _reference_changed(base: Mapping[str, Any], now: Mapping[str, Any]) -> bool:
+    """Were the two entries measured against different truths?  The exact gradient gained or
+    lost, or another reference method (its label where the entry has no method)."""
+    if now.get("status", "ok") != "ok" or base.get("status", "ok") != "ok":
+        return False
+    if bool(base.get("symbolic")) != bool(now.get("symbolic")):
+        return True
+    for key in ("reference_method", "reference"):
+        b, n = base.get(key), now.get(key)
+        if b is not None and n is not None:
+            return b != n
+    return False

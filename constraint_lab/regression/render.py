@@ -38,9 +38,10 @@ def entry_list(items: Iterable[tuple[str, int | None]]) -> str:
     return ", ".join(name if dim is None else f"{name} (dim {dim})" for name, dim in items)
 
 
-def text(result: Comparison, *, verbose: bool = False) -> str:
+def text(result: Comparison, *, verbose: bool = False, strict: bool = False) -> str:
     """What ``check`` prints: the regressions (every comparison when ``verbose``), the
-    entries that could not be compared, and the verdict last."""
+    entries that could not be compared, and the verdict last (saying why the check failed
+    when that is not a regression)."""
     out = []
     shown = result.findings if verbose else result.regressions
     if shown:
@@ -49,20 +50,25 @@ def text(result: Comparison, *, verbose: bool = False) -> str:
         out.append(f"missing from the baseline: {entry_list(result.missing)} (add them with "
                    f"'constraint-lab baseline {result.baseline_path or 'PATH'} NAMES')\n")
     if result.unused:
-        out.append(f"baseline entries with no constraint: {entry_list(result.unused)}\n")
-    if result.improvements and not verbose:
+        out.append(f"baseline entries with no constraint: {entry_list(result.unused)} (the "
+                   "constraint was removed or renamed, lost that dimension, or its plugin no longer "
+                   "loads)\n")
+    for name, dim, was, now in result.reference_changed:
+        out.append(f"{name} (dim {dim}) was baselined against the reference {was or '—'} and is now "
+                   f"measured against {now or '—'}: its errors are not comparable\n")
+    if result.advise_rebaseline and not verbose:
         n = len(result.improvements)
         out.append(f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
                    "the tolerance; re-baseline to lock the gain in\n")
-    out.append(result.verdict() + "\n")
+    out.append(result.verdict(strict) + "\n")
     return "".join(out)
 
 
-def markdown(result: Comparison) -> str:
+def markdown(result: Comparison, *, strict: bool = False) -> str:
     """A GitHub-flavoured Markdown section (for ``$GITHUB_STEP_SUMMARY``)."""
-    icon = ":white_check_mark:" if not result.regressions else ":x:"
+    icon = ":white_check_mark:" if result.ok(strict) else ":x:"
     where = f" against `{result.baseline_path}`" if result.baseline_path else ""
-    lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict()}", ""]
+    lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict(strict)}", ""]
     if result.regressions:
         rows = []
         for f in result.regressions:
@@ -81,7 +87,8 @@ def markdown(result: Comparison) -> str:
 
 def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_lab.check") -> str:
     """JUnit XML: a testcase per compared entry (failed when it regressed), and a skipped one
-    (failed when ``strict``) per missing or unused entry."""
+    per missing or unused entry -- failed when ``strict``, and for an unused entry also when the
+    check covered the whole registry (its constraint is gone)."""
     root = ET.Element("testsuites")
     ts = ET.SubElement(root, "testsuite", name=suite)
     failures = skipped = tests = 0
@@ -94,12 +101,13 @@ def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_
             failures += 1
             message = "; ".join(f"{f.metric} {format_number(f.now)} (allowed {f.allowed})" for f in bad)
             ET.SubElement(case, "failure", message=message).text = findings_table(bad)
-    for items, why in ((result.missing, "no baseline entry"), (result.unused, "baseline entry with no constraint")):
+    for items, why, fails in ((result.missing, "no baseline entry", strict),
+                              (result.unused, "baseline entry with no constraint", strict or not result.subset)):
         for name, dim in items:
             tests += 1
             case = ET.SubElement(ts, "testcase", classname=suite,
                                  name=f"test_constraint[{name}-{'?' if dim is None else dim}]")
-            if strict:
+            if fails:
                 failures += 1
                 ET.SubElement(case, "failure", message=why)
             else:

@@ -118,7 +118,7 @@ def test_missing_unused_and_strict(project, capsys, spring_baseline):
     assert code == 1 and "branchy (dim 2)" in out  # nothing compared is not a pass
 
 
-def test_unused_entries_listed_without_names(project, capsys, spring_baseline, monkeypatch):
+def test_unused_entries_fail_without_names(project, capsys, spring_baseline, monkeypatch):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"].pop("branchy")
     data["constraints"]["spring"]["dims"]["4"] = data["constraints"]["spring"]["dims"]["3"]
@@ -128,7 +128,7 @@ def test_unused_entries_listed_without_names(project, capsys, spring_baseline, m
 
     monkeypatch.setattr(loader, "builtin_library_dir", lambda: None)
     code, out, _ = run(capsys, "check", "--baseline", "b.json")
-    assert code == 0
+    assert code == 1  # a baselined constraint that is gone is what CI must catch
     assert "baseline entries with no constraint: ghost (dim 2), spring (dim 4)" in out
     assert "missing from the baseline: branchy (dim 2)" in out
 

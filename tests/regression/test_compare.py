@@ -83,9 +83,13 @@ def test_missing_and_unused(make_entry, make_report):
     result = compare(base, now, unmeasured=[("fresh", 2)])
     assert result.missing == [("spring", 4), ("fresh", 2)]
     assert result.unused == [("gone", 2), ("spring", 3)]
-    assert result.ok() and not result.ok(strict=True)
+    assert not result.ok()  # a baselined constraint that is gone fails, like an unused snapshot
     assert result.verdict() == ("no regressions in 1 constraint; 2 entries missing from the baseline; "
-                                "2 baseline entries with no constraint")
+                                "2 baseline entries with no constraint; check failed: 2 baseline entries "
+                                "with no constraint (re-baseline if it was removed on purpose)")
+    # NAMES (a subset): unused entries are reported and fail only --strict
+    subset = compare(base, now, unmeasured=[("fresh", 2)], patterns=["*"])
+    assert subset.ok() and not subset.ok(strict=True)
     # entries outside the NAMES given are neither checked nor unused
     scoped = compare(base, make_report(make_entry("spring", 2), make_entry("spring", 3)), patterns=["spr*"])
     assert scoped.unused == [] and scoped.ok(strict=True)

@@ -1,8 +1,9 @@
 """``constraint-lab check --baseline PATH [NAMES]``: fail when accuracy regressed.
 
 Re-runs the harness with the baseline's own sampling settings and compares the deterministic
-metrics as data.  Never writes the baseline.  Exit 1 on a regression (or, with ``--strict``, a
-missing or unused entry), 2 when the baseline is missing, unreadable or corrupt.
+metrics as data.  Never writes the baseline.  Exit 1 on a regression, on a baseline entry whose
+constraint is gone (unless NAMES or ``--dim`` selected a subset) and, with ``--strict``, on a
+missing or unused entry; 2 when the baseline is missing, unreadable or corrupt.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--baseline", required=True, metavar="PATH", help="baseline file to compare with")
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: all registered)")
+    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", metavar="D",
+                        help="only check dimension D (2 or 3; repeatable; default: the baseline's)")
     parser.add_argument("--strict", action="store_true",
                         help="constraints missing from the baseline, and baseline entries with no "
                              "constraint, fail the check too")
@@ -37,16 +40,18 @@ def run(args, ctx) -> int:
     for opt in ("markdown", "junit"):
         if getattr(args, opt):
             ctx.check_destination(getattr(args, opt), f"--{opt}")
-    chosen = ctx.select(args.names)
+    dims = sorted(set(args.dim)) if args.dim else None
+    chosen = ctx.select(args.names, dims)
     result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
-                       progress=ProgressBar(ctx.stderr))
+                       only_dims=dims, progress=ProgressBar(ctx.stderr))
 
-    ctx.stdout.write(render.text(result, verbose=args.verbose))
+    ctx.stdout.write(render.text(result, verbose=args.verbose, strict=args.strict))
+    md = render.markdown(result, strict=args.strict)
     if args.markdown:
-        ctx.write_file(args.markdown, render.markdown(result))
+        ctx.write_file(args.markdown, md)
     if args.junit:
         ctx.write_file(args.junit, render.junit(result, strict=args.strict))
-    ctx.append_step_summary(render.markdown(result))
+    ctx.append_step_summary(md)
 
     if not result.compared:
         ctx.stderr.write(f"constraint-lab: check failed: none of the selected constraints has "

@@ -19,7 +19,7 @@ def run(args, ctx) -> int:
         ctx.emit_json({"plugins": infos}, "-")
     else:
         rows = [
-            [p["name"], p["kind"], "ok" if p["ok"] else "FAILED",
+            [p["name"], p["kind"], ("ok" if not p["warnings"] else "WARNING") if p["ok"] else "FAILED",
              ", ".join(p["constraints"] + [f"scene {s}" for s in p["scenes"]]) or "-", p["source"]]
             for p in infos
         ]
@@ -27,4 +27,7 @@ def run(args, ctx) -> int:
         for p in infos:
             if not p["ok"]:
                 ctx.stdout.write(f"  {p['error']}\n")
+            for warning in p["warnings"]:
+                ctx.stdout.write(f"  {warning}\n")
+        ctx.stdout.write(f"{reg.plugins_dir_note()}\n")
     return ExitCode.OK
