@@ -116,6 +116,19 @@ class TraceArray(np.ndarray):
         out = np.frompyfunc(op, 2, 1)(np.asarray(self), other)
         return out.view(TraceArray) if isinstance(out, np.ndarray) else out
 
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        # numpy turns a Python float operand into float64 before an object loop, which would
+        # make ``x - ops.pi`` a 15-digit Float: hand ``ops.pi`` over as an object instead
+        args = [np.array(x, dtype=object) if isinstance(x, _Pi)
+                else x.view(np.ndarray) if isinstance(x, TraceArray) else x for x in inputs]
+        if "out" in kwargs:
+            kwargs["out"] = tuple(o.view(np.ndarray) if isinstance(o, TraceArray) else o
+                                  for o in kwargs["out"])
+        out = getattr(ufunc, method)(*args, **kwargs)
+        if isinstance(out, np.ndarray) and out.dtype.kind == "O":
+            return out.view(TraceArray)
+        return out
+
     def __gt__(self, other):
         return self._cmp(other, operator.gt)
 

@@ -15,8 +15,10 @@ has one shape to handle; the public methods drop it when ``rows == 1``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
+import io
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping
 
@@ -127,6 +129,9 @@ class Constraint:
         self.sampler = sampler
         self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)
         self.params: tuple[str, ...] = tuple(self.param_specs)
+        mismatch = _arity_mismatch(fn, self.name, arity, rows, dims)
+        if mismatch:
+            raise TypeError(mismatch)
         self.doc = inspect.getdoc(fn) or ""
         functools.update_wrapper(self, fn)
 
@@ -289,10 +294,24 @@ class Constraint:
             raise self._raised(exc) from exc
         return self._shape_output(out, points[0], check)
 
-    def _raised(self, exc: Exception) -> ConstraintError:
+    def _raised(self, exc: BaseException) -> ConstraintError:
+        """The error function raised: say so with the user's line, and for a Python ``if`` on
+        a coordinate (numpy's "truth value ... is ambiguous") what to write instead."""
+        from .blame import blame
+
+        where = blame(exc, self.fn)
+        at = f" {where}" if where else ""
+        if "truth value of an array" in str(exc):
+            return ConstraintError(
+                f"constraint '{self.name}': the error function branches with a Python "
+                f"if/and/or/not on an array{at}; it runs on whole batches of configurations, so "
+                f"write the branch with ops.where(cond, a, b) (or ops.minimum, ops.maximum) "
+                f"({type(exc).__name__}: {exc})",
+                constraint=self.name,
+            )
         return ConstraintError(
                 f"constraint '{self.name}': the error function raised "
-                f"{type(exc).__name__}: {exc}",
+                f"{type(exc).__name__}: {exc}{at}",
                 constraint=self.name,
             )
 
@@ -434,6 +453,83 @@ class Constraint:
         return solve_params(self, self.check_points(X), given)
 
 
+PROBE_SAMPLES = 5
+"""Configurations of the decoration-time arity probe: not 1, 2 or 3, so a point given where
+a param is expected (or the reverse) cannot broadcast by accident against ``d``."""
+
+
+def _split(fn: Callable, arity: int) -> tuple[list[str], dict[str, tuple]] | None:
+    """The point names and the params (name -> annotated shape) ``fn`` has with ``arity``
+    points, as :meth:`Constraint._inspect_signature` assigns them; None if impossible."""
+    try:
+        sig = inspect.signature(fn)
+        annotations = inspect.get_annotations(fn, eval_str=True)
+    except Exception:
+        return None
+    points, params = [], {}
+    for p in sig.parameters.values():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            return None
+        if len(points) < arity and p.kind != p.KEYWORD_ONLY and p.default is _MISSING:
+            points.append(p.name)
+        elif p.default is _MISSING:
+            try:
+                params[p.name] = _annotation_shape("", p.name, annotations.get(p.name, _MISSING))
+            except TypeError:
+                return None
+    return (points, params) if len(points) == arity else None
+
+
+def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int]) -> bool:
+    """Does ``fn`` evaluate with ``arity`` points on a small float batch, to the right shape?
+
+    Points are ``(5, d)``, required params ``(5, *shape)`` (defaults left to the function).
+    Any exception is a "no": the probe only ever *adds* a diagnosis, never a failure of its own.
+    """
+    split = _split(fn, arity)
+    if split is None:
+        return False
+    points, params = split
+    d = tuple(dims)[0]
+    rng = np.random.default_rng(0)
+    n = PROBE_SAMPLES
+    args = [rng.normal(size=(n, d)) for _ in points]
+    kwargs = {name: 0.5 + 0.1 * rng.random((n,) + tuple(d if s == "d" else int(s) for s in shape))
+              for name, shape in params.items()}
+    expected = (n,) if rows == 1 else (n, d if rows == "d" else rows)
+    try:
+        with np.errstate(all="ignore"), contextlib.redirect_stdout(io.StringIO()):
+            out = np.asarray(fn(*args, **kwargs))
+        return out.dtype.kind in "fciub" and np.broadcast_shapes(out.shape, expected) == expected
+    except BaseException as exc:  # noqa: BLE001 - a probe; KeyboardInterrupt still stops
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        return False
+
+
+def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | None:
+    """The sentence for an arity that makes a param a point (or a point a param), found by
+    evaluating once: the declared arity fails on a small batch while one more or one fewer
+    point works.  None when the declared arity works, or no neighbour does either (then the
+    function has another problem, which the harness reports with its own message)."""
+    if _probe(fn, arity, rows, dims):
+        return None
+    for k in (arity - 1, arity + 1):
+        if k >= 1 and _probe(fn, k, rows, dims):
+            declared, works = _split(fn, arity), _split(fn, k)
+            if declared is None or works is None:
+                return None
+            if k < arity:
+                moved = declared[0][-1]
+                role = "a point (an array shaped (..., d))", "a param"
+            else:
+                moved = works[0][-1]
+                role = "a param", "a point"
+            return (f"constraint '{name}': arity={arity} makes '{moved}' {role[0]}, but the function "
+                    f"uses it as {role[1]} (it works with arity={k}); write @cl.constraint(arity={k})")
+    return None
+
+
 def _read_only(p: Any) -> Any:
     """A read-only view: an error function that writes into its points (``a -= b``) would
     corrupt the caller's positions or the reused finite-difference buffers."""
@@ -468,9 +564,35 @@ def constraint(
     ...     return max_length - cl.ops.norm(a - b)
     >>> tether.name, tether.arity, tether.kind, tether.params
     ('tether', 2, 'inequality', ('max_length',))
+
+    The arity is required: a bare ``@cl.constraint`` raises ``TypeError`` with the call to
+    write (the arity that evaluates is suggested); it is not guessed silently, since a required
+    param such as ``rest`` looks exactly like one more point.
     """
+    if callable(arity) and not isinstance(arity, int):
+        raise TypeError(_bare_decorator_message(arity))
 
     def wrap(fn: Callable) -> Constraint:
         return Constraint(fn, arity=arity, name=name, kind=kind, rows=rows, dims=dims, sampler=sampler)
 
     return wrap
+
+
+def _bare_decorator_message(fn: Callable) -> str:
+    """``@cl.constraint`` without parentheses: the call form, with the arity that works."""
+    fname = getattr(fn, "__name__", "the function")
+    try:
+        sig = f"def {fname}{inspect.signature(fn)}"
+        npos = sum(1 for p in inspect.signature(fn).parameters.values()
+                   if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is _MISSING)
+    except (TypeError, ValueError):
+        sig, npos = f"def {fname}(...)", 0
+    working = [k for k in range(1, npos + 1) if _probe(fn, k, 1, (2, 3))]
+    if len(working) == 1:
+        k = working[0]
+        points = ", ".join(_split(fn, k)[0])  # type: ignore[index]
+        hint = f"@cl.constraint(arity={k}) (its {k} point(s): {points})"
+    else:
+        hint = "@cl.constraint(arity=N), N the number of points"
+    return (f"@cl.constraint needs its arity: write {hint} above {sig} "
+            "-- the decorator is called with arguments, not used bare")

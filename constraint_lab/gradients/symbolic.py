@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 import sympy
 
+from ..authoring.blame import blame
 from ..errors import NotTraceable
 from ..ops import TraceArray, register_sympy_pi
 
@@ -27,17 +28,22 @@ AXES = "xyz"
 """Coordinate names of the traced symbols (``a_x``, ``rest_y``): the generated code's too."""
 
 
-def _why(exc: Exception) -> str:
+def _why(exc: Exception, fn=None) -> str:
+    """Why tracing failed, naming the offending operation: the line of the user's function
+    that raised (``at plugins/bend.py:12 `k = np.linalg.norm(a)```) and sympy's or numpy's
+    own words."""
     text = f"{type(exc).__name__}: {exc}"
     low = text.lower()
+    where = blame(exc, fn)
+    at = f" {where}" if where else ""
     if "truth value" in low or "relational" in low:
-        return ("a Python branch (if/and/or/min/max/bool) on a traced value; use ops.where, "
+        return (f"a Python branch (if/and/or/min/max/bool) on a traced value{at}; use ops.where, "
                 f"ops.minimum or ops.maximum ({text})")
     if "float" in low and ("convert" in low or "argument" in low):
-        return f"a conversion of a traced value to a number (float(), math.*) ({text})"
+        return f"a conversion of a traced value to a number (float(), math.*){at} ({text})"
     if isinstance(exc, (AttributeError, TypeError)):
-        return f"a numpy or math call that rejects symbols; use constraint_lab.ops ({text})"
-    return f"the error function raised {text}"
+        return f"a numpy or math call that rejects symbols{at}; use constraint_lab.ops ({text})"
+    return f"the error function raised {text}{at}"
 
 
 class SymbolicConstraint:
@@ -192,18 +198,25 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
             taken.add(name)
             points[i, j] = sympy.Symbol(name, real=True)
     points = points.view(TraceArray)
+    # The function is traced on a batch of ONE configuration, shaped like every other call:
+    # points (1, d), params (1, *shape).  Per-configuration values then stay arrays, so the
+    # numpy idioms of a batch -- k[..., None], x[..., np.newaxis], p[..., 0] -- trace as they run.
+    batch_points = [points[i][None, :] for i in range(c.arity)]
+    batch_params = {name: np.asarray(v, dtype=object)[None, ...].view(TraceArray) for name, v in params.items()}
     try:
         with np.errstate(all="ignore"):  # a NaN constant (asin(2)) is reported below, not warned
-            out = c.fn(*[points[i] for i in range(c.arity)], **params)
+            out = c.fn(*batch_points, **batch_params)
         arr = np.asarray(out, dtype=object)
+        if arr.ndim == (1 if rows == 1 else 2) and arr.shape[0] == 1:
+            arr = np.asarray(arr).reshape(arr.shape[1:])  # drop the batch axis of one
         if arr.shape not in ((), (rows,)) and not (rows == 1 and arr.shape == (1,)):
             raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
-                                       f"{'()' if rows == 1 else (rows,)}")
+                                       f"{'()' if rows == 1 else (rows,)} per configuration")
         exprs = [sympy.sympify(e) for e in arr.reshape(-1)]
     except NotTraceable:
         raise
     except Exception as exc:
-        raise NotTraceable(c.name, _why(exc)) from exc
+        raise NotTraceable(c.name, _why(exc, c.fn)) from exc
     if rows > 1 and len(exprs) == 1:
         exprs = exprs * rows
     for e in exprs:

@@ -24,7 +24,7 @@ def test_header_documents_the_layout(lang):
     src = codegen_cases.pair_rows.codegen(lang, 2)
     assert "Two rows and a vector param" in src  # the docstring
     assert "2 points in 2D (declared dims: 2, 3); 2 rows" in src
-    assert re.search(r"axis = p\[(\.\.\., )?0(\.\.1|:2)\]; rest = p\[(\.\.\., )?2\]", src)
+    assert re.search(r"param axis = p\[(\.\.\., )?0(\.\.1|:2)\]; param rest = p\[(\.\.\., )?2\]", src)
     assert "dC_r/dx[j] at grad[4*r + j]" in src
 
 
@@ -77,9 +77,11 @@ def test_undeclared_dim_and_unknown_language():
 def test_expression_without_a_c_equivalent_is_codegen_error():
     @cl.constraint(arity=1, dims=(2,))
     def special(a):  # traced only: a sympy function no C library has
+        import numpy as np
         import sympy
 
-        return sympy.besselj(0, a[0])
+        # elementwise over the traced batch of one configuration, as ops does it
+        return np.frompyfunc(lambda x: sympy.besselj(0, x), 1, 1)(a[..., 0])
 
     with pytest.raises(CodegenError, match="'special' cannot be written as C99: .*besselj") as info:
         special.codegen("c")
