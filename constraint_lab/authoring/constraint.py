@@ -480,11 +480,14 @@ def _split(fn: Callable, arity: int) -> tuple[list[str], dict[str, tuple]] | Non
     return (points, params) if len(points) == arity else None
 
 
-def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int]) -> bool:
+def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *,
+           per_configuration: bool = False) -> bool:
     """Does ``fn`` evaluate with ``arity`` points on a small float batch, to the right shape?
 
-    Points are ``(5, d)``, required params ``(5, *shape)`` (defaults left to the function).
-    Any exception is a "no": the probe only ever *adds* a diagnosis, never a failure of its own.
+    Points are ``(5, d)``; required params are scalars (their annotated shape), or with
+    ``per_configuration`` one value per configuration, ``(5, *shape)``, as params solved from
+    a pose are.  Defaults are left to the function.  Any exception is a "no": the probe only
+    ever *adds* a diagnosis, never a failure of its own.
     """
     split = _split(fn, arity)
     if split is None:
@@ -493,8 +496,9 @@ def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int]) -> bo
     d = tuple(dims)[0]
     rng = np.random.default_rng(0)
     n = PROBE_SAMPLES
+    lead = (n,) if per_configuration else ()
     args = [rng.normal(size=(n, d)) for _ in points]
-    kwargs = {name: 0.5 + 0.1 * rng.random((n,) + tuple(d if s == "d" else int(s) for s in shape))
+    kwargs = {name: 0.5 + 0.1 * rng.random(lead + tuple(d if s == "d" else int(s) for s in shape))
               for name, shape in params.items()}
     expected = (n,) if rows == 1 else (n, d if rows == "d" else rows)
     try:
@@ -509,21 +513,34 @@ def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int]) -> bo
 
 def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | None:
     """The sentence for an arity that makes a param a point (or a point a param), found by
-    evaluating once: the declared arity fails on a small batch while one more or one fewer
-    point works.  None when the declared arity works, or no neighbour does either (then the
+    evaluating once on 5 configurations: the declared arity fails there while one point more
+    or fewer works.  None when the declared arity works, or no neighbour does either (then the
     function has another problem, which the harness reports with its own message)."""
-    if _probe(fn, arity, rows, dims):
-        return None
+    def works(k: int, per: bool) -> bool:
+        return k >= 1 and _probe(fn, k, rows, dims, per_configuration=per)
+
+    if works(arity, False):
+        if works(arity, True) or not works(arity + 1, True):
+            return None
+        # fine with a scalar param, broken with one value per configuration, fine as a point
+        split = _split(fn, arity + 1)
+        if split is None:
+            return None
+        moved = split[0][-1]
+        return (f"constraint '{name}': arity={arity} makes '{moved}' a param, but the function fails "
+                f"when '{moved}' has one value per configuration (as params solved from a pose do) "
+                f"and works with '{moved}' as a point (arity={arity + 1}); write "
+                f"@cl.constraint(arity={arity + 1}), or broadcast the param ({moved}[..., None])")
     for k in (arity - 1, arity + 1):
-        if k >= 1 and _probe(fn, k, rows, dims):
-            declared, works = _split(fn, arity), _split(fn, k)
-            if declared is None or works is None:
+        if works(k, False):
+            declared, working = _split(fn, arity), _split(fn, k)
+            if declared is None or working is None:
                 return None
             if k < arity:
                 moved = declared[0][-1]
                 role = "a point (an array shaped (..., d))", "a param"
             else:
-                moved = works[0][-1]
+                moved = working[0][-1]
                 role = "a param", "a point"
             return (f"constraint '{name}': arity={arity} makes '{moved}' {role[0]}, but the function "
                     f"uses it as {role[1]} (it works with arity={k}); write @cl.constraint(arity={k})")
@@ -587,7 +604,7 @@ def _bare_decorator_message(fn: Callable) -> str:
                    if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is _MISSING)
     except (TypeError, ValueError):
         sig, npos = f"def {fname}(...)", 0
-    working = [k for k in range(1, npos + 1) if _probe(fn, k, 1, (2, 3))]
+    working = [k for k in range(1, npos + 1) if _probe(fn, k, 1, (2, 3), per_configuration=True)]
     if len(working) == 1:
         k = working[0]
         points = ", ".join(_split(fn, k)[0])  # type: ignore[index]

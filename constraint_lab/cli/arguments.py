@@ -45,6 +45,47 @@ def add_sampling_arguments(parser: argparse.ArgumentParser, *, defaults: bool = 
                         help=f"random seed; the same seed gives the same numbers (default {DEFAULT_SEED})")
 
 
+def positive_seconds(text: str) -> float:
+    """An argparse ``type`` for ``--timeout``: a positive, finite number of seconds.
+
+    >>> positive_seconds("2.5")
+    2.5
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--timeout must be a number of seconds, got {text!r}") from None
+    if not 0 < value < 1e9:
+        raise argparse.ArgumentTypeError(f"--timeout must be a positive number of seconds, got {text}")
+    return value
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--jobs N`` and ``--timeout SECONDS``: how the entries are measured (never what)."""
+    parser.add_argument("--jobs", "-j", type=int_in("--jobs", 0, 1024), default=1, metavar="N",
+                        help="measure entries in N parallel processes (0: one per core; results are "
+                             "identical to a serial run; default 1)")
+    parser.add_argument("--timeout", type=positive_seconds, default=None, metavar="SECONDS",
+                        help="fail an entry (constraint and dimension) that takes longer than this "
+                             "instead of hanging (default: no limit)")
+    parser.add_argument("--quiet", "-q", action="store_true",
+                        help="no progress on stderr")
+
+
+def run_options(args: argparse.Namespace, stderr) -> dict:
+    """``run_report`` keywords from :func:`add_run_arguments`' options: jobs, timeout and the
+    progress display on ``stderr``."""
+    from ..harness.limits import can_limit_time
+    from ..harness.parallel import default_jobs
+    from .exitcodes import CLIError, ExitCode
+    from .progress import Progress
+
+    if args.timeout is not None and not can_limit_time():
+        raise CLIError(ExitCode.USAGE, "--timeout needs SIGALRM (POSIX) and the main thread; run without it here")
+    return {"jobs": args.jobs or default_jobs(), "timeout": args.timeout,
+            "progress": Progress(stderr, quiet=args.quiet)}
+
+
 def chosen_dims(args: argparse.Namespace) -> list[int] | None:
     """The ``--dim`` values, sorted and once each; None when none was given."""
     return sorted(set(args.dim)) if args.dim else None

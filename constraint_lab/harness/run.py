@@ -22,6 +22,7 @@ from ..gradients import EXACT_METHOD, METHODS
 from . import convergence as conv
 from . import diagnostics, sampling
 from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
+from .parallel import measure_entries
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import DPS, compute_reference
 from .schema import SCHEMA_VERSION, Document, Entry, Probe, Settings, SymbolicInfo, failed_convergence
@@ -67,13 +68,18 @@ def run_report(
     samples: int = 64,
     seed: int = 0,
     progress: Progress | None = None,
+    jobs: int = 1,
+    timeout: float | None = None,
 ) -> Document:
     """The comparison report of ``constraints`` as the JSON document (plain Python data).
 
     ``dims`` restricts the dimensions (default: each constraint's declared ones; a constraint
     not declared for any of them is left out).  ``registry`` supplies each constraint's plugin
-    source.  ``progress(done, total, label)`` is called before each entry and once at the end.
-    The same ``seed`` gives the same numbers (the ``seconds*`` fields aside).
+    source.  ``progress(done, total, label)`` is called before each entry, after each (with
+    its outcome) and once at the end.  ``jobs`` > 1 measures the entries in that many
+    processes, ``timeout`` fails an entry that takes longer than that many seconds
+    (:mod:`~constraint_lab.harness.parallel`).  The same ``seed`` gives the same numbers (the
+    ``seconds*`` fields aside), serial or parallel.
 
     >>> import constraint_lab as cl
     >>> reg = cl.load(plugins_dir=False, entry_points=False)
@@ -93,15 +99,14 @@ def run_report(
     constraints = list(constraints)
     dims = None if dims is None else [int(d) for d in dims]
     check_settings(samples, seed, dims)
-    jobs = [(c, d) for c in constraints for d in c.dims if dims is None or d in dims]
+    if timeout is not None and not (float(timeout) > 0):
+        raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    work = [(c, d, _plugin(c, registry)) for c in constraints for d in c.dims if dims is None or d in dims]
     t0 = time.perf_counter()
-    entries = []
-    for i, (c, d) in enumerate(jobs):
-        if progress is not None:
-            progress(i, len(jobs), f"{c.name} {d}D")
-        entries.append(report_entry(c, d, samples=int(samples), seed=int(seed), plugin=_plugin(c, registry)))
+    entries = measure_entries(work, samples=int(samples), seed=int(seed), jobs=jobs,
+                              timeout=None if timeout is None else float(timeout), progress=progress)
     if progress is not None:
-        progress(len(jobs), len(jobs), "")
+        progress(len(work), len(work), "")
     return Document(
         schema_version=SCHEMA_VERSION,
         constraint_lab=__version__,

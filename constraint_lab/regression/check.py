@@ -15,7 +15,8 @@ from .compare import Comparison, compare
 
 def run_check(baseline: Baseline, constraints: Sequence[Any], *, registry=None,
               patterns: Iterable[str] = (), only_dims: Iterable[int] | None = None,
-              progress: Callable[[int, int, str], None] | None = None) -> Comparison:
+              progress: Callable[[int, int, str], None] | None = None, jobs: int = 1,
+              timeout: float | None = None) -> Comparison:
     """Compare ``constraints`` (the selected ones) with ``baseline``; ``patterns`` are the
     NAMES they were selected by (none: everything) and ``only_dims`` the dimensions the check
     is restricted to (none: the baseline's), which bound the unused entries."""
@@ -31,5 +32,5 @@ def run_check(baseline: Baseline, constraints: Sequence[Any], *, registry=None,
     report: dict[str, Any] = {"constraints": []}
     if measured:
         report = run_report(measured, registry=registry, dims=dims, samples=baseline.settings["samples"],
-                            seed=baseline.settings["seed"], progress=progress)
+                            seed=baseline.settings["seed"], progress=progress, jobs=jobs, timeout=timeout)
     return compare(baseline, report, patterns=patterns, unmeasured=unmeasured, dims=only_dims)

@@ -105,7 +105,7 @@ def test_surplus_scalar_params_are_set_to_one_and_noted():
 def test_too_few_params_for_the_rows_are_all_guessed():
     @cl.constraint(arity=2, rows=2, dims=(2,))
     def offset(a, b, scale):
-        return scale * (a - b)
+        return scale[..., None] * (a - b)
 
     s = sampling.draw_samples(offset, 2, 6, seed=0)
     np.testing.assert_array_equal(s.params["scale"], 1.0)

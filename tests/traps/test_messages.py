@@ -114,7 +114,7 @@ def test_wrong_arity_is_caught_at_decoration_naming_arity_and_argument(project):
     project.write("plugins/spring.py", SPRING.replace("arity=2", "arity=1"))
     r = project.cli("report", "spring", "--strict-plugins")
     assert r.code == 3
-    assert "arity=1 makes 'b' a param, but the function uses it as a point" in r.err
+    assert "arity=1 makes 'b' a param, but the function fails when 'b' has one value per configuration" in r.err
 
 
 def test_bare_decorator_shows_the_call_form(project):

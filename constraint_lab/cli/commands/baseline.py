@@ -10,7 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ...regression import baseline as bl
-from ..arguments import DEFAULT_SAMPLES, DEFAULT_SEED, add_sampling_arguments, chosen_dims
+from ..arguments import (DEFAULT_SAMPLES, DEFAULT_SEED, add_run_arguments, add_sampling_arguments,
+                         chosen_dims, run_options)
 from ..exitcodes import CLIError, ExitCode
 
 HELP = "measure constraints and write a baseline file for 'check'"
@@ -21,6 +22,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: all registered)")
     add_sampling_arguments(parser, defaults=False)  # None when not given: NAMES keep the file's settings
+    add_run_arguments(parser)
 
 
 def _previous(path: str, ctx) -> bl.Baseline | None:
@@ -52,11 +54,9 @@ def run(args, ctx) -> int:
                     "dims": given["dims"]}
     chosen = ctx.select(args.names, settings["dims"])
     from ...harness import run_report
-    from ...reports.terminal import ProgressBar
 
     report = run_report(chosen, registry=ctx.registry(), dims=settings["dims"],
-                        samples=settings["samples"], seed=settings["seed"],
-                        progress=ProgressBar(ctx.stderr))
+                        samples=settings["samples"], seed=settings["seed"], **run_options(args, ctx.stderr))
     result = bl.from_report(report, previous=previous, keep_unselected=partial)
     for r in report.get("constraints", []):
         if r.get("status") != "ok":

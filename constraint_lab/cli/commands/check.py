@@ -11,7 +11,7 @@ from __future__ import annotations
 from ...regression import baseline as bl
 from ...regression import render
 from ...regression.check import run_check
-from ...reports.terminal import ProgressBar
+from ..arguments import add_run_arguments, run_options
 from ..exitcodes import CLIError, ExitCode
 
 HELP = "re-measure and compare with a baseline; exit 1 on a regression (never writes it)"
@@ -28,6 +28,7 @@ def add_arguments(parser) -> None:
                              "constraint, fail the check too")
     parser.add_argument("--verbose", "-v", action="store_true",
                         help="show every compared metric, not only the regressions")
+    add_run_arguments(parser)
     parser.add_argument("--markdown", metavar="PATH", help="also write the result as Markdown")
     parser.add_argument("--junit", metavar="PATH", help="also write JUnit XML (a testcase per entry)")
 
@@ -43,7 +44,7 @@ def run(args, ctx) -> int:
     dims = sorted(set(args.dim)) if args.dim else None
     chosen = ctx.select(args.names, dims)
     result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
-                       only_dims=dims, progress=ProgressBar(ctx.stderr))
+                       only_dims=dims, **run_options(args, ctx.stderr))
 
     ctx.stdout.write(render.text(result, verbose=args.verbose, strict=args.strict))
     md = render.markdown(result, strict=args.strict)

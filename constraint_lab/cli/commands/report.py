@@ -9,7 +9,7 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 from __future__ import annotations
 
 from ...reports import FORMATS
-from ..arguments import add_sampling_arguments, chosen_dims
+from ..arguments import add_run_arguments, add_sampling_arguments, chosen_dims, run_options
 from ..exitcodes import ExitCode
 
 HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
@@ -19,6 +19,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: every registered constraint)")
     add_sampling_arguments(parser)
+    add_run_arguments(parser)
     for f in FORMATS.values():
         parser.add_argument(f"--{f.name}", metavar="PATH|-" if f.stdout else "PATH", help=f.help)
 
@@ -36,7 +37,7 @@ def run(args, ctx) -> int:
     dims = chosen_dims(args)
     constraints = ctx.select(args.names, dims)
     doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
-                     seed=args.seed, progress=terminal.ProgressBar(ctx.stderr))
+                     seed=args.seed, **run_options(args, ctx.stderr))
 
     for f, dest in formats:
         text = f.render(doc)
