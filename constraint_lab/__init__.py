@@ -42,8 +42,17 @@ __all__ = [
     "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
     "PluginInfo", "Registry", "Scalar", "Scene", "SceneError", "Solver", "SymbolicConstraint", "Vector", "constraint",
     "DrawingHints", "TrackedGroup", "Trajectory",
-    "hookimpl", "hookspec", "load", "ops", "sampling", "simulate", "__version__",
+    "hookimpl", "hookspec", "load", "ops", "report", "sampling", "simulate", "__version__",
 ]
+
+
+def report(names=None, dims=None, samples: int = 64, seed: int = 0, registry=None):
+    """Measure constraints like ``constraint-lab report``; a :class:`~constraint_lab.reports.notebook.Report`
+    with the JSON document (``.json``), ``to_html()``, ``to_markdown()`` and ``_repr_html_``
+    (a notebook shows the table and plots inline).  See :func:`constraint_lab.reports.notebook.report`."""
+    from .reports.notebook import report as _report  # the harness loads with the first report
+
+    return _report(names, dims=dims, samples=samples, seed=seed, registry=registry)
 
 
 def __getattr__(name: str):

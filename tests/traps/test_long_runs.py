@@ -1,4 +1,4 @@
-"""Issue 13, long runs: progress on stderr, --timeout per entry, --jobs, pytest-xdist."""
+"""Issue 13, long runs and notebooks: progress on stderr, --timeout, --jobs, pytest-xdist, cl.report."""
 
 from __future__ import annotations
 
@@ -90,3 +90,21 @@ def test_pytest_xdist_spreads_the_generated_tests(project, stdlib_ids):
     r = project.pytest("-n", "2", "--constraint-lab", "--constraint-lab-samples", "4", *stdlib_ids)
     assert r.code == 0, r.out + r.err
     assert "2 passed" in r.out
+
+
+def test_cl_report_in_a_notebook(project, monkeypatch):
+    import constraint_lab as cl
+
+    project.write("plugins/spring.py", SPRING)
+    monkeypatch.chdir(project.root)
+    r = cl.report("spring", dims=[2], samples=4)  # the project's plugins, found like the CLI
+    assert r.ok and r.entry("spring", 2)["symbolic"]["available"]
+    assert json.loads(r.dumps()) == json.loads(json.dumps(r.json))
+    page = r._repr_html_()
+    assert page.startswith('<div class="constraint-lab-report"><style>')
+    assert "<table" in page and "data:image/png;base64," in page
+    assert "<body" not in page and ".constraint-lab-report table" in page  # scoped CSS
+    assert r.to_markdown().startswith("## constraint_lab report")
+    assert "spring" in str(r)
+    with pytest.raises(LookupError, match="no constraint matches 'sprung'"):
+        cl.report("sprung")
