@@ -103,7 +103,10 @@ def test_bad_settings_are_one_sentence_value_errors(stdlib, kwargs, words):
 def test_progress_is_called_per_entry_and_at_the_end(stdlib):
     calls = []
     run_report([stdlib["distance"]], samples=4, progress=lambda *a: calls.append(a))
-    assert calls == [(0, 2, "distance 2D"), (1, 2, "distance 3D"), (2, 2, "")]
+    # before each entry, after each (with its outcome), and once at the end
+    labels = [(done, total, label.split(" in ")[0]) for done, total, label in calls]
+    assert labels == [(0, 2, "distance 2D"), (1, 2, "distance 2D ok"), (1, 2, "distance 3D"),
+                      (2, 2, "distance 3D ok"), (2, 2, "")]
 
 
 def test_vector_valued_and_sampler_constraints(stdlib, cases):
