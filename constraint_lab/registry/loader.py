@@ -265,8 +265,8 @@ class _Loader:
             self.pm.unregister(plugin)
             info.error = str(exc)
             return
-        if not self._impls("constraint_lab_constraints", plugin):
-            self._orphans(plugin, info)
+        if not constraints and not scenes and not self._impls("constraint_lab_constraints", plugin):
+            self._orphans(plugin, info)  # registers nothing at all: a forgotten hook
         for c in constraints:
             earlier = self.registry._add_constraint(c, info)
             if earlier is not None:
@@ -278,8 +278,10 @@ class _Loader:
 
     @staticmethod
     def _orphans(plugin: Any, info: PluginInfo) -> None:
-        """Constraints a plugin module defines while it has no ``constraint_lab_constraints``
-        hook: a forgotten hook, which would otherwise only show as "no constraint matches"."""
+        """Constraints a plugin module defines while it registers nothing (no
+        ``constraint_lab_constraints`` hook, no scenes): a forgotten hook, which would otherwise
+        only show as "no constraint matches".  A scenes plugin may define constraints for its
+        scenes alone."""
         module = getattr(plugin, "__name__", None)
         names = []
         with contextlib.suppress(Exception):

@@ -31,7 +31,8 @@ def test_json_to_stdout_holds_only_json_for_just_the_named_constraint(capsys):
     assert [(e["name"], e["dim"]) for e in doc["constraints"]] == [("distance", 2)]
     assert check_document(doc) == []
     assert doc["settings"] == {"samples": 4, "seed": 0, "dims": [2]}
-    assert err == ""  # no progress bar: stderr is not a terminal
+    # stderr is not a terminal: a progress line per finished entry, nothing else
+    assert err.startswith("constraint-lab: [1/1] distance 2D ok in ") and err.count("\n") == 1
 
 
 def test_table_and_every_file_format(capsys, tmp_path, monkeypatch):

@@ -25,7 +25,7 @@ SPRING_PLUGIN = textwrap.dedent('''
     def branchy(a, b, rest):
         """Untraceable: a Python branch on a value."""
         d = ops.norm(a - b)
-        if bool((d > -1.0).all()):
+        if bool((d + a[..., 0] > -1e9).all()):  # sympy cannot decide this for a traced pose
             return d - rest
         return rest - d
 

@@ -111,7 +111,8 @@ def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline
     result.assert_outcomes(passed=3)
     result.stdout.fnmatch_lines(["*constraint_lab baseline*",
                                  "no entry in b.json (not checked for regressions): branchy (dim 2)",
-                                 "entries in b.json with no constraint: ghost (dim 2)"])
+                                 "entries in b.json with no constraint: ghost (dim 2) (not failed: -k "
+                                 "selected a subset)"])
 
 
 def test_bad_baseline_is_a_usage_error_naming_the_file(user_project, spring_baseline):

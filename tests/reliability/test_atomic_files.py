@@ -171,7 +171,8 @@ from constraint_lab import ops
 @cl.constraint(arity=2)
 def slow_distance(a, b, rest):
     """A distance that takes its time (a very slow error function)."""
-    pathlib.Path("measuring").touch()  # tells the test the harness has started
+    if a.shape[:-1] != (5,):  # not the 5-configuration arity probe run at decoration
+        pathlib.Path("measuring").touch()  # tells the test the harness has started
     time.sleep(0.02)
     return ops.norm(a - b) - rest
 
