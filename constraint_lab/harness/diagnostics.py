@@ -16,7 +16,11 @@ Each check is a function returning a list of one-sentence warnings:
 * **observed order off** -- a method's observed order is more than ``ORDER_SLACK`` away from
   its theory (a non-smooth function at the sampled poses);
 * **singular configurations** -- a degenerate probe where a gradient is not finite or the
-  central error is above ``PROBE_TOLERANCE``.
+  central error is above ``PROBE_TOLERANCE`` *although the exact gradient is defined at the
+  singular pose itself*.  Where it is not (coincident points under a normalize, acos at
+  collinear points) the formula is singular there and the large FD error nearby is what
+  theory predicts: that is an **expected singularity** (``singularities`` in the JSON, one
+  summary line in the report), not a warning.
 """
 
 from __future__ import annotations
@@ -133,9 +137,16 @@ def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
     return out
 
 
+def expected_singularities(degenerate: dict[str, dict]) -> list[str]:
+    """The probe kinds at which the formula itself is singular (see the module doc)."""
+    return [kind for kind, p in degenerate.items() if p.get("formula_singular")]
+
+
 def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
     out = []
     for kind, p in degenerate.items():
+        if p.get("formula_singular"):
+            continue  # expected: the exact gradient is undefined at the singular pose itself
         nonfinite = {m: k for m, k in p["nonfinite"].items() if k}
         central = p["gradient"].get(DEFAULT_METHOD, {}).get("median_error")
         if nonfinite or (central is not None and central > PROBE_TOLERANCE):
@@ -144,5 +155,8 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
                 parts.append(f"{DEFAULT_METHOD} median error {central:.1e}")
             if nonfinite:
                 parts.append("non-finite " + ", ".join(f"{m} {k}/{p['samples']}" for m, k in nonfinite.items()))
-            out.append(f"singular configurations ({kind} probes): {'; '.join(parts)}")
+            why = ("although the exact gradient is defined at the singular pose itself" if
+                   p.get("formula_singular") is False else "(no exact gradient to tell whether the "
+                   "formula is singular there)")
+            out.append(f"singular configurations ({kind} probes): {'; '.join(parts)} {why}")
     return out

@@ -129,7 +129,7 @@ def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
         dim=d, status="ok", failure=None,
         symbolic=SymbolicInfo(available=False, reason=None),
         reference=None, reference_method=None, samples=0, gradient={}, convergence={}, degenerate={},
-        warnings=[], seconds=0.0, seconds_by_phase={},
+        warnings=[], singularities=[], seconds=0.0, seconds_by_phase={},
     )
 
 
@@ -201,6 +201,7 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
         entry["degenerate"] = _degenerate(c, s, ref, seed)
 
     with phase("warnings"):
+        warnings += _rank_warnings(c, d, ref, s)
         warnings[:0] = (
             list(s.notes)
             + diagnostics.reference_warnings(ref)
@@ -210,6 +211,48 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
         )
         warnings += diagnostics.probe_warnings(entry["degenerate"])
     entry["warnings"] = warnings
+    entry["singularities"] = diagnostics.expected_singularities(entry["degenerate"])
+
+
+RANK_NEWTON_STEPS = 20
+"""Least-squares Newton steps that take the sampled poses to C = 0 for the rank check."""
+
+
+def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[str]:
+    """A vector-valued constraint whose rows are not independent where it is satisfied.
+
+    The rank of ``J W J^T`` (unit masses) is measured at the sampled poses taken to C = 0 by
+    least-squares Newton steps -- where the solver ends up.  Dependent rows can look
+    independent elsewhere: a point-on-line's error is always orthogonal to the line, so its
+    three rows carry two directions, and only at C = 0 does the Jacobian show it.  There the
+    block system is singular and the solver skips the instance (see
+    :mod:`constraint_lab.solver.rank`).
+    """
+    rows = c.rows_for(d)
+    if rows == 1:
+        return []
+    from ..solver.rank import block_ranks, rank_message
+
+    def value_and_gradient(X):
+        with np.errstate(all="ignore"):
+            if ref.symbolic is not None:
+                return ref.symbolic.value_and_gradient(X, s.params)
+            return c.evaluate(X, s.params, check=False), fd_gradient(c, X, s.params, "central")
+
+    X = np.array(s.X, dtype=float)
+    n = len(X)
+    for _ in range(RANK_NEWTON_STEPS):
+        C, G = value_and_gradient(X)
+        J = np.asarray(G, dtype=float).reshape(n, rows, -1)
+        if not (np.isfinite(J).all() and np.isfinite(C).all()):
+            return []  # a singular pose on the way: the degenerate probes report those
+        X = X - np.einsum("kjr,kr->kj", np.linalg.pinv(J), np.asarray(C).reshape(n, rows)).reshape(X.shape)
+    C, G = value_and_gradient(X)
+    solved = np.max(np.abs(np.asarray(C).reshape(n, rows)), axis=-1) < 1e-9 * np.maximum(
+        sampling.length_scale(X), 1e-300)
+    rank, measurable = block_ranks(np.asarray(G, dtype=float).reshape(n, rows, c.arity, d), rtol=1e-8)
+    message = rank_message(c.name, rows, rank, measurable & solved, where=f"({d}D) where it is satisfied")
+    return [message] if message else []
 
 
 def _symbolic_entry(ref, s: sampling.Samples) -> SymbolicInfo:
@@ -237,6 +280,31 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
         convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
 
 
+def _formula_singular(ref, kind: str, s: sampling.Samples, seed: int, name: str,
+                      g_probe: np.ndarray) -> bool | None:
+    """Is the formula singular at the degenerate pose?  Then finite differences near it are
+    inaccurate as theory says -- expected, not a problem.  None when there is no exact
+    gradient to tell.
+
+    Singular means the exact gradient at the pose itself (offset 0) is not finite (normalize
+    of a zero vector) or differs from the exact gradient at the probes, a relative
+    ``DEGENERATE_OFFSET`` away, by more than ``PROBE_TOLERANCE``: the gradient varies on the
+    scale of the offset, far below any finite-difference step (points projected onto a line
+    are collinear only to rounding, where 1/|cross| is 1e16 rather than inf)."""
+    if ref.symbolic is None:
+        return None
+    X0, params = sampling.degenerate_probe(kind, s, seed, name, offset=0.0)
+    try:
+        with np.errstate(all="ignore"):
+            g0 = ref.symbolic.value_and_gradient(X0, params)[1]
+    except (ArithmeticError, ValueError):
+        return True
+    if not np.all(np.isfinite(g0)):
+        return True
+    change = finite_median(relative_errors(g0, np.asarray(g_probe, dtype=float)))
+    return bool(change is None or change > diagnostics.PROBE_TOLERANCE)
+
+
 def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
     """Gradient error at the degenerate probes, per kind (separate from the main statistics)."""
     out = {}
@@ -251,6 +319,7 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
             out[kind] = probe
             continue
         probe["reference_nonfinite"] = nonfinite_count(g_ref)
+        probe["formula_singular"] = _formula_singular(ref, kind, s, seed, c.name, g_ref)
         for method in METHODS.fd:
             try:
                 g = fd_gradient(c, X, params, method)

@@ -231,7 +231,8 @@ def degenerate_kinds(arity: int, d: int) -> list[str]:
     return kinds
 
 
-def degenerate_probe(kind: str, samples: Samples, seed: int, name: str) -> tuple[np.ndarray, dict]:
+def degenerate_probe(kind: str, samples: Samples, seed: int, name: str, *,
+                     offset: float = DEGENERATE_OFFSET) -> tuple[np.ndarray, dict]:
     """``DEGENERATE_SAMPLES`` configurations a relative ``DEGENERATE_OFFSET`` away from a
     singular pose of ``kind``, built from the first rest poses (their params kept):
 
@@ -245,7 +246,7 @@ def degenerate_probe(kind: str, samples: Samples, seed: int, name: str) -> tuple
     rng = rng_for(seed, name, d, stream=1 + ["coincident", "near-collinear", "near-flat"].index(kind))
     scale = length_scale(rest)[:, None, None]
     centre = rest.mean(axis=1, keepdims=True)
-    noise = DEGENERATE_OFFSET * scale * rng.normal(size=rest.shape)
+    noise = offset * scale * rng.normal(size=rest.shape)  # offset 0: the singular pose itself
     if kind == "coincident":
         X = rest.copy()
         X[:, 1] = X[:, 0]

@@ -82,6 +82,10 @@ class Probe(TypedDict):
     nonfinite: dict[str, int]
     gradient: dict[str, ProbeGradient]
     error: Optional[str]
+    formula_singular: NotRequired[Optional[bool]]
+    """The formula itself is singular at this kind of pose (the exact gradient is undefined or
+    varies below any FD step there): large errors are expected.  None without an exact
+    gradient; absent when the reference could not be evaluated at the probes."""
 
 
 class Entry(TypedDict):
@@ -105,6 +109,8 @@ class Entry(TypedDict):
     convergence: Contract[dict[str, ConvergenceEntry]]
     degenerate: Contract[dict[str, Probe]]
     warnings: Contract[list[str]]
+    singularities: list[str]
+    """The degenerate kinds at which the formula is singular: expected, not warnings."""
     seconds: float
     seconds_by_phase: dict[str, float]
 

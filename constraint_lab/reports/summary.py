@@ -66,6 +66,30 @@ def notes(doc: Document) -> list[tuple[str, str]]:
     return out
 
 
+SINGULAR_KINDS = {"coincident": "where two points coincide", "near-collinear": "at collinear points",
+                  "near-flat": "at coplanar points"}
+
+
+def singularity_note(doc: Document) -> str | None:
+    """One line for the expected singularities of the formulas (not warnings): which entries
+    are singular where, and what it means.
+
+    >>> singularity_note({"constraints": [{"name": "angle", "dim": 2, "status": "ok",
+    ...                                     "singularities": ["coincident"]}]}).split(" -- ")[0]
+    'expected singularities (not problems): where two points coincide: angle 2D'
+    """
+    by_kind: dict[str, list[str]] = {}
+    for e in doc["constraints"]:
+        for kind in e.get("singularities") or []:
+            by_kind.setdefault(kind, []).append(f"{e['name']} {e['dim']}D")
+    if not by_kind:
+        return None
+    where = "; ".join(f"{SINGULAR_KINDS.get(k, k)}: {', '.join(v)}" for k, v in by_kind.items())
+    return (f"expected singularities (not problems): {where} -- there the exact gradient is "
+            "undefined, or changes on a scale far below any finite-difference step, so finite "
+            "differences are inaccurate close to those poses, as theory says")
+
+
 def verdict(doc: Document) -> str:
     """``"20 entries, 0 failed, 7 warnings"``."""
     entries = doc["constraints"]

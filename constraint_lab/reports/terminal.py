@@ -7,7 +7,7 @@ from typing import TextIO
 
 from ..harness.schema import Document
 from .formatting import render_table
-from .summary import headers, notes, summary_row, verdict
+from .summary import headers, notes, singularity_note, summary_row, verdict
 
 
 def render(doc: Document) -> str:
@@ -21,6 +21,9 @@ def render(doc: Document) -> str:
     if listed:
         out.append("\n")
         out.extend(f"{label}: {msg}\n" for label, msg in listed)
+    singular = singularity_note(doc)
+    if singular:
+        out.append(f"\n{singular}\n")
     out.append(f"\n{verdict(doc)}\n")
     return "".join(out)
 

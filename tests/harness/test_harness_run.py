@@ -128,7 +128,11 @@ def test_degenerate_probes_are_reported_separately(stdlib):
         assert p["gradient"]["central"]["median_error"] > 1e-3
     # ... and they do not leak into the main statistics
     assert e["gradient"]["central"]["max_error"] < 1e-8
-    assert any("near-collinear probes" in w for w in e["warnings"])
+    # acos at collinear points and normalize at coincident ones: the formula is singular there,
+    # so the large errors are expected singularities, not warnings
+    assert all(p["formula_singular"] for p in probes.values())
+    assert e["singularities"] == ["coincident", "near-collinear"]
+    assert not any("probes" in w for w in e["warnings"])
 
 
 def test_measurement_errors_we_did_not_foresee_fail_the_entry(stdlib, monkeypatch):

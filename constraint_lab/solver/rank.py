@@ -1,0 +1,56 @@
+"""Rank of a vector-valued constraint's block system ``J W J^T``.
+
+A constraint with ``rows > 1`` is projected by solving ``(J W J^T + at I) dlam = -C - at lam``
+per instance.  When its rows are not independent -- a point-on-line written with one row per
+coordinate has a Jacobian of rank d - 1 -- or when some rows depend only on pinned particles,
+``J W J^T`` is singular: the multipliers have no unique solution and the kernel skips the
+instance, so it silently never moves.  The harness warns about it when it measures the
+constraint, and the solver once per block when it first projects one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RANK_RTOL = 1e-10
+"""An eigenvalue of ``J W J^T`` below this times its largest counts as zero."""
+
+
+def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
+                rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """``(rank, measurable)`` per instance of ``J W J^T``.
+
+    ``G`` is the gradient ``(k, rows, arity, d)``, ``w`` the inverse masses ``(k, arity)``
+    (None: unit masses); an eigenvalue below ``rtol`` times the largest counts as zero.  ``measurable`` is False where the matrix is not finite or zero (a
+    degenerate instance the kernel skips for that reason, not for its rank).
+
+    >>> G = np.zeros((1, 2, 1, 2)); G[0, 0, 0] = [1.0, 0.0]; G[0, 1, 0] = [2.0, 0.0]
+    >>> block_ranks(G)
+    (array([1]), array([ True]))
+    """
+    G = np.asarray(G, dtype=float)
+    WG = G if w is None else G * np.asarray(w, dtype=float)[:, None, :, None]
+    with np.errstate(all="ignore"):
+        A = np.einsum("krad,ksad->krs", WG, G)
+    measurable = np.isfinite(A).all(axis=(1, 2))
+    A = np.where(measurable[:, None, None], A, 0.0)
+    eig = np.abs(np.linalg.eigvalsh(A))  # symmetric positive semi-definite
+    top = eig.max(axis=-1)
+    measurable &= top > 0
+    rank = np.sum(eig > rtol * top[:, None], axis=-1)
+    return rank, measurable
+
+
+def rank_message(name: str, rows: int, rank: np.ndarray, measurable: np.ndarray, where: str,
+                 needed: int | None = None) -> str | None:
+    """The warning sentence when some measurable instances have a rank below ``needed``
+    (default ``rows``), else None."""
+    bad = measurable & (rank < (rows if needed is None else needed))
+    if not bad.any():
+        return None
+    r = int(np.min(rank[bad]))
+    return (f"constraint '{name}' {where}: its {rows} rows have rank {r} at {int(bad.sum())} of "
+            f"{int(measurable.sum())} configurations (J W J^T is singular): the solver cannot solve "
+            "for their multipliers and skips them, so they do not move; make the rows independent "
+            "-- fewer rows (e.g. only the components orthogonal to a line) or a scalar form (e.g. "
+            "the squared distance)")

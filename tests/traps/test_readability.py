@@ -1,0 +1,53 @@
+"""Issue 13, reports: expected singularities apart from problems, rank-deficient blocks."""
+
+from __future__ import annotations
+
+import json
+
+POINT_ON_LINE = '''
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+@cl.constraint(arity=3, rows="d", dims=(3,))
+def point_on_line(p, a, b):
+    """p on the line through a and b, one row per coordinate."""
+    u = ops.normalize(b - a)
+    v = p - a
+    return v - u * ops.dot(v, u)[..., None]
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [point_on_line]
+'''
+
+
+def test_clean_standard_library_run_has_no_singularity_warnings(project):
+    r = project.cli("report", "angle", "distance", "--samples", "8", "--dim", "2", "--quiet")
+    assert r.code == 0
+    assert "singular configurations" not in r.out
+    assert r.out.strip().endswith("0 warnings")
+    note = next(line for line in r.out.splitlines() if line.startswith("expected singularities"))
+    assert "where two points coincide: angle 2D, distance 2D" in note and "as theory says" in note
+    doc = json.loads(project.cli("report", "angle", "--samples", "8", "--dim", "2", "--json", "-").out)
+    assert doc["constraints"][0]["singularities"] == ["coincident", "near-collinear"]
+
+
+def test_a_problem_near_a_singular_pose_is_still_a_warning():
+    from constraint_lab.harness.diagnostics import probe_warnings
+
+    probe = {"samples": 8, "nonfinite": {}, "gradient": {"central": {"median_error": 0.5}},
+             "formula_singular": False}
+    [warning] = probe_warnings({"coincident": probe})
+    assert "although the exact gradient is defined at the singular pose itself" in warning
+    assert probe_warnings({"coincident": dict(probe, formula_singular=True)}) == []
+
+
+def test_rank_deficient_vector_constraint_is_warned(project):
+    project.write("plugins/line.py", POINT_ON_LINE)
+    r = project.cli("report", "point_on_line", "--samples", "8", "--quiet")
+    assert r.code == 0
+    assert ("constraint 'point_on_line' (3D) where it is satisfied: its 3 rows have rank 2 at 8 of 8 "
+            "configurations (J W J^T is singular)") in r.out
+    assert "fewer rows" in r.out and "scalar form" in r.out
