@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))  # the test modules import trap_sources
 
 REPO = Path(__file__).resolve().parents[2]
 
