@@ -9,7 +9,20 @@ from ..gradients import METHODS
 from ..harness.schema import Document, Entry
 from . import plots
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
-from .summary import headers, notes, settings_line, summary_row, verdict
+from .summary import (COLUMN_HELP, REPORT_DOC, headers, legend_lines, notes, settings_line,
+                      singularity_note, summary_row, verdict)
+
+
+def _report_doc_url() -> str:
+    """Where the link to docs/report.md points: the file itself in a source checkout, else
+    the path inside the constraint_lab sources (the docs are not part of the wheel)."""
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[2] / REPORT_DOC
+    return doc.as_uri() if doc.is_file() else REPORT_DOC
+
+
+REPORT_DOC_URL = _report_doc_url()
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
@@ -19,6 +32,9 @@ th { background: #f3f3f3; }
 td:first-child, th:first-child { text-align: left; }
 .failed { color: #b00020; font-weight: bold; }
 .warn { color: #8a5a00; }
+.note { color: #555; }
+th[title] { cursor: help; text-decoration: underline dotted; }
+dt { font-weight: bold; margin-top: 0.3em; }
 section { border-top: 2px solid #ddd; margin-top: 2em; padding-top: 0.5em; }
 img { max-width: 100%; }
 code { background: #f6f6f6; padding: 0 0.2em; }
@@ -26,7 +42,9 @@ code { background: #f6f6f6; padding: 0 0.2em; }
 
 
 def _table(headers, rows) -> str:
-    head = "".join(f"<th>{escape(str(h))}</th>" for h in headers)
+    """A table whose header cells carry what the column means as a ``title`` (hover)."""
+    head = "".join(f'<th title="{escape(COLUMN_HELP[h])}">{escape(str(h))}</th>' if h in COLUMN_HELP
+                   else f"<th>{escape(str(h))}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
 
@@ -80,7 +98,7 @@ def _section(entry: Entry, tolerance: float | None) -> str:
     title = f"{entry['name']} {entry['dim']}D"
     out = [f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
            f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
-           f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(str(entry['reference']))}</b>"]
+           f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(entry.get('reference') or '—')}</b>"]
     if not entry["symbolic"]["available"] and entry["symbolic"].get("reason"):
         out.append(f" · not traceable: {escape(entry['symbolic']['reason'])}")
     out.append("</p>\n")
@@ -105,6 +123,12 @@ def render(doc: Document) -> str:
     listed = notes(doc)
     note_html = ("<ul>" + "".join(f"<li><b>{escape(l)}</b>: {escape(m)}</li>" for l, m in listed) + "</ul>\n"
                  if listed else "")
+    singular = singularity_note(doc)
+    if singular:
+        note_html += f'<p class="note">{escape(singular)}</p>\n'
+    legend = ("<details><summary>What the columns mean</summary><dl>"
+              + "".join(f"<dt>{escape(line.split(': ', 1)[0])}</dt><dd>{escape(line.split(': ', 1)[1])}</dd>"
+                        for line in legend_lines(headers()[2:])) + "</dl></details>\n")
     sections = "".join(_section(e, tolerance) for e in doc["constraints"])
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -113,6 +137,7 @@ def render(doc: Document) -> str:
         "<h1>constraint_lab report</h1>\n"
         f"<p>{escape(settings_line(doc))} · {escape(verdict(doc))}. Errors are relative, "
         "<code>||g − g_ref|| / ||g_ref||</code> per configuration; steps are relative to the "
-        "configuration's length scale (see docs/report.md).</p>\n"
-        f"{summary}{note_html}{sections}</body></html>\n"
+        "configuration's length scale. Hover a column header for its meaning; "
+        f'<a href="{REPORT_DOC_URL}">{REPORT_DOC}</a> (in the constraint_lab sources) defines every metric.</p>\n'
+        f"{summary}{legend}{note_html}{sections}</body></html>\n"
     )

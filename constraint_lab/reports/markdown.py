@@ -7,7 +7,8 @@ import os
 from ..harness.schema import Document
 from ..io import write_text
 from .formatting import markdown_cell as _cell, markdown_table
-from .summary import headers, notes, settings_line, summary_row, verdict
+from .summary import (REPORT_DOC, headers, legend_lines, notes, settings_line, singularity_note,
+                      summary_row, verdict)
 
 
 def render(doc: Document) -> str:
@@ -18,11 +19,18 @@ def render(doc: Document) -> str:
         "(`||g - g_ref|| / ||g_ref||`); iterations of isolated projection to "
         "tolerance with central differences / with the reference gradient.\n\n",
         markdown_table(headers(), [summary_row(e) for e in doc["constraints"]]),
+        "\n<details><summary>What the columns mean</summary>\n\n",
+        *(f"- **{_cell(line.split(': ', 1)[0])}**: {_cell(line.split(': ', 1)[1])}\n"
+          for line in legend_lines(headers()[2:])),
+        f"\nEvery metric is defined in `{REPORT_DOC}`.\n\n</details>\n",
     ]
     listed = notes(doc)
     if listed:
         out.append("\n### Failures and warnings\n\n")
         out.extend(f"- **{_cell(label)}**: {_cell(msg)}\n" for label, msg in listed)
+    singular = singularity_note(doc)
+    if singular:
+        out.append(f"\n{_cell(singular)}\n")
     out.append(f"\n{verdict(doc)}\n")
     return "".join(out)
 

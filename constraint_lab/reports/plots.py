@@ -30,6 +30,14 @@ def _clip(values):
     return [FLOOR if (v is None or v <= FLOOR) else v for v in values]
 
 
+def _floor_note(ax, drawn: bool) -> None:
+    """Say that values of exactly zero sit on the floor line (a log axis has no zero)."""
+    if drawn:
+        ax.axhline(FLOOR, color="grey", linewidth=0.6, linestyle="-.")
+        ax.set_title(f"{ax.get_title()}\n(a residual of exactly 0 is drawn at {_decade(FLOOR)})",
+                     fontsize=8)
+
+
 def _label(entry: Entry, method: str) -> str:
     m = METHODS.get(method)
     if m is not None and m.exact:
@@ -58,10 +66,12 @@ def error_vs_step(ax, entry: dict) -> None:
 
 
 def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
+    zeros = False
     for method, c in entry["convergence"].items():
         if not c.get("history"):
             continue
         style = METHODS.style(method)
+        zeros |= any(v is not None and v <= FLOOR for v in c["history"])
         ax.semilogy(range(len(c["history"])), _clip(c["history"]), color=style["color"],
                     marker=style["marker"] or None, markersize=3, linestyle=style["linestyle"],
                     linewidth=1.2, label=_label(entry, method))
@@ -70,23 +80,30 @@ def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
     ax.set_xlabel("iteration")
     ax.set_ylabel("median residual r_k")
     ax.set_title("isolated projection: FD vs exact", fontsize=9)
+    _floor_note(ax, zeros)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
 
 
 def coupled_vs_sweep(ax, entry: dict) -> None:
-    drawn = False
-    for method, c in entry["convergence"].items():
-        hist = c.get("coupled_history") or []
-        if not hist:
-            continue
+    drawn = zeros = False
+    curves = [(m, c.get("coupled_history") or []) for m, c in entry["convergence"].items()]
+    curves = [(m, h) for m, h in curves if h]
+    for i, (method, hist) in enumerate(curves):
         drawn = True
         style = METHODS.style(method)
+        zeros |= any(v is not None and v <= FLOOR for v in hist)
+        # the methods' curves usually coincide: markers at staggered sweeps and thinner lines
+        # drawn later keep every one of them visible
+        every = max(1, len(hist) // 6)
         ax.semilogy(range(1, len(hist) + 1), _clip(hist), color=style["color"],
-                    linestyle=style["linestyle"], linewidth=1.2, label=_label(entry, method))
+                    linestyle=style["linestyle"], linewidth=2.2 - 0.35 * i, alpha=0.85,
+                    marker=style["marker"] or "x", markersize=4,
+                    markevery=(i * every // max(len(curves), 1), every), label=_label(entry, method))
     ax.set_xlabel("sweep (colored Gauss-Seidel)")
     ax.set_ylabel("max violation")
     ax.set_title("coupled random system", fontsize=9)
+    _floor_note(ax, zeros)
     ax.grid(True, alpha=0.3)
     if drawn:
         ax.legend(fontsize=7)
@@ -108,8 +125,8 @@ def entry_figure(entry: Entry, tolerance: float | None = None, dpi: int = 80) ->
             if axis.get_scale() == "log":
                 axis.set_major_formatter(FuncFormatter(_decade))
                 axis.set_minor_locator(NullLocator())
-    fig.suptitle(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference')}", fontsize=10)
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.84, wspace=0.28)  # not tight_layout: faster (docs/performance.md)
+    fig.suptitle(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference') or '—'}", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.80, wspace=0.28)  # not tight_layout: faster (docs/performance.md)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

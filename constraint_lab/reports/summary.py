@@ -16,6 +16,40 @@ def headers() -> tuple[str, ...]:
             "µs/grad")
 
 
+COLUMN_HELP: dict[str, str] = {
+    "reference": "what the errors are measured against: symbolic (the exact sympy gradient in 40-digit "
+                 "mpmath), or the best finite difference (FD) of an untraceable constraint, whose own "
+                 "column then reads (ref)",
+    **{m: "median relative gradient error ||g - g_ref|| / ||g_ref|| of each finite-difference "
+          "method at its default step" for m in METHODS.fd},
+    "best step": "the relative step (h / configuration size) with the smallest central error in the sweep",
+    "order f/c": "observed order of the error against the step, forward / central (theory: 1 / 2)",
+    "iters FD/exact": "iterations of an isolated projection from perturbed poses to tolerance, with "
+                      "central differences / with the reference gradient",
+    "µs/grad": "microseconds per central-difference gradient of one configuration",
+    "coupled rate": "linear convergence rate of a coupled random system (violation ratio per sweep; "
+                    "smaller is faster)",
+}
+"""What each column means, for the legend under the terminal and Markdown tables and the
+``title`` of each HTML header cell (``docs/report.md`` defines every metric)."""
+
+REPORT_DOC = "docs/report.md"
+
+
+def legend_lines(columns) -> list[str]:
+    """``column: meaning`` for each column that has a help text; columns that mean the same
+    (the methods' errors) share one line.
+
+    >>> legend_lines(["forward", "central", "best step"])[0][:34]
+    'forward, central: median relative '
+    """
+    groups: dict[str, list[str]] = {}
+    for c in columns:
+        if c in COLUMN_HELP:
+            groups.setdefault(COLUMN_HELP[c], []).append(c)
+    return [f"{', '.join(cols)}: {text}" for text, cols in groups.items()]
+
+
 def short_reference(entry: Entry) -> str:
     """``symbolic`` or e.g. ``richardson (FD)`` for an untraceable constraint."""
     method = entry.get("reference_method")

@@ -7,7 +7,7 @@ from typing import TextIO
 
 from ..harness.schema import Document
 from .formatting import render_table
-from .summary import headers, notes, singularity_note, summary_row, verdict
+from .summary import REPORT_DOC, headers, legend_lines, notes, singularity_note, summary_row, verdict
 
 
 def render(doc: Document) -> str:
@@ -17,6 +17,8 @@ def render(doc: Document) -> str:
     out = [f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
            f"dims {dims}; median relative gradient error per method\n\n"]
     out.append(render_table(headers(), [summary_row(e) for e in doc["constraints"]]))
+    out.append("\n" + "".join(f"  {line}\n" for line in legend_lines(headers()[2:])))
+    out.append(f"  (every metric is defined in {REPORT_DOC})\n")
     listed = notes(doc)
     if listed:
         out.append("\n")

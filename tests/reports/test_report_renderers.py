@@ -85,8 +85,9 @@ def test_html_is_self_contained_with_a_plot_per_measured_entry(doc):
     assert len(images) == len(ok)
     for data in images:
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
-    # nothing fetched from elsewhere
-    assert not re.search(r'(src|href)="(?!data:|#)', page)
+    # nothing fetched from elsewhere; the one link out is the metrics' definitions
+    assert not re.search(r'src="(?!data:)', page)
+    assert {h for h in re.findall(r'href="([^"#][^"]*)"', page)} == {html.REPORT_DOC_URL}
     assert "http://" not in page and "https://" not in page
     assert 'class="failed">FAILED: constraint &#x27;raiser&#x27;' in page
     assert "richardson (FD, labeled: not traceable)" in page

@@ -51,3 +51,37 @@ def test_rank_deficient_vector_constraint_is_warned(project):
     assert ("constraint 'point_on_line' (3D) where it is satisfied: its 3 rows have rank 2 at 8 of 8 "
             "configurations (J W J^T is singular)") in r.out
     assert "fewer rows" in r.out and "scalar form" in r.out
+
+
+CRASHY = '''
+import constraint_lab as cl
+
+
+@cl.constraint(arity=2, dims=(2,))
+def crashy(a, b, rest):
+    raise RuntimeError("my bug")
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [crashy]
+'''
+
+
+def test_columns_are_explained_where_they_are_shown(project, tmp_path):
+    project.write("plugins/crashy.py", CRASHY)
+    html, md = tmp_path / "r.html", tmp_path / "r.md"
+    r = project.cli("report", "distance", "crashy", "--dim", "2", "--samples", "4", "--quiet",
+                    "--html", str(html), "--markdown", str(md))
+    assert r.code == 1
+    # terminal: a legend under the table
+    assert "  best step: the relative step (h / configuration size) with the smallest central error" in r.out
+    assert "  iters FD/exact: iterations of an isolated projection" in r.out
+    assert "(every metric is defined in docs/report.md)" in r.out
+    # HTML: titles on the header cells, a link to docs/report.md, "—" for a missing reference
+    page = html.read_text()
+    assert '<th title="observed order of the error against the step' in page
+    assert '<th title="linear convergence rate of a coupled random system' in page
+    assert "docs/report.md</a>" in page and "<details><summary>What the columns mean" in page
+    assert "reference: <b>—</b>" in page and "reference: <b>None</b>" not in page
+    assert "What the columns mean" in md.read_text()
