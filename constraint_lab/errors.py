@@ -53,6 +53,12 @@ class DuplicateConstraintError(PluginError):
     sources."""
 
 
+class RankDeficientWarning(UserWarning):
+    """A vector-valued constraint's block system ``J W J^T`` is singular (rows that are not
+    independent, or that depend only on pinned particles): the solver skips those instances.
+    Issued once per block, when the solver first projects it."""
+
+
 class ComplexStepWarning(UserWarning):
     """A constraint used an op that is only piecewise analytic (abs, minimum, maximum, clip,
     where) under complex step: the derivative is right away from the kink, wrong on it."""

@@ -16,7 +16,7 @@ import sys
 import warnings
 from typing import Sequence
 
-from ..errors import ComplexStepWarning, ConstraintLabError, PluginError
+from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
 from .context import Context
 from .exitcodes import CLIError, ExitCode
 
@@ -159,7 +159,8 @@ def _run(argv: list[str]) -> int:
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Python warnings (ours already read as sentences; numpy's, a plugin's) as one line, like
     every other warning of the CLI."""
-    text = str(message) if issubclass(category, ComplexStepWarning) else f"{category.__name__}: {message}"
+    ours = issubclass(category, (ComplexStepWarning, RankDeficientWarning))
+    text = str(message) if ours else f"{category.__name__}: {message}"
     print(f"constraint-lab: warning: {' '.join(text.split())}", file=sys.stderr)
 
 

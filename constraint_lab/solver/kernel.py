@@ -36,6 +36,7 @@ import numpy as np
 
 from ..authoring.constraint import Constraint
 from ..gradients import DEFAULT_METHOD, value_and_gradient
+from .rank import warn_if_rank_deficient
 
 __all__ = ["Block", "NumpyKernel", "xpbd_update"]
 
@@ -72,6 +73,7 @@ class Block:
     wT: np.ndarray | None = None          # (arity * d, k) inverse mass per coordinate
     at: np.ndarray | None = None          # (k,) alpha / dt^2, None when every alpha is 0
     scale: np.ndarray | None = None       # (k,) Jacobi under-relaxation, None for 1
+    rank_checked: bool = field(default=False, init=False)  # J W J^T rank warned about once
 
     def __post_init__(self) -> None:
         self.elem = element_indices(self.particles, self.d)
@@ -124,6 +126,11 @@ class NumpyKernel:
         c = block.constraint
         X = XT.T.reshape(len(block), c.arity, block.d)  # (k, arity, d) view
         C, G = value_and_gradient(c, X, block.params, self.method, self.step)
+        if C.shape[-1] > 1 and not block.rank_checked:
+            # once per block: singular block systems are skipped below, which would otherwise
+            # leave a constraint with dependent rows (or rows on pinned particles) silently still
+            block.rank_checked = True
+            warn_if_rank_deficient(c.name, G, block.w)
         return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality")
 
 

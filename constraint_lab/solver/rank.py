@@ -42,15 +42,28 @@ def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
 
 
 def rank_message(name: str, rows: int, rank: np.ndarray, measurable: np.ndarray, where: str,
-                 needed: int | None = None) -> str | None:
-    """The warning sentence when some measurable instances have a rank below ``needed``
-    (default ``rows``), else None."""
-    bad = measurable & (rank < (rows if needed is None else needed))
+                 noun: str = "configurations") -> str | None:
+    """The warning sentence when some measurable instances are rank-deficient, else None."""
+    bad = measurable & (rank < rows)
     if not bad.any():
         return None
     r = int(np.min(rank[bad]))
     return (f"constraint '{name}' {where}: its {rows} rows have rank {r} at {int(bad.sum())} of "
-            f"{int(measurable.sum())} configurations (J W J^T is singular): the solver cannot solve "
+            f"{int(measurable.sum())} {noun} (J W J^T is singular): the solver cannot solve "
             "for their multipliers and skips them, so they do not move; make the rows independent "
             "-- fewer rows (e.g. only the components orthogonal to a line) or a scalar form (e.g. "
-            "the squared distance)")
+            "the squared distance), or pin fewer of its particles")
+
+
+def warn_if_rank_deficient(name: str, G: np.ndarray, w: np.ndarray) -> None:
+    """The solver's check of one block (``G`` ``(k, rows, arity, d)``, inverse masses ``w``
+    ``(k, arity)``): a :class:`~constraint_lab.errors.RankDeficientWarning` when some of its
+    instances cannot be solved for their rank."""
+    import warnings
+
+    from ..errors import RankDeficientWarning
+
+    message = rank_message(name, G.shape[1], *block_ranks(G, w), noun="instances",
+                           where=f"(a block of {len(G)} instance(s) in the solver)")
+    if message:
+        warnings.warn(RankDeficientWarning(message), stacklevel=4)

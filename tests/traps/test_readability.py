@@ -85,3 +85,27 @@ def test_columns_are_explained_where_they_are_shown(project, tmp_path):
     assert "docs/report.md</a>" in page and "<details><summary>What the columns mean" in page
     assert "reference: <b>—</b>" in page and "reference: <b>None</b>" not in page
     assert "What the columns mean" in md.read_text()
+
+
+def test_the_solver_warns_once_per_block_about_a_singular_block_system():
+    import warnings
+
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab.errors import RankDeficientWarning
+
+    namespace: dict = {}
+    exec(compile(POINT_ON_LINE, "line.py", "exec"), namespace)
+    scene = cl.Scene(np.array([[0.3, 0.5, 0.1], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), inv_mass=[1.0, 0.0, 0.0])
+    scene.add(namespace["point_on_line"], [[0, 1, 2]])  # the line's ends pinned
+    solver = cl.Solver(scene)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        solver.project(iterations=3)
+        solver.project(iterations=3)
+    ours = [w for w in caught if issubclass(w.category, RankDeficientWarning)]
+    assert len(ours) == 1
+    assert ("constraint 'point_on_line' (a block of 1 instance(s) in the solver): its 3 rows have rank 2 "
+            "at 1 of 1 instances") in str(ours[0].message)
+    np.testing.assert_array_equal(scene.positions[0], [0.3, 0.5, 0.1])  # what the warning is about
