@@ -87,7 +87,7 @@ def test_progress_bar_on_a_terminal():
 @pytest.mark.skipif(not __import__("importlib").util.find_spec("xdist"), reason="pytest-xdist not installed")
 def test_pytest_xdist_spreads_the_generated_tests(project, stdlib_ids):
     project.write("plugins/spring.py", SPRING)
-    r = project.pytest("-n", "2", "--constraint-lab", "--constraint-lab-samples", "4", *stdlib_ids)
+    r = project.pytest("-n", "auto", "--constraint-lab", "--constraint-lab-samples", "4", *stdlib_ids)
     assert r.code == 0, r.out + r.err
     assert "2 passed" in r.out
 
