@@ -93,9 +93,12 @@ class Comparison:
         CI check must not pass over.  Only a run restricted by NAMES or ``--dim`` is exempt,
         since the entry may just be outside the selection.
         """
+        return ([_count(len(self.regressions), "regression")] if self.regressions else []) + \
+            self._entry_failures(strict)
+
+    def _entry_failures(self, strict: bool) -> list[str]:
+        """The failure reasons other than regressions (gone and, strictly, missing entries)."""
         out = []
-        if self.regressions:
-            out.append(_count(len(self.regressions), "regression"))
         if self.unused and (strict or not self.subset):
             out.append(f"{_count(len(self.unused), 'baseline entry', 'baseline entries')} "
                        "with no constraint (re-baseline if it was removed on purpose)")
@@ -132,7 +135,7 @@ class Comparison:
             text += f"; {_count(len(self.missing), 'entry', 'entries')} missing from the baseline"
         if self.unused:
             text += f"; {_count(len(self.unused), 'baseline entry', 'baseline entries')} with no constraint"
-        reasons = [r for r in self.failure_reasons(strict) if not r.endswith(("regression", "regressions"))]
+        reasons = self._entry_failures(strict)
         if reasons:
             text += "; check failed: " + ", ".join(reasons)
         return text
