@@ -109,7 +109,10 @@ def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
 
     scene = cl.Scene([[0.0, 0.0]])
     scene.add(nearly_parallel, [0], a=1e-3, b=2e-3)
-    cl.Solver(scene, gradient="symbolic").project(iterations=1)
+    from constraint_lab.errors import RankDeficientWarning
+
+    with pytest.warns(RankDeficientWarning, match="'nearly_parallel'.*rank 1"):  # and says so
+        cl.Solver(scene, gradient="symbolic").project(iterations=1)
     assert scene.positions.tolist() == [[0.0, 0.0]]
     values = np.array([[-1e-3, -2e-3]])
     grad = np.array([[[[1.0, 0.0]], [[1.0, 1e-7]]]])
