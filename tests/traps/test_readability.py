@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from trap_sources import CRASHES
+
 POINT_ON_LINE = '''
 import constraint_lab as cl
 from constraint_lab import ops
@@ -53,23 +55,10 @@ def test_rank_deficient_vector_constraint_is_warned(project):
     assert "fewer rows" in r.out and "scalar form" in r.out
 
 
-CRASHY = '''
-import constraint_lab as cl
-
-
-@cl.constraint(arity=2, dims=(2,))
-def crashy(a, b, rest):
-    raise RuntimeError("my bug")
-
-
-@cl.hookimpl
-def constraint_lab_constraints():
-    return [crashy]
-'''
 
 
 def test_columns_are_explained_where_they_are_shown(project, tmp_path):
-    project.write("plugins/crashy.py", CRASHY)
+    project.write("plugins/crashy.py", CRASHES)
     html, md = tmp_path / "r.html", tmp_path / "r.md"
     r = project.cli("report", "distance", "crashy", "--dim", "2", "--samples", "4", "--quiet",
                     "--html", str(html), "--markdown", str(md))

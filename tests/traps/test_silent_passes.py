@@ -4,24 +4,10 @@ from __future__ import annotations
 
 import json
 
-from trap_sources import SPRING
+from trap_sources import CRASHES, SPRING
 
 GONE = SPRING.replace("spring", "rod")
 
-CRASHES = '''
-import constraint_lab as cl
-from constraint_lab import ops
-
-
-@cl.constraint(arity=2, dims=(2,))
-def crashy(a, b, rest):
-    raise RuntimeError("my bug")
-
-
-@cl.hookimpl
-def constraint_lab_constraints():
-    return [crashy]
-'''
 
 
 def test_baseline_outside_the_project_keeps_the_users_plugins_and_a_gone_constraint_fails(
