@@ -1,4 +1,11 @@
-"""Atomic file output: a reader sees the old file or the whole new one, never half of it.
+"""File output that never destroys: a reader sees the old file or the whole new one.
+
+* A regular file (or a new one) is written to a hidden temporary beside it and renamed over
+  it, keeping the old file's permission bits.
+* A symbolic link is kept: the file it points to is replaced that way (the link stays a link).
+* A special file -- a FIFO, a character or block device, a socket -- is written *through*
+  (opened and written in place): renaming over ``/dev/null`` or a pipe would replace it with
+  a regular file, and there is no atomic rename for those anyway.
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -13,46 +20,93 @@ import contextlib
 import errno
 import json
 import os
+import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
 
+def _real_target(path: str | os.PathLike) -> Path:
+    """Where the bytes end up: ``path`` itself, or the file its symlink chain points to
+    (a dangling link's target is created)."""
+    target = Path(path)
+    if target.is_symlink():
+        return Path(os.path.realpath(target))
+    return target
+
+
+def _is_special(target: Path) -> bool:
+    """An existing file that is neither regular nor a folder (FIFO, device, socket)."""
+    try:
+        mode = os.stat(target).st_mode
+    except OSError:
+        return False
+    return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success it is renamed over ``path``.
+    """Yield a temporary path beside ``path``; on success it replaces ``path``.
 
     On any exception (Ctrl-C included) the temporary file is removed and ``path`` is left as
     it was.  ``suffix`` defaults to the target's, so writers that pick a format by extension
-    (matplotlib, numpy) still work.
+    (matplotlib, numpy) still work.  A symlink's target is replaced and the link kept; a
+    special file (FIFO, device) is written through; a replaced file keeps its mode.
     """
-    target = Path(path)
+    target = _real_target(path)
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():  # (errno, strerror): the CLI prints strerror after the path
         if folder.exists():
-            raise NotADirectoryError(errno.ENOTDIR, f"{folder} is not a folder", str(target))
-        raise FileNotFoundError(errno.ENOENT, f"the folder {folder} does not exist", str(target))
+            raise NotADirectoryError(errno.ENOTDIR, f"{folder} is not a folder", str(path))
+        raise FileNotFoundError(errno.ENOENT, f"the folder {folder} does not exist", str(path))
     if target.is_dir():  # os.replace would fail only after the whole file was written
-        raise IsADirectoryError(errno.EISDIR, f"{target} is a folder", str(target))
+        raise IsADirectoryError(errno.EISDIR, f"{path} is a folder", str(path))
+    special = _is_special(target)
+    # a special file's folder may be unwritable (/dev): its temporary goes to the system's
+    tmp_dir = None if special else folder
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-                               dir=folder)
+                               dir=tmp_dir)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        os.replace(tmp_path, target)
+        if special:
+            _write_through(tmp_path, target)
+            tmp_path.unlink()
+        else:
+            os.chmod(tmp_path, _mode_for(target))
+            os.replace(tmp_path, target)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise
-    with contextlib.suppress(OSError):  # mkstemp makes 0600 files; use the usual mode
+
+
+def _mode_for(target: Path) -> int:
+    """The permission bits of the file being replaced; for a new file the usual ``0666``
+    less the umask (mkstemp makes its files ``0600``)."""
+    try:
+        return stat.S_IMODE(os.stat(target).st_mode)
+    except OSError:
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(target, 0o666 & ~umask)
+        return 0o666 & ~umask
+
+
+def _write_through(source: Path, target: Path) -> None:
+    """Copy ``source`` into the special file ``target`` (no truncation, no rename)."""
+    with open(source, "rb") as src, open(target, "wb", buffering=0) as dst:
+        shutil.copyfileobj(src, dst)
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically."""
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_path`)."""
+    target = _real_target(path)
+    if _is_special(target):  # no temporary needed to write into a pipe or device
+        with open(target, "wb", buffering=0) as f:
+            f.write(data)
+        return
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
 
@@ -60,6 +114,20 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     write_bytes(path, text.encode("utf-8"))
+
+
+def append_once(path: str | os.PathLike, data: bytes) -> None:
+    """Append ``data`` to ``path`` in one ``O_APPEND`` write, so concurrent writers (several
+    CI steps sharing ``$GITHUB_STEP_SUMMARY``) never lose each other's entries: a
+    read-then-rewrite would keep only the last."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        view = memoryview(data)
+        while view:  # a regular file takes it in one write; a pipe may need more
+            written = os.write(fd, view)
+            view = view[written:]
+    finally:
+        os.close(fd)
 
 
 def dumps_json(obj: Any) -> str:

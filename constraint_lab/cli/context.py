@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, TextIO
@@ -13,6 +15,9 @@ from ..errors import DuplicateConstraintError, PluginError
 from ..io import atomic_path, dumps_json, write_text
 from ..registry import Registry, load
 from .exitcodes import CLIError, ExitCode
+
+STDOUT = "-"
+"""The path that means standard output, for every text output."""
 
 
 @dataclass
@@ -69,13 +74,13 @@ class Context:
 
     def emit_json(self, obj: Any, dest: str) -> None:
         """Write JSON to ``dest`` (``-`` is stdout), atomically for files."""
-        text = dumps_json(obj)
-        if dest == "-":
-            self.stdout.write(text)
-        else:
-            self.write_file(dest, text)
+        self.write_file(dest, dumps_json(obj))
 
     def write_file(self, dest: str, text: str) -> None:
+        """Write ``text`` to ``dest`` atomically; ``-`` is stdout (every text output)."""
+        if dest == STDOUT:
+            self.stdout.write(text)
+            return
         try:
             write_text(dest, text)
         except OSError as exc:
@@ -84,8 +89,12 @@ class Context:
     def check_destination(self, dest: str, what: str | None = None) -> None:
         """Fail now (exit 2) when ``dest`` cannot be written -- its folder is missing or it is
         a folder itself -- rather than after a long measurement.  ``what`` names it in the
-        message (``--json``, ``the baseline``)."""
+        message (``--json``, ``the baseline``).  ``-`` (stdout) can always be written."""
+        if dest == STDOUT:
+            return
         target = Path(dest)
+        if target.is_symlink():  # the link is kept; its target's folder must exist
+            target = Path(os.path.realpath(target))
         folder = target.parent if str(target.parent) else Path(".")
         named = f"{what} {dest}" if what else dest
         if target.is_dir():
@@ -93,13 +102,58 @@ class Context:
         if not folder.is_dir():
             raise CLIError(ExitCode.USAGE, f"cannot write {named}: the folder {folder} does not exist")
 
+    def check_outputs(self, outputs: Mapping[str, str | None],
+                      inputs: Mapping[str, str | None] | None = None) -> bool:
+        """Check every output a command was given before it measures anything (exit 2):
+        each must be writable, no two may be one file (or both stdout), and none may be one
+        of the command's inputs (``check`` never writes its baseline; no output replaces a
+        plugin file).  ``outputs`` maps option (``--json``) to path; ``inputs`` maps a label
+        (``--baseline``) to path.  Returns whether an output claims stdout (``-``)."""
+        given = [(opt, dest) for opt, dest in outputs.items() if dest is not None]
+        for opt, dest in given:
+            self.check_destination(dest, opt)
+        to_stdout = [opt for opt, dest in given if dest == STDOUT]
+        if len(to_stdout) > 1:
+            raise CLIError(ExitCode.USAGE, f"{' and '.join(to_stdout)} both write to stdout ('-'); "
+                                           "give all but one of them a file")
+        files = [(opt, dest) for opt, dest in given if dest != STDOUT]
+        for i, (opt, dest) in enumerate(files):
+            for other, other_dest in files[:i]:
+                if same_file(dest, other_dest):
+                    raise CLIError(ExitCode.USAGE, f"{other} {other_dest} and {opt} {dest} are one "
+                                                   "file; each output needs a path of its own")
+        read = dict(inputs or {})
+        read.update(self._plugin_inputs())
+        for opt, dest in files:
+            for label, source in read.items():
+                if source is not None and same_file(dest, source):
+                    raise CLIError(ExitCode.USAGE, f"{opt} {dest} is {label}, an input of this "
+                                                   "command; outputs never overwrite inputs: "
+                                                   "choose another path")
+        return bool(to_stdout)
+
+    def _plugin_inputs(self) -> dict[str, str]:
+        """The plugin files the global options name (an output must not replace one)."""
+        a = self.args
+        out: dict[str, str] = {}
+        for spec in getattr(a, "plugin", None) or ():
+            if Path(spec).is_file():
+                out[f"the plugin file {spec}"] = spec
+        folder = getattr(a, "plugins_dir", None)
+        folder = Path(folder) if folder else Path("plugins")
+        with contextlib.suppress(OSError):
+            if folder.is_dir():
+                for p in folder.glob("*.py"):
+                    out[f"the plugin file {p}"] = str(p)
+        return out
+
     def append_step_summary(self, markdown: str) -> None:
         """Append ``markdown`` to ``$GITHUB_STEP_SUMMARY`` when it is set; a failure is only a
         warning (the command's outcome does not depend on the CI summary)."""
         from ..reports.markdown import append_step_summary
 
         try:
-            append_step_summary(markdown)
+            append_step_summary(markdown, warn=self.warn)
         except OSError as exc:
             self.warn(f"cannot append to $GITHUB_STEP_SUMMARY: {exc.strerror or exc}")
 
@@ -124,6 +178,14 @@ class Context:
                 yield tmp
         except OSError as exc:
             raise _cannot_write(dest, exc) from None
+
+
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Do two paths name one file (through symlinks, ``./``, hard links)?"""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one does not exist yet: compare where each would be
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def _cannot_write(dest, exc: OSError) -> CLIError:

@@ -24,13 +24,13 @@ class Format:
     """A report file format: ``--NAME PATH`` writes ``module.render(doc)`` to PATH.
 
     ``module`` is a module name, relative to this package when it starts with a dot; it is
-    imported only when the format is written (HTML pulls in matplotlib).  ``stdout``: PATH
-    may be ``-`` (the document then goes to standard output, which holds only it)."""
+    imported only when the format is written (HTML pulls in matplotlib).  Every format is
+    text, so PATH may be ``-``: the document goes to standard output, which then holds only it
+    (at most one format per run can claim it)."""
 
     name: str
     module: str
     help: str
-    stdout: bool = False
 
     @property
     def render(self) -> Callable[[Any], str]:
@@ -38,10 +38,9 @@ class Format:
 
 
 FORMATS: dict[str, Format] = {f.name: f for f in (
-    Format("json", ".json_report", "write the JSON report to PATH ('-': stdout, which then holds only JSON)",
-           stdout=True),
-    Format("markdown", ".markdown", "write a Markdown summary to PATH"),
-    Format("html", ".html", "write a self-contained HTML report with plots"),
-    Format("junit", ".junit", "write JUnit XML, one testcase per constraint and dimension"),
+    Format("json", ".json_report", "write the JSON report to PATH ('-': stdout, which then holds only JSON)"),
+    Format("markdown", ".markdown", "write a Markdown summary to PATH ('-': stdout)"),
+    Format("html", ".html", "write a self-contained HTML report with plots ('-': stdout)"),
+    Format("junit", ".junit", "write JUnit XML, one testcase per constraint and dimension ('-': stdout)"),
 )}
 """Report file formats by CLI option name, in the order they are written."""

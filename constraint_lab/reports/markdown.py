@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from ..harness.schema import Document
-from ..io import write_text
+from ..io import append_once
 from .formatting import markdown_cell as _cell, markdown_table
 from .summary import (REPORT_DOC, headers, legend_lines, notes, settings_line, singularity_note,
                       summary_row, verdict)
@@ -35,17 +35,43 @@ def render(doc: Document) -> str:
     return "".join(out)
 
 
-def append_step_summary(text: str, environ=os.environ) -> str | None:
-    """Append ``text`` to ``$GITHUB_STEP_SUMMARY`` when it is set (atomically: the old
-    content plus the new is written beside it and renamed).  Returns the path written."""
+def append_step_summary(text: str, environ=os.environ, warn=None) -> str | None:
+    """Append ``text`` to ``$GITHUB_STEP_SUMMARY`` when it is set, in one ``O_APPEND`` write
+    (concurrent steps appending to one summary never lose each other's sections).  A summary
+    file whose existing content is not UTF-8 gets ``warn(sentence)`` -- the section is
+    appended anyway.  Returns the path written; ``OSError`` when it cannot be written."""
     path = environ.get("GITHUB_STEP_SUMMARY")
     if not path:
         return None
-    try:
-        with open(path, encoding="utf-8") as f:
-            old = f.read()
-    except FileNotFoundError:
-        old = ""
-    sep = "\n" if old and not old.endswith("\n") else ""
-    write_text(path, old + sep + text)
+    tail = _tail(path)
+    if warn is not None and not _is_utf8(tail):
+        warn(f"$GITHUB_STEP_SUMMARY {path} is not UTF-8 text; appended this section anyway")
+    sep = "\n" if tail and not tail.endswith(b"\n") else ""
+    append_once(path, (sep + text).encode("utf-8"))
     return path
+
+
+SUMMARY_CHECKED_BYTES = 1 << 16
+"""How much of an existing step summary is read to check it is UTF-8 (its end)."""
+
+
+def _tail(path: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - SUMMARY_CHECKED_BYTES))
+            return f.read(SUMMARY_CHECKED_BYTES)
+    except FileNotFoundError:
+        return b""
+
+
+def _is_utf8(data: bytes) -> bool:
+    start = 0
+    while start < min(3, len(data)) and 0x80 <= data[start] <= 0xBF:
+        start += 1  # the tail may begin inside a multi-byte character
+    try:
+        data[start:].decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True

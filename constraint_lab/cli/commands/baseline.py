@@ -12,13 +12,14 @@ from pathlib import Path
 from ...regression import baseline as bl
 from ..arguments import (DEFAULT_SAMPLES, DEFAULT_SEED, add_run_arguments, add_sampling_arguments,
                          chosen_dims, run_options)
+from ..context import STDOUT
 from ..exitcodes import CLIError, ExitCode
 
 HELP = "measure constraints and write a baseline file for 'check'"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON)")
+    parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON; '-': stdout)")
     parser.add_argument("names", nargs="*", metavar="NAMES",
                         help="constraint names or shell globs (default: all registered)")
     add_sampling_arguments(parser, defaults=False)  # None when not given: NAMES keep the file's settings
@@ -26,7 +27,7 @@ def add_arguments(parser) -> None:
 
 
 def _previous(path: str, ctx) -> bl.Baseline | None:
-    if not Path(path).exists():
+    if path == STDOUT or not Path(path).exists():
         return None
     try:
         return bl.read(path)
@@ -36,7 +37,7 @@ def _previous(path: str, ctx) -> bl.Baseline | None:
 
 
 def run(args, ctx) -> int:
-    ctx.check_destination(args.path, "the baseline")  # before measuring, which takes a while
+    ctx.check_outputs({"the baseline": args.path})  # before measuring, which takes a while
     previous = _previous(args.path, ctx)
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed, "dims": chosen_dims(args)}
@@ -64,8 +65,9 @@ def run(args, ctx) -> int:
                      "baselined as failed")
     ctx.write_file(args.path, result.dumps())
     n_entries = sum(1 for _ in result.entries())
-    ctx.stdout.write(f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
-                     f"constraints ({_describe(result.settings)})\n")
+    told = ctx.stderr if args.path == STDOUT else ctx.stdout  # stdout holds only the baseline
+    told.write(f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
+               f"constraints ({_describe(result.settings)})\n")
     return ExitCode.OK
 
 

@@ -29,24 +29,27 @@ def add_arguments(parser) -> None:
     parser.add_argument("--verbose", "-v", action="store_true",
                         help="show every compared metric, not only the regressions")
     add_run_arguments(parser)
-    parser.add_argument("--markdown", metavar="PATH", help="also write the result as Markdown")
-    parser.add_argument("--junit", metavar="PATH", help="also write JUnit XML (a testcase per entry)")
+    parser.add_argument("--markdown", metavar="PATH|-", help="also write the result as Markdown ('-': stdout)")
+    parser.add_argument("--junit", metavar="PATH|-",
+                        help="also write JUnit XML (a testcase per entry; '-': stdout)")
 
 
 def run(args, ctx) -> int:
+    # the baseline is an input: no output may replace it (check never writes it)
+    stdout_taken = ctx.check_outputs({"--markdown": args.markdown, "--junit": args.junit},
+                                     inputs={f"the baseline (--baseline {args.baseline})": args.baseline})
     try:
         baseline = bl.read(args.baseline)
     except bl.BaselineError as exc:
         raise CLIError(ExitCode.USAGE, str(exc)) from None
-    for opt in ("markdown", "junit"):
-        if getattr(args, opt):
-            ctx.check_destination(getattr(args, opt), f"--{opt}")
     dims = sorted(set(args.dim)) if args.dim else None
     chosen = ctx.select(args.names, dims)
     result = run_check(baseline, chosen, registry=ctx.registry(), patterns=args.names,
                        only_dims=dims, **run_options(args, ctx.stderr))
 
-    ctx.stdout.write(render.text(result, verbose=args.verbose, strict=args.strict))
+    # with an output on stdout the diff table goes to stderr, still in the log
+    told = ctx.stderr if stdout_taken else ctx.stdout
+    told.write(render.text(result, verbose=args.verbose, strict=args.strict))
     md = render.markdown(result, strict=args.strict)
     if args.markdown:
         ctx.write_file(args.markdown, md)

@@ -20,13 +20,14 @@ def add_arguments(parser) -> None:
                              "and a numpy-in/out function (default: c)")
     parser.add_argument("--dim", type=int, metavar="D",
                         help="point dimension (default: the constraint's last declared dim)")
-    parser.add_argument("--out", metavar="FILE", help="write here (atomically) instead of stdout")
+    parser.add_argument("--out", metavar="FILE|-", help="write here (atomically) instead of stdout ('-': stdout)")
     parser.add_argument("--function", metavar="IDENT",
                         help="name of the generated function (default: the constraint's name "
                              "made a valid identifier)")
 
 
 def run(args, ctx) -> int:
+    ctx.check_outputs({"--out": args.out})
     chosen = ctx.select([args.name])
     if len(chosen) > 1:
         raise CLIError(ExitCode.USAGE, f"'{args.name}' matches {len(chosen)} constraints "
@@ -36,7 +37,7 @@ def run(args, ctx) -> int:
         source = generate(c, args.lang, args.dim, function=args.function)
     except (NotTraceable, ConstraintError, ValueError) as exc:
         raise CLIError(ExitCode.USAGE, " ".join(str(exc).split())) from None
-    if args.out:
+    if args.out is not None:
         ctx.write_file(args.out, source)
     else:
         ctx.stdout.write(source)

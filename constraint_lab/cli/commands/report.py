@@ -1,6 +1,6 @@
 """``constraint-lab report``: gradient error and convergence of each constraint, FD vs exact.
 
-Prints the terminal table (unless ``--json -`` claims stdout), writes the requested files
+Prints the terminal table (unless an output given as ``-`` claims stdout), writes the requested files
 atomically, and appends Markdown to ``$GITHUB_STEP_SUMMARY`` when that is set.  Exit 0 when
 every entry was measured, 1 when a constraint failed (its function raised, returned NaN or
 the wrong shape), 2 for bad arguments, 5 when no constraint matches.
@@ -21,7 +21,7 @@ def add_arguments(parser) -> None:
     add_sampling_arguments(parser)
     add_run_arguments(parser)
     for f in FORMATS.values():
-        parser.add_argument(f"--{f.name}", metavar="PATH|-" if f.stdout else "PATH", help=f.help)
+        parser.add_argument(f"--{f.name}", metavar="PATH|-", help=f.help)
 
 
 def run(args, ctx) -> int:
@@ -30,21 +30,16 @@ def run(args, ctx) -> int:
 
     formats = [(f, getattr(args, f.name, None)) for f in FORMATS.values()]
     formats = [(f, dest) for f, dest in formats if dest is not None]
-    to_stdout = any(f.stdout and dest == "-" for f, dest in formats)
-    for f, dest in formats:  # before measuring, which takes a while
-        if not (f.stdout and dest == "-"):
-            ctx.check_destination(dest, f"--{f.name}")
+    # before measuring, which takes a while: writable, one path each, none an input; an
+    # output on stdout ('-') replaces the terminal table
+    to_stdout = ctx.check_outputs({f"--{f.name}": dest for f, dest in formats})
     dims = chosen_dims(args)
     constraints = ctx.select(args.names, dims)
     doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
                      seed=args.seed, **run_options(args, ctx.stderr))
 
     for f, dest in formats:
-        text = f.render(doc)
-        if f.stdout and dest == "-":
-            ctx.stdout.write(text)
-        else:
-            ctx.write_file(dest, text)
+        ctx.write_file(dest, f.render(doc))  # '-' is stdout
     ctx.append_step_summary(markdown.render(doc))
     if not to_stdout:
         ctx.stdout.write(terminal.render(doc))

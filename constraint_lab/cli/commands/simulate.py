@@ -99,9 +99,12 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 def run(args, ctx) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
+        if args.out == "-":
+            raise CLIError(ExitCode.USAGE, f"--out -: simulate writes binary files ({', '.join(WRITERS)}), "
+                                           "not stdout; give a file name")
         if out.suffix.lower() not in WRITERS:
             raise CLIError(ExitCode.USAGE, f"--out {args.out}: the extension must be one of {', '.join(WRITERS)}")
-        ctx.check_destination(args.out)  # before simulating, which takes a while
+        ctx.check_outputs({"--out": args.out})  # before simulating, which takes a while
     params = parse_params(args.param)
     flags = {key: getattr(args, key) for key in SOLVER_FLAGS if getattr(args, key) is not None}
     progress = ProgressBar(ctx.stderr)
