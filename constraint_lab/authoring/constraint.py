@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import ConstraintError
 from ..validation import is_integer
+from ..names import check_name
 
 KINDS = ("equality", "inequality")
 
@@ -107,9 +108,10 @@ class Constraint:
     ):
         self.fn = fn
         self.name = name or getattr(fn, "__name__", None)
-        if not isinstance(self.name, str) or not self.name.strip() or self.name != self.name.strip():
-            raise TypeError(f"constraint name must be a non-empty string without surrounding "
-                            f"spaces, got {self.name!r}")
+        why = check_name(self.name)
+        if why is not None:  # names reach generated code, file names, tables and logs
+            hint = " (give name=...)" if self.name == "<lambda>" else ""
+            raise TypeError(f"constraint name {why}{hint}")
         if not callable(fn):
             raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
         if not is_integer(arity) or arity < 1:

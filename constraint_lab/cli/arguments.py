@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 
+from ..harness.run import MAX_SAMPLES, MAX_SEED
+
 DEFAULT_SAMPLES = 64
 DEFAULT_SEED = 0
-MAX_SAMPLES = 10000
-MAX_SEED = 2**63 - 1
 
 
 def int_in(name: str, lo: int, hi: int):

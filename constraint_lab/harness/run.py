@@ -50,12 +50,19 @@ def harness_settings() -> dict[str, Any]:
     }
 
 
+MAX_SAMPLES = 10000
+"""Most random configurations per constraint and dimension (the cost of one entry grows
+linearly with it; a baseline from a pull request must not make ``check`` run for hours)."""
+
+MAX_SEED = 2**63 - 1
+
+
 def check_settings(samples: Any, seed: Any, dims: Any) -> None:
     """Raise ``ValueError`` (one sentence) for settings the harness cannot use."""
-    if not is_integer(samples) or samples < 1:
-        raise ValueError(f"samples must be a positive integer, got {samples!r}")
-    if not is_integer(seed) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if not is_integer(samples) or not 1 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"samples must be an integer between 1 and {MAX_SAMPLES}, got {samples!r}")
+    if not is_integer(seed) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"seed must be an integer between 0 and {MAX_SEED}, got {seed!r}")
     if dims is not None and (not dims or any(d not in (2, 3) for d in dims)):
         raise ValueError(f"dims must be drawn from 2 and 3, got {list(dims)!r}")
 

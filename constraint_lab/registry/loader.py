@@ -24,6 +24,7 @@ import importlib.metadata
 import importlib.util
 import inspect
 import os
+import re
 import sys
 import types
 from collections.abc import Iterable, Mapping
@@ -34,6 +35,7 @@ import pluggy
 
 from ..authoring.constraint import Constraint
 from ..errors import DuplicateConstraintError, PluginError
+from ..names import check_name
 from . import hookspecs
 from .registry import PluginInfo, Registry
 
@@ -120,8 +122,9 @@ def _digest(path: Path) -> str:
 def _load_file(path: Path) -> types.ModuleType:
     """Execute a plugin file as a module of its own."""
     resolved = path.resolve()
-    tag = hashlib.sha1(str(resolved).encode()).hexdigest()[:8]
-    modname = f"constraint_lab_plugin_{resolved.stem}_{tag}"
+    tag = hashlib.sha1(os.fsencode(resolved)).hexdigest()[:8]  # bytes: any file name
+    stem = re.sub(r"\W", "_", resolved.stem.encode("ascii", "replace").decode("ascii"))
+    modname = f"constraint_lab_plugin_{stem}_{tag}"
     spec = importlib.util.spec_from_file_location(modname, resolved)
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot load {path}")
@@ -312,6 +315,9 @@ class _Loader:
                 raise PluginError(
                     f"{where} returned {_short(item)}, which is not a constraint (decorate the error "
                     "function with @cl.constraint)", source=info.source)
+            why = check_name(item.name)  # checked again: .name may have been reassigned
+            if why is not None:
+                raise PluginError(f"{where}: constraint name {why}", source=info.source)
             out.append(item)
         return out
 
@@ -331,6 +337,9 @@ class _Loader:
             if not isinstance(name, str) or not name or not callable(builder):
                 raise PluginError(f"{where}: entry {_short(name)} -> {_short(builder)} is not a named "
                                   "callable scene builder", source=info.source)
+            why = check_name(name)
+            if why is not None:
+                raise PluginError(f"{where}: scene name {why}", source=info.source)
         return items
 
     # ----------------------------------------------------------------- sources

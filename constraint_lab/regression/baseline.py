@@ -28,8 +28,12 @@ numbers came from and is never compared.
 from __future__ import annotations
 
 import copy
+import errno
 import json
+import math
 import os
+import re
+import stat
 import platform
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version as _dist_version
@@ -37,7 +41,9 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 from ..errors import ConstraintLabError
+from ..harness.run import MAX_SAMPLES, MAX_SEED
 from ..harness.schema import Entry
+from ..names import check_name, shown
 from ..io import dumps_json, write_text
 from ..validation import is_integer
 from . import tolerances as tol
@@ -186,12 +192,31 @@ def write(path: str | os.PathLike, baseline: Baseline) -> None:
     write_text(path, baseline.dumps())
 
 
+MAX_BYTES = 64 * 1024 * 1024
+"""Largest baseline file read (64 MiB).  The standard library's baseline is ~30 kB, one for
+a thousand constraints a few MB; a baseline is untrusted input (a pull request can change
+it, or make it a link to ``/dev/zero``), so it is read only up to this size."""
+
+MAX_INT_DIGITS = 20
+"""Longest integer literal accepted (2**63 has 19 digits); Python refuses to convert more
+than 4300 digits at all, and no baselined count needs more than a few."""
+
+TOP_KEYS = ("schema", "schema_version", "metadata", "settings", "tolerances", "constraints")
+SETTINGS_KEYS = ("samples", "seed", "dims")
+SPEC_KEYS = ("dims", "tolerances")
+DIM_KEY = re.compile(r"[1-9][0-9]{0,2}\Z")
+"""A dimension key: a canonical ASCII decimal integer (a constraint only has dims 2 and 3;
+another dimension is reported as an unused entry)."""
+ENTRY_KEYS = ("status", "symbolic", "reference", "failure", *tol.SECTIONS)
+
+
 def read(path: str | os.PathLike) -> Baseline:
     """Load and validate a baseline; :class:`BaselineError` (one sentence naming the file)
-    when it is missing, unreadable, not JSON or not a baseline."""
+    when it is missing, unreadable, not a regular file, larger than :data:`MAX_BYTES`, not
+    JSON or not a valid baseline."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = _read_bounded(p)
     except FileNotFoundError:
         raise BaselineError(f"baseline {p} does not exist (write one with "
                             f"'constraint-lab baseline {p}')", path=p) from None
@@ -204,10 +229,64 @@ def read(path: str | os.PathLike) -> Baseline:
     return loads(text, where=str(p))
 
 
+def _read_bounded(p: Path) -> str:
+    """The file's text, read only if it is a regular file (a FIFO would block, a device
+    never end) and at most :data:`MAX_BYTES` long."""
+    st = os.stat(p)  # follows links: the file that would be read
+    if stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(errno.EISDIR, "is a directory", str(p))
+    if not stat.S_ISREG(st.st_mode):
+        raise BaselineError(f"baseline {p} is not a regular file (a device, FIFO or socket)", path=p)
+    # O_NONBLOCK: if the file was swapped for a FIFO since the stat, opening does not hang
+    fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            raise BaselineError(f"baseline {p} is not a regular file (a device, FIFO or socket)", path=p)
+        data = f.read(MAX_BYTES + 1)
+    if len(data) > MAX_BYTES:
+        raise BaselineError(f"baseline {p} is larger than {MAX_BYTES // (1024 * 1024)} MiB, "
+                            "too large to be a baseline", path=p)
+    return data.decode("utf-8")
+
+
+class _Refused(ValueError):
+    """Raised by the JSON hooks: the text is JSON-like but not what a baseline may hold."""
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:  # json keeps the last silently: a second "constraints" would hide the first
+            raise _Refused(f"the key {shown(key)} appears twice in one object")
+        out[key] = value
+    return out
+
+
+def _constant(name: str) -> Any:
+    raise _Refused(f"{name} is not valid JSON (the baseline writer stores missing values as null)")
+
+
+def _int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Refused(f"an integer of {len(text.lstrip('-'))} digits is too large for a baseline")
+    return int(text)
+
+
+def _float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Refused(f"the number {shown(text, 30)} is outside floating-point range")
+    return value
+
+
 def loads(text: str, where: str = "<baseline>") -> Baseline:
     """Parse and validate baseline text (``where`` names it in errors)."""
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_pairs, parse_constant=_constant,
+                          parse_int=_int, parse_float=_float)
+    except _Refused as exc:
+        raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}",
+                            path=where) from None
     except json.JSONDecodeError as exc:
         raise BaselineError(f"baseline {where} is not valid JSON: {exc.msg} at line {exc.lineno} "
                             f"column {exc.colno}", path=where) from None
@@ -215,6 +294,7 @@ def loads(text: str, where: str = "<baseline>") -> Baseline:
         raise BaselineError(f"baseline {where} is nested too deeply to be a baseline",
                             path=where) from None
     try:
+        _check_text(data)
         baseline = _validate(data)
     except ValueError as exc:
         raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}",
@@ -223,42 +303,81 @@ def loads(text: str, where: str = "<baseline>") -> Baseline:
     return baseline
 
 
+def _check_text(data: Any) -> None:
+    """Every string (keys too) is text: a lone surrogate (``"\\ud800"`` is valid JSON) cannot
+    be written to a terminal, a table or a file later.  Iterative: no recursion limit."""
+    stack = [data]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            stack.extend(item.keys())
+            stack.extend(item.values())
+        elif isinstance(item, list):
+            stack.extend(item)
+        elif isinstance(item, str):
+            try:
+                item.encode("utf-8")
+            except UnicodeEncodeError:
+                raise ValueError(f"the string {shown(item)} holds a lone surrogate, not text") from None
+
+
+def _unknown(obj: dict, known: tuple[str, ...] | list[str], where: str) -> None:
+    """Unknown keys are an error naming the key (a misspelled metric is otherwise silently
+    not compared), like misspelled tolerance keys."""
+    extra = [k for k in obj if k not in known]
+    if extra:
+        raise ValueError(f"{where} has unknown key {shown(extra[0])} (known: {', '.join(known)})")
+
+
 def _validate(data: Any) -> Baseline:
     if not isinstance(data, dict):
         raise ValueError(f"the top level is {_kind(data)}, not an object")
     if data.get("schema") != SCHEMA:
-        raise ValueError(f"'schema' is {data.get('schema')!r}, expected {SCHEMA!r}")
+        raise ValueError(f"'schema' is {shown(data.get('schema'))}, expected {SCHEMA!r}")
     version = data.get("schema_version")
-    if version != SCHEMA_VERSION:
-        raise ValueError(f"schema_version {version!r} is not supported (this constraint_lab "
-                         f"reads version {SCHEMA_VERSION})")
+    if not is_integer(version) or version != SCHEMA_VERSION:  # true == 1 and 1.0 == 1 in Python
+        raise ValueError(f"schema_version {shown(version)} is not supported (this constraint_lab "
+                         f"reads version {SCHEMA_VERSION}, an integer)")
+    _unknown(data, TOP_KEYS, "the top level")
     settings = data.get("settings")
     if not isinstance(settings, dict):
         raise ValueError("'settings' is missing or not an object")
+    _unknown(settings, SETTINGS_KEYS, "'settings'")
     samples, seed, dims = settings.get("samples"), settings.get("seed"), settings.get("dims")
-    if not is_integer(samples) or samples < 1:
-        raise ValueError(f"settings.samples must be a positive integer, got {samples!r}")
-    if not is_integer(seed) or seed < 0:
-        raise ValueError(f"settings.seed must be a non-negative integer, got {seed!r}")
+    if not is_integer(samples) or not 1 <= samples <= MAX_SAMPLES:  # the bounds of --samples
+        raise ValueError(f"settings.samples must be a positive integer up to {MAX_SAMPLES} "
+                         f"(as --samples), got {shown(samples)}")
+    if not is_integer(seed) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"settings.seed must be a non-negative integer up to {MAX_SEED} "
+                         f"(as --seed), got {shown(seed)}")
     if dims is not None and (not isinstance(dims, list) or not dims
-                             or not all(is_integer(d) and d in (2, 3) for d in dims)):
-        raise ValueError(f"settings.dims must be null or a list of dimensions 2 and 3, got {dims!r}")
+                             or not all(is_integer(d) and d in (2, 3) for d in dims)
+                             or len(set(dims)) != len(dims)):
+        raise ValueError(f"settings.dims must be null or a list of dimensions 2 and 3, got {shown(dims)}")
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
         raise ValueError("'metadata' is not an object")
+    for key, value in metadata.items():  # informational, never compared: flat scalars only
+        if isinstance(value, (dict, list)):
+            raise ValueError(f"metadata.{shown(key)} must be a string, number or null, got {_kind(value)}")
     table = tol.validate_table(data.get("tolerances", tol.default_table()), "tolerances")
     constraints = data.get("constraints")
     if not isinstance(constraints, dict):
         raise ValueError("'constraints' is missing or not an object")
     for name, spec in constraints.items():
+        why = check_name(name)
+        if why is not None:
+            raise ValueError(f"constraint name {why}")
         where = f"constraint '{name}'"
         if not isinstance(spec, dict) or not isinstance(spec.get("dims"), dict):
             raise ValueError(f"{where} must be an object with a 'dims' object")
+        _unknown(spec, SPEC_KEYS, where)
         if "tolerances" in spec:
             tol.validate_table(spec["tolerances"], f"{where} tolerances")
         for d, entry in spec["dims"].items():
-            if not (isinstance(d, str) and d.isdigit() and int(d) > 0):
-                raise ValueError(f"{where}: dimension key {d!r} is not a positive integer")
+            if not DIM_KEY.match(d):  # not "02", "²" or "٢", which int() or isdigit() accept
+                raise ValueError(f"{where}: dimension key {shown(d)} is not a positive integer "
+                                 "written in ASCII digits (\"2\", \"3\")")
             _validate_entry(entry, f"{where} dim {d}")
     return Baseline(settings={"samples": samples, "seed": seed, "dims": dims},
                     metadata=metadata, tolerances=table, constraints=constraints)
@@ -267,22 +386,39 @@ def _validate(data: Any) -> Baseline:
 def _validate_entry(entry: Any, where: str) -> None:
     if not isinstance(entry, dict):
         raise ValueError(f"{where} is {_kind(entry)}, not an object")
-    if entry.get("status", "ok") not in ("ok", "failed"):
-        raise ValueError(f"{where}: status must be \"ok\" or \"failed\", got {entry.get('status')!r}")
-    if not isinstance(entry.get("symbolic", False), bool):
-        raise ValueError(f"{where}: symbolic must be true or false")
+    _unknown(entry, ENTRY_KEYS, where)
+    compared = {}
     for section in tol.SECTIONS:
         methods = entry.get(section, {})
         if not isinstance(methods, dict):
             raise ValueError(f"{where}: '{section}' is not an object")
+        known_methods = tol.section_methods(section)
+        _unknown(methods, known_methods, f"{where}: '{section}'")
+        compared[section] = 0
         for method, metrics in methods.items():
             if not isinstance(metrics, dict):
                 raise ValueError(f"{where}: {section}.{method} is not an object")
+            if not metrics:
+                raise ValueError(f"{where}: {section}.{method} is empty, so it compares no metric")
+            _unknown(metrics, tol.section_metrics(section), f"{where}: {section}.{method}")
             for name, value in metrics.items():
-                if value is not None and (isinstance(value, (str, list, dict))
-                                          or not isinstance(value, (int, float))):
+                if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
                     raise ValueError(f"{where}: {section}.{method}.{name} must be a number or "
                                      f"null, got {_kind(value)}")
+                compared[section] += value is not None
+    status = entry.get("status")
+    if status not in ("ok", "failed"):
+        raise ValueError(f"{where}: status must be \"ok\" or \"failed\", got {shown(status)}")
+    if not isinstance(entry.get("symbolic", False), bool):
+        raise ValueError(f"{where}: symbolic must be true or false")
+    for key in ("reference", "failure"):
+        if entry.get(key) is not None and not isinstance(entry[key], str):
+            raise ValueError(f"{where}: {key} must be a string or null, got {_kind(entry[key])}")
+    if status == "ok":  # an ok entry that compares nothing would pass whatever happens
+        empty = [s for s in tol.SECTIONS if not compared[s]]
+        if empty:
+            raise ValueError(f"{where} has status \"ok\" but no {' or '.join(empty)} metric to "
+                             "compare (a corrupt or hand-emptied entry; re-baseline it)")
 
 
 def _kind(v: Any) -> str:

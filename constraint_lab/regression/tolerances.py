@@ -196,10 +196,20 @@ def resolve(path: str, scopes: Iterable[Mapping[str, Mapping[str, Any]]]) -> Tol
     return tol
 
 
+def section_methods(section: str) -> tuple[str, ...]:
+    """The methods a report section has: FD methods for ``gradient``; those and
+    ``symbolic`` (the exact gradient) for ``convergence``."""
+    return tuple(METHODS.fd if section == "gradient" else METHODS)
+
+
+def section_metrics(section: str) -> tuple[str, ...]:
+    """The baselined metric names of a section (what a baseline entry may hold)."""
+    return tuple(m.name for m in METRICS if m.section == section)
+
+
 def known_paths() -> list[str]:
     """Every metric path a tolerance key could name (for validating tables)."""
-    methods = {"gradient": METHODS.fd, "convergence": tuple(METHODS)}
-    return [f"{m.section}.{method}.{m.name}" for m in METRICS for method in methods[m.section]]
+    return [f"{m.section}.{method}.{m.name}" for m in METRICS for method in section_methods(m.section)]
 
 
 def validate_table(table: Any, where: str) -> dict[str, dict[str, Any]]:

@@ -60,7 +60,8 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 def test_floats_round_trip_bit_for_bit(values):
     report = {"settings": {"samples": 4, "seed": 0, "dims": None}, "constraints": [
         {"name": "c", "dim": 2, "status": "ok", "symbolic": {"available": True},
-         "gradient": {"central": dict(zip(("median_error", "max_error", "best_error"), values))}}]}
+         "gradient": {"central": dict(zip(("median_error", "max_error", "best_error"), values))},
+         "convergence": {"central": {"iterations": 3.0}}}]}
     b = bl.from_report(report)
     back = bl.loads(b.dumps(), "mem").entry("c", 2)["gradient"]["central"]
     assert [back[k] for k in ("median_error", "max_error", "best_error")] == values
