@@ -107,11 +107,11 @@ class Constraint:
         sampler: Callable | None = None,
     ):
         self.fn = fn
-        self.name = name or getattr(fn, "__name__", None)
+        default = getattr(fn, "__name__", None)
+        self.name = name or ("lambda" if default == "<lambda>" else default)  # a quick lambda is fine
         why = check_name(self.name)
         if why is not None:  # names reach generated code, file names, tables and logs
-            hint = " (give name=...)" if self.name == "<lambda>" else ""
-            raise TypeError(f"constraint name {why}{hint}")
+            raise TypeError(f"constraint name {why}")
         if not callable(fn):
             raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
         if not is_integer(arity) or arity < 1:

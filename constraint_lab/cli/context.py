@@ -14,6 +14,7 @@ from typing import Any, Iterator, TextIO
 from ..errors import DuplicateConstraintError, PluginError
 from ..io import atomic_path, dumps_json, write_text
 from ..registry import Registry, load
+from ..text import printable
 from .exitcodes import CLIError, ExitCode
 
 STDOUT = "-"
@@ -54,7 +55,7 @@ class Context:
         return self._registry
 
     def warn(self, message: str) -> None:
-        print(f"constraint-lab: warning: {message}", file=self.stderr)
+        print(f"constraint-lab: warning: {printable(message)}", file=self.stderr)
 
     def select(self, names: list[str] | tuple[str, ...], dims: list[int] | None = None):
         """The constraints named (globs allowed; none: all), only those declared for one of

@@ -17,6 +17,7 @@ import warnings
 from typing import Sequence
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
+from ..text import printable
 from .context import Context
 from .exitcodes import CLIError, ExitCode
 
@@ -161,11 +162,13 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     every other warning of the CLI."""
     ours = issubclass(category, (ComplexStepWarning, RankDeficientWarning))
     text = str(message) if ours else f"{category.__name__}: {message}"
-    print(f"constraint-lab: warning: {' '.join(text.split())}", file=sys.stderr)
+    print(f"constraint-lab: warning: {printable(' '.join(text.split()))}", file=sys.stderr)
 
 
 def _fail(message: str) -> None:
-    print(f"constraint-lab: error: {message}", file=sys.stderr)
+    """One line on stderr; control characters, escape sequences and undecodable bytes of file
+    names shown as escapes (never raw on the terminal or CI log, never an encoding error)."""
+    print(f"constraint-lab: error: {printable(message)}", file=sys.stderr)
 
 
 if __name__ == "__main__":  # pragma: no cover

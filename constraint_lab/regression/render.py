@@ -9,8 +9,9 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from typing import Iterable, Sequence
 
-from .compare import Comparison, Finding
 from ..reports.formatting import format_number, markdown_table, render_table
+from ..text import markdown_text, printable, xml_tree
+from .compare import Comparison, Finding
 
 HEADERS = ("constraint", "dim", "metric", "baseline", "now", "allowed")
 
@@ -29,7 +30,7 @@ def findings_table(findings: Sequence[Finding]) -> str:
     spring        2  gradient.central.median_error  1e-10     3e-09  <= 1e-09
     """
     text = render_table(HEADERS, [_cells(f) for f in findings])
-    notes = [f"  {f.constraint} (dim {f.dim}) {f.metric}: {f.note}" for f in findings if f.note]
+    notes = [f"  {f.constraint} (dim {f.dim}) {f.metric}: {printable(f.note)}" for f in findings if f.note]
     return text + "".join(n + "\n" for n in notes)
 
 
@@ -61,13 +62,13 @@ def text(result: Comparison, *, verbose: bool = False, strict: bool = False) -> 
         out.append(f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
                    "the tolerance; re-baseline to lock the gain in\n")
     out.append(result.verdict(strict) + "\n")
-    return "".join(out)
+    return printable("".join(out), newlines=True)  # paths and notes may hold escape sequences
 
 
 def markdown(result: Comparison, *, strict: bool = False) -> str:
     """A GitHub-flavoured Markdown section (for ``$GITHUB_STEP_SUMMARY``)."""
     icon = ":white_check_mark:" if result.ok(strict) else ":x:"
-    where = f" against `{result.baseline_path}`" if result.baseline_path else ""
+    where = f" against {markdown_text(result.baseline_path)}" if result.baseline_path else ""
     lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict(strict)}", ""]
     if result.regressions:
         rows = []
@@ -76,12 +77,12 @@ def markdown(result: Comparison, *, strict: bool = False) -> str:
             cells[2] = f"`{f.metric}`"
             rows.append(cells)
         lines.append(markdown_table(HEADERS, rows))
-        lines += [f"- **{f.constraint}** (dim {f.dim}) `{f.metric}`: {f.note}"
+        lines += [f"- **{markdown_text(f.constraint)}** (dim {f.dim}) `{f.metric}`: {markdown_text(f.note)}"
                   for f in result.regressions if f.note]
     if result.missing:
-        lines += [f"Missing from the baseline: {entry_list(result.missing)}", ""]
+        lines += [f"Missing from the baseline: {markdown_text(entry_list(result.missing))}", ""]
     if result.unused:
-        lines += [f"Baseline entries with no constraint: {entry_list(result.unused)}", ""]
+        lines += [f"Baseline entries with no constraint: {markdown_text(entry_list(result.unused))}", ""]
     return "\n".join(lines).rstrip("\n") + "\n\n"
 
 
@@ -117,5 +118,6 @@ def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_
     ts.set("failures", str(failures))
     ts.set("errors", "0")
     ts.set("skipped", str(skipped))
+    xml_tree(root)  # notes come from user code: only characters XML 1.0 allows
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from ..text import printable
+
 __all__ = ["fmt_fixed", "fmt_iterations", "fmt_sci", "format_number", "markdown_cell",
            "markdown_table", "render_table"]
 
@@ -69,7 +71,8 @@ def render_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     x    1
     yy  22
     """
-    cells = [[str(h) for h in headers]] + [["" if v is None else str(v) for v in r] for r in rows]
+    # cells hold plugin text (docstrings, sources): control characters shown as escapes
+    cells = [[printable(h) for h in headers]] + [["" if v is None else printable(v) for v in r] for r in rows]
     numeric = [all(_is_number(r[i]) for r in rows) and bool(rows) for i in range(len(headers))]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
 
@@ -87,8 +90,10 @@ def _is_number(v: Any) -> bool:
 
 
 def markdown_cell(text: str) -> str:
-    """``text`` safe inside a Markdown table cell or list item (no ``|``, no newline)."""
-    return text.replace("|", "\\|").replace("\n", " ")
+    """A table cell the caller formatted (numbers, names, `code`): kept on one line, its pipes
+    escaped, control characters shown as escapes.  Free text (messages, docstrings) goes
+    through :func:`constraint_lab.text.markdown_text` first."""
+    return printable(" ".join(str(text).splitlines())).replace("|", "\\|")
 
 
 def markdown_table(headers, rows) -> str:

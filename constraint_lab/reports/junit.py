@@ -10,6 +10,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 from ..harness.schema import Document, Entry
+from ..text import xml_tree
 from .summary import headers, summary_row, verdict
 
 SUITE = "constraint_lab.report"
@@ -42,5 +43,6 @@ def render(doc: Document) -> str:
         lines += [f"warning: {w}" for w in e["warnings"]]
         ET.SubElement(case, "system-out").text = "\n".join(lines)
     ET.SubElement(suite, "system-out").text = verdict(doc)
+    xml_tree(root)  # messages come from user code: only characters XML 1.0 allows
     ET.indent(root)
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"

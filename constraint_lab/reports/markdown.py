@@ -6,6 +6,7 @@ import os
 
 from ..harness.schema import Document
 from ..io import append_once
+from ..text import markdown_text
 from .formatting import markdown_cell as _cell, markdown_table
 from .summary import (REPORT_DOC, headers, legend_lines, notes, settings_line, singularity_note,
                       summary_row, verdict)
@@ -27,7 +28,8 @@ def render(doc: Document) -> str:
     listed = notes(doc)
     if listed:
         out.append("\n### Failures and warnings\n\n")
-        out.extend(f"- **{_cell(label)}**: {_cell(msg)}\n" for label, msg in listed)
+        # messages come from user code: literal text, no heading, link or image of theirs
+        out.extend(f"- **{markdown_text(label)}**: {markdown_text(msg)}\n" for label, msg in listed)
     singular = singularity_note(doc)
     if singular:
         out.append(f"\n{_cell(singular)}\n")

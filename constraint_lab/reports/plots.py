@@ -17,6 +17,7 @@ from matplotlib.ticker import FuncFormatter, NullLocator
 
 from ..gradients import METHODS
 from ..harness.schema import Entry
+from ..text import PLAIN_TEXT, printable
 
 FLOOR = 1e-18
 """Zeros are drawn at this value (a log axis has no zero)."""
@@ -125,7 +126,8 @@ def entry_figure(entry: Entry, tolerance: float | None = None, dpi: int = 80) ->
             if axis.get_scale() == "log":
                 axis.set_major_formatter(FuncFormatter(_decade))
                 axis.set_minor_locator(NullLocator())
-    fig.suptitle(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference') or '—'}", fontsize=10)
+    fig.suptitle(printable(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference') or '—'}"),
+                 fontsize=10, **PLAIN_TEXT)  # names and labels are text, never math markup
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.80, wspace=0.28)  # not tight_layout: faster (docs/performance.md)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)

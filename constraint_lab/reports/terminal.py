@@ -7,6 +7,7 @@ from typing import TextIO
 
 from ..harness.schema import Document
 from .formatting import render_table
+from ..text import printable
 from .summary import REPORT_DOC, headers, legend_lines, notes, singularity_note, summary_row, verdict
 
 
@@ -22,7 +23,7 @@ def render(doc: Document) -> str:
     listed = notes(doc)
     if listed:
         out.append("\n")
-        out.extend(f"{label}: {msg}\n" for label, msg in listed)
+        out.extend(f"{printable(label)}: {printable(msg)}\n" for label, msg in listed)
     singular = singularity_note(doc)
     if singular:
         out.append(f"\n{singular}\n")

@@ -41,14 +41,14 @@ def test_function_name_option(capsys):
 @pytest.mark.parametrize(("argv", "exit_code", "message"), [
     (["codegen", "untraceable"], ExitCode.USAGE,
      "constraint 'untraceable' cannot be traced with sympy: a Python branch"),
-    (["codegen", "soft-min 2°", "--dim", "3"], ExitCode.USAGE,
-     "constraint 'soft-min 2°' is declared for dims 2, not 3"),
+    (["codegen", "soft-min.2", "--dim", "3"], ExitCode.USAGE,
+     "constraint 'soft-min.2' is declared for dims 2, not 3"),
     (["codegen", "no_such_constraint"], ExitCode.NO_MATCH, "no constraint matches 'no_such_constraint'"),
     (["codegen", "p[ao]*"], ExitCode.USAGE, "'p[ao]*' matches 2 constraints (pair_rows, powers)"),
     (["codegen", "quadric", "--function", "double"], ExitCode.USAGE,
      "'double' cannot name the generated C99 function"),
     (["codegen", "quadric", "--lang", "fortran"], ExitCode.USAGE, "invalid choice: 'fortran'"),
-    (["codegen", "quadric", "--out", "/no/such/folder/q.c"], ExitCode.USAGE, "cannot write /no/such/folder/q.c"),
+    (["codegen", "quadric", "--out", "/no/such/folder/q.c"], ExitCode.USAGE, "cannot write --out /no/such/folder/q.c"),
 ])
 def test_failures_are_one_sentence(capsys, argv, exit_code, message):
     code, out, err = run(capsys, *argv)

@@ -120,9 +120,9 @@ def builtin_names(a, max, int):  # noqa: A002 - the point of the test
     return ops.abs(a[..., 0]) * max + int * a[..., 1]
 
 
-@cl.constraint(arity=2, name="soft-min 2°", dims=(2,), sampler=_with_arity(_params(), 2))
+@cl.constraint(arity=2, name="soft-min.2", dims=(2,), sampler=_with_arity(_params(), 2))
 def soft_min(a, b):
-    """No params (p is unused) and a name that is no identifier in any language."""
+    """No params (p is unused) and a name (with - and .) that is no identifier in any language."""
     return ops.minimum(ops.norm(a), ops.norm(b)) - ops.log(1 + ops.dot(a, b) ** 2)
 
 

@@ -33,8 +33,8 @@ def test_header_documents_the_layout(lang):
     (codegen_cases.clash, "python", "sin"),          # fine in Python
     (codegen_cases.builtin_names, "c", "abs_"),      # a GCC builtin
     (codegen_cases.builtin_names, "python", "abs_"),  # the numpy module calls abs()
-    (codegen_cases.soft_min, "c", "soft_min_2u00b0"),
-    (codegen_cases.soft_min, "python", "soft_min_2_"),
+    (codegen_cases.soft_min, "c", "soft_min_2"),
+    (codegen_cases.soft_min, "python", "soft_min_2"),
 ])
 def test_constraint_names_become_identifiers(c, lang, expected):
     assert function_name(c.codegen(lang, c.dims[0]), lang) == expected
@@ -68,7 +68,7 @@ def test_untraceable_raises_not_traceable():
 
 
 def test_undeclared_dim_and_unknown_language():
-    with pytest.raises(cl.ConstraintError, match="'soft-min 2°' is declared for dims 2, not 3"):
+    with pytest.raises(cl.ConstraintError, match="'soft-min.2' is declared for dims 2, not 3"):
         codegen_cases.soft_min.codegen("c", 3)
     with pytest.raises(ValueError, match="unknown codegen language 'fortran'; choose from c, python"):
         codegen_cases.quadric.codegen("fortran")

@@ -27,7 +27,7 @@ def test_kinks_at_sampled_poses_are_found_by_forward_backward_disagreement(stdli
     import constraint_lab as cl
     from constraint_lab.harness import diagnostics
 
-    c = cl.constraint(arity=2)(lambda a, b: cl.ops.abs(a[..., 0] - b[..., 0]))
+    c = cl.constraint(arity=2, name="kinked")(lambda a, b: cl.ops.abs(a[..., 0] - b[..., 0]))
     X = np.random.default_rng(0).normal(size=(10, 2, 2))
     X[:4, 1, 0] = X[:4, 0, 0]  # four poses right on the kink
     out = diagnostics.kink_warnings(c, [("test", X)], {}, None)

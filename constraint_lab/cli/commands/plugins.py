@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ...text import printable
 from ..exitcodes import ExitCode
 from ...reports.formatting import render_table
 
@@ -26,8 +27,8 @@ def run(args, ctx) -> int:
         ctx.stdout.write(render_table(["plugin", "kind", "status", "provides", "source"], rows))
         for p in infos:
             if not p["ok"]:
-                ctx.stdout.write(f"  {p['error']}\n")
+                ctx.stdout.write(f"  {printable(p['error'])}\n")
             for warning in p["warnings"]:
-                ctx.stdout.write(f"  {warning}\n")
+                ctx.stdout.write(f"  {printable(warning)}\n")
         ctx.stdout.write(f"{reg.plugins_dir_note()}\n")
     return ExitCode.OK
