@@ -198,7 +198,7 @@ def test_decorator_misuse_is_a_clear_type_error():
         cl.constraint(arity=1, rows=0)(lambda a: 0)
     with pytest.raises(TypeError, match="dims must be drawn from"):
         cl.constraint(arity=1, dims=(4,))(lambda a: 0)
-    with pytest.raises(TypeError, match="constraint name must be a non-empty string"):
+    with pytest.raises(TypeError, match="constraint name must be a plain identifier"):
         cl.constraint(arity=1, name=" padded ")(lambda a: 0)
     with pytest.raises(TypeError, match="is not callable"):
         cl.constraint(arity=1, name="x")(42)

@@ -30,7 +30,7 @@ BROKEN = {
                       "arity=3 but the function takes 2 point argument(s)"),
     "star_args": (HOOK + "@cl.constraint(arity=1)\ndef f(*pts):\n    return 0\n", "*args/**kwargs"),
     "non_string_name": (HOOK + "@cl.constraint(arity=1, name=3)\ndef f(a):\n    return a[..., 0]\n",
-                        "constraint name must be a non-empty string"),
+                        "constraint name must be a string, got int"),
     "bad_kind": (HOOK + "@cl.constraint(arity=1, kind='unequal')\ndef f(a):\n    return a[..., 0]\n",
                  "kind must be one of"),
     "hook_signature": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraints(registry):\n    return []\n",
