@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from ..text import PLAIN_TEXT, printable
+
 if TYPE_CHECKING:  # the trajectory is the layer below; only its type is needed here
     from ..simulation import Trajectory
 
@@ -83,7 +85,7 @@ class Painter:
             lim[0, 1] = min(lim[0, 1], max(float(np.min([o[:, 1].min() for o in outlines])), slo[1] - 0.1 * span))
         self.fig = Figure(figsize=(3.2 * panels, 3.4), dpi=100)
         self.canvas = FigureCanvasAgg(self.fig)
-        self.fig.suptitle(title(traj), fontsize=9)
+        self.fig.suptitle(printable(title(traj)), fontsize=9, **PLAIN_TEXT)  # a name is never math markup
         self.fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.9, wspace=0.06)
         self.axes, self.lines, self.dots, self.labels = [], [], [], []
         pinned = traj.inv_mass == 0
