@@ -90,3 +90,10 @@ def markdown_text(text: Any) -> str:
     text = printable(" ".join(str(text).splitlines()))
     return _MARKDOWN_SPECIAL.sub(lambda m: "&amp;" if m.group() == "&" else "\\" + m.group(), text)
 
+
+
+def markdown_code(text: Any) -> str:
+    """``text`` as an inline code span (a path, a metric), or as escaped text when it holds a
+    backtick that would end the span."""
+    text = printable(" ".join(str(text).splitlines()))
+    return f"`{text}`" if "`" not in text else markdown_text(text)

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 from typing import Iterable, Sequence
 
 from ..reports.formatting import format_number, markdown_table, render_table
-from ..text import markdown_text, printable, xml_tree
+from ..text import markdown_code, markdown_text, printable, xml_tree
 from .compare import Comparison, Finding
 
 HEADERS = ("constraint", "dim", "metric", "baseline", "now", "allowed")
@@ -68,7 +68,7 @@ def text(result: Comparison, *, verbose: bool = False, strict: bool = False) -> 
 def markdown(result: Comparison, *, strict: bool = False) -> str:
     """A GitHub-flavoured Markdown section (for ``$GITHUB_STEP_SUMMARY``)."""
     icon = ":white_check_mark:" if result.ok(strict) else ":x:"
-    where = f" against {markdown_text(result.baseline_path)}" if result.baseline_path else ""
+    where = f" against {markdown_code(result.baseline_path)}" if result.baseline_path else ""
     lines = [f"## constraint_lab check{where}", "", f"{icon} {result.verdict(strict)}", ""]
     if result.regressions:
         rows = []
