@@ -184,7 +184,7 @@ def test_simulate_refuses_stdout(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = cli("--no-entry-points", "simulate", "pendulum", "--frames", "2", "--out", "-")
     assert_clean(r)
-    assert r.code == 2 and "not stdout" in r.error_lines()[0]
+    assert r.code == 2 and "cannot write to stdout" in r.error_lines()[0]
 
 
 def test_step_summary_appends_in_one_o_append_write(tmp_path):

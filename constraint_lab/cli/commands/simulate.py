@@ -100,8 +100,8 @@ def run(args, ctx) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
         if args.out == "-":
-            raise CLIError(ExitCode.USAGE, f"--out -: simulate writes binary files ({', '.join(WRITERS)}), "
-                                           "not stdout; give a file name")
+            raise CLIError(ExitCode.USAGE, f"--out -: simulate picks the format from the file extension "
+                                           f"({', '.join(WRITERS)}), so it cannot write to stdout; give a file name")
         if out.suffix.lower() not in WRITERS:
             raise CLIError(ExitCode.USAGE, f"--out {args.out}: the extension must be one of {', '.join(WRITERS)}")
         ctx.check_outputs({"--out": args.out})  # before simulating, which takes a while
