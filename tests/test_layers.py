@@ -18,7 +18,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "constraint_lab"
 
 LAYERS: list[tuple[str, ...]] = [
-    ("errors", "validation", "io"),   # foundations: no constraint_lab imports but each other
+    ("errors", "validation", "io", "names", "text"),  # foundations: no constraint_lab imports but each other
     ("ops", "sampling"),              # what error functions and samplers are written with
     ("authoring",),                   # Constraint, params, @cl.constraint
     ("registry",),                    # plugin discovery: yields constraints and scene builders
