@@ -14,6 +14,7 @@ from typing import Any, Iterator, TextIO
 from ..errors import DuplicateConstraintError, PluginError
 from ..io import atomic_path, dumps_json, write_text
 from ..registry import Registry, load
+from ..registry.loader import find_plugins_dir
 from ..text import printable
 from .exitcodes import CLIError, ExitCode
 
@@ -141,9 +142,9 @@ class Context:
             if Path(spec).is_file():
                 out[f"the plugin file {spec}"] = spec
         folder = getattr(a, "plugins_dir", None)
-        folder = Path(folder) if folder else Path("plugins")
+        folder = Path(folder) if folder else find_plugins_dir()[0]  # the folder load() uses
         with contextlib.suppress(OSError):
-            if folder.is_dir():
+            if folder is not None and folder.is_dir():
                 for p in folder.glob("*.py"):
                     out[f"the plugin file {p}"] = str(p)
         return out
