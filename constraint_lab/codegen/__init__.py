@@ -42,7 +42,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from . import c99, numpy_module, warp_module
-from .kernel import CodegenError
+from .program import CodegenError
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint

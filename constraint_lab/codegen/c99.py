@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from sympy.printing.c import C99CodePrinter
 
-from .kernel import Kernel, header_lines, make_kernel
+from .program import Kernel, header_lines, make_kernel
 from .printing import ExpandedPowers, KernelPrinting
 
 LANGUAGE = "C99"

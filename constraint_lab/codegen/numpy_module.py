@@ -19,7 +19,7 @@ import keyword
 
 from sympy.printing.numpy import NumPyPrinter
 
-from .kernel import Kernel, header_lines, make_kernel, plural
+from .program import Kernel, header_lines, make_kernel, plural
 from .printing import KernelPrinting
 
 LANGUAGE = "numpy"

@@ -7,7 +7,7 @@ import sympy
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 from sympy.printing.precedence import PRECEDENCE
 
-from .kernel import CodegenError
+from .program import CodegenError
 
 
 class KernelPrinting:

@@ -23,7 +23,7 @@ import keyword
 
 from sympy.printing.pycode import PythonCodePrinter
 
-from .kernel import Kernel, header_lines, make_kernel, plural
+from .program import Kernel, header_lines, make_kernel, plural
 from .numpy_module import argument_lines
 from .printing import ExpandedPowers, KernelPrinting
 

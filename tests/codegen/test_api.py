@@ -105,7 +105,7 @@ def test_source_does_not_depend_on_what_ran_before():
     """Regenerating gives the same bytes (sympy's Dummy symbols would sort by a global count)."""
     import sympy
 
-    from constraint_lab.codegen.kernel import program
+    from constraint_lab.codegen.program import program
 
     first = [codegen_cases.gated.codegen(lang, 2) for lang in LANGUAGES]
     program.cache_clear()

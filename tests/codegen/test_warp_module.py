@@ -18,7 +18,7 @@ import pytest
 import codegen_cases
 import constraint_lab as cl
 from codegen_support import all_cases, assert_matches, case_id, configurations, flat_inputs, reference
-from constraint_lab.codegen.kernel import identifier
+from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
 
