@@ -2,7 +2,8 @@
 
 Prototype a constraint with finite differences, then ship its exact gradient: the same
 error function, traced with sympy, is factored (common subexpressions) and printed as a
-function with a flat layout an engine can call::
+function with a flat layout an engine can call (written in the coordinate differences
+``b - a``, so it is as exact far from the origin as at it)::
 
     void NAME(const double *x, const double *p, double *c, double *grad);   /* C99 */
     def NAME(x, p): return c, grad                                          # numpy
@@ -24,15 +25,17 @@ void distance(const double *x, const double *p, double *c, double *grad)
     const double b_x = x[2];
     const double b_y = x[3];
     const double rest = p[0];
-    const double t0 = a_x - b_x;
-    const double t1 = a_y - b_y;
+    const double t0 = b_x - a_x;
+    const double t1 = b_y - a_y;
     const double t2 = sqrt((t0*t0) + (t1*t1));
     const double t3 = 1.0/t2;
+    const double t4 = t3*t0;
+    const double t5 = t3*t1;
     c[0] = t2 - rest;
-    grad[0] = t0*t3;
-    grad[1] = t1*t3;
-    grad[2] = -t0*t3;
-    grad[3] = -t1*t3;
+    grad[0] = -t4;
+    grad[1] = -t5;
+    grad[2] = t4;
+    grad[3] = t5;
 }
 <BLANKLINE>
 """

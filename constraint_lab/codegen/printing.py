@@ -43,6 +43,16 @@ class KernelPrinting:
 
     _print_Dummy = _print_Symbol
 
+    def _print_Add(self, expr, order=None):
+        # b - a, as the error function wrote it, not sympy's sorted -a + b: the program's
+        # coordinate differences read like the source
+        terms = expr.as_ordered_terms()
+        if len(terms) == 2 and terms[0].could_extract_minus_sign() and not terms[1].could_extract_minus_sign():
+            first = -terms[0]
+            if first.is_Atom and terms[1].is_Atom:
+                return f"{self._print(terms[1])} - {self._print(first)}"
+        return super()._print_Add(expr, order=order)
+
     def _print_Float(self, expr):
         return repr(float(expr))  # shortest text that rounds back to the same double
 

@@ -4,7 +4,9 @@ Both printers (C99 and numpy) emit the same straight-line program, built here on
 
 1. ``C`` and its Jacobian come from :meth:`Constraint.symbolic` (the tracer);
 2. :func:`sympy.cse` factors the common subexpressions of all ``rows + rows*arity*d`` outputs
-   -- a constraint's gradient repeats its normals and lengths many times over;
+   -- a constraint's gradient repeats its normals and lengths many times over; the outputs
+   are written in the coordinate differences ``b - a`` of the trace, which become the first
+   temporaries (exact far from the origin: nothing is expanded into ``b/6 - a/6``);
 3. the argument of every ``sign``/``Heaviside`` becomes a temporary of its own, so a printer
    can spell the step out (C has neither function) without repeating a long expression;
 4. every symbol gets an identifier that is valid in the target language and collides with no
@@ -121,7 +123,10 @@ def program(c: "Constraint", d: int) -> Program:
     s = c.symbolic(d)
     inputs = [Input(sym, "x", k) for k, sym in enumerate(s.coordinates)]
     inputs += [Input(sym, "p", k) for k, sym in enumerate(s.param_args)]
-    outputs = list(s.expr) + list(s.jacobian)
+    # Factored in coordinate differences (see gradients/symbolic.py): the program first takes
+    # db = b - a for every point after the first, then works on those, so the generated code
+    # is as exact a million units from the origin as at it.
+    outputs = list(s.expr_in_differences) + list(s.jacobian_in_differences)
     # Plain symbols, not Dummy: terms print in sort order, and a Dummy sorts by a global
     # counter, which would make the source depend on what ran before.
     prefix = "_t"
@@ -129,7 +134,9 @@ def program(c: "Constraint", d: int) -> Program:
         prefix += "_"
     temp_symbols = sympy.numbered_symbols(prefix, real=True)
     temps, reduced = sympy.cse(outputs, symbols=temp_symbols, order="none")
-    temps, reduced = _hoist_steps(list(temps), list(reduced), temp_symbols)
+    used = set().union(*(e.free_symbols for e in list(reduced) + [e for _, e in temps]))
+    differences = [(db, b - a) for db, (b, a) in s.differences.items() if db in used]
+    temps, reduced = _hoist_steps(differences + list(temps), list(reduced), temp_symbols)
     rows = c.rows_for(d)
     return Program(tuple(inputs), tuple(temps), tuple(reduced[:rows]), tuple(reduced[rows:]), s.expr)
 

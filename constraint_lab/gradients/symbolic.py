@@ -5,6 +5,20 @@ The user's function is called once with points that are object arrays of real sy
 Jacobian is lambdified with common-subexpression elimination into a batched numpy function,
 and -- for references -- into an mpmath function evaluated at extended precision.
 
+**Far from the origin.**  The first point ``a`` is traced as its coordinates, every other
+point ``b`` as ``a + db`` with ``db`` a symbol of its own (the coordinate difference
+``b - a``).  A function written in differences then traces to an expression in the ``db``
+alone -- ``(b - a)`` is ``db`` the moment sympy adds ``a + db - a`` -- and no later rewrite
+can expand it into ``b/6 - a/6`` or ``b_x*c_y - a_x*c_y ...``, which cancel catastrophically
+a million units from the origin.  The evaluators compute ``db = b - a`` first (exact in
+float64 when the points are close, Sterbenz) and everything else from the differences, so the
+gradient keeps its full precision wherever the configuration sits.  ``expr``/``jacobian``
+show the same expression with ``db`` written back as ``b - a``.
+
+**Constants.**  A float constant that is the double nearest a small fraction (the ``1/6``
+that ``/ 6.0`` becomes) is made that exact rational; others stay the exact double.  All are
+printed at full precision (sympy's own numpy printer writes 15 digits).
+
 A function that cannot be traced raises :class:`constraint_lab.NotTraceable` saying why.
 """
 
@@ -16,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 import sympy
+from sympy.printing.numpy import NumPyPrinter
 
 from ..authoring.blame import blame
 from ..errors import NotTraceable
@@ -26,6 +41,43 @@ if TYPE_CHECKING:
 
 AXES = "xyz"
 """Coordinate names of the traced symbols (``a_x``, ``rest_y``): the generated code's too."""
+
+SMALL_DENOMINATOR = 10 ** 6
+"""A float constant becomes ``p/q`` (``q`` at most this) when ``p/q`` rounds to it."""
+
+
+class _FullPrecisionNumPyPrinter(NumPyPrinter):
+    """lambdify's numpy printer with floats at full precision (the stock one prints 15
+    significant digits: ``0.166666666666667`` is 2e-15 off the double it stands for)."""
+
+    def _print_Float(self, expr):
+        return repr(float(expr))
+
+
+# what lambdify gives its own printer
+_LAMBDIFY_SETTINGS = {"fully_qualified_modules": False, "inline": True,
+                      "allow_unknown_functions": True, "user_functions": {}}
+
+
+def exact_constants(expr: sympy.Basic) -> sympy.Basic:
+    """``expr`` with each 53-bit float that is the double nearest a small fraction replaced
+    by that fraction (``0.16666666666666666`` -> ``1/6``, ``2.0`` -> ``2``).
+
+    The user wrote ``/ 6.0``; sympy kept ``Float(1/6.0)`` times the rest, which a printer
+    then rounds a second time.  The fraction is what was meant, within half an ulp of the
+    double, and sympy keeps fractions exact when it combines terms.
+    """
+    from fractions import Fraction
+
+    swap = {}
+    for f in expr.atoms(sympy.Float):
+        value = float(f)
+        if not np.isfinite(value) or sympy.Float(value) != f:
+            continue  # not a double (more precise, or inf/nan): keep it as it is
+        q = Fraction(value).limit_denominator(SMALL_DENOMINATOR)
+        if float(q) == value:
+            swap[f] = sympy.Rational(q.numerator, q.denominator)
+    return expr.xreplace(swap) if swap else expr
 
 
 def _why(exc: Exception, fn=None) -> str:
@@ -55,22 +107,51 @@ class SymbolicConstraint:
     mpmath at ``dps`` digits.
     """
 
-    def __init__(self, constraint: "Constraint", d: int, expr: sympy.Matrix,
-                 point_symbols: np.ndarray, param_symbols: dict[str, Any]):
+    def __init__(self, constraint: "Constraint", d: int, expr_in_differences: sympy.Matrix,
+                 point_symbols: np.ndarray, param_symbols: dict[str, Any],
+                 differences: dict[sympy.Symbol, tuple[sympy.Symbol, sympy.Symbol]]):
         self.constraint = constraint
         self.d = d
-        self.expr = expr
         self.point_symbols = point_symbols
         self.param_symbols = param_symbols
         self.coordinates = list(point_symbols.reshape(-1))
         self.param_args = [s for v in param_symbols.values() for s in np.asarray(v, dtype=object).reshape(-1)]
         self.args = self.coordinates + self.param_args
-        self.jacobian = expr.jacobian(self.coordinates)
-        outputs = list(expr) + list(self.jacobian)
+        #: ``db -> (b, a)``: the difference symbols and the coordinates they stand for
+        self.differences = differences
+        # The variables the expression is written in: the first point's coordinates, then the
+        # differences of the others from it (in point order), then the params.
+        first = list(point_symbols[0]) if len(point_symbols) else []
+        self.variables = first + list(differences) + self.param_args
+        self.expr_in_differences = expr_in_differences
+        self.jacobian_in_differences = self._jacobian(expr_in_differences, first)
+        back = {db: b - a for db, (b, a) in differences.items()}
+        self.expr = expr_in_differences.xreplace(back)
+        self.jacobian = self.jacobian_in_differences.xreplace(back)
+        outputs = list(expr_in_differences) + list(self.jacobian_in_differences)
         # dummify: a param named like a module function (exp, numpy) must not shadow it
-        self._numpy = sympy.lambdify(self.args, outputs, modules="numpy", cse=True, dummify=True)
+        self._numpy = sympy.lambdify(self.variables, outputs, modules="numpy", cse=True, dummify=True,
+                                     printer=_FullPrecisionNumPyPrinter(_LAMBDIFY_SETTINGS))
         self._mpmath = None
         self._outputs = outputs
+
+    def _jacobian(self, E: sympy.Matrix, first: list) -> sympy.Matrix:
+        """``dE/dx`` in the original coordinates, by the chain rule through ``b = a + db``:
+        ``dE/db = dE/d(db)`` and ``dE/da = dE/da|_db - sum_b dE/d(db)``.  The first term is 0
+        for a function written in differences (``a`` cancelled when it was traced)."""
+        c, d = self.constraint, self.d
+        by_point = [[] for _ in range(c.arity)]
+        deltas = list(self.differences)
+        partial = {s: E.diff(s) for s in deltas}
+        for i in range(1, c.arity):
+            by_point[i] = [partial[s] for s in deltas[(i - 1) * d:i * d]]
+        for j, a in enumerate(first):
+            col = E.diff(a)
+            for i in range(1, c.arity):
+                col = col - by_point[i][j]
+            by_point[0].append(col)
+        cols = [col for point in by_point for col in point]
+        return sympy.Matrix.hstack(*cols) if cols else sympy.zeros(E.shape[0], 0)
 
     # ----------------------------------------------------------------- describing
 
@@ -85,8 +166,11 @@ class SymbolicConstraint:
     # ----------------------------------------------------------------- evaluation
 
     def _flat_args(self, X: np.ndarray, params: Mapping[str, Any]) -> list:
+        """The lambdified functions' arguments: ``a``, then ``b - a`` (computed here, from the
+        float64 coordinates), ..., then the params."""
         c = self.constraint
-        args = [X[..., i, j] for i in range(c.arity) for j in range(self.d)]
+        args = [X[..., 0, j] for j in range(self.d)] if c.arity else []
+        args += [X[..., i, j] - X[..., 0, j] for i in range(1, c.arity) for j in range(self.d)]
         for name, sym in self.param_symbols.items():
             shape = np.shape(sym)
             value = np.asarray(params[name], dtype=float)
@@ -129,18 +213,23 @@ class SymbolicConstraint:
         import mpmath
 
         if self._mpmath is None:
-            self._mpmath = sympy.lambdify(self.args, self._outputs, modules="mpmath", cse=True,
+            self._mpmath = sympy.lambdify(self.variables, self._outputs, modules="mpmath", cse=True,
                                           dummify=True)
         c = self.constraint
         X = np.asarray(X, dtype=float)
-        args = self._flat_args(X, params)
+        # the coordinates themselves (not their float64 differences) go in; the differences
+        # are taken in mpmath, exactly
+        args = [X[..., i, j] for i in range(c.arity) for j in range(self.d)] + self._flat_args(X, params)[c.arity * self.d:]
         batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
         flat_args = [np.broadcast_to(np.asarray(a, dtype=float), batch).reshape(-1) for a in args]
         n = int(np.prod(batch, dtype=int))
         out = np.empty((n, len(self._outputs)), dtype=object)
+        d, k = self.d, c.arity * self.d
         with mpmath.workdps(dps):
             for i in range(n):
-                vals = self._mpmath(*(mpmath.mpf(float(a[i])) for a in flat_args))
+                v = [mpmath.mpf(float(a[i])) for a in flat_args]
+                v = v[:d] + [v[j] - v[j % d] for j in range(d, k)] + v[k:]
+                vals = self._mpmath(*v)
                 out[i] = [mpmath.mpf(v) if not isinstance(v, mpmath.mpc) else v.real for v in vals]
         if as_float:
             out = out.astype(float)
@@ -197,11 +286,24 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
                 name += "_"
             taken.add(name)
             points[i, j] = sympy.Symbol(name, real=True)
+    # every point after the first is traced as a + db (see the module docstring)
+    differences: dict = {}
+    traced = points.copy()
+    for i in range(1, c.arity):
+        for j in range(d):
+            name = "d" + points[i, j].name
+            while name in taken:
+                name += "_"
+            taken.add(name)
+            db = sympy.Symbol(name, real=True)
+            differences[db] = (points[i, j], points[0, j])
+            traced[i, j] = points[0, j] + db
     points = points.view(TraceArray)
     # The function is traced on a batch of ONE configuration, shaped like every other call:
     # points (1, d), params (1, *shape).  Per-configuration values then stay arrays, so the
     # numpy idioms of a batch -- k[..., None], x[..., np.newaxis], p[..., 0] -- trace as they run.
-    batch_points = [points[i][None, :] for i in range(c.arity)]
+    traced = traced.view(TraceArray)
+    batch_points = [traced[i][None, :] for i in range(c.arity)]
     batch_params = {name: np.asarray(v, dtype=object)[None, ...].view(TraceArray) for name, v in params.items()}
     try:
         with np.errstate(all="ignore"):  # a NaN constant (asin(2)) is reported below, not warned
@@ -212,7 +314,7 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
         if arr.shape not in ((), (rows,)) and not (rows == 1 and arr.shape == (1,)):
             raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
                                        f"{'()' if rows == 1 else (rows,)} per configuration")
-        exprs = [sympy.sympify(e) for e in arr.reshape(-1)]
+        exprs = [exact_constants(sympy.sympify(e)) for e in arr.reshape(-1)]
     except NotTraceable:
         raise
     except Exception as exc:
@@ -224,13 +326,13 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
             raise NotTraceable(c.name, f"the traced output {e!r} is not an expression")
         if e.has(sympy.I) or e.has(sympy.zoo, sympy.nan, sympy.oo):
             raise NotTraceable(c.name, f"the traced output is not a finite real expression: {e}")
-    known = set(points.reshape(-1)) | {s for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
+    known = set(points[:1].reshape(-1)) | set(differences) | {s for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
     stray = sorted({str(s) for e in exprs for s in e.free_symbols} - {str(s) for s in known})
     if stray:  # e.g. a returned string that sympify made a Symbol: its exact gradient would be 0
         raise NotTraceable(c.name, f"the traced output depends on {', '.join(stray)}, which are "
                                    "not its points or params")
     try:
-        return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params)
+        return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params, differences)
     except Exception as exc:  # differentiation or printing failed (e.g. floor, custom functions)
         raise NotTraceable(c.name, f"sympy could not differentiate or compile the traced "
                                    f"expression ({type(exc).__name__}: {exc})") from exc

@@ -22,6 +22,7 @@ import constraint_lab as cl
 from constraint_lab.harness.sampling import draw_samples
 
 import codegen_cases
+from analytic import OFFSETS, coordinate_reference, median_relative_error, translated
 
 CC = shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on PATH")
@@ -40,6 +41,30 @@ def all_cases() -> list[tuple[cl.Constraint, int]]:
     in every declared dim."""
     stdlib = list(cl.load(plugins_dir=False, entry_points=False).values())
     return [(c, d) for c in stdlib + codegen_cases.TRACEABLE for d in c.dims]
+
+
+def far_cases() -> list[tuple[cl.Constraint, int]]:
+    """:func:`all_cases` except ``sin`` (the name-clash case): its ``exp`` of absolute
+    coordinates overflows 1e4 from the origin -- a function of position, not of shape."""
+    return [case for case in all_cases() if case[0].name != "sin"]
+
+
+FAR_TOLERANCE = {0.0: 1e-15, 1e4: 1e-14, 1e6: 1e-14}
+"""Median relative gradient error allowed at each offset (issue 15 asks 1e-15 at the origin,
+1e-13 away from it; the difference form gives ~2e-16 everywhere)."""
+
+
+def assert_exact_far_from_the_origin(c: cl.Constraint, d: int, gradient_of) -> None:
+    """``gradient_of(x, p) -> grad (n, rows*arity*d)`` (a generated function) has median
+    relative error within :data:`FAR_TOLERANCE` of the independent 40-digit reference at the
+    harness's poses moved 0, 1e4 and 1e6 from the origin."""
+    X, params = configurations(c, d)
+    for offset in OFFSETS:
+        Xt = translated(X, offset)
+        x, p = flat_inputs(c, d, Xt, params)
+        ref = coordinate_reference(c, d, Xt, params)
+        err = median_relative_error(np.asarray(gradient_of(x, p)), ref)
+        assert err <= FAR_TOLERANCE[offset], f"{c.name} {d}D at {offset:g}: median error {err:.1e}"
 
 
 def case_id(case) -> str:

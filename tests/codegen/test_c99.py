@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import codegen_cases
-from codegen_support import (CLibrary, all_cases, assert_matches, call_c, case_id,
-                             compile_shared, configurations, flat_inputs, needs_cc, reference)
+from codegen_support import (CLibrary, all_cases, assert_exact_far_from_the_origin, assert_matches,
+                             call_c, case_id, compile_shared, configurations, far_cases,
+                             flat_inputs, needs_cc, reference)
 
 CASES = all_cases()
 
@@ -28,6 +29,14 @@ def test_values_and_gradients_match_the_reference(library, case):
     x, p = flat_inputs(c, d, X, params)
     values, grad = call_c(library.function(c, d), c, d, x, p)
     assert_matches(c, values, grad, *reference(c, d, X, params))
+
+
+@pytest.mark.parametrize("case", far_cases(), ids=case_id)
+def test_exact_far_from_the_origin(library, case):
+    """1e4 and 1e6 from the origin the C keeps every digit (it works in b - a)."""
+    c, d = case
+    fn = library.function(c, d)
+    assert_exact_far_from_the_origin(c, d, lambda x, p: call_c(fn, c, d, x, p)[1])
 
 
 def test_kinks_take_the_same_branch_as_sympy(library):

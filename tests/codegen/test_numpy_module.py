@@ -10,8 +10,8 @@ import pytest
 import codegen_cases
 import constraint_lab as cl
 from constraint_lab import ops
-from codegen_support import (all_cases, assert_matches, case_id, configurations, flat_inputs,
-                             load_python, reference)
+from codegen_support import (all_cases, assert_exact_far_from_the_origin, assert_matches, case_id,
+                             configurations, far_cases, flat_inputs, load_python, reference)
 
 CASES = all_cases()
 
@@ -25,6 +25,14 @@ def test_values_and_gradients_match_the_reference(tmp_path, case):
     values, grad = fn(x, p)
     assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
     assert_matches(c, values, grad, *reference(c, d, X, params))
+
+
+@pytest.mark.parametrize("case", far_cases(), ids=case_id)
+def test_exact_far_from_the_origin(tmp_path, case):
+    """1e4 and 1e6 from the origin the module keeps every digit (it works in b - a)."""
+    c, d = case
+    fn = load_python(c.codegen("python", d), tmp_path / f"far_{d}d.py")
+    assert_exact_far_from_the_origin(c, d, lambda x, p: fn(x, p)[1])
 
 
 def test_only_numpy_is_imported():

@@ -17,7 +17,8 @@ import pytest
 
 import codegen_cases
 import constraint_lab as cl
-from codegen_support import all_cases, assert_matches, case_id, configurations, flat_inputs, reference
+from codegen_support import (all_cases, assert_exact_far_from_the_origin, assert_matches, case_id,
+                             configurations, far_cases, flat_inputs, reference)
 from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
@@ -67,6 +68,15 @@ def test_values_and_gradients_match_the_reference(generated, case):
     values, grad = fn(x, p)
     assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
     assert_matches(c, values, grad, *reference(c, d, X, params))
+
+
+@pytest.mark.parametrize("case", far_cases(), ids=case_id)
+def test_exact_far_from_the_origin(generated, case):
+    """1e4 and 1e6 from the origin the Warp functions keep every digit (they work in b - a)."""
+    module, names = generated
+    c, d = case
+    fn = getattr(module, names[c.name, d])
+    assert_exact_far_from_the_origin(c, d, lambda x, p: fn(x, p)[1])
 
 
 def test_only_warp_and_numpy_are_imported():

@@ -142,3 +142,49 @@ def test_sympy_failure_after_tracing_is_not_traceable():
         floored.symbolic(2)
     except cl.NotTraceable as exc:
         assert "floored" in str(exc)
+
+
+@cl.constraint(arity=4, dims=(3,))
+def user_volume(a, b, c, d, rest):
+    """Written the way the issue's report found the loss: a float divisor and differences."""
+    return ops.dot(ops.cross(b - a, c - a), d - a) / 6.0 - rest
+
+
+def test_constants_are_exact_rationals():
+    """``/ 6.0`` traces to the exact 1/6 (not the 15-digit 0.166666666666667 the stock
+    printer writes), and a constant that is no small fraction stays its exact double."""
+    expr = user_volume.symbolic(3).scalar_expr
+    assert expr.has(sympy.Rational(1, 6)) and not expr.atoms(sympy.Float)
+
+    @cl.constraint(arity=2)
+    def odd_constant(a, b):
+        return 0.7390851332151607 * ops.norm(b - a)
+
+    floats = odd_constant.symbolic(2).scalar_expr.atoms(sympy.Float)
+    assert [float(f) for f in floats] == [0.7390851332151607]
+    X = np.random.default_rng(3).normal(size=(5, 2, 2))
+    g = odd_constant.gradient(X, "symbolic")
+    np.testing.assert_allclose(g, 0.7390851332151607 * distance_gradient(X), rtol=5e-16, atol=0)
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e4, 1e6])
+def test_user_constraint_exact_far_from_the_origin(offset):
+    """A user's constraint in differences: full precision at the origin and far from it,
+    against an independent 40-digit reference (sympy on plain coordinates, mpmath)."""
+    from analytic import coordinate_reference, median_relative_error, translated
+
+    rng = np.random.default_rng(11)
+    X = translated(rng.normal(size=(16, 4, 3)), offset)
+    rest = np.full(16, 0.05)
+    ref = coordinate_reference(user_volume, 3, X, {"rest": rest})
+    err = median_relative_error(user_volume.gradient(X, "symbolic", rest=rest), ref)
+    assert err <= 1e-15 if offset == 0 else err <= 1e-14
+
+
+def test_expression_keeps_the_differences():
+    """The displayed expression is in b - a (a traced as itself, b as a + db), and the
+    lambdified one reads db only: no b/6 - a/6 to cancel far from the origin."""
+    sym = user_volume.symbolic(3)
+    assert not (sym.expr_in_differences.free_symbols & set(sym.point_symbols[0]))
+    assert [str(s) for s in list(sym.differences)[:3]] == ["db_x", "db_y", "db_z"]
+    assert sym.differences[list(sym.differences)[0]] == (sym.point_symbols[1, 0], sym.point_symbols[0, 0])

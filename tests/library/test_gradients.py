@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analytic import relative_error
+from analytic import OFFSETS, coordinate_reference, median_relative_error, relative_error, translated
 from stdlib_cases import CASES, typical_poses
 
 N = 64
@@ -40,3 +40,17 @@ def test_complex_step_is_exact(stdlib, name, d):
     exact = c.gradient(X, "symbolic", **params)
     np.testing.assert_allclose(c.gradient(X, "complex", **params), exact, rtol=1e-11, atol=1e-13)
     assert not c.nonanalytic
+
+
+@pytest.mark.parametrize("name,d", CASES)
+def test_symbolic_is_exact_far_from_the_origin(stdlib, name, d):
+    """The exact gradient keeps every digit 1e4 and 1e6 from the origin (the trace works in
+    the coordinate differences b - a): median within 1e-15 at the origin and 1e-14 away from
+    it (issue 15 asks 1e-13) of an independent 40-digit reference."""
+    c = stdlib[name]
+    X, params = typical_poses(c, d, 12, np.random.default_rng([9, d, len(name)]))
+    for offset in OFFSETS:
+        Xt = translated(X, offset)
+        ref = coordinate_reference(c, d, Xt, params)
+        err = median_relative_error(c.gradient(Xt, "symbolic", **params), ref)
+        assert err <= (1e-15 if offset == 0 else 1e-14), f"{name} {d}D at {offset:g}: {err:.1e}"
