@@ -224,4 +224,6 @@ def _block(c: "Constraint", X: np.ndarray, params, m: Method, rel: float, with_v
     with np.errstate(all="ignore"):
         h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
         h = h.reshape(batch)
+        if m.binary_step:
+            h = np.exp2(np.round(np.log2(h)))
         return _differences(c, coords, arity, batch, params, m, h, with_value)

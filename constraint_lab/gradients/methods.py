@@ -15,6 +15,8 @@ method        default relative step       truncation       best attainable error
 forward       ``sqrt(eps)``   ~ 1.5e-8     O(h)             ~ sqrt(eps)   ~ 1e-8
 central       ``eps**(1/3)``  ~ 6.1e-6     O(h^2)           ~ eps**(2/3)  ~ 4e-11
 richardson    ``eps**(1/5)``  ~ 7.4e-4     O(h^4)           ~ eps**(4/5)  ~ 3e-13
+extrapolated  ``1/8`` (a power of two)     up to O(h^10)    ~ 1e-14 (chosen per
+                                                            coordinate, see quotients)
 complex       ``1e-20``                    O(h^2), no cancellation        ~ eps
 ============  ==========================  ===============  ======================
 
@@ -72,6 +74,10 @@ class Method:
     """Truncation order ``p``: the error is ``O(h^p)``."""
     error_limit: float = float("nan")
     analytic_only: bool = False
+    binary_step: bool = False
+    """Round the absolute step to a power of two: ``x + o*h`` is then exact in floating point
+    for every offset ``o`` that is itself a power of two, so the steps keep their exact
+    ratios wherever the configuration is (extrapolation over several steps needs that)."""
     combine: Combine | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -161,6 +167,27 @@ class MethodTable(Mapping[str, Method]):
         return f"unknown gradient method {name!r}; choose from {', '.join(self._methods)}"
 
 
+_EXTRAPOLATION_OFFSETS = tuple(o * 2.0 ** -i for i in range(quotients.EXTRAPOLATION_STEPS)
+                               for o in (1.0, -1.0))
+"""``+-h, +-h/2, ..., +-h/16``: the central pairs the ``extrapolated`` method combines."""
+
+
+def _extrapolation_weights() -> tuple[float, ...]:
+    """The weights of the full Richardson table on :data:`_EXTRAPOLATION_OFFSETS` (the entry of
+    highest order; the method picks a lower level per coordinate when its error estimate says
+    so, see :func:`.quotients.extrapolated`)."""
+    m = quotients.EXTRAPOLATION_STEPS
+    T = [np.eye(m)[i] for i in range(m)]  # T[i] = weights of central quotient D_i over the D's
+    for level in range(1, m):
+        r = 4.0 ** level
+        T = [(r * T[i] - T[i - 1]) / (r - 1.0) for i in range(1, len(T))]
+    w = []
+    for i in range(m):  # D_i = (f(x + h_i) - f(x - h_i)) / (2 h_i), h_i = h / 2^i
+        half = T[0][i] * 2.0 ** i / 2.0
+        w += [half, -half]
+    return tuple(w)
+
+
 METHODS = MethodTable((
     Method("forward", "forward", color="#d62728", marker="o", base=True,
            offsets=(1.0,), weights=(1.0,), base_weight=-1.0,
@@ -175,6 +202,10 @@ METHODS = MethodTable((
     Method("richardson", "richardson", color="#9467bd", marker="D",
            offsets=(1.0, -1.0, 0.5, -0.5), weights=(-1.0 / 6.0, 1.0 / 6.0, 4.0 / 3.0, -4.0 / 3.0),
            default_step=EPS ** 0.2, order=4, error_limit=1e-10, combine=quotients.richardson),
+    Method("extrapolated", "extrapolated", color="#ff7f0e", marker="*",
+           offsets=_EXTRAPOLATION_OFFSETS, weights=_extrapolation_weights(),
+           default_step=0.125, order=2 * quotients.EXTRAPOLATION_STEPS, error_limit=1e-11,
+           binary_step=True, combine=quotients.extrapolated),
     Method("symbolic", "symbolic", color="black", marker="", linestyle="--",
            plot_label="exact (symbolic)", exact=True),
 ))
@@ -187,6 +218,6 @@ and the diagnostics measure others against."""
 EXACT_METHOD = "symbolic"
 """The exact method: its name is also the convergence key of the exact gradient."""
 
-REFERENCE_CANDIDATES = ("complex", "richardson")
+REFERENCE_CANDIDATES = ("complex", "extrapolated")
 """The reference of an untraceable constraint: the first candidate that is valid (it runs,
 its analytic assumption holds, it agrees with the default method), else the last one."""

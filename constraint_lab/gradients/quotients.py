@@ -66,3 +66,49 @@ def complex_step(f0, fv, taken, h):
     """``Im f(x + ih) / h``; and ``Re f(x + ih) = f(x) + O(h^2)``, which with ``h ~ 1e-20`` is
     ``f(x)`` to the last bit, so the value costs nothing."""
     return fv[0, 0].real, fv[0].imag / h[..., None]
+
+
+EXTRAPOLATION_STEPS = 5
+"""Central differences at ``h, h/2, ..., h/16`` (the ``extrapolated`` method's stencil)."""
+
+ROUNDING_ULPS = 10.0
+"""The rounding error of a central quotient at step ``t`` is taken as this many ulps of the
+function values over ``t``: added to each extrapolated entry's error estimate, so an entry
+built from small steps is not picked for agreeing with its noisy neighbours by chance."""
+
+
+def extrapolated(f0, fv, taken, h):
+    """Repeated Richardson extrapolation with a per-coordinate choice of level (Ridders).
+
+    Central quotients ``D_i`` at steps ``h/2^i`` (``i < EXTRAPOLATION_STEPS``) have the error
+    series ``c1 t^2 + c2 t^4 + ...``.  The Neville table
+    ``T[i, j] = (4^j T[i, j-1] - T[i-1, j-1]) / (4^j - 1)`` removes one even power per
+    level (``T[i, j]`` is ``O(t^(2j+2))``).  Each entry's error is estimated as its distance
+    to the two entries it was made from (Ridders 1982; numdifftools uses the same idea) plus
+    the rounding it amplifies; per coordinate and instance the entry with the smallest
+    estimate wins.  Large steps give little rounding and, for smooth functions, the high
+    levels remove their truncation; where the series is not yet asymptotic (a step as large
+    as the configuration) the estimate is large and a smaller step wins.
+
+    The ratio of the steps must be exactly 2 for the eliminations to cancel: the method's
+    absolute step is a power of two (``binary_step`` in its table entry), so ``x +- h/2^i``
+    are exact in floating point at any distance from the origin.
+    """
+    m = fv.shape[0] // 2
+    D = [quotient(fv[2 * i], fv[2 * i + 1], taken[2 * i] - taken[2 * i + 1]) for i in range(m)]
+    with np.errstate(all="ignore"):
+        scale = np.max(np.abs(fv), axis=0)  # ~|f|, what the values are rounded against
+        best, best_err = D[-1].copy(), np.full(D[-1].shape, np.inf)
+        prev = D
+        for level in range(1, m):
+            r = 4.0 ** level
+            cur = [(r * prev[i] - prev[i - 1]) / (r - 1.0) for i in range(1, len(prev))]
+            for i, T in enumerate(cur):
+                t = np.abs(taken[2 * (i + level)] - taken[2 * (i + level) + 1])[..., None]
+                err = np.maximum(np.abs(T - prev[i + 1]), np.abs(T - prev[i]))
+                err += ROUNDING_ULPS * EPS * scale / t
+                better = err < best_err  # False for NaN: a NaN estimate never wins
+                np.copyto(best, T, where=better)
+                np.copyto(best_err, err, where=better)
+            prev = cur
+    return f0, best

@@ -13,7 +13,8 @@ from constraint_lab import ops
 from constraint_lab.gradients import METHODS
 
 # Median relative error each method must reach on smooth, well-conditioned poses.
-BOUNDS = {"forward": 1e-6, "central": 1e-9, "richardson": 1e-11, "complex": 1e-13, "symbolic": 1e-13}
+BOUNDS = {"forward": 1e-6, "central": 1e-9, "richardson": 1e-11, "extrapolated": 2e-13, "complex": 1e-13,
+          "symbolic": 1e-13}
 
 
 @cl.constraint(arity=2)
@@ -69,6 +70,16 @@ def test_far_from_origin_keeps_accuracy(method, rng):
         assert np.median(err) < 1e-5
 
 
+@pytest.mark.parametrize("offset", [1e4, 1e6])
+def test_extrapolated_is_flat_far_from_the_origin(offset, rng):
+    """Power-of-two steps keep the step ratios exact at any distance from the origin, so the
+    extrapolation is as good 1e6 away as at the origin (against the analytic gradient of the
+    same, translated pose)."""
+    far = bent_triples(rng, 200, 3) + offset * np.array([0.48, -0.6, 0.64])
+    err = relative_error(angle.gradient(far, method="extrapolated", rest=0.3), angle_gradient(far), 3, 3)
+    assert np.median(err) < BOUNDS["extrapolated"]
+
+
 def test_scale_invariance_of_the_step(rng):
     X = bent_triples(rng, 50, 3)
     for scale in (1e-6, 1e6):
@@ -106,7 +117,8 @@ def test_one_stacked_call_per_method(rng):
         return ops.norm(a - b) - rest
 
     X = rng.normal(size=(1000, 2, 3))
-    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24)):
+    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24),
+                      ("extrapolated", 60)):
         calls.clear()
         counted.gradient(X, method=method, rest=1.0)
         # the public gradient first checks C itself (one plain call), then one stacked call:

@@ -27,8 +27,9 @@ def test_weights_describe_what_combine_computes(name):
     formula = (np.dot(m.weights, f(x + offsets * h)) + m.base_weight * f(x)).real / h
     assert D.shape == (1, 1, 1)
     assert abs(D.item() - formula) <= 1e-9 * abs(formula), name
-    # and the order in the table is the order the quotient has: error ~ h^order
-    assert abs(D.item() - f(x)) < 10 * h ** m.order, name
+    # and the order in the table is the order the quotient has: error ~ h^order (down to the
+    # rounding of the values, ~eps/h, which a high-order method reaches at this step)
+    assert abs(D.item() - f(x)) < max(10 * h ** m.order, 100 * EPS / h), name
 
 
 def test_a_method_without_its_facts_is_refused():

@@ -57,7 +57,7 @@ def test_untraceable_constraint_is_labeled_and_has_fd_results(doc, cases):
     assert e["status"] == "ok"
     assert e["symbolic"]["available"] is False
     assert "rejects symbols" in e["symbolic"]["reason"]
-    assert e["reference"] == "richardson (FD, labeled: not traceable)"
+    assert e["reference"] == "extrapolated (FD, labeled: not traceable)"
     assert "symbolic" not in e["convergence"]
     assert 1e-14 < e["gradient"]["central"]["median_error"] < 1e-8
     assert any(w.startswith("not traceable") for w in e["warnings"])

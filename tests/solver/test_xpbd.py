@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import constraint_lab as cl
+from constraint_lab.gradients import METHODS
 from constraint_lab import ops
 from constraint_lab.gradients import METHODS
 from solver_cases import angle, area, distance, half_space, offset, tether
@@ -195,3 +196,19 @@ def test_an_error_function_returning_nan_for_some_instances_skips_only_those():
     cl.Solver(scene).project(iterations=2)
     np.testing.assert_allclose(np.linalg.norm(scene.positions[1] - scene.positions[0]), 1.0)
     np.testing.assert_array_equal(scene.positions[2:], x[2:])
+
+
+def test_extrapolated_gradient_projects_like_the_exact_one(rng):
+    """``Solver(gradient="extrapolated")``: the same positions as the exact gradient to ~1e-12
+    (its gradient is within ~1e-13 of exact), where central differences differ by ~1e-9."""
+    x = rng.normal(size=(12, 3))
+    out = {}
+    for gradient in ("extrapolated", "symbolic", "central"):
+        scene = cl.Scene(x.copy())
+        scene.add(distance, [[i, i + 1] for i in range(11)], rest=1.0)
+        scene.add(angle, [[i, i + 1, i + 2] for i in range(10)], rest=0.4)
+        cl.Solver(scene, gradient=gradient, scheme="gauss-seidel").project(iterations=5)
+        out[gradient] = scene.positions
+    near = np.max(np.abs(out["extrapolated"] - out["symbolic"]))
+    far = np.max(np.abs(out["central"] - out["symbolic"]))
+    assert near < 1e-11 and near < far / 100
