@@ -15,6 +15,11 @@ Each check is a function returning a list of one-sentence warnings:
 * **non-finite values** -- a method returned NaN or inf at sampled poses;
 * **observed order off** -- a method's observed order is more than ``ORDER_SLACK`` away from
   its theory (a non-smooth function at the sampled poses);
+* **conditioning** -- moved ``TRANSLATION`` length scales from the origin, the same poses'
+  central-difference error grows by more than ``GROWTH_LIMIT`` (and past
+  ``TRANSLATION_FLOOR``): the function itself loses digits far out (terms in absolute
+  coordinates that cancel only at the end), which no step rule can repair; the remedy is to
+  write ``C`` in coordinate differences (:func:`translation_warnings`);
 * **singular configurations** -- a degenerate probe where a gradient is not finite or the
   central error is above ``PROBE_TOLERANCE`` *although the exact gradient is defined at the
   singular pose itself*.  Where it is not (coincident points under a normalize, acos at
@@ -42,6 +47,16 @@ COMPLEX_TOLERANCE = 1e-5
 ILL_CONDITIONED = 1e-8
 ORDER_SLACK = 0.5
 PROBE_TOLERANCE = 1e-3
+
+TRANSLATION = 1e4
+"""The conditioning probe moves the poses this many length scales from the origin."""
+TRANSLATION_SAMPLES = 16
+"""... on this many of the sampled poses (the reference there is the costly part)."""
+GROWTH_LIMIT = 100.0
+"""... and warns when the median central error grows by more than this factor ..."""
+TRANSLATION_FLOOR = 1e-9
+"""... to more than this (a growth among rounding-level errors is no loss)."""
+_DIRECTION = np.array([0.48, -0.6, 0.64])  # oblique: every coordinate moves, none by a round number
 
 _PIECEWISE = ("Piecewise", "Abs", "Min", "Max", "sign", "Heaviside")
 
@@ -102,6 +117,44 @@ def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -
                        f"difference above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
                        "non-analytic operation")
     return out
+
+
+def translation_warnings(c: "Constraint", X: np.ndarray, params: dict, ref) -> list[str]:
+    """The conditioning probe: central differences at the sampled poses and at the same poses
+    moved ``TRANSLATION`` length scales from the origin, each against the reference there.
+
+    Position-invariant steps make the differencing as good far out as at the origin, so an
+    error that grows is the function's: ``|b|^2 - 2 a.b + |a|^2`` rounds each term to
+    ``eps |x|^2`` and loses ``(|x|/L)^2`` of its precision before any quotient is taken, where
+    ``|b - a|^2`` loses nothing.  Only configurations with a size (two points or more): a single
+    point's function is of its absolute position by nature (a plane, a target), and so is
+    its rounding.  ``ref`` is the entry's :class:`~.reference.Reference`.
+    """
+    if c.arity < 2:
+        return []
+    from ..gradients.steps import length_scale
+
+    n = min(TRANSLATION_SAMPLES, len(X))
+    X = X[:n]
+    params = {k: v[:n] if np.ndim(v) and np.shape(v)[0] == ref.grad.shape[0] else v for k, v in params.items()}
+    d = X.shape[-1]
+    u = _DIRECTION[:d] / np.linalg.norm(_DIRECTION[:d])
+    moved = X + (TRANSLATION * length_scale(X))[:, None, None] * u
+    try:
+        near = relative_errors(fd_gradient(c, X, params, DEFAULT_METHOD), ref.grad[:n])
+        far = relative_errors(fd_gradient(c, moved, params, DEFAULT_METHOD), ref.evaluate(c, moved, params))
+    except Exception:  # noqa: BLE001 - a function that fails far out: not this probe's finding
+        return []
+    if not (np.any(np.isfinite(near)) and np.any(np.isfinite(far))):
+        return []
+    e0, e1 = float(np.nanmedian(near)), float(np.nanmedian(far))
+    growth = e1 / max(e0, 1e-16)
+    if growth <= GROWTH_LIMIT or e1 <= TRANSLATION_FLOOR:
+        return []
+    return [f"conditioning: constraint '{c.name}' loses digits far from the origin: moved "
+            f"{TRANSLATION:g} length scales away, its {DEFAULT_METHOD} gradient error grows "
+            f"{growth:.1e}x (median {e0:.1e} -> {e1:.1e}); the function, not the step, loses "
+            "them: write C in coordinate differences such as b - a"]
 
 
 def reference_warnings(ref) -> list[str]:

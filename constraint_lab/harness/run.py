@@ -215,6 +215,7 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
             + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
             + diagnostics.complex_warnings(c, g_default)
             + diagnostics.method_warnings(gradient, s.n)
+            + diagnostics.translation_warnings(c, s.X, s.params, ref)
         )
         warnings += diagnostics.probe_warnings(entry["degenerate"])
     entry["warnings"] = warnings
