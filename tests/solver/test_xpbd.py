@@ -9,7 +9,6 @@ import pytest
 import constraint_lab as cl
 from constraint_lab.gradients import METHODS
 from constraint_lab import ops
-from constraint_lab.gradients import METHODS
 from solver_cases import angle, area, distance, half_space, offset, tether
 
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
