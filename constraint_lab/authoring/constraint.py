@@ -398,7 +398,7 @@ class Constraint:
         """``dC/dX``: ``(..., arity, d)`` (or ``(..., rows, arity, d)``).
 
         ``method`` is a name of ``constraint_lab.gradients.METHODS`` (``forward | central |
-        complex | richardson | symbolic``; default central); ``step`` overrides the default
+        complex | richardson | extrapolated | symbolic``; default central); ``step`` overrides the default
         *relative* step (multiplied by the configuration's length scale, see
         ``docs/gradients.md``).
         """

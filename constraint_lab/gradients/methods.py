@@ -74,6 +74,9 @@ class Method:
     """Truncation order ``p``: the error is ``O(h^p)``."""
     error_limit: float = float("nan")
     analytic_only: bool = False
+    adaptive_order: bool = False
+    """The method picks its order per coordinate (extrapolation levels): ``order`` is its
+    highest, and an observed order over a step sweep is not held to it."""
     binary_step: bool = False
     """Round the absolute step to a power of two: ``x + o*h`` is then exact in floating point
     for every offset ``o`` that is itself a power of two, so the steps keep their exact
@@ -205,7 +208,7 @@ METHODS = MethodTable((
     Method("extrapolated", "extrapolated", color="#ff7f0e", marker="*",
            offsets=_EXTRAPOLATION_OFFSETS, weights=_extrapolation_weights(),
            default_step=0.125, order=2 * quotients.EXTRAPOLATION_STEPS, error_limit=1e-11,
-           binary_step=True, combine=quotients.extrapolated),
+           adaptive_order=True, binary_step=True, combine=quotients.extrapolated),
     Method("symbolic", "symbolic", color="black", marker="", linestyle="--",
            plot_label="exact (symbolic)", exact=True),
 ))

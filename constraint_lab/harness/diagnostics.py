@@ -184,7 +184,8 @@ def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
         if e["nonfinite"]:
             out.append(f"non-finite values: the {method} gradient is NaN or inf at {e['nonfinite']} "
                        f"of {n} sampled poses")
-        if e["order"] is not None and abs(e["order"] - e["expected_order"]) > ORDER_SLACK:
+        adaptive = method in METHODS and METHODS[method].adaptive_order
+        if e["order"] is not None and not adaptive and abs(e["order"] - e["expected_order"]) > ORDER_SLACK:
             out.append(f"{method}: observed order {e['order']:.2f}, expected {e['expected_order']}: "
                        "the function may not be smooth at the sampled poses")
     return out

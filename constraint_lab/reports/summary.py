@@ -51,7 +51,7 @@ def legend_lines(columns) -> list[str]:
 
 
 def short_reference(entry: Entry) -> str:
-    """``symbolic`` or e.g. ``richardson (FD)`` for an untraceable constraint."""
+    """``symbolic`` or e.g. ``extrapolated (FD)`` for an untraceable constraint."""
     method = entry.get("reference_method")
     if method is None:
         return "-"

@@ -69,3 +69,11 @@ def test_report_carries_the_warning():
 
     e = report_entry(bending_expanded, 3, samples=16, seed=0)
     assert any(w.startswith("conditioning: constraint 'bending_expanded'") for w in e["warnings"])
+
+
+def test_adaptive_order_is_not_judged():
+    """The extrapolated method chooses its level per coordinate: an observed order far from
+    its highest (10) is no warning; the same for a fixed-order method is."""
+    entry = {"available": True, "nonfinite": 0, "order": 4.0, "expected_order": 10}
+    assert diagnostics.method_warnings({"extrapolated": entry}, 16) == []
+    assert diagnostics.method_warnings({"central": dict(entry, expected_order=2)}, 16)
