@@ -20,7 +20,7 @@ def test_terminal_table_has_a_row_per_entry_and_lists_failures(doc):
     assert lines[2].split()[:3] == ["constraint", "dim", "reference"]
     for name, dim in _entries(doc):
         assert any(re.match(rf"{name}\s+{dim}\s", line) for line in lines), (name, dim)
-    assert "npnorm      2    richardson (FD)" in text
+    assert "npnorm      2    extrapolated (FD)" in text
     assert "raiser 2D: FAILED: constraint 'raiser': the error function raised RuntimeError: boom" in text
     warned = sum(len(e["warnings"]) for e in doc["constraints"] if e["status"] == "ok")
     assert lines[-1] == f"6 entries, 2 failed, {warned} warnings"
@@ -90,7 +90,7 @@ def test_html_is_self_contained_with_a_plot_per_measured_entry(doc):
     assert {h for h in re.findall(r'href="([^"#][^"]*)"', page)} == {html.REPORT_DOC_URL}
     assert "http://" not in page and "https://" not in page
     assert 'class="failed">FAILED: constraint &#x27;raiser&#x27;' in page
-    assert "richardson (FD, labeled: not traceable)" in page
+    assert "extrapolated (FD, labeled: not traceable)" in page
 
 
 def test_plot_has_three_panels_worth_of_content(doc):
