@@ -128,11 +128,21 @@ def module_source(constraint, d: int) -> str:
         f"ROWS = {rows}",
         f"NP = {max(n_params, 1)}",
         f"cl_w = wp.types.vector(length={arity}, dtype=wp.float64)",
+        f"cl_q = wp.types.vector(length={arity}, dtype=wp.int32)",
     ]
     if rows > 1:
         src.append(f"cl_m = wp.types.matrix(shape=({rows}, {rows}), dtype=wp.float64)")
     f64 = "wp.float64"
     zero, one = f"{f64}(0.0)", f"{f64}(1.0)"
+    src += [
+        "", "",
+        "@wp.func",
+        "def is_finite(v: wp.float64):",
+        "    # v - v is 0 for every finite v and NaN for inf and NaN.  Not wp.isfinite: on the",
+        "    # CPU device that is an opaque call into Warp's runtime (it spills every register),",
+        "    # which cost the distance kernel a third of its time (docs/performance.md)",
+        f"    return v - v == {zero}",
+    ]
 
     # --- the length scale: gradients.steps.length_scale_of_points, operation for operation
     ls = ["", "", "@wp.func", f"def length_scale(x: {F}_x):"]
@@ -148,7 +158,7 @@ def module_source(constraint, d: int) -> str:
             ls.append("    sq = sq + " + " + ".join(f"(x[{a * d + c}] - m{c}) * (x[{a * d + c}] - m{c})"
                                                     for c in range(d)))
         ls.append(f"    scale = wp.sqrt(sq / {f64}({float(arity)!r}))")
-    ls += [f"    if not (scale > {zero} and wp.isfinite(scale)):",
+    ls += [f"    if not (scale > {zero} and is_finite(scale)):",
            f"        scale = {one}",
            "    return scale"]
     src += ls
@@ -199,7 +209,7 @@ def module_source(constraint, d: int) -> str:
         return [f"    probe = {zero}",
                 "    for j in range(N):",
                 "        probe = probe + (dx[j] - dx[j])",
-                "    if not wp.isfinite(probe):",
+                "    if not is_finite(probe):",
                 f"        dlam = {no_dlam}",
                 f"        dx = {F}_x()"]
 
@@ -216,7 +226,7 @@ def module_source(constraint, d: int) -> str:
             "    for j in range(N):",
             "        wg2 = wg2 + wg[j] * G[j]",
             "    dlam = (-C[0] - at * lam[0]) / (wg2 + at)",
-            f"    ok = wg2 > {f64}({DEGENERATE!r}) and wp.isfinite(dlam * wg2)",
+            f"    ok = wg2 > {f64}({DEGENERATE!r}) and is_finite(dlam * wg2)",
         ]
         if inequality:
             src.append(f"    dlam = wp.max(lam[0] + dlam, {zero}) - lam[0]")
@@ -270,10 +280,10 @@ def module_source(constraint, d: int) -> str:
             f"    size = size / {f64}({float(rows)!r})",
             f"    ok = size > {f64}({DEGENERATE!r})",
             "    for r in range(ROWS):",
-            "        if not wp.isfinite(rhs[r]):",
+            "        if not is_finite(rhs[r]):",
             "            ok = bool(False)",
             "        for s in range(ROWS):",
-            "            if not wp.isfinite(A[r, s]):",
+            "            if not is_finite(A[r, s]):",
             "                ok = bool(False)",
             "    if not ok:",
             "        A = wp.identity(n=ROWS, dtype=wp.float64)",
@@ -323,7 +333,7 @@ def module_source(constraint, d: int) -> str:
                     f"        dlam[r] = wp.max(lam[r] + dlam[r], {zero}) - lam[r]"]
         src += [
             "    for r in range(ROWS):",
-            "        if not wp.isfinite(dlam[r]):",
+            "        if not is_finite(dlam[r]):",
             "            ok = bool(False)",
             "    if not ok:",
             f"        dlam = {F}_c()",
@@ -339,9 +349,13 @@ def module_source(constraint, d: int) -> str:
             "    return dx, dlam",
         ]
 
-    arrays = ("pos: wp.array(dtype=wp.float64), idx: wp.array2d(dtype=wp.int32), "
-              "prm: wp.array2d(dtype=wp.float64), comp: wp.array(dtype=wp.float64), "
-              "lam: wp.array2d(dtype=wp.float64), scale: wp.array(dtype=wp.float64), "
+    # Every array is 1D (idx, prm and lam flattened row-major): Warp's CPU code generator
+    # then specializes a kernel to unit strides and an int task counter (its "linear
+    # contiguous" path), which LLVM optimizes far better than the general strided loop that
+    # a single 2D array argument forces (docs/performance.md, Warp section).
+    arrays = ("pos: wp.array(dtype=wp.float64), idx: wp.array(dtype=wp.int32), "
+              "prm: wp.array(dtype=wp.float64), comp: wp.array(dtype=wp.float64), "
+              "lam: wp.array(dtype=wp.float64), scale: wp.array(dtype=wp.float64), "
               "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
     # Per gradient method two kernels: one block (a color, or Jacobi's all-at-once) and the
     # serial walk.  Each holds only its own method's code; all live in this one module (one
@@ -352,28 +366,31 @@ def module_source(constraint, d: int) -> str:
         lines = [
             f"x = {F}_x()",
             f"w = {F}_w()",
+            f"q = {F}_q()",
             "for a in range(ARITY):",
-            "    q = idx[i, a]",
-            "    w[a] = inv_mass[q]",
+            "    q[a] = idx[i * ARITY + a]",
+            "    w[a] = inv_mass[q[a]]",
             "    for c in range(D):",
-            "        x[a * D + c] = pos[q * D + c]",
+            "        x[a * D + c] = pos[q[a] * D + c]",
             f"p = {F}_p()",
             "for k in range(NP):",
-            "    p[k] = prm[i, k]",
+            "    p[k] = prm[i * NP + k]",
             f"lam_i = {F}_c()",
             "for r in range(ROWS):",
-            "    lam_i[r] = lam[i, r]",
+            "    lam_i[r] = lam[i * ROWS + r]",
             *grad,
             "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, scale[i])",
             "for r in range(ROWS):",
-            "    lam[i, r] = lam_i[r] + dlam[r]",
-            "for a in range(ARITY):",
-            "    q = idx[i, a]",
-            "    for c in range(D):",
-            *["        " + line for line in store],
+            "    lam[i * ROWS + r] = lam_i[r] + dlam[r]",
+            *store,
         ]
         return [indent + line for line in lines]
 
+    # the scatter: a color's particles are distinct, so plain stores (the indices were read
+    # once, at the gather)
+    STORE = ["for a in range(ARITY):",
+             "    for c in range(D):",
+             "        pos[q[a] * D + c] = x[a * D + c] + dx[a * D + c]"]
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
@@ -388,38 +405,40 @@ def module_source(constraint, d: int) -> str:
             "    # start-of-sweep positions, corrections summed into acc (applied by the caller).",
             "    i = offset + wp.tid()",
             *body("    ", grad, ["if simultaneous != 0:",
-                                 "    wp.atomic_add(acc, q * D + c, dx[a * D + c])",
+                                 "    for a in range(ARITY):",
+                                 "        for c in range(D):",
+                                 "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
                                  "else:",
-                                 "    pos[q * D + c] = x[a * D + c] + dx[a * D + c]"]),
+                                 *["    " + line for line in STORE]]),
             "", "",
             "@wp.kernel",
             f"def serial_{method}(start: int, stop: int, {arrays}):",
             "    # serial Gauss-Seidel: one thread walks the instances in their exact order",
             "    for i in range(start, stop):",
-            *body("        ", grad, ["pos[q * D + c] = x[a * D + c] + dx[a * D + c]"]),
+            *body("        ", grad, STORE),
         ]
     src += ["", ""]
     src += [
         "@wp.kernel",
-        "def violation(pos: wp.array(dtype=wp.float64), idx: wp.array2d(dtype=wp.int32), "
-        "prm: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.float64), slot: int):",
+        "def violation(pos: wp.array(dtype=wp.float64), idx: wp.array(dtype=wp.int32), "
+        "prm: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64), slot: int):",
         "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
         "    # non-finite instance is left out",
         "    i = wp.tid()",
         f"    x = {F}_x()",
         "    for a in range(ARITY):",
-        "        q = idx[i, a]",
+        "        q = idx[i * ARITY + a]",
         "        for c in range(D):",
         "            x[a * D + c] = pos[q * D + c]",
         f"    p = {F}_p()",
         "    for k in range(NP):",
-        "        p[k] = prm[i, k]",
+        "        p[k] = prm[i * NP + k]",
         f"    C = {F}_value(x, p)",
         f"    v = {zero}",
         "    finite = bool(True)",
         "    for r in range(ROWS):",
         (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
-        "        if not wp.isfinite(C[r]):",
+        "        if not is_finite(C[r]):",
         "            finite = bool(False)",
         "        v = wp.max(v, e)",
         "    if finite:",
@@ -533,17 +552,18 @@ class _Batch:
         self.module = module
         self.rows = c.rows_for(d)
         self.size = int(order.size)
-        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32), dtype=wp.int32,
-                            device=device)
+        # flat row-major (the kernels take 1D arrays only: see module_source)
+        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32).reshape(-1),
+                            dtype=wp.int32, device=device)
         cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1)
                 for name in c.param_specs]
         prm = np.concatenate(cols, axis=1) if cols else np.zeros((self.size, 0))
         if prm.shape[1] == 0:
             prm = np.zeros((self.size, 1))  # the unused slot
-        self.prm = wp.array(np.ascontiguousarray(prm), dtype=wp.float64, device=device)
+        self.prm = wp.array(np.ascontiguousarray(prm).reshape(-1), dtype=wp.float64, device=device)
         self.comp = wp.array(np.ascontiguousarray(batch.compliance[order], dtype=float), dtype=wp.float64,
                              device=device)
-        self.lam = wp.zeros((self.size, self.rows), dtype=wp.float64, device=device)
+        self.lam = wp.zeros(self.size * self.rows, dtype=wp.float64, device=device)
         self.scale = wp.array(np.ones(self.size), dtype=wp.float64, device=device)
         # blocks as (offset, count) into the batch's block order
         self.blocks, at = [], 0
@@ -679,7 +699,7 @@ class WarpBackend(Backend):
         return float(self.history.numpy()[0])
 
     def lambdas(self) -> list[np.ndarray]:
-        return self.plan.lambdas([db.lam.numpy().copy() for db in self.batches])
+        return self.plan.lambdas([db.lam.numpy().reshape(db.size, db.rows).copy() for db in self.batches])
 
     # ----------------------------------------------------------------- device loops
 
