@@ -102,6 +102,20 @@ def _lines(*parts: str) -> str:
     return "\n".join(parts)
 
 
+def tree_sum(terms: list[str]) -> str:
+    """``terms`` summed pairwise, as one expression.
+
+    A kernel's instances are independent, so the CPU overlaps several of them; how many is
+    bounded by the longest dependency chain of one.  A running sum over the ``arity*d``
+    coordinates is such a chain (one add latency per term); the pairwise sum is log2 of it
+    (docs/performance.md, Warp section).  The rounding differs from numpy's left-to-right
+    sum by a few ulps, far inside the backends' 1e-9 agreement."""
+    while len(terms) > 1:
+        terms = [f"({terms[k]} + {terms[k + 1]})" if k + 1 < len(terms) else terms[k]
+                 for k in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def module_source(constraint, d: int) -> str:
     """The Warp module of one constraint in ``d`` dimensions (deterministic text).
 
@@ -129,6 +143,7 @@ def module_source(constraint, d: int) -> str:
         f"NP = {max(n_params, 1)}",
         f"cl_w = wp.types.vector(length={arity}, dtype=wp.float64)",
         f"cl_q = wp.types.vector(length={arity}, dtype=wp.int32)",
+        f"cl_pt = wp.types.vector(length={d}, dtype=wp.float64)",
     ]
     if rows > 1:
         src.append(f"cl_m = wp.types.matrix(shape=({rows}, {rows}), dtype=wp.float64)")
@@ -206,9 +221,7 @@ def module_source(constraint, d: int) -> str:
     def overflow_check(no_dlam: str) -> list[str]:
         # a finite but astronomically large step overflowed: skip it (x - x is 0 for every
         # finite x, NaN for inf and NaN, so one test covers all coordinates)
-        return [f"    probe = {zero}",
-                "    for j in range(N):",
-                "        probe = probe + (dx[j] - dx[j])",
+        return [f"    probe = {tree_sum([f'(dx[{j}] - dx[{j}])' for j in range(n)])}",
                 "    if not is_finite(probe):",
                 f"        dlam = {no_dlam}",
                 f"        dx = {F}_x()"]
@@ -220,11 +233,9 @@ def module_source(constraint, d: int) -> str:
     if rows == 1:
         src += [
             f"    wg = {F}_x()",
-            f"    wg2 = {zero}",
             "    for j in range(N):",
             "        wg[j] = w[j // D] * G[j]",
-            "    for j in range(N):",
-            "        wg2 = wg2 + wg[j] * G[j]",
+            f"    wg2 = {tree_sum([f'wg[{j}] * G[{j}]' for j in range(n)])}",
             "    dlam = (-C[0] - at * lam[0]) / (wg2 + at)",
             f"    ok = wg2 > {f64}({DEGENERATE!r}) and is_finite(dlam * wg2)",
         ]
@@ -349,13 +360,14 @@ def module_source(constraint, d: int) -> str:
             "    return dx, dlam",
         ]
 
-    # Every array is 1D (idx, prm and lam flattened row-major): Warp's CPU code generator
-    # then specializes a kernel to unit strides and an int task counter (its "linear
-    # contiguous" path), which LLVM optimizes far better than the general strided loop that
-    # a single 2D array argument forces (docs/performance.md, Warp section).
-    arrays = ("pos: wp.array(dtype=wp.float64), idx: wp.array(dtype=wp.int32), "
-              "prm: wp.array(dtype=wp.float64), comp: wp.array(dtype=wp.float64), "
-              "lam: wp.array(dtype=wp.float64), scale: wp.array(dtype=wp.float64), "
+    # Every array is 1D, of one vector per point (positions) or per instance (indices,
+    # params, lambda): Warp's CPU code generator then specializes a kernel to unit strides
+    # and an int task counter (its "linear contiguous" path), which LLVM optimizes far better
+    # than the general strided loop a single 2D array argument forces, and one access per
+    # vector carries one bounds wrap instead of one per component (docs/performance.md).
+    arrays = (f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+              f"prm: wp.array(dtype={F}_p), comp: wp.array(dtype=wp.float64), "
+              f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
               "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
     # Per gradient method two kernels: one block (a color, or Jacobi's all-at-once) and the
     # serial walk.  Each holds only its own method's code; all live in this one module (one
@@ -366,22 +378,17 @@ def module_source(constraint, d: int) -> str:
         lines = [
             f"x = {F}_x()",
             f"w = {F}_w()",
-            f"q = {F}_q()",
+            "q = idx[i]",
             "for a in range(ARITY):",
-            "    q[a] = idx[i * ARITY + a]",
             "    w[a] = inv_mass[q[a]]",
+            "    pa = pos[q[a]]",
             "    for c in range(D):",
-            "        x[a * D + c] = pos[q[a] * D + c]",
-            f"p = {F}_p()",
-            "for k in range(NP):",
-            "    p[k] = prm[i * NP + k]",
-            f"lam_i = {F}_c()",
-            "for r in range(ROWS):",
-            "    lam_i[r] = lam[i * ROWS + r]",
+            "        x[a * D + c] = pa[c]",
+            "p = prm[i]",
+            "lam_i = lam[i]",
             *grad,
             "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, scale[i])",
-            "for r in range(ROWS):",
-            "    lam[i * ROWS + r] = lam_i[r] + dlam[r]",
+            "lam[i] = lam_i + dlam",
             *store,
         ]
         return [indent + line for line in lines]
@@ -389,8 +396,10 @@ def module_source(constraint, d: int) -> str:
     # the scatter: a color's particles are distinct, so plain stores (the indices were read
     # once, at the gather)
     STORE = ["for a in range(ARITY):",
+             f"    pa = {F}_pt()",
              "    for c in range(D):",
-             "        pos[q[a] * D + c] = x[a * D + c] + dx[a * D + c]"]
+             "        pa[c] = x[a * D + c] + dx[a * D + c]",
+             "    pos[q[a]] = pa"]
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
@@ -420,19 +429,18 @@ def module_source(constraint, d: int) -> str:
     src += ["", ""]
     src += [
         "@wp.kernel",
-        "def violation(pos: wp.array(dtype=wp.float64), idx: wp.array(dtype=wp.int32), "
-        "prm: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64), slot: int):",
+        f"def violation(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), out: wp.array(dtype=wp.float64), slot: int):",
         "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
         "    # non-finite instance is left out",
         "    i = wp.tid()",
         f"    x = {F}_x()",
+        "    q = idx[i]",
         "    for a in range(ARITY):",
-        "        q = idx[i * ARITY + a]",
+        "        pa = pos[q[a]]",
         "        for c in range(D):",
-        "            x[a * D + c] = pos[q * D + c]",
-        f"    p = {F}_p()",
-        "    for k in range(NP):",
-        "        p[k] = prm[i * NP + k]",
+        "            x[a * D + c] = pa[c]",
+        "    p = prm[i]",
         f"    C = {F}_value(x, p)",
         f"    v = {zero}",
         "    finite = bool(True)",
@@ -552,18 +560,18 @@ class _Batch:
         self.module = module
         self.rows = c.rows_for(d)
         self.size = int(order.size)
-        # flat row-major (the kernels take 1D arrays only: see module_source)
-        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32).reshape(-1),
-                            dtype=wp.int32, device=device)
+        # one vector per instance (the kernels take 1D arrays only: see module_source)
+        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32),
+                            dtype=module.cl_q, device=device)
         cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1)
                 for name in c.param_specs]
         prm = np.concatenate(cols, axis=1) if cols else np.zeros((self.size, 0))
         if prm.shape[1] == 0:
             prm = np.zeros((self.size, 1))  # the unused slot
-        self.prm = wp.array(np.ascontiguousarray(prm).reshape(-1), dtype=wp.float64, device=device)
+        self.prm = wp.array(np.ascontiguousarray(prm), dtype=module.cl_p, device=device)
         self.comp = wp.array(np.ascontiguousarray(batch.compliance[order], dtype=float), dtype=wp.float64,
                              device=device)
-        self.lam = wp.zeros(self.size * self.rows, dtype=wp.float64, device=device)
+        self.lam = wp.zeros(self.size, dtype=module.cl_c, device=device)
         self.scale = wp.array(np.ones(self.size), dtype=wp.float64, device=device)
         # blocks as (offset, count) into the batch's block order
         self.blocks, at = [], 0
@@ -617,6 +625,9 @@ class WarpBackend(Backend):
             db.serial_kernel = getattr(db.module, f"serial_{gradient}")
         size = plan.n * plan.d
         self.x = wp.zeros(size, dtype=wp.float64, device=dev)
+        # the same memory as one vector per point, for the constraint kernels (self.x owns it)
+        self.points = wp.array(ptr=self.x.ptr, dtype=wp.types.vector(length=plan.d, dtype=wp.float64),
+                               shape=(plan.n,), device=dev, copy=False) if size else self.x
         self.v = wp.zeros(size, dtype=wp.float64, device=dev)
         self.x_prev = wp.zeros(size, dtype=wp.float64, device=dev)
         self.kick = wp.zeros(size, dtype=wp.float64, device=dev)
@@ -652,7 +663,7 @@ class WarpBackend(Backend):
                     self._sweep_cmds.append(record(db.block, count, [0, offset, *self._inputs(db), self.acc]))
         self._apply_cmd = (record(self.steps.apply, self.acc.shape[0], [self.x, self.acc])
                            if self.acc.shape[0] else None)
-        self._residual_cmds = [record(db.module.violation, db.size, [self.x, db.idx, db.prm, self.history, 0])
+        self._residual_cmds = [record(db.module.violation, db.size, [self.points, db.idx, db.prm, self.history, 0])
                                for db in self.batches if db.size]
 
     # ----------------------------------------------------------------- transfers
@@ -704,7 +715,7 @@ class WarpBackend(Backend):
     # ----------------------------------------------------------------- device loops
 
     def _inputs(self, db):
-        return [self.x, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
+        return [self.points, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
                 self.rel]
 
     def _sweep(self) -> None:
