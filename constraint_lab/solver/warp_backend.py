@@ -154,8 +154,8 @@ def module_source(constraint, d: int) -> str:
         "@wp.func",
         "def is_finite(v: wp.float64):",
         "    # v - v is 0 for every finite v and NaN for inf and NaN.  Not wp.isfinite: on the",
-        "    # CPU device that is an opaque call into Warp's runtime (it spills every register),",
-        "    # which cost the distance kernel a third of its time (docs/performance.md)",
+        "    # CPU device that is an opaque call into Warp's runtime (the registers live across",
+        "    # it are spilled): ~2 ns of the distance kernel's ~23 (docs/performance.md)",
         f"    return v - v == {zero}",
     ]
 
