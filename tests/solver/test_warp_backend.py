@@ -184,6 +184,26 @@ def test_unknown_device_is_a_clear_error():
         cl.Solver(scene, backend="warp", device="cuda:7")
 
 
+@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
+def test_kernels_take_1d_arrays_and_no_runtime_isfinite(compiled, case):
+    """The two properties the CPU speed rests on (docs/performance.md, Warp section): every
+    array argument of every generated kernel is 1D (a single 2D one sends Warp's CPU code
+    generator down its general strided path), and no kernel calls ``wp.isfinite`` (an
+    opaque call into Warp's runtime on the CPU device)."""
+    from pathlib import Path
+
+    from constraint_lab.solver.warp_backend import constraint_module
+
+    c, d = case
+    module = constraint_module(c, d)
+    kernels = [v for v in vars(module).values() if isinstance(v, wp.Kernel)]
+    assert {k.key.split(".")[-1] for k in kernels} >= {"violation", "block_central", "serial_symbolic"}
+    for kernel in kernels:
+        arrays = [a for a in kernel.adj.args if isinstance(a.type, wp.array)]
+        assert arrays and all(a.type.ndim == 1 for a in arrays), (kernel.key, [(a.label, a.type.ndim) for a in arrays])
+    assert "wp.isfinite(" not in Path(module.__file__).read_text()
+
+
 def test_empty_scene_and_zero_iterations(compiled):
     scene = cl.Scene(np.zeros((0, 3)))
     solver = cl.Solver(scene, backend="warp", device="cpu")
