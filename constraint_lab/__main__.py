@@ -1,7 +1,5 @@
 """``python -m constraint_lab``."""
 
-import sys
+from .cli.main import console_main
 
-from .cli.main import main
-
-sys.exit(main())
+console_main()

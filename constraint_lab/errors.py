@@ -62,3 +62,18 @@ class RankDeficientWarning(UserWarning):
 class ComplexStepWarning(UserWarning):
     """A constraint used an op that is only piecewise analytic (abs, minimum, maximum, clip,
     where) under complex step: the derivative is right away from the kink, wrong on it."""
+
+
+class StopMeasuring(BaseException):
+    """Base of the exceptions constraint_lab raises to stop work (an entry's ``--timeout``).
+
+    A ``BaseException``, like ``KeyboardInterrupt``, so that an error function's own
+    ``except Exception`` cannot swallow it; the guards around user code let it through."""
+
+
+PASS_THROUGH: tuple[type[BaseException], ...] = (KeyboardInterrupt, GeneratorExit, StopMeasuring)
+"""What the guards around user code (error functions, samplers, scene builders) never turn
+into a failure: Ctrl-C/SIGTERM and our own stop signals.  Every other exception user code
+raises -- ``Exception``, ``SystemExit`` and any other ``BaseException`` subclass
+(``asyncio.CancelledError``, ``pytest.fail``'s ``Failed``, a custom one) -- fails that
+constraint or scene with one sentence, at the same boundary."""

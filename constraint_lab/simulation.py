@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConstraintLabError, SceneError
+from .errors import PASS_THROUGH, ConstraintLabError, SceneError
 from .io import atomic_path, dumps_json
 from .solver import Scene, Solver
 from .validation import integer, number
@@ -294,7 +294,9 @@ def build_scene(name: str, registry: Registry | None = None, params: Mapping[str
         kwargs["registry"] = registry
     try:
         result = builder(**kwargs)
-    except (Exception, SystemExit) as exc:  # a scene plugin's failure is bad input, not our crash
+    except PASS_THROUGH:
+        raise
+    except BaseException as exc:  # a scene plugin's failure is bad input, not our crash
         raise SceneError(f"{where} could not be built: {type(exc).__name__}: {exc}") from exc
     settings: Any = {}
     hints: Any = None

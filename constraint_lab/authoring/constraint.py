@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from ..errors import ConstraintError
+from ..errors import PASS_THROUGH, ConstraintError
 from ..validation import is_integer
 from ..names import check_name
 
@@ -262,7 +262,7 @@ class Constraint:
             raise ConstraintError(
                 f"constraint '{self.name}': param '{name}' is NaN or inf", constraint=self.name
             )
-        return value
+        return read_only(value)  # the caller's array: the error function must not edit it
 
     def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
         """The error as ``(..., rows)`` for checked points ``X`` and complete ``params``.
@@ -278,7 +278,7 @@ class Constraint:
         """:meth:`evaluate` on one array ``(..., d)`` per point: the one place the user's
         function is called.  Finite differences pass contiguous per-point stacks here, which
         numpy evaluates markedly faster than strided views of an ``(..., arity, d)`` array."""
-        points = [_read_only(p) for p in points]
+        points = [read_only(p) for p in points]
         try:
             with np.errstate(all="ignore"):
                 out = self.fn(*points, **params)
@@ -288,11 +288,13 @@ class Constraint:
             if "read-only" not in str(exc):
                 raise self._raised(exc) from exc
             raise ConstraintError(
-                f"constraint '{self.name}': the error function modified its input points in "
-                "place (a -= b, a[..., 0] = ...); write a = a - b instead",
+                f"constraint '{self.name}': the error function modified its input points or "
+                "params in place (a -= b, a[..., 0] = ..., rest += 1); write a = a - b instead",
                 constraint=self.name,
             ) from exc
-        except (Exception, SystemExit) as exc:  # sys.exit() in an error function too
+        except PASS_THROUGH:
+            raise
+        except BaseException as exc:  # sys.exit(), asyncio.CancelledError, pytest.fail too
             raise self._raised(exc) from exc
         return self._shape_output(out, points[0], check)
 
@@ -549,9 +551,10 @@ def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | No
     return None
 
 
-def _read_only(p: Any) -> Any:
-    """A read-only view: an error function that writes into its points (``a -= b``) would
-    corrupt the caller's positions or the reused finite-difference buffers."""
+def read_only(p: Any) -> Any:
+    """A read-only view of an array (anything else as it is): an error function that writes
+    into its points (``a -= b``) or params (``rest += 1e-3``) would corrupt the caller's
+    positions, the reused finite-difference buffers or the scene's params."""
     if isinstance(p, np.ndarray) and p.flags.writeable:
         p = p.view()
         p.flags.writeable = False

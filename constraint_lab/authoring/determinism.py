@@ -61,3 +61,47 @@ def check_deterministic(c: "Constraint", X: np.ndarray, params: Mapping[str, Any
             "amplify; does the error function use random numbers, a clock or global state?",
             constraint=c.name,
         )
+
+
+BATCH_PROBES = 3
+"""Configurations evaluated alone to check that the batch does not mix them."""
+
+BATCH_TOLERANCE = 1e-9
+"""Relative difference (to ``max(1, |C|)``) allowed between a configuration evaluated alone
+and inside the batch: SIMD kernels round a lone element and a long array differently by a
+few ulps; a function that sums, averages or rolls over the batch is off by O(1)."""
+
+
+def _one(value: Any, i: int, n: int, trailing: int) -> Any:
+    """Configuration ``i`` of a param: its row when it has one per configuration."""
+    arr = np.asarray(value)
+    return value[i:i + 1] if arr.ndim > trailing and arr.shape[0] == n else value
+
+
+def check_batch_independent(c: "Constraint", X: np.ndarray, params: Mapping[str, Any]) -> None:
+    """Raise :class:`ConstraintError` naming ``c`` when configurations evaluated alone differ
+    from the same configurations inside the batch ``X`` ``(n, arity, d)``: the function
+    reduces or shifts over the batch axis (``.sum()``, ``.mean()``, ``np.roll``) instead of
+    over the last axis, and every number measured from it is meaningless.  Costs
+    :data:`BATCH_PROBES` + 1 evaluations, once per entry (never in the solver's sweeps)."""
+    n, d = X.shape[0], X.shape[-1]
+    if n < 2:
+        return
+    batch = np.array(c.evaluate(X, params, check=False), dtype=float)
+    for i in sorted({0, n // 2, n - 1})[:BATCH_PROBES]:
+        own = {k: _one(v, i, n, len(c.param_specs[k].resolved_shape(d)) if k in c.param_specs else 0)
+               for k, v in params.items()}
+        alone = np.array(c.evaluate(X[i:i + 1], own, check=False), dtype=float)[0]
+        inside = batch[i]
+        with np.errstate(all="ignore"):
+            diff = np.abs(alone - inside) / np.maximum(1.0, np.abs(inside))
+        ok = (alone == inside) | (np.isnan(alone) & np.isnan(inside)) | (diff <= BATCH_TOLERANCE)
+        if not np.all(ok):
+            j = int(np.argmin(np.ravel(ok)))  # the first value that disagrees
+            raise ConstraintError(
+                f"constraint '{c.name}' mixes the configurations of its batch: configuration {i} "
+                f"evaluated alone gives {np.ravel(alone)[j]:.6g}, inside a batch of {n} "
+                f"{np.ravel(inside)[j]:.6g} (a .sum(), .mean() or np.roll over the leading axes?); "
+                "reduce over the last axis only (p[..., 0], axis=-1)",
+                constraint=c.name,
+            )

@@ -85,7 +85,21 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
         ok = np.all(np.isfinite(step), axis=-1, keepdims=True)
         p = p + np.where(ok, step, 0.0)
     final = residual(p[None])[0]
+
+    def stalled_at(p: np.ndarray, final: np.ndarray) -> np.ndarray:
+        scale = 1.0 + np.abs(p).max(axis=-1) + np.abs(residual(np.zeros((1,) + p.shape))[0]).max(axis=-1)
+        with np.errstate(invalid="ignore"):
+            return np.abs(final).max(axis=-1) > SOLVE_TOLERANCE * np.where(np.isfinite(scale), scale, 1.0)
+
     bad = ~np.all(np.isfinite(final), axis=-1) | ~np.all(np.isfinite(p), axis=-1)
+    if (np.any(bad) or np.any(stalled_at(p, final))) and _overflows(c, X, unpack(p)):
+        raise ConstraintError(
+            f"constraint '{c.name}': solving {', '.join(map(repr, missing))} from the pose "
+            f"overflowed: the error function leaves floating-point range at coordinates up to "
+            f"{float(np.max(np.abs(X))):.3g} (products of coordinates beyond 1.8e308); scale the "
+            "scene down, or give the params explicitly",
+            constraint=c.name,
+        )
     if np.any(bad):
         raise ConstraintError(
             f"constraint '{c.name}': solving {', '.join(map(repr, missing))} from the pose gave "
@@ -94,8 +108,7 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
         )
     # Newton can also stall with finite numbers (C does not depend on the param, or has no
     # root): a param that leaves C != 0 must not pass for a solved one.
-    scale = 1.0 + np.abs(p).max(axis=-1) + np.abs(residual(np.zeros((1,) + p.shape))[0]).max(axis=-1)
-    stalled = np.abs(final).max(axis=-1) > SOLVE_TOLERANCE * np.where(np.isfinite(scale), scale, 1.0)
+    stalled = stalled_at(p, final)
     if np.any(stalled):
         raise ConstraintError(
             f"constraint '{c.name}': no value of {', '.join(map(repr, missing))} makes C = 0 at "
@@ -104,3 +117,18 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
             constraint=c.name,
         )
     return unpack(p)
+
+
+def _overflows(c: "Constraint", X: np.ndarray, params: Mapping[str, Any]) -> bool:
+    """Does the error function overflow at ``X`` (a product of coordinates beyond 1.8e308)?
+    Asked only when solving failed, so that the message says overflow when it is one rather
+    than blaming the param ("C does not depend on it?") or the pose ("degenerate?")."""
+    points = [X[..., i, :] for i in range(c.arity)]
+    try:
+        with np.errstate(over="raise", invalid="ignore", divide="ignore", under="ignore"):
+            c.fn(*points, **params)
+    except FloatingPointError:
+        return True
+    except Exception:  # noqa: BLE001 - any other failure is not an overflow
+        return False
+    return False

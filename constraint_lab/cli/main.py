@@ -13,8 +13,9 @@ import importlib
 import os
 import signal
 import sys
+import threading
 import warnings
-from typing import Sequence
+from typing import NoReturn, Sequence
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
 from ..text import printable
@@ -83,12 +84,46 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (never raises, never prints a traceback)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    previous_hook = threading.excepthook
+    threading.excepthook = _thread_failed  # a plugin's thread: one warning line, no traceback
     try:
         with _terminate_as_interrupt():
             return _run(argv)
     except KeyboardInterrupt:
         _fail("interrupted")
         return ExitCode.INTERRUPTED
+    finally:
+        threading.excepthook = previous_hook
+
+
+def console_main() -> NoReturn:
+    """The ``constraint-lab`` script and ``python -m constraint_lab``: :func:`main`, then exit
+    without waiting for threads a plugin left running.  Python would wait for every
+    non-daemon thread at exit, so a plugin's stray worker kept the finished CLI alive; here
+    the command's output is flushed and the process ends (a warning names the threads)."""
+    code = main()
+    threading.excepthook = _thread_failed  # threads that fail after main() returned
+    stray = [t for t in threading.enumerate()
+             if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    if not stray:
+        sys.exit(code)
+    names = ", ".join(printable(t.name) for t in stray[:5]) + (" …" if len(stray) > 5 else "")
+    print(f"constraint-lab: warning: {len(stray)} thread(s) started by a plugin still running "
+          f"({names}); exiting without waiting for them", file=sys.stderr)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(int(code))
+
+
+def _thread_failed(args) -> None:
+    """``threading.excepthook``: an exception in a thread (a plugin's) is one warning line."""
+    if args.exc_type is SystemExit:
+        return
+    name = getattr(args.thread, "name", "?")
+    print(f"constraint-lab: warning: thread {printable(name)} raised "
+          f"{args.exc_type.__name__}: {printable(' '.join(str(args.exc_value).split()))}",
+          file=sys.stderr)
 
 
 class _Interrupted(KeyboardInterrupt):

@@ -17,8 +17,10 @@ import signal
 import threading
 from typing import Iterator
 
+from ..errors import StopMeasuring
 
-class EntryTimeout(BaseException):
+
+class EntryTimeout(StopMeasuring):
     """Raised inside an entry's measurement when its time is up.
 
     A ``BaseException``, like ``KeyboardInterrupt``: an error function's own

@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 import numpy as np
 
-from ..authoring.determinism import check_deterministic
-from ..errors import ConstraintError, ConstraintLabError
+from ..authoring.determinism import check_batch_independent, check_deterministic
+from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError
 from ..validation import is_integer
 from ..gradients import EXACT_METHOD, METHODS
 from . import convergence as conv
@@ -148,7 +148,9 @@ def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: st
         _measure(entry, c, d, samples, seed)
     except ConstraintLabError as exc:
         _fail(entry, c, d, str(exc))
-    except Exception as exc:  # the user's code misbehaved in a way we did not foresee
+    except PASS_THROUGH:
+        raise
+    except BaseException as exc:  # the user's code misbehaved in a way we did not foresee
         _fail(entry, c, d, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
     entry["seconds"] = time.perf_counter() - t0
     return entry
@@ -184,6 +186,7 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
         c.evaluate(s.rest, s.params)
         c.evaluate(s.X, s.params)
         check_deterministic(c, s.X, s.params)  # noise that FD would divide by the step
+        check_batch_independent(c, s.X, s.params)  # .sum()/.mean()/np.roll over the batch
     entry["samples"] = s.n
 
     with phase("reference"):

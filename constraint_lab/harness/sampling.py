@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConstraintError
+from ..authoring.constraint import read_only
+from ..errors import PASS_THROUGH, ConstraintError
 from ..gradients.steps import length_scale
 
 if TYPE_CHECKING:
@@ -134,7 +135,9 @@ def random_rest_poses(rng: np.random.Generator, n: int, arity: int, d: int) -> n
 def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
     try:
         out = c.sampler(rng, n, d)
-    except Exception as exc:
+    except PASS_THROUGH:
+        raise
+    except BaseException as exc:  # any exception of the user's sampler fails the entry
         raise ConstraintError(
             f"constraint '{c.name}': its sampler raised {type(exc).__name__}: {exc}", constraint=c.name
         ) from exc
@@ -213,6 +216,9 @@ def draw_samples(c: "Constraint", d: int, n: int, seed: int) -> Samples:
     params = c.solve_params(rest, **given)
     scale = length_scale(rest)
     X = rest + PERTURBATION * scale[:, None, None] * rng.normal(size=rest.shape)
+    # read-only: an error function editing a param in place fails clearly instead of moving
+    # every later measurement of the entry
+    params = {k: read_only(v) for k, v in params.items()}
     return Samples(rest=rest, X=X, params=params, given=tuple(given), notes=[note] if note else [])
 
 

@@ -32,7 +32,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..authoring.constraint import Constraint
+from ..authoring.constraint import Constraint, read_only
 from ..errors import SceneError
 from ..validation import real_array
 
@@ -209,7 +209,9 @@ class Scene:
         else:
             missing = [p for p in constraint.params if p not in given]
             full = dict(given, **{p: np.zeros((0,) + shapes[p]) for p in missing})
-        group = ConstraintGroup(constraint, idx, alpha, full)
+        # read-only views: an error function editing a param in place (rest += 1e-3) is an
+        # error naming the constraint, never a rest length that drifts step after step
+        group = ConstraintGroup(constraint, idx, alpha, {p: read_only(v) for p, v in full.items()})
         self.groups.append(group)
         self.version += 1
         return group

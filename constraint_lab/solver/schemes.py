@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..authoring.constraint import Constraint
+from ..authoring.constraint import Constraint, read_only
 from ..errors import SceneError
 from ..validation import number
 from .coloring import color_classes, greedy_colors
@@ -93,7 +93,7 @@ class Batch:
             constraint,
             groups,
             np.concatenate([g.indices for g in gs]),
-            {p: np.concatenate([g.params[p] for g in gs]) for p in constraint.params},
+            {p: read_only(np.concatenate([g.params[p] for g in gs])) for p in constraint.params},
             np.concatenate([g.compliance for g in gs]),
         )
 
@@ -126,7 +126,9 @@ class Batch:
             self.blocks.append(Block(
                 self.constraint,
                 np.ascontiguousarray(self.indices[ids]),
-                {name: np.ascontiguousarray(v[ids]) for name, v in self.params.items()},
+                # read-only (once per plan): an error function that edits a param in place
+                # (rest += 1e-3) is an error, not a solve that drifts step after step
+                {name: read_only(np.ascontiguousarray(v[ids])) for name, v in self.params.items()},
                 self.compliance[ids],
                 self.lam[at:at + ids.size],
                 d,

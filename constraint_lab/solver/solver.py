@@ -186,10 +186,19 @@ class Solver:
         scene = self.scene
         scene.check_state()
         backend = self.backend
+        h = dt / self.substeps
         with _all_or_nothing(scene):
-            backend.step(scene.positions, scene.velocities, scene.inv_mass, h=dt / self.substeps,
-                         substeps=self.substeps, iterations=self.iterations,
-                         gravity=self.gravity, damping=self.damping)
+            with np.errstate(over="ignore", invalid="ignore"):  # checked just below, once per step
+                backend.step(scene.positions, scene.velocities, scene.inv_mass, h=h,
+                             substeps=self.substeps, iterations=self.iterations,
+                             gravity=self.gravity, damping=self.damping)
+            if not (np.all(np.isfinite(scene.positions)) and np.all(np.isfinite(scene.velocities))):
+                # gravity * h**2 or v * h beyond floating-point range: refuse the step (the
+                # scene is restored) rather than write inf into the positions
+                raise ValueError(
+                    f"solver step overflowed: the prediction left floating-point range (gravity "
+                    f"up to {float(np.max(np.abs(self.gravity), initial=0.0)):.3g} with h = {h:.3g} s); the "
+                    "scene was restored; use a smaller dt or gravity")
 
     def __repr__(self) -> str:
         return (f"<Solver scheme={self.scheme} gradient={self.gradient} iterations={self.iterations} "
