@@ -40,7 +40,7 @@ BROKEN = {
     "none": (lambda a, b: None, "returned Python objects, not numbers"),
     "boolean": (lambda a, b: a[..., 0] > b[..., 0], "returned booleans"),
     "complex_out": (lambda a, b: np.emath.sqrt(a[..., 0] - 10.0), "returned complex values"),
-    "in_place": (lambda a, b: a.__isub__(b)[..., 0], "modified its input points in place"),
+    "in_place": (lambda a, b: a.__isub__(b)[..., 0], "modified its input points or params in place"),
 }
 
 
