@@ -43,9 +43,14 @@ def length_scale_of_points(points) -> np.ndarray:
         scale = np.sqrt(dot(diff, diff))
         scale *= 0.5
     else:
-        mean = P.mean(axis=0)
+        # relative to the first point: differences of nearby coordinates are exact, so
+        # coincident points have exactly zero spread (a rounded centroid of three equal
+        # numbers is not always that number, and the ulp-sized "scale" left over made a step
+        # below the coordinates' resolution) and far from the origin nothing is lost
+        rel = P - P[0]
+        mean = rel.mean(axis=0)
         sq = 0.0
-        for p in P:
+        for p in rel:
             centred = p - mean
             sq = sq + dot(centred, centred)
         scale = np.sqrt(np.asarray(sq, dtype=float) / P.shape[0])
