@@ -186,7 +186,8 @@ def value_and_gradient(
         flat = _flat_params(c, params, batch, d)
         if flat is not None:
             Xf = X.reshape((n, arity, d))
-            parts = [_block(c, Xf[s:s + block], {k: v[s:s + block] if np.ndim(v) else v for k, v in flat.items()},
+            shared, per_instance = flat
+            parts = [_block(c, Xf[s:s + block], {**shared, **{k: v[s:s + block] for k, v in per_instance.items()}},
                             m, rel, with_value) for s in range(0, n, block)]
             rows = c.rows_for(d)
             f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (rows,))
@@ -195,11 +196,14 @@ def value_and_gradient(
     return _block(c, X, params, m, rel, with_value)
 
 
-def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: int) -> dict | None:
-    """Params broadcast to the batch and flattened like it, or None when they don't broadcast
-    (then the batch is evaluated in one call and the error function decides)."""
+def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple,
+                 d: int) -> tuple[dict, dict] | None:
+    """``(shared, per_instance)``: the params the same for every instance (a scalar, or a
+    ``(d,)`` vector of a vector param: never sliced into blocks), and the others broadcast to
+    the batch and flattened like it; None when they don't broadcast (then the batch is
+    evaluated in one call and the error function decides)."""
     n = math.prod(batch)
-    out = {}
+    shared, out = {}, {}
     for name, value in params.items():
         spec = c.param_specs.get(name)
         trailing = spec.resolved_shape(d) if spec is not None else ()
@@ -207,13 +211,13 @@ def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: in
         if arr.dtype.kind not in "fciub":
             return None
         if arr.ndim <= len(trailing):
-            out[name] = value  # the same for every instance
+            shared[name] = value  # the same for every instance
             continue
         try:
             out[name] = np.broadcast_to(arr, batch + trailing).reshape((n,) + trailing)
         except ValueError:
             return None
-    return out
+    return shared, out
 
 
 def _block(c: "Constraint", X: np.ndarray, params, m: Method, rel: float, with_value: bool):
