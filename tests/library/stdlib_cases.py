@@ -1,4 +1,4 @@
-"""The ten constraints of the standard library and how their typical poses are drawn.
+"""The eleven constraints of the standard library and how their typical poses are drawn.
 
 Imported by the library and scene tests as ``stdlib_cases`` (tests/library is on the
 import path by ``pythonpath`` in pyproject.toml).
@@ -20,6 +20,7 @@ CONTRACT = {
     "attachment": dict(arity=1, kind="equality", rows="d", dims=(2, 3)),
     "triangle_collision": dict(arity=4, kind="inequality", rows=1, dims=(3,)),
     "strain_triangle": dict(arity=3, kind="equality", rows=3, dims=(2, 3)),
+    "box": dict(arity=1, kind="inequality", rows="d", dims=(2, 3)),
 }
 
 CASES = [(name, d) for name, spec in CONTRACT.items() for d in spec["dims"]]

@@ -85,6 +85,11 @@ def hand_gradient(name, X, params):
         return np.broadcast_to(np.eye(d)[:, None, :], X.shape[:-2] + (d, 1, d))
     if name == "triangle_collision":
         return triangle_collision_gradient(X)
+    if name == "box":  # row i: (upper_i + lower_i - 2 p_i) / (upper_i - lower_i) on coordinate i
+        lo, hi = np.asarray(params["lower"]), np.asarray(params["upper"])
+        slope = (hi + lo - 2.0 * X[..., 0, :]) / (hi - lo)
+        d = X.shape[-1]
+        return (slope[..., :, None] * np.eye(d))[..., :, None, :]
     if name == "strain_triangle":
         return strain_triangle_gradient(X, np.asarray(params["rest_inverse"]))
     raise KeyError(name)
@@ -92,7 +97,7 @@ def hand_gradient(name, X, params):
 
 HAND = [("distance", 2), ("distance", 3), ("tether", 2), ("tether", 3), ("area", 2), ("area", 3),
         ("volume", 3), ("dihedral", 3), ("plane", 2), ("plane", 3), ("attachment", 2), ("attachment", 3),
-        ("triangle_collision", 3), ("strain_triangle", 2), ("strain_triangle", 3)]
+        ("triangle_collision", 3), ("strain_triangle", 2), ("strain_triangle", 3), ("box", 2), ("box", 3)]
 
 
 @pytest.mark.parametrize("name,d", HAND)
@@ -127,3 +132,7 @@ def test_values_by_hand(stdlib):
     above = np.array([[0.2, 0.2, 0.7], [0, 0, 0], [1, 0, 0], [0, 1, 0]])
     assert stdlib["triangle_collision"].error(above, thickness=0.1) == pytest.approx(0.6)
     assert stdlib["triangle_collision"].error(above[[0, 1, 3, 2]], thickness=0.1) == pytest.approx(-0.8)
+    # box [0, 2] x [0, 4] x [-1, 1]: inside on x (C = 1 * 1 / 2), outside on y by 1
+    # (C = 5 * -1 / 4), on the wall in z
+    np.testing.assert_allclose(stdlib["box"].error(np.array([[1.0, 5.0, 1.0]]), lower=[0.0, 0.0, -1.0],
+                                                  upper=[2.0, 4.0, 1.0]), [0.5, -1.25, 0.0])

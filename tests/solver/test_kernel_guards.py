@@ -1,0 +1,140 @@
+"""The kernel's promise "nothing non-finite ever reaches the positions", with each guard
+triggered on purpose, and Jacobi's under-relaxation around a pinned hub by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+from constraint_lab import ops
+from constraint_lab.solver.kernel import xpbd_update
+
+HUGE = 1e250
+
+
+def scalar_case(C_bad, g_bad, w_bad):
+    """Two instances of a 2-point, 1-D constraint: instance 0 crafted to trip a guard,
+    instance 1 ordinary (C = 1, gradient (1, -1), unit masses: dlam = -1/2, dx = (-1/2, 1/2))."""
+    C = np.array([[C_bad], [1.0]])
+    G = np.array([[[[g_bad[0]], [g_bad[1]]]], [[[1.0], [-1.0]]]])   # (k, rows, arity, d)
+    wT = np.array([[w_bad[0], 1.0], [w_bad[1], 1.0]])               # (arity * d, k)
+    return C, G, wT
+
+
+@pytest.mark.parametrize("C_bad,g_bad,w_bad,why", [
+    (np.nan, (1.0, -1.0), (1.0, 1.0), "NaN value"),
+    (np.inf, (1.0, -1.0), (1.0, 1.0), "infinite value"),
+    (1.0, (np.nan, 1.0), (1.0, 1.0), "NaN gradient"),
+    (1.0, (0.0, 0.0), (1.0, 1.0), "zero gradient (coincident points)"),
+    (1.0, (1.0, -1.0), (0.0, 0.0), "all particles pinned"),
+    (1.0, (1e-160, 0.0), (1.0, 1.0), "gradient norm below DEGENERATE: C/|g| would overflow"),
+    (1e300, (1e-10, 0.0), (1.0, 1.0), "dlam overflows"),
+    # dlam = -C / (w_b g_b^2) = -1e250 is finite, but the light particle's dx = w_a g_a dlam =
+    # 1e100 * -1e250 is not: the last guard, after the multiplication
+    (HUGE, (1e-200, 1.0), (1e300, 1.0), "the correction overflows"),
+])
+@pytest.mark.parametrize("inequality", [False, True])
+def test_scalar_guards_skip_only_the_bad_instance(C_bad, g_bad, w_bad, why, inequality):
+    C, G, wT = scalar_case(-abs(C_bad) if inequality else C_bad, g_bad, w_bad)
+    C[1] = -1.0 if inequality else 1.0  # violated: an inequality projects only while C < 0
+    lam = np.zeros((2, 1))
+    dx = xpbd_update(C, G, wT, lam, inequality=inequality)
+    assert np.isfinite(dx).all() and np.isfinite(lam).all(), why
+    assert dx[:, 0].tolist() == [0.0, 0.0] and lam[0, 0] == 0.0, why
+    s = -1.0 if inequality else 1.0
+    np.testing.assert_allclose(dx[:, 1], [-0.5 * s, 0.5 * s]), why
+    assert lam[1, 0] == pytest.approx(-0.5 * s)
+
+
+@pytest.mark.parametrize("C_bad,g_bad,w_bad,why", [
+    ((np.nan, 1.0), 1.0, 1.0, "NaN value"),
+    ((1.0, np.inf), 1.0, 1.0, "infinite value"),
+    ((1.0, 1.0), 0.0, 1.0, "zero Jacobian"),
+    ((1.0, 1.0), 1.0, 0.0, "pinned"),
+    # rows as good as parallel: the 2x2 system is singular to working precision
+    ("parallel", 1.0, 1.0, "singular block system"),
+    # A = w g^2 I = I is well conditioned and dlam = -1e300 finite, but dx = w g dlam =
+    # 1e10 * -1e300 overflows
+    ((1e300, 1e300), 1e-10, 1e20, "the correction overflows"),
+])
+def test_vector_guards_skip_only_the_bad_instance(C_bad, g_bad, w_bad, why):
+    # one point in 2-D, rows = 2: instance 0 crafted, instance 1 an attachment-like identity
+    # Jacobian with C = (1, 2), unit mass: dx = -C, dlam = -C
+    G = np.zeros((2, 2, 1, 2))
+    G[1, :, 0, :] = np.eye(2)
+    if C_bad == "parallel":
+        C0 = (1.0, 1.0)
+        G[0, 0, 0] = [1.0, 0.0]
+        G[0, 1, 0] = [1.0, 1e-9]
+    else:
+        C0 = C_bad
+        G[0, :, 0, :] = g_bad * np.eye(2)
+    C = np.array([C0, [1.0, 2.0]])
+    wT = np.array([[w_bad, 1.0], [w_bad, 1.0]])
+    lam = np.zeros((2, 2))
+    dx = xpbd_update(C, G, wT, lam)
+    assert np.isfinite(dx).all() and np.isfinite(lam).all(), why
+    assert dx[:, 0].tolist() == [0.0, 0.0] and lam[0].tolist() == [0.0, 0.0], why
+    np.testing.assert_allclose(dx[:, 1], [-1.0, -2.0])
+    np.testing.assert_allclose(lam[1], [-1.0, -2.0])
+
+
+@cl.constraint(arity=2)
+def exploding(a, b, k):
+    """Finite at the start pose, but its Newton step is astronomically large or NaN."""
+    return ops.exp(k * (a[..., 0] - b[..., 0])) - 1.0
+
+
+@pytest.mark.parametrize("scheme", tuple(cl.solver.SCHEMES))
+def test_overflowing_instances_leave_positions_finite_and_unmoved(scheme):
+    # instance 0: exp(800 * 1) = inf (the value overflows); instance 1: exp(700 * 1) ~ 1e304
+    # with a gradient ~ 7e306: dlam * |g|^2 overflows; instance 2: an ordinary spring nearby
+    x = np.array([[1.0, 0.0], [0.0, 0.0], [3.0, 0.0], [2.0, 0.0], [5.0, 0.0], [4.0, 0.0]])
+    scene = cl.Scene(x)
+    scene.add(exploding, [[0, 1], [2, 3]], k=np.array([800.0, 700.0]))
+    scene.add(exploding, [[4, 5]], k=1.0)
+    solver = cl.Solver(scene, scheme=scheme)
+    for _ in range(3):
+        solver.project(iterations=2)
+        assert np.isfinite(scene.positions).all()
+    np.testing.assert_array_equal(scene.positions[:4], x[:4])
+    # the ordinary one converges: exp(a - b) = 1 at a = b
+    assert abs(scene.positions[4, 0] - scene.positions[5, 0]) < 1e-9
+
+
+def hub(scheme="jacobi", relaxation=1.5):
+    """A pinned hub 0 at the origin with three unit links stretched to length 2 (particles
+    1-3), and particle 4, also tied to the hub, shared with a satisfied link to particle 5."""
+    x = np.array([[0.0, 0.0], [2.0, 0.0], [-2.0, 0.0], [0.0, -2.0], [0.0, 2.0], [0.0, 3.0]])
+    scene = cl.Scene(x, inv_mass=[0.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    scene.add(distance, [[0, 1], [0, 2], [0, 3], [0, 4], [4, 5]], rest=1.0)
+    return scene, cl.Solver(scene, scheme=scheme, relaxation=relaxation)
+
+
+@cl.constraint(arity=2)
+def distance(a, b, rest):
+    return ops.norm(a - b) - rest
+
+
+def test_jacobi_counts_only_movable_particles():
+    # Jacobi scales instance j by min(1, relaxation / n_j), n_j the largest number of
+    # instances touching one of its *movable* particles.  The pinned hub is touched by four
+    # instances but does not move: the leaves 1-3 have n = 1 and take the full Newton step
+    # (C = 1, w = 1: dlam = -1, the leaf moves to distance 1).  Particle 4 is touched by two
+    # instances: n = 2, scale 0.75, so it moves 0.75 of its step; the link 4-5 is satisfied.
+    scene, solver = hub()
+    solver.project(iterations=1)
+    want = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.25], [0.0, 3.0]])
+    np.testing.assert_allclose(scene.positions, want, rtol=1e-9, atol=1e-12)
+    # lambda is scaled with the step: x - x_pred = W J^T lambda stays exact
+    np.testing.assert_allclose(solver.lambdas[0], [-1.0, -1.0, -1.0, -0.75, 0.0], rtol=1e-9, atol=1e-12)
+
+
+def test_jacobi_relaxation_below_the_count():
+    # relaxation 0.5 under-relaxes even a lone instance: min(1, 0.5 / 1) = 0.5; particle 4
+    # (two instances): 0.25
+    scene, solver = hub(relaxation=0.5)
+    solver.project(iterations=1)
+    np.testing.assert_allclose(scene.positions[1], [1.5, 0.0], rtol=1e-9)
+    np.testing.assert_allclose(scene.positions[4], [0.0, 1.75], rtol=1e-9)

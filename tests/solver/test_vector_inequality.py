@@ -1,0 +1,97 @@
+"""A vector-valued inequality (the standard ``box``: one row per axis) through the solver,
+against hand-computed corrections: only the rows outside are projected (the active set), a
+row that pushed and is satisfied again lets go (the ``lam >= 0`` clamp), and a satisfied row
+is never pulled to its wall.
+
+The box [0, 2]^3: C_i = p_i (2 - p_i) / 2, dC_i/dp_i = (2 - 2 p_i) / 2 = 1 - p_i.  One XPBD
+step of an active row with inverse mass w: dlam_i = -C_i / (w g_i^2), dp_i = w g_i dlam_i =
+-C_i / g_i (the rows are decoupled: the Jacobian is diagonal).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+
+BOX = {"lower": [0.0, 0.0, 0.0], "upper": [2.0, 2.0, 2.0]}
+
+
+def one_box(stdlib, p, w=1.0, scheme="colored", gradient="central"):
+    scene = cl.Scene([p], inv_mass=[w])
+    scene.add(stdlib["box"], [[0]], **BOX)
+    return scene, cl.Solver(scene, scheme=scheme, gradient=gradient)
+
+
+@pytest.mark.parametrize("scheme", tuple(cl.solver.SCHEMES))
+@pytest.mark.parametrize("gradient", ["central", "symbolic"])
+def test_one_step_moves_only_the_axes_outside(stdlib, scheme, gradient):
+    # x: 0.5 outside the lower wall, y: inside (C = 0.5 > 0, must not move), z: 0.2 outside
+    # the upper wall
+    scene, solver = one_box(stdlib, [-0.5, 1.0, 2.2], w=0.5, scheme=scheme, gradient=gradient)
+    solver.project(iterations=1)
+    c_x, g_x = -0.5 * 2.5 / 2, 1.5      # -0.625
+    c_z, g_z = 2.2 * -0.2 / 2, -1.2     # -0.22
+    want = [-0.5 - c_x / g_x, 1.0, 2.2 - c_z / g_z]
+    np.testing.assert_allclose(scene.positions[0], want, rtol=1e-9)
+    assert scene.positions[0, 1] == 1.0  # the satisfied row is left exactly where it is
+    lam = solver.lambdas[0][0]
+    np.testing.assert_allclose(lam, [-c_x / (0.5 * g_x**2), 0.0, -c_z / (0.5 * g_z**2)], rtol=1e-9)
+    assert lam[1] == 0.0 and (lam >= 0).all()  # an inequality pushes, never pulls
+
+
+def test_projection_converges_onto_the_walls(stdlib):
+    scene, solver = one_box(stdlib, [-0.5, 1.0, 2.2])
+    history = solver.project(iterations=30)
+    assert history[-1] < 1e-12
+    np.testing.assert_allclose(scene.positions[0], [0.0, 1.0, 2.0], atol=1e-9)
+
+
+def test_inside_the_box_nothing_moves(stdlib):
+    scene, solver = one_box(stdlib, [0.3, 1.0, 1.9])
+    solver.project(iterations=3)
+    assert scene.positions[0].tolist() == [0.3, 1.0, 1.9]
+    assert solver.lambdas[0].tolist() == [[0.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "colored"])
+def test_a_row_that_pushed_lets_go_when_satisfied(stdlib, scheme):
+    # x starts 0.5 outside; an attachment (added after the box) pulls the point to x = 0.5,
+    # inside.  Sweep 1: the box pushes (lam_x = -C/g^2 = 0.625/1.5^2 > 0), the attachment
+    # puts the point on its target.  Sweep 2: the box row is satisfied (C_x = 0.375) but
+    # still carries its push, so it is active; its Newton step (-0.375/0.5^2 = -1.5) is
+    # clamped to take back exactly the push, lam_x = 0, and the attachment restores x = 0.5.
+    # From then on the row is inactive: the point rests on the target and the box carries
+    # no force.  Without the clamp the box would keep pulling the point to its wall; with a
+    # wrong active set (C < 0 only) the push would never be released.
+    def pulled(iterations):
+        scene = cl.Scene([[-0.5, 1.0, 1.0]], inv_mass=[1.0])
+        scene.add(stdlib["box"], [[0]], **BOX)
+        scene.add(stdlib["attachment"], [[0]], target=[[0.5, 1.0, 1.0]])
+        solver = cl.Solver(scene, scheme=scheme)
+        solver.project(iterations=iterations)  # multipliers start at zero in each projection
+        return scene.positions[0], solver.lambdas[0][0]
+
+    x, lam = pulled(1)
+    np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(lam, [0.625 / 1.5**2, 0.0, 0.0], rtol=1e-9)
+    for iterations in (2, 5):
+        x, lam = pulled(iterations)
+        np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
+        assert lam.tolist() == [0.0, 0.0, 0.0], iterations
+
+
+def test_box_keeps_falling_particles_in_a_container(stdlib):
+    # a 2D cloud dropped into the box [0, 1] x [0, 1]: after a second of gravity every particle
+    # is inside (to the solver's tolerance) and they rest on the floor
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0.1, 0.9, size=(20, 2))
+    scene = cl.Scene(x)
+    scene.add(stdlib["box"], [[i] for i in range(20)], lower=[0.0, 0.0], upper=[1.0, 1.0])
+    solver = cl.Solver(scene, gravity=[0.0, -9.81], iterations=5)
+    for _ in range(60):
+        solver.step(1 / 60)
+    assert np.all(scene.positions > -1e-6) and np.all(scene.positions < 1.0 + 1e-6)
+    np.testing.assert_allclose(scene.positions[:, 1], 0.0, atol=1e-4)
+    np.testing.assert_allclose(scene.positions[:, 0], x[:, 0], atol=1e-9)  # no sideways push
