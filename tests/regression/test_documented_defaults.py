@@ -1,0 +1,148 @@
+"""The default tolerances of ``regression/`` held against the table in docs/ci.md (parsed
+here, so code and doc cannot drift apart), each at its exact limit, and what counts as an
+improvement."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from constraint_lab.gradients import METHODS
+from constraint_lab.regression import tolerances as tol
+from constraint_lab.regression.compare import compare_entry
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "ci.md"
+
+
+def documented() -> dict[tuple[str, str], dict]:
+    """``(section, metric) -> {scale, better, default}`` from the "a regression is" table."""
+    lines = DOC.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines)
+                 if line.startswith("| metric |") and "a regression is" in line)
+    out = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        names, section, scale, rule, default = [c.strip() for c in line.strip("|").split("|")]
+        if scale == "state":
+            continue
+        if "now >" in rule:
+            better = tol.LOWER
+        elif "now <" in rule:
+            better = tol.HIGHER
+        else:
+            raise AssertionError(f"docs/ci.md: cannot read the rule {rule!r}")
+        values = {k: float(v) for k, v in re.findall(r"(factor|floor|slack) ([0-9.e+-]+)", default)}
+        for name in re.findall(r"`(\w+)`", names):
+            assert (section, name) not in out, f"docs/ci.md lists {section}.{name} twice"
+            out[(section, name)] = {"scale": scale, "better": better, "default": values}
+    return out
+
+
+DOCUMENTED = documented()
+
+
+def test_the_table_lists_every_baselined_metric_and_nothing_else():
+    assert set(DOCUMENTED) == {(m.section, m.name) for m in tol.METRICS}
+    assert len(DOCUMENTED) == 11
+
+
+@pytest.mark.parametrize("metric", tol.METRICS, ids=lambda m: f"{m.section}.{m.name}")
+def test_default_matches_the_documented_one(metric):
+    doc = DOCUMENTED[(metric.section, metric.name)]
+    assert metric.scale == doc["scale"]
+    assert metric.better == doc["better"]
+    assert dict(metric.default) == doc["default"]
+    # what resolve gives with no baseline table at all, and the table a new baseline stores
+    for method in (METHODS.fd if metric.section == "gradient" else tuple(METHODS)):
+        t = tol.resolve(f"{metric.section}.{method}.{metric.name}", [])
+        got = {"factor": t.factor, "floor": t.floor} if t.scale == tol.LOG else {"slack": t.slack}
+        assert got == doc["default"], method
+        assert not t.ignore
+    assert tol.default_table()[metric.key] == doc["default"]
+
+
+def test_the_documented_noise_floors_are_the_named_constants():
+    assert DOCUMENTED[("gradient", "median_error")]["default"]["floor"] == tol.ERROR_FLOOR == 1e-14
+    assert DOCUMENTED[("convergence", "final_residual")]["default"]["floor"] == tol.RESIDUAL_FLOOR == 2e-11
+
+
+def above(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+def below(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+@pytest.mark.parametrize("metric", tol.METRICS, ids=lambda m: f"{m.section}.{m.name}")
+def test_exactly_at_the_limit_passes_one_ulp_beyond_fails(metric):
+    t = tol.resolve(f"{metric.section}.central.{metric.name}", [])
+    doc = DOCUMENTED[(metric.section, metric.name)]["default"]
+    if metric.scale == tol.LOG:
+        for base in (1e-9, 0.0, doc["floor"] / 100):  # above the floor, zero, under it
+            limit = doc["factor"] * max(base, doc["floor"])
+            assert t.limit(base) == limit
+            assert not t.regressed(base, limit) and t.regressed(base, above(limit)), base
+            assert not t.regressed(base, 0.0)
+    else:
+        base = 3.0 if metric.name in ("iterations", "evaluations", "nonfinite") else 0.5
+        if metric.better == tol.LOWER:
+            limit = base + doc["slack"]
+            worse = above(limit)
+        else:
+            limit = base - doc["slack"]
+            worse = below(limit)
+        assert t.limit(base) == limit
+        assert not t.regressed(base, limit)
+        assert t.regressed(base, worse)
+        # integers: the slack-0 metrics fail on one more, iterations on two more
+        if metric.name in ("evaluations", "nonfinite"):
+            assert not t.regressed(3, 3) and t.regressed(3, 4) and not t.regressed(3, 2)
+        if metric.name == "iterations":
+            assert not t.regressed(3, 4) and t.regressed(3, 5)
+
+
+def improved(metric: tol.Metric, base, now) -> bool:
+    path = f"{metric.section}.central.{metric.name}"
+    [f] = compare_entry("c", 2, {metric.section: {"central": {metric.name: base}}},
+                        {metric.section: {"central": {metric.name: now}}}, lambda p: tol.resolve(p, []))
+    assert f.metric == path and not f.regressed
+    return f.improved
+
+
+@pytest.mark.parametrize("metric", tol.METRICS, ids=lambda m: f"{m.section}.{m.name}")
+def test_an_improvement_is_the_mirror_image_of_a_regression(metric):
+    doc = DOCUMENTED[(metric.section, metric.name)]["default"]
+    if metric.scale == tol.LOG:
+        base = 1e-8
+        gain = base / doc["factor"]
+        assert not improved(metric, base, gain)          # exactly a factor better: not beyond it
+        assert improved(metric, base, below(gain))
+        # below the floor nothing is a gain: both numbers are noise
+        assert not improved(metric, doc["floor"], 0.0)
+        assert not improved(metric, base, base)
+    elif doc["slack"] == 0:
+        # evaluations, nonfinite: integers compared with no slack are never flagged as gains
+        # (any drop is a change of the constraint or the method: re-baseline when meant)
+        assert not improved(metric, 5, 4) and not improved(metric, 5, 0)
+    else:
+        base = 10.0 if metric.name == "iterations" else 0.5
+        s = doc["slack"] if metric.better == tol.HIGHER else -doc["slack"]
+        assert not improved(metric, base, base + 0.99 * s)  # within the slack: noise
+        assert improved(metric, base, base + 1.01 * s)
+        assert not improved(metric, base, base)
+    if metric.name == "iterations":
+        assert not improved(metric, 3, 2) and improved(metric, 3, 1)  # one fewer is noise
+
+
+def test_a_missing_value_counts_only_for_the_non_optional_metrics():
+    for metric in tol.METRICS:
+        t = tol.resolve(f"{metric.section}.central.{metric.name}", [])
+        assert t.regressed(1.0, None) is (not metric.optional)
+        assert t.regressed(1.0, float("nan")) is (not metric.optional)
+    optional = {(m.section, m.name) for m in tol.METRICS if m.optional}
+    assert optional == {("gradient", "order"), ("convergence", "order"), ("convergence", "coupled_rate")}
