@@ -164,3 +164,45 @@ def test_forward_quotient_divides_by_the_step_taken():
     g = c.gradient(X, method="forward", step=1e-3)  # large enough to see above the rounding
     h = 1e-3 * expected_scale(X)
     np.testing.assert_allclose(g, 2 * X + h[:, None, None], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1e-6, float("nan"), float("inf"), "small"])
+def test_a_step_that_is_not_positive_and_finite_is_refused(bad):
+    c, _ = recording(2)
+    X = configurations(2, 3, 0.0)
+    with pytest.raises(ValueError, match="step must be a positive finite number"):
+        c.gradient(X, method="central", step=bad)
+
+
+def test_length_scale_of_singular_inputs_is_one():
+    from constraint_lab.gradients.steps import length_scale
+
+    X = np.array([
+        [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0]],          # coincident
+        [[np.nan, 0.0], [1.0, 0.0], [2.0, 0.0]],       # NaN input
+        [[np.inf, 0.0], [1.0, 0.0], [2.0, 0.0]],       # infinite input
+        [[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]],          # an ordinary one, by hand below
+    ])
+    with np.errstate(invalid="ignore"):  # inf - inf: the NaN the rule maps to 1
+        L = length_scale(X)
+    # centroid (1, 1): squared distances 2, 5, 5 -> RMS sqrt(4) = 2
+    np.testing.assert_array_equal(L, [1.0, 1.0, 1.0, 2.0])
+    assert length_scale(np.array([[[5.0, 5.0]]]))[0] == 1.0  # a single point
+    assert length_scale(np.array([[0.0, 0.0], [6.0, 8.0]])) == 5.0  # two points: |a - b| / 2
+
+
+def test_quotient_zeroes_rounding_noise_and_flags_a_step_not_taken():
+    from constraint_lab.gradients import quotients
+
+    f0 = np.array([[1.0], [1.0], [1.0], [2.0]])
+    ulp = np.spacing(1.0)
+    # 4 ulps of f1 is noise; 6 ulps is slope; a real difference; no step taken
+    f1 = np.array([[1.0 + 4 * ulp], [1.0 + 6 * ulp], [1.5], [3.0]])
+    step = np.array([1e-10, 1e-10, 0.5, 0.0])
+    with np.errstate(divide="ignore"):
+        D = quotients.quotient(f1, f0, step)
+    assert D[0, 0] == 0.0
+    assert D[1, 0] == pytest.approx(6 * ulp / 1e-10)
+    assert D[2, 0] == 1.0
+    assert np.isnan(D[3, 0])
+    assert quotients.NOISE_ULPS == 4.0

@@ -146,3 +146,26 @@ def test_a_missing_value_counts_only_for_the_non_optional_metrics():
         assert t.regressed(1.0, float("nan")) is (not metric.optional)
     optional = {(m.section, m.name) for m in tol.METRICS if m.optional}
     assert optional == {("gradient", "order"), ("convergence", "order"), ("convergence", "coupled_rate")}
+
+
+def test_the_defaults_table_names_shared_metrics_by_section():
+    # "order" is in both sections: its keys carry the section, every other key is the bare name
+    assert set(tol.default_table()) == {
+        "median_error", "max_error", "best_error", "gradient.*.order", "evaluations", "nonfinite",
+        "iterations", "converged", "convergence.*.order", "final_residual", "coupled_rate"}
+
+
+def test_a_bare_tolerance_has_no_floor_and_no_slack():
+    assert tol.Tolerance(tol.LOG, tol.LOWER).limit(0.0) == 0.0
+    assert tol.Tolerance(tol.LOG, tol.LOWER).limit(1e-9) == 1e-8
+    assert tol.Tolerance(tol.LINEAR, tol.LOWER).limit(3.0) == 3.0
+    assert tol.Tolerance(tol.LINEAR, tol.HIGHER).limit(3.0) == 3.0
+
+
+def test_ignore_does_not_skip_checking_the_other_fields():
+    with pytest.raises(ValueError, match="'max_error'.factor must be at least 1, got 0.5"):
+        tol.validate_table({"max_error": {"ignore": True, "factor": 0.5}}, "baseline.json")
+    with pytest.raises(ValueError, match="'iterations'.slack must be at least 0, got -1"):
+        tol.validate_table({"iterations": {"ignore": False, "slack": -1}}, "baseline.json")
+    assert tol.validate_table({"max_error": {"ignore": True, "factor": 2}}, "b") == {
+        "max_error": {"ignore": True, "factor": 2}}
