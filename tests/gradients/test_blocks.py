@@ -97,3 +97,33 @@ def test_the_split_path_is_taken_and_gives_the_analytic_gradient(rng):
     ga = p["w"] * r + (np.sum(p["w"] * u, axis=1, keepdims=True)) * u / r
     np.testing.assert_allclose(G[:, 0, 0], ga, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(G[:, 0, 1], -ga, rtol=1e-6, atol=1e-7)
+
+
+def test_params_that_do_not_broadcast_reach_the_error_function_in_one_call(rng):
+    # a per-instance param of the wrong length on a batch that would split: not sliced, but
+    # handed over whole, and the error function's own broadcasting error is reported
+    n = block_size("central", 2, 3) + 10
+    X = rng.normal(size=(n, 2, 3))
+    with pytest.raises(cl.ConstraintError, match="constraint 'weighted': the error function raised"):
+        value_and_gradient(weighted, X, {"rest": np.ones(n + 1), "w": np.ones(3)}, "central")
+
+
+@pytest.mark.parametrize("method", METHODS.fd)
+def test_with_value_false_skips_the_unperturbed_evaluation_where_the_stencil_allows(method, rng):
+    X = rng.normal(size=(20, 2, 3))
+    params = {"rest": 0.5, "w": np.array([1.0, 0.0, -1.0])}
+    C, G = value_and_gradient(weighted, X, params, method, with_value=True)
+    np.testing.assert_allclose(C[:, 0], weighted.error(X, **params), rtol=1e-14)
+    C2, G2 = value_and_gradient(weighted, X, params, method, with_value=False)
+    np.testing.assert_array_equal(G, G2)
+    if METHODS[method].base or METHODS[method].dtype is complex:
+        # forward needs f(x) anyway; complex step's real part is f(x): both return it
+        np.testing.assert_allclose(C2[:, 0], weighted.error(X, **params), rtol=1e-14)
+    else:
+        assert C2 is None
+
+
+def test_complex_positions_are_refused():
+    with pytest.raises(ValueError, match="finite differences need real positions"):
+        value_and_gradient(weighted, np.zeros((3, 2, 3), dtype=complex), {"rest": 0.0, "w": np.ones(3)},
+                           "central")

@@ -169,3 +169,13 @@ def test_ignore_does_not_skip_checking_the_other_fields():
         tol.validate_table({"iterations": {"ignore": False, "slack": -1}}, "baseline.json")
     assert tol.validate_table({"max_error": {"ignore": True, "factor": 2}}, "b") == {
         "max_error": {"ignore": True, "factor": 2}}
+
+
+def test_the_smallest_allowed_factor_and_slack_are_accepted():
+    # factor 1 (no worse at all) and slack 0 are the documented minimums, and allowed
+    table = {"max_error": {"factor": 1}, "iterations": {"slack": 0}, "median_error": {"floor": 0}}
+    assert tol.validate_table(table, "b") == table
+    with pytest.raises(ValueError, match="'max_error'.factor must be at least 1, got 0.999"):
+        tol.validate_table({"max_error": {"factor": 0.999}}, "b")
+    with pytest.raises(ValueError, match="'median_error'.floor must be at least 0"):
+        tol.validate_table({"median_error": {"floor": -1e-20}}, "b")
