@@ -98,6 +98,31 @@ def summarise(dump: str) -> dict:
     return counts
 
 
+def recheck(args, module: str, tests: list[str], copy: Path, cfg: Path) -> int:
+    """Run each survivor of ``args.recheck`` again (``cosmic-ray mutate-and-test``, which
+    restores the file afterwards) against the current tests; print and store what is left."""
+    before = json.loads(args.recheck.read_text())
+    command = tomllib.loads(cfg.read_text())["cosmic-ray"]["test-command"]
+    left, killed = [], 0
+    for s in before["survivors"]:
+        out = subprocess.run([tool("cosmic-ray"), "mutate-and-test", module, s["operator"],
+                              str(s["occurrence"]), command], cwd=copy, text=True, capture_output=True)
+        outcome = json.loads(out.stdout or "{}").get("test_outcome")
+        if outcome == "survived":
+            left.append(s)
+        else:
+            killed += 1
+    result = dict(before, module=module, tests=tests, survived=len(left), survivors=left)
+    result["killed"] = before["killed"] + killed
+    print(f"{module}: of {len(before['survivors'])} earlier survivors {killed} are killed now, "
+          f"{len(left)} survive; totals {result['mutants']} mutants, {result['killed']} killed")
+    for s in left:
+        print(f"\n--- survived: line {s['line']} {s['operator']} #{s['occurrence']}\n{s['diff']}")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     conf = settings()
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -108,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workdir", type=Path, help="scratch folder (default: a new temporary one)")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder (session.sqlite, config)")
     ap.add_argument("--json", type=Path, help="write the counts and survivors here")
+    ap.add_argument("--recheck", type=Path, metavar="JSON",
+                    help="re-test only the survivors of an earlier run's --json (after adding tests; "
+                         "the module must be unchanged since, so each mutant is found again)")
     args = ap.parse_args(argv)
 
     module = Path(args.module).as_posix()
@@ -132,6 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     def run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
         return subprocess.run(cmd, cwd=copy, check=check, text=True, capture_output=True)
 
+    if args.recheck:
+        try:
+            return recheck(args, module, tests, copy, cfg)
+        finally:
+            if not args.keep and args.workdir is None:
+                shutil.rmtree(work, ignore_errors=True)
     try:
         run(tool("cosmic-ray"), "init", str(cfg), str(session))
         run(tool("cr-filter-operators"), str(session), str(cfg))

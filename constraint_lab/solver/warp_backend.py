@@ -165,13 +165,14 @@ def module_source(constraint, d: int) -> str:
         terms = " + ".join(f"(x[{c}] - x[{d + c}]) * (x[{c}] - x[{d + c}])" for c in range(d))
         ls += [f"    scale = wp.sqrt({terms}) * {f64}(0.5)"]
     else:
+        # relative to the first point, as numpy does (coincident points: exactly zero spread)
         for c in range(d):
-            total = " + ".join(f"x[{a * d + c}]" for a in range(arity))
+            total = " + ".join(f"(x[{a * d + c}] - x[{c}])" for a in range(arity))
             ls.append(f"    m{c} = ({total}) / {f64}({float(arity)!r})")
         ls.append(f"    sq = {zero}")
         for a in range(arity):
-            ls.append("    sq = sq + " + " + ".join(f"(x[{a * d + c}] - m{c}) * (x[{a * d + c}] - m{c})"
-                                                    for c in range(d)))
+            ls.append("    sq = sq + " + " + ".join(
+                f"(x[{a * d + c}] - x[{c}] - m{c}) * (x[{a * d + c}] - x[{c}] - m{c})" for c in range(d)))
         ls.append(f"    scale = wp.sqrt(sq / {f64}({float(arity)!r}))")
     ls += [f"    if not (scale > {zero} and is_finite(scale)):",
            f"        scale = {one}",

@@ -160,6 +160,13 @@ def test_a_bare_tolerance_has_no_floor_and_no_slack():
     assert tol.Tolerance(tol.LOG, tol.LOWER).limit(1e-9) == 1e-8
     assert tol.Tolerance(tol.LINEAR, tol.LOWER).limit(3.0) == 3.0
     assert tol.Tolerance(tol.LINEAR, tol.HIGHER).limit(3.0) == 3.0
+    bare = tol.Tolerance(tol.LOG, tol.LOWER)
+    assert bare.regressed(1e-9, None) and not bare.ignore  # not optional unless said so
+    # tolerances and metrics are values: shared by every lookup, so they cannot be changed
+    with pytest.raises(AttributeError):
+        bare.factor = 100.0
+    with pytest.raises(AttributeError):
+        tol.METRICS[0].default = {"factor": 1.0}
 
 
 def test_ignore_does_not_skip_checking_the_other_fields():
