@@ -29,6 +29,9 @@ def scalar_case(C_bad, g_bad, w_bad):
     (1.0, (0.0, 0.0), (1.0, 1.0), "zero gradient (coincident points)"),
     (1.0, (1.0, -1.0), (0.0, 0.0), "all particles pinned"),
     (1.0, (1e-160, 0.0), (1.0, 1.0), "gradient norm below DEGENERATE: C/|g| would overflow"),
+    # |g|^2 = 9e-302 is below DEGENERATE though dlam = -1e-10 / 9e-302 ~ -1e291 is finite:
+    # only the DEGENERATE test stops a jump of |dx| = 3e-151 * 1e291 ~ 3e140
+    (1e-10, (3e-151, 0.0), (1.0, 1.0), "a step only the DEGENERATE threshold stops"),
     (1e300, (1e-10, 0.0), (1.0, 1.0), "dlam overflows"),
     # dlam = -C / (w_b g_b^2) = -1e250 is finite, but the light particle's dx = w_a g_a dlam =
     # 1e100 * -1e250 is not: the last guard, after the multiplication
@@ -138,3 +141,20 @@ def test_jacobi_relaxation_below_the_count():
     solver.project(iterations=1)
     np.testing.assert_allclose(scene.positions[1], [1.5, 0.0], rtol=1e-9)
     np.testing.assert_allclose(scene.positions[4], [0.0, 1.75], rtol=1e-9)
+
+
+def test_small_but_regular_gradients_are_projected():
+    # |grad C|^2 = 2e-4 (a stiff, small-scale constraint), far above DEGENERATE: a full step
+    C = np.array([[1e-4]])
+    G = np.array([[[[0.01], [-0.01]]]])
+    lam = np.zeros((1, 1))
+    dx = xpbd_update(C, G, np.ones((2, 1)), lam)
+    np.testing.assert_allclose(dx[:, 0], [-0.005, 0.005], rtol=1e-12)
+    assert lam[0, 0] == pytest.approx(-0.5, rel=1e-12)
+    # the vector block: J = 0.01 I, A = 1e-4 I (det 1e-8, well conditioned for its size)
+    Gv = np.zeros((1, 2, 1, 2))
+    Gv[0, :, 0, :] = 0.01 * np.eye(2)
+    lamv = np.zeros((1, 2))
+    dxv = xpbd_update(np.array([[1e-4, 2e-4]]), Gv, np.ones((2, 1)), lamv)
+    np.testing.assert_allclose(dxv[:, 0], [-0.01, -0.02], rtol=1e-12)
+    np.testing.assert_allclose(lamv[0], [-1.0, -2.0], rtol=1e-12)
