@@ -106,12 +106,17 @@ def test_overflowing_instances_leave_positions_finite_and_unmoved(scheme):
     assert abs(scene.positions[4, 0] - scene.positions[5, 0]) < 1e-9
 
 
-def hub(scheme="jacobi", relaxation=1.5):
+def hub(scheme="jacobi", relaxation=1.5, two_types=False):
     """A pinned hub 0 at the origin with three unit links stretched to length 2 (particles
-    1-3), and particle 4, also tied to the hub, shared with a satisfied link to particle 5."""
+    1-3), and particle 4, also tied to the hub, shared with a satisfied link to particle 5
+    (of another constraint type when ``two_types``: the count spans every type)."""
     x = np.array([[0.0, 0.0], [2.0, 0.0], [-2.0, 0.0], [0.0, -2.0], [0.0, 2.0], [0.0, 3.0]])
     scene = cl.Scene(x, inv_mass=[0.0, 1.0, 1.0, 1.0, 1.0, 1.0])
-    scene.add(distance, [[0, 1], [0, 2], [0, 3], [0, 4], [4, 5]], rest=1.0)
+    if two_types:
+        scene.add(distance, [[0, 1], [0, 2], [0, 3], [0, 4]], rest=1.0)
+        scene.add(other_distance, [[4, 5]], rest=1.0)
+    else:
+        scene.add(distance, [[0, 1], [0, 2], [0, 3], [0, 4], [4, 5]], rest=1.0)
     return scene, cl.Solver(scene, scheme=scheme, relaxation=relaxation)
 
 
@@ -120,18 +125,30 @@ def distance(a, b, rest):
     return ops.norm(a - b) - rest
 
 
-def test_jacobi_counts_only_movable_particles():
+@cl.constraint(arity=2)
+def other_distance(a, b, rest):
+    return ops.norm(b - a) - rest
+
+
+@pytest.mark.parametrize("two_types", [False, True])
+def test_jacobi_counts_only_movable_particles(two_types):
     # Jacobi scales instance j by min(1, relaxation / n_j), n_j the largest number of
     # instances touching one of its *movable* particles.  The pinned hub is touched by four
     # instances but does not move: the leaves 1-3 have n = 1 and take the full Newton step
     # (C = 1, w = 1: dlam = -1, the leaf moves to distance 1).  Particle 4 is touched by two
     # instances: n = 2, scale 0.75, so it moves 0.75 of its step; the link 4-5 is satisfied.
-    scene, solver = hub()
+    scene, solver = hub(two_types=two_types)
     solver.project(iterations=1)
     want = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.25], [0.0, 3.0]])
     np.testing.assert_allclose(scene.positions, want, rtol=1e-9, atol=1e-12)
     # lambda is scaled with the step: x - x_pred = W J^T lambda stays exact
-    np.testing.assert_allclose(solver.lambdas[0], [-1.0, -1.0, -1.0, -0.75, 0.0], rtol=1e-9, atol=1e-12)
+    lam = np.concatenate(solver.lambdas)
+    np.testing.assert_allclose(lam, [-1.0, -1.0, -1.0, -0.75, 0.0], rtol=1e-9, atol=1e-12)
+    # two sweeps: after the first the leaves are satisfied, so the second leaves them where
+    # they are (its sum of corrections starts from zero, nothing of the first is re-applied)
+    scene, solver = hub(two_types=two_types)
+    solver.project(iterations=2)
+    np.testing.assert_allclose(scene.positions[1:4], want[1:4], rtol=1e-9, atol=1e-12)
 
 
 def test_jacobi_relaxation_below_the_count():
