@@ -186,3 +186,26 @@ def test_the_smallest_allowed_factor_and_slack_are_accepted():
         tol.validate_table({"max_error": {"factor": 0.999}}, "b")
     with pytest.raises(ValueError, match="'median_error'.floor must be at least 0"):
         tol.validate_table({"median_error": {"floor": -1e-20}}, "b")
+
+
+def test_metric_paths_have_exactly_three_parts():
+    assert tol.metric_of("gradient.central.median_error").name == "median_error"
+    assert tol.metric_of("gradient.median_error") is None
+    assert tol.metric_of("gradient.central.median_error.x") is None
+    with pytest.raises(KeyError, match="is not a baselined metric"):
+        tol.resolve("gradient.median_error", [])
+
+
+@pytest.mark.parametrize("table,want", [
+    # more components win, whatever order the table lists them in
+    ({"central.max_error": {"factor": 50}, "max_error": {"factor": 20}}, 50),
+    ({"max_error": {"factor": 20}, "central.max_error": {"factor": 50}}, 50),
+    ({"gradient.central.max_error": {"factor": 70}, "max_error": {"factor": 20}}, 70),
+    ({"gradient.central.max_error": {"factor": 70}, "central.max_error": {"factor": 50}}, 70),
+    # the same number of components: fewer wildcards win
+    ({"gradient.central.max_error": {"factor": 70}, "gradient.*.max_error": {"factor": 30}}, 70),
+    ({"gradient.*.max_error": {"factor": 30}, "*.*.max_error": {"factor": 40}}, 30),
+    ({"*.*.max_error": {"factor": 40}, "gradient.*.max_error": {"factor": 30}}, 30),
+])
+def test_the_more_specific_key_wins_in_any_order(table, want):
+    assert tol.resolve("gradient.central.max_error", [table]).factor == want
