@@ -206,3 +206,20 @@ def test_quotient_zeroes_rounding_noise_and_flags_a_step_not_taken():
     assert D[2, 0] == 1.0
     assert np.isnan(D[3, 0])
     assert quotients.NOISE_ULPS == 4.0
+
+
+def test_length_scale_of_an_overflowing_spread_and_of_complex_input():
+    from constraint_lab.gradients.steps import length_scale
+
+    # finite coordinates whose squared spread overflows: the scale would be inf; it falls
+    # back to 1 (two points take the closed form, three the general one)
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert length_scale(np.array([[[-1e308, 0.0], [1e308, 0.0]]]))[0] == 1.0
+        assert length_scale(np.array([[[0.0, 0.0], [1e200, 0.0]]]))[0] == 1.0
+        assert length_scale(np.array([[[-1e308, 0.0], [1e308, 0.0], [0.0, 0.0]]]))[0] == 1.0
+    # complex input (a complex-step caller): the scale of the real configuration
+    X = configurations(3, 3, 0.0)
+    Xc = X + 1e-3j * np.random.default_rng(5).normal(size=X.shape)  # perturbed imaginary parts
+    L = length_scale(Xc)
+    assert not np.iscomplexobj(L)
+    np.testing.assert_array_equal(L, length_scale(X))
