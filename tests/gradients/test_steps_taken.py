@@ -93,6 +93,8 @@ def check_steps(method: str, X: np.ndarray, offsets, rel: float, step=None) -> N
     seen = perturbations(calls, X)
     n, arity, d = X.shape
     h = rel * expected_scale(X)
+    if getattr(METHODS[method], "binary_step", False):
+        h = np.exp2(np.round(np.log2(h)))  # the table's rule: the step rounded to a power of two
     assert set(seen) == {(i, a, j) for i in range(n) for a in range(arity) for j in range(d)}
     for (i, a, j), got in seen.items():
         x = X[i, a, j]
