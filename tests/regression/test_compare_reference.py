@@ -45,3 +45,9 @@ def test_a_failed_entry_is_a_regression_never_an_improvement():
     f = failed_finding("spring", 2, {"failure": "it raised"})
     assert f.regressed and not f.improved and f.note == "it raised"
     assert Finding("a", 2, "m", 1, 1, "<= 1", False).improved is False
+
+
+def test_findings_are_values():
+    f = gain()
+    with pytest.raises(AttributeError):
+        f.regressed = True
