@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import NotTraceable, SceneError
 from ..gradients import EXACT_METHOD, METHODS
-from ..gradients.quotients import NOISE_ULPS
+from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
 from ..gradients.steps import EPS, relative_step
 from .backends import Backend
 from .kernel import DEGENERATE
@@ -58,10 +58,44 @@ _COMBINE = {  # gradients.quotients, written for one coordinate: v<k> = C(x + of
                    "half = quotient(v2[r], v3[r], (y2 - xj) - (y3 - xj))",
                    "g[r * N + j] = (wp.float64(4.0) * half - full) / wp.float64(3.0)"],
 }
+
+
+def _extrapolated_combine() -> list[str]:
+    """:func:`constraint_lab.gradients.quotients.extrapolated` for one coordinate and row, as
+    straight-line code: the central quotients ``d<i>`` at ``h/2^i``, the Neville table
+    ``e<level>_<i>`` and, entry by entry in numpy's order, the one with the smallest Ridders
+    error estimate plus amplified rounding (a strict ``<``: ties keep the earlier entry, a NaN
+    estimate never wins)."""
+    m = EXTRAPOLATION_STEPS
+    step = [f"((y{2 * i} - xj) - (y{2 * i + 1} - xj))" for i in range(m)]
+    lines = [f"d{i} = quotient(v{2 * i}[r], v{2 * i + 1}[r], {step[i]})" for i in range(m)]
+    # ~|f| over every perturbed value, what the values are rounded against (numpy: np.max)
+    scale = "wp.abs(v0[r])"
+    for k in range(1, 2 * m):
+        scale = f"wp.max({scale}, wp.abs(v{k}[r]))"
+    lines += [f"s = {scale}", f"best = d{m - 1}", "best_err = wp.float64(wp.inf)"]
+    prev = [f"d{i}" for i in range(m)]
+    for level in range(1, m):
+        r = 4.0 ** level
+        cur = []
+        for i in range(1, len(prev)):
+            name = f"e{level}_{i - 1}"
+            lines += [f"{name} = (wp.float64({r!r}) * {prev[i]} - {prev[i - 1]}) / wp.float64({r - 1.0!r})",
+                      f"err = wp.max(wp.abs({name} - {prev[i]}), wp.abs({name} - {prev[i - 1]}))"
+                      f" + wp.float64({ROUNDING_ULPS * EPS!r}) * s / wp.abs({step[i - 1 + level]})",
+                      "better = err < best_err",
+                      f"best = wp.where(better, {name}, best)",
+                      "best_err = wp.where(better, err, best_err)"]
+            cur.append(name)
+        prev = cur
+    return lines + ["g[r * N + j] = best"]
+
+
+_COMBINE["extrapolated"] = _extrapolated_combine()
 FD_KERNELS = tuple(m for m in METHODS.fd if m in _COMBINE)
 """Finite-difference methods of the method table computed in the kernel (with the exact
-gradient, :data:`~constraint_lab.gradients.EXACT_METHOD`): the table's offsets and default
-steps, the quotients of :mod:`constraint_lab.gradients.quotients`.  Complex step has no Warp
+gradient, :data:`~constraint_lab.gradients.EXACT_METHOD`): the table's offsets, default
+steps and ``binary_step`` rounding, the quotients of :mod:`constraint_lab.gradients.quotients`.  Complex step has no Warp
 type; a method added to the table later runs on numpy until it has a combine line here."""
 
 
@@ -208,6 +242,9 @@ def module_source(constraint, d: int) -> str:
                 f"    # gradients.finite, {method}: the step is relative to the length scale and",
                 "    # the divisor is the step actually taken, (x + o h) - x",
                 "    h = rel * length_scale(x)",
+                *(["    # binary_step: a power of two (np.exp2(np.round(np.log2(h))); rint rounds",
+                   "    # halves to even like np.round), so x +- h/2^i are exact",
+                   f"    h = wp.pow({f64}(2.0), wp.rint(wp.log2(h)))"] if METHODS[method].binary_step else []),
                 f"    g = {F}_grad()",
                 "    for j in range(N):",
                 "        xj = x[j]"]

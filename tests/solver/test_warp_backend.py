@@ -27,7 +27,8 @@ FORWARD_TOLERANCE = 3 * np.finfo(float).eps ** 0.5
 """Forward differences carry the O(sqrt(eps)) rounding noise of the value itself: the two
 backends evaluate C with differently rounded formulas (the user's numpy code, the traced
 expression), so their forward gradients differ by ~sqrt(eps) relative, and so do the
-corrections (docs/backends.md).  Central, Richardson and the exact gradient meet 1e-9."""
+corrections (docs/backends.md).  Central, Richardson, extrapolated and the exact gradient
+meet 1e-9."""
 INSTANCES = 6
 
 _skip_without_cuda = pytest.mark.skipif(not any(d.is_cuda for d in wp.get_devices()),
@@ -288,3 +289,51 @@ def test_missing_warp_is_a_clear_error(monkeypatch):
     with pytest.raises(ValueError, match=r"solver backend 'warp' needs NVIDIA Warp, which is not "
                                          r"importable .*pip install 'constraint-lab\[warp\]'"):
         cl.Solver(scene, backend="warp")
+
+
+def test_every_real_method_of_the_table_runs_on_warp():
+    """The parametrized comparisons above cover ``WarpBackend.GRADIENTS``: every method of the
+    table except complex step must be there (a method added to the table without its kernel
+    would otherwise drop out of them silently)."""
+    from constraint_lab.gradients import METHODS
+
+    assert set(WARP_METHODS) == set(METHODS) - {"complex"}
+
+
+def test_extrapolated_gradient_in_the_kernel_is_numpys_to_the_bit(compiled):
+    """The kernel's ``fd_extrapolated`` against ``value_and_gradient(method="extrapolated")``
+    on the same poses at 0, 1e4 and 1e6 from the origin.  Distance's traced ``C`` rounds like
+    the numpy one, so with the same step (rounded to a power of two), the same quotients and
+    the same level choice the gradients are equal; without the power-of-two rounding they
+    differ by ~3e-14 (the step ratios are no longer exactly 2) -- position comparisons after
+    15 sweeps cannot see that."""
+    from constraint_lab.gradients import METHODS
+    from constraint_lab.gradients.finite import value_and_gradient
+    from constraint_lab.solver.warp_backend import constraint_module, load_source
+
+    c, d = cl.load(plugins_dir=False, entry_points=False)["distance"], 2
+    module = constraint_module(c, d)
+    helper = load_source("\n".join([
+        "import warp as wp",
+        f"import {module.__name__} as m",
+        "",
+        "",
+        "@wp.kernel",
+        "def gradient(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
+        "             out: wp.array(dtype=m.cl_grad)):",
+        "    i = wp.tid()",
+        "    out[i] = m.fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
+        ""]), "test_fd_extrapolated")
+    s = draw_samples(c, d, 64, 5)
+    n = s.X.shape[0]
+    prm = np.concatenate([np.asarray(s.params[name], dtype=float).reshape(n, -1) for name in c.param_specs],
+                         axis=1)  # one row per instance, in declared order (as _Batch packs them)
+    for offset in (0.0, 1e4, 1e6):
+        X = s.X + offset
+        out = wp.zeros(n, dtype=module.cl_grad, device="cpu")
+        wp.launch(helper.gradient, dim=n, device="cpu",
+                  inputs=[wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
+                          wp.array(prm, dtype=module.cl_p, device="cpu"),
+                          METHODS["extrapolated"].default_step, out])
+        _, expected = value_and_gradient(c, X, s.params, method="extrapolated", with_value=False)
+        assert np.array_equal(out.numpy().reshape(n, -1), expected.reshape(n, -1)), offset
