@@ -95,8 +95,9 @@ _COMBINE["extrapolated"] = _extrapolated_combine()
 FD_KERNELS = tuple(m for m in METHODS.fd if m in _COMBINE)
 """Finite-difference methods of the method table computed in the kernel (with the exact
 gradient, :data:`~constraint_lab.gradients.EXACT_METHOD`): the table's offsets, default
-steps and ``binary_step`` rounding, the quotients of :mod:`constraint_lab.gradients.quotients`.  Complex step has no Warp
-type; a method added to the table later runs on numpy until it has a combine line here."""
+steps and ``binary_step`` rounding, the quotients of
+:mod:`constraint_lab.gradients.quotients`.  Complex step has no Warp type; a method added to
+the table later runs on numpy until it has a combine line here."""
 
 
 NOISE = NOISE_ULPS * EPS  # a difference below this is rounding (gradients.quotients.quotient)
