@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import NotTraceable, SceneError
 from ..gradients import EXACT_METHOD, METHODS
+from ..gradients import quotients
 from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
 from ..gradients.steps import EPS, relative_step
 from .backends import Backend
@@ -51,10 +52,13 @@ from .schemes import Plan, Scheme
 
 __all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
 
-_COMBINE = {  # gradients.quotients, written for one coordinate: v<k> = C(x + offsets[k] h)
-    "forward": ["g[r * N + j] = quotient(v0[r], f0[r], y0 - xj)"],
-    "central": ["g[r * N + j] = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))"],
-    "richardson": ["full = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))",
+# The combine functions of gradients.quotients, written in Warp for one coordinate
+# (v<k> = C(x + offsets[k] h)).  Keyed by the method table's combine function, not by method
+# name: a method whose combine has no Warp version here is refused by the backend, clearly.
+_COMBINE = {
+    quotients.forward: ["g[r * N + j] = quotient(v0[r], f0[r], y0 - xj)"],
+    quotients.central: ["g[r * N + j] = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))"],
+    quotients.richardson: ["full = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))",
                    "half = quotient(v2[r], v3[r], (y2 - xj) - (y3 - xj))",
                    "g[r * N + j] = (wp.float64(4.0) * half - full) / wp.float64(3.0)"],
 }
@@ -91,8 +95,8 @@ def _extrapolated_combine() -> list[str]:
     return lines + ["g[r * N + j] = best"]
 
 
-_COMBINE["extrapolated"] = _extrapolated_combine()
-FD_KERNELS = tuple(m for m in METHODS.fd if m in _COMBINE)
+_COMBINE[quotients.extrapolated] = _extrapolated_combine()
+FD_KERNELS = tuple(m for m in METHODS.fd if METHODS[m].combine in _COMBINE)
 """Finite-difference methods of the method table computed in the kernel (with the exact
 gradient, :data:`~constraint_lab.gradients.EXACT_METHOD`): the table's offsets, default
 steps and ``binary_step`` rounding, the quotients of
@@ -254,7 +258,7 @@ def module_source(constraint, d: int) -> str:
             src += [f"        y{k} = xj + {shift}",
                     f"        v{k} = {F}_value(shifted(x, j, y{k}), p)"]
         src.append("        for r in range(ROWS):")
-        src += ["            " + line for line in _COMBINE[method]]
+        src += ["            " + line for line in _COMBINE[METHODS[method].combine]]
         src.append("    return g")
 
     def overflow_check(no_dlam: str) -> list[str]:
