@@ -152,7 +152,9 @@ def crash():
     raise RuntimeError("thread exploded")
 
 threading.Thread(target=worker, name="plugin-worker").start()  # non-daemon
-threading.Thread(target=crash, name="plugin-crash").start()
+crashing = threading.Thread(target=crash, name="plugin-crash")
+crashing.start()
+crashing.join()  # the crash happens while the CLI runs (under load it could come after it exits)
 
 @cl.constraint(arity=2, dims=(2,))
 def threaded(a, b, rest):
