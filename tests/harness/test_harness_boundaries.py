@@ -119,3 +119,32 @@ def test_a_configuration_that_never_converges_counts_max_iterations():
     out = conv.isolated_projection(never, X0, {"rest": 0.0}, "symbolic", g_ref)
     assert out["iterations"] == conv.MAX_ITERATIONS
     assert out["converged"] == 0.0
+
+
+def test_relative_errors_are_nan_exactly_where_they_mean_nothing():
+    ref = np.ones((4, 1, 1, 2))
+    g = np.ones((4, 1, 1, 2))
+    g[1, 0, 0, 0] = np.inf       # gradient not finite, reference fine
+    ref[2] = 0.0                 # reference zero: no relative error
+    ref[3, 0, 0, 1] = np.inf     # reference not finite
+    with np.errstate(all="ignore"):
+        err = mt.relative_errors(g, ref)
+    assert err[0] == 0.0 and np.isnan(err[1:]).all()
+
+
+def test_nonfinite_count_counts_configurations():
+    g = np.zeros((5, 1, 2, 3))
+    g[[0, 2, 3], 0, 1, 2] = np.nan
+    assert mt.nonfinite_count(g) == 3
+
+
+def test_order_window_and_triples_reject_what_they_must():
+    steps = np.array([1e-1, 1e-2, 1e-3])
+    # an exactly-zero error is not the best error (log 0): only one step is left above 1e-4
+    assert mt.observed_order(steps, np.array([1e-2, 1e-4, 0.0])) is None
+    # no strictly decreasing triple: not increasing first, not rising at the end, no wrap-around
+    assert mt.convergence_order(np.array([1e-3, 1e-2, 1e-4])) is None
+    assert mt.convergence_order(np.array([1e-1, 1e-2, 1e-1])) is None
+    assert mt.convergence_order(np.array([1e-2, 1e-3, 1e-3, 1.0])) is None
+    # a history that starts below the floor converged already, whatever follows
+    assert mt.linear_rate(np.array([1e-14, 1.0])) == 0.0
