@@ -148,3 +148,15 @@ def test_order_window_and_triples_reject_what_they_must():
     assert mt.convergence_order(np.array([1e-2, 1e-3, 1e-3, 1.0])) is None
     # a history that starts below the floor converged already, whatever follows
     assert mt.linear_rate(np.array([1e-14, 1.0])) == 0.0
+
+
+def test_counts_follow_the_leading_axis_and_the_floor_edge():
+    g = np.zeros((4, 2))
+    g[0, 1] = np.inf  # one configuration of four; a wrong axis would count 1 of 2 pairs
+    g2 = np.zeros((2, 3))
+    g2[1, 0] = np.nan
+    assert mt.nonfinite_count(g) == 1 and mt.nonfinite_count(g2) == 1
+    g3 = np.zeros((2, 4))
+    g3[0, 0] = g3[0, 3] = np.nan  # two bad entries, one configuration
+    assert mt.nonfinite_count(g3) == 1
+    assert mt.linear_rate(np.array([mt.RESIDUAL_FLOOR, 1.0])) == 0.0  # exactly at the floor
