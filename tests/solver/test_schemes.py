@@ -209,3 +209,14 @@ def test_symbolic_gradient_of_an_untraceable_constraint_is_named():
     scene.add(branchy, [[0, 1]], rest=0.5)
     with pytest.raises(cl.NotTraceable, match="branchy"):
         cl.Solver(scene, gradient="symbolic")
+
+
+def test_the_jacobi_scheme_defaults_to_the_documented_relaxation():
+    # 1.5 is the default the Solver documents; the scheme built on its own (SCHEMES, a
+    # backend, a test) or from settings that leave it out must use the same factor
+    from constraint_lab.solver.schemes import Jacobi, make_scheme
+
+    assert SCHEMES["jacobi"]().relaxation == 1.5
+    assert Jacobi.from_settings().relaxation == 1.5
+    assert make_scheme("jacobi").relaxation == 1.5
+    assert repr(make_scheme("jacobi")) == "<scheme jacobi relaxation=1.5>"
