@@ -95,3 +95,20 @@ def test_box_keeps_falling_particles_in_a_container(stdlib):
     assert np.all(scene.positions > -1e-6) and np.all(scene.positions < 1.0 + 1e-6)
     np.testing.assert_allclose(scene.positions[:, 1], 0.0, atol=1e-4)
     np.testing.assert_allclose(scene.positions[:, 0], x[:, 0], atol=1e-9)  # no sideways push
+
+
+def test_a_satisfied_row_coupled_to_an_active_one_drops_out_of_the_block_system():
+    # the box's rows are decoupled (a diagonal Jacobian), so this is written by hand with
+    # xpbd_update: one point in 2-D, rows g_0 = (1, 0) (C_0 = -1, violated) and g_1 =
+    # (0.5, 1) (C_1 = 1, satisfied, no push yet); J J^T couples them (off-diagonal 0.5).
+    # Row 1 is not in the active set, so row 0 is projected as if alone: dlam_0 = -C_0 /
+    # |g_0|^2 = 1, dx = g_0 dlam_0 = (1, 0).  Keeping the coupling to the inactive row
+    # would solve [[1, 0.5], [0.5, 1]] instead and move 4/3.
+    from constraint_lab.solver.kernel import xpbd_update
+
+    C = np.array([[-1.0, 1.0]])
+    G = np.array([[[[1.0, 0.0]], [[0.5, 1.0]]]])  # (k, rows, arity, d)
+    lam = np.zeros((1, 2))
+    dx = xpbd_update(C, G, np.ones((2, 1)), lam, inequality=True)
+    np.testing.assert_allclose(dx[:, 0], [1.0, 0.0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(lam[0], [1.0, 0.0], rtol=1e-12, atol=1e-15)
