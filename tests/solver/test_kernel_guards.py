@@ -175,3 +175,29 @@ def test_small_but_regular_gradients_are_projected():
     dxv = xpbd_update(np.array([[1e-4, 2e-4]]), Gv, np.ones((2, 1)), lamv)
     np.testing.assert_allclose(dxv[:, 0], [-0.01, -0.02], rtol=1e-12)
     np.testing.assert_allclose(lamv[0], [-1.0, -2.0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("g_bad,w_bad,why", [
+    ((0.0, 0.0), (1.0, 1.0), "zero gradient"),
+    ((1.0, -1.0), (0.0, 0.0), "all particles pinned"),
+])
+def test_a_skipped_inequality_keeps_the_push_it_had(g_bad, w_bad, why):
+    # a satisfied inequality (C = 1) that pushed in an earlier iteration (lam = 0.5): when it
+    # is skipped its multiplier is left alone, not released to 0 (-C / 0 = -inf, which the
+    # clamp would turn into dlam = -lam if the instance were not masked out first)
+    C, G, wT = scalar_case(1.0, g_bad, w_bad)
+    lam = np.array([[0.5], [0.0]])
+    dx = xpbd_update(C, G, wT, lam, inequality=True)
+    assert dx.tolist() == [[0.0, 0.0], [0.0, 0.0]], why
+    assert lam[:, 0].tolist() == [0.5, 0.0], why
+
+
+def test_an_overflowing_correction_is_skipped_in_a_block_of_one():
+    # the overflow guard masks instances (columns of the coordinate-major corrections), not
+    # coordinates: a block of one instance with two coordinates; dlam = -1e250 is finite but
+    # the light particle's dx = 1e300 * 1e-200 * dlam is not
+    C = np.array([[HUGE]])
+    G = np.array([[[[1e-200], [1.0]]]])
+    lam = np.zeros((1, 1))
+    dx = xpbd_update(C, G, np.array([[1e300], [1.0]]), lam)
+    assert dx.tolist() == [[0.0], [0.0]] and lam.tolist() == [[0.0]]

@@ -220,16 +220,26 @@ def test_the_jacobi_scheme_defaults_to_the_documented_relaxation():
     assert Jacobi.from_settings().relaxation == 1.5
     assert make_scheme("jacobi").relaxation == 1.5
     assert repr(make_scheme("jacobi")) == "<scheme jacobi relaxation=1.5>"
+    # device backends read this flag instead of calling sweep(): Jacobi's blocks all start
+    # from the positions of the start of the sweep, the Gauss-Seidel schemes' do not
+    assert SCHEMES["jacobi"].simultaneous is True
+    assert SCHEMES["colored"].simultaneous is False and SCHEMES["gauss-seidel"].simultaneous is False
 
 
 @pytest.mark.parametrize("scheme", tuple(SCHEMES))
 def test_the_sweep_residual_counts_every_instance_first_and_last(scheme):
     # instance 0 (particles 0-1, both pinned, 2 apart, rest 1) cannot be projected and stays
     # violated by 1; instance 1 (particles 2-3) is satisfied.  The residual each sweep reports
-    # is the plan's own chunked evaluation: it must be the scene's, instance 0 included.
+    # is the plan's own chunked evaluation: it must be the scene's, instance 0 included.  An
+    # instance with no movable particle is no reason for a warning (Jacobi counts 0 instances
+    # touching its movable particles: no division by that zero).
+    import warnings
+
     x = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     scene = cl.Scene(x, inv_mass=[0.0, 0.0, 1.0, 1.0])
     scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
-    history = cl.Solver(scene, scheme=scheme).project(iterations=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        history = cl.Solver(scene, scheme=scheme).project(iterations=2)
     assert history == [pytest.approx(1.0, rel=1e-12)] * 2
     assert scene.residual() == pytest.approx(1.0, rel=1e-12)
