@@ -175,6 +175,14 @@ def test_small_but_regular_gradients_are_projected():
     dxv = xpbd_update(np.array([[1e-4, 2e-4]]), Gv, np.ones((2, 1)), lamv)
     np.testing.assert_allclose(dxv[:, 0], [-0.01, -0.02], rtol=1e-12)
     np.testing.assert_allclose(lamv[0], [-1.0, -2.0], rtol=1e-12)
+    # J = 1e-4 I, A = 1e-8 I: det 1e-16 is small in absolute terms but the block is perfectly
+    # conditioned; the singularity test is relative to the block's own scale (its mean
+    # diagonal), so this is projected too: dlam = -C / 1e-8, dx = J dlam = -C / 1e-4
+    Gv[0, :, 0, :] = 1e-4 * np.eye(2)
+    lamv = np.zeros((1, 2))
+    dxv = xpbd_update(np.array([[1e-8, 2e-8]]), Gv, np.ones((2, 1)), lamv)
+    np.testing.assert_allclose(dxv[:, 0], [-1e-4, -2e-4], rtol=1e-12)
+    np.testing.assert_allclose(lamv[0], [-1.0, -2.0], rtol=1e-12)
 
 
 @pytest.mark.parametrize("g_bad,w_bad,why", [

@@ -243,3 +243,18 @@ def test_the_sweep_residual_counts_every_instance_first_and_last(scheme):
         history = cl.Solver(scene, scheme=scheme).project(iterations=2)
     assert history == [pytest.approx(1.0, rel=1e-12)] * 2
     assert scene.residual() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_make_scheme_names_the_choices_for_an_unknown_or_unhashable_name():
+    from constraint_lab.errors import SceneError
+    from constraint_lab.solver.schemes import make_scheme
+
+    for bad in ("sor", ["colored"]):
+        with pytest.raises(SceneError, match="unknown scheme .*choose from gauss-seidel, colored, jacobi"):
+            make_scheme(bad)
+
+
+@pytest.mark.parametrize("scheme", tuple(SCHEMES))
+def test_a_scene_without_constraints_has_residual_zero(scheme):
+    scene = cl.Scene(np.zeros((2, 2)))
+    assert cl.Solver(scene, scheme=scheme).project(iterations=2) == [0.0, 0.0]
