@@ -209,3 +209,14 @@ def test_an_overflowing_correction_is_skipped_in_a_block_of_one():
     lam = np.zeros((1, 1))
     dx = xpbd_update(C, G, np.array([[1e300], [1.0]]), lam)
     assert dx.tolist() == [[0.0], [0.0]] and lam.tolist() == [[0.0]]
+
+
+def test_a_vector_block_with_fewer_rows_than_dimensions():
+    # one point in 3-D, two rows (g_0 = e_x, g_1 = e_y), w = 0.5: A = 0.5 I, dlam = -C / 0.5,
+    # dx = w J^T dlam = -C on the two constrained axes, nothing on z
+    G = np.zeros((1, 2, 1, 3))
+    G[0, 0, 0, 0] = G[0, 1, 0, 1] = 1.0
+    lam = np.zeros((1, 2))
+    dx = xpbd_update(np.array([[1.0, 2.0]]), G, np.full((3, 1), 0.5), lam)
+    np.testing.assert_allclose(dx[:, 0], [-1.0, -2.0, 0.0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(lam[0], [-2.0, -4.0], rtol=1e-12)

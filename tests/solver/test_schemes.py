@@ -258,3 +258,17 @@ def test_make_scheme_names_the_choices_for_an_unknown_or_unhashable_name():
 def test_a_scene_without_constraints_has_residual_zero(scheme):
     scene = cl.Scene(np.zeros((2, 2)))
     assert cl.Solver(scene, scheme=scheme).project(iterations=2) == [0.0, 0.0]
+
+
+def test_the_residual_of_a_batch_longer_than_one_chunk_counts_every_chunk():
+    # more instances than RESIDUAL_CHUNK: the residual is evaluated chunk by chunk; the only
+    # violated instance (all are pinned, so nothing moves) sits in the second chunk
+    from constraint_lab.solver.schemes import RESIDUAL_CHUNK
+
+    k = RESIDUAL_CHUNK + 1000
+    x = np.zeros((2 * k, 2))
+    x[1::2, 0] = 1.0                      # every pair 1 apart: satisfied at rest 1
+    x[2 * (RESIDUAL_CHUNK + 500) + 1, 0] = 3.0  # one pair 3 apart: violated by 2
+    scene = cl.Scene(x, inv_mass=np.zeros(2 * k))
+    scene.add(distance, np.arange(2 * k).reshape(k, 2), rest=1.0)
+    assert cl.Solver(scene, scheme="colored").project(iterations=1) == [pytest.approx(2.0, rel=1e-12)]
