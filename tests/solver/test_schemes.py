@@ -272,3 +272,12 @@ def test_the_residual_of_a_batch_longer_than_one_chunk_counts_every_chunk():
     scene = cl.Scene(x, inv_mass=np.zeros(2 * k))
     scene.add(distance, np.arange(2 * k).reshape(k, 2), rest=1.0)
     assert cl.Solver(scene, scheme="colored").project(iterations=1) == [pytest.approx(2.0, rel=1e-12)]
+
+
+def test_plan_colors_add_up_the_blocks_of_every_batch_of_a_name():
+    # serial Gauss-Seidel keeps one batch per group and one block per instance: two groups of
+    # the same constraint (2 and 3 instances) are 5 blocks of "distance"
+    scene = cl.Scene(np.arange(12.0).reshape(6, 2))
+    scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
+    scene.add(distance, [[1, 2], [3, 4], [4, 5]], rest=1.0)
+    assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 5}
