@@ -168,6 +168,12 @@ def test_small_but_regular_gradients_are_projected():
     dx = xpbd_update(C, G, np.ones((2, 1)), lam)
     np.testing.assert_allclose(dx[:, 0], [-0.005, 0.005], rtol=1e-12)
     assert lam[0, 0] == pytest.approx(-0.5, rel=1e-12)
+    # far smaller, but still far above DEGENERATE: |g|^2 = 1e-240, C = 1e-130, dlam = -1e110
+    # (dlam / |g|^2 would overflow; only the step itself, -C / g = -1e-10, matters)
+    lam = np.zeros((1, 1))
+    dx = xpbd_update(np.array([[1e-130]]), np.array([[[[1e-120], [0.0]]]]), np.ones((2, 1)), lam)
+    np.testing.assert_allclose(dx[:, 0], [-1e-10, 0.0], rtol=1e-12)
+    assert lam[0, 0] == pytest.approx(-1e110, rel=1e-12)
     # the vector block: J = 0.01 I, A = 1e-4 I (det 1e-8, well conditioned for its size)
     Gv = np.zeros((1, 2, 1, 2))
     Gv[0, :, 0, :] = 0.01 * np.eye(2)
