@@ -24,7 +24,12 @@ import shutil
 import stat
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
+
+try:  # advisory locks for concurrent appends; absent on Windows
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
 
 
 def _real_target(path: str | os.PathLike) -> Path:
@@ -116,18 +121,43 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     write_bytes(path, text.encode("utf-8"))
 
 
-def append_once(path: str | os.PathLike, data: bytes) -> None:
+def append_once(path: str | os.PathLike, data: bytes | Callable[[bytes], bytes],
+                tail_bytes: int = 0) -> None:
     """Append ``data`` to ``path`` in one ``O_APPEND`` write, so concurrent writers (several
     CI steps sharing ``$GITHUB_STEP_SUMMARY``) never lose each other's entries: a
-    read-then-rewrite would keep only the last."""
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    read-then-rewrite would keep only the last.
+
+    ``data`` may be a function of the file's last ``tail_bytes`` bytes (``b""`` for a new or
+    special file), e.g. to start with a newline when the file does not end in one.  Reading
+    the tail and appending happen under an exclusive ``flock`` where the platform has one:
+    without it another writer's half-finished write could be read as the end of the file.
+    """
     try:
+        fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o666)
+        readable = True
+    except PermissionError:  # a write-only file: append without looking at its end
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        readable = False
+    try:
+        if fcntl is not None:
+            with contextlib.suppress(OSError):  # a file system without locks: append anyway
+                fcntl.flock(fd, fcntl.LOCK_EX)
+        if callable(data):
+            data = data(_tail(fd, tail_bytes) if readable else b"")
         view = memoryview(data)
         while view:  # a regular file takes it in one write; a pipe may need more
             written = os.write(fd, view)
             view = view[written:]
     finally:
-        os.close(fd)
+        os.close(fd)  # closing releases the lock
+
+
+def _tail(fd: int, size: int) -> bytes:
+    info = os.fstat(fd)
+    if size <= 0 or not stat.S_ISREG(info.st_mode):
+        return b""
+    start = max(0, info.st_size - size)
+    return os.pread(fd, info.st_size - start, start)
 
 
 def dumps_json(obj: Any) -> str:

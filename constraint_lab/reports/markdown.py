@@ -45,27 +45,19 @@ def append_step_summary(text: str, environ=os.environ, warn=None) -> str | None:
     path = environ.get("GITHUB_STEP_SUMMARY")
     if not path:
         return None
-    tail = _tail(path)
-    if warn is not None and not _is_utf8(tail):
-        warn(f"$GITHUB_STEP_SUMMARY {path} is not UTF-8 text; appended this section anyway")
-    sep = "\n" if tail and not tail.endswith(b"\n") else ""
-    append_once(path, (sep + text).encode("utf-8"))
+
+    def section(tail: bytes) -> bytes:
+        if warn is not None and not _is_utf8(tail):
+            warn(f"$GITHUB_STEP_SUMMARY {path} is not UTF-8 text; appended this section anyway")
+        sep = "\n" if tail and not tail.endswith(b"\n") else ""
+        return (sep + text).encode("utf-8")
+
+    append_once(path, section, tail_bytes=SUMMARY_CHECKED_BYTES)
     return path
 
 
 SUMMARY_CHECKED_BYTES = 1 << 16
 """How much of an existing step summary is read to check it is UTF-8 (its end)."""
-
-
-def _tail(path: str) -> bytes:
-    try:
-        with open(path, "rb") as f:
-            f.seek(0, os.SEEK_END)
-            size = f.tell()
-            f.seek(max(0, size - SUMMARY_CHECKED_BYTES))
-            return f.read(SUMMARY_CHECKED_BYTES)
-    except FileNotFoundError:
-        return b""
 
 
 def _is_utf8(data: bytes) -> bool:
