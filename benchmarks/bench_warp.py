@@ -62,22 +62,83 @@ def analytic_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: 
         x[b] = x[b] + (w[b] * s) * d
 
 
-class AnalyticWarp:
-    """The reference: the hand-written kernel, one recorded launch per color."""
+@wp.func
+def distance_value(pa: wp.vec3d, pb: wp.vec3d, rest: wp.float64):
+    return wp.length(pa - pb) - rest
 
-    def __init__(self, x0: np.ndarray, inv_mass: np.ndarray, colors: list[np.ndarray]):
+
+@wp.kernel
+def central_fd_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
+                     rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64), offset: int):
+    """The same PBD update with the gradient by central differences in the kernel, written by
+    hand: the six coordinates perturbed by +-h, h = 6e-6 |a - b| / 2 (the cube-root-of-eps
+    step, relative to the configuration's size).  What a Warp user who does not derive the
+    gradient writes: the floor for any black-box central difference of this error function."""
+    t = offset + wp.tid()
+    a = i[t]
+    b = j[t]
+    pa = x[a]
+    pb = x[b]
+    r = rest[t]
+    c = distance_value(pa, pb, r)
+    h = wp.float64(6.0554544523933395e-06) * wp.length(pa - pb) * wp.float64(0.5)
+    ga = wp.vec3d()
+    gb = wp.vec3d()
+    for k in range(3):
+        e = wp.vec3d()
+        e[k] = h
+        ga[k] = (distance_value(pa + e, pb, r) - distance_value(pa - e, pb, r)) / (h + h)
+        gb[k] = (distance_value(pa, pb + e, r) - distance_value(pa, pb - e, r)) / (h + h)
+    s = c / (w[a] * wp.dot(ga, ga) + w[b] * wp.dot(gb, gb))
+    if wp.isfinite(s):
+        x[a] = pa - (w[a] * s) * ga
+        x[b] = pb - (w[b] * s) * gb
+
+
+@wp.kernel
+def xpbd_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
+               rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64),
+               compliance: wp.array(dtype=wp.float64), lam: wp.array(dtype=wp.float64),
+               inv_dt2: wp.float64, offset: int):
+    """XPBD by hand with the analytic gradient (as in Warp's own ``integrator_xpbd`` springs):
+    the multiplier, compliance alpha / h^2 and a zero-length guard -- the bookkeeping the
+    generated kernels do too, without their degenerate-instance and overflow tests."""
+    t = offset + wp.tid()
+    a = i[t]
+    b = j[t]
+    d = x[a] - x[b]
+    length = wp.length(d)
+    if length > wp.float64(0.0):
+        n = d / length
+        at = compliance[t] * inv_dt2
+        dlam = (-(length - rest[t]) - at * lam[t]) / (w[a] + w[b] + at)
+        lam[t] = lam[t] + dlam
+        x[a] = x[a] + (w[a] * dlam) * n
+        x[b] = x[b] - (w[b] * dlam) * n
+
+
+class AnalyticWarp:
+    """The reference: the hand-written kernel, one recorded launch per color; ``kernel`` one
+    of the hand-written kernels above."""
+
+    def __init__(self, x0: np.ndarray, inv_mass: np.ndarray, colors: list[np.ndarray], kernel=analytic_color):
         i = np.concatenate([c[:, 0] for c in colors]).astype(np.int32)
         j = np.concatenate([c[:, 1] for c in colors]).astype(np.int32)
         self.x = wp.zeros(len(x0), dtype=wp.vec3d, device="cpu")
         args = [self.x, wp.array(i, device="cpu"), wp.array(j, device="cpu"),
                 wp.array(np.linalg.norm(x0[i] - x0[j], axis=1), dtype=wp.float64, device="cpu"),
                 wp.array(inv_mass, dtype=wp.float64, device="cpu")]
+        if kernel is xpbd_color:
+            self.lam = wp.zeros(len(i), dtype=wp.float64, device="cpu")
+            args += [wp.zeros(len(i), dtype=wp.float64, device="cpu"), self.lam, 1.0]
         offsets = np.cumsum([0] + [len(c) for c in colors])
-        self.cmds = [wp.launch(analytic_color, dim=int(offsets[k + 1] - offsets[k]), inputs=[*args, int(offsets[k])],
+        self.cmds = [wp.launch(kernel, dim=int(offsets[k + 1] - offsets[k]), inputs=[*args, int(offsets[k])],
                                device="cpu", record_cmd=True) for k in range(len(colors))]
 
     def run(self, start: np.ndarray, sweeps: int) -> np.ndarray:
         self.x.assign(start)
+        if hasattr(self, "lam"):
+            self.lam.zero_()
         for _ in range(sweeps):
             for cmd in self.cmds:
                 cmd.launch()
@@ -99,6 +160,8 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
     start = scene.positions.copy()
     k = sum(len(c) for c in colors)
     ref = AnalyticWarp(x0, scene.inv_mass, colors)
+    by_hand = {"hand-written central FD warp": AnalyticWarp(x0, scene.inv_mass, colors, central_fd_color),
+               "hand-written XPBD warp": AnalyticWarp(x0, scene.inv_mass, colors, xpbd_color)}
 
     def solver_runs(backend: str, scheme: str, gradient: str):
         kw = {"device": "cpu"} if backend == "warp" else {}
@@ -129,17 +192,20 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
         impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient)
     impls["numpy colored central"] = solver_runs("numpy", "colored", "central")
 
-    times: dict[str, list[float]] = {"analytic warp (ref)": []}
+    times: dict[str, list[float]] = {"analytic warp (ref)": [], **{name: [] for name in by_hand}}
     for name in impls:
         times[name + " | project"] = []
         times[name + " | sweeps"] = []
-    ref.run(start, sweeps)  # warm (compiled before timing)
+    for hand in [ref, *by_hand.values()]:
+        hand.run(start, sweeps)  # warm (compiled before timing)
     for name, (project, sweeps_only, _) in impls.items():
         project()
         sweeps_only()
     ref_x = ref.run(start, sweeps)
     for r in range(repeats):  # interleaved rounds: load on a shared machine hits every column
         timed(lambda: ref.run(start, sweeps), times["analytic warp (ref)"])
+        for name, hand in by_hand.items():
+            timed(lambda: hand.run(start, sweeps), times[name])
         for name, (project, sweeps_only, _) in impls.items():
             if name.startswith("numpy") and r >= numpy_repeats:
                 continue
@@ -151,7 +217,9 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
     print(f"\n{N}x{N} cloth, 3D: {k} constraints, {len(colors)} colors, {sweeps} sweeps, "
           f"device cpu ({ci} constraint-iterations)")
     print(f"{'implementation':44s} {'ms':>9s} {'ns/c-it':>8s} {'x ref':>7s}  final residual")
-    print(f"{'analytic warp (ref)':44s} {t_ref * 1e3:9.2f} {t_ref / ci * 1e9:8.1f} {1.0:7.2f}")
+    for name in ["analytic warp (ref)", *by_hand]:
+        t = best[name]
+        print(f"{name:44s} {t * 1e3:9.2f} {t / ci * 1e9:8.1f} {t / t_ref:7.2f}")
     for name, (_, _, out) in impls.items():
         for col in ("project", "sweeps"):
             t = best[f"{name} | {col}"]
@@ -172,6 +240,11 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
           f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]")
     print(f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
           f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]")
+    print("beside the targets, against the other hand-written kernels:")
+    print(f"  warp colored central / hand-written central FD = "
+          f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}")
+    print(f"  warp colored symbolic / hand-written XPBD = "
+          f"{ratio(f'warp colored symbolic | {s}', 'hand-written XPBD warp'):.2f}")
     print(f"  warp gauss-seidel / warp colored (central) = "
           f"{ratio(f'warp gauss-seidel central | {s}', f'warp colored central | {s}'):.2f}  (<= 3)")
 

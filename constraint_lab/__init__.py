@@ -46,13 +46,17 @@ __all__ = [
 ]
 
 
-def report(names=None, dims=None, samples: int = 64, seed: int = 0, registry=None):
+def report(names=None, dims=None, samples: int = 64, seed: int = 0, registry=None, *,
+           backend: str = "numpy", device: str | None = None):
     """Measure constraints like ``constraint-lab report``; a :class:`~constraint_lab.reports.notebook.Report`
     with the JSON document (``.json``), ``to_html()``, ``to_markdown()`` and ``_repr_html_``
-    (a notebook shows the table and plots inline).  See :func:`constraint_lab.reports.notebook.report`."""
+    (a notebook shows the table and plots inline).  ``backend``/``device`` run the
+    coupled-system solver (``"warp"``: compiled kernels).  See
+    :func:`constraint_lab.reports.notebook.report`."""
     from .reports.notebook import report as _report  # the harness loads with the first report
 
-    return _report(names, dims=dims, samples=samples, seed=seed, registry=registry)
+    return _report(names, dims=dims, samples=samples, seed=seed, registry=registry, backend=backend,
+                   device=device)
 
 
 def __getattr__(name: str):

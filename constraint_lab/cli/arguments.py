@@ -72,6 +72,17 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no progress on stderr")
 
 
+def add_backend_arguments(parser: argparse.ArgumentParser, *, what: str) -> None:
+    """``--backend NAME`` and ``--device D``: what runs ``what`` (a solver's choices)."""
+    from ..solver import BACKENDS
+
+    parser.add_argument("--backend", choices=list(BACKENDS), default="numpy",
+                        help=f"backend of {what}: numpy (the reference, default) or warp (compiled "
+                             "kernels; needs the [warp] extra)")
+    parser.add_argument("--device", metavar="D",
+                        help="backend device, e.g. cpu, cuda, cuda:1 (warp; default: Warp's default)")
+
+
 def run_options(args: argparse.Namespace, stderr) -> dict:
     """``run_report`` keywords from :func:`add_run_arguments`' options: jobs, timeout and the
     progress display on ``stderr``."""

@@ -40,13 +40,14 @@ def timeout_entry(c: "Constraint", d: int, plugin: str | None, seconds: float) -
 
 
 def measure_one(c: "Constraint", d: int, plugin: str | None, *, samples: int, seed: int,
-                timeout: float | None) -> dict[str, Any]:
+                timeout: float | None, backend: str = "numpy", device: str | None = None) -> dict[str, Any]:
     """One entry, within ``timeout`` seconds when given."""
     from .run import report_entry
 
     try:
         with time_limit(timeout):
-            return report_entry(c, d, samples=samples, seed=seed, plugin=plugin)
+            return report_entry(c, d, samples=samples, seed=seed, plugin=plugin, backend=backend,
+                                device=device)
     except EntryTimeout:
         return timeout_entry(c, d, plugin, timeout)  # type: ignore[arg-type]
 
@@ -63,18 +64,22 @@ def _finished(entry: dict[str, Any]) -> str:
 
 def measure_entries(work: Sequence[tuple["Constraint", int, str | None]], *, samples: int, seed: int,
                     jobs: int = 1, timeout: float | None = None,
-                    progress: Progress | None = None) -> list[dict[str, Any]]:
+                    progress: Progress | None = None, backend: str = "numpy",
+                    device: str | None = None) -> list[dict[str, Any]]:
     """The entries of ``work`` ((constraint, dim, plugin source) each), in its order.
 
     ``progress(done, total, label)`` is called before an entry starts (``label`` the entry,
     ``done`` the entries finished so far) and when one finishes (``done`` one more, ``label``
     the entry with its outcome and time); ``jobs`` > 1 measures in that many processes.
+    ``backend``/``device`` run the coupled-system solver (``cl.Solver``'s).
     """
     total = len(work)
-    settings = {"samples": samples, "seed": seed, "timeout": timeout}
+    settings = {"samples": samples, "seed": seed, "timeout": timeout, "backend": backend, "device": device}
     jobs = max(1, min(int(jobs), total)) if total else 1
     if jobs > 1 and "fork" not in multiprocessing.get_all_start_methods():
         jobs = 1  # no fork (Windows): a fresh interpreter could not rebuild the plugins
+    if jobs > 1 and device is not None and str(device).startswith("cuda"):
+        jobs = 1  # a CUDA context does not survive fork: one process drives the GPU
     results: list[dict[str, Any] | None] = [None] * total
     if jobs == 1:
         for i, (c, d, plugin) in enumerate(work):

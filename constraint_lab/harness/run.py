@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable
 import numpy as np
 
 from ..authoring.determinism import check_batch_independent, check_deterministic
-from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError
+from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError, NotTraceable
 from ..validation import is_integer
 from ..gradients import EXACT_METHOD, METHODS
 from . import convergence as conv
@@ -77,6 +77,8 @@ def run_report(
     progress: Progress | None = None,
     jobs: int = 1,
     timeout: float | None = None,
+    backend: str = "numpy",
+    device: str | None = None,
 ) -> Document:
     """The comparison report of ``constraints`` as the JSON document (plain Python data).
 
@@ -86,7 +88,10 @@ def run_report(
     its outcome) and once at the end.  ``jobs`` > 1 measures the entries in that many
     processes, ``timeout`` fails an entry that takes longer than that many seconds
     (:mod:`~constraint_lab.harness.parallel`).  The same ``seed`` gives the same numbers (the
-    ``seconds*`` fields aside), serial or parallel.
+    ``seconds*`` fields aside), serial or parallel.  ``backend``/``device`` choose what runs
+    the coupled-system convergence run (``cl.Solver``'s: ``"warp"`` runs it as compiled
+    kernels; a constraint or method that backend cannot run is measured on numpy, with a
+    warning); every other measurement is the backend-independent harness.
 
     >>> import constraint_lab as cl
     >>> reg = cl.load(plugins_dir=False, entry_points=False)
@@ -106,22 +111,33 @@ def run_report(
     constraints = list(constraints)
     dims = None if dims is None else [int(d) for d in dims]
     check_settings(samples, seed, dims)
+    device = check_backend(backend, device)
     if timeout is not None and not (float(timeout) > 0):
         raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
     work = [(c, d, _plugin(c, registry)) for c in constraints for d in c.dims if dims is None or d in dims]
     t0 = time.perf_counter()
     entries = measure_entries(work, samples=int(samples), seed=int(seed), jobs=jobs,
-                              timeout=None if timeout is None else float(timeout), progress=progress)
+                              timeout=None if timeout is None else float(timeout), progress=progress,
+                              backend=backend, device=device)
     if progress is not None:
         progress(len(work), len(work), "")
     return Document(
         schema_version=SCHEMA_VERSION,
         constraint_lab=__version__,
-        settings=Settings(samples=int(samples), seed=int(seed), dims=dims),
+        settings=Settings(samples=int(samples), seed=int(seed), dims=dims, backend=backend, device=device),
         harness=harness_settings(),
         seconds=time.perf_counter() - t0,
         constraints=entries,
     )
+
+
+def check_backend(backend: Any, device: Any) -> Any:
+    """``device`` checked for ``backend`` (``cl.Solver``'s rules, before anything is
+    measured); :class:`~constraint_lab.SceneError` (a ``ValueError``, one sentence) for an
+    unknown backend, one that cannot be loaded, or a device it does not have."""
+    from ..solver.backends import backend_class
+
+    return backend_class(backend).check_device(device)
 
 
 def _plugin(c: "Constraint", registry) -> str | None:
@@ -140,12 +156,14 @@ def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
     )
 
 
-def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None) -> Entry:
-    """One constraint in one dimension (the JSON ``constraints[]`` object)."""
+def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None,
+                 backend: str = "numpy", device: str | None = None) -> Entry:
+    """One constraint in one dimension (the JSON ``constraints[]`` object); ``backend`` and
+    ``device`` run its coupled system (:func:`run_report`)."""
     t0 = time.perf_counter()
     entry = _skeleton(c, d, plugin)
     try:
-        _measure(entry, c, d, samples, seed)
+        _measure(entry, c, d, samples, seed, backend, device)
     except ConstraintLabError as exc:
         _fail(entry, c, d, str(exc))
     except PASS_THROUGH:
@@ -178,7 +196,8 @@ class _Phases:
             self.out[name] = self.out.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
+def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int, backend: str = "numpy",
+             device: str | None = None) -> None:
     phase = _Phases(entry.setdefault("seconds_by_phase", {}))
     with phase("sampling"):
         s = sampling.draw_samples(c, d, n, seed)
@@ -206,7 +225,7 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int) -> None:
     with phase("isolated"):
         entry["convergence"] = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
     with phase("coupled"):
-        _coupled(entry["convergence"], c, s, methods, seed, warnings)
+        _coupled(entry["convergence"], c, s, methods, seed, warnings, backend, device)
     with phase("degenerate"):
         entry["degenerate"] = _degenerate(c, s, ref, seed)
 
@@ -280,15 +299,33 @@ def _symbolic_entry(ref, s: sampling.Samples) -> SymbolicInfo:
 
 
 def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed: int,
-             warnings: list[str]) -> None:
-    """Add ``coupled_rate``/``coupled_history`` to each method's convergence entry."""
+             warnings: list[str], backend: str = "numpy", device: str | None = None) -> None:
+    """Add ``coupled_rate``/``coupled_history``/``coupled_backend`` to each method's
+    convergence entry, measured on ``backend``; what it cannot run on numpy: a method it does
+    not have (complex step on Warp), or every method of a constraint it cannot compile (an
+    untraceable one: said in a warning)."""
     try:
-        coupled = conv.coupled_rates(c, s, methods, seed)
+        coupled = {}
+        if backend != "numpy":
+            try:
+                coupled = conv.coupled_rates(c, s, methods, seed, backend=backend, device=device)
+            except NotTraceable as exc:
+                warnings.append(f"coupled system measured on the numpy backend: the {backend} backend "
+                                f"cannot run it ({getattr(exc, 'reason', exc)})")
+            for m in coupled:
+                coupled[m]["coupled_backend"] = backend
+        missing = [m for m in methods if m not in coupled]
+        if missing:
+            on_numpy = conv.coupled_rates(c, s, missing, seed)
+            for m in on_numpy:
+                on_numpy[m]["coupled_backend"] = "numpy"
+            coupled.update(on_numpy)
     except (ValueError, ConstraintError) as exc:  # the solver refused the glued scene
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": []}))
+        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [],
+                                              "coupled_backend": None}))
 
 
 def _formula_singular(ref, kind: str, s: sampling.Samples, seed: int, name: str,

@@ -57,6 +57,7 @@ class ConvergenceEntry(TypedDict):
     history: list[Optional[float]]
     coupled_rate: Contract[Optional[float]]
     coupled_history: list[float]
+    coupled_backend: Optional[str]  # what ran the coupled system (None: not measured)
 
 
 class SymbolicInfo(TypedDict):
@@ -119,6 +120,8 @@ class Settings(TypedDict):
     samples: int
     seed: int
     dims: Optional[list[int]]
+    backend: str  # what ran the coupled-system convergence run ("numpy" unless chosen)
+    device: Optional[str]  # its device (None: the backend's default; numpy: always None)
 
 
 class Document(TypedDict):
@@ -151,4 +154,4 @@ def required_keys(schema: type) -> frozenset[str]:
 def failed_convergence() -> ConvergenceEntry:
     """The convergence entry of a method that was not measured (every metric ``None``)."""
     return ConvergenceEntry(iterations=None, converged=None, order=None, final_residual=None,
-                            history=[], coupled_rate=None, coupled_history=[])
+                            history=[], coupled_rate=None, coupled_history=[], coupled_backend=None)

@@ -99,13 +99,16 @@ def _scoped(css: str) -> str:
 
 
 def report(names: str | Iterable[str] | None = None, dims: Iterable[int] | None = None,
-           samples: int = 64, seed: int = 0, registry: "Registry | None" = None) -> Report:
+           samples: int = 64, seed: int = 0, registry: "Registry | None" = None, *,
+           backend: str = "numpy", device: str | None = None) -> Report:
     """Measure constraints as ``constraint-lab report`` does and return a :class:`Report`.
 
     ``names``: a name or shell glob, or several (None: every registered constraint);
     ``dims``: restrict the dimensions; ``registry``: where the names are looked up (default
     ``cl.load()``: the built-in library, entry points and the plugins folder, as the CLI finds
-    them).  A name that matches nothing raises ``LookupError`` saying what is registered.
+    them); ``backend``/``device``: what runs the coupled-system convergence run (as
+    ``--backend``/``--device``).  A name that matches nothing raises ``LookupError`` saying
+    what is registered.
     """
     from ..harness import run_report
 
@@ -117,4 +120,5 @@ def report(names: str | Iterable[str] | None = None, dims: Iterable[int] | None 
     chosen, unmatched = registry.select(patterns)
     if unmatched:
         raise LookupError(registry.no_match_message(unmatched))
-    return Report(run_report(chosen, registry=registry, dims=dims, samples=samples, seed=seed))
+    return Report(run_report(chosen, registry=registry, dims=dims, samples=samples, seed=seed,
+                             backend=backend, device=device))

@@ -82,10 +82,22 @@ def summary_row(entry: Entry) -> list[str]:
 
 
 def settings_line(doc: Document) -> str:
-    """``constraint_lab 0.1.0 · 64 samples · seed 0 · declared dims`` (Markdown and HTML)."""
+    """``constraint_lab 0.1.0 · 64 samples · seed 0 · declared dims`` (Markdown and HTML),
+    then the backend of the coupled run when it is not numpy (``· coupled on warp (cpu)``)."""
     s = doc["settings"]
     dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
-    return f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
+    return (f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
+            + backend_note(s, " · "))
+
+
+def backend_note(settings: dict, sep: str) -> str:
+    """``sep + "coupled on warp (cpu)"`` when a backend other than numpy ran the coupled
+    system, else ``""`` (a report of an older schema has no such setting)."""
+    backend = settings.get("backend") or "numpy"
+    if backend == "numpy":
+        return ""
+    device = settings.get("device")
+    return f"{sep}coupled on {backend}" + (f" ({device})" if device else "")
 
 
 def notes(doc: Document) -> list[tuple[str, str]]:

@@ -8,7 +8,8 @@ from typing import TextIO
 from ..harness.schema import Document
 from .formatting import render_table
 from ..text import printable
-from .summary import REPORT_DOC, headers, legend_lines, notes, singularity_note, summary_row, verdict
+from .summary import (REPORT_DOC, backend_note, headers, legend_lines, notes, singularity_note, summary_row,
+                      verdict)
 
 
 def render(doc: Document) -> str:
@@ -16,7 +17,7 @@ def render(doc: Document) -> str:
     s = doc["settings"]
     dims = "declared" if s["dims"] is None else "/".join(map(str, s["dims"]))
     out = [f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
-           f"dims {dims}; median relative gradient error per method\n\n"]
+           f"dims {dims}{backend_note(s, ', ')}; median relative gradient error per method\n\n"]
     out.append(render_table(headers(), [summary_row(e) for e in doc["constraints"]]))
     out.append("\n" + "".join(f"  {line}\n" for line in legend_lines(headers()[2:])))
     out.append(f"  (every metric is defined in {REPORT_DOC})\n")

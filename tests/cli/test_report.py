@@ -30,7 +30,7 @@ def test_json_to_stdout_holds_only_json_for_just_the_named_constraint(capsys):
     doc = json.loads(out)
     assert [(e["name"], e["dim"]) for e in doc["constraints"]] == [("distance", 2)]
     assert check_document(doc) == []
-    assert doc["settings"] == {"samples": 4, "seed": 0, "dims": [2]}
+    assert doc["settings"] == {"samples": 4, "seed": 0, "dims": [2], "backend": "numpy", "device": None}
     # stderr is not a terminal: a progress line per finished entry, nothing else
     assert err.startswith("constraint-lab: [1/1] distance 2D ok in ") and err.count("\n") == 1
 

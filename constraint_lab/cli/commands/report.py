@@ -9,7 +9,8 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 from __future__ import annotations
 
 from ...reports import FORMATS
-from ..arguments import add_run_arguments, add_sampling_arguments, chosen_dims, run_options
+from ..arguments import (add_backend_arguments, add_run_arguments, add_sampling_arguments, chosen_dims,
+                         run_options)
 from ..exitcodes import ExitCode
 
 HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
@@ -20,6 +21,7 @@ def add_arguments(parser) -> None:
                         help="constraint names or shell globs (default: every registered constraint)")
     add_sampling_arguments(parser)
     add_run_arguments(parser)
+    add_backend_arguments(parser, what="the coupled-system convergence run (the real solver)")
     for f in FORMATS.values():
         parser.add_argument(f"--{f.name}", metavar="PATH|-", help=f.help)
 
@@ -36,7 +38,8 @@ def run(args, ctx) -> int:
     dims = chosen_dims(args)
     constraints = ctx.select(args.names, dims)
     doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
-                     seed=args.seed, **run_options(args, ctx.stderr))
+                     seed=args.seed, backend=args.backend, device=args.device,
+                     **run_options(args, ctx.stderr))
 
     for f, dest in formats:
         ctx.write_file(dest, f.render(doc))  # '-' is stdout

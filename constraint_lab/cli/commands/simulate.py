@@ -29,7 +29,8 @@ from typing import Any
 from ...gradients import METHODS
 from ...reports.terminal import ProgressBar
 from ...simulation import WRITERS, simulate
-from ...solver import BACKENDS, SCHEMES
+from ...solver import SCHEMES
+from ..arguments import add_backend_arguments
 from ..exitcodes import CLIError, ExitCode
 
 HELP = ("run a scene; save its trajectory (.npz), an animation (.gif), a filmstrip (.png) "
@@ -70,11 +71,7 @@ def add_arguments(parser) -> None:
                         help="solver iterations per substep (default: the scene's)")
     parser.add_argument("--gradient", choices=METHODS, help="gradient method (default: central)")
     parser.add_argument("--scheme", choices=SCHEMES, help="iteration scheme (default: colored)")
-    parser.add_argument("--backend", choices=list(BACKENDS), default="numpy",
-                        help="solver backend: numpy (the reference, default) or warp (compiled "
-                             "kernels; needs the [warp] extra)")
-    parser.add_argument("--device", metavar="D",
-                        help="backend device, e.g. cpu, cuda, cuda:1 (warp; default: Warp's default)")
+    add_backend_arguments(parser, what="the solver")
     parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
                         help="a scene parameter, e.g. size=8 or stretch=strain (repeatable)")
     parser.add_argument("--out", metavar="PATH", help=f"write PATH{', PATH'.join(WRITERS)}")
