@@ -6,6 +6,10 @@ distance constraints, two corners pinned, perturbed by 10% of the spacing, 20 co
 
 * **analytic warp (ref)**: a hand-written Warp kernel with the analytic distance gradient,
   one launch per color (the 8 grid colors), float64 -- what a Warp user would write by hand;
+* **hand-written central FD warp** and **hand-written XPBD warp**: the same by hand with the
+  gradient by central differences in the kernel (the floor of any black-box central
+  difference of this function), and with the XPBD multiplier and compliance (the
+  bookkeeping the generated kernels do) -- context for the ratios, not targets;
 * **warp <scheme> <method>**: ``cl.Solver(scene, backend="warp", device="cpu", ...)`` through
   the public API, ``project(20)`` (which also evaluates the residual after every sweep: one
   more evaluation per instance) and "sweeps" (the same 20 sweeps without the residual);
