@@ -23,6 +23,7 @@ from . import convergence as conv
 from . import diagnostics, sampling
 from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
 from .parallel import measure_entries
+from .solver_cost import solver_cost
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import DPS, compute_reference
 from .schema import SCHEMA_VERSION, Document, Entry, Probe, Settings, SymbolicInfo, failed_convergence
@@ -226,6 +227,8 @@ def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int, backend: 
         entry["convergence"] = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
     with phase("coupled"):
         _coupled(entry["convergence"], c, s, methods, seed, warnings, backend, device)
+    with phase("solver cost"):
+        _solver_cost(entry["convergence"], c, s, methods, seed, warnings, backend, device)
     with phase("degenerate"):
         entry["degenerate"] = _degenerate(c, s, ref, seed)
 
@@ -326,6 +329,22 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
     for m in methods:
         convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [],
                                               "coupled_backend": None}))
+
+
+def _solver_cost(convergence: dict, c, s: sampling.Samples, methods: list[str], seed: int,
+                 warnings: list[str], backend: str, device: str | None) -> None:
+    """Add ``solver_seconds_per_constraint_iteration`` to each method's convergence entry:
+    measured on a backend other than numpy (:mod:`.solver_cost`), else None."""
+    cost: dict[str, float] = {}
+    if backend != "numpy":
+        try:
+            cost = solver_cost(c, s, methods, seed, backend=backend, device=device)
+        except NotTraceable:
+            pass  # the coupled run said so already
+        except (ValueError, ConstraintError) as exc:
+            warnings.append(f"solver cost on the {backend} backend not measured: {exc}")
+    for m in methods:
+        convergence[m]["solver_seconds_per_constraint_iteration"] = cost.get(m)
 
 
 def _formula_singular(ref, kind: str, s: sampling.Samples, seed: int, name: str,

@@ -58,6 +58,8 @@ class ConvergenceEntry(TypedDict):
     coupled_rate: Contract[Optional[float]]
     coupled_history: list[float]
     coupled_backend: Optional[str]  # what ran the coupled system (None: not measured)
+    # report --backend B: B's colored solver per constraint-iteration (harness/solver_cost.py)
+    solver_seconds_per_constraint_iteration: Optional[float]
 
 
 class SymbolicInfo(TypedDict):
@@ -154,4 +156,5 @@ def required_keys(schema: type) -> frozenset[str]:
 def failed_convergence() -> ConvergenceEntry:
     """The convergence entry of a method that was not measured (every metric ``None``)."""
     return ConvergenceEntry(iterations=None, converged=None, order=None, final_residual=None,
-                            history=[], coupled_rate=None, coupled_history=[], coupled_backend=None)
+                            history=[], coupled_rate=None, coupled_history=[], coupled_backend=None,
+                            solver_seconds_per_constraint_iteration=None)

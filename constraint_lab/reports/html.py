@@ -10,7 +10,7 @@ from ..harness.schema import Document, Entry
 from . import plots
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 from .summary import (COLUMN_HELP, REPORT_DOC, headers, legend_lines, notes, settings_line,
-                      singularity_note, summary_row, verdict)
+                      singularity_note, solver_cost_lines, summary_row, verdict)
 
 
 def _report_doc_url() -> str:
@@ -126,6 +126,10 @@ def render(doc: Document) -> str:
     singular = singularity_note(doc)
     if singular:
         note_html += f'<p class="note">{escape(singular)}</p>\n'
+    cost = solver_cost_lines(doc)
+    if cost:
+        note_html += (f"<p>{escape(cost[0])}</p><ul>" + "".join(f"<li>{escape(line)}</li>" for line in cost[1:])
+                      + "</ul>\n")
     legend = ("<details><summary>What the columns mean</summary><dl>"
               + "".join(f"<dt>{escape(line.split(': ', 1)[0])}</dt><dd>{escape(line.split(': ', 1)[1])}</dd>"
                         for line in legend_lines(headers()[2:])) + "</dl></details>\n")

@@ -9,7 +9,7 @@ from ..io import append_once
 from ..text import markdown_text
 from .formatting import markdown_cell as _cell, markdown_table
 from .summary import (REPORT_DOC, headers, legend_lines, notes, settings_line, singularity_note,
-                      summary_row, verdict)
+                      solver_cost_lines, summary_row, verdict)
 
 
 def render(doc: Document) -> str:
@@ -33,6 +33,9 @@ def render(doc: Document) -> str:
     singular = singularity_note(doc)
     if singular:
         out.append(f"\n{_cell(singular)}\n")
+    cost = solver_cost_lines(doc)
+    if cost:
+        out.append(f"\n{_cell(cost[0])}\n\n" + "".join(f"- {markdown_text(line)}\n" for line in cost[1:]))
     out.append(f"\n{verdict(doc)}\n")
     return "".join(out)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..gradients import DEFAULT_METHOD, METHODS
+from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS
 from ..harness.schema import Document, Entry
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 
@@ -134,6 +134,40 @@ def singularity_note(doc: Document) -> str | None:
     return (f"expected singularities (not problems): {where} -- there the exact gradient is "
             "undefined, or changes on a scale far below any finite-difference step, so finite "
             "differences are inaccurate close to those poses, as theory says")
+
+
+def solver_cost_lines(doc: Document) -> list[str]:
+    """A heading and one line per measured entry of the compiled solver's cost per method
+    (``report --backend warp``), or ``[]`` when the report ran on numpy.
+
+    >>> doc = {"settings": {"backend": "warp", "device": "cpu"}, "constraints": [
+    ...     {"name": "distance", "dim": 3, "status": "ok", "convergence": {
+    ...         "central": {"solver_seconds_per_constraint_iteration": 4.1e-8},
+    ...         "symbolic": {"solver_seconds_per_constraint_iteration": 1.7e-8},
+    ...         "complex": {"solver_seconds_per_constraint_iteration": None}}}]}
+    >>> print("\\n".join(solver_cost_lines(doc)))
+    solver cost on warp (cpu), ns per constraint-iteration (colored sweeps, compile excluded):
+    distance 3D: central 41, symbolic 17 (exact 2.4x faster than central)
+    """
+    note = backend_note(doc["settings"], "")
+    if not note:
+        return []
+    lines = []
+    for e in doc["constraints"]:
+        cost = {m: c.get("solver_seconds_per_constraint_iteration")
+                for m, c in (e.get("convergence") or {}).items()}
+        cost = {m: v for m, v in cost.items() if v is not None}
+        if e.get("status") != "ok" or not cost:
+            continue
+        line = f"{e['name']} {e['dim']}D: " + ", ".join(f"{m} {v * 1e9:.0f}" for m, v in cost.items())
+        fd, exact = cost.get(DEFAULT_METHOD), cost.get(EXACT_METHOD)
+        if fd and exact:
+            line += f" (exact {fd / exact:.1f}x faster than {DEFAULT_METHOD})"
+        lines.append(line)
+    if not lines:
+        return []
+    head = note.replace("coupled on ", "solver cost on ")
+    return [f"{head}, ns per constraint-iteration (colored sweeps, compile excluded):", *lines]
 
 
 def verdict(doc: Document) -> str:

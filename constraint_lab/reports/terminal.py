@@ -8,8 +8,8 @@ from typing import TextIO
 from ..harness.schema import Document
 from .formatting import render_table
 from ..text import printable
-from .summary import (REPORT_DOC, backend_note, headers, legend_lines, notes, singularity_note, summary_row,
-                      verdict)
+from .summary import (REPORT_DOC, backend_note, headers, legend_lines, notes, singularity_note,
+                      solver_cost_lines, summary_row, verdict)
 
 
 def render(doc: Document) -> str:
@@ -28,6 +28,9 @@ def render(doc: Document) -> str:
     singular = singularity_note(doc)
     if singular:
         out.append(f"\n{singular}\n")
+    cost = solver_cost_lines(doc)
+    if cost:
+        out.append("\n" + cost[0] + "\n" + "".join(f"  {printable(line)}\n" for line in cost[1:]))
     out.append(f"\n{verdict(doc)}\n")
     return "".join(out)
 

@@ -98,3 +98,68 @@ def test_notebook_report_takes_the_backend(stdlib):
     rep = cl.report("distance", dims=[2], samples=4, registry=stdlib, backend="warp", device="cpu")
     assert rep.json["settings"]["backend"] == "warp"
     assert "coupled on warp (cpu)" in rep.to_markdown()
+
+
+# ----------------------------------------------------------------- solver cost at compiled speed
+
+def test_solver_cost_is_measured_on_warp_only(distance_on_both):
+    on_numpy, on_warp = distance_on_both
+    for method, entry in on_numpy["constraints"][0]["convergence"].items():
+        assert entry["solver_seconds_per_constraint_iteration"] is None, method
+    for method, entry in on_warp["constraints"][0]["convergence"].items():
+        cost = entry["solver_seconds_per_constraint_iteration"]
+        if method in WarpBackend.GRADIENTS:
+            assert 0 < cost < 1e-3, method  # nanoseconds to microseconds, never a whole sweep
+        else:
+            assert cost is None, method  # complex step: numpy ran its coupled system, no cost
+
+
+def test_solver_cost_divides_by_instances_and_sweeps(stdlib, monkeypatch):
+    from constraint_lab.harness import sampling, solver_cost as sc
+
+    calls = []
+
+    def fake_timer(fn, n):  # runs the projection once and reports the divisor it was given
+        fn()
+        calls.append(n)
+        return float(n)
+
+    monkeypatch.setattr(sc, "seconds_per_gradient", fake_timer)
+    c = stdlib["distance"]
+    s = sampling.draw_samples(c, 2, 8, 0)
+    cost = sc.solver_cost(c, s, ["central", "complex", "symbolic"], 0, backend="warp", device="cpu")
+    _, indices, _ = sc.tiled_layout(c, s, 0)
+    assert set(cost) == {"central", "symbolic"}  # complex: not on warp
+    assert calls == [len(indices) * sc.COST_SWEEPS] * 2
+    assert cost["central"] == len(indices) * sc.COST_SWEEPS
+
+
+def test_tiled_layout_is_disjoint_copies_of_the_coupled_system(stdlib):
+    from constraint_lab.harness import sampling
+    from constraint_lab.harness.convergence import coupled_layout
+    from constraint_lab.harness.solver_cost import tiled_layout
+
+    c = stdlib["angle"]
+    s = sampling.draw_samples(c, 3, 8, 0)
+    rest, indices, given = coupled_layout(c, s, 0)
+    big_rest, big_indices, big_given = tiled_layout(c, s, 0, instances=100)
+    copies = len(big_indices) // len(indices)
+    assert copies * len(indices) == len(big_indices) >= 100 > (copies - 1) * len(indices)
+    for k in range(copies):
+        block = big_indices[k * len(indices):(k + 1) * len(indices)]
+        np.testing.assert_array_equal(block, indices + k * len(rest))  # its own particles
+        np.testing.assert_array_equal(big_rest[k * len(rest):(k + 1) * len(rest)], rest)
+    for name, v in given.items():
+        if np.ndim(v):
+            np.testing.assert_array_equal(big_given[name], np.concatenate([v] * copies))
+
+
+def test_terminal_and_markdown_show_the_cost_only_on_warp(distance_on_both):
+    from constraint_lab.reports import markdown, terminal
+
+    on_numpy, on_warp = distance_on_both
+    heading = "solver cost on warp (cpu), ns per constraint-iteration"
+    assert heading in terminal.render(on_warp) and heading in markdown.render(on_warp)
+    assert "solver cost" not in terminal.render(on_numpy) + markdown.render(on_numpy)
+    line = [ln for ln in terminal.render(on_warp).splitlines() if ln.strip().startswith("distance 2D: ")]
+    assert line and "central" in line[0] and "symbolic" in line[0] and "complex" not in line[0]
