@@ -44,12 +44,12 @@ def fd_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str, step:
     return quiet_value_and_gradient(c, X, params, method, step)[1]
 
 
-def seconds_per_gradient(fn, n: int) -> float:
-    """Best wall time of ``fn()`` over repeats (at least 3, at least ``TIMING_SECONDS``
-    in total), divided by the ``n`` gradients one call computes."""
+def seconds_per_gradient(fn, n: int, repeats: int = 3) -> float:
+    """Best wall time of ``fn()`` over repeats (at least ``repeats``, at least
+    ``TIMING_SECONDS`` in total), divided by the ``n`` gradients one call computes."""
     best = float("inf")
     spent, reps = 0.0, 0
-    while reps < 3 or spent < TIMING_SECONDS:
+    while reps < repeats or spent < TIMING_SECONDS:
         t0 = time.perf_counter()
         fn()
         dt = time.perf_counter() - t0

@@ -36,6 +36,9 @@ COST_INSTANCES = 4096
 COST_SWEEPS = 10
 """Sweeps per timed projection."""
 
+COST_REPEATS = 5
+"""Timed projections per method (the best counts: a busy machine only slows some)."""
+
 
 def tiled_layout(c: "Constraint", samples: Samples, seed: int, instances: int = COST_INSTANCES):
     """The coupled layout (:func:`.convergence.coupled_layout`) copied side by side to about
@@ -81,6 +84,6 @@ def solver_cost(c: "Constraint", samples: Samples, methods: list[str], seed: int
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             project()  # compiles (once per constraint and dimension) and warms the caches
-            # the harness's timing rule: the best of at least three runs
-            out[method] = seconds_per_gradient(project, len(indices) * COST_SWEEPS)
+            # the harness's timing rule: the best of the runs
+            out[method] = seconds_per_gradient(project, len(indices) * COST_SWEEPS, repeats=COST_REPEATS)
     return out

@@ -119,7 +119,7 @@ def test_solver_cost_divides_by_instances_and_sweeps(stdlib, monkeypatch):
 
     calls = []
 
-    def fake_timer(fn, n):  # runs the projection once and reports the divisor it was given
+    def fake_timer(fn, n, repeats):  # runs the projection once and reports the divisor it was given
         fn()
         calls.append(n)
         return float(n)
