@@ -63,8 +63,15 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
     first = np.argmax(finite, axis=0)
     p = np.take_along_axis(starts, first[None, ..., None], axis=0)[0]
     for it in range(MAX_NEWTON_STEPS):
-        secant = it == 0  # unit secant: the exact slope of an affine C
-        delta = np.maximum(1.0, np.abs(p)) * (1.0 if secant else 1e-6)
+        secant = it == 0  # a wide secant: the exact slope of an affine C
+        if secant:
+            # at least as wide as the residual: a unit step beside C = 1e140 (a scene far out,
+            # or in small units) is rounded away, and the slope would read 0
+            with np.errstate(all="ignore"):
+                size = np.abs(residual(p[None])[0]).max(axis=-1, keepdims=True)
+            delta = np.maximum(1.0, np.maximum(np.abs(p), np.where(np.isfinite(size), size, 0.0)))
+        else:
+            delta = np.maximum(1.0, np.abs(p)) * 1e-6
         probes = [p]
         for j in range(n):
             for sign in (1.0,) if secant else (1.0, -1.0):

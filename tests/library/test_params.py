@@ -34,6 +34,23 @@ def test_solved_values_are_the_measured_ones(stdlib):
     assert stdlib["triangle_collision"].solve_params(col)["thickness"] == pytest.approx(0.25)
 
 
+@pytest.mark.parametrize("name", sorted(SOLVABLE))
+@pytest.mark.parametrize("scale", [1e-60, 1e60])
+def test_params_solve_in_any_units(stdlib, name, scale):
+    """The pose in tiny or huge units (a scene in metres or in parsecs): the solved param makes
+    C = 0 all the same -- a unit-sized first secant beside C = 1e60 used to round to a zero
+    slope and report that no value of 'rest' makes C = 0."""
+    c = stdlib[name]
+    d = CONTRACT[name]["dims"][-1]
+    rng = np.random.default_rng(5)
+    X = (c.sampler(rng, 6, d) if c.sampler else rng.normal(size=(6, c.arity, d))) * scale
+    with np.errstate(all="ignore"):
+        params = c.solve_params(X)
+        C = c.error(X, **params)
+    size = np.abs(c.error(X, **{k: np.zeros_like(np.asarray(v)) for k, v in params.items()}))
+    assert np.all(np.abs(C) <= 1e-12 * np.maximum(size, 1e-300)), (name, C)
+
+
 def test_plane_needs_its_normal(stdlib):
     with pytest.raises(cl.ConstraintError, match="'plane'.*'normal'"):
         stdlib["plane"].solve_params(np.zeros((1, 1, 3)))
