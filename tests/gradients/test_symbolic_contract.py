@@ -1,0 +1,268 @@
+"""The contract of ``gradients/symbolic.py`` (its module docstring, docs/gradients.md) at
+the edges: which constants become fractions (the denominator limit, doubles only), the chain
+rule through ``b = a + db`` for a function *not* written in differences, shapes and
+broadcasting of constant outputs and shared params, the 40-digit path taking the coordinates
+exactly, each reason of ``NotTraceable``, and the cache of failures."""
+
+from __future__ import annotations
+
+import mpmath
+import numpy as np
+import pytest
+import sympy
+
+import constraint_lab as cl
+from constraint_lab import ops
+from constraint_lab.gradients.symbolic import SMALL_DENOMINATOR, exact_constants, traced
+
+
+# -- exact constants ------------------------------------------------------------------------
+
+def test_the_denominator_limit():
+    assert SMALL_DENOMINATOR == 10 ** 6
+    at = exact_constants(sympy.Float(1 / 10 ** 6) * sympy.Symbol("x"))
+    assert at.has(sympy.Rational(1, 10 ** 6)) and not at.atoms(sympy.Float)
+    past = exact_constants(sympy.Float(1 / (10 ** 6 + 1)) * sympy.Symbol("x"))
+    assert [float(f) for f in past.atoms(sympy.Float)] == [1 / (10 ** 6 + 1)]
+    assert exact_constants(sympy.Float(999_999 / 1_000_000)) == sympy.Rational(999_999, 1_000_000)
+
+
+@pytest.mark.parametrize("value, exact", [(2.0, sympy.Integer(2)), (0.5, sympy.Rational(1, 2)),
+                                          (-0.25, sympy.Rational(-1, 4)), (1 / 3, sympy.Rational(1, 3)),
+                                          (1 / 6, sympy.Rational(1, 6)), (0.1, sympy.Rational(1, 10)),
+                                          (123456.0, sympy.Integer(123456)), (0.0, sympy.Integer(0))])
+def test_doubles_nearest_a_small_fraction_become_it(value, exact):
+    x = sympy.Symbol("x")
+    assert exact_constants(sympy.Float(value) * x + x ** 2) == exact * x + x ** 2
+
+
+def test_other_constants_stay_what_they_are():
+    x = sympy.Symbol("x")
+    precise = sympy.Float("0.1", 30)  # not a double: more digits than 53 bits
+    assert exact_constants(precise * x).atoms(sympy.Float) == {precise}
+    for special in (sympy.Float("inf"), sympy.Float("nan")):
+        assert exact_constants(special + x).atoms(sympy.Float) == (special + x).atoms(sympy.Float)
+    odd = sympy.Float(np.pi)
+    assert exact_constants(odd * x).atoms(sympy.Float) == {odd}
+    plain = x ** 2 + sympy.Rational(1, 3)
+    assert exact_constants(plain) is plain
+
+
+# -- the chain rule through b = a + db --------------------------------------------------------
+
+@cl.constraint(arity=2)
+def pair_dot(a, b):
+    """Not written in differences: ``a`` stays in the traced expression."""
+    return ops.dot(a, b)
+
+
+@cl.constraint(arity=3)
+def moment(a, b, c):
+    return ops.dot(a, b - c) + 0.5 * ops.dot(c, c)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_a_function_not_in_differences_gets_both_terms_of_the_chain_rule(d):
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(6, 2, d))
+    C, G = pair_dot.symbolic(d).value_and_gradient(X, {})
+    np.testing.assert_allclose(C[..., 0], np.sum(X[:, 0] * X[:, 1], axis=-1), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(G[:, 0, 0], X[:, 1], rtol=1e-14)  # dC/da = b
+    np.testing.assert_allclose(G[:, 0, 1], X[:, 0], rtol=1e-14)  # dC/db = a
+
+    X = rng.normal(size=(6, 3, d))
+    G = moment.gradient(X, "symbolic")
+    a, b, c = X[:, 0], X[:, 1], X[:, 2]
+    np.testing.assert_allclose(G[:, 0], b - c, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(G[:, 1], a, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(G[:, 2], c - a, rtol=1e-13, atol=1e-15)
+    mp = moment.symbolic(d).value_and_gradient_mp(X[:2], {})[1][:, 0]
+    np.testing.assert_allclose(mp, G[:2], rtol=1e-14, atol=1e-15)
+
+
+def test_the_jacobian_columns_are_point_major():
+    sym = moment.symbolic(2)
+    a_x, a_y = sym.point_symbols[0]
+    b_x, b_y = sym.point_symbols[1]
+    c_x, c_y = sym.point_symbols[2]
+    expected = [b_x - c_x, b_y - c_y, a_x, a_y, c_x - a_x, c_y - a_y]
+    assert [sympy.simplify(g - e) for g, e in zip(sym.jacobian, expected)] == [0] * 6
+    assert sym.variables[:2] == [a_x, a_y] and [str(v) for v in sym.variables[2:]] == ["db_x", "db_y", "dc_x", "dc_y"]
+
+
+@cl.constraint(arity=1, dims=(2,))
+def height(p, level):
+    return p[..., 1] - level
+
+
+def test_one_point_has_no_differences():
+    sym = height.symbolic(2)
+    assert sym.differences == {} and sym.variables == list(sym.point_symbols[0]) + sym.param_args
+    X = np.array([[[3.0, 5.0]], [[1.0, -2.0]]])
+    C, G = sym.value_and_gradient(X, {"level": 1.0})
+    np.testing.assert_array_equal(C[..., 0], [4.0, -3.0])
+    np.testing.assert_array_equal(G, np.broadcast_to([[[0.0, 1.0]]], (2, 1, 1, 2)))
+    assert repr(sym) == "<SymbolicConstraint 'height' d=2: -level + p_y>"
+
+
+# -- shapes and broadcasting ---------------------------------------------------------------------
+
+@cl.constraint(arity=2, rows=2, dims=(2,))
+def offsets(a, b, shift: cl.Vector):
+    return b - a - shift
+
+
+def test_constant_gradients_broadcast_to_the_batch():
+    X = np.random.default_rng(5).normal(size=(4, 3, 2, 2))  # a 2-D batch
+    sym = offsets.symbolic(2)
+    C, G = sym.value_and_gradient(X, {"shift": np.array([0.5, -1.0])})  # one shared vector
+    assert C.shape == (4, 3, 2) and G.shape == (4, 3, 2, 2, 2)
+    np.testing.assert_allclose(C, X[..., 1, :] - X[..., 0, :] - [0.5, -1.0], rtol=1e-15)
+    eye = np.eye(2)
+    np.testing.assert_array_equal(G[..., :, 0, :], np.broadcast_to(-eye, (4, 3, 2, 2)))
+    np.testing.assert_array_equal(G[..., :, 1, :], np.broadcast_to(eye, (4, 3, 2, 2)))
+    per_instance = np.random.default_rng(6).normal(size=(4, 3, 2))
+    np.testing.assert_allclose(sym.error(X, shift=per_instance),
+                               X[..., 1, :] - X[..., 0, :] - per_instance, rtol=1e-14, atol=1e-15)
+    assert sym.gradient(X, shift=per_instance).shape == (4, 3, 2, 2, 2)  # rows kept: rows > 1
+    assert sym.scalar_expr.shape == (2, 1)
+
+
+def test_a_matrix_param_s_symbols_and_values():
+    @cl.constraint(arity=1, dims=(2,))
+    def sheared(p, M: cl.Matrix):
+        pm = ops.stack([p[..., 0] * M[..., 0, 0] + p[..., 1] * M[..., 1, 0],
+                        p[..., 0] * M[..., 0, 1] + p[..., 1] * M[..., 1, 1]], axis=-1)  # p M
+        return ops.dot(pm, p)
+
+    sym = sheared.symbolic(2)
+    assert [str(s) for s in sym.param_args] == ["M_0_0", "M_0_1", "M_1_0", "M_1_1"]
+    M = np.array([[2.0, 1.0], [0.0, 3.0]])
+    X = np.array([[[1.0, 2.0]], [[-1.0, 0.5]]])
+    expected = np.einsum("ni,ij,nj->n", X[:, 0], M, X[:, 0])
+    np.testing.assert_allclose(sym.error(X, M=M), expected, rtol=1e-15)
+    np.testing.assert_allclose(sym.gradient(X, M=M)[:, 0], X[:, 0] @ (M + M.T), rtol=1e-15)
+
+
+# -- the extended-precision path ----------------------------------------------------------------
+
+def test_the_reference_takes_the_coordinates_exactly_far_from_the_origin():
+    """The mpmath path differences the exact coordinates itself: at 1e17, where float64
+    cannot hold ``b - a`` of 1 + 2**-40, the 40-digit value still sees it."""
+    big = 1e17
+    X = np.array([[[big, 0.0], [big + 16.0, 0.0]]])  # 16 = 2 ulps at 1e17: exact in float64
+    vals, grads = pair_dot.symbolic(2).value_and_gradient_mp(X, {}, dps=50, as_float=False)
+    with mpmath.workdps(50):
+        assert vals[0, 0] == mpmath.mpf(big) * mpmath.mpf(big + 16.0)
+        assert isinstance(vals[0, 0], mpmath.mpf) and isinstance(grads[0, 0, 0, 0], mpmath.mpf)
+        assert grads[0, 0, 0, 0] == mpmath.mpf(big + 16.0) and grads[0, 0, 1, 0] == mpmath.mpf(big)
+    floats = pair_dot.symbolic(2).value_and_gradient_mp(X, {})
+    assert floats[0].dtype == float and floats[0][0, 0] == float(mpmath.mpf(big) * mpmath.mpf(big + 16.0))
+
+
+def test_the_reference_precision_is_the_one_asked_for():
+    @cl.constraint(arity=1, dims=(2,))
+    def third(p):
+        return p[..., 0] / 3.0
+
+    X = np.array([[[1.0, 0.0]]])
+    v20 = third.symbolic(2).value_and_gradient_mp(X, {}, dps=20, as_float=False)[0][0, 0]
+    v60 = third.symbolic(2).value_and_gradient_mp(X, {}, dps=60, as_float=False)[0][0, 0]
+    with mpmath.workdps(80):
+        assert abs(v20 - mpmath.mpf(1) / 3) > mpmath.mpf(10) ** -30
+        assert abs(v60 - mpmath.mpf(1) / 3) < mpmath.mpf(10) ** -55
+
+
+def test_the_reference_has_the_batch_shape():
+    X = np.random.default_rng(8).normal(size=(2, 3, 2, 2))
+    vals, grads = offsets.symbolic(2).value_and_gradient_mp(X, {"shift": np.zeros(2)})
+    assert vals.shape == (2, 3, 2) and grads.shape == (2, 3, 2, 2, 2)
+    np.testing.assert_allclose(vals, X[..., 1, :] - X[..., 0, :], rtol=1e-15)
+
+
+# -- NotTraceable ----------------------------------------------------------------------------
+
+def _reason(fn, arity=1, **kw) -> str:
+    c = cl.constraint(arity=arity, dims=(2,), **kw)(fn)
+    with pytest.raises(cl.NotTraceable) as info:
+        c.symbolic(2)
+    assert str(info.value).startswith(f"constraint '{c.name}' cannot be traced with sympy: ")
+    return info.value.reason
+
+
+def test_a_float_conversion_is_named():
+    def as_float(p):
+        return float(p[..., 0][0]) * p[..., 1]
+
+    reason = _reason(as_float)
+    assert reason.startswith("a conversion of a traced value to a number (float(), math.*) at ")
+    assert "float(p[..., 0][0])" in reason
+
+
+def test_any_other_exception_is_the_function_raising():
+    def raises(p):
+        raise RuntimeError("no thanks")
+
+    reason = _reason(raises)
+    assert reason.startswith("the error function raised RuntimeError: no thanks at ")
+
+
+def test_a_type_error_is_a_call_that_rejects_symbols():
+    def typed(p):
+        return np.exp(p[..., 0])
+
+    assert _reason(typed).startswith("a numpy or math call that rejects symbols at ")
+
+
+@pytest.mark.parametrize("fn, words", [
+    (lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1), "expected () per configuration"),
+    (lambda p: sympy.I * p[..., 0], "not a finite real expression"),
+    (lambda p: p[..., 0] * ops.asin(p[..., 0] * 0 + 2.0), "not a finite real expression"),
+    (lambda p: p[..., 0] + sympy.Symbol("stranger"), "depends on stranger, which are not its points or params"),
+])
+def test_outputs_that_are_not_exact_values(fn, words):
+    assert words in _reason(fn)
+
+
+def test_a_vector_constraint_s_wrong_shape_names_the_rows():
+    assert "expected (3,) per configuration" in _reason(lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1),
+                                                        rows=3)
+
+
+def test_the_right_shapes_are_accepted():
+    two = cl.constraint(arity=1, rows=2, dims=(2,))(lambda p: p)
+    np.testing.assert_array_equal(two.symbolic(2).error(np.array([[[2.0, 3.0]]])), [[2.0, 3.0]])
+
+
+def test_failures_are_cached_and_raised_again_without_tracing_again():
+    calls = []
+
+    @cl.constraint(arity=1, dims=(2, 3))
+    def once(p):
+        calls.append(1)
+        raise RuntimeError("boom")
+
+    calls.clear()  # (registration may have called it)
+    with pytest.raises(cl.NotTraceable) as first:
+        traced(once, 2)
+    with pytest.raises(cl.NotTraceable) as second:
+        traced(once, 2)
+    assert first.value is second.value
+    assert len(calls) == 1
+    with pytest.raises(cl.NotTraceable):
+        traced(once, 3)  # another dimension is traced on its own
+    assert len(calls) == 2
+    with pytest.raises(ValueError, match=r"constraint 'once' is declared for dims \(2, 3\), not 4"):
+        traced(once, 4)
+
+
+def test_a_difference_symbol_never_takes_a_param_s_name():
+    @cl.constraint(arity=2, dims=(2,))
+    def shifted(a, b, db_x):
+        return b[..., 0] - a[..., 0] - db_x
+
+    sym = shifted.symbolic(2)
+    assert [str(s) for s in sym.differences] == ["db_x_", "db_y"]
+    X = np.array([[[1.0, 0.0], [4.0, 0.0]]])
+    np.testing.assert_allclose(sym.error(X, db_x=0.5), [2.5])
+    np.testing.assert_array_equal(sym.gradient(X, db_x=0.5)[0], [[-1.0, 0.0], [1.0, 0.0]])
