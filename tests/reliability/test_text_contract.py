@@ -157,3 +157,8 @@ def test_markdown_code_spans():
 
 def test_plain_text_for_matplotlib():
     assert PLAIN_TEXT == {"parse_math": False, "usetex": False}
+
+
+def test_printable_s_newlines_is_keyword_only():
+    with pytest.raises(TypeError):
+        printable("a\nb", True)
