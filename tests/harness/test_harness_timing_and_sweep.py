@@ -59,6 +59,38 @@ def test_timing_repeats_are_bounded_and_a_zero_batch_is_one_gradient():
     assert 0.011 <= per < 1.0
 
 
+def test_timing_stops_once_both_minimums_are_met():
+    # 1 ms calls: three repeats are far from TIMING_SECONDS, so the loop goes on until the total
+    # reaches it and then stops -- well before the 50-repeat cap
+    calls = []
+
+    def fn():
+        calls.append(1)
+        time.sleep(0.001)
+
+    ge.seconds_per_gradient(fn, 1)
+    assert 3 <= len(calls) < 50
+    calls.clear()
+
+    def slow():
+        calls.append(1)
+        time.sleep(0.011)
+
+    ge.seconds_per_gradient(slow, 1, repeats=5)  # more repeats asked for than the time needs
+    assert len(calls) == 5
+
+
+def test_a_total_exactly_at_timing_seconds_is_enough(monkeypatch):
+    # a fake clock: three calls of 0, 0 and exactly TIMING_SECONDS -- "at least" is met, so
+    # no fourth call (the clock is the real one again after the three)
+    ticks = iter([5.0, 5.0, 7.0, 7.0, 0.0, ge.TIMING_SECONDS])
+    real = time.perf_counter
+    monkeypatch.setattr(ge.time, "perf_counter", lambda: next(ticks, real()))
+    calls = []
+    per = ge.seconds_per_gradient(lambda: calls.append(1), 4)
+    assert len(calls) == 3 and per == 0.0
+
+
 def test_the_sweep_has_the_documented_25_steps():
     text = REPORT_DOC.read_text()
     n = int(re.search(r"at the (\d+) relative steps `10\^\(−k/2\)`, `k = 2 … 26`", text).group(1))
