@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from constraint_lab import ops
 from constraint_lab.gradients import METHODS
 from constraint_lab.harness import convergence as conv
 from constraint_lab.harness import sampling
@@ -121,3 +122,170 @@ def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
     grad[0, 1, 0, 1] = 1.0
     dx = conv.pbd_update(values, grad)
     np.testing.assert_allclose(dx[0, 0], [1e-3, 1e-3], rtol=1e-12)
+
+
+def test_the_fixed_budgets_are_the_documented_ones(stdlib):
+    from pathlib import Path
+    import re
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "report.md").read_text()
+    found = re.search(r"(\d+) sweep steps, (\d+) isolated iterations, (\d+) coupled instances × (\d+) "
+                      r"sweeps", text)
+    assert found, "docs/report.md states the fixed budgets"
+    iterations, instances, sweeps = (int(v) for v in found.groups()[1:])
+    assert (conv.MAX_ITERATIONS, conv.COUPLED_INSTANCES, conv.COUPLED_SWEEPS) == (iterations, instances, sweeps)
+    assert "one tolerance `τ = 1e-10`" in text and conv.TOLERANCE == 1e-10
+    # and they are what a run uses: 24 instances, 30 sweeps of history
+    c = stdlib["distance"]
+    s = sampling.draw_samples(c, 2, 30, seed=0)
+    _, idx, _ = conv.coupled_layout(c, s, seed=0)
+    assert len(idx) == instances
+    out = conv.coupled_rates(c, s, ["symbolic"], seed=0)
+    assert len(out["symbolic"]["coupled_history"]) == sweeps
+
+
+def test_a_configuration_whose_residual_scale_is_not_finite_is_not_counted_valid():
+    # the residual's scale L * |grad C_ref| is infinite for the last configuration: its
+    # residuals mean nothing, so it counts in the converged fraction's denominator only
+    import constraint_lab as cl
+
+    @cl.constraint(arity=2)
+    def gap(a, b, rest):
+        return a[..., 0] - b[..., 0] - rest
+
+    X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 3)
+    rest = np.array([1.0, 2.0, 0.5])
+    g_ref = gap.gradient(X0, "symbolic", rest=rest)[:, None]
+    g_ref[2, 0, 0, 0] = np.inf
+    out = conv.isolated_projection(gap, X0, {"rest": rest}, "symbolic", g_ref)
+    assert out["converged"] == pytest.approx(2 / 3)
+    assert out["history"][0] == pytest.approx(np.median([2.0, 3.0]) / (0.5 * np.sqrt(2.0)))
+
+
+def test_every_coupled_instance_keeps_the_shape_of_its_rest_pose(stdlib):
+    # instance j is rest pose j translated (one of its points onto an earlier particle)
+    for name, d in (("triangle_collision", 3), ("angle", 2), ("distance", 2), ("attachment", 3)):
+        c = stdlib[name]
+        s = sampling.draw_samples(c, d, 30, seed=1)
+        rest, idx, _ = conv.coupled_layout(c, s, seed=1)
+        if c.arity > 1:  # every instance after the first shares exactly one particle
+            assert len(rest) == c.arity + (len(idx) - 1) * (c.arity - 1), name
+        for j, pose in enumerate(s.rest[: len(idx)]):
+            shift = rest[idx[j]] - pose
+            np.testing.assert_allclose(shift, np.broadcast_to(shift[0], shift.shape), atol=1e-12,
+                                       err_msg=f"{name} instance {j}")
+        assert len(np.unique(idx)) < idx.size  # and instances do share particles
+
+
+def test_the_coupled_start_is_the_rest_pose_perturbed_by_a_twentieth_of_its_size(stdlib):
+    from constraint_lab.gradients.steps import length_scale
+
+    c = stdlib["distance"]
+    s = sampling.draw_samples(c, 3, 30, seed=0)
+    v = conv.coupled_rates(c, s, ["symbolic"], seed=0)["symbolic"]["coupled_history"]
+    L = float(length_scale(s.rest[: conv.COUPLED_INSTANCES]).mean())
+    assert 0.0 < v[0] < 0.2 * L  # 0.05 L N(0, 1) per coordinate, after one sweep
+
+
+def test_a_method_the_backend_does_not_have_is_left_out(stdlib, monkeypatch):
+    from constraint_lab.solver import backends
+
+    class OnlySymbolic(backends.NumpyBackend):
+        GRADIENTS = ("symbolic",)
+
+    monkeypatch.setitem(backends.BACKENDS, "alpha", OnlySymbolic)  # a name sorting before "numpy"
+    c = stdlib["distance"]
+    s = sampling.draw_samples(c, 2, 30, seed=0)
+    out = conv.coupled_rates(c, s, ["central", "symbolic"], seed=0, backend="alpha")
+    assert list(out) == ["symbolic"]
+
+
+def test_arity_one_instances_share_every_other_particle_and_keep_the_sampler_params(stdlib):
+    c = stdlib["plane"]  # arity 1: instance j reuses a particle when j is odd
+    s = sampling.draw_samples(c, 2, 30, seed=0)
+    rest, idx, given = conv.coupled_layout(c, s, seed=0)
+    m = conv.COUPLED_INSTANCES
+    assert len(rest) == m // 2
+    fresh = [j for j in range(m) if idx[j, 0] == len(set(idx[:j, 0]))]  # a new particle
+    assert fresh == list(range(0, m, 2))
+    # the sampler's params of the first m poses, instance by instance
+    np.testing.assert_array_equal(given["normal"], np.asarray(s.params["normal"])[:m])
+
+
+def _two_offsets(rng, n, d):
+    """Rest poses with two scalar params given: one is enough to satisfy C at a new pose."""
+    p = rng.normal(size=(n, 1, d))
+    a = rng.uniform(0.5, 1.5, n)
+    return p, {"a": a, "b": -a * p[:, 0, 0]}
+
+
+def test_as_many_given_scalar_params_are_solved_again_as_c_has_rows():
+    import constraint_lab as cl
+
+    @cl.constraint(arity=1, sampler=_two_offsets)
+    def line(p, a, b):
+        return a * p[..., 0] + b
+
+    s = sampling.draw_samples(line, 2, 30, seed=0)
+    assert set(s.given) == {"a", "b"}
+    rest, idx, given = conv.coupled_layout(line, s, seed=0)
+    assert len(given) == 1  # one row: one of the two solved at the glued pose, the other kept
+    params = line.solve_params(rest[idx], **given)
+    assert np.max(np.abs(line.error(rest[idx], **params))) < 1e-9
+
+
+def test_converged_is_at_most_the_tolerance_and_the_final_residual_is_the_last():
+    import constraint_lab as cl
+
+    @cl.constraint(arity=2)
+    def gap(a, b, rest):
+        return a[..., 0] - b[..., 0] - rest
+
+    # L = 1/2 and |g_ref| = 2: the residual is |C| itself, exactly the tolerance at x_0
+    X0 = np.array([[[0.0, 0.0], [0.0, 1.0]]])
+    g_ref = np.array([[[[2.0, 0.0], [0.0, 0.0]]]])
+    out = conv.isolated_projection(gap, X0, {"rest": -conv.TOLERANCE}, "symbolic", g_ref)
+    assert out["history"][0] == conv.TOLERANCE
+    assert out["iterations"] == 0.0 and out["converged"] == 1.0
+
+    # C = (a_x - b_x)^2 + 1 never reaches 0: Newton wanders, and final_residual is r_20
+    @cl.constraint(arity=2)
+    def never(a, b):
+        return (a[..., 0] - b[..., 0]) ** 2 + 1.0
+
+    X0 = np.array([[[0.3, 0.0], [0.0, 0.0]]])  # u = 0.3: u <- (u^2 - 1) / 2u, cot of a doubling angle
+    out = conv.isolated_projection(never, X0, {}, "symbolic", never.gradient(X0, "symbolic")[:, None])
+    h = out["history"]
+    assert out["final_residual"] == h[conv.MAX_ITERATIONS] and h[-1] != h[-2]
+
+
+def _point_and_target(rng, n, d):
+    p = rng.normal(size=(n, 1, d))
+    return p, {"a": p[:, 0, 0].copy(), "w": p[:, 0].copy()}
+
+
+def test_given_params_are_kept_when_too_few_scalars_could_be_solved_again():
+    import constraint_lab as cl
+
+    @cl.constraint(arity=1, rows=2, dims=(2,), sampler=_point_and_target)
+    def pinned(p, a, w: cl.Vector):
+        return ops.stack([p[..., 0] - a, p[..., 1] - w[..., 1]], axis=-1)
+
+    s = sampling.draw_samples(pinned, 2, 30, seed=0)
+    _, _, given = conv.coupled_layout(pinned, s, seed=0)
+    assert set(given) == {"a", "w"}  # two rows, one given scalar: nothing is solved again
+
+
+def test_a_configuration_that_cannot_move_keeps_its_residual_to_the_end():
+    import constraint_lab as cl
+
+    @cl.constraint(arity=2)
+    def stuck(a, b, rest):
+        return 0.0 * a[..., 0] + rest  # no gradient: the update is skipped, C stays
+
+    X0 = np.array([[[0.0, 0.0], [3.0, 0.0]]])  # L = 1.5
+    g_ref = np.array([[[[1.0, 0.0], [-1.0, 0.0]]]])
+    out = conv.isolated_projection(stuck, X0, {"rest": 0.5}, "central", g_ref)
+    want = 0.5 / (1.5 * np.sqrt(2.0))
+    assert out["history"] == pytest.approx([want] * (conv.MAX_ITERATIONS + 1), rel=1e-12)
+    assert out["final_residual"] == pytest.approx(want, rel=1e-12)
