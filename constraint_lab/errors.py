@@ -6,6 +6,11 @@ can print ``str(exc)`` as it is and map the family to an exit code.
 
 from __future__ import annotations
 
+import os
+import sys
+
+_PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
 
 class ConstraintLabError(Exception):
     """Base class of every error constraint_lab raises on purpose."""
@@ -77,3 +82,23 @@ into a failure: Ctrl-C/SIGTERM and our own stop signals.  Every other exception 
 raises -- ``Exception``, ``SystemExit`` and any other ``BaseException`` subclass
 (``asyncio.CancelledError``, ``pytest.fail``'s ``Failed``, a custom one) -- fails that
 constraint or scene with one sentence, at the same boundary."""
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for a ``warnings.warn`` in the calling function that names the
+    first frame outside constraint_lab: the user's own line, however deep the call went
+    (through ``Constraint.gradient``, a batch split into blocks, a solver scheme).
+
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as seen:
+    ...     warnings.simplefilter("always")
+    ...     warnings.warn("here", stacklevel=user_stacklevel())
+    >>> seen[0].filename == __file__ or seen[0].filename.startswith("<doctest")
+    True
+    """
+    frame = sys._getframe(1)  # the function that will warn: stacklevel 1
+    level = 1
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+        frame = frame.f_back
+        level += 1
+    return level

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from .. import ops
-from ..errors import ComplexStepWarning
+from ..errors import ComplexStepWarning, user_stacklevel
 from .methods import DEFAULT_METHOD, METHODS, Method
 from .steps import length_scale_of_points, relative_step
 
@@ -122,7 +122,7 @@ def _note_nonanalytic(c: "Constraint", used: set[str]) -> None:
             f"constraint '{c.name}' uses {', '.join(sorted(used))} under complex step: "
             "the derivative is exact away from the kink, undefined on it"
         ),
-        stacklevel=5,
+        stacklevel=user_stacklevel(),
     )
 
 

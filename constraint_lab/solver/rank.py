@@ -61,9 +61,9 @@ def warn_if_rank_deficient(name: str, G: np.ndarray, w: np.ndarray) -> None:
     instances cannot be solved for their rank."""
     import warnings
 
-    from ..errors import RankDeficientWarning
+    from ..errors import RankDeficientWarning, user_stacklevel
 
     message = rank_message(name, G.shape[1], *block_ranks(G, w), noun="instances",
                            where=f"(a block of {len(G)} instance(s) in the solver)")
     if message:
-        warnings.warn(RankDeficientWarning(message), stacklevel=4)
+        warnings.warn(RankDeficientWarning(message), stacklevel=user_stacklevel())

@@ -131,3 +131,21 @@ def test_a_piecewise_op_under_complex_step_warns_once_per_new_op_at_the_callers_
     again = warned(True)
     assert len(again) == 1 and "abs, minimum" in str(again[0].message)
     assert warned(True) == [] and finite.nonanalytic_ops(kinked) == {"abs", "minimum"}
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_the_complex_step_warning_names_the_users_line_through_constraint_gradient(split, monkeypatch):
+    """Through the public ``Constraint.gradient``, and for a batch split into blocks, the
+    warning still points at the line that asked for the gradient (not into constraint_lab)."""
+    if split:
+        monkeypatch.setattr(finite, "CHUNK_BYTES", 4096)
+
+    @cl.constraint(arity=2)
+    def kinked_public(a, b, rest):
+        return ops.abs(a[..., 0] - b[..., 0]) - rest
+
+    X = np.random.default_rng(0).normal(size=(500, 2, 3))
+    with warnings.catch_warnings(record=True) as out:
+        warnings.simplefilter("always")
+        kinked_public.gradient(X, method="complex", rest=0.1); line = inspect.currentframe().f_lineno
+    assert [(w.filename, w.lineno) for w in out] == [(__file__, line)]

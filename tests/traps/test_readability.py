@@ -77,6 +77,7 @@ def test_columns_are_explained_where_they_are_shown(project, tmp_path):
 
 
 def test_the_solver_warns_once_per_block_about_a_singular_block_system():
+    import sys
     import warnings
 
     import numpy as np
@@ -93,8 +94,11 @@ def test_the_solver_warns_once_per_block_about_a_singular_block_system():
         warnings.simplefilter("always")
         solver.project(iterations=3)
         solver.project(iterations=3)
+    PROJECT_LINE = sys._getframe().f_lineno - 2  # the first project call
     ours = [w for w in caught if issubclass(w.category, RankDeficientWarning)]
     assert len(ours) == 1
     assert ("constraint 'point_on_line' (a block of 1 instance(s) in the solver): its 3 rows have rank 2 "
             "at 1 of 1 instances") in str(ours[0].message)
     np.testing.assert_array_equal(scene.positions[0], [0.3, 0.5, 0.1])  # what the warning is about
+    # it points at the user's own line (the project call), not into the solver
+    assert (ours[0].filename, ours[0].lineno) == (__file__, PROJECT_LINE)
