@@ -38,8 +38,9 @@ def test_doubles_nearest_a_small_fraction_become_it(value, exact):
 
 def test_other_constants_stay_what_they_are():
     x = sympy.Symbol("x")
-    precise = sympy.Float("0.1", 30)  # not a double: more digits than 53 bits
-    assert exact_constants(precise * x).atoms(sympy.Float) == {precise}
+    for digits in ("0.1", "0.3"):  # not doubles: more digits than 53 bits (0.1 rounds up, 0.3 down)
+        precise = sympy.Float(digits, 30)
+        assert exact_constants(precise * x).atoms(sympy.Float) == {precise}
     for special in (sympy.Float("inf"), sympy.Float("nan")):
         assert exact_constants(special + x).atoms(sympy.Float) == (special + x).atoms(sympy.Float)
     odd = sympy.Float(np.pi)
@@ -266,3 +267,47 @@ def test_a_difference_symbol_never_takes_a_param_s_name():
     X = np.array([[[1.0, 0.0], [4.0, 0.0]]])
     np.testing.assert_allclose(sym.error(X, db_x=0.5), [2.5])
     np.testing.assert_array_equal(sym.gradient(X, db_x=0.5)[0], [[-1.0, 0.0], [1.0, 0.0]])
+
+
+def test_one_value_for_a_vector_constraint_is_every_row_as_in_the_float_path():
+    """A function returning one value per configuration for ``rows = 2`` (the float path
+    broadcasts it to both rows): the traced expression is that value in every row."""
+    const = cl.constraint(arity=1, rows=2, dims=(2,), name="const_rows")(lambda p: 1.5)
+    X = np.random.default_rng(9).normal(size=(4, 1, 2))
+    np.testing.assert_array_equal(const.error(X), np.full((4, 2), 1.5))
+    sym = const.symbolic(2)
+    np.testing.assert_array_equal(sym.error(X), np.full((4, 2), 1.5))
+    np.testing.assert_array_equal(sym.gradient(X), np.zeros((4, 2, 1, 2)))
+    assert sym.expr.shape == (2, 1)
+
+
+def test_a_param_named_like_an_mpmath_function_does_not_shadow_it():
+    @cl.constraint(arity=2, dims=(2,))
+    def uses_exp(a, b, exp):
+        return ops.exp(ops.norm(b - a)) * exp
+
+    X = np.array([[[0.0, 0.0], [3.0, 4.0]]])
+    sym = uses_exp.symbolic(2)
+    np.testing.assert_allclose(sym.value_and_gradient_mp(X, {"exp": 2.0})[0], [[2 * np.exp(5.0)]], rtol=1e-15)
+    np.testing.assert_allclose(sym.error(X, exp=2.0), [2 * np.exp(5.0)], rtol=1e-15)
+
+
+def test_an_expression_sympy_cannot_compile_is_not_traceable():
+    g = sympy.Function("g")  # traces, but has no derivative the numpy printer can print
+
+    def unknown(p):
+        x = p[..., 0]
+        return g(x[0]) if x.dtype == object else x
+
+    reason = _reason(unknown)
+    assert reason.startswith("sympy could not differentiate or compile the traced expression (")
+
+
+@pytest.mark.parametrize("fn, rows, words", [
+    (lambda p: p[0], 1, "traced output has shape (2,), expected () per configuration"),
+    (lambda p: ops.norm(p), 2, "traced output has shape (1,), expected (2,) per configuration"),
+])
+def test_too_many_or_too_few_values_per_configuration(fn, rows, words):
+    """Two values for a scalar constraint, or one unbroadcast value for two rows: refused (the
+    float path refuses both too), never silently cut or stretched."""
+    assert words in _reason(fn, rows=rows)
