@@ -20,7 +20,6 @@ import contextlib
 import errno
 import json
 import os
-import shutil
 import stat
 import tempfile
 from pathlib import Path
@@ -99,10 +98,20 @@ def _mode_for(target: Path) -> int:
         return 0o666 & ~umask
 
 
+def _write_all(write: Callable[[memoryview], int | None], data: bytes) -> None:
+    """Call ``write`` until all of ``data`` is written: an unbuffered write to a pipe,
+    socket or device may take only part of it (and says how much)."""
+    view = memoryview(data)
+    while view:
+        written = write(view)
+        view = view[written or 0:]
+
+
 def _write_through(source: Path, target: Path) -> None:
     """Copy ``source`` into the special file ``target`` (no truncation, no rename)."""
     with open(source, "rb") as src, open(target, "wb", buffering=0) as dst:
-        shutil.copyfileobj(src, dst)
+        for block in iter(lambda: src.read(1 << 16), b""):
+            _write_all(dst.write, block)
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -110,7 +119,7 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     target = _real_target(path)
     if _is_special(target):  # no temporary needed to write into a pipe or device
         with open(target, "wb", buffering=0) as f:
-            f.write(data)
+            _write_all(f.write, data)
         return
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
@@ -144,10 +153,8 @@ def append_once(path: str | os.PathLike, data: bytes | Callable[[bytes], bytes],
                 fcntl.flock(fd, fcntl.LOCK_EX)
         if callable(data):
             data = data(_tail(fd, tail_bytes) if readable else b"")
-        view = memoryview(data)
-        while view:  # a regular file takes it in one write; a pipe may need more
-            written = os.write(fd, view)
-            view = view[written:]
+        # a regular file takes it in one write; a pipe may need more
+        _write_all(lambda view: os.write(fd, view), data)
     finally:
         os.close(fd)  # closing releases the lock
 

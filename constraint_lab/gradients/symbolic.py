@@ -309,8 +309,10 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
         with np.errstate(all="ignore"):  # a NaN constant (asin(2)) is reported below, not warned
             out = c.fn(*batch_points, **batch_params)
         arr = np.asarray(out, dtype=object)
-        if arr.ndim == (1 if rows == 1 else 2) and arr.shape[0] == 1:
-            arr = np.asarray(arr).reshape(arr.shape[1:])  # drop the batch axis of one
+        # drop the batch axis of one; a scalar constraint may keep a trailing row axis,
+        # (..., 1), as the float path allows
+        if arr.ndim in ((1, 2) if rows == 1 else (2,)) and arr.shape[0] == 1:
+            arr = np.asarray(arr).reshape(arr.shape[1:])
         if arr.shape not in ((), (rows,)) and not (rows == 1 and arr.shape == (1,)):
             raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
                                        f"{'()' if rows == 1 else (rows,)} per configuration")

@@ -311,3 +311,21 @@ def test_too_many_or_too_few_values_per_configuration(fn, rows, words):
     """Two values for a scalar constraint, or one unbroadcast value for two rows: refused (the
     float path refuses both too), never silently cut or stretched."""
     assert words in _reason(fn, rows=rows)
+
+
+def test_a_scalar_constraint_with_a_trailing_row_axis_traces():
+    """``C`` shaped ``(..., 1)`` is a scalar constraint on the float path; the trace takes it
+    too, and its exact gradient is the one of the same constraint without the axis."""
+
+    @cl.constraint(arity=2)
+    def with_axis(a, b, rest):
+        return (ops.norm(b - a) - rest)[..., None]
+
+    @cl.constraint(arity=2)
+    def without_axis(a, b, rest):
+        return ops.norm(b - a) - rest
+
+    X = np.random.default_rng(2).normal(size=(5, 2, 3))
+    exact = with_axis.gradient(X, method="symbolic", rest=0.5)
+    np.testing.assert_allclose(exact, without_axis.gradient(X, method="symbolic", rest=0.5), rtol=1e-15)
+    np.testing.assert_allclose(exact, with_axis.gradient(X, method="central", rest=0.5), rtol=1e-8)

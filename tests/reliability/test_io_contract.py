@@ -382,3 +382,46 @@ def test_dumps_json_keys_become_strings_and_numpy_scalars_python_values():
     assert data == {"1": 7, "2.5": True, "s": "x", "arr": [0.5]}
     with pytest.raises(TypeError):  # not silently stringified: an array is not a scalar
         dumps_json({"a": object()})
+
+
+def test_short_writes_to_a_special_file_lose_nothing(tmp_path, monkeypatch):
+    """An unbuffered write to a pipe or device may take only part of the data: every write
+    path into a special file keeps writing until all of it is there."""
+    import constraint_lab.io as cio
+
+    taken: list[bytes] = []
+
+    class Trickle:  # a device that takes at most 7 bytes a call
+        def __init__(self, *a, **k):
+            pass
+
+        def write(self, view):
+            chunk = bytes(view[:7])
+            taken.append(chunk)
+            return len(chunk)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    data = bytes(range(256)) * 3
+    target = tmp_path / "dev"
+    target.write_bytes(b"")
+    monkeypatch.setattr(cio, "_is_special", lambda p: True)
+    real_open = open
+
+    def fake_open(path, mode="r", *args, **kwargs):
+        return Trickle() if "w" in mode else real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr("builtins.open", fake_open)
+    cio.write_bytes(target, data)
+    assert b"".join(taken) == data and max(map(len, taken)) == 7
+    taken.clear()
+    source = tmp_path / "src"
+    monkeypatch.setattr("builtins.open", real_open)
+    source.write_bytes(data)
+    monkeypatch.setattr("builtins.open", fake_open)
+    cio._write_through(source, target)
+    assert b"".join(taken) == data
