@@ -151,7 +151,8 @@ def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
 
 def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int, *,
                   backend: str = "numpy", device: str | None = None) -> dict[str, dict]:
-    """``{method: {"coupled_rate", "coupled_history"}}`` from the real colored solver.
+    """``{method: {"coupled_rate", "coupled_history", "coupled_backend"}}`` from the real
+    colored solver.
 
     Every method starts from the same perturbed positions of the same scene.  ``backend``
     and ``device`` choose what runs it (``cl.Solver``'s); a method the backend does not
@@ -175,5 +176,6 @@ def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: i
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]
-        out[method] = {"coupled_rate": linear_rate(np.array(history)), "coupled_history": history}
+        out[method] = {"coupled_rate": linear_rate(np.array(history)), "coupled_history": history,
+                       "coupled_backend": backend}
     return out

@@ -315,14 +315,9 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
             except NotTraceable as exc:
                 warnings.append(f"coupled system measured on the numpy backend: the {backend} backend "
                                 f"cannot run it ({getattr(exc, 'reason', exc)})")
-            for m in coupled:
-                coupled[m]["coupled_backend"] = backend
         missing = [m for m in methods if m not in coupled]
         if missing:
-            on_numpy = conv.coupled_rates(c, s, missing, seed)
-            for m in on_numpy:
-                on_numpy[m]["coupled_backend"] = "numpy"
-            coupled.update(on_numpy)
+            coupled.update(conv.coupled_rates(c, s, missing, seed))
     except (ValueError, ConstraintError) as exc:  # the solver refused the glued scene
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import textwrap
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,3 +61,15 @@ def bad_input_folder(d: Path) -> Path:
     (d / "afile").write_text("not a folder")
     (d / "adir").mkdir()
     return d
+
+
+def read_fifo(path: Path, into: list) -> threading.Thread:
+    """A daemon thread that opens the FIFO ``path`` for reading (so a writer can open it) and
+    appends everything it reads to ``into``; join it after the write."""
+    def read():
+        with open(path, "rb") as f:
+            into.append(f.read())
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    return t

@@ -12,7 +12,6 @@ import math
 import os
 import stat
 import tempfile
-import threading
 import warnings
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import pytest
 
 from constraint_lab import io as cio
 from constraint_lab.io import append_once, atomic_path, dumps_json, write_bytes, write_text
+from reliability_helpers import read_fifo
 
 needs_fifo = pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 
@@ -33,16 +33,6 @@ def umasked(mode: int = 0o666) -> int:
     umask = os.umask(0)
     os.umask(umask)
     return mode & ~umask
-
-
-def reader(path: Path, into: list) -> threading.Thread:
-    def read():
-        with open(path, "rb") as f:
-            into.append(f.read())
-
-    t = threading.Thread(target=read, daemon=True)
-    t.start()
-    return t
 
 
 # -- atomic_path: the hidden temporary beside the target --------------------------------------
@@ -183,7 +173,7 @@ def test_a_special_file_s_temporary_is_in_the_system_folder_and_removed(tmp_path
     os.mkfifo(fifo)
     before = _system_temporaries(fifo.name)
     got: list[bytes] = []
-    r = reader(fifo, got)
+    r = read_fifo(fifo, got)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing on stderr (no buffering warning either)
         with atomic_path(fifo) as tmp:
@@ -214,7 +204,7 @@ def test_a_link_to_a_fifo_is_written_through(tmp_path):
     os.mkfifo(fifo)
     (tmp_path / "link").symlink_to("pipe")
     got: list[bytes] = []
-    r = reader(fifo, got)
+    r = read_fifo(fifo, got)
     write_text(tmp_path / "link", "via the link")
     r.join(10)
     assert got == [b"via the link"]
@@ -228,7 +218,7 @@ def test_write_bytes_writes_a_special_file_once_and_directly(tmp_path, monkeypat
     os.mkfifo(fifo)
     monkeypatch.setattr(cio, "atomic_path", lambda *a, **k: pytest.fail("no temporary for a FIFO"))
     got: list[bytes] = []
-    r = reader(fifo, got)
+    r = read_fifo(fifo, got)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing on stderr (no buffering warning either)
         write_bytes(fifo, b"x" * 200_000)  # larger than a pipe's buffer
@@ -336,7 +326,7 @@ def test_append_once_to_a_fifo_sees_no_tail_and_writes_everything(tmp_path):
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    r = reader(fifo, got)
+    r = read_fifo(fifo, got)
     seen = []
     payload = bytes(range(256)) * 1000  # 256 kB: a pipe takes it in several writes
     append_once(fifo, lambda tail: seen.append(tail) or payload, tail_bytes=100)

@@ -18,19 +18,9 @@ import pytest
 
 from constraint_lab.io import atomic_path, write_text
 from constraint_lab.reports.markdown import append_step_summary
-from reliability_helpers import assert_clean, bad_input_folder
+from reliability_helpers import assert_clean, bad_input_folder, read_fifo
 
 REPORT = ["--no-entry-points", "report", "distance", "--dim", "2", "--samples", "2"]
-
-
-def _read_fifo(path: Path, into: list) -> threading.Thread:
-    def read():
-        with open(path, "rb") as f:
-            into.append(f.read())
-
-    t = threading.Thread(target=read, daemon=True)
-    t.start()
-    return t
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
@@ -38,7 +28,7 @@ def test_a_fifo_output_is_written_through_not_replaced(tmp_path):
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    reader = _read_fifo(fifo, got)
+    reader = read_fifo(fifo, got)
     write_text(fifo, '{"a": 1}')
     reader.join(10)
     assert got == [b'{"a": 1}']
@@ -52,7 +42,7 @@ def test_a_fifo_through_atomic_path_too(tmp_path):
     fifo = tmp_path / "pipe.npz"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    reader = _read_fifo(fifo, got)
+    reader = read_fifo(fifo, got)
     with atomic_path(fifo) as tmp:
         assert tmp.parent != tmp_path  # never a temporary in the special file's folder
         tmp.write_bytes(b"payload")
@@ -66,7 +56,7 @@ def test_report_json_into_a_fifo(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     os.mkfifo("pipe")
     got: list[bytes] = []
-    reader = _read_fifo(tmp_path / "pipe", got)
+    reader = read_fifo(tmp_path / "pipe", got)
     r = cli(*REPORT, "--json", "pipe")
     reader.join(10)
     assert_clean(r)
