@@ -396,11 +396,12 @@ class Constraint:
         out = self.evaluate(X, self.resolve_params(params))
         return out[..., 0] if self.rows_for(X.shape[-1]) == 1 else np.array(out)
 
-    def gradient(self, X: Any, method: str | None = None, step: float | None = None, **params) -> np.ndarray:
+    def gradient(self, X: Any, method: str | None = "central", step: float | None = None, **params) -> np.ndarray:
         """``dC/dX``: ``(..., arity, d)`` (or ``(..., rows, arity, d)``).
 
         ``method`` is a name of ``constraint_lab.gradients.METHODS`` (``forward | central |
-        complex | richardson | extrapolated | symbolic``; default central); ``step`` overrides the default
+        complex | richardson | extrapolated | symbolic``; ``None`` is the default, central,
+        :data:`constraint_lab.gradients.DEFAULT_METHOD`); ``step`` overrides the default
         *relative* step (multiplied by the configuration's length scale, see
         ``docs/gradients.md``).
         """

@@ -22,7 +22,7 @@ import numpy as np
 from .steps import EPS
 
 NOISE_ULPS = 4.0
-"""A difference ``f1 - f0`` within this many ulps of ``f1`` is rounding, not slope."""
+"""A difference ``f1 - f0`` of at most this many ulps of ``f1`` is rounding, not slope."""
 
 
 def quotient(f1: np.ndarray, f0: np.ndarray, step: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 RANK_RTOL = 1e-10
-"""An eigenvalue of ``J W J^T`` below this times its largest counts as zero."""
+"""An eigenvalue of ``J W J^T`` at or below this times its largest counts as zero."""
 
 
 def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
@@ -21,8 +21,9 @@ def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
     """``(rank, measurable)`` per instance of ``J W J^T``.
 
     ``G`` is the gradient ``(k, rows, arity, d)``, ``w`` the inverse masses ``(k, arity)``
-    (None: unit masses); an eigenvalue below ``rtol`` times the largest counts as zero.  ``measurable`` is False where the matrix is not finite or zero (a
-    degenerate instance the kernel skips for that reason, not for its rank).
+    (None: unit masses); an eigenvalue at or below ``rtol`` times the largest counts as
+    zero.  ``measurable`` is False where the matrix is not finite or zero (a degenerate
+    instance the kernel skips for that reason, not for its rank).
 
     >>> G = np.zeros((1, 2, 1, 2)); G[0, 0, 0] = [1.0, 0.0]; G[0, 1, 0] = [2.0, 0.0]
     >>> block_ranks(G)

@@ -146,3 +146,22 @@ def test_rows_per_coordinate():
         assert pin.symbolic(d).jacobian.shape == (d, d)
     with pytest.raises(TypeError, match="rows must be a positive int or 'd'"):
         cl.constraint(arity=1, rows="n")(lambda p: p)
+
+
+def test_gradient_defaults_to_central_as_the_contract_writes_it():
+    # DESIGN.md: c.gradient(X, method="central", step=None, **params); None means the same
+    import inspect
+
+    from constraint_lab.gradients import DEFAULT_METHOD
+
+    assert inspect.signature(cl.Constraint.gradient).parameters["method"].default == "central" == DEFAULT_METHOD
+
+    @cl.constraint(arity=2)
+    def spring(a, b, rest):
+        return ops.norm(a - b) - rest
+
+    X = np.array([[0.1, 0.2, 0.3], [1.0, -0.5, 2.0]])
+    central = spring.gradient(X, method="central", rest=1.0)
+    np.testing.assert_array_equal(spring.gradient(X, rest=1.0), central)
+    np.testing.assert_array_equal(spring.gradient(X, method=None, rest=1.0), central)
+    assert not np.array_equal(spring.gradient(X, method="forward", rest=1.0), central)

@@ -13,7 +13,7 @@ from constraint_lab.gradients.steps import EPS
 
 def test_the_documented_ulps():
     # docs/gradients.md: each estimate adds the rounding it amplifies, 10 ulp |f| / t;
-    # docs/backends.md: a difference within 4 ulps of the value is rounding
+    # docs/backends.md: a difference of at most 4 ulps of the value is rounding
     assert quotients.ROUNDING_ULPS == 10.0
     assert quotients.NOISE_ULPS == 4.0
     assert quotients.EXTRAPOLATION_STEPS == 5
@@ -43,6 +43,15 @@ def test_a_difference_of_a_few_ulps_of_the_value_is_rounding_not_slope():
     D = quotients.quotient(f1, f1 - 8 * ulp, step)  # 8 ulps: slope, however small
     np.testing.assert_allclose(D, 8 * ulp / 1e-5, rtol=1e-12)
     assert quotients.quotient(np.array([[0.0]]), np.array([[1e-300]]), np.array([1.0]))[0, 0] == -1e-300
+
+
+def test_a_difference_of_exactly_the_noise_floor_is_rounding():
+    # NOISE_ULPS's docstring: "at most" 4 ulps; at 1.0 an ulp above is EPS, so the floor
+    # 4 EPS |f1| is exactly 4 ulps, and one ulp more is slope
+    one, step = np.array([[1.0]]), np.array([1e-5])
+    assert np.spacing(1.0) == EPS
+    assert quotients.quotient(one, one + 4 * EPS, step)[0, 0] == 0.0
+    assert quotients.quotient(one, one + 5 * EPS, step)[0, 0] == pytest.approx(-5 * EPS / 1e-5)
 
 
 def _stack(f, x, h):

@@ -51,6 +51,13 @@ def test_an_eigenvalue_below_rtol_times_the_largest_counts_as_zero():
     assert block_ranks(just_above)[0].tolist() == [2]
 
 
+def test_an_eigenvalue_exactly_at_rtol_times_the_largest_counts_as_zero():
+    # the docstring: "at or below"; powers of two make the eigenvalues exact
+    G = gradient([[1.0, 0.0]], [[0.0, 2.0 ** -20]])  # J J^T = diag(1, 2^-40)
+    assert block_ranks(G, rtol=2.0 ** -40)[0].tolist() == [1]
+    assert block_ranks(G, rtol=2.0 ** -41)[0].tolist() == [2]
+
+
 def test_a_zero_or_non_finite_matrix_is_not_measurable_and_leaves_the_others_alone():
     good = gradient([[1.0, 0.0]], [[0.0, 1.0]])
     zero = np.zeros_like(good)
