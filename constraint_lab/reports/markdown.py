@@ -8,8 +8,7 @@ from ..harness.schema import Document
 from ..io import append_once
 from ..text import markdown_text
 from .formatting import markdown_cell as _cell, markdown_table
-from .summary import (REPORT_DOC, headers, legend_lines, notes, settings_line, singularity_note,
-                      solver_cost_lines, summary_row, verdict)
+from .summary import REPORT_DOC, closing_sections, headers, legend_lines, settings_line, summary_row
 
 
 def render(doc: Document) -> str:
@@ -25,18 +24,10 @@ def render(doc: Document) -> str:
           for line in legend_lines(headers()[2:])),
         f"\nEvery metric is defined in `{REPORT_DOC}`.\n\n</details>\n",
     ]
-    listed = notes(doc)
-    if listed:
-        out.append("\n### Failures and warnings\n\n")
-        # messages come from user code: literal text, no heading, link or image of theirs
-        out.extend(f"- **{markdown_text(label)}**: {markdown_text(msg)}\n" for label, msg in listed)
-    singular = singularity_note(doc)
-    if singular:
-        out.append(f"\n{_cell(singular)}\n")
-    cost = solver_cost_lines(doc)
-    if cost:
-        out.append(f"\n{_cell(cost[0])}\n\n" + "".join(f"- {markdown_text(line)}\n" for line in cost[1:]))
-    out.append(f"\n{verdict(doc)}\n")
+    # messages come from user code: literal text, no heading, link or image of theirs
+    out += closing_sections(doc, notes_head="\n### Failures and warnings\n\n",
+                            note=lambda label, msg: f"- **{markdown_text(label)}**: {markdown_text(msg)}\n",
+                            paragraph=_cell, item=lambda line: f"- {markdown_text(line)}\n", list_gap="\n")
     return "".join(out)
 
 

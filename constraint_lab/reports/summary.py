@@ -177,3 +177,31 @@ def verdict(doc: Document) -> str:
     warned = sum(len(e["warnings"]) for e in entries if e["status"] == "ok")
     return (f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {failed} failed, "
             f"{warned} warning{'' if warned == 1 else 's'}")
+
+
+def closing_sections(doc: Document, *, notes_head: str, note, paragraph, item, list_gap: str = "") -> list[str]:
+    """What every text report puts under its table, in one order: the failures and warnings,
+    the expected singularities, the compiled solver's cost, the verdict.  The format differs
+    only in how text is written, so each renderer passes its own: ``note(label, message)``
+    for one failure or warning (under ``notes_head``), ``paragraph(text)`` for a line of
+    ours, ``item(text)`` for one line of a list (after ``list_gap``: Markdown wants a blank line).
+
+    >>> doc = {"settings": {"backend": "numpy"},
+    ...        "constraints": [{"name": "area", "dim": 2, "status": "failed", "failure": "no"}]}
+    >>> closing_sections(doc, notes_head="", note=lambda k, m: f"{k}: {m}", paragraph=str, item=str)
+    ['', 'area 2D: FAILED: no', '\\n1 entry, 1 failed, 0 warnings\\n']
+    """
+    out = []
+    listed = notes(doc)
+    if listed:
+        out.append(notes_head)
+        # messages come from user code: each renderer's ``note`` writes them as literal text
+        out.extend(note(label, msg) for label, msg in listed)
+    singular = singularity_note(doc)
+    if singular:
+        out.append(f"\n{paragraph(singular)}\n")
+    cost = solver_cost_lines(doc)
+    if cost:
+        out.append(f"\n{paragraph(cost[0])}\n{list_gap}" + "".join(item(line) for line in cost[1:]))
+    out.append(f"\n{verdict(doc)}\n")
+    return out

@@ -8,8 +8,7 @@ from typing import TextIO
 from ..harness.schema import Document
 from .formatting import render_table
 from ..text import printable
-from .summary import (REPORT_DOC, backend_note, headers, legend_lines, notes, singularity_note,
-                      solver_cost_lines, summary_row, verdict)
+from .summary import REPORT_DOC, backend_note, closing_sections, headers, legend_lines, summary_row
 
 
 def render(doc: Document) -> str:
@@ -21,17 +20,8 @@ def render(doc: Document) -> str:
     out.append(render_table(headers(), [summary_row(e) for e in doc["constraints"]]))
     out.append("\n" + "".join(f"  {line}\n" for line in legend_lines(headers()[2:])))
     out.append(f"  (every metric is defined in {REPORT_DOC})\n")
-    listed = notes(doc)
-    if listed:
-        out.append("\n")
-        out.extend(f"{printable(label)}: {printable(msg)}\n" for label, msg in listed)
-    singular = singularity_note(doc)
-    if singular:
-        out.append(f"\n{singular}\n")
-    cost = solver_cost_lines(doc)
-    if cost:
-        out.append("\n" + cost[0] + "\n" + "".join(f"  {printable(line)}\n" for line in cost[1:]))
-    out.append(f"\n{verdict(doc)}\n")
+    out += closing_sections(doc, notes_head="\n", note=lambda label, msg: f"{printable(label)}: {printable(msg)}\n",
+                            paragraph=str, item=lambda line: f"  {printable(line)}\n")
     return "".join(out)
 
 
