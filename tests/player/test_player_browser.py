@@ -85,6 +85,14 @@ def test_loads_offline_draws_and_plays(browser, tmp_path, scene, fixture, param,
         js_now = page.evaluate(f"{P}.groups.map(g => g.now)")
         np.testing.assert_allclose(js_now, [float(np.nanmax(v[frame])) for v in got.violation], rtol=1e-12)
 
+        # the legend: one entry per group, groups of one constraint numbered in scene order
+        names = [g.name for g in traj.groups]
+        expected = [f"{n} #{names[:i + 1].count(n)}" if names.count(n) > 1 else n for i, n in enumerate(names)]
+        shown = page.evaluate("Array.from(document.querySelectorAll('.clp-side label'))"
+                              ".filter(l => l.querySelector('.clp-group-max'))"
+                              ".map(l => l.querySelector('span').firstChild.textContent.trim())")
+        assert shown == expected and len(set(shown)) == len(shown)
+
         assert page.requests() == [path.resolve().as_uri()], "the page requested something besides itself"
         assert page.console_errors() == []
     finally:

@@ -178,15 +178,22 @@ var ConstraintLabPlayer = (function () {
 
     var side = main.appendChild(el("div", "clp-side"));
     side.appendChild(el("h3", null, "Constraints"));
+    // groups of one constraint (a cloth's structural and shear springs are both "distance")
+    // are numbered in the order the scene added them, so the legend tells them apart
+    var total = {}, seen = {};
+    this.groups.forEach(function (g) { total[g.name] = (total[g.name] || 0) + 1; });
     this.groups.forEach(function (g) {
+      seen[g.name] = (seen[g.name] || 0) + 1;
+      var shown = total[g.name] > 1 ? g.name + " #" + seen[g.name] : g.name;
       var label = side.appendChild(el("label"));
       var box = label.appendChild(el("input"));
       box.type = "checkbox"; box.checked = true;
       box.addEventListener("change", function () { g.visible = box.checked; self.dirty = true; });
-      var name = label.appendChild(el("span", null, g.name + " "));
+      var name = label.appendChild(el("span", null, shown + " "));
       name.appendChild(el("small", null, "\u00d7" + g.count + (g.kind === "inequality" ? " \u2265" : "")));
       g.label = label.appendChild(el("span", "clp-group-max", ""));
-      label.title = g.name + ": " + g.kind + ", " + g.arity + " points, " + g.count +
+      label.title = shown + (total[g.name] > 1 ? " (group " + seen[g.name] + " of " + total[g.name] +
+        " of '" + g.name + "', in the order the scene added them)" : "") + ": " + g.kind + ", " + g.arity + " points, " + g.count +
         " instances; right: the largest |C| of this frame (whole run: " + fmt(g.max) + ")";
       g.box = box;
     });
