@@ -174,3 +174,83 @@ def test_a_candidate_with_non_finite_values_is_not_valid():
 
     X, params = poses()
     assert R.best_fd_reference(half_nan, X, params)[0] == "extrapolated"
+
+
+# --- the trace cross-check, "in extended precision and in float64, whichever is closer":
+# the two evaluations of the trace replaced by offsets of the function's own values
+
+@cl.constraint(arity=2)
+def gap(a, b):
+    return a[..., 0] - b[..., 0]
+
+
+def _cross_check(monkeypatch, X, mp_offset: float, f64_offset: float):
+    sym = gap.symbolic(X.shape[-1])
+    ours = gap.evaluate(X, {}, check=False)
+    exact_mp, exact_64 = sym.value_and_gradient_mp, sym.value_and_gradient
+    monkeypatch.setattr(sym, "value_and_gradient_mp",
+                        lambda X, p, dps: (ours + mp_offset, exact_mp(X, p, dps=dps)[1]))
+    monkeypatch.setattr(sym, "value_and_gradient", lambda X, p: (ours + f64_offset, exact_64(X, p)[1]))
+    return R.compute_reference(gap, X.shape[-1], X, {})
+
+
+def _gap_poses(value: float):
+    X = np.zeros((N, 2, 2))
+    X[:, 1, 0] = 0.25
+    X[:, 0, 0] = 0.25 + value  # C = value exactly (Sterbenz, or a power of two)
+    X[:, :, 1] = np.arange(N)[:, None]
+    return X
+
+
+@pytest.mark.parametrize("mp_offset, f64_offset", [(0.0, 1.0), (1.0, 0.0)])
+def test_the_trace_is_trusted_when_either_evaluation_agrees(monkeypatch, mp_offset, f64_offset):
+    # an ill-conditioned function differs from its exact value, not from its own float64
+    # trace: one of the two agreeing is enough, whichever it is
+    ref = _cross_check(monkeypatch, _gap_poses(0.5), mp_offset, f64_offset)
+    assert ref.method == "symbolic" and ref.reason is None
+
+
+def test_the_trace_is_not_trusted_when_neither_evaluation_agrees(monkeypatch):
+    ref = _cross_check(monkeypatch, _gap_poses(0.5), 2e-8, -3e-8)
+    assert ref.method != "symbolic" and "disagrees" in ref.reason
+
+
+def test_the_agreement_is_relative_to_the_value_above_one_and_inclusive(monkeypatch):
+    # |C| = 64: 5e-7 off is 7.8e-9 of it (trusted), 8e-7 is 1.25e-8 (not)
+    assert _cross_check(monkeypatch, _gap_poses(64.0), 5e-7, 5e-7).method == "symbolic"
+    assert _cross_check(monkeypatch, _gap_poses(64.0), 8e-7, 8e-7).method != "symbolic"
+    # C = 0: the difference is absolute, and exactly TRACE_AGREEMENT still agrees ("within")
+    assert _cross_check(monkeypatch, _gap_poses(0.0), R.TRACE_AGREEMENT, R.TRACE_AGREEMENT).method == "symbolic"
+    assert _cross_check(monkeypatch, _gap_poses(0.0), 1.5e-8, 1.5e-8).method != "symbolic"
+
+
+def test_a_trace_mpmath_cannot_evaluate_falls_back_to_finite_differences(monkeypatch):
+    X, params = poses()
+    sym = hyp_traceable.symbolic(3)
+
+    def refuse(X, p, dps):
+        raise ValueError("no mpmath version of this function")
+
+    monkeypatch.setattr(sym, "value_and_gradient_mp", refuse)
+    ref = R.compute_reference(hyp_traceable, 3, X, params)
+    assert ref.method == "complex" and not ref.available
+    assert ref.reason == ("the traced expression cannot be evaluated in mpmath "
+                          "(ValueError: no mpmath version of this function)")
+
+
+@cl.constraint(arity=2)
+def hyp_traceable(a, b, rest):
+    return ops.norm(a - b) - rest
+
+
+# --- "the first of REFERENCE_CANDIDATES that is valid": with a longer candidate list (a
+# method table may grow), an invalid candidate is skipped, not the end of the search
+
+def test_an_invalid_candidate_passes_the_turn_to_the_next_one(monkeypatch):
+    monkeypatch.setattr(R, "REFERENCE_CANDIDATES", ("complex", "richardson", "extrapolated"))
+    X, params = poses()
+    assert R.best_fd_reference(complex_refuser, X, params)[0] == "richardson"  # complex does not run
+    Y, p2 = poses(d=2)
+    Y[:, 1] += 0.3
+    assert R.best_fd_reference(kinky, Y, p2)[0] == "richardson"  # complex assumes an analytic function
+    assert R.best_fd_reference(npnorm, X, params)[0] == "richardson"  # complex disagrees with central
