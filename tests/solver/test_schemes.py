@@ -281,3 +281,16 @@ def test_plan_colors_add_up_the_blocks_of_every_batch_of_a_name():
     scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
     scene.add(distance, [[1, 2], [3, 4], [4, 5]], rest=1.0)
     assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 5}
+
+
+def test_batches_are_compared_and_hashed_by_identity():
+    # a batch holds arrays: compared field by field it would be unhashable and `==` between
+    # two of them ambiguous; like the scene's groups, each one is itself (a backend may key
+    # its device buffers by batch or look one up in plan.batches)
+    scene = cl.Scene(np.arange(8.0).reshape(4, 2))
+    scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
+    scene.add(distance, [[0, 1], [2, 3]], rest=1.0)  # the same instances again
+    plan = cl.Solver(scene, scheme="gauss-seidel").plan
+    a, b = plan.batches
+    assert a is not b and a != b and a == a and len({a, b}) == 2
+    assert plan.batches.index(b) == 1
