@@ -160,3 +160,17 @@ def test_counts_follow_the_leading_axis_and_the_floor_edge():
     g3[0, 0] = g3[0, 3] = np.nan  # two bad entries, one configuration
     assert mt.nonfinite_count(g3) == 1
     assert mt.linear_rate(np.array([mt.RESIDUAL_FLOOR, 1.0])) == 0.0  # exactly at the floor
+
+
+def test_a_stalled_pair_is_not_a_strictly_decreasing_triple():
+    # two equal residuals (a stall) end no triple and start none: the triple before counts,
+    # and with none before, there is no order (never a division by log 1 = 0)
+    assert mt.convergence_order(np.array([1e-1, 1e-2, 1e-2, 1e-3])) is None
+    assert mt.convergence_order(np.array([1e-1, 1e-2, 1e-3, 1e-3, 1e-4])) == pytest.approx(1.0)
+
+
+def test_linear_rate_floor_is_relative_to_the_first_violation():
+    # the floor is max(RESIDUAL_FLOOR, 1e-12 * v_1): 1e-9 for v_1 = 1e3, so 1e-10 ends the fit
+    assert mt.linear_rate(np.array([1e3, 1.0, 1e-10])) == pytest.approx(1e-3, rel=1e-12)
+    # ... and RESIDUAL_FLOOR = 1e-13 for v_1 = 1e-3, so 1e-10 (above it) is still fitted
+    assert mt.linear_rate(np.array([1e-3, 1e-6, 1e-10, 1e-10])) == pytest.approx(10 ** (-7 / 3), rel=1e-12)
