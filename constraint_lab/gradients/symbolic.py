@@ -91,7 +91,10 @@ def _why(exc: Exception, fn=None) -> str:
     if "truth value" in low or "relational" in low:
         return (f"a Python branch (if/and/or/min/max/bool) on a traced value{at}; use ops.where, "
                 f"ops.minimum or ops.maximum ({text})")
-    if "float" in low and ("convert" in low or "argument" in low):
+    # sympy's "Cannot convert expression to float", Python's "float() argument must be ...",
+    # and numpy's refusal to turn an array of symbols into one number (float(a[..., 0]),
+    # math.sqrt(a[..., 0]): the traced points are arrays)
+    if ("float" in low and ("convert" in low or "argument" in low)) or "converted to python scalars" in low:
         return f"a conversion of a traced value to a number (float(), math.*){at} ({text})"
     if isinstance(exc, (AttributeError, TypeError)):
         return f"a numpy or math call that rejects symbols{at}; use constraint_lab.ops ({text})"

@@ -6,6 +6,8 @@ exactly, each reason of ``NotTraceable``, and the cache of failures."""
 
 from __future__ import annotations
 
+import math
+
 import mpmath
 import numpy as np
 import pytest
@@ -198,6 +200,46 @@ def test_a_float_conversion_is_named():
     reason = _reason(as_float)
     assert reason.startswith("a conversion of a traced value to a number (float(), math.*) at ")
     assert "float(p[..., 0][0])" in reason
+
+
+def _float_of_a_coordinate(p):
+    return float(p[..., 0]) * p[..., 1]
+
+
+def _math_sqrt_of_a_coordinate(p):
+    return math.sqrt(p[..., 0]) * p[..., 1]
+
+
+def _int_of_a_coordinate(p):
+    return int(p[..., 0]) * p[..., 1]
+
+
+def _np_float64_of_a_coordinate(p):
+    return np.float64(p[..., 0]) * p[..., 1]
+
+
+@pytest.mark.parametrize("fn, call", [(_float_of_a_coordinate, "float(p[..., 0])"),
+                                      (_math_sqrt_of_a_coordinate, "math.sqrt(p[..., 0])"),
+                                      (_int_of_a_coordinate, "int(p[..., 0])"),
+                                      (_np_float64_of_a_coordinate, "np.float64(p[..., 0])")])
+def test_a_number_conversion_of_a_traced_array_is_named_too(fn, call):
+    # what users write: float(a[..., 0]), math.sqrt(...) on a coordinate -- an array of
+    # symbols while traced, which numpy refuses to turn into one number
+    reason = _reason(fn)
+    assert reason.startswith("a conversion of a traced value to a number (float(), math.*) at "), reason
+    assert call in reason
+
+
+@pytest.mark.parametrize("message", [
+    "Cannot convert expression to float",                              # sympy
+    "float() argument must be a string or a real number, not 'Mul'",   # Python
+    "only 0-dimensional arrays can be converted to Python scalars",    # numpy
+])
+def test_each_conversion_message_is_recognised(message):
+    from constraint_lab.gradients.symbolic import _why
+
+    assert _why(TypeError(message)).startswith("a conversion of a traced value to a number")
+    assert _why(TypeError("unsupported operand")).startswith("a numpy or math call that rejects symbols")
 
 
 def test_any_other_exception_is_the_function_raising():
