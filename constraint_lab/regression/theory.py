@@ -39,8 +39,8 @@ def theory_findings(entry: Entry) -> list[Finding]:
     limit, and each FD method's iterations against the exact gradient's.
 
     Without the exact gradient the reference is itself a finite difference (complex step or
-    Richardson), so no method can be judged finer than the coarsest reference candidate's
-    limit (Richardson's), and there are no exact iterations to compare with.
+    extrapolated, ``REFERENCE_CANDIDATES``), so no method can be judged finer than the coarsest
+    reference candidate's limit (extrapolated's), and there are no exact iterations to compare with.
     """
     name, dim = entry["name"], int(entry["dim"])
     if entry.get("status", "ok") != "ok":

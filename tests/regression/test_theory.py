@@ -48,10 +48,10 @@ def test_fd_iterations_within_slack_of_exact(make_entry):
     assert (f.metric, f.baseline, f.allowed) == ("convergence.central.iterations", "exact 3", "<= 5")
 
 
-def test_fd_reference_relaxes_to_richardson_and_skips_iterations(make_entry):
+def test_fd_reference_skips_iterations(make_entry):
     e = make_entry(symbolic=False)
     del e["convergence"]["symbolic"]
-    e["gradient"]["complex"]["median_error"] = 5e-11  # vs a Richardson reference
+    e["gradient"]["complex"]["median_error"] = 5e-11  # worse than central: not judged
     assert not [f for f in theory_findings(e) if f.regressed]
     assert not [f for f in theory_findings(e) if f.metric.startswith("convergence")]
 
@@ -72,3 +72,77 @@ def test_complex_step_on_a_non_analytic_function_is_not_judged(make_entry):
     e["gradient"]["complex"]["median_error"] = 0.3  # np.abs of a complex number, say
     assert not [f for f in theory_findings(e) if f.regressed]
     assert "gradient.complex.median_error" not in {f.metric for f in theory_findings(e)}
+
+
+def regressed(entry) -> set[str]:
+    return {f.metric for f in theory_findings(entry) if f.regressed}
+
+
+def test_every_method_after_a_skipped_or_unknown_one_is_still_judged(make_entry):
+    # the methods are judged in sorted order (central, complex, forward, richardson): one that
+    # is unknown, cannot run or is not analytic here is reported or skipped, and each method
+    # after it is still held to its limit
+    for skipped in ({"available": False, "median_error": None},   # cannot run here
+                    {"available": True, "median_error": 0.3}):    # complex step, not analytic
+        e = make_entry(median=1e-11)
+        e["gradient"]["complex"] = skipped
+        e["gradient"]["forward"]["median_error"] = 2e-5
+        e["gradient"]["richardson"]["median_error"] = 2e-10
+        assert regressed(e) == {"gradient.forward.median_error", "gradient.richardson.median_error"}
+    e = make_entry(median=1e-11)
+    e["gradient"]["aaa_future"] = {"available": True, "median_error": 1e-12}  # sorts first
+    e["gradient"]["central"]["median_error"] = 2e-8
+    assert regressed(e) == {"gradient.aaa_future.median_error", "gradient.central.median_error"}
+
+
+def test_a_method_that_does_not_say_whether_it_ran_is_judged(make_entry):
+    e = make_entry(median=1e-11)
+    for metrics in e["gradient"].values():
+        del metrics["available"]
+    e["gradient"]["central"]["median_error"] = 2e-8
+    assert regressed(e) == {"gradient.central.median_error"}
+    assert {f.metric for f in theory_findings(e) if f.metric.startswith("gradient")} == {
+        f"gradient.{m}.median_error" for m in ("central", "complex", "forward", "richardson")}
+
+
+def test_exactly_at_the_limit_passes(make_entry):
+    for method in ("forward", "central", "richardson"):
+        e = make_entry(median=1e-11)
+        e["gradient"][method]["median_error"] = METHODS[method].error_limit
+        assert not regressed(e), method
+        e["gradient"][method]["median_error"] = METHODS[method].error_limit * (1 + 2 ** -52)
+        assert regressed(e) == {f"gradient.{method}.median_error"}, method
+
+
+def test_complex_step_as_good_as_central_is_judged(make_entry):
+    # only an error *worse* than central's puts complex step outside its theory
+    e = make_entry(median=1e-11)
+    e["gradient"]["complex"]["median_error"] = e["gradient"]["central"]["median_error"]
+    [f] = [f for f in theory_findings(e) if f.metric == "gradient.complex.median_error"]
+    assert f.regressed and f.allowed == "<= 1e-12"
+
+
+def test_without_the_exact_gradient_no_limit_is_finer_than_the_reference_candidates():
+    # the reference is then complex step or extrapolated: limits below the coarsest
+    # candidate's (extrapolated's 1e-11) are raised to it
+    from constraint_lab.gradients import REFERENCE_CANDIDATES
+
+    floor = max(METHODS[m].error_limit for m in REFERENCE_CANDIDATES)
+    assert floor == METHODS["extrapolated"].error_limit == 1e-11
+    for exact in (True, False):
+        e = {"name": "c", "dim": 2, "status": "ok", "symbolic": {"available": exact},
+             "gradient": {"central": {"median_error": 1e-9}, "complex": {"median_error": 5e-12}}}
+        allowed = {f.metric: f.allowed for f in theory_findings(e)}
+        assert allowed["gradient.complex.median_error"] == ("<= 1e-12" if exact else "<= 1e-11")
+        assert allowed["gradient.central.median_error"] == "<= 1e-08"
+        assert regressed(e) == ({"gradient.complex.median_error"} if exact else set())
+
+
+def test_every_fd_method_iterations_are_judged_and_the_exact_one_is_not(make_entry):
+    # a method named after "symbolic" (a registered one, say) is judged too
+    e = make_entry(iterations=3.0)
+    e["convergence"]["upwind"] = {"iterations": 3.0 + ITERATION_SLACK + 1}
+    findings = [f for f in theory_findings(e) if f.metric.startswith("convergence")]
+    assert {f.metric for f in findings} == {
+        f"convergence.{m}.iterations" for m in ("forward", "central", "complex", "richardson", "upwind")}
+    assert regressed(e) == {"convergence.upwind.iterations"}
