@@ -162,6 +162,28 @@ def test_a_configuration_whose_residual_scale_is_not_finite_is_not_counted_valid
     assert out["history"][0] == pytest.approx(np.median([2.0, 3.0]) / (0.5 * np.sqrt(2.0)))
 
 
+def test_a_configuration_whose_residual_scale_is_zero_is_not_counted_valid_and_not_warned():
+    # a zero reference gradient (or length scale) makes r_k = |C| / 0: the scale is replaced
+    # by NaN first, so the configuration is invalid without a division-by-zero warning
+    import warnings
+
+    import constraint_lab as cl
+
+    @cl.constraint(arity=2)
+    def gap(a, b, rest):
+        return a[..., 0] - b[..., 0] - rest
+
+    X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 3)
+    rest = np.array([1.0, 2.0, 0.5])
+    g_ref = gap.gradient(X0, "symbolic", rest=rest)[:, None]
+    g_ref[2] = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = conv.isolated_projection(gap, X0, {"rest": rest}, "symbolic", g_ref)
+    assert out["converged"] == pytest.approx(2 / 3)
+    assert out["history"][0] == pytest.approx(np.median([2.0, 3.0]) / (0.5 * np.sqrt(2.0)))
+
+
 def test_every_coupled_instance_keeps_the_shape_of_its_rest_pose(stdlib):
     # instance j is rest pose j translated (one of its points onto an earlier particle)
     for name, d in (("triangle_collision", 3), ("angle", 2), ("distance", 2), ("attachment", 3)):
@@ -187,16 +209,17 @@ def test_the_coupled_start_is_the_rest_pose_perturbed_by_a_twentieth_of_its_size
     assert 0.0 < v[0] < 0.2 * L  # 0.05 L N(0, 1) per coordinate, after one sweep
 
 
-def test_a_method_the_backend_does_not_have_is_left_out(stdlib, monkeypatch):
+@pytest.mark.parametrize("name", ["alpha", "zeta"])  # sorting before and after "numpy"
+def test_a_method_the_backend_does_not_have_is_left_out(stdlib, monkeypatch, name):
     from constraint_lab.solver import backends
 
     class OnlySymbolic(backends.NumpyBackend):
         GRADIENTS = ("symbolic",)
 
-    monkeypatch.setitem(backends.BACKENDS, "alpha", OnlySymbolic)  # a name sorting before "numpy"
+    monkeypatch.setitem(backends.BACKENDS, name, OnlySymbolic)
     c = stdlib["distance"]
     s = sampling.draw_samples(c, 2, 30, seed=0)
-    out = conv.coupled_rates(c, s, ["central", "symbolic"], seed=0, backend="alpha")
+    out = conv.coupled_rates(c, s, ["central", "symbolic"], seed=0, backend=name)
     assert list(out) == ["symbolic"]
 
 
@@ -274,6 +297,19 @@ def test_given_params_are_kept_when_too_few_scalars_could_be_solved_again():
     s = sampling.draw_samples(pinned, 2, 30, seed=0)
     _, _, given = conv.coupled_layout(pinned, s, seed=0)
     assert set(given) == {"a", "w"}  # two rows, one given scalar: nothing is solved again
+
+
+def test_the_coupled_start_scales_with_the_rest_pose(stdlib):
+    # the noise is 0.05 L N(0, 1): the same scene ten times bigger starts ten times farther
+    from constraint_lab.harness.sampling import Samples
+
+    c = stdlib["distance"]
+    s = sampling.draw_samples(c, 3, 30, seed=0)
+    big = Samples(rest=10.0 * s.rest, X=10.0 * s.X, params={"rest": 10.0 * np.asarray(s.params["rest"])},
+                  given=s.given)
+    v = conv.coupled_rates(c, s, ["symbolic"], seed=0)["symbolic"]["coupled_history"]
+    w = conv.coupled_rates(c, big, ["symbolic"], seed=0)["symbolic"]["coupled_history"]
+    assert w[0] == pytest.approx(10.0 * v[0], rel=1e-9)
 
 
 def test_a_configuration_that_cannot_move_keeps_its_residual_to_the_end():
