@@ -144,9 +144,9 @@ def test_the_fixed_budgets_are_the_documented_ones(stdlib):
     assert len(out["symbolic"]["coupled_history"]) == sweeps
 
 
-def test_a_configuration_whose_residual_scale_is_not_finite_is_not_counted_valid():
-    # the residual's scale L * |grad C_ref| is infinite for the last configuration: its
-    # residuals mean nothing, so it counts in the converged fraction's denominator only
+def _gap_isolated(spoil):
+    """``gap`` (C = a_x - b_x - rest) at three configurations projected in isolation, the
+    reference gradient of the last one changed by ``spoil(g_ref[2])``."""
     import constraint_lab as cl
 
     @cl.constraint(arity=2)
@@ -156,8 +156,17 @@ def test_a_configuration_whose_residual_scale_is_not_finite_is_not_counted_valid
     X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 3)
     rest = np.array([1.0, 2.0, 0.5])
     g_ref = gap.gradient(X0, "symbolic", rest=rest)[:, None]
-    g_ref[2, 0, 0, 0] = np.inf
-    out = conv.isolated_projection(gap, X0, {"rest": rest}, "symbolic", g_ref)
+    spoil(g_ref[2])
+    return conv.isolated_projection(gap, X0, {"rest": rest}, "symbolic", g_ref)
+
+
+def test_a_configuration_whose_residual_scale_is_not_finite_is_not_counted_valid():
+    # the residual's scale L * |grad C_ref| is infinite for the last configuration: its
+    # residuals mean nothing, so it counts in the converged fraction's denominator only
+    def infinite(g):
+        g[0, 0, 0] = np.inf
+
+    out = _gap_isolated(infinite)
     assert out["converged"] == pytest.approx(2 / 3)
     assert out["history"][0] == pytest.approx(np.median([2.0, 3.0]) / (0.5 * np.sqrt(2.0)))
 
@@ -167,19 +176,12 @@ def test_a_configuration_whose_residual_scale_is_zero_is_not_counted_valid_and_n
     # by NaN first, so the configuration is invalid without a division-by-zero warning
     import warnings
 
-    import constraint_lab as cl
+    def zero(g):
+        g[...] = 0.0
 
-    @cl.constraint(arity=2)
-    def gap(a, b, rest):
-        return a[..., 0] - b[..., 0] - rest
-
-    X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 3)
-    rest = np.array([1.0, 2.0, 0.5])
-    g_ref = gap.gradient(X0, "symbolic", rest=rest)[:, None]
-    g_ref[2] = 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        out = conv.isolated_projection(gap, X0, {"rest": rest}, "symbolic", g_ref)
+        out = _gap_isolated(zero)
     assert out["converged"] == pytest.approx(2 / 3)
     assert out["history"][0] == pytest.approx(np.median([2.0, 3.0]) / (0.5 * np.sqrt(2.0)))
 

@@ -122,13 +122,6 @@ def test_untraceable_and_analytic_takes_complex_step():
     np.testing.assert_array_equal(ref.evaluate(hyp, Y, params), fd_gradient(hyp, Y, params, "complex"))
 
 
-def test_complex_step_that_drops_the_imaginary_part_falls_back_to_the_last_candidate():
-    X, params = poses()
-    method, grad = R.best_fd_reference(npnorm, X, params)
-    assert method == "extrapolated"
-    np.testing.assert_array_equal(grad, fd_gradient(npnorm, X, params, "extrapolated"))
-
-
 def test_a_flagged_piecewise_op_rules_complex_step_out():
     X, params = poses(d=2)
     X[:, 1] += 0.3  # away from the kinks
@@ -156,11 +149,14 @@ def complex_refuser(a, b, rest):
     return np.sqrt(np.sum(d * d, axis=-1)) - rest
 
 
-def test_a_candidate_that_does_not_run_is_skipped():
+@pytest.mark.parametrize("c", [npnorm, complex_refuser], ids=["drops-the-imaginary-part", "does-not-run"])
+def test_an_invalid_complex_step_falls_back_to_the_last_candidate(c):
+    # npnorm: complex step drops the imaginary part (disagrees with central); complex_refuser:
+    # it does not run at all (the candidate is skipped)
     X, params = poses()
-    method, grad = R.best_fd_reference(complex_refuser, X, params)
+    method, grad = R.best_fd_reference(c, X, params)
     assert method == "extrapolated"
-    np.testing.assert_array_equal(grad, fd_gradient(complex_refuser, X, params, "extrapolated"))
+    np.testing.assert_array_equal(grad, fd_gradient(c, X, params, "extrapolated"))
 
 
 def test_a_candidate_with_non_finite_values_is_not_valid():

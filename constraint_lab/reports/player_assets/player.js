@@ -184,7 +184,8 @@ var ConstraintLabPlayer = (function () {
     this.groups.forEach(function (g) { total[g.name] = (total[g.name] || 0) + 1; });
     this.groups.forEach(function (g) {
       seen[g.name] = (seen[g.name] || 0) + 1;
-      var shown = total[g.name] > 1 ? g.name + " #" + seen[g.name] : g.name;
+      var shared = total[g.name] > 1;
+      var shown = shared ? g.name + " #" + seen[g.name] : g.name;
       var label = side.appendChild(el("label"));
       var box = label.appendChild(el("input"));
       box.type = "checkbox"; box.checked = true;
@@ -192,8 +193,9 @@ var ConstraintLabPlayer = (function () {
       var name = label.appendChild(el("span", null, shown + " "));
       name.appendChild(el("small", null, "\u00d7" + g.count + (g.kind === "inequality" ? " \u2265" : "")));
       g.label = label.appendChild(el("span", "clp-group-max", ""));
-      label.title = shown + (total[g.name] > 1 ? " (group " + seen[g.name] + " of " + total[g.name] +
-        " of '" + g.name + "', in the order the scene added them)" : "") + ": " + g.kind + ", " + g.arity + " points, " + g.count +
+      var which = shared ? " (group " + seen[g.name] + " of " + total[g.name] + " of '" + g.name +
+        "', in the order the scene added them)" : "";
+      label.title = shown + which + ": " + g.kind + ", " + g.arity + " points, " + g.count +
         " instances; right: the largest |C| of this frame (whole run: " + fmt(g.max) + ")";
       g.box = box;
     });
