@@ -51,6 +51,20 @@ def test_other_constants_stay_what_they_are():
     assert exact_constants(plain) is plain
 
 
+def test_every_double_becomes_its_fraction_beside_constants_that_stay():
+    """A constant that is not a double is kept, and the doubles after it are still made
+    fractions (whatever order sympy keeps its atoms in)."""
+    x, y, z = sympy.symbols("x y z")
+    precise = [sympy.Float("0.1", 30), sympy.Float("0.3", 30), sympy.Float("1.7", 25)]
+    doubles = [0.125, 0.25, 1.5, 2.5, 0.75]
+    expr = precise[0] * x + precise[1] * y + precise[2] * z + sum(
+        sympy.Float(v) * t for v, t in zip(doubles, [z ** 2, x * y, x * z, y * z, x ** 3]))
+    exact = exact_constants(expr)
+    assert exact.atoms(sympy.Float) == set(precise)
+    assert exact == precise[0] * x + precise[1] * y + precise[2] * z + sum(
+        sympy.Rational(v) * t for v, t in zip(doubles, [z ** 2, x * y, x * z, y * z, x ** 3]))
+
+
 # -- the chain rule through b = a + db --------------------------------------------------------
 
 @cl.constraint(arity=2)
@@ -348,10 +362,13 @@ def test_an_expression_sympy_cannot_compile_is_not_traceable():
 @pytest.mark.parametrize("fn, rows, words", [
     (lambda p: p[0], 1, "traced output has shape (2,), expected () per configuration"),
     (lambda p: ops.norm(p), 2, "traced output has shape (1,), expected (2,) per configuration"),
+    (lambda p: p[..., :0], 1, "traced output has shape (0,), expected () per configuration"),
+    (lambda p: p[:0, 0], 1, "traced output has shape (0,), expected () per configuration"),  # no batch axis
+    (lambda p: p[:0], 2, "traced output has shape (0, 2), expected (2,) per configuration"),
 ])
 def test_too_many_or_too_few_values_per_configuration(fn, rows, words):
-    """Two values for a scalar constraint, or one unbroadcast value for two rows: refused (the
-    float path refuses both too), never silently cut or stretched."""
+    """Two values for a scalar constraint, one unbroadcast value for two rows, or none at all:
+    refused (the float path refuses them too), never silently cut or stretched."""
     assert words in _reason(fn, rows=rows)
 
 
@@ -371,3 +388,95 @@ def test_a_scalar_constraint_with_a_trailing_row_axis_traces():
     exact = with_axis.gradient(X, method="symbolic", rest=0.5)
     np.testing.assert_allclose(exact, without_axis.gradient(X, method="symbolic", rest=0.5), rtol=1e-15)
     np.testing.assert_allclose(exact, with_axis.gradient(X, method="central", rest=0.5), rtol=1e-8)
+
+
+@cl.constraint(arity=1, dims=(2,))
+def third_of_x(p):
+    return p[..., 0] / 3.0
+
+
+def test_the_reference_is_40_digits_unless_asked():
+    """docs/gradients.md: ``value_and_gradient_mp(X, params, dps=40)`` -- 40 digits by default."""
+    sym = third_of_x.symbolic(2)
+    X = np.array([[[1.0, 0.0]]])
+    value = {dps: sym.value_and_gradient_mp(X, {}, dps=dps, as_float=False)[0][0, 0] for dps in (39, 40, 41)}
+    default = sym.value_and_gradient_mp(X, {}, as_float=False)[0][0, 0]
+    with mpmath.workdps(80):
+        assert default == value[40] and default != value[39] and default != value[41]
+
+
+def test_an_output_naming_a_later_point_s_coordinate_is_refused():
+    """Every point after the first is traced as ``a + db``: a symbol ``b_x`` in the output did
+    not come from the points (a string sympify made a Symbol, say), and its exact gradient
+    would be 0 -- refused like any other stray symbol."""
+    reason = _reason(lambda a, b: a[..., 0] * sympy.Symbol("b_x", real=True), arity=2)
+    assert "depends on b_x, which are not its points or params" in reason
+
+
+@cl.constraint(arity=1, dims=(2,))
+def scaled_kinks(p, k, v: cl.Vector):
+    return ops.abs(k * p[..., 0]) + ops.abs(v[..., 0] * p[..., 1])
+
+
+def test_params_are_real_symbols_so_a_kink_has_the_zero_subgradient():
+    """Params are traced as real symbols, like the points: ``|k x|`` differentiates to
+    ``|k| sign(x)``, which is 0 at the kink (central differences' zero subgradient too), not
+    the ``re(k)``/``im(k)`` form of a complex ``k`` that is 0/0 there."""
+    sym = scaled_kinks.symbolic(2)
+    assert all(s.is_real for s in sym.param_args)
+    params = {"k": -2.0, "v": np.array([3.0, 5.0])}
+    X = np.array([[[0.0, 0.0]], [[0.5, -0.25]]])
+    grad = sym.gradient(X, **params)
+    np.testing.assert_array_equal(grad[:, 0], [[0.0, 0.0], [2.0, -3.0]])
+    np.testing.assert_allclose(scaled_kinks.gradient(X, "central", **params), grad, atol=1e-9)
+    mp = sym.value_and_gradient_mp(X, params)[1][:, 0, 0]
+    np.testing.assert_array_equal(mp, [[0.0, 0.0], [2.0, -3.0]])
+
+
+@cl.constraint(arity=3, dims=(2,))
+def bend(a, b, c, rest):
+    return rest - ops.acos(ops.dot(ops.normalize(b - a), ops.normalize(c - b)))
+
+
+def test_the_reference_is_real_where_40_digits_round_a_cosine_past_one():
+    """A straight pose along the diagonal: the normalised directions' dot product rounds to
+    1 + 1e-40 or so at 40 digits, where mpmath's ``acos`` is complex.  The reference is still
+    ``mpf`` (``as_float=False``) or float64, the real part: the angle 0."""
+    X = np.array([[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]])
+    vals, grads = bend.symbolic(2).value_and_gradient_mp(X, {"rest": 0.25}, as_float=False)
+    assert all(isinstance(v, mpmath.mpf) for v in [*vals.reshape(-1), *grads.reshape(-1)])
+    with mpmath.workdps(40):
+        assert abs(vals[0, 0] - mpmath.mpf(0.25)) < mpmath.mpf(10) ** -19
+    vals, grads = bend.symbolic(2).value_and_gradient_mp(X, {"rest": 0.25})
+    assert vals.dtype == float and grads.dtype == float and vals[0, 0] == 0.25
+
+
+def test_a_python_branch_on_a_whole_point_is_named_a_branch():
+    """``if b > a:`` compares arrays of symbols: numpy's "truth value of an array ... is
+    ambiguous", not sympy's Relational message -- a Python branch all the same."""
+    def branch_on_points(a, b):
+        return ops.norm(b - a) if b > a else -ops.norm(b - a)
+
+    reason = _reason(branch_on_points, arity=2)
+    assert reason.startswith("a Python branch (if/and/or/min/max/bool) on a traced value at "), reason
+    assert "truth value of an array" in reason
+
+
+def test_a_function_lambdify_can_evaluate_is_evaluated_as_lambdify_would():
+    """The printer is lambdify's own but for floats: a sympy function with a numeric
+    implementation (``implemented_function``) of a param prints as a call to it, in both
+    evaluators."""
+    from sympy.utilities.lambdify import implemented_function
+
+    doubled = implemented_function("doubled", lambda t: 2 * t)
+
+    @cl.constraint(arity=1, dims=(2,))
+    def scaled(p, k):
+        traced = getattr(k, "dtype", None) == object  # (the float path doubles k itself)
+        return (doubled(k[0]) if traced else 2 * k) * p[..., 0]
+
+    sym = scaled.symbolic(2)
+    X = np.array([[[1.5, 0.0]], [[-2.0, 1.0]]])
+    np.testing.assert_array_equal(sym.error(X, k=3.0), [9.0, -12.0])
+    np.testing.assert_array_equal(sym.gradient(X, k=3.0)[:, 0], [[6.0, 0.0], [6.0, 0.0]])
+    np.testing.assert_array_equal(sym.value_and_gradient_mp(X, {"k": 3.0})[0][:, 0], [9.0, -12.0])
