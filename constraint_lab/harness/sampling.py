@@ -144,7 +144,14 @@ def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
     given: dict[str, Any] = {}
     if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict):
         out, given = out
-    X = np.asarray(out)
+    try:
+        X = np.asarray(out)
+    except ValueError as exc:  # ragged: a tuple or list numpy cannot make one array of
+        raise ConstraintError(
+            f"constraint '{c.name}': its sampler returned a {type(out).__name__} that is not one "
+            f"array, expected a float array shaped ({n}, {c.arity}, {d}) (or a pair (X, params))",
+            constraint=c.name,
+        ) from exc
     if X.dtype.kind not in "fiu" or X.shape != (n, c.arity, d):
         raise ConstraintError(
             f"constraint '{c.name}': its sampler returned {X.dtype} {X.shape}, expected a float "
