@@ -22,6 +22,8 @@ from codegen_support import (all_cases, assert_exact_far_from_the_origin, assert
 from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
+pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
+# the Warp modules (once each) instead of every worker compiling all of them at once
 
 CASES = all_cases()
 

@@ -136,6 +136,14 @@ SLOW_WRITER = textwrap.dedent("""
 """)
 
 
+def interruptible() -> None:
+    """Start the child as a terminal would, SIGINT at its default: a job started in the
+    background of a non-interactive shell (``nohup``, ``&``, some CI runners) inherits SIGINT
+    ignored, and a Python started that way never turns Ctrl-C into ``KeyboardInterrupt`` --
+    the test would then time out instead of testing the interrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_real_process_interrupted_mid_write(tmp_path, sig):
     """A real Ctrl-C (or kill) while the file is half written: the target keeps its old
@@ -144,7 +152,8 @@ def test_real_process_interrupted_mid_write(tmp_path, sig):
     target = tmp_path / "out.txt"
     target.write_text("old")
     proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITER, str(target)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=interruptible)
     try:
         assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(sig)
@@ -193,7 +202,7 @@ def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path, sig):
         [sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugin", "slow.py", "report",
          "slow_distance", "--samples", "50", "--json", "old.json", "--html", "new.html",
          "--junit", "new.xml"],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=interruptible)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (tmp_path / "measuring").exists():

@@ -18,6 +18,8 @@ from constraint_lab.harness.sampling import draw_samples
 from constraint_lab.solver import SCHEMES
 
 wp = pytest.importorskip("warp")
+pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
+# the Warp modules (once each) instead of every worker compiling all of them at once
 from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402  (needs warp)
 
 WARP_METHODS = list(WarpBackend.GRADIENTS)  # every method of the table the backend has
