@@ -81,11 +81,16 @@ def size_of(scene: cl.Scene) -> float:
 
 
 @pytest.fixture(scope="module")
-def compiled():
-    """Warm every case's module once (compiles on the first run on a machine, then Warp's
-    cache), so the parametrized tests below only launch."""
-    for c, d in CASES:
-        cl.Solver(build_scene(c, d), backend="warp", device="cpu")
+def compiled(request):
+    """Warm the module of every case the selected tests use, once (a compile on the first run
+    on a machine, then Warp's cache), so the parametrized tests below only launch.  A ``-k``
+    selection compiles only its own cases (the mutation subset of ``warp_backend.py``: each
+    mutant of the generated source recompiles what it warms)."""
+    used = {id(item.callspec.params["case"]) for item in request.session.items
+            if "case" in getattr(getattr(item, "callspec", None), "params", {})}
+    for case in CASES:
+        if id(case) in used:
+            cl.Solver(build_scene(*case), backend="warp", device="cpu")
     return True
 
 
