@@ -8,7 +8,7 @@ Untraceable ones (``cl.NotTraceable``): the best finite difference, *labeled* as
 first of ``gradients.REFERENCE_CANDIDATES`` that is valid (it runs, returns finite values,
 no piecewise op was flagged where the method assumes an analytic function, and it agrees with
 the default method to ``COMPLEX_AGREEMENT``), else the last candidate -- complex step, else
-Richardson extrapolation.
+the extrapolated method.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference | 
 
 
 def best_fd_reference(c: "Constraint", X: np.ndarray, params: dict) -> tuple[str, np.ndarray]:
-    """The first valid of ``REFERENCE_CANDIDATES`` (complex step), else the last (Richardson)."""
+    """The first valid of ``REFERENCE_CANDIDATES`` (complex step), else the last (extrapolated)."""
     default = fd_gradient(c, X, params, DEFAULT_METHOD)
     *candidates, fallback = REFERENCE_CANDIDATES
     for method in candidates:

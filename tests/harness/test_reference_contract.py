@@ -33,6 +33,17 @@ def test_documented_constants_and_labels():
     assert R.fd_label("extrapolated") == "extrapolated (FD, labeled: not traceable)"
 
 
+
+def test_the_docstrings_name_the_candidates_of_the_table():
+    """The fallback named in the module's and ``best_fd_reference``'s docstrings is the table's
+    last candidate (it was Richardson's until extrapolated replaced it)."""
+    from constraint_lab.gradients import METHODS
+
+    first, last = (METHODS[m].label for m in (REFERENCE_CANDIDATES[0], REFERENCE_CANDIDATES[-1]))
+    assert f"{first}, else\nthe {last} method" in R.__doc__
+    assert f"({first}), else the last ({last})" in R.best_fd_reference.__doc__
+    assert "Richardson" not in R.__doc__ + R.best_fd_reference.__doc__
+
 def _distance_gradient_mp(X: np.ndarray) -> np.ndarray:
     """(a - b) / |a - b| and its negative, in mpmath at 40 digits from the float64 inputs,
     rounded once."""

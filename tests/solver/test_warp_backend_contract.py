@@ -1,0 +1,80 @@
+"""Where the Warp backend writes its generated modules, as its docstrings say.
+
+``source_folder``: ``$CONSTRAINT_LAB_WARP_CACHE``, else ``$XDG_CACHE_HOME/constraint_lab/warp``,
+else ``~/.cache/constraint_lab/warp``.  ``load_source``: the source written once, atomically, to a
+file named after its hash (the folder and its parents created), imported as a module of its
+own, served from memory the second time; a folder it cannot write is one sentence naming the
+folder and the variable that moves it.  No kernel is compiled here: the sources are plain Python.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("warp")
+from constraint_lab.errors import SceneError  # noqa: E402
+from constraint_lab.solver import warp_backend  # noqa: E402  (needs warp)
+from constraint_lab.solver.warp_backend import load_source, source_folder  # noqa: E402
+
+
+def test_source_folder_follows_the_variables_in_order(monkeypatch, tmp_path):
+    monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(tmp_path / "mine"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert source_folder() == tmp_path / "mine"
+    monkeypatch.delenv("CONSTRAINT_LAB_WARP_CACHE")
+    assert source_folder() == tmp_path / "xdg" / "constraint_lab" / "warp"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert source_folder() == tmp_path / "home" / ".cache" / "constraint_lab" / "warp"
+    monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", "")  # empty: as if unset
+    assert source_folder() == tmp_path / "home" / ".cache" / "constraint_lab" / "warp"
+
+
+def _unique_source(tmp_path) -> str:
+    # a source of its own per test (the loaded modules are kept for the process)
+    return f"ANSWER = 42\nWHERE = {str(tmp_path)!r}\n"
+
+
+def test_load_source_creates_the_folder_and_names_the_file_after_the_hash(monkeypatch, tmp_path):
+    folder = tmp_path / "not" / "there" / "yet"  # its parents are missing too
+    monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(folder))
+    source = _unique_source(tmp_path)
+    module = load_source(source, "probe")
+    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    path = folder / f"cl_warp_probe_{digest}.py"
+    assert module.__name__ == path.stem and module.ANSWER == 42
+    assert Path(module.__file__) == path and path.read_text() == source
+    assert sys.modules[module.__name__] is module  # Warp looks a kernel's module up by name
+    assert sorted(p.name for p in folder.iterdir()) == [path.name]  # no temporary left behind
+    assert load_source(source, "probe") is module  # the second time from memory
+
+
+def test_load_source_rewrites_a_file_that_differs_from_the_source(monkeypatch, tmp_path):
+    monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(tmp_path))
+    source = _unique_source(tmp_path)
+    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    stale = tmp_path / f"cl_warp_stale_{digest}.py"
+    stale.write_text("ANSWER = 0\n")  # truncated or edited by hand
+    assert load_source(source, "stale").ANSWER == 42
+    assert stale.read_text() == source
+
+
+def test_a_folder_it_cannot_write_is_one_sentence(monkeypatch, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    folder = blocker / "warp"  # under a regular file: mkdir fails, even as root
+    monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(folder))
+    with pytest.raises(SceneError, match=rf"^the warp backend cannot write its generated kernels to "
+                                         rf"{folder} \(.*\); set CONSTRAINT_LAB_WARP_CACHE to a "
+                                         rf"writable folder$"):
+        load_source(_unique_source(tmp_path), "blocked")
+
+
+def test_stems_are_identifiers():
+    """A constraint's name becomes part of a module name: ASCII letters, digits and ``_`` only."""
+    stem = warp_backend._stem("größe-ä b.c/" + "x" * 60)
+    assert stem.isidentifier() and stem.isascii() and stem.startswith("gr__e___b_c_")
