@@ -335,12 +335,15 @@ def test_extrapolated_gradient_in_the_kernel_is_numpys_to_the_bit(compiled):
     n = s.X.shape[0]
     prm = np.concatenate([np.asarray(s.params[name], dtype=float).reshape(n, -1) for name in c.param_specs],
                          axis=1)  # one row per instance, in declared order (as _Batch packs them)
-    for offset in (0.0, 1e4, 1e6):
+    # at rest too (C ~ 0): the perturbed values are then ~|grad| h, far from |C|, so the
+    # rounding term's scale max |f| over every perturbed value picks the entries numpy picks
+    at_rest = np.linalg.norm(s.X[:, 0] - s.X[:, 1], axis=-1)
+    for offset, rest in [(0.0, prm), (1e4, prm), (1e6, prm), (0.0, at_rest[:, None])]:
         X = s.X + offset
         out = wp.zeros(n, dtype=module.cl_grad, device="cpu")
         wp.launch(helper.gradient, dim=n, device="cpu",
                   inputs=[wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
-                          wp.array(prm, dtype=module.cl_p, device="cpu"),
+                          wp.array(rest, dtype=module.cl_p, device="cpu"),
                           METHODS["extrapolated"].default_step, out])
-        _, expected = value_and_gradient(c, X, s.params, method="extrapolated", with_value=False)
+        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
         assert np.array_equal(out.numpy().reshape(n, -1), expected.reshape(n, -1)), offset

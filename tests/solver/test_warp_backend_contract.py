@@ -78,3 +78,33 @@ def test_stems_are_identifiers():
     """A constraint's name becomes part of a module name: ASCII letters, digits and ``_`` only."""
     stem = warp_backend._stem("größe-ä b.c/" + "x" * 60)
     assert stem.isidentifier() and stem.isascii() and stem.startswith("gr__e___b_c_")
+
+
+@pytest.mark.parametrize("name", ["backward", "upwind"])  # sorting before and after "complex"
+def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(name):
+    """A method registered in the table after import has no kernel: the refusal lists what
+    the backend has and points at numpy; "Warp has no complex type" is complex step's alone."""
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab.gradients import METHODS, Method, quotients
+    from constraint_lab.gradients.steps import EPS
+    from constraint_lab.solver.warp_backend import WarpBackend
+
+    def combine(f0, fv, taken, h):
+        return f0, quotients.quotient(f0, fv[0], -taken[0])
+
+    METHODS.register(Method(name, f"{name} differences", color="#8c564b", marker="v", base=True,
+                            offsets=(-1.0,), weights=(-1.0,), base_weight=1.0,
+                            default_step=EPS ** 0.5, order=1, error_limit=1e-5, combine=combine))
+    try:
+        scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
+        scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
+        available = ", ".join(WarpBackend.GRADIENTS)
+        with pytest.raises(ValueError) as info:
+            cl.Solver(scene, gradient=name, backend="warp", device="cpu")
+        assert str(info.value) == (f"gradient {name!r} is not available on the warp backend "
+                                   f"(choose from {available}, or use backend='numpy')")
+        cl.Solver(scene, gradient=name).project(3)  # numpy runs it
+    finally:
+        METHODS.unregister(name)
