@@ -140,6 +140,33 @@ def test_steps_match_numpy(compiled, scheme):
     assert b.positions[0].tolist() == a.positions[0].tolist()  # the pin
 
 
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_the_seam_call_by_call_matches_numpy(compiled, scheme):
+    """The backend seam one call at a time, as a caller that drives it sweep by sweep does:
+    ``refresh``, then ``sweep`` and ``residual`` in turn, numpy's backend beside it.  ``1/h^2``
+    falls and rises between refreshes (a longer, then a shorter time step): the compliance
+    term of the recorded launches follows both ways."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    a, b = build_scene(distance, 3), build_scene(distance, 3)
+    on_numpy = cl.Solver(a, scheme=scheme).backend
+    on_warp = cl.Solver(b, scheme=scheme, backend="warp", device="cpu").backend
+    scale = TOLERANCE * size_of(a)
+    for inv_dt2 in (3600.0, 900.0, 14400.0):
+        on_numpy.refresh(a.inv_mass, inv_dt2)
+        on_warp.refresh(b.inv_mass, inv_dt2)
+        for _ in range(3):
+            on_numpy.sweep(a.positions)
+            on_warp.sweep(b.positions)
+            assert np.max(np.abs(a.positions - b.positions)) <= scale
+            expected = on_numpy.residual(a.positions)
+            assert expected > 0
+            assert on_warp.residual(b.positions) == pytest.approx(expected, rel=1e-6, abs=1e-12)
+            assert on_warp.residual(a.positions) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+        for la, lb in zip(on_numpy.lambdas(), on_warp.lambdas()):
+            np.testing.assert_allclose(lb, la, rtol=1e-6, atol=1e-12)
+
+
 G = 9.81
 
 
