@@ -210,8 +210,10 @@ def module_source(constraint, d: int) -> str:
             ls.append(f"    m{c} = ({total}) / {f64}({float(arity)!r})")
         ls.append(f"    sq = {zero}")
         for a in range(arity):
-            ls.append("    sq = sq + " + " + ".join(
-                f"(x[{a * d + c}] - x[{c}] - m{c}) * (x[{a * d + c}] - x[{c}] - m{c})" for c in range(d)))
+            # numpy adds each point's dot(centred, centred) whole: sq + (c0^2 + c1^2 + c2^2),
+            # not ((sq + c0^2) + c1^2) + c2^2, which rounds differently (an ulp of the step)
+            ls.append("    sq = sq + " + "({})".format(" + ".join(
+                f"(x[{a * d + c}] - x[{c}] - m{c}) * (x[{a * d + c}] - x[{c}] - m{c})" for c in range(d))))
         ls.append(f"    scale = wp.sqrt(sq / {f64}({float(arity)!r}))")
     ls += [f"    if not (scale > {zero} and is_finite(scale)):",
            f"        scale = {one}",

@@ -20,7 +20,7 @@ from constraint_lab.solver import SCHEMES
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
 # the Warp modules (once each) instead of every worker compiling all of them at once
-from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402  (needs warp)
+from constraint_lab.solver.warp_backend import FD_KERNELS, WarpBackend  # noqa: E402  (needs warp)
 
 WARP_METHODS = list(WarpBackend.GRADIENTS)  # every method of the table the backend has
 SWEEPS = 15
@@ -334,43 +334,79 @@ def test_every_real_method_of_the_table_runs_on_warp():
     assert set(WARP_METHODS) == set(METHODS) - {"complex"}
 
 
-def test_extrapolated_gradient_in_the_kernel_is_numpys_to_the_bit(compiled):
-    """The kernel's ``fd_extrapolated`` against ``value_and_gradient(method="extrapolated")``
-    on the same poses at 0, 1e4 and 1e6 from the origin.  Distance's traced ``C`` rounds like
-    the numpy one, so with the same step (rounded to a power of two), the same quotients and
-    the same level choice the gradients are equal; without the power-of-two rounding they
-    differ by ~3e-14 (the step ratios are no longer exactly 2) -- position comparisons after
-    15 sweeps cannot see that."""
-    from constraint_lab.gradients import METHODS
-    from constraint_lab.gradients.finite import value_and_gradient
-    from constraint_lab.solver.warp_backend import constraint_module, load_source
 
-    c, d = cl.load(plugins_dir=False, entry_points=False)["distance"], 2
-    module = constraint_module(c, d)
+def _in_kernel(module, call: str, X: np.ndarray, prm: np.ndarray, rel: float = 0.0,
+               gradient: bool = False) -> np.ndarray:
+    """``out[i] = m.<call>`` per configuration: a ``@wp.func`` of a generated module ``m``
+    called from a kernel of the test's own, ``x``/``p`` one configuration and its params (one
+    row per instance, in declared order, as ``_Batch`` packs them), ``rel`` a scalar."""
+    from constraint_lab.solver.warp_backend import load_source
+
+    n = X.shape[0]
+    out_type = "m.cl_grad" if gradient else "wp.float64"
     helper = load_source("\n".join([
         "import warp as wp",
         f"import {module.__name__} as m",
         "",
         "",
         "@wp.kernel",
-        "def gradient(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
-        "             out: wp.array(dtype=m.cl_grad)):",
+        "def probe(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
+        f"          out: wp.array(dtype={out_type})):",
         "    i = wp.tid()",
-        "    out[i] = m.fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
-        ""]), "test_fd_extrapolated")
+        f"    out[i] = m.{call}",
+        ""]), "test_probe")
+    out = wp.zeros(n, dtype=module.cl_grad if gradient else wp.float64, device="cpu")
+    wp.launch(helper.probe, dim=n, device="cpu",
+              inputs=[wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
+                      wp.array(prm, dtype=module.cl_p, device="cpu"), rel, out])
+    return out.numpy().reshape(n, -1)
+
+
+@pytest.mark.parametrize("name, d", [("distance", 2), ("distance", 3), ("angle", 3), ("area", 3)])
+def test_the_kernel_takes_numpys_length_scale_to_the_bit(name, d):
+    """The step of every method is relative to ``length_scale``, which the module writes out
+    operation for operation as ``gradients.steps.length_scale_of_points``: the two-point half
+    distance, the RMS spread about the centroid relative to the first point for three or
+    more, 1 for coincident points -- the same doubles, near the origin and 1e6 from it."""
+    from constraint_lab.gradients.steps import length_scale
+    from constraint_lab.solver.warp_backend import constraint_module
+
+    c = cl.load(plugins_dir=False, entry_points=False)[name]
+    s = draw_samples(c, d, 32, 7)
+    X = s.X.copy()
+    X[0] = X[0, :1]  # coincident points: the fallback scale 1
+    if c.arity > 2:
+        X[1, -1] = X[1, 0]  # two of three coincide: a spread of its own
+    for offset in (0.0, 1e6):
+        got = _in_kernel(constraint_module(c, d), "length_scale(x[i])", X + offset, np.zeros((len(X), 1)))
+        expected = length_scale(X + offset)
+        assert expected[0] == 1.0 and np.all(expected[1:] != 1.0)
+        assert np.array_equal(got[:, 0], expected), offset
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("method", list(FD_KERNELS))
+def test_fd_gradients_in_the_kernel_are_numpys_to_the_bit(compiled, method, d):
+    """The kernel's ``fd_<method>`` against ``value_and_gradient(method=...)`` on the same
+    poses at 0, 1e4 and 1e6 from the origin, and at rest (``C ~ 0``: the perturbed values are
+    then ~|grad| h, far from ``|C|``).  Distance's traced ``C`` rounds like the numpy one, so
+    with the same step (the same length scale; for extrapolated rounded to a power of two),
+    the same quotients and, for extrapolated, the same level choice the gradients are equal.
+    Position comparisons after 15 sweeps cannot see a different step: without extrapolated's
+    power-of-two rounding its gradients differ by only ~3e-14."""
+    from constraint_lab.gradients import METHODS
+    from constraint_lab.gradients.finite import value_and_gradient
+    from constraint_lab.solver.warp_backend import constraint_module
+
+    c = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    module = constraint_module(c, d)
     s = draw_samples(c, d, 64, 5)
     n = s.X.shape[0]
-    prm = np.concatenate([np.asarray(s.params[name], dtype=float).reshape(n, -1) for name in c.param_specs],
-                         axis=1)  # one row per instance, in declared order (as _Batch packs them)
-    # at rest too (C ~ 0): the perturbed values are then ~|grad| h, far from |C|, so the
-    # rounding term's scale max |f| over every perturbed value picks the entries numpy picks
-    at_rest = np.linalg.norm(s.X[:, 0] - s.X[:, 1], axis=-1)
-    for offset, rest in [(0.0, prm), (1e4, prm), (1e6, prm), (0.0, at_rest[:, None])]:
+    prm = np.asarray(s.params["rest"], dtype=float).reshape(n, 1)
+    at_rest = np.linalg.norm(s.X[:, 0] - s.X[:, 1], axis=-1)[:, None]
+    for offset, rest in [(0.0, prm), (1e4, prm), (1e6, prm), (0.0, at_rest)]:
         X = s.X + offset
-        out = wp.zeros(n, dtype=module.cl_grad, device="cpu")
-        wp.launch(helper.gradient, dim=n, device="cpu",
-                  inputs=[wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
-                          wp.array(rest, dtype=module.cl_p, device="cpu"),
-                          METHODS["extrapolated"].default_step, out])
-        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
-        assert np.array_equal(out.numpy().reshape(n, -1), expected.reshape(n, -1)), offset
+        got = _in_kernel(module, f"fd_{method}(x[i], p[i], m.cl_value(x[i], p[i]), rel)", X, rest,
+                         METHODS[method].default_step, gradient=True)
+        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method=method, with_value=False)
+        assert np.array_equal(got, expected.reshape(n, -1)), offset
