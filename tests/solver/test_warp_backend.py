@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import constraint_lab as cl
+from constraint_lab import ops
 from constraint_lab.harness.sampling import draw_samples
 from constraint_lab.solver import SCHEMES
 
@@ -165,6 +166,30 @@ def test_the_seam_call_by_call_matches_numpy(compiled, scheme):
             assert on_warp.residual(a.positions) == pytest.approx(expected, rel=1e-12, abs=1e-15)
         for la, lb in zip(on_numpy.lambdas(), on_warp.lambdas()):
             np.testing.assert_allclose(lb, la, rtol=1e-6, atol=1e-12)
+
+
+
+@cl.constraint(arity=2)
+def unit_link(a, b):
+    """A user's constraint with no params (the standard library's all have some)."""
+    return ops.norm(b - a) - 1.0
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_a_constraint_without_params_matches_numpy(compiled, scheme):
+    """No params: the kernels still take a params array (one unused slot per instance)."""
+    rng = np.random.default_rng(2)
+    scenes = []
+    for _ in range(2):
+        scene = cl.Scene(rng.normal(size=(6, 3)) if not scenes else scenes[0].positions.copy())
+        scene.add(unit_link, [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 0]], compliance=1e-4)
+        scenes.append(scene)
+    a, b = scenes
+    start = b.residual()
+    cl.Solver(a, scheme=scheme).project(SWEEPS)
+    cl.Solver(b, scheme=scheme, backend="warp", device="cpu").project(SWEEPS)
+    assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
+    assert b.residual() < 0.1 * start  # it projected
 
 
 G = 9.81

@@ -53,12 +53,13 @@ def test_load_source_creates_the_folder_and_names_the_file_after_the_hash(monkey
     assert load_source(source, "probe") is module  # the second time from memory
 
 
-def test_load_source_rewrites_a_file_that_differs_from_the_source(monkeypatch, tmp_path):
+@pytest.mark.parametrize("old", ["ANSWER = 0\n", "ZZ = 0\n"])  # sorting before and after it
+def test_load_source_rewrites_a_file_that_differs_from_the_source(monkeypatch, tmp_path, old):
     monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(tmp_path))
     source = _unique_source(tmp_path)
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
     stale = tmp_path / f"cl_warp_stale_{digest}.py"
-    stale.write_text("ANSWER = 0\n")  # truncated or edited by hand
+    stale.write_text(old)  # truncated or edited by hand
     assert load_source(source, "stale").ANSWER == 42
     assert stale.read_text() == source
 
@@ -76,8 +77,22 @@ def test_a_folder_it_cannot_write_is_one_sentence(monkeypatch, tmp_path):
 
 def test_stems_are_identifiers():
     """A constraint's name becomes part of a module name: ASCII letters, digits and ``_`` only."""
-    stem = warp_backend._stem("größe-ä b.c/" + "x" * 60)
-    assert stem.isidentifier() and stem.isascii() and stem.startswith("gr__e___b_c_")
+    stem = warp_backend._stem("größe-ä b.c/~{x" + "x" * 60)
+    assert stem.isidentifier() and stem.isascii() and stem.startswith("gr__e___b_c___x")
+
+
+def test_the_backend_takes_its_settings_by_keyword_only():
+    """As every backend (``cls(plan, gradient=..., step=..., device=...)``, ``step(x, v,
+    inv_mass, h=..., ...)``): keyword-only settings let the signatures grow."""
+    import inspect
+
+    from constraint_lab.solver.warp_backend import WarpBackend
+
+    for func, positional in [(WarpBackend.__init__, ["self", "plan"]),
+                             (WarpBackend.step, ["self", "x", "v", "inv_mass"])]:
+        params = inspect.signature(func).parameters.values()
+        assert [p.name for p in params if p.kind is p.POSITIONAL_OR_KEYWORD] == positional
+        assert all(p.kind is p.KEYWORD_ONLY for p in params if p.name not in positional), func
 
 
 @pytest.mark.parametrize("name", ["backward", "upwind"])  # sorting before and after "complex"
