@@ -45,9 +45,9 @@ def needs_cuda(test):
 
 def _cases():
     stdlib = cl.load(plugins_dir=False, entry_points=False)
-    # every standard constraint in its last declared dim, and distance in 2D too: one module
-    # (one compile) per case
-    return [(c, c.dims[-1]) for c in stdlib.values()] + [(stdlib["distance"], 2)]
+    # every standard constraint in its last declared dim, distance in 2D too, and box in 2D (two
+    # rows: the smallest dense block solve): one module (one compile) per case
+    return [(c, c.dims[-1]) for c in stdlib.values()] + [(stdlib["distance"], 2), (stdlib["box"], 2)]
 
 
 CASES = _cases()
@@ -190,6 +190,21 @@ def test_a_constraint_without_params_matches_numpy(compiled, scheme):
     cl.Solver(b, scheme=scheme, backend="warp", device="cpu").project(SWEEPS)
     assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
     assert b.residual() < 0.1 * start  # it projected
+
+
+
+def test_damping_that_underflows_the_decay_to_zero_matches_numpy(compiled):
+    """``exp(-damping h)`` underflows to exactly 0 at damping 1e5: the old velocity is gone
+    on both backends (the device multiplies by the decay whenever it is not 1)."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    a, b = build_scene(distance, 3), build_scene(distance, 3)
+    for scene in (a, b):
+        scene.velocities[...] = 3.0
+    kw = dict(iterations=4, gravity=[0.0, -9.81, 0.0], damping=1e5)
+    cl.Solver(a, **kw).step(1 / 60)
+    cl.Solver(b, backend="warp", device="cpu", **kw).step(1 / 60)
+    assert np.max(np.abs(a.velocities - b.velocities)) <= TOLERANCE * size_of(a) * 60
+    assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
 
 
 G = 9.81
