@@ -153,6 +153,10 @@ def test_the_seam_call_by_call_matches_numpy(compiled, scheme):
     on_numpy = cl.Solver(a, scheme=scheme).backend
     on_warp = cl.Solver(b, scheme=scheme, backend="warp", device="cpu").backend
     scale = TOLERANCE * size_of(a)
+    # a projection of several sweeps first: the residual history then has more than one slot
+    # (residual() must write and read the same one)
+    on_numpy.project(a.positions, a.inv_mass, 3, 3600.0)
+    on_warp.project(b.positions, b.inv_mass, 3, 3600.0)
     for inv_dt2 in (3600.0, 900.0, 14400.0):
         on_numpy.refresh(a.inv_mass, inv_dt2)
         on_warp.refresh(b.inv_mass, inv_dt2)
@@ -205,6 +209,33 @@ def test_damping_that_underflows_the_decay_to_zero_matches_numpy(compiled):
     cl.Solver(b, backend="warp", device="cpu", **kw).step(1 / 60)
     assert np.max(np.abs(a.velocities - b.velocities)) <= TOLERANCE * size_of(a) * 60
     assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
+
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "colored"])
+def test_a_box_row_that_pushed_lets_go_on_warp(compiled, scheme):
+    """tests/solver/test_vector_inequality.py's hand-computed case on Warp: the box's x row
+    pushes the point in (lam_x = 0.625 / 1.5^2), an attachment pulls it to x = 0.5 inside,
+    and in the next sweep the clamp takes the push back exactly (lam_x = 0).  Without the
+    ``lam >= 0`` clamp of the vector kernel the box would keep pulling the point to its wall
+    (the random scenes never make a clamp bind within 15 sweeps)."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+
+    def pulled(iterations):
+        scene = cl.Scene([[-0.5, 1.0, 1.0]], inv_mass=[1.0])
+        scene.add(stdlib["box"], [[0]], lower=[0.0, 0.0, 0.0], upper=[2.0, 2.0, 2.0])
+        scene.add(stdlib["attachment"], [[0]], target=[[0.5, 1.0, 1.0]])
+        solver = cl.Solver(scene, scheme=scheme, backend="warp", device="cpu")
+        solver.project(iterations=iterations)
+        return scene.positions[0], solver.lambdas[0][0]
+
+    x, lam = pulled(1)
+    np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(lam, [0.625 / 1.5**2, 0.0, 0.0], rtol=1e-9)
+    for iterations in (2, 5):
+        x, lam = pulled(iterations)
+        np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
+        assert lam.tolist() == [0.0, 0.0, 0.0], iterations
 
 
 G = 9.81
