@@ -238,6 +238,25 @@ def test_a_box_row_that_pushed_lets_go_on_warp(compiled, scheme):
         assert lam.tolist() == [0.0, 0.0, 0.0], iterations
 
 
+
+@cl.constraint(arity=2)
+def quiet_link(a, b):
+    """A module of its own, loaded by one test only."""
+    return ops.norm(b - a) - 0.75
+
+
+def test_loading_a_module_prints_nothing(compiled, capfd):
+    """Warp's per-module load lines ("Module ... load on device 'cpu' took ...") are for
+    Warp's own users: a solver built on Warp says nothing on stdout (the CLI's output is the
+    user's)."""
+    scene = cl.Scene(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    scene.add(quiet_link, [[0, 1]])
+    capfd.readouterr()
+    cl.Solver(scene, backend="warp", device="cpu").project(2)
+    assert capfd.readouterr().out == ""
+    assert abs(scene.residual()) < 1e-9
+
+
 G = 9.81
 
 
