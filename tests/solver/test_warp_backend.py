@@ -257,6 +257,37 @@ def test_loading_a_module_prints_nothing(compiled, capfd):
     assert abs(scene.residual()) < 1e-9
 
 
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_the_scalar_clamp_binds_only_for_inequalities_on_warp(compiled, scheme):
+    """The scalar kernel's ``lam >= 0`` clamp, where it binds: a tether that pulled a point
+    in lets go once an attachment holds the point inside its length (its multiplier back to 0),
+    while an equality's multiplier keeps its sign (a stretched distance pulls its points
+    together, lam < 0).  Against numpy, sweep by sweep."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+
+    def scene():
+        s = cl.Scene([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [5.0, 0.0, 0.0], [6.5, 0.0, 0.0]],
+                     inv_mass=[0.0, 1.0, 1.0, 1.0])
+        s.add(stdlib["tether"], [[0, 1]], max_length=1.5)
+        s.add(stdlib["attachment"], [[1]], target=[[1.0, 0.0, 0.0]])
+        s.add(stdlib["distance"], [[2, 3]], rest=1.0)
+        return s
+
+    for sweeps in (1, 2, 5):  # from the same start each time
+        a, b = scene(), scene()
+        on_numpy = cl.Solver(a, scheme=scheme)
+        on_warp = cl.Solver(b, scheme=scheme, backend="warp", device="cpu")
+        np.testing.assert_allclose(on_warp.project(sweeps), on_numpy.project(sweeps), rtol=1e-9, atol=1e-12)
+        assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
+        tether, _, distance = on_warp.lambdas
+        assert distance[0] < 0, sweeps
+        if sweeps == 1:
+            assert tether[0] > 0  # it pulls
+        elif sweeps == 5 and scheme != "jacobi":  # it has let go (Jacobi only approaches 0)
+            assert tether[0] == 0.0, tether
+
+
 G = 9.81
 
 
