@@ -17,6 +17,7 @@ import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.harness.sampling import draw_samples
 from constraint_lab.solver import SCHEMES
+from solver_cases import check_a_box_row_that_pushed_lets_go
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
@@ -214,28 +215,13 @@ def test_damping_that_underflows_the_decay_to_zero_matches_numpy(compiled):
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "colored"])
 def test_a_box_row_that_pushed_lets_go_on_warp(compiled, scheme):
-    """tests/solver/test_vector_inequality.py's hand-computed case on Warp: the box's x row
+    """The hand-computed case of ``solver_cases`` on Warp: the box's x row
     pushes the point in (lam_x = 0.625 / 1.5^2), an attachment pulls it to x = 0.5 inside,
     and in the next sweep the clamp takes the push back exactly (lam_x = 0).  Without the
     ``lam >= 0`` clamp of the vector kernel the box would keep pulling the point to its wall
     (the random scenes never make a clamp bind within 15 sweeps)."""
-    stdlib = cl.load(plugins_dir=False, entry_points=False)
-
-    def pulled(iterations):
-        scene = cl.Scene([[-0.5, 1.0, 1.0]], inv_mass=[1.0])
-        scene.add(stdlib["box"], [[0]], lower=[0.0, 0.0, 0.0], upper=[2.0, 2.0, 2.0])
-        scene.add(stdlib["attachment"], [[0]], target=[[0.5, 1.0, 1.0]])
-        solver = cl.Solver(scene, scheme=scheme, backend="warp", device="cpu")
-        solver.project(iterations=iterations)
-        return scene.positions[0], solver.lambdas[0][0]
-
-    x, lam = pulled(1)
-    np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
-    np.testing.assert_allclose(lam, [0.625 / 1.5**2, 0.0, 0.0], rtol=1e-9)
-    for iterations in (2, 5):
-        x, lam = pulled(iterations)
-        np.testing.assert_allclose(x, [0.5, 1.0, 1.0], atol=1e-12)
-        assert lam.tolist() == [0.0, 0.0, 0.0], iterations
+    check_a_box_row_that_pushed_lets_go(cl.load(plugins_dir=False, entry_points=False),
+                                        scheme=scheme, backend="warp", device="cpu")
 
 
 
