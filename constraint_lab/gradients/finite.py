@@ -94,7 +94,8 @@ def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offse
     if taken is not None:
         out = taken.reshape(m, arity, d, n).transpose(1, 0, 2, 3)
         np.subtract(diag, coords.reshape(arity, 1, d, n), out=out)
-    return [np.moveaxis(W[i].reshape((d, rows) + batch), 0, -1) for i in range(arity)]
+    last = tuple(range(1, len(batch) + 2)) + (0,)  # d last (np.moveaxis, without its per-call checks)
+    return [W[i].reshape((d, rows) + batch).transpose(last) for i in range(arity)]
 
 
 _NONANALYTIC: "weakref.WeakKeyDictionary[Constraint, frozenset[str]]" = weakref.WeakKeyDictionary()

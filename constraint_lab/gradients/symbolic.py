@@ -192,7 +192,10 @@ class SymbolicConstraint:
         with np.errstate(all="ignore"):
             out = self._numpy(*args)
         batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
-        out = np.stack([np.broadcast_to(np.asarray(o, dtype=float), batch) for o in out], axis=-1)
+        stacked = np.empty(batch + (len(out),))
+        for i, o in enumerate(out):  # assignment broadcasts a constant entry over the batch
+            stacked[..., i] = o
+        out = stacked
         rows = c.rows_for(self.d)
         return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
 

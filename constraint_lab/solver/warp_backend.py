@@ -29,6 +29,7 @@ the end; in between everything stays on the device, and nothing is allocated per
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import math
@@ -629,6 +630,41 @@ class _Batch:
         self.serial = len(self.blocks) > 1 and all(count == 1 for _, count in self.blocks)
 
 
+@contextlib.contextmanager
+def _native_stderr(wp):
+    """Hold back what Warp's native library writes to file descriptor 2 while it looks for a
+    CUDA driver, and drop its "Warp CUDA ..." lines when it finds no CUDA device: every
+    CPU-only machine would otherwise print "Warp CUDA warning: Could not find or load the
+    NVIDIA CUDA driver" (and, asked for ``cuda``, two more "Warp CUDA error" lines beside our
+    own one-line error).  Anything else, and everything on a machine with a CUDA device, is
+    passed on to stderr as written.  Yields ``no_cuda()``: true once Warp found no device."""
+    state = {"no_cuda": False}
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all: nothing to hold back
+        yield lambda: state["no_cuda"]
+        return
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield lambda: state["no_cuda"]
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            text = held.read().decode("utf-8", "replace")
+            try:
+                state["no_cuda"] = wp.get_cuda_device_count() == 0
+            except Exception:  # Warp's initialisation itself failed: pass everything on
+                pass
+            if state["no_cuda"]:
+                text = "".join(line for line in text.splitlines(keepends=True)
+                               if not line.startswith("Warp CUDA "))
+            sys.stderr.write(text)
+            sys.stderr.flush()
+
+
 class WarpBackend(Backend):
     """The plan as Warp kernels (see the module docstring)."""
 
@@ -639,14 +675,16 @@ class WarpBackend(Backend):
     @classmethod
     def check_device(cls, device: Any) -> str:
         wp = warp_module()
-        wp.init()
-        try:
-            dev = wp.get_device(device)
-        except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
-            available = ", ".join(str(x) for x in wp.get_devices())
-            raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
-                             f"{available})") from None
-        return str(dev)
+        with _native_stderr(wp) as no_cuda:
+            wp.init()
+            try:
+                return str(wp.get_device(device))
+            except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
+                available = ", ".join(str(x) for x in wp.get_devices())
+        asked_cuda = str(device).startswith("cuda")
+        why = "; Warp found no CUDA device or driver on this machine" if asked_cuda and no_cuda() else ""
+        raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
+                         f"{available}{why})")
 
     def __init__(self, plan: Plan, *, gradient: str, step: float | None, device: Any = None):
         super().__init__(plan, gradient=gradient, step=step, device=device)

@@ -4,12 +4,15 @@
 else ``~/.cache/constraint_lab/warp``.  ``load_source``: the source written once, atomically, to a
 file named after its hash (the folder and its parents created), imported as a module of its
 own, served from memory the second time; a folder it cannot write is one sentence naming the
-folder and the variable that moves it.  No kernel is compiled here: the sources are plain Python.
+folder and the variable that moves it.  Picking a device keeps Warp's native CUDA-driver lines
+off a CPU-only user's stderr.  No kernel is compiled here: the sources are plain Python.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -123,3 +126,46 @@ def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(n
         cl.Solver(scene, gradient=name).project(3)  # numpy runs it
     finally:
         METHODS.unregister(name)
+
+
+# ----------------------------------------------------------------- Warp's native stderr
+
+_CHECK_DEVICE = ("import sys; from constraint_lab.solver.warp_backend import WarpBackend; "
+                 "print(WarpBackend.check_device(sys.argv[1] if len(sys.argv) > 1 else None))")
+
+
+def _fresh_process(*argv: str) -> subprocess.CompletedProcess:
+    # Warp looks for a CUDA driver once per process, when it initialises: a process of its own
+    return subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=120)
+
+
+def test_picking_the_default_device_writes_nothing_to_stderr():
+    """Warp's native library prints "Warp CUDA warning: Could not find or load the NVIDIA
+    CUDA driver" on every machine without one: a CPU user of the warp backend never sees it."""
+    run = _fresh_process("-c", _CHECK_DEVICE)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() in {"cpu", "cuda:0"} and run.stderr == ""
+
+
+def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
+    wp = warp_backend.warp_module()
+    with warp_backend._native_stderr(wp) as no_cuda:
+        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver.\n"
+                    b"a line of someone else's\n")
+    err = capfd.readouterr().err
+    assert no_cuda() == (wp.get_cuda_device_count() == 0)
+    assert "a line of someone else's\n" in err
+    assert ("Warp CUDA" in err) == (not no_cuda())  # with a CUDA device, nothing is dropped
+
+
+def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
+    if warp_backend.warp_module().get_cuda_device_count():
+        pytest.skip("this machine has a CUDA device")
+    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain",
+                          "--frames", "1", "--backend", "warp", "--device", "cuda", "--out", str(tmp_path / "x.npz")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.splitlines() == [
+        "constraint-lab: error: scene 'chain': bad solver settings: solver device 'cuda' is not a Warp "
+        "device here (available: cpu; Warp found no CUDA device or driver on this machine)"]
+    assert not (tmp_path / "x.npz").exists()
