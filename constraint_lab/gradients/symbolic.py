@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 import sympy
 from sympy.printing.numpy import NumPyPrinter
+from sympy.core.function import AppliedUndef
 
 from ..authoring.blame import blame
 from ..errors import NotTraceable
@@ -339,6 +340,12 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
     if stray:  # e.g. a returned string that sympify made a Symbol: its exact gradient would be 0
         raise NotTraceable(c.name, f"the traced output depends on {', '.join(stray)}, which are "
                                    "not its points or params")
+    undefined = sorted({str(f.func) for e in exprs for f in e.atoms(AppliedUndef)
+                        if not hasattr(f.func, "_imp_")})  # implemented_function has a value
+    if undefined:  # sympy.Function("g")(x): neither its value nor its derivative is known
+        raise NotTraceable(c.name, f"the traced output calls {', '.join(undefined)}, a sympy function "
+                                   "without a definition (no value, no derivative); write it with "
+                                   "constraint_lab.ops")
     try:
         return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params, differences)
     except Exception as exc:  # differentiation or printing failed (e.g. floor, custom functions)

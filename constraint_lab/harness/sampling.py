@@ -232,16 +232,14 @@ def draw_samples(c: "Constraint", d: int, n: int, seed: int) -> Samples:
 # --------------------------------------------------------------------------- degenerate probes
 
 
+DEGENERATE_KINDS = ("coincident", "near-collinear", "near-flat")
+"""Every probe kind, in order (the order also numbers their random streams)."""
+
+
 def degenerate_kinds(arity: int, d: int) -> list[str]:
     """The probe kinds that exist for ``arity`` points in ``d`` dimensions."""
-    kinds = []
-    if arity >= 2:
-        kinds.append("coincident")
-    if arity >= 3:
-        kinds.append("near-collinear")
-    if arity >= 4 and d == 3:
-        kinds.append("near-flat")
-    return kinds
+    least_arity = {"coincident": 2, "near-collinear": 3, "near-flat": 4}
+    return [k for k in DEGENERATE_KINDS if arity >= least_arity[k] and (k != "near-flat" or d == 3)]
 
 
 def degenerate_probe(kind: str, samples: Samples, seed: int, name: str, *,
@@ -253,10 +251,12 @@ def degenerate_probe(kind: str, samples: Samples, seed: int, name: str, *,
     * ``near-collinear``: every point projected onto a random line through the centroid;
     * ``near-flat``: every point projected onto a random plane through the centroid.
     """
+    if kind not in DEGENERATE_KINDS:
+        raise ValueError(f"unknown degenerate probe {kind!r} (one of {', '.join(DEGENERATE_KINDS)})")
     m = min(DEGENERATE_SAMPLES, samples.n)
     rest = samples.rest[:m]
     _, arity, d = rest.shape
-    rng = rng_for(seed, name, d, stream=1 + ["coincident", "near-collinear", "near-flat"].index(kind))
+    rng = rng_for(seed, name, d, stream=1 + DEGENERATE_KINDS.index(kind))
     scale = length_scale(rest)[:, None, None]
     centre = rest.mean(axis=1, keepdims=True)
     noise = offset * scale * rng.normal(size=rest.shape)  # offset 0: the singular pose itself
@@ -267,10 +267,8 @@ def degenerate_probe(kind: str, samples: Samples, seed: int, name: str, *,
         u = rng.normal(size=(m, 1, d))
         u /= np.linalg.norm(u, axis=-1, keepdims=True)
         X = centre + np.sum((rest - centre) * u, axis=-1, keepdims=True) * u
-    elif kind == "near-flat":
+    else:  # near-flat
         nrm = rng.normal(size=(m, 1, d))
         nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
         X = rest - np.sum((rest - centre) * nrm, axis=-1, keepdims=True) * nrm
-    else:
-        raise ValueError(f"unknown degenerate probe {kind!r}")
     return X + noise, samples.take(slice(0, m))

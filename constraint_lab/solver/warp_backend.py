@@ -166,7 +166,6 @@ def module_source(constraint, d: int) -> str:
     k = make(constraint, d, "cl")
     arity, rows = constraint.arity, constraint.rows_for(d)
     n = arity * d
-    n_params = k.n_params
     inequality = constraint.kind == "inequality"
     F = "cl"
     src = [
@@ -180,7 +179,6 @@ def module_source(constraint, d: int) -> str:
         f"D = {d}",
         f"N = {n}",
         f"ROWS = {rows}",
-        f"NP = {max(n_params, 1)}",
         f"cl_w = wp.types.vector(length={arity}, dtype=wp.float64)",
         f"cl_q = wp.types.vector(length={arity}, dtype=wp.int32)",
         f"cl_pt = wp.types.vector(length={d}, dtype=wp.float64)",

@@ -276,6 +276,9 @@ def test_a_type_error_is_a_call_that_rejects_symbols():
     (lambda p: sympy.I * p[..., 0], "not a finite real expression"),
     (lambda p: p[..., 0] * ops.asin(p[..., 0] * 0 + 2.0), "not a finite real expression"),
     (lambda p: p[..., 0] + sympy.Symbol("stranger"), "depends on stranger, which are not its points or params"),
+    (lambda p: sympy.Function("g")(p[..., 0]) + sympy.Function("f")(p[..., 1]),
+     "calls f, g, a sympy function without a definition (no value, no derivative); write it with "
+     "constraint_lab.ops"),
 ])
 def test_outputs_that_are_not_exact_values(fn, words):
     assert words in _reason(fn)
@@ -348,12 +351,37 @@ def test_a_param_named_like_an_mpmath_function_does_not_shadow_it():
     np.testing.assert_allclose(sym.error(X, exp=2.0), [2 * np.exp(5.0)], rtol=1e-15)
 
 
+@pytest.mark.parametrize("of", ["a point", "a param"])
+def test_a_sympy_function_without_a_definition_is_not_traceable(of):
+    """``sympy.Function("g")`` traces, but has neither a value nor a derivative: of a point
+    the exact gradient could not be printed, of a param evaluating it raised ``NameError``."""
+    g = sympy.Function("g")
+
+    @cl.constraint(arity=1, dims=(2,))
+    def unknown(p, k):
+        x = p[..., 0]
+        if x.dtype != object:
+            return x
+        return g(x[0]) if of == "a point" else g(k[0]) * x[0]
+
+    with pytest.raises(cl.NotTraceable) as info:
+        unknown.symbolic(2)
+    assert info.value.reason == ("the traced output calls g, a sympy function without a definition (no "
+                                 "value, no derivative); write it with constraint_lab.ops")
+
+
 def test_an_expression_sympy_cannot_compile_is_not_traceable():
-    g = sympy.Function("g")  # traces, but has no derivative the numpy printer can print
+    class Opaque(sympy.Function):  # defined, but with no derivative the numpy printer can print
+        @classmethod
+        def eval(cls, x):
+            return None
+
+        def fdiff(self, argindex=1):
+            raise sympy.ArgumentIndexError(self, argindex)
 
     def unknown(p):
         x = p[..., 0]
-        return g(x[0]) if x.dtype == object else x
+        return Opaque(x[0]) if x.dtype == object else x
 
     reason = _reason(unknown)
     assert reason.startswith("sympy could not differentiate or compile the traced expression (")

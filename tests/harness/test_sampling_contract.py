@@ -485,6 +485,13 @@ def test_a_probe_is_the_singular_pose_plus_relative_noise(dihedral_samples, kind
         np.testing.assert_array_equal(p["rest"], s.params["rest"][:8])
 
 
+def test_every_kind_has_its_stream_and_an_unknown_kind_is_named(dihedral_samples):
+    assert S.DEGENERATE_KINDS == tuple(STREAM)
+    with pytest.raises(ValueError, match=r"^unknown degenerate probe 'near-round' \(one of coincident, "
+                                         r"near-collinear, near-flat\)$"):
+        S.degenerate_probe("near-round", dihedral_samples, 5, "probe")
+
+
 def test_coincident_moves_point_1_onto_point_0(dihedral_samples):
     s = dihedral_samples
     X0, _ = S.degenerate_probe("coincident", s, 5, "probe", offset=0.0)
