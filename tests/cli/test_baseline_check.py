@@ -150,9 +150,18 @@ def test_rebaseline_some_names_keeps_the_rest(project, capsys, spring_baseline):
 
 def test_baseline_replaces_a_corrupt_file_with_a_warning(project, capsys):
     (project / "b.json").write_text("garbage")
-    code, out, err = run(capsys, "baseline", "b.json", "branchy", "--samples", "4", "--seed", "3")
+    code, out, err = run(capsys, "baseline", "b.json", "--samples", "4", "--seed", "3")
     assert code == 0 and "not valid JSON" in err and "writing a new one" in err
     assert json.loads((project / "b.json").read_text())["settings"] == {"samples": 4, "seed": 3, "dims": None}
+
+
+def test_a_partial_baseline_refuses_a_corrupt_file(project, capsys):
+    """With NAMES the other entries were to be kept, and a corrupt file has none to keep:
+    replacing it would leave ``check`` guarding only NAMES."""
+    (project / "b.json").write_text("garbage")
+    code, out, err = run(capsys, "baseline", "b.json", "branchy", "--samples", "4")
+    assert code == 2 and "not valid JSON" in err and "re-baselining only branchy would lose its other entries" in err
+    assert (project / "b.json").read_text() == "garbage"
 
 
 def test_unwritable_destinations_fail_before_measuring(project, capsys, spring_baseline, monkeypatch):

@@ -195,10 +195,27 @@ def test_the_documented_limit():
 
 def test_partial_rebaseline_of_a_deeply_nested_file(cli, good, tmp_path, monkeypatch):
     """Used to be a RecursionError (exit 4) when the old entries were copied: now the file is
-    refused as a baseline, and re-baselining it replaces it with a warning."""
+    refused as a baseline -- a partial re-baseline would lose its other entries, so it stops
+    and touches nothing -- and re-baselining all of it replaces it with a warning."""
     monkeypatch.chdir(tmp_path)
-    Path("b.json").write_text(_nested(900)(good))
+    nested = _nested(900)(good)
+    Path("b.json").write_text(nested)
     r = cli("--no-entry-points", "baseline", "b.json", "distance", "--dim", "2", "--samples", "2")
+    assert_clean(r, codes={2})
+    assert r.err.endswith("; re-baselining only distance would lose its other entries: restore the file, "
+                          "or re-baseline all of it (give no NAMES)\n"), r.err
+    assert Path("b.json").read_text() == nested
+    r = cli("--no-entry-points", "baseline", "b.json", "--dim", "2", "--samples", "2")
     assert_clean(r, codes={0})
     assert "writing a new one in its place" in r.err
     assert bl.read("b.json").entry("distance", 2)["status"] == "ok"
+
+
+def test_a_partial_rebaseline_of_a_file_with_a_merge_conflict_loses_nothing(cli, good, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    conflicted = f"<<<<<<< HEAD\n{good}=======\n{good}>>>>>>> theirs\n"
+    Path("b.json").write_text(conflicted)
+    r = cli("--no-entry-points", "baseline", "b.json", "dist*", "--dim", "2", "--samples", "2")
+    assert_clean(r, codes={2})
+    assert r.err.startswith("constraint-lab: error: baseline b.json") and "would lose its other entries" in r.err
+    assert Path("b.json").read_text() == conflicted and r.out == ""

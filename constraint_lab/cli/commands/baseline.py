@@ -1,8 +1,10 @@
 """``constraint-lab baseline PATH [NAMES]``: measure and write a baseline for ``check``.
 
 With NAMES and an existing baseline at PATH, only those constraints are re-measured and the
-other entries are kept (with the file's own sampling settings, so the file stays consistent).
-Hand-tuned tolerances in an existing file are always kept.
+other entries are kept (with the file's own sampling settings, so the file stays consistent);
+an existing file that is not a valid baseline is then refused, since its other entries could
+not be kept (without NAMES it is replaced, with a warning).  Hand-tuned tolerances in an
+existing file are always kept.
 """
 
 from __future__ import annotations
@@ -26,19 +28,25 @@ def add_arguments(parser) -> None:
     add_run_arguments(parser)
 
 
-def _previous(path: str, ctx) -> bl.Baseline | None:
+def _previous(path: str, names: list[str], ctx) -> bl.Baseline | None:
     if path == STDOUT or not Path(path).exists():
         return None
     try:
         return bl.read(path)
     except bl.BaselineError as exc:
+        if names:
+            # a merge conflict in the file, then "baseline PATH my_new_constraint": replacing it
+            # would drop every other entry, and `check` would stop guarding those constraints
+            raise CLIError(ExitCode.USAGE, (
+                f"{exc}; re-baselining only {', '.join(names)} would lose its other entries: "
+                "restore the file, or re-baseline all of it (give no NAMES)")) from None
         ctx.warn(f"{exc}; writing a new one in its place")
         return None
 
 
 def run(args, ctx) -> int:
     ctx.check_outputs({"the baseline": args.path})  # before measuring, which takes a while
-    previous = _previous(args.path, ctx)
+    previous = _previous(args.path, args.names, ctx)
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed, "dims": chosen_dims(args)}
     if partial:
