@@ -20,9 +20,10 @@ A new scheme is one subclass here with a ``name``, registered in :data:`SCHEMES`
 and the tests that run every scheme).  The standard ones:
 
 :class:`GaussSeidel`
-    One batch per scene group, one block per instance, in the order they were added: the
-    serial reference.  Each projection sees every correction made before it.  Slow (a
-    Python call per instance); kept beside the vectorized path for A/B tests.
+    One batch per scene group, the instances in the order they were added: the serial
+    reference.  Each projection sees every correction made before it (a block holds only a
+    run of consecutive instances that share no particle, which is the same thing).  Slow (a
+    Python call per instance of a chain); kept beside the vectorized path for A/B tests.
 :class:`Colored`
     Graph-colored Gauss-Seidel.  Groups of the same constraint are merged into one batch,
     the batch is colored so that no two instances of a color share a particle, and each color
@@ -147,6 +148,10 @@ class Scheme:
     """
 
     name: ClassVar[str]
+    serial: ClassVar[bool] = False
+    """``True``: each batch's blocks are consecutive runs of the batch's own order, so walking
+    the batch instance by instance in that order is the same sweep -- what a device backend
+    does instead of one launch per block (see ``GaussSeidel``)."""
     simultaneous: ClassVar[bool] = False
     """``False``: blocks are projected one after the other, each seeing the corrections of
     the blocks before it.  ``True``: every block starts from the positions of the start of the
@@ -187,16 +192,31 @@ class Scheme:
 
 
 class GaussSeidel(Scheme):
-    """Serial Gauss-Seidel: every instance on its own, in the order added."""
+    """Serial Gauss-Seidel: every instance in the order added, each seeing every correction
+    before it."""
 
     name = "gauss-seidel"
+    serial = True
 
     def batches(self, scene: "Scene") -> list[Batch]:
         # one batch per group, in add order: the exact serial order
         return [Batch.of(g.constraint, [(i, g)]) for i, g in enumerate(scene.groups) if len(g)]
 
     def partition(self, batch: Batch) -> list[np.ndarray]:
-        return [np.array([j]) for j in range(len(batch.indices))]
+        # Consecutive instances that share no particle read nothing the others write, so
+        # projecting them in one block IS projecting them one after the other: a floor plane
+        # under every particle, or a row of pins, is one numpy call instead of one per instance.
+        # Any shared particle starts a new block, so the serial order is kept exactly.
+        blocks, run, used = [], [], set()
+        for j, row in enumerate(batch.indices.tolist()):
+            if used.intersection(row):
+                blocks.append(np.array(run))
+                run, used = [], set()
+            run.append(j)
+            used.update(row)
+        if run:
+            blocks.append(np.array(run))
+        return blocks
 
 
 class Colored(Scheme):

@@ -598,7 +598,7 @@ def constraint_module(constraint, d: int):
 class _Batch:
     """Device arrays of one plan batch, in block order."""
 
-    def __init__(self, wp, module, batch, d: int, device):
+    def __init__(self, wp, module, batch, d: int, device, serial_scheme: bool = False):
         c = batch.constraint
         order = batch.order
         self.module = module
@@ -623,9 +623,10 @@ class _Batch:
             if len(blk):
                 self.blocks.append((at, len(blk)))
             at += len(blk)
-        # Blocks of one instance each (serial Gauss-Seidel, or colors of one) are projected by
-        # one thread walking the batch: the same order, one launch instead of one per instance.
-        self.serial = len(self.blocks) > 1 and all(count == 1 for _, count in self.blocks)
+        # The blocks of a serial scheme (Gauss-Seidel's runs of instances that share no
+        # particle), or blocks of one instance each (colors of one), are projected by one thread
+        # walking the batch: the same order, one launch instead of one per block.
+        self.serial = len(self.blocks) > 1 and (serial_scheme or all(count == 1 for _, count in self.blocks))
 
 
 @contextlib.contextmanager
@@ -700,7 +701,8 @@ class WarpBackend(Backend):
             if key not in modules:
                 modules[key] = constraint_module(b.constraint, plan.d)
         self.steps = load_source(STEP_SOURCE, "steps")
-        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev) for b in plan.batches]
+        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev, plan.scheme.serial)
+                        for b in plan.batches]
         for db in self.batches:
             db.block = getattr(db.module, f"block_{gradient}")
             db.serial_kernel = getattr(db.module, f"serial_{gradient}")

@@ -14,6 +14,8 @@ from constraint_lab.solver import SCHEMES, NumpyKernel
 from constraint_lab.solver.coloring import color_classes, greedy_colors
 from solver_cases import angle, area, distance
 
+stdlib_plane = cl.load(plugins_dir=False, entry_points=False)["plane"]
+
 METHODS = tuple(gradients.METHODS)  # every gradient method, a new one included
 
 
@@ -59,6 +61,56 @@ def test_colored_equals_serial_gauss_seidel_when_the_coloring_keeps_the_order():
     np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=1e-12)
     for a, b in zip(runs[0][2], runs[1][2]):
         np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_serial_blocks_are_runs_of_consecutive_instances_that_share_no_particle():
+    """A particle an earlier instance of the run touched starts a new block: the serial order
+    is kept; one touched by an earlier *block* does not (that block is done)."""
+    scene = cl.Scene(np.zeros((8, 2)))
+    scene.add(distance, [[0, 1], [2, 3], [3, 4], [5, 6], [1, 7]], rest=1.0)
+    scene.add(distance, [[6, 7]], rest=1.0)  # another group: a batch of its own, in add order
+    plan = cl.Solver(scene, scheme="gauss-seidel").plan
+    assert [b.particles.tolist() for b in plan.blocks] == [[[0, 1], [2, 3]], [[3, 4], [5, 6], [1, 7]],
+                                                          [[6, 7]]]
+
+
+def _one_instance_per_block(self, batch):
+    return [np.array([j]) for j in range(len(batch.indices))]
+
+
+@pytest.mark.parametrize("method", ["central", "symbolic"])
+def test_serial_runs_project_as_one_instance_after_the_other(monkeypatch, method):
+    """The serial scheme's merged runs against one block per instance (how it used to walk):
+    the same positions, multipliers and residuals, to rounding (numpy may sum a block's
+    products in another order than one instance's).  A floor under every particle, pins
+    and a chain of links -- runs of every length."""
+    rng = np.random.default_rng(3)
+    n = 24
+    x = np.c_[np.arange(n) * 0.5, 1.0 + rng.uniform(0.0, 0.2, n)]
+    runs = []
+    for partition in (None, _one_instance_per_block):
+        if partition is not None:
+            monkeypatch.setattr(cl.solver.schemes.GaussSeidel, "partition", partition)
+        scene = cl.Scene(x.copy(), inv_mass=np.r_[0.0, np.ones(n - 1)])
+        scene.add(distance, [[i, i + 1] for i in range(n - 1)], rest=0.5, compliance=1e-6)
+        scene.add(distance, [[i, i + 2] for i in range(0, n - 2, 2)], rest=1.0)
+        scene.add(stdlib_plane, [[i] for i in range(n)], normal=[0.0, 1.0], offset=0.9)
+        solver = cl.Solver(scene, scheme="gauss-seidel", gradient=method, iterations=6, substeps=2,
+                           gravity=[0.0, -9.81])
+        blocks = len(solver.plan.blocks)
+        for _ in range(5):
+            solver.step(1 / 60)
+        runs.append((scene.positions.copy(), scene.velocities.copy(), solver.project(3),
+                     [lam.copy() for lam in solver.lambdas], blocks))
+    (xa, va, ha, la, merged), (xb, vb, hb, lb, single) = runs
+    # links share a particle with the one before (a block each); the floor is one block
+    assert (merged, single) == (n - 1 + (n - 2) // 2 + 1, n - 1 + (n - 2) // 2 + n)
+    assert np.abs(xa[:, 1] - x[:, 1]).max() > 0.05  # it fell onto the floor and moved
+    np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ha, hb, rtol=1e-9, atol=1e-15)
+    for a, b in zip(la, lb):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
 
 
 def test_colored_and_serial_reach_the_same_fixed_point_on_a_coupled_scene():
@@ -275,12 +327,13 @@ def test_the_residual_of_a_batch_longer_than_one_chunk_counts_every_chunk():
 
 
 def test_plan_colors_add_up_the_blocks_of_every_batch_of_a_name():
-    # serial Gauss-Seidel keeps one batch per group and one block per instance: two groups of
-    # the same constraint (2 and 3 instances) are 5 blocks of "distance"
+    # serial Gauss-Seidel keeps one batch per group and one block per run of instances that
+    # share no particle: two groups of the same constraint, of 1 and 2 blocks (4-5 shares
+    # particle 4 with 3-4), are 3 blocks of "distance"
     scene = cl.Scene(np.arange(12.0).reshape(6, 2))
     scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
     scene.add(distance, [[1, 2], [3, 4], [4, 5]], rest=1.0)
-    assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 5}
+    assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 3}
 
 
 def test_batches_are_compared_and_hashed_by_identity():

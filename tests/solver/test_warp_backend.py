@@ -198,6 +198,31 @@ def test_a_constraint_without_params_matches_numpy(compiled, scheme):
 
 
 
+def test_serial_runs_are_walked_by_one_thread_in_their_order(compiled):
+    """Gauss-Seidel's blocks are runs of instances that share no particle, of every length
+    here: Warp walks such a batch in one thread (one launch, the exact order) -- and a batch
+    that is one run is one parallel launch -- with numpy's positions."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(8, 2))
+    scenes = []
+    for _ in range(2):
+        scene = cl.Scene(x.copy(), inv_mass=np.r_[0.0, np.ones(7)])
+        scene.add(stdlib["distance"], [[0, 1], [2, 3], [3, 4], [5, 6], [1, 7], [6, 7]], rest=1.0,
+                  compliance=1e-5)
+        scene.add(stdlib["distance"], [[0, 2], [4, 6], [1, 3], [5, 7]], rest=1.5)  # one run
+        scenes.append(scene)
+    a, b = scenes
+    start = a.residual()
+    cl.Solver(a, scheme="gauss-seidel").project(SWEEPS)
+    warp = cl.Solver(b, scheme="gauss-seidel", backend="warp", device="cpu")
+    assert [[len(blk) for blk in batch.blocks] for batch in warp.plan.batches] == [[2, 3, 1], [4]]
+    assert [db.serial for db in warp.backend.batches] == [True, False]
+    warp.project(SWEEPS)
+    assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
+    assert a.residual() < 0.1 * start and np.abs(b.positions - x).max() > 0.1  # it projected
+
+
 def test_damping_that_underflows_the_decay_to_zero_matches_numpy(compiled):
     """``exp(-damping h)`` underflows to exactly 0 at damping 1e5: the old velocity is gone
     on both backends (the device multiplies by the decay whenever it is not 1)."""
