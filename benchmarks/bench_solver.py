@@ -56,17 +56,27 @@ def cloth_edges(N: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return structural, shear
 
 
-def cloth(N: int, seed: int = 0, dim: int = 2) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
+def in_row_order(edges: np.ndarray) -> np.ndarray:
+    """The edges sorted by their first particle, then their second: how a loop over the grid
+    adds them, each sharing a particle with the one before (serial Gauss-Seidel then projects
+    them one at a time; in color order it projects a whole color at once)."""
+    return edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+
+
+def cloth(N: int, seed: int = 0, dim: int = 2,
+          rows: bool = False) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
     """The benchmark scene through the public API, the 8 color classes for the reference and
-    the rest pose (a flat sheet; in 3D it lies in the z = 0 plane and is perturbed off it)."""
+    the rest pose (a flat sheet; in 3D it lies in the z = 0 plane and is perturbed off it).
+    The edges are added color by color, or with ``rows`` in row order (:func:`in_row_order`)."""
     jj, ii = np.meshgrid(np.arange(N), np.arange(N))
     x = np.stack([jj.ravel(), -ii.ravel()] + [np.zeros(N * N)] * (dim - 2), 1) / (N - 1.0)
     inv_mass = np.ones(N * N)
     inv_mass[[0, N - 1]] = 0.0  # two top corners pinned
     structural, shear = cloth_edges(N)
     scene = cl.Scene(x, inv_mass)
-    scene.add(distance, np.concatenate(structural))  # rest lengths solved from the pose
-    scene.add(distance, np.concatenate(shear))
+    order = in_row_order if rows else (lambda edges: edges)
+    scene.add(distance, order(np.concatenate(structural)))  # rest lengths solved from the pose
+    scene.add(distance, order(np.concatenate(shear)))
     rng = np.random.default_rng(seed)
     scene.positions += rng.normal(scale=0.1 / (N - 1), size=x.shape) * (inv_mass[:, None] > 0)
     return scene, structural + shear, x
@@ -179,14 +189,24 @@ def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
         "solver jacobi central": projection(cl.Solver(scene, scheme="jacobi")),
     }
     results = race(runs, repeats)
-    if N <= 64:  # serial Gauss-Seidel is a Python loop over instances: one sweep, scaled
-        serial = cl.Solver(scene, scheme="gauss-seidel")
-        t, _ = race({"gs": projection(serial, 1)}, 1)["gs"]
-        results["solver gauss-seidel (1 sweep x20)"] = (t * sweeps, float("nan"))
+    # serial Gauss-Seidel projects each run of consecutive edges that share no particle at
+    # once: color by color that is a whole color, in row order one edge (a Python call each)
+    serial = cl.Solver(scene, scheme="gauss-seidel")
+    results["solver gauss-seidel, color order"] = race({"gs": projection(serial)}, repeats)["gs"]
+    if N <= 64:  # one sweep, scaled
+        row_scene = cloth(N, dim=dim, rows=True)[0]
+        row_serial = cl.Solver(row_scene, scheme="gauss-seidel")
+
+        def one_row_order_sweep():
+            row_scene.positions[...] = x0
+            return row_serial.project(iterations=1)[-1]
+
+        t, _ = race({"gs": one_row_order_sweep}, 1)["gs"]
+        results["solver gauss-seidel, row order (1 sweep x20)"] = (t * sweeps, float("nan"))
     t_ref, r_ref = results["analytic numpy colored (ref)"]
-    print(f"{'implementation':34s} {'seconds':>9s} {'x analytic':>10s} {'residual':>10s} {'x res':>6s}")
+    print(f"{'implementation':46s} {'seconds':>9s} {'x analytic':>10s} {'residual':>10s} {'x res':>6s}")
     for name, (t, res) in results.items():
-        print(f"{name:34s} {t:9.4f} {t / t_ref:10.2f} {res:10.3e} {res / r_ref:6.2f}")
+        print(f"{name:46s} {t:9.4f} {t / t_ref:10.2f} {res:10.3e} {res / r_ref:6.2f}")
     t_fd = results["solver colored central"][0]
 
     # memory: three times the sweeps must not allocate more than the first time
