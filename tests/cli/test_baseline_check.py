@@ -150,9 +150,9 @@ def test_rebaseline_some_names_keeps_the_rest(project, capsys, spring_baseline):
 
 def test_baseline_replaces_a_corrupt_file_with_a_warning(project, capsys):
     (project / "b.json").write_text("garbage")
-    code, out, err = run(capsys, "baseline", "b.json", "--samples", "4", "--seed", "3")
+    code, out, err = run(capsys, "baseline", "b.json", "--samples", "2", "--seed", "3", "--dim", "2")
     assert code == 0 and "not valid JSON" in err and "writing a new one" in err
-    assert json.loads((project / "b.json").read_text())["settings"] == {"samples": 4, "seed": 3, "dims": None}
+    assert json.loads((project / "b.json").read_text())["settings"] == {"samples": 2, "seed": 3, "dims": [2]}
 
 
 def test_a_partial_baseline_refuses_a_corrupt_file(project, capsys):
