@@ -638,10 +638,13 @@ def _native_stderr(wp):
     own one-line error).  Anything else, and everything on a machine with a CUDA device, is
     passed on to stderr as written.  Yields ``no_cuda()``: true once Warp found no device."""
     state = {"no_cuda": False}
-    sys.stderr.flush()
+    stream = sys.stderr
     try:
+        if stream is None:  # pythonw, or a service: nowhere to pass lines on to
+            raise OSError
+        stream.flush()
         saved = os.dup(2)
-    except OSError:  # no stderr at all: nothing to hold back
+    except (OSError, ValueError):  # no stderr at all (or a closed one): nothing to hold back
         yield lambda: state["no_cuda"]
         return
     with tempfile.TemporaryFile() as held:
@@ -660,8 +663,9 @@ def _native_stderr(wp):
             if state["no_cuda"]:
                 text = "".join(line for line in text.splitlines(keepends=True)
                                if not line.startswith("Warp CUDA "))
-            sys.stderr.write(text)
-            sys.stderr.flush()
+            if text:
+                stream.write(text)
+                stream.flush()
 
 
 class WarpBackend(Backend):

@@ -169,3 +169,12 @@ def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
         "constraint-lab: error: scene 'chain': bad solver settings: solver device 'cuda' is not a Warp "
         "device here (available: cpu; Warp found no CUDA device or driver on this machine)"]
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
+    """pythonw or a service: ``sys.stderr`` is None; picking a device must still work."""
+    wp = warp_backend.warp_module()
+    monkeypatch.setattr(sys, "stderr", None)
+    with warp_backend._native_stderr(wp) as no_cuda:
+        wp.init()
+    assert no_cuda() is False  # nothing was looked at
