@@ -178,3 +178,11 @@ def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
     with warp_backend._native_stderr(wp) as no_cuda:
         wp.init()
     assert no_cuda() is False  # nothing was looked at
+
+
+def test_only_a_cuda_device_that_is_missing_mentions_cuda():
+    wp = warp_backend.warp_module()
+    available = ", ".join(str(x) for x in wp.get_devices())
+    with pytest.raises(SceneError) as info:
+        warp_backend.WarpBackend.check_device("tpu")
+    assert str(info.value) == f"solver device 'tpu' is not a Warp device here (available: {available})"
