@@ -328,12 +328,12 @@ def test_the_residual_of_a_batch_longer_than_one_chunk_counts_every_chunk():
 
 def test_plan_colors_add_up_the_blocks_of_every_batch_of_a_name():
     # serial Gauss-Seidel keeps one batch per group and one block per run of instances that
-    # share no particle: two groups of the same constraint, of 1 and 2 blocks (4-5 shares
-    # particle 4 with 3-4), are 3 blocks of "distance"
+    # share no particle: two groups of the same constraint, of 1 and 3 blocks (4-5 shares
+    # particle 4 with 3-4, 5-0 particle 5 with 4-5), are 4 blocks of "distance"
     scene = cl.Scene(np.arange(12.0).reshape(6, 2))
     scene.add(distance, [[0, 1], [2, 3]], rest=1.0)
-    scene.add(distance, [[1, 2], [3, 4], [4, 5]], rest=1.0)
-    assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 3}
+    scene.add(distance, [[1, 2], [3, 4], [4, 5], [5, 0]], rest=1.0)
+    assert cl.Solver(scene, scheme="gauss-seidel").plan.colors == {"distance": 4}
 
 
 def test_batches_are_compared_and_hashed_by_identity():

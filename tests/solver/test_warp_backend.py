@@ -218,6 +218,8 @@ def test_serial_runs_are_walked_by_one_thread_in_their_order(compiled):
     warp = cl.Solver(b, scheme="gauss-seidel", backend="warp", device="cpu")
     assert [[len(blk) for blk in batch.blocks] for batch in warp.plan.batches] == [[2, 3, 1], [4]]
     assert [db.serial for db in warp.backend.batches] == [True, False]
+    # the colored scheme's blocks are colors, not runs of the batch order: one launch each
+    assert [db.serial for db in cl.Solver(b, backend="warp", device="cpu").backend.batches] == [False]
     warp.project(SWEEPS)
     assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
     assert a.residual() < 0.1 * start and np.abs(b.positions - x).max() > 0.1  # it projected
