@@ -103,6 +103,16 @@ def reference(c: cl.Constraint, d: int, X: np.ndarray, params: dict):
     return vals, grad.reshape(X.shape[0], -1)
 
 
+def assert_batch_matches_the_reference(fn, c: cl.Constraint, d: int) -> None:
+    """``fn(x, p) -> (c, grad)`` (a generated python or warp function) on the case's batch:
+    the contract's shapes, and values and gradients as the 40-digit reference's."""
+    X, params = configurations(c, d)
+    x, p = flat_inputs(c, d, X, params)
+    values, grad = fn(x, p)
+    assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
+    assert_matches(c, values, grad, *reference(c, d, X, params))
+
+
 def assert_matches(c: cl.Constraint, values, grad, ref_values, ref_grad, rtol: float = RTOL):
     """Values within ``rtol`` of ``max(|C|, VALUE_FLOOR)``; each gradient row within ``rtol``
     of its largest entry (the precision the row is known to)."""

@@ -10,8 +10,8 @@ import pytest
 import codegen_cases
 import constraint_lab as cl
 from constraint_lab import ops
-from codegen_support import (all_cases, assert_exact_far_from_the_origin, assert_matches, case_id,
-                             configurations, far_cases, flat_inputs, load_python, reference)
+from codegen_support import (all_cases, assert_batch_matches_the_reference, assert_exact_far_from_the_origin,
+                             assert_matches, case_id, configurations, far_cases, flat_inputs, load_python, reference)
 
 CASES = all_cases()
 
@@ -19,12 +19,7 @@ CASES = all_cases()
 @pytest.mark.parametrize("case", CASES, ids=case_id)
 def test_values_and_gradients_match_the_reference(tmp_path, case):
     c, d = case
-    fn = load_python(c.codegen("python", d), tmp_path / f"gen_{d}d.py")
-    X, params = configurations(c, d)
-    x, p = flat_inputs(c, d, X, params)
-    values, grad = fn(x, p)
-    assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
-    assert_matches(c, values, grad, *reference(c, d, X, params))
+    assert_batch_matches_the_reference(load_python(c.codegen("python", d), tmp_path / f"gen_{d}d.py"), c, d)
 
 
 @pytest.mark.parametrize("case", far_cases(), ids=case_id)

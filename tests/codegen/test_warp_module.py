@@ -17,8 +17,8 @@ import pytest
 
 import codegen_cases
 import constraint_lab as cl
-from codegen_support import (all_cases, assert_exact_far_from_the_origin, assert_matches, case_id,
-                             configurations, far_cases, flat_inputs, reference)
+from codegen_support import (all_cases, assert_batch_matches_the_reference, assert_exact_far_from_the_origin,
+                             assert_matches, case_id, configurations, far_cases, flat_inputs, reference)
 from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
@@ -64,12 +64,7 @@ def generated(tmp_path_factory):
 def test_values_and_gradients_match_the_reference(generated, case):
     module, names = generated
     c, d = case
-    fn = getattr(module, names[c.name, d])
-    X, params = configurations(c, d)
-    x, p = flat_inputs(c, d, X, params)
-    values, grad = fn(x, p)
-    assert values.shape == (len(x), c.rows_for(d)) and grad.shape == (len(x), c.rows_for(d) * c.arity * d)
-    assert_matches(c, values, grad, *reference(c, d, X, params))
+    assert_batch_matches_the_reference(getattr(module, names[c.name, d]), c, d)
 
 
 @pytest.mark.parametrize("case", far_cases(), ids=case_id)
