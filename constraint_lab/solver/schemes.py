@@ -204,9 +204,10 @@ class GaussSeidel(Scheme):
 
     def partition(self, batch: Batch) -> list[np.ndarray]:
         # Consecutive instances that share no particle read nothing the others write, so
-        # projecting them in one block IS projecting them one after the other: a floor plane
-        # under every particle, or a row of pins, is one numpy call instead of one per instance.
-        # Any shared particle starts a new block, so the serial order is kept exactly.
+        # projecting them in one block IS projecting them one after the other (to rounding:
+        # numpy may sum a block's products in another order than one instance's): a floor
+        # plane under every particle, or a row of pins, is one numpy call instead of one per
+        # instance.  Any shared particle starts a new block, so the serial order is kept.
         blocks, run, used = [], [], set()
         for j, row in enumerate(batch.indices.tolist()):
             if used.intersection(row):
