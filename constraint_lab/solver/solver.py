@@ -192,7 +192,14 @@ class Solver:
                 backend.step(scene.positions, scene.velocities, scene.inv_mass, h=h,
                              substeps=self.substeps, iterations=self.iterations,
                              gravity=self.gravity, damping=self.damping)
-            if not (np.all(np.isfinite(scene.positions)) and np.all(np.isfinite(scene.velocities))):
+            positions_ok = bool(np.all(np.isfinite(scene.positions)))
+            if positions_ok and not np.all(np.isfinite(scene.velocities)):
+                # the corrections of the last substep divided by a tiny h: a larger one helps
+                raise ValueError(
+                    f"solver step overflowed: the velocities (the corrections divided by h = "
+                    f"{h:.3g} s) left floating-point range; the scene was restored; use a larger "
+                    "dt or fewer substeps")
+            if not positions_ok:
                 # gravity * h**2 or v * h beyond floating-point range: refuse the step (the
                 # scene is restored) rather than write inf into the positions
                 raise ValueError(

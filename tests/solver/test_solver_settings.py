@@ -90,6 +90,24 @@ def test_the_plan_follows_the_scene_after_add():
     assert [lam.shape for lam in solver.lambdas] == [(1,), (1,)]
 
 
+def test_a_step_whose_velocities_alone_overflow_is_refused_and_undone():
+    """Positions stay finite, the velocity update does not: an attachment pulls a particle
+    1e300 in a substep of 1e-100 s (the exact gradient: at 1e300 a finite difference of one
+    point cannot step).  Refused, the scene restored, and the advice is a larger dt (the
+    test is the solver's, after any backend's step)."""
+    x = np.array([[1e300, 0.0], [2.0, 1.0]])
+    scene = cl.Scene(x.copy())
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["attachment"], [[0]], target=[0.0, 0.0])
+    solver = cl.Solver(scene, iterations=1, gradient="symbolic")
+    with pytest.raises(ValueError) as info:
+        solver.step(1e-100)
+    assert str(info.value) == ("solver step overflowed: the velocities (the corrections divided by h = "
+                               "1e-100 s) left floating-point range; the scene was restored; use a "
+                               "larger dt or fewer substeps")
+    np.testing.assert_array_equal(scene.positions, x)
+    np.testing.assert_array_equal(scene.velocities, 0.0)
+
+
 def test_a_step_that_overflows_is_refused_and_undone():
     # no gravity: the velocity given carries particle 1 past the largest float
     scene = cl.Scene([[0.0, 0.0], [1e308, 0.0]], inv_mass=[0.0, 1.0])
