@@ -36,6 +36,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import weakref
 from pathlib import Path
 from typing import Any
@@ -629,6 +630,9 @@ class _Batch:
         self.serial = len(self.blocks) > 1 and (serial_scheme or all(count == 1 for _, count in self.blocks))
 
 
+_NATIVE_STDERR = threading.Lock()
+
+
 @contextlib.contextmanager
 def _native_stderr(wp):
     """Hold back what Warp's native library writes to file descriptor 2 while it looks for a
@@ -639,33 +643,34 @@ def _native_stderr(wp):
     passed on to stderr as written.  Yields ``no_cuda()``: true once Warp found no device."""
     state = {"no_cuda": False}
     stream = sys.stderr
-    try:
-        if stream is None:  # pythonw, or a service: nowhere to pass lines on to
-            raise OSError
-        stream.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):  # no stderr at all (or a closed one): nothing to hold back
-        yield lambda: state["no_cuda"]
-        return
-    with tempfile.TemporaryFile() as held:
-        os.dup2(held.fileno(), 2)
+    with _NATIVE_STDERR:  # fd 2 is the process's: two threads swapping it would lose it
         try:
+            if stream is None:  # pythonw, or a service: nowhere to pass lines on to
+                raise OSError
+            stream.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError):  # no stderr at all (or a closed one): nothing to hold back
             yield lambda: state["no_cuda"]
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            held.seek(0)
-            text = held.read().decode("utf-8", "replace")
+            return
+        with tempfile.TemporaryFile() as held:
+            os.dup2(held.fileno(), 2)
             try:
-                state["no_cuda"] = wp.get_cuda_device_count() == 0
-            except Exception:  # Warp's initialisation itself failed: pass everything on
-                pass
-            if state["no_cuda"]:
-                text = "".join(line for line in text.splitlines(keepends=True)
-                               if not line.startswith("Warp CUDA "))
-            if text:
-                stream.write(text)
-                stream.flush()
+                yield lambda: state["no_cuda"]
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                held.seek(0)
+                text = held.read().decode("utf-8", "replace")
+                try:
+                    state["no_cuda"] = wp.get_cuda_device_count() == 0
+                except Exception:  # Warp's initialisation itself failed: pass everything on
+                    pass
+                if state["no_cuda"]:
+                    text = "".join(line for line in text.splitlines(keepends=True)
+                                   if not line.startswith("Warp CUDA "))
+                if text:
+                    stream.write(text)
+                    stream.flush()
 
 
 class WarpBackend(Backend):

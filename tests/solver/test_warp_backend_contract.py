@@ -186,3 +186,27 @@ def test_only_a_cuda_device_that_is_missing_mentions_cuda():
     with pytest.raises(SceneError) as info:
         warp_backend.WarpBackend.check_device("tpu")
     assert str(info.value) == f"solver device 'tpu' is not a Warp device here (available: {available})"
+
+
+def test_threads_picking_devices_at_once_leave_stderr_where_it_was():
+    """fd 2 is the process's: two threads swapping it at once would leave it pointing at one
+    of the held-back temporary files."""
+    import threading
+
+    before = os.fstat(2)
+    errors = []
+
+    def pick():
+        try:
+            for _ in range(50):
+                warp_backend.WarpBackend.check_device("cpu")
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=pick) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    after = os.fstat(2)
+    assert not errors and (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
