@@ -370,7 +370,8 @@ def simulate(
     (a copy is run).  ``solver_settings`` (``substeps``, ``iterations``, ``gradient``,
     ``scheme``, ``gravity``, ...) override the builder's; ``backend``/``device`` go to
     :class:`~constraint_lab.Solver`.  ``hints`` replaces the builder's drawing hints.
-    ``progress(done, total, label)`` is called after every frame.
+    ``progress(done, total, label)`` is called after every frame (and, on a device backend,
+    once before the first, whose step compiles the kernels the first time on a machine).
 
     Bad input -- an unknown scene or parameter, a failing builder, bad solver settings, a
     solver that refuses to step (a dt out of range, a scene gone NaN) -- raises
@@ -418,6 +419,10 @@ def simulate(
             v[i] = g.violation(built.positions)
 
     record(0)
+    if progress is not None and backend != "numpy" and frames > 1:
+        # a device backend compiles its kernels during the first step (seconds per
+        # constraint, once per machine): say so rather than sit at 0 frames in silence
+        progress(0, frames - 1, f"frames (the first compiles the {backend} kernels, once per machine)")
     try:
         for i in range(1, frames):
             solver.step(dt)

@@ -412,6 +412,19 @@ def test_simulate_command_runs_on_warp(compiled, tmp_path, monkeypatch, capsys):
     assert "solver device must be None" in capsys.readouterr().err
 
 
+def test_simulate_says_the_first_frame_compiles_on_warp(compiled):
+    """The first step on Warp compiles the kernels (seconds per constraint, once per machine):
+    the progress says so before it instead of sitting at 0 frames; numpy's does not."""
+    calls = {}
+    for backend in ("numpy", "warp"):
+        seen = calls[backend] = []
+        cl.simulate("chain", 3, backend=backend, registry=cl.load(plugins_dir=False, entry_points=False),
+                    progress=lambda done, total, label: seen.append((done, total, label)))
+    assert calls["numpy"] == [(1, 2, "frames"), (2, 2, "frames"), (3, 3, "")]
+    assert calls["warp"] == [(0, 2, "frames (the first compiles the warp kernels, once per machine)"),
+                             *calls["numpy"]]
+
+
 def test_harness_coupled_rates_on_warp(compiled):
     """The harness's coupled-system run takes the backend; complex step is left out there."""
     from constraint_lab.harness import convergence
