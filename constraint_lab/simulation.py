@@ -371,7 +371,7 @@ def simulate(
     ``scheme``, ``gravity``, ...) override the builder's; ``backend``/``device`` go to
     :class:`~constraint_lab.Solver`.  ``hints`` replaces the builder's drawing hints.
     ``progress(done, total, label)`` is called after every frame (and, on a device backend,
-    once before the first, whose step compiles the kernels the first time on a machine).
+    once before its solver is built: that compiles the kernels the first time on a machine).
 
     Bad input -- an unknown scene or parameter, a failing builder, bad solver settings, a
     solver that refuses to step (a dt out of range, a scene gone NaN) -- raises
@@ -404,9 +404,16 @@ def simulate(
     settings.update(solver_settings)
     settings.update(backend=backend, device=device)
     label = "scene" if name == "scene" else f"scene '{name}'"
+    if progress is not None and backend != "numpy":
+        # building a device backend's solver compiles its kernels (seconds per constraint, the
+        # first time on a machine): say so rather than sit silent before the first frame
+        progress(0, max(frames - 1, 1), f"building the {backend} solver (its kernels compile "
+                                         "the first time on a machine)")
     try:
         solver = Solver(built, **settings)
     except (TypeError, ConstraintLabError) as exc:  # TypeError: a setting Solver has no keyword for
+        if progress is not None:
+            progress(1, 1, "")  # the line is done
         raise SceneError(f"{label}: bad solver settings: {exc}") from None
 
     positions = np.empty((frames,) + built.positions.shape)
@@ -419,10 +426,6 @@ def simulate(
             v[i] = g.violation(built.positions)
 
     record(0)
-    if progress is not None and backend != "numpy" and frames > 1:
-        # a device backend compiles its kernels during the first step (seconds per
-        # constraint, once per machine): say so rather than sit at 0 frames in silence
-        progress(0, frames - 1, f"frames (the first compiles the {backend} kernels, once per machine)")
     try:
         for i in range(1, frames):
             solver.step(dt)

@@ -412,17 +412,24 @@ def test_simulate_command_runs_on_warp(compiled, tmp_path, monkeypatch, capsys):
     assert "solver device must be None" in capsys.readouterr().err
 
 
-def test_simulate_says_the_first_frame_compiles_on_warp(compiled):
-    """The first step on Warp compiles the kernels (seconds per constraint, once per machine):
-    the progress says so before it instead of sitting at 0 frames; numpy's does not."""
+def test_simulate_says_building_the_solver_compiles_on_warp(compiled):
+    """Building a Warp solver compiles its kernels (seconds per constraint, once per machine):
+    the progress says so before it instead of sitting silent; numpy's does not.  A build that
+    fails ends the line."""
+    registry = cl.load(plugins_dir=False, entry_points=False)
     calls = {}
     for backend in ("numpy", "warp"):
         seen = calls[backend] = []
-        cl.simulate("chain", 3, backend=backend, registry=cl.load(plugins_dir=False, entry_points=False),
+        cl.simulate("chain", 3, backend=backend, registry=registry,
                     progress=lambda done, total, label: seen.append((done, total, label)))
     assert calls["numpy"] == [(1, 2, "frames"), (2, 2, "frames"), (3, 3, "")]
-    assert calls["warp"] == [(0, 2, "frames (the first compiles the warp kernels, once per machine)"),
-                             *calls["numpy"]]
+    building = (0, 2, "building the warp solver (its kernels compile the first time on a machine)")
+    assert calls["warp"] == [building, *calls["numpy"]]
+    seen = []
+    with pytest.raises(cl.SceneError, match="complex"):
+        cl.simulate("chain", 3, backend="warp", gradient="complex", registry=registry,
+                    progress=lambda done, total, label: seen.append((done, total, label)))
+    assert seen == [building, (1, 1, "")]
 
 
 def test_harness_coupled_rates_on_warp(compiled):
