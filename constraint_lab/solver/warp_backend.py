@@ -599,7 +599,7 @@ def constraint_module(constraint, d: int):
 class _Batch:
     """Device arrays of one plan batch, in block order."""
 
-    def __init__(self, wp, module, batch, d: int, device, serial_scheme: bool = False):
+    def __init__(self, wp, module, batch, d: int, device, serial_scheme: bool):
         c = batch.constraint
         order = batch.order
         self.module = module
