@@ -20,9 +20,11 @@ measured separately with ``--compile``: a fresh process with empty kernel caches
 compile), then another with the caches filled (cached start), each building the solver and
 running one projection.
 
-Timings are the process's CPU time (``time.process_time``), the minimum over ``--repeats``
-interleaved rounds (one run of every implementation per round), so a busy machine slows
-every column alike.  Targets: colored
+Timings are wall-clock, the minimum over ``--repeats`` interleaved rounds (one run of every
+implementation per round); run it on a quiet machine (the load average is printed).  The
+Warp rows run on one CPU thread (``CONSTRAINT_LAB_WARP_THREADS=1``, as the references do),
+and the colored central and symbolic rows once more with the backend's own team of threads
+(``solver.cpu_team``: every core, by the size of the colors).  Targets: colored
 central on warp >= 5x faster than numpy's colored central and <= 1.5x the analytic kernel;
 symbolic <= 1.2x; serial gauss-seidel on warp <= 3x warp colored.
 
@@ -44,6 +46,7 @@ import numpy as np
 import warp as wp
 
 import constraint_lab as cl
+from constraint_lab.solver.cpu_team import THREADS_ENV
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_solver import cloth  # noqa: E402  (the same scene)
@@ -151,12 +154,11 @@ class AnalyticWarp:
 
 
 def timed(fn, rounds: list[float]) -> None:
-    """CPU time of this process (Warp's CPU device runs a launch on the calling thread): on a
-    shared machine, wall-clock minima favour the short runs, which fit between other
-    processes' time slices, over the long ones."""
-    t = time.process_time()
+    """Wall-clock time (the team of CPU threads works in parallel: its CPU time is the sum of
+    its threads').  Run it on a quiet machine; the load average is printed at the start."""
+    t = time.perf_counter()
     fn()
-    rounds.append(time.process_time() - t)
+    rounds.append(time.perf_counter() - t)
 
 
 def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
@@ -167,10 +169,15 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
     by_hand = {"hand-written central FD warp": AnalyticWarp(x0, scene.inv_mass, colors, central_fd_color),
                "hand-written XPBD warp": AnalyticWarp(x0, scene.inv_mass, colors, xpbd_color)}
 
-    def solver_runs(backend: str, scheme: str, gradient: str):
+    def solver_runs(backend: str, scheme: str, gradient: str, threads: str | None = None):
         kw = {"device": "cpu"} if backend == "warp" else {}
+        if threads is None:
+            os.environ.pop(THREADS_ENV, None)  # the backend's own choice
+        else:
+            os.environ[THREADS_ENV] = threads
         solver = cl.Solver(scene, gradient=gradient, scheme=scheme, backend=backend, **kw)
-        out = {}
+        os.environ.pop(THREADS_ENV, None)
+        out = {"threads": getattr(solver.backend, "parties", 1)}
 
         def project():
             scene.positions[...] = start
@@ -181,8 +188,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
             b.refresh(scene.inv_mass, 1.0)
             if backend == "warp":
                 b._put(b.x, start)
-                for _ in range(sweeps):
-                    b._sweep()
+                b._run(lambda me: [b._sweep(me) for _ in range(sweeps)])
                 wp.synchronize_device("cpu")
             else:
                 x = start.copy()
@@ -193,7 +199,11 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
     impls = {}
     for scheme, gradient in [("colored", "central"), ("colored", "forward"), ("colored", "richardson"),
                              ("colored", "symbolic"), ("gauss-seidel", "central"), ("jacobi", "central")]:
-        impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient)
+        impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient, threads="1")
+    team = {}
+    for gradient in ("central", "symbolic"):  # the backend's own thread count (all CPUs, by size)
+        team[gradient] = solver_runs("warp", "colored", gradient)
+        impls[f"warp colored {gradient} x{team[gradient][2]['threads']} threads"] = team[gradient]
     impls["numpy colored central"] = solver_runs("numpy", "colored", "central")
 
     times: dict[str, list[float]] = {"analytic warp (ref)": [], **{name: [] for name in by_hand}}
@@ -236,7 +246,8 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
         return best[a] / best[b]
 
     s = "sweeps"
-    print("targets (sweeps only; project in brackets):")
+    many = {g: f"warp colored {g} x{team[g][2]['threads']} threads" for g in team}
+    print("targets (sweeps only; project in brackets), one thread:")
     print(f"  numpy colored central / warp colored central = "
           f"{ratio(f'numpy colored central | {s}', f'warp colored central | {s}'):.1f}x  (>= 5) "
           f"[{ratio('numpy colored central | project', 'warp colored central | project'):.1f}x]")
@@ -244,6 +255,19 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
           f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]")
     print(f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
           f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]")
+    central, symbolic = many["central"], many["symbolic"]
+    print(f"the same with the backend's team of CPU threads ({team['central'][2]['threads']}; the "
+          "references run on one):")
+    print(f"  numpy colored central / warp colored central = "
+          f"{ratio(f'numpy colored central | {s}', f'{central} | {s}'):.1f}x  (>= 5) "
+          f"[{ratio('numpy colored central | project', f'{central} | project'):.1f}x]")
+    print(f"  warp colored central / analytic = {ratio(f'{central} | {s}', 'analytic warp (ref)'):.2f}  "
+          f"[{ratio(f'{central} | project', 'analytic warp (ref)'):.2f}]")
+    print(f"  warp colored symbolic / analytic = {ratio(f'{symbolic} | {s}', 'analytic warp (ref)'):.2f}  "
+          f"[{ratio(f'{symbolic} | project', 'analytic warp (ref)'):.2f}]")
+    print(f"  speed-up of the team over one thread: central "
+          f"{ratio(f'warp colored central | {s}', f'{central} | {s}'):.2f}x, symbolic "
+          f"{ratio(f'warp colored symbolic | {s}', f'{symbolic} | {s}'):.2f}x")
     print("beside the targets, against the other hand-written kernels:")
     print(f"  warp colored central / hand-written central FD = "
           f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}")
@@ -289,7 +313,8 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="also measure first-compile and cached-start times")
     args = ap.parse_args()
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}")
+          f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}, "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.compile:
         compile_times()
     for N in args.sizes:

@@ -10,12 +10,15 @@ step rule, the XPBD update of :func:`~.kernel.xpbd_update`, and per gradient met
 kernels:
 
 * ``block_<method>`` -- thread ``i`` projects instance ``i`` of a block: gather, ``C`` and
-  the gradient, the correction, then scatter.  ``colored`` launches it once per color (no
-  particle repeats in a color, so plain stores scatter); ``jacobi`` once over every instance
-  from the positions of the start of the sweep, the corrections accumulated with atomic adds
-  and applied by one more launch;
-* ``serial_<method>`` -- one thread walks a batch in its exact order: serial Gauss-Seidel,
-  the reference order at compiled speed.
+  the gradient, the correction, then scatter.  On CUDA ``colored`` launches it once per color
+  (no particle repeats in a color, so plain stores scatter); ``jacobi`` once over every
+  instance from the positions of the start of the sweep, the corrections accumulated with
+  atomic adds and applied by one more launch;
+* ``walk_<method>`` -- one thread projects its span of every block in turn, in order, and
+  meets the other threads of its team at the end of each (:mod:`.cpu_team`).  On the CPU
+  device every scheme runs this way, one launch per batch and sweep on each thread of the
+  team (Warp runs a CPU launch on the calling thread); on CUDA it is serial Gauss-Seidel,
+  one thread walking a batch in its exact order (the reference order at compiled speed).
 
 One module (compiled once per machine, then served from Warp's kernel cache) holds every
 method and scheme.  Everything is float64.
@@ -49,6 +52,7 @@ from ..gradients import quotients
 from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
 from ..gradients.steps import EPS, relative_step
 from .backends import Backend
+from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
 from .kernel import DEGENERATE
 from .schemes import Plan, Scheme
 
@@ -196,6 +200,7 @@ def module_source(constraint, d: int) -> str:
         "    # CPU device that is an opaque call into Warp's runtime (the registers live across",
         "    # it are spilled): ~2 ns of the distance kernel's ~23 (docs/performance.md)",
         f"    return v - v == {zero}",
+        BARRIER_SOURCE,
     ]
 
     # --- the length scale: gradients.steps.length_scale_of_points, operation for operation
@@ -414,8 +419,8 @@ def module_source(constraint, d: int) -> str:
               f"prm: wp.array(dtype={F}_p), comp: wp.array(dtype=wp.float64), "
               f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
               "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
-    # Per gradient method two kernels: one block (a color, or Jacobi's all-at-once) and the
-    # serial walk.  Each holds only its own method's code; all live in this one module (one
+    # Per gradient method two kernels: one block (a CUDA color, or Jacobi's all-at-once) and
+    # the walk (a CPU thread's spans; CUDA's serial Gauss-Seidel).  Each holds only its own method's code; all live in this one module (one
     # compile per constraint and dimension).
     src += ["", "", "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})"]
 
@@ -466,19 +471,29 @@ def module_source(constraint, d: int) -> str:
                                  *["    " + line for line in STORE]]),
             "", "",
             "@wp.kernel",
-            f"def serial_{method}(start: int, stop: int, {arrays}):",
-            "    # serial Gauss-Seidel: one thread walks the instances in their exact order",
-            "    for i in range(start, stop):",
-            *body("        ", grad, STORE),
+            f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
+            f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64)):",
+            "    # one thread walks its span of every block in turn, in order, and meets the other",
+            "    # threads of its team at the end of each (solver.cpu_team): on the CPU device every",
+            "    # scheme; on CUDA serial Gauss-Seidel (one span, the whole batch, one thread)",
+            "    for b in range(spans.shape[0]):",
+            "        span = spans[b]",
+            "        for i in range(span[0], span[1]):",
+            *body("            ", grad, ["if simultaneous != 0:",
+                                         "    for a in range(ARITY):",
+                                         "        for c in range(D):",
+                                         "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
+                                         "else:",
+                                         *["    " + line for line in STORE]]),
+            "        barrier(sync, parties, yield_fn)",
         ]
     src += ["", ""]
     src += [
-        "@wp.kernel",
-        f"def violation(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
-        f"prm: wp.array(dtype={F}_p), out: wp.array(dtype=wp.float64), slot: int):",
+        "@wp.func",
+        f"def violation_of(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), i: int):",
         "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
-        "    # non-finite instance is left out",
-        "    i = wp.tid()",
+        "    # non-finite instance is left out (-1)",
         f"    x = {F}_x()",
         "    q = idx[i]",
         "    for a in range(ARITY):",
@@ -488,14 +503,29 @@ def module_source(constraint, d: int) -> str:
         "    p = prm[i]",
         f"    C = {F}_value(x, p)",
         f"    v = {zero}",
-        "    finite = bool(True)",
         "    for r in range(ROWS):",
         (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
         "        if not is_finite(C[r]):",
-        "            finite = bool(False)",
+        f"            return {f64}(-1.0)",
         "        v = wp.max(v, e)",
-        "    if finite:",
-        "        wp.atomic_max(out, slot, v)",
+        "    return v",
+        "", "",
+        "@wp.kernel",
+        f"def violation(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), out: wp.array(dtype=wp.float64), slot: int):",
+        "    wp.atomic_max(out, slot, violation_of(pos, idx, prm, wp.tid()))",
+        "", "",
+        "@wp.kernel",
+        f"def violation_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64, "
+        f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), prm: wp.array(dtype={F}_p), "
+        "out: wp.array(dtype=wp.float64), slot: int):",
+        "    # one thread of a team: its span, into its own slot, then the barrier (the next",
+        "    # sweep must not move a point another thread is still reading)",
+        f"    v = {zero}",
+        "    for i in range(span[0], span[1]):",
+        "        v = wp.max(v, violation_of(pos, idx, prm, i))",
+        "    out[slot] = wp.max(out[slot], v)",
+        "    barrier(sync, parties, yield_fn)",
         "",
     ]
     return _lines(*src)
@@ -506,14 +536,13 @@ STEP_SOURCE = '''"""Generated by constraint_lab: the Warp backend's time-steppin
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+''' + BARRIER_SOURCE + '''
 
-
-@wp.kernel
-def predict(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
-            x_prev: wp.array(dtype=wp.float64), kick: wp.array(dtype=wp.float64),
-            movable: wp.array(dtype=wp.float64), decay: wp.float64, damped: int, h: wp.float64):
+@wp.func
+def predict_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+               x_prev: wp.array(dtype=wp.float64), kick: wp.array(dtype=wp.float64),
+               movable: wp.array(dtype=wp.float64), decay: wp.float64, damped: int, h: wp.float64):
     # solver.step: v *= exp(-damping h) (before the kick); v += g h; pins keep v = 0; predict
-    k = wp.tid()
     vk = v[k]
     if damped != 0:
         vk = vk * decay
@@ -523,17 +552,64 @@ def predict(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
     x[k] = x[k] + vk * h
 
 
+@wp.func
+def velocity_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+                x_prev: wp.array(dtype=wp.float64), h: wp.float64):
+    v[k] = (x[k] - x_prev[k]) / h
+
+
+@wp.func
+def apply_at(k: int, x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
+    x[k] = x[k] + acc[k]
+
+
+# one thread per coordinate (CUDA)
+
+@wp.kernel
+def predict(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+            x_prev: wp.array(dtype=wp.float64), kick: wp.array(dtype=wp.float64),
+            movable: wp.array(dtype=wp.float64), decay: wp.float64, damped: int, h: wp.float64):
+    predict_at(wp.tid(), x, v, x_prev, kick, movable, decay, damped, h)
+
+
 @wp.kernel
 def velocities(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
                x_prev: wp.array(dtype=wp.float64), h: wp.float64):
-    k = wp.tid()
-    v[k] = (x[k] - x_prev[k]) / h
+    velocity_at(wp.tid(), x, v, x_prev, h)
 
 
 @wp.kernel
 def apply(x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
-    k = wp.tid()
-    x[k] = x[k] + acc[k]
+    apply_at(wp.tid(), x, acc)
+
+
+# one thread of a CPU team per span of coordinates, then the barrier (solver.cpu_team)
+
+@wp.kernel
+def predict_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
+                 x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+                 x_prev: wp.array(dtype=wp.float64), kick: wp.array(dtype=wp.float64),
+                 movable: wp.array(dtype=wp.float64), decay: wp.float64, damped: int, h: wp.float64):
+    for k in range(span[0], span[1]):
+        predict_at(k, x, v, x_prev, kick, movable, decay, damped, h)
+    barrier(sync, parties, yield_fn)
+
+
+@wp.kernel
+def velocities_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
+                    x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
+                    x_prev: wp.array(dtype=wp.float64), h: wp.float64):
+    for k in range(span[0], span[1]):
+        velocity_at(k, x, v, x_prev, h)
+    barrier(sync, parties, yield_fn)
+
+
+@wp.kernel
+def apply_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
+               x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
+    for k in range(span[0], span[1]):
+        apply_at(k, x, acc)
+    barrier(sync, parties, yield_fn)
 '''
 
 
@@ -626,8 +702,23 @@ class _Batch:
             at += len(blk)
         # The blocks of a serial scheme (Gauss-Seidel's runs of instances that share no
         # particle), or blocks of one instance each (colors of one), are projected by one thread
-        # walking the batch: the same order, one launch instead of one per block.
+        # walking the batch: the same order, one span instead of one per block.
         self.serial = len(self.blocks) > 1 and (serial_scheme or all(count == 1 for _, count in self.blocks))
+
+    def spans(self, me: int, parties: int) -> np.ndarray:
+        """What thread ``me`` of ``parties`` walks, one ``(start, stop)`` per block: its
+        contiguous share of every block, or, for a serial batch, the whole batch on thread 0
+        and nothing on the others (one span each, so every thread meets the same barriers)."""
+        if self.serial:
+            return np.array([(0, self.size if me == 0 else 0)], dtype=np.int32)
+        return np.array([share(offset, count, me, parties) for offset, count in self.blocks],
+                        dtype=np.int32).reshape(-1, 2)
+
+
+def share(offset: int, count: int, me: int, parties: int) -> tuple[int, int]:
+    """Thread ``me``'s contiguous part of ``count`` items from ``offset`` (sizes differ by at
+    most one)."""
+    return offset + count * me // parties, offset + count * (me + 1) // parties
 
 
 _NATIVE_STDERR = threading.Lock()
@@ -714,7 +805,17 @@ class WarpBackend(Backend):
                         for b in plan.batches]
         for db in self.batches:
             db.block = getattr(db.module, f"block_{gradient}")
-            db.serial_kernel = getattr(db.module, f"serial_{gradient}")
+            db.walk = getattr(db.module, f"walk_{gradient}")
+        self.cpu = bool(wp.get_device(dev).is_cpu)
+        # CPU threads (solver.cpu_team): every block split into one share per thread.  Jacobi
+        # sums corrections into shared particles with atomic adds, which Warp's CPU device
+        # runs as plain adds: one thread.  CUDA: one launch per block, one thread per instance.
+        blocks = [count for db in self.batches if not db.serial for _, count in db.blocks]
+        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0)
+                        if self.cpu and not plan.scheme.simultaneous else 1)
+        self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
+        self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
+        self.yield_fn = yield_address() if self.cpu else 0
         size = plan.n * plan.d
         self.x = wp.zeros(size, dtype=wp.float64, device=dev)
         # the same memory as one vector per point, for the constraint kernels (self.x owns it)
@@ -726,37 +827,71 @@ class WarpBackend(Backend):
         self.movable = wp.zeros(size, dtype=wp.float64, device=dev)
         self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
         self.acc = wp.zeros(size if plan.scheme.simultaneous else 0, dtype=wp.float64, device=dev)
-        self.history = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self._record()
 
     def _record(self) -> None:
-        """Record every launch of a sweep once (``wp.launch(..., record_cmd=True)``): replaying
-        a recorded launch skips packing its arguments, which for a launch per color costs as
-        much as a small color's work.  Only ``inv_dt2`` (per refresh) and the residual's slot
-        (per sweep) change afterwards."""
-        wp, dev = self.wp, self.device
+        """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):
+        replaying a recorded launch skips packing its arguments, which for a launch per color
+        costs as much as a small color's work.  Only ``inv_dt2`` (per refresh), the step's
+        scalars (per step) and the residual's slot (per sweep) change afterwards.
+
+        ``self._cmds[me]`` is what thread ``me`` launches, by role: ``sweep`` (in order),
+        ``apply`` (Jacobi), ``residual``, ``predict``, ``velocities``."""
+        wp, dev, parties = self.wp, self.device, self.parties
+        team = [self.sync, parties, self.yield_fn]
+        simultaneous = int(self.plan.scheme.simultaneous)
+        size = self.x.shape[0]
+        steps = self.steps
 
         def record(kernel, dim, inputs):
             return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True)
 
-        self._sweep_cmds = []
-        if self.plan.scheme.simultaneous:
-            for db in self.batches:
-                for offset, count in db.blocks:
-                    self._sweep_cmds.append(record(db.block, count, [1, offset, *self._inputs(db), self.acc]))
-        else:
+        self._spans = []  # the device arrays the recorded walks point at
+        self._cmds = []
+        for me in range(parties):
+            cmds = {"sweep": [], "apply": [], "residual": [], "predict": [], "velocities": []}
+            whole = wp.vec2i(*share(0, size, me, parties))
             for db in self.batches:  # block after block, each seeing the corrections before it
-                if db.serial:
-                    self._sweep_cmds.append(record(db.serial_kernel, 1, [0, db.size, *self._inputs(db)]))
+                if not db.blocks:
                     continue
-                for offset, count in db.blocks:
-                    self._sweep_cmds.append(record(db.block, count, [0, offset, *self._inputs(db), self.acc]))
-        self._apply_cmd = (record(self.steps.apply, self.acc.shape[0], [self.x, self.acc])
-                           if self.acc.shape[0] else None)
-        self._residual_cmds = [record(db.module.violation, db.size, [self.points, db.idx, db.prm, self.history, 0])
-                               for db in self.batches if db.size]
+                if self.cpu or db.serial:
+                    spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
+                    self._spans.append(spans)
+                    cmds["sweep"].append(record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db),
+                                                             self.acc]))
+                else:
+                    cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
+                                      for offset, count in db.blocks]
+            for db in self.batches:
+                if not db.size:
+                    continue
+                if self.cpu:
+                    cmds["residual"].append(record(db.module.violation_walk, 1, [
+                        wp.vec2i(*share(0, db.size, me, parties)), *team, self.points, db.idx, db.prm,
+                        self.history, 0]))
+                else:
+                    cmds["residual"].append(record(db.module.violation, db.size,
+                                                   [self.points, db.idx, db.prm, self.history, 0]))
+            if size:
+                state = [self.x, self.v, self.x_prev, self.kick, self.movable, 1.0, 0, 1.0]
+                if self.cpu:
+                    cmds["predict"].append(record(steps.predict_walk, 1, [whole, *team, *state]))
+                    cmds["velocities"].append(record(steps.velocities_walk, 1,
+                                                     [whole, *team, self.x, self.v, self.x_prev, 1.0]))
+                    if simultaneous:
+                        cmds["apply"].append(record(steps.apply_walk, 1, [whole, *team, self.x, self.acc]))
+                else:
+                    cmds["predict"].append(record(steps.predict, size, state))
+                    cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
+                    if simultaneous:
+                        cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
+            self._cmds.append(cmds)
+
+    def _all(self, role: str):
+        return [cmd for cmds in self._cmds for cmd in cmds[role]]
 
     # ----------------------------------------------------------------- transfers
 
@@ -771,7 +906,7 @@ class WarpBackend(Backend):
     def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
         if float(inv_dt2) != self.inv_dt2:
             self.inv_dt2 = float(inv_dt2)
-            for cmd in self._sweep_cmds:
+            for cmd in self._all("sweep"):
                 cmd.set_param_by_name("inv_dt2", self.inv_dt2)
         self._put(self.inv_mass, inv_mass)
         if self._scheme_refresh:  # the scheme's per-block factors (Jacobi's relaxation)
@@ -791,15 +926,15 @@ class WarpBackend(Backend):
 
     def sweep(self, x: np.ndarray) -> None:
         self._put(self.x, x)
-        self._sweep()
+        self._run(self._sweep)
         self._get(self.x, x)
 
     def residual(self, x: np.ndarray) -> float:
         self._put(self.x, x)
         self._ensure_history(1)
         self.history.zero_()
-        self._residual(0)
-        return float(self.history.numpy()[0])
+        self._run(lambda me: self._residual(me, 0))
+        return float(self.history.numpy()[:self.parties].max())
 
     def lambdas(self) -> list[np.ndarray]:
         return self.plan.lambdas([db.lam.numpy().reshape(db.size, db.rows).copy() for db in self.batches])
@@ -810,23 +945,33 @@ class WarpBackend(Backend):
         return [self.points, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
                 self.rel]
 
-    def _sweep(self) -> None:
-        if self.plan.scheme.simultaneous:
+    def _run(self, program) -> None:
+        """``program(me)`` on each of the backend's threads (one: the caller; CUDA: always)."""
+        if self.parties > 1:
+            self._sync_host[...] = 0
+        TEAM.run(self.parties, program, self._abort)
+
+    def _abort(self) -> None:
+        self._sync_host[2] = 1  # read by every thread waiting in a barrier
+
+    def _sweep(self, me: int = 0) -> None:
+        cmds = self._cmds[me]
+        if self.plan.scheme.simultaneous:  # one thread (see __init__)
             self.acc.zero_()
-        for cmd in self._sweep_cmds:
+        for cmd in cmds["sweep"]:
             cmd.launch()
-        if self._apply_cmd is not None:
-            self._apply_cmd.launch()
+        for cmd in cmds["apply"]:
+            cmd.launch()
 
     def _ensure_history(self, n: int) -> None:
-        if self.history.shape[0] < n:
-            self.history = self.wp.zeros(n, dtype=self.wp.float64, device=self.device)
-            for cmd in self._residual_cmds:
+        if self.history.shape[0] < n * self.parties:
+            self.history = self.wp.zeros(n * self.parties, dtype=self.wp.float64, device=self.device)
+            for cmd in self._all("residual"):
                 cmd.set_param_by_name("out", self.history)
 
-    def _residual(self, slot: int) -> None:
-        for cmd in self._residual_cmds:
-            cmd.set_param_by_name("slot", slot)
+    def _residual(self, me: int, sweep: int) -> None:
+        for cmd in self._cmds[me]["residual"]:  # one slot per thread and sweep
+            cmd.set_param_by_name("slot", sweep * self.parties + me)
             cmd.launch()
 
     # ----------------------------------------------------------------- whole calls
@@ -836,15 +981,19 @@ class WarpBackend(Backend):
         self._put(self.x, x)
         self._ensure_history(iterations)
         self.history.zero_()
-        for s in range(iterations):
-            self._sweep()
-            self._residual(s)
+
+        def program(me: int) -> None:
+            for s in range(iterations):
+                self._sweep(me)
+                self._residual(me, s)
+
+        self._run(program)
         self._get(self.x, x)
-        return [float(r) for r in self.history.numpy()[:iterations]]
+        slots = self.history.numpy()[:iterations * self.parties].reshape(iterations, self.parties)
+        return [float(r) for r in slots.max(axis=1)]
 
     def step(self, x: np.ndarray, v: np.ndarray, inv_mass: np.ndarray, *, h: float, substeps: int,
              iterations: int, gravity: np.ndarray, damping: float) -> None:
-        wp, dev = self.wp, self.device
         movable = (inv_mass > 0)[:, None]
         self._put(self.kick, np.broadcast_to(np.where(movable, gravity * h, 0.0), x.shape))
         self._put(self.movable, np.broadcast_to(movable, x.shape).astype(float))
@@ -852,17 +1001,27 @@ class WarpBackend(Backend):
         self.refresh(inv_mass, 1.0 / (h * h))
         self._put(self.x, x)
         self._put(self.v, v)
-        size = self.x.shape[0]
-        if not size:
+        if not self.x.shape[0]:
             return
-        for substep in range(substeps):
-            if substep:
-                self.reset()
-            wp.launch(self.steps.predict, dim=size, inputs=[self.x, self.v, self.x_prev, self.kick,
-                                                            self.movable, decay, int(decay != 1.0), h],
-                      device=dev)
-            for _ in range(iterations):
-                self._sweep()
-            wp.launch(self.steps.velocities, dim=size, inputs=[self.x, self.v, self.x_prev, h], device=dev)
+        for cmd in self._all("predict"):
+            cmd.set_param_by_name("decay", decay)
+            cmd.set_param_by_name("damped", int(decay != 1.0))
+            cmd.set_param_by_name("h", h)
+        for cmd in self._all("velocities"):
+            cmd.set_param_by_name("h", h)
+
+        def program(me: int) -> None:
+            cmds = self._cmds[me]
+            for substep in range(substeps):
+                if substep and me == 0:
+                    # thread 0 clears the multipliers before its prediction; the others read
+                    # them only after the prediction's barrier
+                    self.reset()
+                cmds["predict"][0].launch()
+                for _ in range(iterations):
+                    self._sweep(me)
+                cmds["velocities"][0].launch()
+
+        self._run(program)
         self._get(self.x, x)
         self._get(self.v, v)

@@ -366,7 +366,7 @@ def test_kernels_take_1d_arrays_and_no_runtime_isfinite(compiled, case):
     c, d = case
     module = constraint_module(c, d)
     kernels = [v for v in vars(module).values() if isinstance(v, wp.Kernel)]
-    assert {k.key.split(".")[-1] for k in kernels} >= {"violation", "block_central", "serial_symbolic"}
+    assert {k.key.split(".")[-1] for k in kernels} >= {"violation", "block_central", "walk_symbolic"}
     for kernel in kernels:
         arrays = [a for a in kernel.adj.args if isinstance(a.type, wp.array)]
         assert arrays and all(a.type.ndim == 1 for a in arrays), (kernel.key, [(a.label, a.type.ndim) for a in arrays])

@@ -1,0 +1,200 @@
+"""CPU threads for the Warp backend: one program run by several threads that meet in the kernels.
+
+Warp's CPU device runs a launch on the thread that calls it, one instance after the other
+(multi-threaded CPU launches are an open upstream request, NVIDIA/warp#1309).  A colored
+sweep is independent work within a color, so :class:`~.warp_backend.WarpBackend` splits every
+block into contiguous shares, one per thread, and each thread launches the same sequence of
+kernels on its own share.  The threads never wait for each other in Python: every kernel ends
+in the in-kernel barrier of :data:`BARRIER_SOURCE` (a color must be complete before the next
+one reads its particles), so the only Python-level hand-off is at the start and end of a whole
+``project`` or ``step`` call (:meth:`Team.run`).  Box2D v3 synchronizes its solver stages the
+same way: worker threads spin briefly on an atomic counter, then yield their core.
+
+Results do not depend on the number of threads: a color's instances share no particle, so
+projecting them in shares, in any interleaving, writes the same positions bit for bit; the
+residual is a maximum, one slot per thread.  Schemes whose instances write shared particles
+(Jacobi's summed corrections: Warp's CPU atomics are plain adds) run on one thread.
+
+The number of threads: ``$CONSTRAINT_LAB_WARP_THREADS`` when it is set (that many, for every
+scene), else as many as the process may run on, but no more than one per
+:data:`MIN_SHARE` instances of an average block (below that a thread's share costs less than
+the hand-off).  ``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import os
+import queue
+import threading
+from typing import Callable
+
+from ..errors import SceneError
+
+__all__ = ["BARRIER_SOURCE", "MIN_SHARE", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
+
+THREADS_ENV = "CONSTRAINT_LAB_WARP_THREADS"
+
+MIN_SHARE = 192
+"""Instances per thread and block below which one more thread does not pay.  Measured on 2
+cores (docs/performance.md, Warp section: 3D cloths of distance constraints, ``project(20)``,
+central differences): two threads break even at about 270 instances per color and are 1.3x
+faster at 490; the hand-off costs a few microseconds of Python per launch and thread, the
+barrier about 0.1 us."""
+
+BARRIER_SOURCE = '''
+
+# The CPU threads' meeting point (constraint_lab.solver.cpu_team): sync = [arrived,
+# generation, abort].  The last thread to arrive starts the next generation; the others spin
+# on it briefly and then yield their core (yield_fn: the address of the C library's
+# sched_yield, 0 for none).  A thread whose launch failed sets abort, which releases the
+# others, so a failure never leaves them waiting.  With one party it does nothing (every
+# CUDA launch: the snippet is host code).
+_BARRIER = """
+#if !defined(__CUDA_ARCH__)
+    if (parties > 1) {
+        wp::int32* s = (wp::int32*)sync.data;
+        if (__atomic_load_n(s + 2, __ATOMIC_ACQUIRE) == 0) {
+            wp::int32 gen = __atomic_load_n(s + 1, __ATOMIC_ACQUIRE);
+            if (__atomic_add_fetch(s, 1, __ATOMIC_ACQ_REL) == parties) {
+                __atomic_store_n(s, 0, __ATOMIC_RELAXED);
+                __atomic_store_n(s + 1, gen + 1, __ATOMIC_RELEASE);
+            } else {
+                typedef wp::int32 (*yield_t)(void);
+                wp::int32 spins = 0;
+                while (__atomic_load_n(s + 1, __ATOMIC_ACQUIRE) == gen
+                       && __atomic_load_n(s + 2, __ATOMIC_ACQUIRE) == 0) {
+#if defined(__x86_64__) || defined(__i386__)
+                    __builtin_ia32_pause();
+#endif
+                    if (++spins == 256) {
+                        spins = 0;
+                        if (yield_fn) ((yield_t)yield_fn)();
+                    }
+                }
+            }
+        }
+    }
+#endif
+"""
+
+
+@wp.func_native(_BARRIER)
+def barrier(sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64): ...
+'''
+"""Warp source of ``barrier(sync, parties, yield_fn)``, pasted into every generated module
+whose kernels a team runs (a native function belongs to the module that defines it)."""
+
+
+@functools.lru_cache(maxsize=1)
+def yield_address() -> int:
+    """The address of the C library's ``sched_yield`` (Windows: ``SwitchToThread``), or 0:
+    the barrier then only spins."""
+    try:
+        if os.name == "nt":
+            fn = ctypes.windll.kernel32.SwitchToThread  # type: ignore[attr-defined]
+        else:
+            fn = ctypes.CDLL(None).sched_yield
+        return int(ctypes.cast(fn, ctypes.c_void_p).value or 0)
+    except (OSError, AttributeError):
+        return 0
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def thread_count(average_block: float) -> int:
+    """Threads for sweeps whose blocks hold ``average_block`` instances on average:
+    ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it unless it is a
+    whole number of at least 1), else ``usable_cpus()`` but at most one per
+    :data:`MIN_SHARE` instances of the average block, and at least one."""
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if text:
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise SceneError(f"{THREADS_ENV} must be a whole number of threads of at least 1, got {text!r}")
+        return value
+    return max(1, min(usable_cpus(), int(average_block // MIN_SHARE)))
+
+
+class Team:
+    """Worker threads (daemons, started on first use, shared by every solver of the process)
+    that run one program together with the calling thread.
+
+    :meth:`run` calls ``program(0)`` on the calling thread and ``program(me)`` for ``me`` in
+    ``1 .. parties - 1`` on workers, and returns when all have returned.  One run at a time:
+    the programs of two runs must not meet in one barrier."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._inboxes: list[queue.SimpleQueue] = []
+        if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads
+            os.register_at_fork(after_in_child=self._forget)
+
+    def _forget(self) -> None:
+        self._lock = threading.Lock()
+        self._inboxes = []
+
+    def _grow(self, workers: int) -> None:
+        while len(self._inboxes) < workers:
+            inbox: queue.SimpleQueue = queue.SimpleQueue()
+            threading.Thread(target=self._serve, args=(inbox,), daemon=True,
+                             name=f"constraint_lab-warp-cpu-{len(self._inboxes) + 1}").start()
+            self._inboxes.append(inbox)
+
+    @staticmethod
+    def _serve(inbox: queue.SimpleQueue) -> None:
+        while True:
+            inbox.get()()
+
+    def run(self, parties: int, program: Callable[[int], None], abort: Callable[[], None]) -> None:
+        """Run ``program`` on ``parties`` threads; ``abort()`` releases the others' barriers
+        when one thread raises (the first exception, the caller's before a worker's, is
+        re-raised once every thread has stopped)."""
+        if parties <= 1:
+            program(0)
+            return
+        with self._lock:
+            self._grow(parties - 1)
+            errors: list[BaseException] = []
+            done: queue.SimpleQueue = queue.SimpleQueue()
+
+            def work(me: int) -> None:
+                try:
+                    program(me)
+                except BaseException as exc:  # reported by the caller, below
+                    errors.append(exc)
+                    abort()
+                finally:
+                    done.put(me)
+
+            for me in range(1, parties):
+                self._inboxes[me - 1].put(functools.partial(work, me))
+            try:
+                program(0)
+            except BaseException as exc:
+                errors.insert(0, exc)
+                abort()
+            pending = parties - 1
+            while pending:  # every worker must be out of its kernels before the next run
+                try:
+                    done.get()
+                    pending -= 1
+                except BaseException as exc:  # Ctrl-C while waiting: stop the others, still wait
+                    errors.insert(0, exc)
+                    abort()
+            if errors:
+                raise errors[0]
+
+
+TEAM = Team()
+"""The process's team (its threads are shared: one run at a time)."""

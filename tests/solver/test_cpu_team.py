@@ -1,0 +1,230 @@
+"""The Warp backend's CPU threads (``solver.cpu_team``): the same bits as one thread.
+
+Every standard constraint and scheme, projected and stepped with three threads (more than this
+machine's cores, with shares of zero, one and two instances) against one thread: positions,
+residual histories and multipliers are equal to the bit, because a color's instances share no
+particle.  Plus the team's hand-off (a failing thread releases the others; a forked child gets
+threads of its own), the thread-count rule and its environment variable.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import constraint_lab as cl
+from constraint_lab.solver import SCHEMES
+from constraint_lab.solver import cpu_team
+from constraint_lab.solver.cpu_team import MIN_SHARE, THREADS_ENV, Team, thread_count
+
+wp = pytest.importorskip("warp")
+pytestmark = pytest.mark.xdist_group("warp")  # the modules test_warp_backend compiles
+from test_warp_backend import CASES, SWEEPS, build_scene  # noqa: E402  (needs warp)
+
+THREADS = 3
+
+
+def solver_with(monkeypatch, threads: int, scene: cl.Scene, **kw) -> cl.Solver:
+    monkeypatch.setenv(THREADS_ENV, str(threads))
+    return cl.Solver(scene, backend="warp", device="cpu", **kw)
+
+
+@pytest.mark.parametrize("method", ["central", "symbolic"])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
+def test_threads_project_the_same_bits_as_one_thread(monkeypatch, case, scheme, method):
+    c, d = case
+    runs = []
+    for threads in (1, THREADS):
+        scene = build_scene(c, d)
+        start = scene.positions.copy()
+        solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme)
+        # Jacobi's summed corrections would race (Warp's CPU atomics are plain adds): one thread
+        assert solver.backend.parties == (1 if scheme == "jacobi" else threads)
+        history = solver.project(SWEEPS)
+        runs.append((scene.positions.copy(), history, [lam.copy() for lam in solver.lambdas]))
+    (x1, h1, l1), (x3, h3, l3) = runs
+    assert np.array_equal(x1, x3) and not np.array_equal(x1, start)  # it projected
+    assert h1 == h3
+    for a, b in zip(l1, l3):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_threads_step_the_same_bits_as_one_thread(monkeypatch, scheme):
+    """Gravity, damping and substeps (thread 0 clears the multipliers between substeps), two
+    constraint types, and the seam called sweep by sweep."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    runs = []
+    for threads in (1, THREADS):
+        scene = build_scene(stdlib["distance"], 3)
+        n = scene.n
+        scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
+        solver = solver_with(monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3,
+                             gravity=[0.0, -9.81, 0.0], damping=0.3)
+        for _ in range(3):
+            solver.step(1 / 60)
+        seam = solver.backend
+        seam.refresh(scene.inv_mass, 3600.0)
+        residuals = []
+        for _ in range(2):
+            seam.sweep(scene.positions)
+            residuals.append(seam.residual(scene.positions))
+        runs.append((scene.positions.copy(), scene.velocities.copy(), residuals,
+                     [lam.copy() for lam in solver.lambdas]))
+    (x1, v1, r1, l1), (x3, v3, r3, l3) = runs
+    assert np.array_equal(x1, x3) and np.array_equal(v1, v3)
+    assert r1 == r3 and r1[0] > 0
+    for a, b in zip(l1, l3):
+        assert np.array_equal(a, b)
+
+
+def _in_a_thread(fn, seconds: float = 60.0):
+    """``fn()`` on a daemon thread: the error it raised, or a failure if it hangs (a barrier
+    nobody releases spins forever; the test must fail, not hang the suite)."""
+    out: dict = {}
+
+    def run():
+        try:
+            fn()
+        except BaseException as exc:  # handed to the test
+            out["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), "the team hung"
+    return out.get("error")
+
+
+@pytest.mark.parametrize("failing", [0, 1])
+def test_a_failing_thread_releases_the_others(monkeypatch, failing):
+    """A launch that raises on one thread (the caller's or a worker's) sets the barrier's abort
+    flag: the others run through their remaining barriers, the error reaches the caller, the
+    scene is restored, and the next projection is whole."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    scene = build_scene(distance, 3)
+    start = scene.positions.copy()
+    solver = solver_with(monkeypatch, 2, scene, iterations=SWEEPS)
+    assert solver.backend.parties == 2
+    cmd = solver.backend._cmds[failing]["sweep"][0]
+    launch = cmd.launch
+    calls = {"n": 0}
+
+    def fails_on_the_third_sweep(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("a launch failed")
+        return launch(*args, **kwargs)
+
+    monkeypatch.setattr(cmd, "launch", fails_on_the_third_sweep)
+    error = _in_a_thread(solver.project)
+    assert isinstance(error, RuntimeError) and str(error) == "a launch failed"
+    assert np.array_equal(scene.positions, start)
+    history = solver.project()
+    reference = build_scene(distance, 3)
+    assert history == solver_with(monkeypatch, 1, reference, iterations=SWEEPS).project()
+    assert np.array_equal(scene.positions, reference.positions)
+
+
+def test_a_forked_child_starts_threads_of_its_own():
+    """``report --jobs`` forks; the child's team must not wait for the parent's threads."""
+    team = Team()
+    seen: list[int] = []
+    team.run(3, seen.append, lambda: None)
+    assert sorted(seen) == [0, 1, 2]
+    context = multiprocessing.get_context("fork")
+    queue = context.SimpleQueue()
+    child = context.Process(target=_child_main, args=(team, queue))
+    child.start()
+    child.join(60)
+    if child.is_alive():
+        child.kill()
+        pytest.fail("the forked child's team waited for threads it does not have")
+    assert child.exitcode == 0 and queue.get() == [0, 1]
+
+
+def _child_main(team, queue):
+    seen: list[int] = []
+    team.run(2, seen.append, lambda: None)
+    queue.put(sorted(seen))
+
+
+def test_the_first_error_is_the_callers():
+    team = Team()
+
+    def program(me):
+        raise ValueError(f"thread {me}")
+
+    released = []
+    with pytest.raises(ValueError, match="thread 0"):
+        team.run(3, program, lambda: released.append(1))
+    assert len(released) == 3  # every failing thread releases the others
+
+
+def test_thread_count_follows_the_blocks_and_the_cpus(monkeypatch):
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 8)
+    assert thread_count(0) == 1
+    assert thread_count(2 * MIN_SHARE - 1) == 1
+    assert thread_count(2 * MIN_SHARE) == 2
+    assert thread_count(5 * MIN_SHARE + 7) == 5
+    assert thread_count(10**6) == 8
+    monkeypatch.setenv(THREADS_ENV, " 12 ")
+    assert thread_count(0) == 12  # asked for: every scene, whatever its size
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_a_bad_thread_count_is_one_sentence_naming_the_variable(monkeypatch, value):
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    monkeypatch.setenv(THREADS_ENV, value)
+    with pytest.raises(cl.SceneError, match=rf"^CONSTRAINT_LAB_WARP_THREADS must be a whole number "
+                                            rf"of threads of at least 1, got '{value}'$"):
+        cl.Solver(build_scene(distance, 3), backend="warp", device="cpu")
+
+
+def test_shares_cover_every_block_once():
+    from constraint_lab.solver.warp_backend import share
+
+    for count in range(0, 12):
+        for parties in range(1, 6):
+            spans = [share(5, count, me, parties) for me in range(parties)]
+            assert spans[0][0] == 5 and spans[-1][1] == 5 + count
+            assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+            sizes = [hi - lo for lo, hi in spans]
+            assert max(sizes) - min(sizes) <= 1
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), threads=st.integers(2, 5), n=st.integers(2, 40),
+       edges=st.integers(1, 120), scheme=st.sampled_from(["colored", "gauss-seidel"]))
+def test_random_graphs_step_the_same_bits_on_any_team(monkeypatch, seed, threads, n, edges, scheme):
+    """Random graphs of distance constraints (colors of every size, particles in many
+    colors, pins, repeated edges) stepped on 1 and on 2-5 threads: the same bits."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3))
+    pairs = rng.integers(0, n, size=(edges, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    if not len(pairs):
+        pairs = np.array([[0, 1]])
+    inv_mass = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(0.5, 2.0, n))
+    rest = rng.uniform(0.5, 1.5, len(pairs))
+    compliance = np.where(rng.random(len(pairs)) < 0.5, 0.0, 1e-4)
+    runs = []
+    for t in (1, threads):
+        scene = cl.Scene(x.copy(), inv_mass=inv_mass)
+        scene.add(distance, pairs, rest=rest, compliance=compliance)
+        solver = solver_with(monkeypatch, t, scene, scheme=scheme, iterations=3, substeps=2,
+                             gravity=[0.0, -9.81, 0.0])
+        solver.step(1 / 60)
+        history = solver.project(4)
+        runs.append((scene.positions.copy(), scene.velocities.copy(), history))
+    assert np.array_equal(runs[0][0], runs[1][0])
+    assert np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]
