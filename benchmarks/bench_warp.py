@@ -28,7 +28,7 @@ and the colored central and symbolic rows once more with the backend's own team 
 central on warp >= 5x faster than numpy's colored central and <= 1.5x the analytic kernel;
 symbolic <= 1.2x; serial gauss-seidel on warp <= 3x warp colored.
 
-    python benchmarks/bench_warp.py [--sizes 64 256] [--sweeps 20] [--repeats 5] [--compile]
+    python benchmarks/bench_warp.py [--sizes 64 256] [--sweeps 20] [--repeats 5] [--compile] [--jax]
 """
 
 from __future__ import annotations
@@ -153,6 +153,45 @@ class AnalyticWarp:
         return self.x.numpy()
 
 
+class JaxColored:
+    """The issue's JAX yardstick: the distance error function written in ``jax.numpy``, its
+    gradient by ``jax.vmap(jax.grad(...))``, the same PBD update and 8 colors, all sweeps in
+    one ``jax.jit`` (float64; XLA's CPU backend may use every core).  Only with ``--jax``
+    (``pip install jax``; not a dependency of constraint_lab)."""
+
+    def __init__(self, x0: np.ndarray, inv_mass: np.ndarray, colors: list[np.ndarray], sweeps: int):
+        import jax
+        import jax.numpy as jnp
+
+        jax.config.update("jax_enable_x64", True)
+
+        def value(a, b, rest):
+            return jnp.sqrt(jnp.sum((a - b) ** 2)) - rest
+
+        grad = jax.vmap(jax.grad(value, argnums=(0, 1)))
+        batch = jax.vmap(value)
+        w = jnp.asarray(inv_mass)
+        per_color = [(jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1]),
+                      jnp.asarray(np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1))) for c in colors]
+
+        def sweep(_, x):
+            for i, j, rest in per_color:
+                a, b = x[i], x[j]
+                ga, gb = grad(a, b, rest)
+                wa, wb = w[i], w[j]
+                denom = wa * jnp.sum(ga * ga, axis=1) + wb * jnp.sum(gb * gb, axis=1)
+                s = jnp.where(denom > 0, batch(a, b, rest) / jnp.where(denom > 0, denom, 1.0), 0.0)
+                x = x.at[i].add(-(wa * s)[:, None] * ga).at[j].add(-(wb * s)[:, None] * gb)
+            return x
+
+        self._run = jax.jit(lambda x: jax.lax.fori_loop(0, sweeps, sweep, x))
+        self.sweeps = sweeps
+
+    def run(self, start: np.ndarray, sweeps: int) -> np.ndarray:
+        assert sweeps == self.sweeps
+        return np.asarray(self._run(start).block_until_ready())
+
+
 def timed(fn, rounds: list[float]) -> None:
     """Wall-clock time (the team of CPU threads works in parallel: its CPU time is the sum of
     its threads').  Run it on a quiet machine; the load average is printed at the start."""
@@ -161,13 +200,15 @@ def timed(fn, rounds: list[float]) -> None:
     rounds.append(time.perf_counter() - t)
 
 
-def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
+def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = False) -> None:
     scene, colors, x0 = cloth(N, dim=3)
     start = scene.positions.copy()
     k = sum(len(c) for c in colors)
     ref = AnalyticWarp(x0, scene.inv_mass, colors)
     by_hand = {"hand-written central FD warp": AnalyticWarp(x0, scene.inv_mass, colors, central_fd_color),
                "hand-written XPBD warp": AnalyticWarp(x0, scene.inv_mass, colors, xpbd_color)}
+    if jax:
+        by_hand["jax jit vmap(grad) (all cores)"] = JaxColored(x0, scene.inv_mass, colors, sweeps)
 
     def solver_runs(backend: str, scheme: str, gradient: str, threads: str | None = None):
         kw = {"device": "cpu"} if backend == "warp" else {}
@@ -216,6 +257,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
         project()
         sweeps_only()
     ref_x = ref.run(start, sweeps)
+    off = {name: float(np.max(np.abs(hand.run(start, sweeps) - ref_x))) for name, hand in by_hand.items()}
     for r in range(repeats):  # interleaved rounds: load on a shared machine hits every column
         timed(lambda: ref.run(start, sweeps), times["analytic warp (ref)"])
         for name, hand in by_hand.items():
@@ -233,7 +275,8 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
     print(f"{'implementation':44s} {'ms':>9s} {'ns/c-it':>8s} {'x ref':>7s}  final residual")
     for name in ["analytic warp (ref)", *by_hand]:
         t = best[name]
-        print(f"{name:44s} {t * 1e3:9.2f} {t / ci * 1e9:8.1f} {t / t_ref:7.2f}")
+        gap = f"  max |x - x_ref| {off[name]:.1e}" if name in off else ""
+        print(f"{name:44s} {t * 1e3:9.2f} {t / ci * 1e9:8.1f} {t / t_ref:7.2f}{gap}")
     for name, (_, _, out) in impls.items():
         for col in ("project", "sweeps"):
             t = best[f"{name} | {col}"]
@@ -273,6 +316,10 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int) -> None:
           f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}")
     print(f"  warp colored symbolic / hand-written XPBD = "
           f"{ratio(f'warp colored symbolic | {s}', 'hand-written XPBD warp'):.2f}")
+    if jax:
+        j = "jax jit vmap(grad) (all cores)"
+        print(f"  the team's colored central / jax = {ratio(f'{central} | {s}', j):.2f}, "
+              f"symbolic / jax = {ratio(f'{symbolic} | {s}', j):.2f}  (the team's goal: <= 1)")
     print(f"  warp gauss-seidel / warp colored (central) = "
           f"{ratio(f'warp gauss-seidel central | {s}', f'warp colored central | {s}'):.2f}  (<= 3)")
 
@@ -311,6 +358,7 @@ def main() -> None:
     ap.add_argument("--sweeps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--compile", action="store_true", help="also measure first-compile and cached-start times")
+    ap.add_argument("--jax", action="store_true", help="also time the same sweeps in JAX (needs jax installed)")
     args = ap.parse_args()
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}, "
@@ -318,7 +366,7 @@ def main() -> None:
     if args.compile:
         compile_times()
     for N in args.sizes:
-        bench(N, args.sweeps, args.repeats, numpy_repeats=args.repeats if N <= 64 else 2)
+        bench(N, args.sweeps, args.repeats, numpy_repeats=args.repeats if N <= 64 else 2, jax=args.jax)
 
 
 if __name__ == "__main__":

@@ -420,8 +420,8 @@ def module_source(constraint, d: int) -> str:
               f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
               "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
     # Per gradient method two kernels: one block (a CUDA color, or Jacobi's all-at-once) and
-    # the walk (a CPU thread's spans; CUDA's serial Gauss-Seidel).  Each holds only its own method's code; all live in this one module (one
-    # compile per constraint and dimension).
+    # the walk (a CPU thread's spans; CUDA's serial Gauss-Seidel).  Each holds only its own
+    # method's code; all live in this one module (one compile per constraint and dimension).
     src += ["", "", "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})"]
 
     def body(indent: str, grad: list[str], store: list[str]) -> list[str]:
@@ -450,6 +450,14 @@ def module_source(constraint, d: int) -> str:
              "    for c in range(D):",
              "        pa[c] = x[a * D + c] + dx[a * D + c]",
              "    pos[q[a]] = pa"]
+    # Jacobi (simultaneous): every instance from the start-of-sweep positions, the corrections
+    # summed into acc (applied by the caller); else the plain stores
+    SCATTER = ["if simultaneous != 0:",
+               "    for a in range(ARITY):",
+               "        for c in range(D):",
+               "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
+               "else:",
+               *["    " + line for line in STORE]]
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
@@ -463,12 +471,7 @@ def module_source(constraint, d: int) -> str:
             "    # no particle repeats, plain stores scatter.  Jacobi (1): every instance from the",
             "    # start-of-sweep positions, corrections summed into acc (applied by the caller).",
             "    i = offset + wp.tid()",
-            *body("    ", grad, ["if simultaneous != 0:",
-                                 "    for a in range(ARITY):",
-                                 "        for c in range(D):",
-                                 "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
-                                 "else:",
-                                 *["    " + line for line in STORE]]),
+            *body("    ", grad, SCATTER),
             "", "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
@@ -479,12 +482,7 @@ def module_source(constraint, d: int) -> str:
             "    for b in range(spans.shape[0]):",
             "        span = spans[b]",
             "        for i in range(span[0], span[1]):",
-            *body("            ", grad, ["if simultaneous != 0:",
-                                         "    for a in range(ARITY):",
-                                         "        for c in range(D):",
-                                         "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
-                                         "else:",
-                                         *["    " + line for line in STORE]]),
+            *body("            ", grad, SCATTER),
             "        barrier(sync, parties, yield_fn)",
         ]
     src += ["", ""]

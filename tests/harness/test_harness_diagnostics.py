@@ -35,6 +35,35 @@ def test_kinks_at_sampled_poses_are_found_by_forward_backward_disagreement(stdli
                    "at 4 of 10 test poses"]
 
 
+def test_a_disagreement_of_exactly_the_tolerance_is_no_kink(monkeypatch):
+    """The boundary: a pose warns when forward and backward differences disagree by MORE than
+    ``KINK_TOLERANCE`` (smooth functions sit far below it; an exact tie is not a kink)."""
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab.harness import diagnostics
+
+    t = diagnostics.KINK_TOLERANCE
+    monkeypatch.setattr(diagnostics, "_disagreement",
+                        lambda fwd, bwd: np.array([t, np.nextafter(t, 1.0), np.nextafter(t, 0.0), 0.0]))
+    c = cl.constraint(arity=2, name="any")(lambda a, b: a[..., 0] - b[..., 0])
+    out = diagnostics.kink_warnings(c, [("test", np.zeros((4, 2, 2)))], {}, None)
+    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) "
+                   "at 1 of 4 test poses"]
+
+
+def test_disagreement_is_relative_to_the_mean_norm_and_zero_where_undefined():
+    import numpy as np
+
+    from constraint_lab.harness.diagnostics import _disagreement
+
+    fwd = np.array([[[3.0, 4.0]], [[0.0, 0.0]], [[1.0, 0.0]]])
+    bwd = np.array([[[3.0, 4.0 - 1.0]], [[0.0, 0.0]], [[-1.0, 0.0]]])
+    dis = _disagreement(fwd, bwd)
+    # |(0, 1)| / ((5 + sqrt(9 + 9)) / 2); 0/0 -> 0; a symmetric kink |x|: 2 / 1
+    np.testing.assert_allclose(dis, [1.0 / (0.5 * (5.0 + np.sqrt(18.0))), 0.0, 2.0], rtol=1e-15)
+
+
 def test_unflagged_non_analytic_op_makes_complex_step_inconsistent(entries):
     e = entries["conj"]
     assert _has(e, "complex step inconsistent with central differences")

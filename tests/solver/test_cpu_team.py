@@ -10,6 +10,7 @@ threads of its own), the thread-count rule and its environment variable.
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import threading
 
 import numpy as np
@@ -228,3 +229,65 @@ def test_random_graphs_step_the_same_bits_on_any_team(monkeypatch, seed, threads
     assert np.array_equal(runs[0][0], runs[1][0])
     assert np.array_equal(runs[0][1], runs[1][1])
     assert runs[0][2] == runs[1][2]
+
+
+def test_without_a_yield_function_the_barrier_only_spins(monkeypatch):
+    """No ``sched_yield`` found (``yield_address() == 0``): waiting threads spin, and three of
+    them on this machine's two cores still finish with the same bits."""
+    from constraint_lab.solver import warp_backend
+
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    monkeypatch.setattr(warp_backend, "yield_address", lambda: 0)
+    scenes = [build_scene(distance, 3) for _ in range(2)]
+    spinning = solver_with(monkeypatch, THREADS, scenes[0])
+    assert spinning.backend.yield_fn == 0 and spinning.backend.parties == THREADS
+    assert spinning.project(SWEEPS) == solver_with(monkeypatch, 1, scenes[1]).project(SWEEPS)
+    assert np.array_equal(scenes[0].positions, scenes[1].positions)
+
+
+def test_the_yield_function_is_the_c_librarys():
+    import ctypes
+    import os
+
+    from constraint_lab.solver.cpu_team import yield_address
+
+    address = yield_address()
+    if os.name == "nt":
+        expected = ctypes.windll.kernel32.SwitchToThread  # type: ignore[attr-defined]
+    else:
+        expected = ctypes.CDLL(None).sched_yield
+    assert address and address == ctypes.cast(expected, ctypes.c_void_p).value
+    assert ctypes.CFUNCTYPE(ctypes.c_int)(address)() == 0  # callable: it yields and returns 0
+
+
+def test_the_team_starts_one_named_worker_per_extra_thread():
+    team = Team()
+    before = set(threading.enumerate())  # other teams' workers carry the same names
+    team.run(3, lambda me: None, lambda: None)
+    team.run(2, lambda me: None, lambda: None)  # reuses them
+    started = [t for t in threading.enumerate() if t not in before]
+    assert sorted(t.name for t in started) == ["constraint_lab-warp-cpu-1", "constraint_lab-warp-cpu-2"]
+    assert all(t.daemon for t in started)  # never keeps the CLI alive
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="POSIX signals")
+def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them():
+    """Ctrl-C reaches the calling thread while it waits for a worker still in its kernels:
+    it releases the barriers (abort), waits for the worker to come out, then raises."""
+    team = Team()
+    released = threading.Event()
+    finished = []
+
+    def program(me):
+        if me == 1:
+            assert released.wait(30), "never released"
+            finished.append(me)
+
+    timer = threading.Timer(0.2, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            team.run(2, program, released.set)
+    finally:
+        timer.cancel()
+    assert released.is_set() and finished == [1]
