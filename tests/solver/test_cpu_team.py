@@ -178,6 +178,21 @@ def test_thread_count_follows_the_blocks_and_the_cpus(monkeypatch):
     assert thread_count(10**6) == 8
     monkeypatch.setenv(THREADS_ENV, " 12 ")
     assert thread_count(0) == 12  # asked for: every scene, whatever its size
+    assert MIN_SHARE == 192  # the figure docs/backends.md gives
+
+
+def test_usable_cpus_is_the_affinity_mask_else_the_cpu_count(monkeypatch):
+    import os
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3}, raising=False)
+    assert cpu_team.usable_cpus() == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5}, raising=False)
+    assert cpu_team.usable_cpus() == 3
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)  # macOS, Windows
+    monkeypatch.setattr(os, "cpu_count", lambda: 6)
+    assert cpu_team.usable_cpus() == 6
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown
+    assert cpu_team.usable_cpus() == 1
 
 
 @pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
@@ -275,19 +290,21 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     """Ctrl-C reaches the calling thread while it waits for a worker still in its kernels:
     it releases the barriers (abort), waits for the worker to come out, then raises."""
     team = Team()
-    released = threading.Event()
-    finished = []
+    released = threading.Event()  # by the second abort: the Ctrl-C's (the first is the failure's)
+    finished, aborts = [], []
 
     def program(me):
         if me == 1:
             assert released.wait(30), "never released"
             finished.append(me)
+        elif me == 2:  # a worker that failed before the Ctrl-C: the Ctrl-C still wins
+            raise RuntimeError("a launch failed")
 
     timer = threading.Timer(0.2, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
     timer.start()
     try:
         with pytest.raises(KeyboardInterrupt):
-            team.run(2, program, released.set)
+            team.run(3, program, lambda: aborts.append(1) or (len(aborts) == 2 and released.set()))
     finally:
         timer.cancel()
-    assert released.is_set() and finished == [1]
+    assert released.is_set() and finished == [1] and len(aborts) == 2

@@ -538,6 +538,45 @@ def test_the_kernel_takes_numpys_length_scale_to_the_bit(name, d):
         assert np.array_equal(got[:, 0], expected), offset
 
 
+ROUNDING_DECIDES = [  # a, b (3D), rest: found by replaying numpy's choice with each input changed
+    (-473.43372742950845, -566.0997604013531, -726.6343579649696, -348.376545839657, -89.51183615298653, 158.68794348972094, -6296.389535200857),
+    (-470.8187413206689, -561.5450640469322, -711.5851108044301, -357.2200350022471, -95.3471941301559, 163.0793923666999, 8883.251945363614),
+    (-470.426903206159, -559.9575155655739, -713.453222674677, -356.81932060046, -92.60188651479936, 164.7106802206315, -5174.7576276210575),
+    (143.12400204899666, -18.196382601597502, 168.58848739186692, 83.69280904123424, -91.255120547942, 28.62965683177667, 168.69534714018383),
+    (2.2442735690358866, 1.329841399025648, -3.701467248429468, 2.2058866300026456, 1.3632013774371092, 1.5567935404320226, 5.25635312004875),
+    (-28849.202631683238, -8833.495506961577, 1099.4301688194998, -12165.468718706612, -43275.43732764858, -21791.966165224665, 480531.5480908112),
+    (11004085.629324056, -13065810.059631648, -21465486.934051704, 11315153.569286602, -11063318.647031121, 16751331.146770494, -94012523.71269181),
+    (11004085.718456795, -13065809.782632409, -21465486.872914832, 11315153.356424088, -11063318.724055154, 16751331.079849316, 175942931.00771654),
+    (-1.4939903216713717, 12.438512719934753, -2.213827784805545, -6.13674271904029, 9.935398164979212, -0.3491026596923825, 5.95579167644888),
+]
+NEAR_OVERFLOW = (0.0, 0.0, 0.0, 0.95 * 1.27e154, 0.3 * 1.27e154, 0.05 * 1.27e154, 0.9 * 1.27e154)
+"""|b - a|^2 overflows one largest step away (+-h) but not at h/2 .. h/16: every value's scale
+is inf, no estimate is finite, and numpy keeps its first pick, the finest central quotient."""
+
+
+def test_extrapolated_picks_numpys_entry_where_the_rounding_term_decides(compiled):
+    """Where extrapolated's choice of Neville entry turns on its rounding term (``10 ulp * s /
+    t``: ``s`` the largest perturbed value, ``t`` the entry's finest step) or on the first pick,
+    the kernel and numpy pick the same entry.  Random poses almost never sit that close to a
+    tie; these were found by replaying numpy's choice with ``s`` over one value fewer
+    (``v0``, ``v1``), ``t`` one level off either way, and the first pick one level coarser:
+    each change alters the gradient of at least one of them (three, nine, seven, and the
+    near-overflow pose)."""
+    from constraint_lab.gradients import METHODS
+    from constraint_lab.gradients.finite import value_and_gradient
+    from constraint_lab.solver.warp_backend import constraint_module
+
+    c = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    rows = np.array(ROUNDING_DECIDES + [NEAR_OVERFLOW])
+    X, rest = rows[:, :6].reshape(-1, 2, 3), rows[:, 6:]
+    with np.errstate(over="ignore", invalid="ignore"):
+        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
+    got = _in_kernel(constraint_module(c, 3), "fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)", X,
+                     rest, METHODS["extrapolated"].default_step, gradient=True)
+    assert np.all(np.isfinite(expected))
+    assert np.array_equal(got, expected.reshape(len(rows), -1))
+
+
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("method", list(FD_KERNELS))
 def test_fd_gradients_in_the_kernel_are_numpys_to_the_bit(compiled, method, d):
