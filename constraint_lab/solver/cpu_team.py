@@ -16,9 +16,8 @@ residual is a maximum, one slot per thread.  Schemes whose instances write share
 (Jacobi's summed corrections: Warp's CPU atomics are plain adds) run on one thread.
 
 The number of threads: ``$CONSTRAINT_LAB_WARP_THREADS`` when it is set (that many, for every
-scene), else as many as the process may run on, but no more than one per
-:data:`MIN_SHARE` instances of an average block (below that a thread's share costs less than
-the hand-off).  ``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
+scene), else as many as the process may run on, but no more than one per :data:`MIN_SHARE`
+coordinates of an average block (below that a thread's share costs less than the hand-off).  ``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
 """
 
 from __future__ import annotations
@@ -36,12 +35,14 @@ __all__ = ["BARRIER_SOURCE", "MIN_SHARE", "THREADS_ENV", "TEAM", "Team", "thread
 
 THREADS_ENV = "CONSTRAINT_LAB_WARP_THREADS"
 
-MIN_SHARE = 192
-"""Instances per thread and block below which one more thread does not pay.  Measured on 2
-cores (docs/performance.md, Warp section: 3D cloths of distance constraints, ``project(20)``,
-central differences): two threads break even at about 270 instances per color and are 1.3x
-faster at 490; the hand-off costs a few microseconds of Python per launch and thread, the
-barrier about 0.1 us."""
+MIN_SHARE = 1152
+"""Coordinates (instances x arity x d) per thread and block below which one more thread does
+not pay: 192 three-dimensional distance constraints.  Measured on 2 cores (docs/performance.md,
+Warp section): on 3D cloths of distance constraints (``project(20)``, central differences)
+two threads break even at about 270 instances per color and are 1.3x faster at 490; on the
+``cloth`` scene's mix of distance and dihedral (12 coordinates an instance) they are 1.05-1.1x
+faster at 1,430 coordinates per block and 1.3-1.4x at 2,600.  The hand-off costs a few
+microseconds of Python per launch and thread, the barrier about 0.1 us."""
 
 BARRIER_SOURCE = '''
 
@@ -110,10 +111,10 @@ def usable_cpus() -> int:
 
 
 def thread_count(average_block: float) -> int:
-    """Threads for sweeps whose blocks hold ``average_block`` instances on average:
-    ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it unless it is a
-    whole number of at least 1), else ``usable_cpus()`` but at most one per
-    :data:`MIN_SHARE` instances of the average block, and at least one."""
+    """Threads for sweeps whose blocks hold ``average_block`` coordinates (instances x arity x
+    d) on average: ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it
+    unless it is a whole number of at least 1), else ``usable_cpus()`` but at most one per
+    :data:`MIN_SHARE` coordinates of the average block, and at least one."""
     text = os.environ.get(THREADS_ENV, "").strip()
     if text:
         try:

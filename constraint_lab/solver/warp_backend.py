@@ -805,10 +805,11 @@ class WarpBackend(Backend):
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
         self.cpu = bool(wp.get_device(dev).is_cpu)
-        # CPU threads (solver.cpu_team): every block split into one share per thread.  Jacobi
+        # CPU threads (solver.cpu_team): every block split into one share per thread, as many
+        # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  Jacobi
         # sums corrections into shared particles with atomic adds, which Warp's CPU device
         # runs as plain adds: one thread.  CUDA: one launch per block, one thread per instance.
-        blocks = [count for db in self.batches if not db.serial for _, count in db.blocks]
+        blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
         self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0)
                         if self.cpu and not plan.scheme.simultaneous else 1)
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]

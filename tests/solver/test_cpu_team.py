@@ -178,7 +178,7 @@ def test_thread_count_follows_the_blocks_and_the_cpus(monkeypatch):
     assert thread_count(10**6) == 8
     monkeypatch.setenv(THREADS_ENV, " 12 ")
     assert thread_count(0) == 12  # asked for: every scene, whatever its size
-    assert MIN_SHARE == 192  # the figure docs/backends.md gives
+    assert MIN_SHARE == 1152  # the figure docs/backends.md gives (192 distance constraints in 3D)
 
 
 def test_usable_cpus_is_the_affinity_mask_else_the_cpu_count(monkeypatch):
