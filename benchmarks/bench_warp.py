@@ -13,7 +13,10 @@ distance constraints, two corners pinned, perturbed by 10% of the spacing, 20 co
 * **warp <scheme> <method>**: ``cl.Solver(scene, backend="warp", device="cpu", ...)`` through
   the public API, ``project(20)`` (which also evaluates the residual after every sweep: one
   more evaluation per instance) and "sweeps" (the same 20 sweeps without the residual);
-* **numpy colored central**: the numpy backend, the same two columns.
+* **numpy colored central**: the numpy backend, the same two columns;
+* with ``--jax`` (``pip install jax``), **jax jit vmap(grad)**: the issue's yardstick, the
+  error function in ``jax.numpy`` with JAX's autodiff gradient, the same PBD sweeps in one
+  ``jax.jit`` (the team's goal beyond issue 12: the generated kernels at or below it).
 
 Compile time is excluded from the timings (every solver is built and run once first) and
 measured separately with ``--compile``: a fresh process with empty kernel caches (first
