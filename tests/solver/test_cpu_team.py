@@ -308,3 +308,36 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     finally:
         timer.cancel()
     assert released.is_set() and finished == [1] and len(aborts) == 2
+
+
+@pytest.mark.parametrize("pairs, scheme, expected", [
+    (3000, "colored", 4),    # one color of 18,000 coordinates: as many threads as CPUs
+    (400, "colored", 2),     # 2,400 coordinates: two
+    (300, "colored", 1),     # 1,800: one
+    (3000, "jacobi", 1),     # summed corrections: one thread
+])
+def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, expected):
+    """The automatic count (no variable): blocks weighed by coordinates, instances x arity x d
+    (a 3D distance constraint has 6), against ``MIN_SHARE`` and the CPUs."""
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 4)
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    scene = cl.Scene(np.random.default_rng(1).normal(size=(2 * pairs, 3)))
+    scene.add(distance, np.arange(2 * pairs).reshape(pairs, 2))  # disjoint: one color
+    assert cl.Solver(scene, scheme=scheme, backend="warp", device="cpu").backend.parties == expected
+
+
+def test_serial_batches_do_not_count_and_blocks_are_averaged(monkeypatch):
+    """Serial Gauss-Seidel's batches walk on one thread: they add no block to the average;
+    a colored batch's average block is its coordinates over its colors."""
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 8)
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    n = 1200
+    scene = cl.Scene(np.random.default_rng(2).normal(size=(n, 3)))
+    chain = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)  # two colors of ~600
+    scene.add(distance, chain)
+    colored = cl.Solver(scene, backend="warp", device="cpu").backend
+    blocks = [count for db in colored.batches for _, count in db.blocks]
+    assert len(blocks) == 2 and thread_count(6 * sum(blocks) / 2) == colored.parties == 3
+    assert cl.Solver(scene, scheme="gauss-seidel", backend="warp", device="cpu").backend.parties == 1
