@@ -157,9 +157,20 @@ def _child_main(team, queue):
 
 
 def test_the_first_error_is_the_callers():
+    """Even when the workers failed first."""
+    import time
+
     team = Team()
+    failed = []
 
     def program(me):
+        if me == 0:
+            deadline = time.monotonic() + 30
+            while len(failed) < 2 and time.monotonic() < deadline:
+                time.sleep(0.001)
+            time.sleep(0.05)  # their errors recorded
+        else:
+            failed.append(me)
         raise ValueError(f"thread {me}")
 
     released = []
@@ -188,6 +199,13 @@ def test_usable_cpus_is_the_affinity_mask_else_the_cpu_count(monkeypatch):
     assert cpu_team.usable_cpus() == 1
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 5}, raising=False)
     assert cpu_team.usable_cpus() == 3
+
+    def refused(pid):
+        raise OSError("no affinity here")
+
+    monkeypatch.setattr(os, "sched_getaffinity", refused, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 5)
+    assert cpu_team.usable_cpus() == 5
     monkeypatch.delattr(os, "sched_getaffinity", raising=False)  # macOS, Windows
     monkeypatch.setattr(os, "cpu_count", lambda: 6)
     assert cpu_team.usable_cpus() == 6
@@ -290,24 +308,24 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     """Ctrl-C reaches the calling thread while it waits for a worker still in its kernels:
     it releases the barriers (abort), waits for the worker to come out, then raises."""
     team = Team()
-    released = threading.Event()  # by the second abort: the Ctrl-C's (the first is the failure's)
+    released = threading.Event()  # by the third abort: the Ctrl-C's (the others are the failures')
     finished, aborts = [], []
 
     def program(me):
         if me == 1:
             assert released.wait(30), "never released"
             finished.append(me)
-        elif me == 2:  # a worker that failed before the Ctrl-C: the Ctrl-C still wins
-            raise RuntimeError("a launch failed")
+        elif me > 1:  # two workers that failed before the Ctrl-C: the Ctrl-C still wins
+            raise RuntimeError(f"a launch failed on thread {me}")
 
     timer = threading.Timer(0.2, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
     timer.start()
     try:
         with pytest.raises(KeyboardInterrupt):
-            team.run(3, program, lambda: aborts.append(1) or (len(aborts) == 2 and released.set()))
+            team.run(4, program, lambda: aborts.append(1) or (len(aborts) == 3 and released.set()))
     finally:
         timer.cancel()
-    assert released.is_set() and finished == [1] and len(aborts) == 2
+    assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
 @pytest.mark.parametrize("pairs, scheme, expected", [
@@ -341,3 +359,19 @@ def test_serial_batches_do_not_count_and_blocks_are_averaged(monkeypatch):
     blocks = [count for db in colored.batches for _, count in db.blocks]
     assert len(blocks) == 2 and thread_count(6 * sum(blocks) / 2) == colored.parties == 3
     assert cl.Solver(scene, scheme="gauss-seidel", backend="warp", device="cpu").backend.parties == 1
+
+
+@pytest.mark.parametrize("failure", [OSError("no C library"), AttributeError("no sched_yield")])
+def test_without_the_c_librarys_yield_the_address_is_zero(monkeypatch, failure):
+    import ctypes
+
+    def missing(*args, **kwargs):
+        raise failure
+
+    cpu_team.yield_address.cache_clear()
+    try:
+        monkeypatch.setattr(ctypes, "CDLL", missing)
+        monkeypatch.setattr(cpu_team.os, "name", "posix")
+        assert cpu_team.yield_address() == 0
+    finally:
+        cpu_team.yield_address.cache_clear()  # the next caller finds the real one again
