@@ -16,6 +16,7 @@ import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
+from ..solver.cpu_team import THREADS_ENV, usable_cpus
 from .limits import EntryTimeout, time_limit
 
 if TYPE_CHECKING:
@@ -50,6 +51,13 @@ def measure_one(c: "Constraint", d: int, plugin: str | None, *, samples: int, se
                                 device=device)
     except EntryTimeout:
         return timeout_entry(c, d, plugin, timeout)  # type: ignore[arg-type]
+
+
+def _share_cores(jobs: int) -> None:
+    """In each forked worker: its share of the cores for the Warp backend's CPU threads, unless
+    ``$CONSTRAINT_LAB_WARP_THREADS`` already chose a count -- ``jobs`` processes each starting a
+    team of every core would crowd the cores and slow every timing of the report."""
+    os.environ.setdefault(THREADS_ENV, str(max(1, usable_cpus() // jobs)))
 
 
 def _worker(index: int) -> tuple[int, dict[str, Any]]:
@@ -95,7 +103,8 @@ def measure_entries(work: Sequence[tuple["Constraint", int, str | None]], *, sam
     done = 0
     try:
         context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_share_cores,
+                                 initargs=(jobs,)) as pool:
             pending = {pool.submit(_worker, i) for i in range(total)}
             if progress is not None:
                 progress(0, total, f"{jobs} processes")
@@ -114,10 +123,7 @@ def measure_entries(work: Sequence[tuple["Constraint", int, str | None]], *, sam
 
 def default_jobs() -> int:
     """``--jobs 0``: one process per available core."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cpus()
 
 
 __all__ = ["EntryTimeout", "default_jobs", "measure_entries", "measure_one", "timeout_entry"]

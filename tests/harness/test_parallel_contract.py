@@ -37,7 +37,8 @@ def fake_entries(monkeypatch):
         time.sleep(0.02 * (len(WORK) - i))
         status = "failed" if c.name == "c1" else "ok"
         return {"name": c.name, "dim": d, "plugin": plugin, "status": status, "seconds": 0.25 * i,
-                "pid": os.getpid(), "settings": (samples, seed, backend, device)}
+                "pid": os.getpid(), "settings": (samples, seed, backend, device),
+                "threads": os.environ.get("CONSTRAINT_LAB_WARP_THREADS")}
 
     monkeypatch.setattr(run, "report_entry", fake)
 
@@ -154,3 +155,21 @@ def test_default_jobs_without_affinity_uses_the_cpu_count(monkeypatch, count, jo
     monkeypatch.delattr(parallel.os, "sched_getaffinity")  # not Linux
     monkeypatch.setattr(parallel.os, "cpu_count", lambda: count)
     assert parallel.default_jobs() == jobs
+
+
+@pytest.mark.parametrize("chosen, jobs, expected", [(None, 2, "4"), (None, 3, "2"), (None, 16, "1"),
+                                                     ("7", 2, "7")])
+def test_forked_workers_share_the_cores_among_their_warp_threads(fake_entries, monkeypatch, chosen, jobs,
+                                                                 expected):
+    """``--jobs N``: each worker's Warp CPU team gets its share of the cores (8 here), unless the
+    user set ``CONSTRAINT_LAB_WARP_THREADS``; this process's setting is left as it was."""
+    monkeypatch.setattr(parallel, "usable_cpus", lambda: 8)
+    if chosen is None:
+        monkeypatch.delenv("CONSTRAINT_LAB_WARP_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("CONSTRAINT_LAB_WARP_THREADS", chosen)
+    out = parallel.measure_entries(WORK, samples=7, seed=11, jobs=jobs)
+    assert {e["threads"] for e in out} == {expected}
+    assert os.environ.get("CONSTRAINT_LAB_WARP_THREADS") == chosen
+    serial = parallel.measure_entries(WORK[:1], samples=7, seed=11, jobs=1)
+    assert serial[0]["threads"] == chosen  # one process: the backend's own choice
