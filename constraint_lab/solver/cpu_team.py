@@ -12,8 +12,10 @@ same way: worker threads spin briefly on an atomic counter, then yield their cor
 
 Results do not depend on the number of threads: a color's instances share no particle, so
 projecting them in shares, in any interleaving, writes the same positions bit for bit; the
-residual is a maximum, one slot per thread.  Schemes whose instances write shared particles
-(Jacobi's summed corrections: Warp's CPU atomics are plain adds) run on one thread.
+residual is a maximum, one slot per thread.  Jacobi's instances do share particles, and
+Warp's CPU atomics are plain adds, so there each instance stores its own corrections and a
+gather sums them per coordinate in instance order: the sums of one thread's atomic adds.
+Serial Gauss-Seidel walks on one thread while the others wait.
 
 The number of threads: ``$CONSTRAINT_LAB_WARP_THREADS`` when it is set (that many, for every
 scene), else as many as the process may run on, but no more than one per :data:`MIN_SHARE`

@@ -16,9 +16,12 @@ kernels:
   atomic adds and applied by one more launch;
 * ``walk_<method>`` -- one thread projects its span of every block in turn, in order, and
   meets the other threads of its team at the end of each (:mod:`.cpu_team`).  On the CPU
-  device every scheme runs this way, one launch per batch and sweep on each thread of the
-  team (Warp runs a CPU launch on the calling thread); on CUDA it is serial Gauss-Seidel,
-  one thread walking a batch in its exact order (the reference order at compiled speed).
+  device every scheme runs this way (but Jacobi on one thread, which keeps the block kernel's
+  atomic adds), one launch per batch and sweep on each thread of the team (Warp runs a CPU
+  launch on the calling thread); a team's Jacobi walk stores each instance's corrections for
+  a gather that sums them per coordinate in instance order.  On CUDA it is serial
+  Gauss-Seidel, one thread walking a batch in its exact order (the reference order at
+  compiled speed).
 
 One module (compiled once per machine, then served from Warp's kernel cache) holds every
 method and scheme.  Everything is float64.
@@ -450,14 +453,23 @@ def module_source(constraint, d: int) -> str:
              "    for c in range(D):",
              "        pa[c] = x[a * D + c] + dx[a * D + c]",
              "    pos[q[a]] = pa"]
-    # Jacobi (simultaneous): every instance from the start-of-sweep positions, the corrections
-    # summed into acc (applied by the caller); else the plain stores
+    # Jacobi (simultaneous): every instance from the start-of-sweep positions.  On CUDA the
+    # block kernel sums the corrections into acc per coordinate with atomic adds; a CPU walk
+    # stores each instance's own corrections in acc (i * N + j) instead, and the steps module's
+    # gather sums them per coordinate in instance order (Warp's CPU atomics are plain adds, so
+    # threads must not share a target; the fixed order gives the same bits on any team).
+    # Otherwise the plain stores.
     SCATTER = ["if simultaneous != 0:",
                "    for a in range(ARITY):",
                "        for c in range(D):",
                "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
                "else:",
                *["    " + line for line in STORE]]
+    OWN = ["if simultaneous != 0:",
+           "    for j in range(N):",
+           "        acc[i * N + j] = dx[j]",
+           "else:",
+           *["    " + line for line in STORE]]
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
@@ -482,7 +494,7 @@ def module_source(constraint, d: int) -> str:
             "    for b in range(spans.shape[0]):",
             "        span = spans[b]",
             "        for i in range(span[0], span[1]):",
-            *body("            ", grad, SCATTER),
+            *body("            ", grad, OWN),
             "        barrier(sync, parties, yield_fn)",
         ]
     src += ["", ""]
@@ -556,11 +568,6 @@ def velocity_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.floa
     v[k] = (x[k] - x_prev[k]) / h
 
 
-@wp.func
-def apply_at(k: int, x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
-    x[k] = x[k] + acc[k]
-
-
 # one thread per coordinate (CUDA)
 
 @wp.kernel
@@ -578,7 +585,8 @@ def velocities(x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
 
 @wp.kernel
 def apply(x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
-    apply_at(wp.tid(), x, acc)
+    k = wp.tid()
+    x[k] = x[k] + acc[k]
 
 
 # one thread of a CPU team per span of coordinates, then the barrier (solver.cpu_team)
@@ -603,10 +611,16 @@ def velocities_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int
 
 
 @wp.kernel
-def apply_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
-               x: wp.array(dtype=wp.float64), acc: wp.array(dtype=wp.float64)):
+def gather_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
+                x: wp.array(dtype=wp.float64), first: wp.array(dtype=wp.int32),
+                source: wp.array(dtype=wp.int32), own: wp.array(dtype=wp.float64)):
+    # Jacobi on the CPU: coordinate k gets the corrections own[source[first[k]:first[k + 1]]],
+    # summed in the order the instances come (what one thread's atomic adds would sum)
     for k in range(span[0], span[1]):
-        apply_at(k, x, acc)
+        total = wp.float64(0.0)
+        for t in range(first[k], first[k + 1]):
+            total = total + own[source[t]]
+        x[k] = x[k] + total
     barrier(sync, parties, yield_fn)
 '''
 
@@ -673,15 +687,15 @@ def constraint_module(constraint, d: int):
 class _Batch:
     """Device arrays of one plan batch, in block order."""
 
-    def __init__(self, wp, module, batch, d: int, device, serial_scheme: bool):
+    def __init__(self, wp, module, batch, d: int, device, serial_scheme: bool, simultaneous: bool):
         c = batch.constraint
         order = batch.order
         self.module = module
         self.rows = c.rows_for(d)
         self.size = int(order.size)
         # one vector per instance (the kernels take 1D arrays only: see module_source)
-        self.idx = wp.array(np.ascontiguousarray(batch.indices[order], dtype=np.int32),
-                            dtype=module.cl_q, device=device)
+        self.indices = np.ascontiguousarray(batch.indices[order], dtype=np.int32)  # (size, arity)
+        self.idx = wp.array(self.indices, dtype=module.cl_q, device=device)
         cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1)
                 for name in c.param_specs]
         prm = np.concatenate(cols, axis=1) if cols else np.zeros((self.size, 0))
@@ -700,8 +714,10 @@ class _Batch:
             at += len(blk)
         # The blocks of a serial scheme (Gauss-Seidel's runs of instances that share no
         # particle), or blocks of one instance each (colors of one), are projected by one thread
-        # walking the batch: the same order, one span instead of one per block.
-        self.serial = len(self.blocks) > 1 and (serial_scheme or all(count == 1 for _, count in self.blocks))
+        # walking the batch: the same order, one span instead of one per block.  (Blocks of a
+        # simultaneous scheme all start from the sweep's positions: never a serial walk.)
+        self.serial = (not simultaneous and len(self.blocks) > 1
+                       and (serial_scheme or all(count == 1 for _, count in self.blocks)))
 
     def spans(self, me: int, parties: int) -> np.ndarray:
         """What thread ``me`` of ``parties`` walks, one ``(start, stop)`` per block: its
@@ -799,19 +815,18 @@ class WarpBackend(Backend):
             if key not in modules:
                 modules[key] = constraint_module(b.constraint, plan.d)
         self.steps = load_source(STEP_SOURCE, "steps")
-        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev, plan.scheme.serial)
+        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev, plan.scheme.serial,
+                               plan.scheme.simultaneous)
                         for b in plan.batches]
         for db in self.batches:
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
         self.cpu = bool(wp.get_device(dev).is_cpu)
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
-        # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  Jacobi
-        # sums corrections into shared particles with atomic adds, which Warp's CPU device
-        # runs as plain adds: one thread.  CUDA: one launch per block, one thread per instance.
+        # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
+        # one launch per block, one thread per instance.
         blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
-        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0)
-                        if self.cpu and not plan.scheme.simultaneous else 1)
+        self.parties = thread_count(sum(blocks) / len(blocks) if blocks else 0.0) if self.cpu else 1
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
         self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
         self.yield_fn = yield_address() if self.cpu else 0
@@ -825,11 +840,43 @@ class WarpBackend(Backend):
         self.kick = wp.zeros(size, dtype=wp.float64, device=dev)
         self.movable = wp.zeros(size, dtype=wp.float64, device=dev)
         self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
-        self.acc = wp.zeros(size if plan.scheme.simultaneous else 0, dtype=wp.float64, device=dev)
+        self._jacobi_arrays(plan.scheme.simultaneous, size)
         self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self._record()
+
+    def _jacobi_arrays(self, simultaneous: bool, size: int) -> None:
+        """Jacobi's accumulator.  CUDA and one CPU thread: ``acc`` per coordinate, summed into
+        with atomic adds.  A CPU team (``self.gather``): ``acc`` holds every instance's own
+        corrections (batch after batch, ``N`` per instance; ``db.own`` each batch's view), and
+        coordinate ``k`` sums
+        ``acc[source[first[k]:first[k + 1]]]``: the instances that move it, in the order one
+        thread's atomic adds would take them (batch, instance, point), so any team gives the
+        bits of one thread."""
+        wp, dev = self.wp, self.device
+        # one CPU thread: the atomic adds are the faster way to the same sums (33 vs 40 ns per
+        # constraint-iteration on the 64x64 cloth, docs/performance.md), as on CUDA
+        self.gather = bool(simultaneous and self.cpu and self.parties > 1)
+        if not self.gather:
+            self.acc = wp.zeros(size if simultaneous else 0, dtype=wp.float64, device=dev)
+            return
+        n = [db.size * db.module.N for db in self.batches]
+        self.acc = wp.zeros(sum(n), dtype=wp.float64, device=dev)
+        coords, sources, at = [], [], 0
+        d = self.plan.d
+        for db, count in zip(self.batches, n):
+            db.own = self.acc[at:at + count] if count else self.acc
+            k = (db.indices[:, :, None] * d + np.arange(d)).reshape(-1)  # (instance, point, c)
+            coords.append(k)
+            sources.append(at + np.arange(count))
+            at += count
+        coords = np.concatenate(coords) if coords else np.zeros(0, dtype=np.int64)
+        sources = np.concatenate(sources) if sources else np.zeros(0, dtype=np.int64)
+        order = np.argsort(coords, kind="stable")
+        first = np.concatenate([[0], np.cumsum(np.bincount(coords, minlength=size))])
+        self.first = wp.array(first.astype(np.int32), dtype=wp.int32, device=dev)
+        self.source = wp.array(sources[order].astype(np.int32), dtype=wp.int32, device=dev)
 
     def _record(self) -> None:
         """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):
@@ -856,11 +903,11 @@ class WarpBackend(Backend):
             for db in self.batches:  # block after block, each seeing the corrections before it
                 if not db.blocks:
                     continue
-                if self.cpu or db.serial:
+                if (self.cpu and (self.gather or not simultaneous)) or db.serial:
                     spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
                     self._spans.append(spans)
-                    cmds["sweep"].append(record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db),
-                                                             self.acc]))
+                    own = db.own if self.gather else self.acc
+                    cmds["sweep"].append(record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db), own]))
                 else:
                     cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
                                       for offset, count in db.blocks]
@@ -880,8 +927,11 @@ class WarpBackend(Backend):
                     cmds["predict"].append(record(steps.predict_walk, 1, [whole, *team, *state]))
                     cmds["velocities"].append(record(steps.velocities_walk, 1,
                                                      [whole, *team, self.x, self.v, self.x_prev, 1.0]))
-                    if simultaneous:
-                        cmds["apply"].append(record(steps.apply_walk, 1, [whole, *team, self.x, self.acc]))
+                    if self.gather:
+                        cmds["apply"].append(record(steps.gather_walk, 1, [whole, *team, self.x, self.first,
+                                                                            self.source, self.acc]))
+                    elif simultaneous:
+                        cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
                 else:
                     cmds["predict"].append(record(steps.predict, size, state))
                     cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
@@ -955,7 +1005,7 @@ class WarpBackend(Backend):
 
     def _sweep(self, me: int = 0) -> None:
         cmds = self._cmds[me]
-        if self.plan.scheme.simultaneous:  # one thread (see __init__)
+        if self.plan.scheme.simultaneous and not self.gather:  # atomic sums (one thread)
             self.acc.zero_()
         for cmd in cmds["sweep"]:
             cmd.launch()

@@ -45,8 +45,7 @@ def test_threads_project_the_same_bits_as_one_thread(monkeypatch, case, scheme, 
         scene = build_scene(c, d)
         start = scene.positions.copy()
         solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme)
-        # Jacobi's summed corrections would race (Warp's CPU atomics are plain adds): one thread
-        assert solver.backend.parties == (1 if scheme == "jacobi" else threads)
+        assert solver.backend.parties == threads
         history = solver.project(SWEEPS)
         runs.append((scene.positions.copy(), history, [lam.copy() for lam in solver.lambdas]))
     (x1, h1, l1), (x3, h3, l3) = runs
@@ -332,7 +331,8 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     (3000, "colored", 4),    # one color of 18,000 coordinates: as many threads as CPUs
     (400, "colored", 2),     # 2,400 coordinates: two
     (300, "colored", 1),     # 1,800: one
-    (3000, "jacobi", 1),     # summed corrections: one thread
+    (3000, "jacobi", 4),     # Jacobi too: each instance's corrections summed by coordinate
+    (3000, "gauss-seidel", 4),  # disjoint pairs: one run, one block, split like a color
 ])
 def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, expected):
     """The automatic count (no variable): blocks weighed by coordinates, instances x arity x d
@@ -375,3 +375,32 @@ def test_without_the_c_librarys_yield_the_address_is_zero(monkeypatch, failure):
         assert cpu_team.yield_address() == 0
     finally:
         cpu_team.yield_address.cache_clear()  # the next caller finds the real one again
+
+
+def test_jacobi_on_a_team_sums_like_one_thread_of_atomic_adds(monkeypatch):
+    """The A/B check of the CPU Jacobi: each instance stores its own corrections and a gather
+    sums them per coordinate in instance order; the block kernel's atomic adds (CUDA's path,
+    plain adds on the CPU, one thread) into a per-coordinate accumulator, then applied, must
+    give the same bits -- two constraint types (two batches), particles shared by many
+    instances, relaxation factors below 1."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    scene = build_scene(stdlib["distance"], 3)
+    n = scene.n
+    scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2], [1, n - 2]], max_length=0.5)
+    backend = solver_with(monkeypatch, THREADS, scene, scheme="jacobi").backend
+    assert backend.parties == THREADS
+    backend.refresh(scene.inv_mass, 3600.0)
+    x = scene.positions.copy()
+    by_atomics = x.copy()
+    backend._put(backend.x, x)
+    acc = wp.zeros(x.size, dtype=wp.float64, device="cpu")
+    for db in backend.batches:
+        for offset, count in db.blocks:
+            wp.launch(db.block, dim=count, inputs=[1, offset, *backend._inputs(db), acc], device="cpu")
+    by_atomics += acc.numpy().reshape(x.shape)
+    lam_atomics = [db.lam.numpy().copy() for db in backend.batches]
+    backend.reset()
+    backend.sweep(x)  # the team's gather
+    assert np.array_equal(x, by_atomics) and not np.array_equal(x, scene.positions)
+    for db, lam in zip(backend.batches, lam_atomics):
+        assert np.array_equal(db.lam.numpy(), lam)
