@@ -245,9 +245,10 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
                              ("colored", "symbolic"), ("gauss-seidel", "central"), ("jacobi", "central")]:
         impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient, threads="1")
     team = {}
-    for gradient in ("central", "symbolic"):  # the backend's own thread count (all CPUs, by size)
-        team[gradient] = solver_runs("warp", "colored", gradient)
-        impls[f"warp colored {gradient} x{team[gradient][2]['threads']} threads"] = team[gradient]
+    for scheme, gradient in [("colored", "central"), ("colored", "symbolic"), ("jacobi", "central")]:
+        # the backend's own thread count (all CPUs, by size)
+        runs = team[gradient if scheme == "colored" else scheme] = solver_runs("warp", scheme, gradient)
+        impls[f"warp {scheme} {gradient} x{runs[2]['threads']} threads"] = runs
     impls["numpy colored central"] = solver_runs("numpy", "colored", "central")
 
     times: dict[str, list[float]] = {"analytic warp (ref)": [], **{name: [] for name in by_hand}}
@@ -292,7 +293,8 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
         return best[a] / best[b]
 
     s = "sweeps"
-    many = {g: f"warp colored {g} x{team[g][2]['threads']} threads" for g in team}
+    many = {g: f"warp colored {g} x{team[g][2]['threads']} threads" for g in ("central", "symbolic")}
+    many["jacobi"] = f"warp jacobi central x{team['jacobi'][2]['threads']} threads"
     print("targets (sweeps only; project in brackets), one thread:")
     print(f"  numpy colored central / warp colored central = "
           f"{ratio(f'numpy colored central | {s}', f'warp colored central | {s}'):.1f}x  (>= 5) "
@@ -301,7 +303,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
           f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]")
     print(f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
           f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]")
-    central, symbolic = many["central"], many["symbolic"]
+    central, symbolic, jacobi = many["central"], many["symbolic"], many["jacobi"]
     print(f"the same with the backend's team of CPU threads ({team['central'][2]['threads']}; the "
           "references run on one):")
     print(f"  numpy colored central / warp colored central = "
@@ -313,7 +315,8 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
           f"[{ratio(f'{symbolic} | project', 'analytic warp (ref)'):.2f}]")
     print(f"  speed-up of the team over one thread: central "
           f"{ratio(f'warp colored central | {s}', f'{central} | {s}'):.2f}x, symbolic "
-          f"{ratio(f'warp colored symbolic | {s}', f'{symbolic} | {s}'):.2f}x")
+          f"{ratio(f'warp colored symbolic | {s}', f'{symbolic} | {s}'):.2f}x, jacobi central "
+          f"{ratio(f'warp jacobi central | {s}', f'{jacobi} | {s}'):.2f}x")
     print("beside the targets, against the other hand-written kernels:")
     print(f"  warp colored central / hand-written central FD = "
           f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}")
