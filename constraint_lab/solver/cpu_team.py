@@ -19,7 +19,8 @@ Serial Gauss-Seidel walks on one thread while the others wait.
 
 The number of threads: ``$CONSTRAINT_LAB_WARP_THREADS`` when it is set (that many, for every
 scene), else as many as the process may run on, but no more than one per :data:`MIN_SHARE`
-coordinates of an average block (below that a thread's share costs less than the hand-off).  ``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
+coordinates of an average block (below that a thread's share costs less than the hand-off).
+``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
 """
 
 from __future__ import annotations
