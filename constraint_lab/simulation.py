@@ -441,7 +441,9 @@ def simulate(
     used = {"gradient": solver.gradient, "scheme": scheme, "iterations": solver.iterations,
             "substeps": solver.substeps, "gravity": solver.gravity.tolist(), "damping": solver.damping}
     record_settings = {"scene": name, "params": _jsonable(used_params), "frames": frames, "dt": dt,
-                       "solver": used, "backend": backend, "device": device, "constraint_lab": __version__}
+                       "solver": used, "backend": backend, "device": device,
+                       "threads": int(getattr(solver.backend, "parties", 1)),  # the Warp CPU team's
+                       "constraint_lab": __version__}
     groups = [TrackedGroup(name=g.constraint.name, kind=g.constraint.kind, arity=g.constraint.arity,
                            indices=g.indices.copy(), violation=v) for g, v in zip(built.groups, violations)]
     return Trajectory(name=name, dim=built.dim, times=dt * np.arange(frames), positions=positions,

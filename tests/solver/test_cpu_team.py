@@ -404,3 +404,24 @@ def test_jacobi_on_a_team_sums_like_one_thread_of_atomic_adds(monkeypatch):
     assert np.array_equal(x, by_atomics) and not np.array_equal(x, scene.positions)
     for db, lam in zip(backend.batches, lam_atomics):
         assert np.array_equal(db.lam.numpy(), lam)
+
+
+def test_simulate_says_how_many_threads_ran(tmp_path, monkeypatch, capsys):
+    """``simulate --backend warp`` names a team of more than one in its summary, and the
+    trajectory's settings record the count (1 on numpy); the positions are one thread's."""
+    import json
+
+    from constraint_lab.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    base = ["--no-entry-points", "simulate", "chain", "--frames", "4", "--backend", "warp", "--device", "cpu"]
+    monkeypatch.setenv(THREADS_ENV, "2")
+    assert main([*base, "--out", "team.npz"]) == 0
+    assert "warp backend on cpu (2 threads); final residual" in capsys.readouterr().out
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert main([*base, "--out", "one.npz"]) == 0
+    assert "warp backend on cpu; final residual" in capsys.readouterr().out
+    with np.load(tmp_path / "team.npz") as a, np.load(tmp_path / "one.npz") as b:
+        assert json.loads(str(a["settings"]))["threads"] == 2 and json.loads(str(b["settings"]))["threads"] == 1
+        assert np.array_equal(a["positions"], b["positions"])
+    assert cl.simulate("chain", frames=2).settings["threads"] == 1  # numpy

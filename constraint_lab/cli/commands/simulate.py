@@ -119,7 +119,9 @@ def run(args, ctx) -> int:
         f"{args.scene}: {traj.positions.shape[1]} particles in {traj.dim}D ({groups}); {args.frames} frames of "
         f"{args.dt:.4g} s, {used['substeps']} substeps x {used['iterations']} iterations, "
         f"{used['gradient']} gradient, {used['scheme']}"
-        + (f", {args.backend} backend" + (f" on {args.device}" if args.device else "") if args.backend != "numpy" else "")
+        + (f", {args.backend} backend" + (f" on {args.device}" if args.device else "")
+           + (f" ({threads} threads)" if (threads := traj.settings.get("threads", 1)) > 1 else "")
+           if args.backend != "numpy" else "")
         + f"; final residual {traj.residual[-1]:.3g}; "
         f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n")
     return ExitCode.OK
