@@ -135,8 +135,9 @@ class Team:
     that run one program together with the calling thread.
 
     :meth:`run` calls ``program(0)`` on the calling thread and ``program(me)`` for ``me`` in
-    ``1 .. parties - 1`` on workers, and returns when all have returned.  One run at a time:
-    the programs of two runs must not meet in one barrier."""
+    ``1 .. parties - 1`` on workers, and returns when all have returned.  One run at a time
+    (a lock): two callers' programs would otherwise queue on the same workers, each caller
+    spinning in its first barrier while a worker serves the other."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()

@@ -425,3 +425,32 @@ def test_simulate_says_how_many_threads_ran(tmp_path, monkeypatch, capsys):
         assert json.loads(str(a["settings"]))["threads"] == 2 and json.loads(str(b["settings"]))["threads"] == 1
         assert np.array_equal(a["positions"], b["positions"])
     assert cl.simulate("chain", frames=2).settings["threads"] == 1  # numpy
+
+
+def test_two_python_threads_driving_teams_take_turns(monkeypatch):
+    """Two solvers with teams of two, stepped from two Python threads at once: the process's
+    one team runs one program at a time, and both finish with the bits each gets alone."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    alone, scenes, solvers = [], [], []
+    for seed in (3, 4):
+        for target in (alone, scenes):
+            scene = build_scene(distance, 3, seed=seed)
+            target.append(scene)
+        solvers.append(solver_with(monkeypatch, 2, scenes[-1], substeps=2, gravity=[0.0, -9.81, 0.0]))
+    for scene in alone:
+        s = solver_with(monkeypatch, 2, scene, substeps=2, gravity=[0.0, -9.81, 0.0])
+        for _ in range(20):
+            s.step(1 / 60)
+
+    def run(solver):
+        for _ in range(20):
+            solver.step(1 / 60)
+
+    threads = [threading.Thread(target=run, args=(s,), daemon=True) for s in solvers]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+        assert not t.is_alive(), "the teams deadlocked"
+    for a, b in zip(alone, scenes):
+        assert np.array_equal(a.positions, b.positions)
