@@ -821,7 +821,7 @@ class WarpBackend(Backend):
         for db in self.batches:
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
-        self.cpu = bool(wp.get_device(dev).is_cpu)
+        self.cpu = self._walks_on_host(wp.get_device(dev))
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
         # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
         # one launch per block, one thread per instance.
@@ -845,6 +845,13 @@ class WarpBackend(Backend):
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self._record()
+
+    @staticmethod
+    def _walks_on_host(device) -> bool:
+        """True on the CPU device: walks on a team of host threads.  Else (CUDA) one launch per
+        block, one device thread per instance.  Both are plain Warp kernels, so the tests run
+        the CUDA plan on the CPU device too, by patching this."""
+        return bool(device.is_cpu)
 
     def _jacobi_arrays(self, simultaneous: bool, size: int) -> None:
         """Jacobi's accumulator.  CUDA and one CPU thread: ``acc`` per coordinate, summed into

@@ -454,3 +454,38 @@ def test_two_python_threads_driving_teams_take_turns(monkeypatch):
         assert not t.is_alive(), "the teams deadlocked"
     for a, b in zip(alone, scenes):
         assert np.array_equal(a.positions, b.positions)
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_the_cuda_plan_run_on_the_cpu_device_gives_the_teams_bits(monkeypatch, scheme):
+    """No GPU here, but the CUDA plan is plain Warp kernels too: one launch per color, Jacobi's
+    atomic adds and apply, the residual's atomic max, one device thread per coordinate for
+    the prediction and the velocities.  Run on the CPU device (one host thread: its atomics
+    are exact there) it must give the bits of the CPU team -- every host-side line of the
+    CUDA path (what it records, sets and reads back) is tested although no CUDA device is."""
+    from constraint_lab.solver.warp_backend import WarpBackend
+
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    runs = []
+    for cuda_plan in (False, True):
+        if cuda_plan:
+            monkeypatch.setattr(WarpBackend, "_walks_on_host", staticmethod(lambda device: False))
+        scene = build_scene(stdlib["distance"], 3)
+        n = scene.n
+        scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
+        solver = solver_with(monkeypatch, THREADS, scene, scheme=scheme, iterations=3, substeps=2,
+                             gravity=[0.0, -9.81, 0.0], damping=0.2)
+        assert solver.backend.parties == (1 if cuda_plan else THREADS)
+        for _ in range(3):
+            solver.step(1 / 60)
+        history = solver.project(SWEEPS)
+        seam = solver.backend
+        seam.refresh(scene.inv_mass, 900.0)
+        seam.sweep(scene.positions)
+        runs.append((scene.positions.copy(), scene.velocities.copy(), history,
+                     seam.residual(scene.positions), [lam.copy() for lam in solver.lambdas]))
+    (x1, v1, h1, r1, l1), (x2, v2, h2, r2, l2) = runs
+    assert np.array_equal(x1, x2) and np.array_equal(v1, v2)
+    assert h1 == h2 and r1 == r2 > 0
+    for a, b in zip(l1, l2):
+        assert np.array_equal(a, b)
