@@ -910,7 +910,7 @@ class WarpBackend(Backend):
             for db in self.batches:  # block after block, each seeing the corrections before it
                 if not db.blocks:
                     continue
-                if (self.cpu and (self.gather or not simultaneous)) or db.serial:
+                if self._walks(db):
                     spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
                     self._spans.append(spans)
                     own = db.own if self.gather else self.acc
@@ -934,17 +934,21 @@ class WarpBackend(Backend):
                     cmds["predict"].append(record(steps.predict_walk, 1, [whole, *team, *state]))
                     cmds["velocities"].append(record(steps.velocities_walk, 1,
                                                      [whole, *team, self.x, self.v, self.x_prev, 1.0]))
-                    if self.gather:
-                        cmds["apply"].append(record(steps.gather_walk, 1, [whole, *team, self.x, self.first,
-                                                                            self.source, self.acc]))
-                    elif simultaneous:
-                        cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
                 else:
                     cmds["predict"].append(record(steps.predict, size, state))
                     cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
-                    if simultaneous:
-                        cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
+                if self.gather:  # a CPU team's Jacobi
+                    cmds["apply"].append(record(steps.gather_walk, 1, [whole, *team, self.x, self.first,
+                                                                        self.source, self.acc]))
+                elif simultaneous:  # Jacobi's atomic sums (CUDA, one CPU thread)
+                    cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
             self._cmds.append(cmds)
+
+    def _walks(self, db) -> bool:
+        """Whether batch ``db`` is projected by walk kernels: every batch on the CPU (Jacobi
+        only on a team: one thread keeps the block kernel's atomic adds), and a serial batch
+        anywhere (one thread, its exact order).  Else one block kernel launch per block."""
+        return (self.cpu and (self.gather or not self.plan.scheme.simultaneous)) or db.serial
 
     def _all(self, role: str):
         return [cmd for cmds in self._cmds for cmd in cmds[role]]
