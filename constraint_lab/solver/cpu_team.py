@@ -34,9 +34,13 @@ from typing import Callable
 
 from ..errors import SceneError
 
-__all__ = ["BARRIER_SOURCE", "MIN_SHARE", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
+__all__ = ["BARRIER_SOURCE", "MAX_THREADS", "MIN_SHARE", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
 
 THREADS_ENV = "CONSTRAINT_LAB_WARP_THREADS"
+
+MAX_THREADS = 1024
+"""The most threads the variable may ask for: more than cores still works (slower), but a
+typo of a million would start a million threads."""
 
 MIN_SHARE = 1152
 """Coordinates (instances x arity x d) per thread and block below which one more thread does
@@ -116,7 +120,7 @@ def usable_cpus() -> int:
 def thread_count(average_block: float) -> int:
     """Threads for sweeps whose blocks hold ``average_block`` coordinates (instances x arity x
     d) on average: ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it
-    unless it is a whole number of at least 1), else ``usable_cpus()`` but at most one per
+    unless it is a whole number from 1 to :data:`MAX_THREADS`), else ``usable_cpus()`` but at most one per
     :data:`MIN_SHARE` coordinates of the average block, and at least one."""
     text = os.environ.get(THREADS_ENV, "").strip()
     if text:
@@ -124,8 +128,9 @@ def thread_count(average_block: float) -> int:
             value = int(text)
         except ValueError:
             value = 0
-        if value < 1:
-            raise SceneError(f"{THREADS_ENV} must be a whole number of threads of at least 1, got {text!r}")
+        if not 1 <= value <= MAX_THREADS:
+            raise SceneError(f"{THREADS_ENV} must be a whole number of threads from 1 to {MAX_THREADS}, "
+                             f"got {text!r}")
         return value
     return max(1, min(usable_cpus(), int(average_block // MIN_SHARE)))
 

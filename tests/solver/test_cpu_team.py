@@ -212,13 +212,20 @@ def test_usable_cpus_is_the_affinity_mask_else_the_cpu_count(monkeypatch):
     assert cpu_team.usable_cpus() == 1
 
 
-@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5", "1025", "100000000"])
 def test_a_bad_thread_count_is_one_sentence_naming_the_variable(monkeypatch, value):
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
     monkeypatch.setenv(THREADS_ENV, value)
+    before = threading.active_count()
     with pytest.raises(cl.SceneError, match=rf"^CONSTRAINT_LAB_WARP_THREADS must be a whole number "
-                                            rf"of threads of at least 1, got '{value}'$"):
+                                            rf"of threads from 1 to 1024, got '{value}'$"):
         cl.Solver(build_scene(distance, 3), backend="warp", device="cpu")
+    assert threading.active_count() == before  # refused before any thread starts
+
+
+def test_the_largest_thread_count_is_accepted(monkeypatch):
+    monkeypatch.setenv(THREADS_ENV, "1024")
+    assert thread_count(0) == 1024
 
 
 def test_shares_cover_every_block_once():
