@@ -120,8 +120,8 @@ def usable_cpus() -> int:
 def thread_count(average_block: float) -> int:
     """Threads for sweeps whose blocks hold ``average_block`` coordinates (instances x arity x
     d) on average: ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it
-    unless it is a whole number from 1 to :data:`MAX_THREADS`), else ``usable_cpus()`` but at most one per
-    :data:`MIN_SHARE` coordinates of the average block, and at least one."""
+    unless it is a whole number from 1 to :data:`MAX_THREADS`), else ``usable_cpus()`` but at
+    most one per :data:`MIN_SHARE` coordinates of the average block, and at least one."""
     text = os.environ.get(THREADS_ENV, "").strip()
     if text:
         try:

@@ -459,17 +459,15 @@ def module_source(constraint, d: int) -> str:
     # gather sums them per coordinate in instance order (Warp's CPU atomics are plain adds, so
     # threads must not share a target; the fixed order gives the same bits on any team).
     # Otherwise the plain stores.
-    SCATTER = ["if simultaneous != 0:",
-               "    for a in range(ARITY):",
-               "        for c in range(D):",
-               "            wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])",
-               "else:",
-               *["    " + line for line in STORE]]
-    OWN = ["if simultaneous != 0:",
-           "    for j in range(N):",
-           "        acc[i * N + j] = dx[j]",
-           "else:",
-           *["    " + line for line in STORE]]
+    def stores(jacobi: list[str]) -> list[str]:
+        return ["if simultaneous != 0:", *["    " + line for line in jacobi],
+                "else:", *["    " + line for line in STORE]]
+
+    SCATTER = stores(["for a in range(ARITY):",
+                      "    for c in range(D):",
+                      "        wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])"])
+    OWN = stores(["for j in range(N):",
+                  "    acc[i * N + j] = dx[j]"])
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
@@ -490,7 +488,7 @@ def module_source(constraint, d: int) -> str:
             f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64)):",
             "    # one thread walks its span of every block in turn, in order, and meets the other",
             "    # threads of its team at the end of each (solver.cpu_team): on the CPU device every",
-            "    # scheme; on CUDA serial Gauss-Seidel (one span, the whole batch, one thread)",
+            "    # scheme (Jacobi on a team only); on CUDA serial Gauss-Seidel (one span, one thread)",
             "    for b in range(spans.shape[0]):",
             "        span = spans[b]",
             "        for i in range(span[0], span[1]):",
@@ -857,10 +855,9 @@ class WarpBackend(Backend):
         """Jacobi's accumulator.  CUDA and one CPU thread: ``acc`` per coordinate, summed into
         with atomic adds.  A CPU team (``self.gather``): ``acc`` holds every instance's own
         corrections (batch after batch, ``N`` per instance; ``db.own`` each batch's view), and
-        coordinate ``k`` sums
-        ``acc[source[first[k]:first[k + 1]]]``: the instances that move it, in the order one
-        thread's atomic adds would take them (batch, instance, point), so any team gives the
-        bits of one thread."""
+        coordinate ``k`` sums ``acc[source[first[k]:first[k + 1]]]``: the instances that move
+        it, in the order one thread's atomic adds would take them (batch, instance, point), so
+        any team gives the bits of one thread."""
         wp, dev = self.wp, self.device
         # one CPU thread: the atomic adds are the faster way to the same sums (33 vs 40 ns per
         # constraint-iteration on the 64x64 cloth, docs/performance.md), as on CUDA
@@ -870,20 +867,18 @@ class WarpBackend(Backend):
             return
         n = [db.size * db.module.N for db in self.batches]
         self.acc = wp.zeros(sum(n), dtype=wp.float64, device=dev)
-        coords, sources, at = [], [], 0
-        d = self.plan.d
+        at = 0
         for db, count in zip(self.batches, n):
             db.own = self.acc[at:at + count] if count else self.acc
-            k = (db.indices[:, :, None] * d + np.arange(d)).reshape(-1)  # (instance, point, c)
-            coords.append(k)
-            sources.append(at + np.arange(count))
             at += count
-        coords = np.concatenate(coords) if coords else np.zeros(0, dtype=np.int64)
-        sources = np.concatenate(sources) if sources else np.zeros(0, dtype=np.int64)
-        order = np.argsort(coords, kind="stable")
+        # the coordinate each slot of acc moves, slot by slot: (batch, instance, point, c)
+        d = self.plan.d
+        coords = np.concatenate([(db.indices[:, :, None] * d + np.arange(d)).reshape(-1)
+                                 for db in self.batches] or [np.zeros(0, dtype=np.int64)])
+        source = np.argsort(coords, kind="stable")  # slots by coordinate, in slot order within one
         first = np.concatenate([[0], np.cumsum(np.bincount(coords, minlength=size))])
         self.first = wp.array(first.astype(np.int32), dtype=wp.int32, device=dev)
-        self.source = wp.array(sources[order].astype(np.int32), dtype=wp.int32, device=dev)
+        self.source = wp.array(source.astype(np.int32), dtype=wp.int32, device=dev)
 
     def _record(self) -> None:
         """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):

@@ -114,14 +114,16 @@ def run(args, ctx) -> int:
         with ctx.writing(args.out):
             traj.save(out, progress=progress)
     used = traj.settings["solver"]
+    ran_on = ""
+    if args.backend != "numpy":
+        threads = traj.settings.get("threads", 1)
+        ran_on = (f", {args.backend} backend" + (f" on {args.device}" if args.device else "")
+                  + (f" ({threads} threads)" if threads > 1 else ""))
     groups = ", ".join(f"{g.name} x{len(g.indices)}" for g in traj.groups) or "no constraints"
     ctx.stdout.write(
         f"{args.scene}: {traj.positions.shape[1]} particles in {traj.dim}D ({groups}); {args.frames} frames of "
         f"{args.dt:.4g} s, {used['substeps']} substeps x {used['iterations']} iterations, "
-        f"{used['gradient']} gradient, {used['scheme']}"
-        + (f", {args.backend} backend" + (f" on {args.device}" if args.device else "")
-           + (f" ({threads} threads)" if (threads := traj.settings.get("threads", 1)) > 1 else "")
-           if args.backend != "numpy" else "")
-        + f"; final residual {traj.residual[-1]:.3g}; "
+        f"{used['gradient']} gradient, {used['scheme']}{ran_on}"
+        f"; final residual {traj.residual[-1]:.3g}; "
         f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n")
     return ExitCode.OK
