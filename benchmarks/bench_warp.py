@@ -236,7 +236,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
             b.refresh(scene.inv_mass, 1.0)
             if backend == "warp":
                 b._put(b.x, start)
-                b._run(lambda me: [b._sweep(me) for _ in range(sweeps)])
+                b._run(lambda me: b._calls(me, 1, sweeps))  # one launch per thread (one batch)
                 wp.synchronize_device("cpu")
             else:
                 x = start.copy()

@@ -19,7 +19,8 @@ Serial Gauss-Seidel walks on one thread while the others wait.
 
 The number of threads: ``$CONSTRAINT_LAB_WARP_THREADS`` when it is set (that many, for every
 scene), else as many as the process may run on, but no more than one per :data:`MIN_SHARE`
-coordinates of an average block (below that a thread's share costs less than the hand-off).
+coordinates of an average block (below that a thread's share costs less than the hand-off;
+:data:`MIN_SHARE_WHOLE_CALL` when a whole call is one launch per thread).
 ``CONSTRAINT_LAB_WARP_THREADS=1`` is Warp's own single-threaded behaviour.
 """
 
@@ -34,7 +35,7 @@ from typing import Callable
 
 from ..errors import SceneError
 
-__all__ = ["BARRIER_SOURCE", "MAX_THREADS", "MIN_SHARE", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
+__all__ = ["BARRIER_SOURCE", "MAX_THREADS", "MIN_SHARE", "MIN_SHARE_WHOLE_CALL", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
 
 THREADS_ENV = "CONSTRAINT_LAB_WARP_THREADS"
 
@@ -49,7 +50,17 @@ Warp section): on 3D cloths of distance constraints (``project(20)``, central di
 two threads break even at about 270 instances per color and are 1.3x faster at 490; on the
 ``cloth`` scene's mix of distance and dihedral (12 coordinates an instance) they are 1.05-1.1x
 faster at 1,430 coordinates per block and 1.3-1.4x at 2,600.  The hand-off costs a few
-microseconds of Python per launch and thread, the barrier about 0.1 us."""
+microseconds of Python per launch and thread, the barrier about 0.1 us.  This is the share
+for plans launched once per sweep (several constraint types)."""
+
+MIN_SHARE_WHOLE_CALL = 576
+"""The same when a whole ``project``/``step`` is one launch per thread (a plan of one
+constraint type on the CPU, ``WarpBackend.whole_calls``): only the in-kernel barriers remain,
+0.1-1.5 us each on this 2-vCPU VM depending on where the host runs its vCPUs (96 3D distance
+constraints; two threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
+two, the slower of two sittings (docs/performance.md): 16x16 (116 instances per color)
+central 0.70 -> 0.60 ms, symbolic 0.33 -> 0.41; 24x24 (270) central 1.57 -> 1.08, symbolic
+0.72 -> 0.63."""
 
 BARRIER_SOURCE = '''
 
@@ -117,11 +128,13 @@ def usable_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def thread_count(average_block: float) -> int:
+def thread_count(average_block: float, whole_calls: bool = False) -> int:
     """Threads for sweeps whose blocks hold ``average_block`` coordinates (instances x arity x
     d) on average: ``$CONSTRAINT_LAB_WARP_THREADS`` if set (a :class:`SceneError` naming it
     unless it is a whole number from 1 to :data:`MAX_THREADS`), else ``usable_cpus()`` but at
-    most one per :data:`MIN_SHARE` coordinates of the average block, and at least one."""
+    most one per :data:`MIN_SHARE` coordinates of the average block (per
+    :data:`MIN_SHARE_WHOLE_CALL` with ``whole_calls``: one launch per thread and call), and at
+    least one."""
     text = os.environ.get(THREADS_ENV, "").strip()
     if text:
         try:
@@ -132,7 +145,8 @@ def thread_count(average_block: float) -> int:
             raise SceneError(f"{THREADS_ENV} must be a whole number of threads from 1 to {MAX_THREADS}, "
                              f"got {text!r}")
         return value
-    return max(1, min(usable_cpus(), int(average_block // MIN_SHARE)))
+    share = MIN_SHARE_WHOLE_CALL if whole_calls else MIN_SHARE
+    return max(1, min(usable_cpus(), int(average_block // share)))
 
 
 class Team:

@@ -19,9 +19,11 @@ kernels:
   device every scheme runs this way (but Jacobi on one thread, which keeps the block kernel's
   atomic adds), one launch per batch and sweep on each thread of the team (Warp runs a CPU
   launch on the calling thread); a team's Jacobi walk stores each instance's corrections for
-  a gather that sums them per coordinate in instance order.  On CUDA it is serial
-  Gauss-Seidel, one thread walking a batch in its exact order (the reference order at
-  compiled speed).
+  a gather that sums them per coordinate in instance order.  A plan of one batch on the CPU
+  runs a whole ``project`` or ``step`` in one walk launch per thread (its ``Program``
+  argument: substeps, prediction, sweeps, residuals, velocities), so a team's threads are not
+  handed back to Python between sweeps.  On CUDA it is serial Gauss-Seidel, one thread
+  walking a batch in its exact order (the reference order at compiled speed).
 
 One module (compiled once per machine, then served from Warp's kernel cache) holds every
 method and scheme.  Everything is float64.
@@ -421,11 +423,68 @@ def module_source(constraint, d: int) -> str:
     arrays = (f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
               f"prm: wp.array(dtype={F}_p), comp: wp.array(dtype=wp.float64), "
               f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
-              "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64")
+              "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int")
     # Per gradient method two kernels: one block (a CUDA color, or Jacobi's all-at-once) and
     # the walk (a CPU thread's spans; CUDA's serial Gauss-Seidel).  Each holds only its own
     # method's code; all live in this one module (one compile per constraint and dimension).
     src += ["", "", "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})"]
+    src += [STEP_FUNCTIONS, "", "",
+            "@wp.func",
+            f"def violation_of(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+            f"prm: wp.array(dtype={F}_p), i: int):",
+            "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
+            "    # non-finite instance is left out (-1)",
+            f"    x = {F}_x()",
+            "    q = idx[i]",
+            "    for a in range(ARITY):",
+            "        pa = pos[q[a]]",
+            "        for c in range(D):",
+            "            x[a * D + c] = pa[c]",
+            "    p = prm[i]",
+            f"    C = {F}_value(x, p)",
+            f"    v = {zero}",
+            "    for r in range(ROWS):",
+            (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
+            "        if not is_finite(C[r]):",
+            f"            return {f64}(-1.0)",
+            "        v = wp.max(v, e)",
+            "    return v",
+            "", "",
+            "@wp.func",
+            f"def violation_span(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+            f"prm: wp.array(dtype={F}_p), span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int):",
+            f"    v = {zero}",
+            "    for i in range(span[0], span[1]):",
+            "        v = wp.max(v, violation_of(pos, idx, prm, i))",
+            "    out[slot] = wp.max(out[slot], v)",
+            "", "",
+            "@wp.struct",
+            "class Program:",
+            "    # What one walk launch does (WarpBackend._calls): one sweep of this batch, or, for",
+            "    # a plan of one batch on the CPU, a whole project() or step() (or a long one's",
+            "    # part), so that a thread returns to Python once per call, not once per sweep (a",
+            "    # team's threads wait for each other's Python and the GIL at every return)",
+            "    substeps: int",
+            "    substep0: int  # the call's substeps before this launch's",
+            "    iterations: int",
+            "    sweep0: int  # the call's sweeps before this launch's (their residual slots)",
+            "    stepping: int  # step(): lambdas cleared and points predicted before the sweeps, velocities after",
+            "    gather: int  # a team's Jacobi: the instances' own corrections summed per coordinate",
+            "    residual: int  # after each sweep: the largest violation of this thread's instances",
+            "    me: int",
+            "    instances: wp.vec2i  # this thread's share of the batch",
+            "    coords: wp.vec2i  # and of the coordinates",
+            "    history: wp.array(dtype=wp.float64)  # slot sweep * parties + me",
+            "    x: wp.array(dtype=wp.float64)  # the positions, one float per coordinate",
+            "    v: wp.array(dtype=wp.float64)",
+            "    x_prev: wp.array(dtype=wp.float64)",
+            "    kick: wp.array(dtype=wp.float64)",
+            "    movable: wp.array(dtype=wp.float64)",
+            "    decay: wp.float64",
+            "    damped: int",
+            "    h: wp.float64",
+            "    first: wp.array(dtype=wp.int32)",
+            "    source: wp.array(dtype=wp.int32)"]
 
     def body(indent: str, grad: list[str], store: list[str]) -> list[str]:
         lines = [
@@ -440,7 +499,11 @@ def module_source(constraint, d: int) -> str:
             "p = prm[i]",
             "lam_i = lam[i]",
             *grad,
-            "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, scale[i])",
+            # the scheme's factor (Jacobi's relaxation); a scheme without any reads no array
+            f"factor = {one}",
+            "if scaled != 0:",
+            "    factor = scale[i]",
+            "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, factor)",
             "lam[i] = lam_i + dlam",
             *store,
         ]
@@ -485,39 +548,39 @@ def module_source(constraint, d: int) -> str:
             "", "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
-            f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64)):",
+            f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64), run: Program):",
             "    # one thread walks its span of every block in turn, in order, and meets the other",
             "    # threads of its team at the end of each (solver.cpu_team): on the CPU device every",
-            "    # scheme (Jacobi on a team only); on CUDA serial Gauss-Seidel (one span, one thread)",
-            "    for b in range(spans.shape[0]):",
-            "        span = spans[b]",
-            "        for i in range(span[0], span[1]):",
-            *body("            ", grad, OWN),
-            "        barrier(sync, parties, yield_fn)",
+            "    # scheme (Jacobi on a team only); on CUDA serial Gauss-Seidel (one span, one thread).",
+            "    # The steps around the sweeps run only for a whole call (run: Program).",
+            "    for substep in range(run.substeps):",
+            "        if run.stepping != 0:",
+            "            if run.substep0 + substep > 0:",
+            "                for i in range(run.instances[0], run.instances[1]):",
+            f"                    lam[i] = {F}_c()",
+            "            for k in range(run.coords[0], run.coords[1]):",
+            "                predict_at(k, run.x, run.v, run.x_prev, run.kick, run.movable, run.decay, run.damped, run.h)",
+            "            barrier(sync, parties, yield_fn)",
+            "        for sweep in range(run.iterations):",
+            "            for b in range(spans.shape[0]):",
+            "                span = spans[b]",
+            "                for i in range(span[0], span[1]):",
+            *body("                    ", grad, OWN),
+            "                barrier(sync, parties, yield_fn)",
+            "            if run.gather != 0:",
+            "                for k in range(run.coords[0], run.coords[1]):",
+            "                    gather_at(k, run.x, run.first, run.source, acc)",
+            "                barrier(sync, parties, yield_fn)",
+            "            if run.residual != 0:",
+            "                violation_span(pos, idx, prm, run.instances, run.history, (run.sweep0 + sweep) * parties + run.me)",
+            "                barrier(sync, parties, yield_fn)",
+            "        if run.stepping != 0:",
+            "            for k in range(run.coords[0], run.coords[1]):",
+            "                velocity_at(k, run.x, run.v, run.x_prev, run.h)",
+            "            barrier(sync, parties, yield_fn)",
         ]
     src += ["", ""]
     src += [
-        "@wp.func",
-        f"def violation_of(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
-        f"prm: wp.array(dtype={F}_p), i: int):",
-        "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
-        "    # non-finite instance is left out (-1)",
-        f"    x = {F}_x()",
-        "    q = idx[i]",
-        "    for a in range(ARITY):",
-        "        pa = pos[q[a]]",
-        "        for c in range(D):",
-        "            x[a * D + c] = pa[c]",
-        "    p = prm[i]",
-        f"    C = {F}_value(x, p)",
-        f"    v = {zero}",
-        "    for r in range(ROWS):",
-        (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
-        "        if not is_finite(C[r]):",
-        f"            return {f64}(-1.0)",
-        "        v = wp.max(v, e)",
-        "    return v",
-        "", "",
         "@wp.kernel",
         f"def violation(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
         f"prm: wp.array(dtype={F}_p), out: wp.array(dtype=wp.float64), slot: int):",
@@ -529,22 +592,14 @@ def module_source(constraint, d: int) -> str:
         "out: wp.array(dtype=wp.float64), slot: int):",
         "    # one thread of a team: its span, into its own slot, then the barrier (the next",
         "    # sweep must not move a point another thread is still reading)",
-        f"    v = {zero}",
-        "    for i in range(span[0], span[1]):",
-        "        v = wp.max(v, violation_of(pos, idx, prm, i))",
-        "    out[slot] = wp.max(out[slot], v)",
+        "    violation_span(pos, idx, prm, span, out, slot)",
         "    barrier(sync, parties, yield_fn)",
         "",
     ]
     return _lines(*src)
 
 
-STEP_SOURCE = '''"""Generated by constraint_lab: the Warp backend's time-stepping kernels; do not edit."""
-
-import warp as wp
-
-wp.set_module_options({"enable_backward": False})
-''' + BARRIER_SOURCE + '''
+STEP_FUNCTIONS = '''
 
 @wp.func
 def predict_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
@@ -564,6 +619,27 @@ def predict_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float
 def velocity_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
                 x_prev: wp.array(dtype=wp.float64), h: wp.float64):
     v[k] = (x[k] - x_prev[k]) / h
+
+
+@wp.func
+def gather_at(k: int, x: wp.array(dtype=wp.float64), first: wp.array(dtype=wp.int32),
+              source: wp.array(dtype=wp.int32), own: wp.array(dtype=wp.float64)):
+    # Jacobi on the CPU: coordinate k gets the corrections own[source[first[k]:first[k + 1]]],
+    # summed in the order the instances come (what one thread's atomic adds would sum)
+    total = wp.float64(0.0)
+    for t in range(first[k], first[k + 1]):
+        total = total + own[source[t]]
+    x[k] = x[k] + total
+'''
+"""The per-coordinate steps of a call, shared by the steps module's kernels and the one-batch
+programs of the constraint modules (:func:`module_source`)."""
+
+STEP_SOURCE = '''"""Generated by constraint_lab: the Warp backend's time-stepping kernels; do not edit."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+''' + BARRIER_SOURCE + STEP_FUNCTIONS + '''
 
 
 # one thread per coordinate (CUDA)
@@ -612,13 +688,8 @@ def velocities_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int
 def gather_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64,
                 x: wp.array(dtype=wp.float64), first: wp.array(dtype=wp.int32),
                 source: wp.array(dtype=wp.int32), own: wp.array(dtype=wp.float64)):
-    # Jacobi on the CPU: coordinate k gets the corrections own[source[first[k]:first[k + 1]]],
-    # summed in the order the instances come (what one thread's atomic adds would sum)
     for k in range(span[0], span[1]):
-        total = wp.float64(0.0)
-        for t in range(first[k], first[k + 1]):
-            total = total + own[source[t]]
-        x[k] = x[k] + total
+        gather_at(k, x, first, source, own)
     barrier(sync, parties, yield_fn)
 '''
 
@@ -782,6 +853,16 @@ class WarpBackend(Backend):
     name = "warp"
     GRADIENTS = FD_KERNELS + (EXACT_METHOD,)
     """The gradient methods this backend runs (no complex step: Warp has no complex type)."""
+    WHOLE_CALLS = True
+    """A plan of one batch on the CPU runs a whole ``project``/``step`` in one walk launch per
+    thread; ``False`` launches it once per sweep, as plans of several batches are (kept for
+    A/B checks: the two give the same bits)."""
+    SWEEP_WORK_PER_LAUNCH = 2_000_000
+    """A long whole call is cut into launches of about this many coordinate-sweeps (its
+    instances x arity x d, times its sweeps: 4-100 ms of work for distance to dihedral
+    constraints), each covering whole sweeps (substeps for ``step``): between them Python
+    runs, so Ctrl-C still stops a long projection, and the hand-off (~20 us) stays far
+    below the work."""
 
     @classmethod
     def check_device(cls, device: Any) -> str:
@@ -820,11 +901,20 @@ class WarpBackend(Backend):
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
         self.cpu = self._walks_on_host(wp.get_device(dev))
+        # A plan of one batch on the CPU runs a whole project() or step() in one walk launch per
+        # thread (its Program loops over substeps and sweeps): the team's threads then meet
+        # only at in-kernel barriers.  Returning to Python after every sweep costs a team of
+        # two ~20 us a sweep (each thread's launch in turn, under the GIL), a quarter of the
+        # 64x64 cloth's exact-gradient sweep (docs/performance.md).  Plans of several batches
+        # launch each batch's walk once per sweep (a kernel covers one constraint type).
+        walked = [db for db in self.batches if db.blocks]
+        one_batch = bool(self.WHOLE_CALLS and self.cpu and len(walked) == 1)
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
         # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
         # one launch per block, one thread per instance.
         blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
-        self.parties = thread_count(sum(blocks) / len(blocks) if blocks else 0.0) if self.cpu else 1
+        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=one_batch)
+                        if self.cpu else 1)
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
         self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
         self.yield_fn = yield_address() if self.cpu else 0
@@ -840,6 +930,9 @@ class WarpBackend(Backend):
         self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
         self._jacobi_arrays(plan.scheme.simultaneous, size)
         self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
+        # (Jacobi on one CPU thread keeps the block kernel and its atomic adds: per sweep)
+        self.whole_calls = one_batch and self._walks(walked[0])
+        self.coordinates = sum(db.size * db.module.N for db in self.batches)  # one sweep's
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self._record()
@@ -899,6 +992,8 @@ class WarpBackend(Backend):
 
         self._spans = []  # the device arrays the recorded walks point at
         self._cmds = []
+        self._whole = []  # per thread, a one-batch plan's walk as a whole call: [launch, Program, fields]
+        no_ints = wp.zeros(1, dtype=wp.int32, device=dev)
         for me in range(parties):
             cmds = {"sweep": [], "apply": [], "residual": [], "predict": [], "velocities": []}
             whole = wp.vec2i(*share(0, size, me, parties))
@@ -909,7 +1004,21 @@ class WarpBackend(Backend):
                     spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
                     self._spans.append(spans)
                     own = db.own if self.gather else self.acc
-                    cmds["sweep"].append(record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db), own]))
+                    # one sweep of the batch (a whole call of a one-batch plan: _configure)
+                    run = db.module.Program()
+                    fields = {"substeps": 1, "substep0": 0, "iterations": 1, "sweep0": 0, "stepping": 0,
+                              "residual": 0, "decay": 1.0, "damped": 0, "h": 1.0,
+                              "gather": int(self.whole_calls and self.gather)}
+                    for name, value in fields.items():
+                        setattr(run, name, value)
+                    run.me, run.instances, run.coords = me, wp.vec2i(*share(0, db.size, me, parties)), whole
+                    run.history, run.x, run.v, run.x_prev, run.kick, run.movable = (
+                        self.history, self.x, self.v, self.x_prev, self.kick, self.movable)
+                    run.first, run.source = (self.first, self.source) if self.gather else (no_ints, no_ints)
+                    cmd = record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db), own, run])
+                    cmds["sweep"].append(cmd)
+                    if self.whole_calls:
+                        self._whole.append([cmd, run, fields])
                 else:
                     cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
                                       for offset, count in db.blocks]
@@ -932,7 +1041,7 @@ class WarpBackend(Backend):
                 else:
                     cmds["predict"].append(record(steps.predict, size, state))
                     cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
-                if self.gather:  # a CPU team's Jacobi
+                if self.gather and not self.whole_calls:  # a CPU team's Jacobi (a whole call gathers itself)
                     cmds["apply"].append(record(steps.gather_walk, 1, [whole, *team, self.x, self.first,
                                                                         self.source, self.acc]))
                 elif simultaneous:  # Jacobi's atomic sums (CUDA, one CPU thread)
@@ -998,7 +1107,7 @@ class WarpBackend(Backend):
 
     def _inputs(self, db):
         return [self.points, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
-                self.rel]
+                self.rel, int(self._scheme_refresh)]
 
     def _run(self, program) -> None:
         """``program(me)`` on each of the backend's threads (one: the caller; CUDA: always)."""
@@ -1009,7 +1118,57 @@ class WarpBackend(Backend):
     def _abort(self) -> None:
         self._sync_host[2] = 1  # read by every thread waiting in a barrier
 
+    def _calls(self, me: int, substeps: int, iterations: int, *, stepping: bool = False,
+               residual: bool = False) -> None:
+        """Thread ``me``'s part of a call: ``substeps`` times (with ``stepping``: the
+        multipliers cleared and the points predicted), ``iterations`` sweeps (with
+        ``residual``: each followed by the residual into history slot ``sweep * parties +
+        me``), then (``stepping``) the velocities.  A one-batch plan on the CPU: all in its
+        walk's one launch."""
+        if self.whole_calls:
+            cmd = self._whole[me][0]
+            sweeps = max(1, self.SWEEP_WORK_PER_LAUNCH // max(1, self.coordinates))  # per launch
+            if stepping:
+                chunk = max(1, sweeps // max(1, iterations))
+                for first in range(0, substeps, chunk):
+                    self._configure(me, substeps=min(chunk, substeps - first), substep0=first,
+                                    iterations=iterations, sweep0=0, stepping=1, residual=0)
+                    cmd.launch()
+            else:
+                for first in range(0, iterations, sweeps):
+                    self._configure(me, substeps=1, substep0=0, iterations=min(sweeps, iterations - first),
+                                    sweep0=first, stepping=0, residual=int(residual))
+                    cmd.launch()
+            return
+        cmds = self._cmds[me]
+        for substep in range(substeps):
+            if stepping:
+                if substep and me == 0:
+                    # thread 0 clears the multipliers before its prediction; the others read
+                    # them only after the prediction's barrier
+                    self.reset()
+                cmds["predict"][0].launch()
+            for sweep in range(iterations):
+                self._sweep(me)
+                if residual:
+                    self._residual(me, sweep)
+            if stepping:
+                cmds["velocities"][0].launch()
+
+    def _configure(self, me: int, **fields) -> None:
+        """Set fields of thread ``me``'s whole-call Program (re-sent only when one changed)."""
+        cmd, run, now = self._whole[me]
+        changed = {name: value for name, value in fields.items() if now[name] != value}
+        if changed:
+            for name, value in changed.items():
+                setattr(run, name, value)
+            now.update(changed)
+            cmd.set_param_by_name("run", run)
+
     def _sweep(self, me: int = 0) -> None:
+        if self.whole_calls:
+            self._calls(me, 1, 1)
+            return
         cmds = self._cmds[me]
         if self.plan.scheme.simultaneous and not self.gather:  # atomic sums (one thread)
             self.acc.zero_()
@@ -1023,6 +1182,9 @@ class WarpBackend(Backend):
             self.history = self.wp.zeros(n * self.parties, dtype=self.wp.float64, device=self.device)
             for cmd in self._all("residual"):
                 cmd.set_param_by_name("out", self.history)
+            for cmd, run, _ in self._whole:
+                run.history = self.history
+                cmd.set_param_by_name("run", run)
 
     def _residual(self, me: int, sweep: int) -> None:
         for cmd in self._cmds[me]["residual"]:  # one slot per thread and sweep
@@ -1037,12 +1199,7 @@ class WarpBackend(Backend):
         self._ensure_history(iterations)
         self.history.zero_()
 
-        def program(me: int) -> None:
-            for s in range(iterations):
-                self._sweep(me)
-                self._residual(me, s)
-
-        self._run(program)
+        self._run(lambda me: self._calls(me, 1, iterations, residual=True))
         self._get(self.x, x)
         slots = self.history.numpy()[:iterations * self.parties].reshape(iterations, self.parties)
         return [float(r) for r in slots.max(axis=1)]
@@ -1058,25 +1215,14 @@ class WarpBackend(Backend):
         self._put(self.v, v)
         if not self.x.shape[0]:
             return
+        stepping = {"decay": decay, "damped": int(decay != 1.0), "h": h}
         for cmd in self._all("predict"):
-            cmd.set_param_by_name("decay", decay)
-            cmd.set_param_by_name("damped", int(decay != 1.0))
-            cmd.set_param_by_name("h", h)
+            for name, value in stepping.items():
+                cmd.set_param_by_name(name, value)
         for cmd in self._all("velocities"):
             cmd.set_param_by_name("h", h)
-
-        def program(me: int) -> None:
-            cmds = self._cmds[me]
-            for substep in range(substeps):
-                if substep and me == 0:
-                    # thread 0 clears the multipliers before its prediction; the others read
-                    # them only after the prediction's barrier
-                    self.reset()
-                cmds["predict"][0].launch()
-                for _ in range(iterations):
-                    self._sweep(me)
-                cmds["velocities"][0].launch()
-
-        self._run(program)
+        for me in range(len(self._whole)):
+            self._configure(me, **stepping)
+        self._run(lambda me: self._calls(me, substeps, iterations, stepping=True))
         self._get(self.x, x)
         self._get(self.v, v)

@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 import constraint_lab as cl
 from constraint_lab.solver import SCHEMES
 from constraint_lab.solver import cpu_team
-from constraint_lab.solver.cpu_team import MIN_SHARE, THREADS_ENV, Team, thread_count
+from constraint_lab.solver.cpu_team import MIN_SHARE, MIN_SHARE_WHOLE_CALL, THREADS_ENV, Team, thread_count
+from constraint_lab.solver.warp_backend import WarpBackend
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # the modules test_warp_backend compiles
@@ -62,26 +63,108 @@ def test_threads_step_the_same_bits_as_one_thread(monkeypatch, scheme):
     stdlib = cl.load(plugins_dir=False, entry_points=False)
     runs = []
     for threads in (1, THREADS):
-        scene = build_scene(stdlib["distance"], 3)
-        n = scene.n
-        scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
+        scene = two_batches(build_scene(stdlib["distance"], 3))
         solver = solver_with(monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3,
                              gravity=[0.0, -9.81, 0.0], damping=0.3)
-        for _ in range(3):
-            solver.step(1 / 60)
-        seam = solver.backend
-        seam.refresh(scene.inv_mass, 3600.0)
-        residuals = []
-        for _ in range(2):
-            seam.sweep(scene.positions)
-            residuals.append(seam.residual(scene.positions))
-        runs.append((scene.positions.copy(), scene.velocities.copy(), residuals,
-                     [lam.copy() for lam in solver.lambdas]))
+        runs.append(stepped(solver, scene, [1 / 60] * 3))
     (x1, v1, r1, l1), (x3, v3, r3, l3) = runs
     assert np.array_equal(x1, x3) and np.array_equal(v1, v3)
     assert r1 == r3 and r1[0] > 0
     for a, b in zip(l1, l3):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("threads", [1, THREADS])
+@pytest.mark.parametrize("method", ["central", "symbolic"])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
+def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case, scheme, method, threads):
+    """A plan of one batch on the CPU: ``project`` is one walk launch per thread (its Program
+    loops over the sweeps and the residuals), the same bits as the walk launched sweep by
+    sweep from Python (``WarpBackend.WHOLE_CALLS = False``, how plans of several batches
+    run)."""
+    c, d = case
+    runs = []
+    for whole, per_launch in ((True, None), (True, 4), (False, None)):
+        monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
+        scene = build_scene(c, d)
+        solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme)
+        backend = solver.backend
+        # one batch (Gauss-Seidel's runs are batches of their own), and Jacobi on one thread
+        # keeps the block kernel's atomic adds: launched per sweep
+        one_batch = len([db for db in backend.batches if db.blocks]) == 1
+        assert backend.whole_calls == (whole and one_batch and not (scheme == "jacobi" and threads == 1))
+        assert one_batch or scheme == "gauss-seidel"
+        if per_launch:  # a long call: launches of 4 sweeps (their residual slots offset)
+            backend.SWEEP_WORK_PER_LAUNCH = per_launch * backend.coordinates + 1
+        launches = count_launches(monkeypatch, backend)
+        history = solver.project(SWEEPS)
+        if backend.whole_calls:  # the whole projection (or its parts), on every thread
+            assert launches == [-(-SWEEPS // (per_launch or SWEEPS))] * threads
+        runs.append((scene.positions.copy(), history, [lam.copy() for lam in solver.lambdas]))
+    (x1, h1, l1), *others = runs
+    assert len(h1) == SWEEPS
+    for x2, h2, l2 in others:
+        assert np.array_equal(x1, x2) and h1 == h2
+        for a, b in zip(l1, l2):
+            assert np.array_equal(a, b)
+
+
+def count_launches(monkeypatch, backend) -> list[int]:
+    """Per thread, how many times its walks are launched from now on (filled as they run)."""
+    counts = [0] * backend.parties
+    for me, cmds in enumerate(backend._cmds):
+        for cmd in cmds["sweep"]:
+            launch = cmd.launch
+
+            def counted(*args, launch=launch, me=me, **kwargs):
+                counts[me] += 1
+                return launch(*args, **kwargs)
+
+            monkeypatch.setattr(cmd, "launch", counted)
+    return counts
+
+
+@pytest.mark.parametrize("threads", [1, THREADS])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_a_whole_step_gives_the_bits_of_a_launch_per_sweep(monkeypatch, scheme, threads):
+    """``step`` of a one-batch plan in one launch per thread: prediction (gravity, damping),
+    substeps (the multipliers cleared in the kernel between them), sweeps and velocities, the
+    bits of the per-sweep launches and the steps module's kernels; then the seam's single
+    sweep and residual on the same solvers."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    runs = []
+    for whole, per_launch in ((True, None), (True, 2), (False, None)):
+        monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
+        scene = build_scene(distance, 3)  # one pin, compliant and rigid instances
+        solver = solver_with(monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3,
+                             gravity=[0.0, -9.81, 0.0], damping=0.3)
+        if per_launch:  # a long step: launches of 2 substeps, then 1 (the first clears no lambda)
+            solver.backend.SWEEP_WORK_PER_LAUNCH = per_launch * 4 * solver.backend.coordinates
+        launches = count_launches(monkeypatch, solver.backend)
+        runs.append(stepped(solver, scene, [1 / 60, 1 / 60, 1 / 30]))  # a new dt re-sends h
+        if solver.backend.whole_calls:  # (the seam's two sweeps and residuals: two more)
+            assert launches == [3 * (2 if per_launch else 1) + 2] * threads
+    (x1, v1, r1, l1), *others = runs
+    assert np.abs(v1).max() > 0 and r1[0] > 0
+    for x2, v2, r2, l2 in others:
+        assert np.array_equal(x1, x2) and np.array_equal(v1, v2) and r1 == r2
+        for a, b in zip(l1, l2):
+            assert np.array_equal(a, b) and np.abs(a).max() > 0
+
+
+def stepped(solver: cl.Solver, scene: cl.Scene, dts: list[float]):
+    """Positions, velocities, the seam's residuals after two single sweeps, and multipliers,
+    after ``solver.step(dt)`` for each of ``dts``."""
+    for dt in dts:
+        solver.step(dt)
+    seam = solver.backend
+    seam.refresh(scene.inv_mass, 3600.0)
+    residuals = []
+    for _ in range(2):
+        seam.sweep(scene.positions)
+        residuals.append(seam.residual(scene.positions))
+    return scene.positions.copy(), scene.velocities.copy(), residuals, [lam.copy() for lam in solver.lambdas]
 
 
 def _in_a_thread(fn, seconds: float = 60.0):
@@ -102,32 +185,45 @@ def _in_a_thread(fn, seconds: float = 60.0):
     return out.get("error")
 
 
+def two_batches(scene: cl.Scene) -> cl.Scene:
+    """``scene`` plus a second constraint type: a plan of two batches, whose walks are
+    launched once per sweep (a plan of one batch is one launch per call)."""
+    n = scene.n
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]],
+              max_length=0.5)
+    return scene
+
+
+@pytest.mark.parametrize("batches", [1, 2])
 @pytest.mark.parametrize("failing", [0, 1])
-def test_a_failing_thread_releases_the_others(monkeypatch, failing):
+def test_a_failing_thread_releases_the_others(monkeypatch, failing, batches):
     """A launch that raises on one thread (the caller's or a worker's) sets the barrier's abort
     flag: the others run through their remaining barriers, the error reaches the caller, the
-    scene is restored, and the next projection is whole."""
+    scene is restored, and the next projection is whole.  One batch: the call's one launch
+    fails; two: the third (a later sweep's)."""
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
-    scene = build_scene(distance, 3)
+    build = (lambda: build_scene(distance, 3)) if batches == 1 else (lambda: two_batches(build_scene(distance, 3)))
+    scene = build()
     start = scene.positions.copy()
     solver = solver_with(monkeypatch, 2, scene, iterations=SWEEPS)
-    assert solver.backend.parties == 2
+    assert solver.backend.parties == 2 and solver.backend.whole_calls == (batches == 1)
     cmd = solver.backend._cmds[failing]["sweep"][0]
     launch = cmd.launch
     calls = {"n": 0}
+    fail_at = 1 if batches == 1 else 3
 
-    def fails_on_the_third_sweep(*args, **kwargs):
+    def fails(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 3:
+        if calls["n"] == fail_at:
             raise RuntimeError("a launch failed")
         return launch(*args, **kwargs)
 
-    monkeypatch.setattr(cmd, "launch", fails_on_the_third_sweep)
+    monkeypatch.setattr(cmd, "launch", fails)
     error = _in_a_thread(solver.project)
     assert isinstance(error, RuntimeError) and str(error) == "a launch failed"
     assert np.array_equal(scene.positions, start)
     history = solver.project()
-    reference = build_scene(distance, 3)
+    reference = build()
     assert history == solver_with(monkeypatch, 1, reference, iterations=SWEEPS).project()
     assert np.array_equal(scene.positions, reference.positions)
 
@@ -186,9 +282,14 @@ def test_thread_count_follows_the_blocks_and_the_cpus(monkeypatch):
     assert thread_count(2 * MIN_SHARE) == 2
     assert thread_count(5 * MIN_SHARE + 7) == 5
     assert thread_count(10**6) == 8
+    # a whole call in one launch per thread: only the in-kernel barriers to pay for
+    assert thread_count(2 * MIN_SHARE_WHOLE_CALL - 1, whole_calls=True) == 1
+    assert thread_count(2 * MIN_SHARE_WHOLE_CALL, whole_calls=True) == 2
+    assert thread_count(2 * MIN_SHARE_WHOLE_CALL) == 1
     monkeypatch.setenv(THREADS_ENV, " 12 ")
     assert thread_count(0) == 12  # asked for: every scene, whatever its size
     assert MIN_SHARE == 1152  # the figure docs/backends.md gives (192 distance constraints in 3D)
+    assert MIN_SHARE_WHOLE_CALL == 576  # and for one constraint type (96)
 
 
 def test_usable_cpus_is_the_affinity_mask_else_the_cpu_count(monkeypatch):
@@ -334,22 +435,29 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
-@pytest.mark.parametrize("pairs, scheme, expected", [
-    (3000, "colored", 4),    # one color of 18,000 coordinates: as many threads as CPUs
-    (400, "colored", 2),     # 2,400 coordinates: two
-    (300, "colored", 1),     # 1,800: one
-    (3000, "jacobi", 4),     # Jacobi too: each instance's corrections summed by coordinate
-    (3000, "gauss-seidel", 4),  # disjoint pairs: one run, one block, split like a color
+@pytest.mark.parametrize("pairs, scheme, tethers, expected", [
+    (3000, "colored", False, 4),    # one color of 18,000 coordinates: as many threads as CPUs
+    (200, "colored", False, 2),     # 1,200 coordinates, one launch per call: two
+    (150, "colored", False, 1),     # 900: one
+    (3000, "jacobi", False, 4),     # Jacobi too: each instance's corrections summed by coordinate
+    (3000, "gauss-seidel", False, 4),  # disjoint pairs: one run, one block, split like a color
+    (400, "colored", True, 2),      # two constraint types, launched per sweep: 2,400 per block, two
+    (400, "colored", False, 4),     # the same one type: a whole call, four
 ])
-def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, expected):
+def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, tethers, expected):
     """The automatic count (no variable): blocks weighed by coordinates, instances x arity x d
-    (a 3D distance constraint has 6), against ``MIN_SHARE`` and the CPUs."""
+    (a 3D distance constraint has 6), against ``MIN_SHARE_WHOLE_CALL`` (one constraint type:
+    one launch per call) or ``MIN_SHARE`` (several: launched per sweep) and the CPUs."""
     monkeypatch.delenv(THREADS_ENV, raising=False)
     monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 4)
-    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
     scene = cl.Scene(np.random.default_rng(1).normal(size=(2 * pairs, 3)))
-    scene.add(distance, np.arange(2 * pairs).reshape(pairs, 2))  # disjoint: one color
-    assert cl.Solver(scene, scheme=scheme, backend="warp", device="cpu").backend.parties == expected
+    pairs_of = np.arange(2 * pairs).reshape(pairs, 2)  # disjoint: one color
+    scene.add(stdlib["distance"], pairs_of)
+    if tethers:
+        scene.add(stdlib["tether"], pairs_of, max_length=10.0)  # a batch of its own, one color
+    backend = cl.Solver(scene, scheme=scheme, backend="warp", device="cpu").backend
+    assert backend.parties == expected and backend.whole_calls == (not tethers)
 
 
 def test_serial_batches_do_not_count_and_blocks_are_averaged(monkeypatch):
@@ -364,7 +472,7 @@ def test_serial_batches_do_not_count_and_blocks_are_averaged(monkeypatch):
     scene.add(distance, chain)
     colored = cl.Solver(scene, backend="warp", device="cpu").backend
     blocks = [count for db in colored.batches for _, count in db.blocks]
-    assert len(blocks) == 2 and thread_count(6 * sum(blocks) / 2) == colored.parties == 3
+    assert len(blocks) == 2 and thread_count(6 * sum(blocks) / 2, whole_calls=True) == colored.parties == 6
     assert cl.Solver(scene, scheme="gauss-seidel", backend="warp", device="cpu").backend.parties == 1
 
 
@@ -477,9 +585,7 @@ def test_the_cuda_plan_run_on_the_cpu_device_gives_the_teams_bits(monkeypatch, s
     for cuda_plan in (False, True):
         if cuda_plan:
             monkeypatch.setattr(WarpBackend, "_walks_on_host", staticmethod(lambda device: False))
-        scene = build_scene(stdlib["distance"], 3)
-        n = scene.n
-        scene.add(stdlib["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
+        scene = two_batches(build_scene(stdlib["distance"], 3))
         solver = solver_with(monkeypatch, THREADS, scene, scheme=scheme, iterations=3, substeps=2,
                              gravity=[0.0, -9.81, 0.0], damping=0.2)
         assert solver.backend.parties == (1 if cuda_plan else THREADS)
