@@ -435,6 +435,33 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_ctrl_c_stops_a_long_whole_call_between_its_launches(monkeypatch, threads):
+    """A whole call is cut into launches of about ``SWEEP_WORK_PER_LAUNCH`` coordinate-sweeps:
+    Ctrl-C during a projection of a million sweeps (here 10 a launch) stops it at the end of
+    the launch it came in, the scene keeps its positions, and the solver still works."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    scene = build_scene(distance, 3)
+    start = scene.positions.copy()
+    solver = solver_with(monkeypatch, threads, scene)
+    backend = solver.backend
+    assert backend.whole_calls and backend.parties == threads
+    backend.SWEEP_WORK_PER_LAUNCH = 10 * backend.coordinates
+    launches = count_launches(monkeypatch, backend)
+    timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            solver.project(10**6)
+    finally:
+        timer.cancel()
+    assert 1 < launches[0] < 10**5  # between two of its 100,000 launches, not after all
+    assert np.array_equal(scene.positions, start)
+    reference = build_scene(distance, 3)
+    assert solver.project(SWEEPS) == solver_with(monkeypatch, 1, reference).project(SWEEPS)
+    assert np.array_equal(scene.positions, reference.positions)
+
+
 @pytest.mark.parametrize("pairs, scheme, tethers, expected", [
     (3000, "colored", False, 4),    # one color of 18,000 coordinates: as many threads as CPUs
     (200, "colored", False, 2),     # 1,200 coordinates, one launch per call: two
