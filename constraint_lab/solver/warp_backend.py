@@ -47,7 +47,7 @@ import tempfile
 import threading
 import weakref
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -458,33 +458,11 @@ def module_source(constraint, d: int) -> str:
             "        v = wp.max(v, violation_of(pos, idx, prm, i))",
             "    out[slot] = wp.max(out[slot], v)",
             "", "",
-            "@wp.struct",
-            "class Program:",
-            "    # What one walk launch does (WarpBackend._calls): one sweep of this batch, or, for",
-            "    # a plan of one batch on the CPU, a whole project() or step() (or a long one's",
-            "    # part), so that a thread returns to Python once per call, not once per sweep (a",
-            "    # team's threads wait for each other's Python and the GIL at every return)",
-            "    substeps: int",
-            "    substep0: int  # the call's substeps before this launch's",
-            "    iterations: int",
-            "    sweep0: int  # the call's sweeps before this launch's (their residual slots)",
-            "    stepping: int  # step(): lambdas cleared and points predicted before the sweeps, velocities after",
-            "    gather: int  # a team's Jacobi: the instances' own corrections summed per coordinate",
-            "    residual: int  # after each sweep: the largest violation of this thread's instances",
-            "    me: int",
-            "    instances: wp.vec2i  # this thread's share of the batch",
-            "    coords: wp.vec2i  # and of the coordinates",
-            "    history: wp.array(dtype=wp.float64)  # slot sweep * parties + me",
-            "    x: wp.array(dtype=wp.float64)  # the positions, one float per coordinate",
-            "    v: wp.array(dtype=wp.float64)",
-            "    x_prev: wp.array(dtype=wp.float64)",
-            "    kick: wp.array(dtype=wp.float64)",
-            "    movable: wp.array(dtype=wp.float64)",
-            "    decay: wp.float64",
-            "    damped: int",
-            "    h: wp.float64",
-            "    first: wp.array(dtype=wp.int32)",
-            "    source: wp.array(dtype=wp.int32)"]
+            "@wp.func",
+            f"def clear_span(lam: wp.array(dtype={F}_c), span: wp.vec2i):",
+            "    for i in range(span[0], span[1]):",
+            f"        lam[i] = {F}_c()",
+            PROGRAM_SOURCE]
 
     def body(indent: str, grad: list[str], store: list[str]) -> list[str]:
         lines = [
@@ -546,6 +524,12 @@ def module_source(constraint, d: int) -> str:
             "    i = offset + wp.tid()",
             *body("    ", grad, SCATTER),
             "", "",
+            "@wp.func",
+            f"def sweep_span_{method}(simultaneous: int, span: wp.vec2i, {arrays}, acc: wp.array(dtype=wp.float64)):",
+            "    # a thread's span of one block, in order (a color, a run of Gauss-Seidel, Jacobi)",
+            "    for i in range(span[0], span[1]):",
+            *body("        ", grad, OWN),
+            "", "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
             f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64), run: Program):",
@@ -553,31 +537,7 @@ def module_source(constraint, d: int) -> str:
             "    # threads of its team at the end of each (solver.cpu_team): on the CPU device every",
             "    # scheme (Jacobi on a team only); on CUDA serial Gauss-Seidel (one span, one thread).",
             "    # The steps around the sweeps run only for a whole call (run: Program).",
-            "    for substep in range(run.substeps):",
-            "        if run.stepping != 0:",
-            "            if run.substep0 + substep > 0:",
-            "                for i in range(run.instances[0], run.instances[1]):",
-            f"                    lam[i] = {F}_c()",
-            "            for k in range(run.coords[0], run.coords[1]):",
-            "                predict_at(k, run.x, run.v, run.x_prev, run.kick, run.movable, run.decay, run.damped, run.h)",
-            "            barrier(sync, parties, yield_fn)",
-            "        for sweep in range(run.iterations):",
-            "            for b in range(spans.shape[0]):",
-            "                span = spans[b]",
-            "                for i in range(span[0], span[1]):",
-            *body("                    ", grad, OWN),
-            "                barrier(sync, parties, yield_fn)",
-            "            if run.gather != 0:",
-            "                for k in range(run.coords[0], run.coords[1]):",
-            "                    gather_at(k, run.x, run.first, run.source, acc)",
-            "                barrier(sync, parties, yield_fn)",
-            "            if run.residual != 0:",
-            "                violation_span(pos, idx, prm, run.instances, run.history, (run.sweep0 + sweep) * parties + run.me)",
-            "                barrier(sync, parties, yield_fn)",
-            "        if run.stepping != 0:",
-            "            for k in range(run.coords[0], run.coords[1]):",
-            "                velocity_at(k, run.x, run.v, run.x_prev, run.h)",
-            "            barrier(sync, parties, yield_fn)",
+            *program_lines(method, [_BatchNames("", "spans", "", "acc", 0)]),
         ]
     src += ["", ""]
     src += [
@@ -597,6 +557,134 @@ def module_source(constraint, d: int) -> str:
         "",
     ]
     return _lines(*src)
+
+
+class _BatchNames(NamedTuple):
+    """How a program kernel names one batch: its module (``""`` in its own module, else the
+    alias and a dot), its spans argument, the suffix of its instance arrays (idx, prm, comp,
+    lam, scale), its correction store and its index in ``run.shares``."""
+
+    module: str
+    spans: str
+    suffix: str
+    own: str
+    k: int
+
+
+def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
+    """The body of a program kernel (indented once): what thread ``run.me`` of ``parties``
+    does in one launch, for ``batches`` in plan order -- ``run.substeps`` times (with
+    ``run.stepping``: the multipliers cleared after the call's first substep and the points
+    predicted), ``run.iterations`` sweeps (each batch's blocks in turn; with ``run.gather``
+    Jacobi's corrections summed; with ``run.residual`` the residual into history slot
+    ``sweep * parties + me``; without ``run.sweeping`` only the residual), then
+    (``run.stepping``) the velocities.  A barrier after every
+    stage: the next reads what every thread wrote."""
+    def each(fmt: str) -> list[str]:
+        return [fmt.format(m=b.module, s=b.suffix, spans=b.spans, own=b.own, k=b.k) for b in batches]
+
+    sync = "barrier(sync, parties, yield_fn)"
+    lines = [
+        "for substep in range(run.substeps):",
+        "    if run.stepping != 0:",
+        "        if run.substep0 + substep > 0:",
+        *each("            {m}clear_span(lam{s}, run.shares[{k}])"),
+        "        for k in range(run.coords[0], run.coords[1]):",
+        "            predict_at(k, run.x, run.v, run.x_prev, run.kick, run.movable, run.decay, run.damped, run.h)",
+        f"        {sync}",
+        "    for sweep in range(run.iterations):",
+    ]
+    lines.append("        if run.sweeping != 0:")
+    for b in batches:
+        s = b.suffix
+        lines += [f"            for b in range({b.spans}.shape[0]):",
+                  f"                {b.module}sweep_span_{method}(simultaneous, {b.spans}[b], pos, idx{s}, prm{s}, "
+                  f"comp{s}, lam{s}, scale{s}, inv_mass, inv_dt2, rel, scaled, {b.own})",
+                  f"                {sync}"]
+    lines += [
+        "            if run.gather != 0:",
+        "                for k in range(run.coords[0], run.coords[1]):",
+        "                    gather_at(k, run.x, run.first, run.source, acc)",
+        f"                {sync}",
+        "        if run.residual != 0:",
+        *each("            {m}violation_span(pos, idx{s}, prm{s}, run.shares[{k}], run.history, "
+              "(run.sweep0 + sweep) * parties + run.me)"),
+        f"            {sync}",
+        "    if run.stepping != 0:",
+        "        for k in range(run.coords[0], run.coords[1]):",
+        "            velocity_at(k, run.x, run.v, run.x_prev, run.h)",
+        f"        {sync}",
+    ]
+    return ["    " + line for line in lines]
+
+
+PROGRAM_SOURCE = '''
+
+@wp.struct
+class Program:
+    # What one program launch does (WarpBackend._calls): one sweep, or a whole project() or
+    # step() (or a long one's part) on the CPU, so that a thread returns to Python once per
+    # call, not once per sweep (a team's threads wait for each other's Python and the GIL at
+    # every return)
+    substeps: int
+    substep0: int  # the call's substeps before this launch's
+    iterations: int
+    sweep0: int  # the call's sweeps before this launch's (their residual slots)
+    sweeping: int  # 0: no sweep, the residual alone (the seam's residual())
+    stepping: int  # step(): lambdas cleared and points predicted before the sweeps, velocities after
+    gather: int  # a team's Jacobi: the instances' own corrections summed per coordinate
+    residual: int  # after each sweep: the largest violation of this thread's instances
+    me: int
+    shares: wp.array(dtype=wp.vec2i)  # this thread's share of each batch's instances
+    coords: wp.vec2i  # and of the coordinates
+    history: wp.array(dtype=wp.float64)  # slot sweep * parties + me
+    x: wp.array(dtype=wp.float64)  # the positions, one float per coordinate
+    v: wp.array(dtype=wp.float64)
+    x_prev: wp.array(dtype=wp.float64)
+    kick: wp.array(dtype=wp.float64)
+    movable: wp.array(dtype=wp.float64)
+    decay: wp.float64
+    damped: int
+    h: wp.float64
+    first: wp.array(dtype=wp.int32)
+    source: wp.array(dtype=wp.int32)
+'''
+
+
+def plan_source(modules: list[str], method: str, d: int) -> str:
+    """The program module of a plan of several batches on the CPU (deterministic text): one
+    kernel, ``walk``, running ``program_lines`` over the batches in plan order, each through
+    the functions of its constraint's module (``modules``, by name, imported: Warp compiles
+    the functions it calls into this module, for ``method`` only)."""
+    aliases = {name: f"b{k}" for k, name in enumerate(dict.fromkeys(modules))}
+    args = [f"simultaneous: int, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64, "
+            f"pos: wp.array(dtype=wp.types.vector(length={d}, dtype=wp.float64)), "
+            "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int, "
+            "acc: wp.array(dtype=wp.float64)"]
+    batches = []
+    for k, name in enumerate(modules):
+        m = aliases[name]
+        args.append(f"spans_{k}: wp.array(dtype=wp.vec2i), idx_{k}: wp.array(dtype={m}.cl_q), "
+                    f"prm_{k}: wp.array(dtype={m}.cl_p), comp_{k}: wp.array(dtype=wp.float64), "
+                    f"lam_{k}: wp.array(dtype={m}.cl_c), scale_{k}: wp.array(dtype=wp.float64), "
+                    f"own_{k}: wp.array(dtype=wp.float64)")
+        batches.append(_BatchNames(f"{m}.", f"spans_{k}", f"_{k}", f"own_{k}", k))
+    return _lines(
+        f'"""Generated by constraint_lab: the Warp backend\'s program of a plan of {len(modules)} batches, '
+        f'{method} gradient; do not edit."""',
+        "",
+        "import warp as wp",
+        "",
+        *[f"import {name} as {alias}" for name, alias in aliases.items()],
+        "",
+        "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})",
+        BARRIER_SOURCE, STEP_FUNCTIONS, PROGRAM_SOURCE,
+        "",
+        "@wp.kernel",
+        f"def walk({', '.join(args)}, run: Program):",
+        *program_lines(method, batches),
+        "",
+    )
 
 
 STEP_FUNCTIONS = '''
@@ -901,19 +989,20 @@ class WarpBackend(Backend):
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
         self.cpu = self._walks_on_host(wp.get_device(dev))
-        # A plan of one batch on the CPU runs a whole project() or step() in one walk launch per
-        # thread (its Program loops over substeps and sweeps): the team's threads then meet
-        # only at in-kernel barriers.  Returning to Python after every sweep costs a team of
-        # two ~20 us a sweep (each thread's launch in turn, under the GIL), a quarter of the
-        # 64x64 cloth's exact-gradient sweep (docs/performance.md).  Plans of several batches
-        # launch each batch's walk once per sweep (a kernel covers one constraint type).
+        # On the CPU a whole project() or step() is one launch per thread (a Program loops over
+        # the substeps and sweeps): the team's threads then meet only at in-kernel barriers.
+        # Returning to Python after every sweep costs a team of two ~20 us a sweep (each
+        # thread's launch in turn, under the GIL), a quarter of the 64x64 cloth's
+        # exact-gradient sweep (docs/performance.md).  One batch: its module's walk kernel;
+        # several on a team: the plan's program module (below); serial Gauss-Seidel's runs,
+        # batches of their own, are launched per sweep.
         walked = [db for db in self.batches if db.blocks]
-        one_batch = bool(self.WHOLE_CALLS and self.cpu and len(walked) == 1)
+        whole = bool(self.WHOLE_CALLS and self.cpu and walked and (len(walked) == 1 or not plan.scheme.serial))
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
         # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
         # one launch per block, one thread per instance.
         blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
-        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=one_batch)
+        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=whole)
                         if self.cpu else 1)
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
         self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
@@ -930,11 +1019,20 @@ class WarpBackend(Backend):
         self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
         self._jacobi_arrays(plan.scheme.simultaneous, size)
         self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
+        # Several batches on a team: a program module of its own for the plan (the batches'
+        # functions compiled into one kernel, for this gradient method only) makes whole calls
+        # too.  One thread keeps the per-sweep walks: its returns to Python cost ~5 us a launch,
+        # less than compiling one more module the first time; so does serial Gauss-Seidel,
+        # whose runs are batches (one module per run count) walked by one thread anyway.
+        several = whole and len(walked) > 1 and self.parties > 1
+        self.program = (load_source(plan_source([db.module.__name__ for db in walked], gradient, plan.d),
+                                    f"program_{len(walked)}b_{gradient}") if several else None)
         # (Jacobi on one CPU thread keeps the block kernel and its atomic adds: per sweep)
-        self.whole_calls = one_batch and self._walks(walked[0])
+        self.whole_calls = several or (whole and len(walked) == 1 and self._walks(walked[0]))
         self.coordinates = sum(db.size * db.module.N for db in self.batches)  # one sweep's
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
+        self.scaled = int(self._scheme_refresh)  # the kernels read the scheme's factors
         self._record()
 
     @staticmethod
@@ -992,37 +1090,54 @@ class WarpBackend(Backend):
 
         self._spans = []  # the device arrays the recorded walks point at
         self._cmds = []
-        self._whole = []  # per thread, a one-batch plan's walk as a whole call: [launch, Program, fields]
+        self._whole = []  # per thread, its whole-call launch: [launch, Program, fields]
+        walked = [db for db in self.batches if db.blocks]
         no_ints = wp.zeros(1, dtype=wp.int32, device=dev)
+
+        def program(module, me: int, whole, batches) -> tuple[Any, dict]:
+            # one sweep (the per-sweep walks), or what _configure sets for a whole call
+            run = module.Program()
+            fields = {"substeps": 1, "substep0": 0, "iterations": 1, "sweep0": 0, "sweeping": 1,
+                      "stepping": 0, "residual": 0, "decay": 1.0, "damped": 0, "h": 1.0,
+                      "gather": int(self.whole_calls and self.gather)}
+            for name, value in fields.items():
+                setattr(run, name, value)
+            run.me, run.coords = me, whole
+            run.shares = wp.array([share(0, db.size, me, parties) for db in batches], dtype=wp.vec2i, device=dev)
+            run.history, run.x, run.v, run.x_prev, run.kick, run.movable = (
+                self.history, self.x, self.v, self.x_prev, self.kick, self.movable)
+            run.first, run.source = (self.first, self.source) if self.gather else (no_ints, no_ints)
+            return run, fields
+
+        def spans_of(db, me: int):
+            spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
+            self._spans.append(spans)
+            return spans
+
         for me in range(parties):
             cmds = {"sweep": [], "apply": [], "residual": [], "predict": [], "velocities": []}
             whole = wp.vec2i(*share(0, size, me, parties))
-            for db in self.batches:  # block after block, each seeing the corrections before it
-                if not db.blocks:
-                    continue
+            if self.program is not None:  # several batches, one launch per call: the plan's program
+                run, fields = program(self.program, me, whole, walked)
+                per_batch = [[spans_of(db, me), db.idx, db.prm, db.comp, db.lam, db.scale,
+                              db.own if self.gather else self.acc] for db in walked]
+                cmd = record(self.program.walk, 1, [simultaneous, *team, self.points, self.inv_mass, self.inv_dt2,
+                                                    self.rel, self.scaled, self.acc,
+                                                    *[a for arrays in per_batch for a in arrays], run])
+                cmds["sweep"].append(cmd)
+                self._whole.append([cmd, run, fields])
+            for db in walked if self.program is None else []:  # block after block, in order
                 if self._walks(db):
-                    spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
-                    self._spans.append(spans)
                     own = db.own if self.gather else self.acc
-                    # one sweep of the batch (a whole call of a one-batch plan: _configure)
-                    run = db.module.Program()
-                    fields = {"substeps": 1, "substep0": 0, "iterations": 1, "sweep0": 0, "stepping": 0,
-                              "residual": 0, "decay": 1.0, "damped": 0, "h": 1.0,
-                              "gather": int(self.whole_calls and self.gather)}
-                    for name, value in fields.items():
-                        setattr(run, name, value)
-                    run.me, run.instances, run.coords = me, wp.vec2i(*share(0, db.size, me, parties)), whole
-                    run.history, run.x, run.v, run.x_prev, run.kick, run.movable = (
-                        self.history, self.x, self.v, self.x_prev, self.kick, self.movable)
-                    run.first, run.source = (self.first, self.source) if self.gather else (no_ints, no_ints)
-                    cmd = record(db.walk, 1, [simultaneous, spans, *team, *self._inputs(db), own, run])
+                    run, fields = program(db.module, me, whole, [db])
+                    cmd = record(db.walk, 1, [simultaneous, spans_of(db, me), *team, *self._inputs(db), own, run])
                     cmds["sweep"].append(cmd)
                     if self.whole_calls:
                         self._whole.append([cmd, run, fields])
                 else:
                     cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
                                       for offset, count in db.blocks]
-            for db in self.batches:
+            for db in self.batches if self.program is None else []:  # (a program has its own)
                 if not db.size:
                     continue
                 if self.cpu:
@@ -1097,7 +1212,10 @@ class WarpBackend(Backend):
         self._put(self.x, x)
         self._ensure_history(1)
         self.history.zero_()
-        self._run(lambda me: self._residual(me, 0))
+        if self.whole_calls:  # the program without its sweep
+            self._run(lambda me: self._calls(me, 1, 1, residual=True, sweeping=False))
+        else:
+            self._run(lambda me: self._residual(me, 0))
         return float(self.history.numpy()[:self.parties].max())
 
     def lambdas(self) -> list[np.ndarray]:
@@ -1107,7 +1225,7 @@ class WarpBackend(Backend):
 
     def _inputs(self, db):
         return [self.points, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
-                self.rel, int(self._scheme_refresh)]
+                self.rel, self.scaled]
 
     def _run(self, program) -> None:
         """``program(me)`` on each of the backend's threads (one: the caller; CUDA: always)."""
@@ -1119,7 +1237,7 @@ class WarpBackend(Backend):
         self._sync_host[2] = 1  # read by every thread waiting in a barrier
 
     def _calls(self, me: int, substeps: int, iterations: int, *, stepping: bool = False,
-               residual: bool = False) -> None:
+               residual: bool = False, sweeping: bool = True) -> None:
         """Thread ``me``'s part of a call: ``substeps`` times (with ``stepping``: the
         multipliers cleared and the points predicted), ``iterations`` sweeps (with
         ``residual``: each followed by the residual into history slot ``sweep * parties +
@@ -1132,12 +1250,12 @@ class WarpBackend(Backend):
                 chunk = max(1, sweeps // max(1, iterations))
                 for first in range(0, substeps, chunk):
                     self._configure(me, substeps=min(chunk, substeps - first), substep0=first,
-                                    iterations=iterations, sweep0=0, stepping=1, residual=0)
+                                    iterations=iterations, sweep0=0, sweeping=1, stepping=1, residual=0)
                     cmd.launch()
             else:
                 for first in range(0, iterations, sweeps):
                     self._configure(me, substeps=1, substep0=0, iterations=min(sweeps, iterations - first),
-                                    sweep0=first, stepping=0, residual=int(residual))
+                                    sweep0=first, sweeping=int(sweeping), stepping=0, residual=int(residual))
                     cmd.launch()
             return
         cmds = self._cmds[me]

@@ -36,6 +36,15 @@ def solver_with(monkeypatch, threads: int, scene: cl.Scene, **kw) -> cl.Solver:
     return cl.Solver(scene, backend="warp", device="cpu", **kw)
 
 
+def two_batches(scene: cl.Scene) -> cl.Scene:
+    """``scene`` plus a second constraint type: a plan of two batches, whose walks are
+    launched once per sweep (a plan of one batch is one launch per call)."""
+    n = scene.n
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]],
+              max_length=0.5)
+    return scene
+
+
 @pytest.mark.parametrize("method", ["central", "symbolic"])
 @pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
@@ -90,10 +99,11 @@ def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case,
         scene = build_scene(c, d)
         solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme)
         backend = solver.backend
-        # one batch (Gauss-Seidel's runs are batches of their own), and Jacobi on one thread
-        # keeps the block kernel's atomic adds: launched per sweep
+        # one batch (Gauss-Seidel's runs are batches of their own, walked per sweep), and
+        # Jacobi on one thread keeps the block kernel's atomic adds: launched per sweep
         one_batch = len([db for db in backend.batches if db.blocks]) == 1
         assert backend.whole_calls == (whole and one_batch and not (scheme == "jacobi" and threads == 1))
+        assert backend.program is None
         assert one_batch or scheme == "gauss-seidel"
         if per_launch:  # a long call: launches of 4 sweeps (their residual slots offset)
             backend.SWEEP_WORK_PER_LAUNCH = per_launch * backend.coordinates + 1
@@ -143,14 +153,56 @@ def test_a_whole_step_gives_the_bits_of_a_launch_per_sweep(monkeypatch, scheme, 
             solver.backend.SWEEP_WORK_PER_LAUNCH = per_launch * 4 * solver.backend.coordinates
         launches = count_launches(monkeypatch, solver.backend)
         runs.append(stepped(solver, scene, [1 / 60, 1 / 60, 1 / 30]))  # a new dt re-sends h
-        if solver.backend.whole_calls:  # (the seam's two sweeps and residuals: two more)
-            assert launches == [3 * (2 if per_launch else 1) + 2] * threads
+        if solver.backend.whole_calls:  # (the seam's two sweeps and two residuals: four more)
+            assert launches == [3 * (2 if per_launch else 1) + 4] * threads
     (x1, v1, r1, l1), *others = runs
     assert np.abs(v1).max() > 0 and r1[0] > 0
     for x2, v2, r2, l2 in others:
         assert np.array_equal(x1, x2) and np.array_equal(v1, v2) and r1 == r2
         for a, b in zip(l1, l2):
             assert np.array_equal(a, b) and np.abs(a).max() > 0
+
+
+def three_types(scene: cl.Scene) -> cl.Scene:
+    """``two_batches`` plus a floor under every particle (a third batch: arity 1, an
+    inequality that pushes the lower half up)."""
+    scene = two_batches(scene)
+    y = scene.positions[:, 1]
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["plane"], np.arange(scene.n)[:, None],
+              normal=[0.0, 1.0, 0.0], offset=float(np.median(y)))
+    return scene
+
+
+@pytest.mark.parametrize("threads", [2, THREADS])
+@pytest.mark.parametrize("method", ["central", "symbolic"])
+@pytest.mark.parametrize("scheme", ["colored", "jacobi"])
+@pytest.mark.parametrize("build", [two_batches, three_types])
+def test_a_plans_program_gives_the_bits_of_the_per_sweep_launches(monkeypatch, build, scheme, method, threads):
+    """Several constraint types on a team: the plan's program module runs a whole ``project``
+    and ``step`` in one launch per thread (the batches' functions in plan order), the bits of
+    each type's walk launched sweep by sweep (``WHOLE_CALLS = False``)."""
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    runs = []
+    for whole in (True, False):
+        monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
+        scene = build(build_scene(distance, 3))
+        solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme, iterations=3,
+                             substeps=2, gravity=[0.0, -9.81, 0.0], damping=0.2)
+        backend = solver.backend
+        assert len(backend.batches) == (2 if build is two_batches else 3)
+        assert (backend.program is not None) == whole and backend.whole_calls == whole
+        launches = count_launches(monkeypatch, backend)
+        history = solver.project(SWEEPS)
+        positions = scene.positions.copy()
+        if whole:
+            assert launches == [1] * threads
+        runs.append((positions, history, *stepped(solver, scene, [1 / 60, 1 / 30])))
+    (x1, h1, *rest1), (x2, h2, *rest2) = runs
+    assert np.array_equal(x1, x2) and h1 == h2 and len(h1) == SWEEPS and h1[0] > 0
+    (sx1, v1, r1, l1), (sx2, v2, r2, l2) = rest1, rest2
+    assert np.array_equal(sx1, sx2) and np.array_equal(v1, v2) and r1 == r2
+    for a, b in zip(l1, l2):
+        assert np.array_equal(a, b)
 
 
 def stepped(solver: cl.Solver, scene: cl.Scene, dts: list[float]):
@@ -185,32 +237,26 @@ def _in_a_thread(fn, seconds: float = 60.0):
     return out.get("error")
 
 
-def two_batches(scene: cl.Scene) -> cl.Scene:
-    """``scene`` plus a second constraint type: a plan of two batches, whose walks are
-    launched once per sweep (a plan of one batch is one launch per call)."""
-    n = scene.n
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]],
-              max_length=0.5)
-    return scene
-
-
-@pytest.mark.parametrize("batches", [1, 2])
+@pytest.mark.parametrize("mode", ["one batch", "program", "per sweep"])
 @pytest.mark.parametrize("failing", [0, 1])
-def test_a_failing_thread_releases_the_others(monkeypatch, failing, batches):
+def test_a_failing_thread_releases_the_others(monkeypatch, failing, mode):
     """A launch that raises on one thread (the caller's or a worker's) sets the barrier's abort
     flag: the others run through their remaining barriers, the error reaches the caller, the
-    scene is restored, and the next projection is whole.  One batch: the call's one launch
-    fails; two: the third (a later sweep's)."""
+    scene is restored, and the next projection is whole.  One batch, or two through the plan's
+    program: the call's one launch fails; two launched per sweep: the third (a later sweep's)."""
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
-    build = (lambda: build_scene(distance, 3)) if batches == 1 else (lambda: two_batches(build_scene(distance, 3)))
+    build = (lambda: build_scene(distance, 3)) if mode == "one batch" else (lambda: two_batches(build_scene(distance, 3)))
+    monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", mode != "per sweep")
     scene = build()
     start = scene.positions.copy()
     solver = solver_with(monkeypatch, 2, scene, iterations=SWEEPS)
-    assert solver.backend.parties == 2 and solver.backend.whole_calls == (batches == 1)
-    cmd = solver.backend._cmds[failing]["sweep"][0]
+    backend = solver.backend
+    assert backend.parties == 2 and backend.whole_calls == (mode != "per sweep")
+    assert (backend.program is not None) == (mode == "program")
+    cmd = backend._cmds[failing]["sweep"][0]
     launch = cmd.launch
     calls = {"n": 0}
-    fail_at = 1 if batches == 1 else 3
+    fail_at = 3 if mode == "per sweep" else 1
 
     def fails(*args, **kwargs):
         calls["n"] += 1
@@ -468,13 +514,13 @@ def test_ctrl_c_stops_a_long_whole_call_between_its_launches(monkeypatch, thread
     (150, "colored", False, 1),     # 900: one
     (3000, "jacobi", False, 4),     # Jacobi too: each instance's corrections summed by coordinate
     (3000, "gauss-seidel", False, 4),  # disjoint pairs: one run, one block, split like a color
-    (400, "colored", True, 2),      # two constraint types, launched per sweep: 2,400 per block, two
-    (400, "colored", False, 4),     # the same one type: a whole call, four
+    (400, "colored", True, 4),      # two constraint types: 2,400 per block, the plan's program, four
+    (400, "gauss-seidel", True, 2),  # the same as Gauss-Seidel's two runs, launched per sweep: two
 ])
 def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, tethers, expected):
     """The automatic count (no variable): blocks weighed by coordinates, instances x arity x d
-    (a 3D distance constraint has 6), against ``MIN_SHARE_WHOLE_CALL`` (one constraint type:
-    one launch per call) or ``MIN_SHARE`` (several: launched per sweep) and the CPUs."""
+    (a 3D distance constraint has 6), against ``MIN_SHARE_WHOLE_CALL`` (one launch per call) or
+    ``MIN_SHARE`` (serial Gauss-Seidel's runs: launched per sweep) and the CPUs."""
     monkeypatch.delenv(THREADS_ENV, raising=False)
     monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 4)
     stdlib = cl.load(plugins_dir=False, entry_points=False)
@@ -484,7 +530,10 @@ def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pai
     if tethers:
         scene.add(stdlib["tether"], pairs_of, max_length=10.0)  # a batch of its own, one color
     backend = cl.Solver(scene, scheme=scheme, backend="warp", device="cpu").backend
-    assert backend.parties == expected and backend.whole_calls == (not tethers)
+    # (several types on a team: one launch per call too, through the plan's program)
+    runs = scheme == "gauss-seidel" and tethers
+    assert backend.parties == expected and backend.whole_calls == (not runs)
+    assert (backend.program is not None) == (tethers and not runs)
 
 
 def test_serial_batches_do_not_count_and_blocks_are_averaged(monkeypatch):
