@@ -51,11 +51,11 @@ two threads break even at about 270 instances per color and are 1.3x faster at 4
 ``cloth`` scene's mix of distance and dihedral (12 coordinates an instance) they are 1.05-1.1x
 faster at 1,430 coordinates per block and 1.3-1.4x at 2,600.  The hand-off costs a few
 microseconds of Python per launch and thread, the barrier about 0.1 us.  This is the share
-for plans launched once per sweep (several constraint types)."""
+for plans launched once per sweep (serial Gauss-Seidel's runs)."""
 
 MIN_SHARE_WHOLE_CALL = 576
-"""The same when a whole ``project``/``step`` is one launch per thread (a plan of one
-constraint type on the CPU, ``WarpBackend.whole_calls``): only the in-kernel barriers remain,
+"""The same when a whole ``project``/``step`` is one launch per thread (every CPU plan but
+serial Gauss-Seidel's runs, ``WarpBackend.whole_calls``): only the in-kernel barriers remain,
 0.1-1.5 us each on this 2-vCPU VM depending on where the host runs its vCPUs (96 3D distance
 constraints; two threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
 two, the slower of two sittings (docs/performance.md): 16x16 (116 instances per color)

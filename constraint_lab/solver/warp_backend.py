@@ -22,7 +22,9 @@ kernels:
   a gather that sums them per coordinate in instance order.  A plan of one batch on the CPU
   runs a whole ``project`` or ``step`` in one walk launch per thread (its ``Program``
   argument: substeps, prediction, sweeps, residuals, velocities), so a team's threads are not
-  handed back to Python between sweeps.  On CUDA it is serial Gauss-Seidel, one thread
+  handed back to Python between sweeps; a plan of several batches on a team does the same
+  through a program module of its own (:func:`plan_source`: one kernel calling each batch's
+  ``sweep_span_<method>`` in plan order).  On CUDA it is serial Gauss-Seidel, one thread
   walking a batch in its exact order (the reference order at compiled speed).
 
 One module (compiled once per machine, then served from Warp's kernel cache) holds every
