@@ -1077,10 +1077,12 @@ class WarpBackend(Backend):
         """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):
         replaying a recorded launch skips packing its arguments, which for a launch per color
         costs as much as a small color's work.  Only ``inv_dt2`` (per refresh), the step's
-        scalars (per step) and the residual's slot (per sweep) change afterwards.
+        scalars (per step), the residual's slot (per sweep) and a whole call's ``Program``
+        (per call, :meth:`_configure`) change afterwards.
 
         ``self._cmds[me]`` is what thread ``me`` launches, by role: ``sweep`` (in order),
-        ``apply`` (Jacobi), ``residual``, ``predict``, ``velocities``."""
+        ``apply`` (Jacobi), ``residual``, ``predict``, ``velocities``; with whole calls
+        (``self.whole_calls``) ``sweep`` is the one launch, also in ``self._whole[me]``."""
         wp, dev, parties = self.wp, self.device, self.parties
         team = [self.sync, parties, self.yield_fn]
         simultaneous = int(self.plan.scheme.simultaneous)
