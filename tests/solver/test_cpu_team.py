@@ -37,8 +37,8 @@ def solver_with(monkeypatch, threads: int, scene: cl.Scene, **kw) -> cl.Solver:
 
 
 def two_batches(scene: cl.Scene) -> cl.Scene:
-    """``scene`` plus a second constraint type: a plan of two batches, whose walks are
-    launched once per sweep (a plan of one batch is one launch per call)."""
+    """``scene`` plus a second constraint type: a plan of two batches (on a team, one launch
+    per call through the plan's program module; on one thread, each walk per sweep)."""
     n = scene.n
     scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]],
               max_length=0.5)
@@ -90,8 +90,8 @@ def test_threads_step_the_same_bits_as_one_thread(monkeypatch, scheme):
 def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case, scheme, method, threads):
     """A plan of one batch on the CPU: ``project`` is one walk launch per thread (its Program
     loops over the sweeps and the residuals), the same bits as the walk launched sweep by
-    sweep from Python (``WarpBackend.WHOLE_CALLS = False``, how plans of several batches
-    run)."""
+    sweep from Python (``WarpBackend.WHOLE_CALLS = False``, how serial Gauss-Seidel's runs,
+    and several constraint types on one thread, run)."""
     c, d = case
     runs = []
     for whole, per_launch in ((True, None), (True, 4), (False, None)):
