@@ -163,6 +163,15 @@ def test_a_whole_step_gives_the_bits_of_a_launch_per_sweep(monkeypatch, scheme, 
             assert np.array_equal(a, b) and np.abs(a).max() > 0
 
 
+def a_serial_batch(scene: cl.Scene) -> cl.Scene:
+    """``scene`` plus tethers that all share particle 1: colors of one instance each, a batch
+    walked serially on thread 0 while the others wait (colored), beside the distance batch."""
+    n = scene.n
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [1, n - 2], [1, n - 3]],
+              max_length=0.5)
+    return scene
+
+
 def three_types(scene: cl.Scene) -> cl.Scene:
     """``two_batches`` plus a floor under every particle (a third batch: arity 1, an
     inequality that pushes the lower half up)."""
@@ -176,7 +185,7 @@ def three_types(scene: cl.Scene) -> cl.Scene:
 @pytest.mark.parametrize("threads", [2, THREADS])
 @pytest.mark.parametrize("method", ["central", "symbolic"])
 @pytest.mark.parametrize("scheme", ["colored", "jacobi"])
-@pytest.mark.parametrize("build", [two_batches, three_types])
+@pytest.mark.parametrize("build", [two_batches, three_types, a_serial_batch])
 def test_a_plans_program_gives_the_bits_of_the_per_sweep_launches(monkeypatch, build, scheme, method, threads):
     """Several constraint types on a team: the plan's program module runs a whole ``project``
     and ``step`` in one launch per thread (the batches' functions in plan order), the bits of
@@ -189,7 +198,8 @@ def test_a_plans_program_gives_the_bits_of_the_per_sweep_launches(monkeypatch, b
         solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme, iterations=3,
                              substeps=2, gravity=[0.0, -9.81, 0.0], damping=0.2)
         backend = solver.backend
-        assert len(backend.batches) == (2 if build is two_batches else 3)
+        assert len(backend.batches) == (3 if build is three_types else 2)
+        assert any(db.serial for db in backend.batches) == (build is a_serial_batch and scheme == "colored")
         assert (backend.program is not None) == whole and backend.whole_calls == whole
         launches = count_launches(monkeypatch, backend)
         history = solver.project(SWEEPS)
