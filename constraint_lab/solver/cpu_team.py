@@ -54,8 +54,9 @@ microseconds of Python per launch and thread, the barrier about 0.1 us.  This is
 for plans launched once per sweep (serial Gauss-Seidel's runs)."""
 
 MIN_SHARE_WHOLE_CALL = 576
-"""The same when a whole ``project``/``step`` is one launch per thread (every CPU plan but
-serial Gauss-Seidel's runs, ``WarpBackend.whole_calls``): only the in-kernel barriers remain,
+"""The same when a whole ``project``/``step`` can be one launch per thread (every CPU plan but
+serial Gauss-Seidel's runs, ``WarpBackend.whole_calls``; with one thread some still launch
+per sweep, at no hand-off cost): only the in-kernel barriers remain,
 0.1-1.5 us each on this 2-vCPU VM depending on where the host runs its vCPUs (96 3D distance
 constraints; two threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
 two, the slower of two sittings (docs/performance.md): 16x16 (116 instances per color)

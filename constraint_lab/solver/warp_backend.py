@@ -28,7 +28,9 @@ kernels:
   walking a batch in its exact order (the reference order at compiled speed).
 
 One module (compiled once per machine, then served from Warp's kernel cache) holds every
-method and scheme.  Everything is float64.
+method and scheme; a program module, one per sequence of constraint modules, dimension and
+method, is compiled the first time a plan of several types runs on a CPU team.  Everything
+is float64.
 
 The generated source is written to a real file (Warp reads a kernel's source) under
 :func:`source_folder` and is deterministic per (constraint, dimension): Warp's on-disk kernel
@@ -583,7 +585,7 @@ def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
     (``run.stepping``) the velocities.  A barrier after every
     stage: the next reads what every thread wrote."""
     def each(fmt: str) -> list[str]:
-        return [fmt.format(m=b.module, s=b.suffix, spans=b.spans, own=b.own, k=b.k) for b in batches]
+        return [fmt.format(m=b.module, s=b.suffix, k=b.k) for b in batches]
 
     sync = "barrier(sync, parties, yield_fn)"
     lines = [
@@ -595,8 +597,8 @@ def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
         "            predict_at(k, run.x, run.v, run.x_prev, run.kick, run.movable, run.decay, run.damped, run.h)",
         f"        {sync}",
         "    for sweep in range(run.iterations):",
+        "        if run.sweeping != 0:",
     ]
-    lines.append("        if run.sweeping != 0:")
     for b in batches:
         s = b.suffix
         lines += [f"            for b in range({b.spans}.shape[0]):",
@@ -944,15 +946,16 @@ class WarpBackend(Backend):
     GRADIENTS = FD_KERNELS + (EXACT_METHOD,)
     """The gradient methods this backend runs (no complex step: Warp has no complex type)."""
     WHOLE_CALLS = True
-    """A plan of one batch on the CPU runs a whole ``project``/``step`` in one walk launch per
-    thread; ``False`` launches it once per sweep, as plans of several batches are (kept for
-    A/B checks: the two give the same bits)."""
+    """On the CPU a whole ``project``/``step`` is one launch per thread (a one-batch plan's
+    walk, or several batches' program on a team); ``False`` launches every walk sweep by
+    sweep, as serial Gauss-Seidel's runs are (kept for A/B checks: the same bits; it also
+    picks the thread count by ``MIN_SHARE`` instead of ``MIN_SHARE_WHOLE_CALL``)."""
     SWEEP_WORK_PER_LAUNCH = 2_000_000
     """A long whole call is cut into launches of about this many coordinate-sweeps (its
     instances x arity x d, times its sweeps: 4-100 ms of work for distance to dihedral
-    constraints), each covering whole sweeps (substeps for ``step``): between them Python
-    runs, so Ctrl-C still stops a long projection, and the hand-off (~20 us) stays far
-    below the work."""
+    constraints), each covering whole sweeps (at least one whole substep for ``step``):
+    between them Python runs, so Ctrl-C stops a long projection after the launch it came in
+    (every thread: the abort flag), and the hand-off (~20 us) stays far below the work."""
 
     @classmethod
     def check_device(cls, device: Any) -> str:
@@ -995,16 +998,19 @@ class WarpBackend(Backend):
         # the substeps and sweeps): the team's threads then meet only at in-kernel barriers.
         # Returning to Python after every sweep costs a team of two ~20 us a sweep (each
         # thread's launch in turn, under the GIL), a quarter of the 64x64 cloth's
-        # exact-gradient sweep (docs/performance.md).  One batch: its module's walk kernel;
-        # several on a team: the plan's program module (below); serial Gauss-Seidel's runs,
-        # batches of their own, are launched per sweep.
+        # exact-gradient sweep (docs/performance.md).  One batch: its module's walk kernel.
+        # Several, on a team: the plan's program module (a kernel of its own calling the
+        # batches' functions, for this gradient method only).  Per sweep: serial Gauss-Seidel's
+        # runs (batches of their own: a program per run count, walked by one thread anyway),
+        # several batches on one thread (~5 us a launch, less than compiling one more module)
+        # and Jacobi on one thread (the block kernel's atomic adds).
         walked = [db for db in self.batches if db.blocks]
-        whole = bool(self.WHOLE_CALLS and self.cpu and walked and (len(walked) == 1 or not plan.scheme.serial))
+        one_launch = bool(self.WHOLE_CALLS and self.cpu and walked and (len(walked) == 1 or not plan.scheme.serial))
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
         # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
         # one launch per block, one thread per instance.
         blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
-        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=whole)
+        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=one_launch)
                         if self.cpu else 1)
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
         self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
@@ -1021,16 +1027,10 @@ class WarpBackend(Backend):
         self.inv_mass = wp.zeros(plan.n, dtype=wp.float64, device=dev)
         self._jacobi_arrays(plan.scheme.simultaneous, size)
         self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
-        # Several batches on a team: a program module of its own for the plan (the batches'
-        # functions compiled into one kernel, for this gradient method only) makes whole calls
-        # too.  One thread keeps the per-sweep walks: its returns to Python cost ~5 us a launch,
-        # less than compiling one more module the first time; so does serial Gauss-Seidel,
-        # whose runs are batches (one module per run count) walked by one thread anyway.
-        several = whole and len(walked) > 1 and self.parties > 1
+        several = one_launch and len(walked) > 1 and self.parties > 1
         self.program = (load_source(plan_source([db.module.__name__ for db in walked], gradient, plan.d),
                                     f"program_{len(walked)}b_{gradient}") if several else None)
-        # (Jacobi on one CPU thread keeps the block kernel and its atomic adds: per sweep)
-        self.whole_calls = several or (whole and len(walked) == 1 and self._walks(walked[0]))
+        self.whole_calls = several or (one_launch and len(walked) == 1 and self._walks(walked[0]))
         self.coordinates = sum(db.size * db.module.N for db in self.batches)  # one sweep's
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
@@ -1087,85 +1087,99 @@ class WarpBackend(Backend):
         team = [self.sync, parties, self.yield_fn]
         simultaneous = int(self.plan.scheme.simultaneous)
         size = self.x.shape[0]
-        steps = self.steps
 
         def record(kernel, dim, inputs):
             return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True)
 
-        self._spans = []  # the device arrays the recorded walks point at
+        self._kept = []  # the device arrays and structs the recorded launches point at
         self._cmds = []
-        self._whole = []  # per thread, its whole-call launch: [launch, Program, fields]
+        self._whole = []  # per thread, its whole-call launch and Program: (launch, run)
         walked = [db for db in self.batches if db.blocks]
         no_ints = wp.zeros(1, dtype=wp.int32, device=dev)
 
-        def program(module, me: int, whole, batches) -> tuple[Any, dict]:
-            # one sweep (the per-sweep walks), or what _configure sets for a whole call
-            run = module.Program()
-            fields = {"substeps": 1, "substep0": 0, "iterations": 1, "sweep0": 0, "sweeping": 1,
-                      "stepping": 0, "residual": 0, "decay": 1.0, "damped": 0, "h": 1.0,
-                      "gather": int(self.whole_calls and self.gather)}
-            for name, value in fields.items():
+        def kept(value):
+            self._kept.append(value)
+            return value
+
+        def program(module, me: int, coords, batches):
+            # thread me's Program: one sweep (a per-sweep walk keeps it), or set per call
+            # (_configure) for a whole call
+            run = kept(module.Program())
+            for name, value in {**self._call_fields(1, 1), "decay": 1.0, "damped": 0, "h": 1.0}.items():
                 setattr(run, name, value)
-            run.me, run.coords = me, whole
-            run.shares = wp.array([share(0, db.size, me, parties) for db in batches], dtype=wp.vec2i, device=dev)
+            # a whole call's Jacobi gathers in its launch (through the plan's acc: a one-batch
+            # plan's own corrections are all of acc, other batches being empty)
+            run.gather = int(self.whole_calls and self.gather)
+            run.me, run.coords = me, coords
+            run.shares = kept(wp.array([share(0, db.size, me, parties) for db in batches], dtype=wp.vec2i,
+                                       device=dev))
             run.history, run.x, run.v, run.x_prev, run.kick, run.movable = (
                 self.history, self.x, self.v, self.x_prev, self.kick, self.movable)
             run.first, run.source = (self.first, self.source) if self.gather else (no_ints, no_ints)
-            return run, fields
+            return run
 
         def spans_of(db, me: int):
-            spans = wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev)
-            self._spans.append(spans)
-            return spans
+            return kept(wp.array(db.spans(me, parties), dtype=wp.vec2i, device=dev))
 
         for me in range(parties):
             cmds = {"sweep": [], "apply": [], "residual": [], "predict": [], "velocities": []}
-            whole = wp.vec2i(*share(0, size, me, parties))
+            coords = wp.vec2i(*share(0, size, me, parties))
             if self.program is not None:  # several batches, one launch per call: the plan's program
-                run, fields = program(self.program, me, whole, walked)
+                run = program(self.program, me, coords, walked)
                 per_batch = [[spans_of(db, me), db.idx, db.prm, db.comp, db.lam, db.scale,
                               db.own if self.gather else self.acc] for db in walked]
                 cmd = record(self.program.walk, 1, [simultaneous, *team, self.points, self.inv_mass, self.inv_dt2,
                                                     self.rel, self.scaled, self.acc,
                                                     *[a for arrays in per_batch for a in arrays], run])
                 cmds["sweep"].append(cmd)
-                self._whole.append([cmd, run, fields])
-            for db in walked if self.program is None else []:  # block after block, in order
-                if self._walks(db):
-                    own = db.own if self.gather else self.acc
-                    run, fields = program(db.module, me, whole, [db])
-                    cmd = record(db.walk, 1, [simultaneous, spans_of(db, me), *team, *self._inputs(db), own, run])
-                    cmds["sweep"].append(cmd)
-                    if self.whole_calls:
-                        self._whole.append([cmd, run, fields])
-                else:
-                    cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
-                                      for offset, count in db.blocks]
-            for db in self.batches if self.program is None else []:  # (a program has its own)
-                if not db.size:
-                    continue
-                if self.cpu:
-                    cmds["residual"].append(record(db.module.violation_walk, 1, [
-                        wp.vec2i(*share(0, db.size, me, parties)), *team, self.points, db.idx, db.prm,
-                        self.history, 0]))
-                else:
-                    cmds["residual"].append(record(db.module.violation, db.size,
-                                                   [self.points, db.idx, db.prm, self.history, 0]))
-            if size:
-                state = [self.x, self.v, self.x_prev, self.kick, self.movable, 1.0, 0, 1.0]
-                if self.cpu:
-                    cmds["predict"].append(record(steps.predict_walk, 1, [whole, *team, *state]))
-                    cmds["velocities"].append(record(steps.velocities_walk, 1,
-                                                     [whole, *team, self.x, self.v, self.x_prev, 1.0]))
-                else:
-                    cmds["predict"].append(record(steps.predict, size, state))
-                    cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
-                if self.gather and not self.whole_calls:  # a CPU team's Jacobi (a whole call gathers itself)
-                    cmds["apply"].append(record(steps.gather_walk, 1, [whole, *team, self.x, self.first,
-                                                                        self.source, self.acc]))
-                elif simultaneous:  # Jacobi's atomic sums (CUDA, one CPU thread)
-                    cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
+                self._whole.append((cmd, run))
+            else:
+                for db in walked:  # block after block, in order
+                    if self._walks(db):
+                        own = db.own if self.gather else self.acc
+                        run = program(db.module, me, coords, [db])
+                        cmd = record(db.walk, 1, [simultaneous, spans_of(db, me), *team, *self._inputs(db), own, run])
+                        cmds["sweep"].append(cmd)
+                        if self.whole_calls:
+                            self._whole.append((cmd, run))
+                    else:
+                        cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
+                                          for offset, count in db.blocks]
+            if not self.whole_calls:  # (a whole call's one launch does all of these)
+                self._record_steps(cmds, me, coords, record)
             self._cmds.append(cmds)
+
+    def _record_steps(self, cmds: dict, me: int, coords, record) -> None:
+        """The launches around the sweeps of a call launched per sweep: the residual, the
+        prediction and velocities of a step, Jacobi's apply."""
+        wp, parties, size = self.wp, self.parties, self.x.shape[0]
+        team = [self.sync, parties, self.yield_fn]
+        steps = self.steps
+        for db in self.batches:
+            if not db.size:
+                continue
+            if self.cpu:
+                cmds["residual"].append(record(db.module.violation_walk, 1, [
+                    wp.vec2i(*share(0, db.size, me, parties)), *team, self.points, db.idx, db.prm,
+                    self.history, 0]))
+            else:
+                cmds["residual"].append(record(db.module.violation, db.size,
+                                               [self.points, db.idx, db.prm, self.history, 0]))
+        if not size:
+            return
+        state = [self.x, self.v, self.x_prev, self.kick, self.movable, 1.0, 0, 1.0]
+        if self.cpu:
+            cmds["predict"].append(record(steps.predict_walk, 1, [coords, *team, *state]))
+            cmds["velocities"].append(record(steps.velocities_walk, 1,
+                                             [coords, *team, self.x, self.v, self.x_prev, 1.0]))
+        else:
+            cmds["predict"].append(record(steps.predict, size, state))
+            cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
+        if self.gather:  # a CPU team's Jacobi
+            cmds["apply"].append(record(steps.gather_walk, 1, [coords, *team, self.x, self.first,
+                                                                self.source, self.acc]))
+        elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA, one CPU thread)
+            cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
 
     def _walks(self, db) -> bool:
         """Whether batch ``db`` is projected by walk kernels: every batch on the CPU (Jacobi
@@ -1245,22 +1259,28 @@ class WarpBackend(Backend):
         """Thread ``me``'s part of a call: ``substeps`` times (with ``stepping``: the
         multipliers cleared and the points predicted), ``iterations`` sweeps (with
         ``residual``: each followed by the residual into history slot ``sweep * parties +
-        me``), then (``stepping``) the velocities.  A one-batch plan on the CPU: all in its
-        walk's one launch."""
+        me``; without ``sweeping`` only the residual), then (``stepping``) the velocities.
+        With whole calls all in one launch (a long call in several: ``SWEEP_WORK_PER_LAUNCH``,
+        whole substeps for a step); else launched sweep by sweep.  A thread stops launching
+        once another failed or Ctrl-C came (the barrier's abort flag): the call raises."""
+        def aborted() -> bool:
+            return self.parties > 1 and bool(self._sync_host[2])
+
         if self.whole_calls:
             cmd = self._whole[me][0]
             sweeps = max(1, self.SWEEP_WORK_PER_LAUNCH // max(1, self.coordinates))  # per launch
             if stepping:
                 chunk = max(1, sweeps // max(1, iterations))
-                for first in range(0, substeps, chunk):
-                    self._configure(me, substeps=min(chunk, substeps - first), substep0=first,
-                                    iterations=iterations, sweep0=0, sweeping=1, stepping=1, residual=0)
-                    cmd.launch()
+                launches = [self._call_fields(min(chunk, substeps - first), iterations, substep0=first,
+                                              stepping=True) for first in range(0, substeps, chunk)]
             else:
-                for first in range(0, iterations, sweeps):
-                    self._configure(me, substeps=1, substep0=0, iterations=min(sweeps, iterations - first),
-                                    sweep0=first, sweeping=int(sweeping), stepping=0, residual=int(residual))
-                    cmd.launch()
+                launches = [self._call_fields(1, min(sweeps, iterations - first), sweep0=first, sweeping=sweeping,
+                                              residual=residual) for first in range(0, iterations, sweeps)]
+            for fields in launches:
+                if aborted():
+                    return
+                self._configure(me, **fields)
+                cmd.launch()
             return
         cmds = self._cmds[me]
         for substep in range(substeps):
@@ -1271,21 +1291,29 @@ class WarpBackend(Backend):
                     self.reset()
                 cmds["predict"][0].launch()
             for sweep in range(iterations):
+                if aborted():
+                    return
                 self._sweep(me)
                 if residual:
                     self._residual(me, sweep)
             if stepping:
                 cmds["velocities"][0].launch()
 
+    @staticmethod
+    def _call_fields(substeps: int, iterations: int, *, substep0: int = 0, sweep0: int = 0,
+                     sweeping: bool = True, stepping: bool = False, residual: bool = False) -> dict:
+        """The ``Program`` fields of one launch of a call (``me``, the shares, the arrays and
+        ``gather`` are set when recorded; ``decay``, ``damped`` and ``h`` per step)."""
+        return {"substeps": substeps, "substep0": substep0, "iterations": iterations, "sweep0": sweep0,
+                "sweeping": int(sweeping), "stepping": int(stepping), "residual": int(residual)}
+
     def _configure(self, me: int, **fields) -> None:
-        """Set fields of thread ``me``'s whole-call Program (re-sent only when one changed)."""
-        cmd, run, now = self._whole[me]
-        changed = {name: value for name, value in fields.items() if now[name] != value}
-        if changed:
-            for name, value in changed.items():
-                setattr(run, name, value)
-            now.update(changed)
-            cmd.set_param_by_name("run", run)
+        """Write ``fields`` into thread ``me``'s whole-call Program, every call (nothing is
+        cached: an interrupted call cannot leave one thread's Program behind the others')."""
+        cmd, run = self._whole[me]
+        for name, value in fields.items():
+            setattr(run, name, value)
+        cmd.set_param_by_name("run", run)
 
     def _sweep(self, me: int = 0) -> None:
         if self.whole_calls:
@@ -1304,9 +1332,8 @@ class WarpBackend(Backend):
             self.history = self.wp.zeros(n * self.parties, dtype=self.wp.float64, device=self.device)
             for cmd in self._all("residual"):
                 cmd.set_param_by_name("out", self.history)
-            for cmd, run, _ in self._whole:
-                run.history = self.history
-                cmd.set_param_by_name("run", run)
+            for me in range(len(self._whole)):
+                self._configure(me, history=self.history)
 
     def _residual(self, me: int, sweep: int) -> None:
         for cmd in self._cmds[me]["residual"]:  # one slot per thread and sweep

@@ -491,17 +491,20 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
+@pytest.mark.parametrize("whole", [True, False])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_ctrl_c_stops_a_long_whole_call_between_its_launches(monkeypatch, threads):
-    """A whole call is cut into launches of about ``SWEEP_WORK_PER_LAUNCH`` coordinate-sweeps:
-    Ctrl-C during a projection of a million sweeps (here 10 a launch) stops it at the end of
-    the launch it came in, the scene keeps its positions, and the solver still works."""
+def test_ctrl_c_stops_a_long_call_between_its_launches(monkeypatch, threads, whole):
+    """A whole call is cut into launches of about ``SWEEP_WORK_PER_LAUNCH`` coordinate-sweeps
+    (here 10 sweeps a launch; launched per sweep: one): Ctrl-C during a projection of a
+    million sweeps stops every thread at the end of the launch it is in (the others see the
+    abort flag), the scene keeps its positions, and the solver still works."""
+    monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
     scene = build_scene(distance, 3)
     start = scene.positions.copy()
     solver = solver_with(monkeypatch, threads, scene)
     backend = solver.backend
-    assert backend.whole_calls and backend.parties == threads
+    assert backend.whole_calls == whole and backend.parties == threads
     backend.SWEEP_WORK_PER_LAUNCH = 10 * backend.coordinates
     launches = count_launches(monkeypatch, backend)
     timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
@@ -511,7 +514,8 @@ def test_ctrl_c_stops_a_long_whole_call_between_its_launches(monkeypatch, thread
             solver.project(10**6)
     finally:
         timer.cancel()
-    assert 1 < launches[0] < 10**5  # between two of its 100,000 launches, not after all
+    total = 10**5 if whole else 10**6
+    assert all(1 < n < total for n in launches)  # every thread between two of its launches
     assert np.array_equal(scene.positions, start)
     reference = build_scene(distance, 3)
     assert solver.project(SWEEPS) == solver_with(monkeypatch, 1, reference).project(SWEEPS)
