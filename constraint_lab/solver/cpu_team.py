@@ -56,9 +56,9 @@ for plans launched once per sweep (serial Gauss-Seidel's runs)."""
 MIN_SHARE_WHOLE_CALL = 576
 """The same when a whole ``project``/``step`` can be one launch per thread (every CPU plan but
 serial Gauss-Seidel's runs, ``WarpBackend.whole_calls``; with one thread some still launch
-per sweep, at no hand-off cost): only the in-kernel barriers remain,
-0.1-1.5 us each on this 2-vCPU VM depending on where the host runs its vCPUs (96 3D distance
-constraints; two threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
+per sweep, at no hand-off cost): only the in-kernel barriers remain, 0.1-1.5 us each on
+this 2-vCPU VM depending on where the host runs its vCPUs (96 3D distance constraints; two
+threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
 two, the slower of two sittings (docs/performance.md): 16x16 (116 instances per color)
 central 0.70 -> 0.60 ms, symbolic 0.33 -> 0.41; 24x24 (270) central 1.57 -> 1.08, symbolic
 0.72 -> 0.63."""
