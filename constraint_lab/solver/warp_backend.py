@@ -789,9 +789,39 @@ def gather_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yi
 _MODULES: dict[str, Any] = {}
 
 
+SLP_DEPTH_FLAG = "-mllvm=-slp-recursion-max-depth="
+"""The LLVM option that bounds how deep the SLP vectorizer follows one tree of operations."""
+
+
+def cpu_compiler_flags(configured: str | None) -> str | None:
+    """The CPU compiler flags of a generated module, from Warp's configured ones
+    (``wp.config.cpu_compiler_flags``), or ``None`` to inherit them unchanged.
+
+    Warp's default caps the SLP vectorizer's depth at 4 (LLVM's default is 12).  That cap
+    keeps the finite differences of a generated kernel apart: each perturbed evaluation of
+    ``C`` is a tree deeper than 4, so LLVM packs them two by two (``vsqrtpd xmm``) instead of
+    across all of them.  Lifting it for our modules makes colored central 7 % faster on the
+    3D cloth, does not change the compile time, and cannot change a bit: SLP packs
+    operations, it never reorders them (docs/performance.md).  Only that one flag of Warp's
+    default string is replaced; any other string (a user's own, or ``None``) is kept as is.
+    An explicit depth in every module we compile also keeps LLVM's process-wide option state
+    from leaking into the next module.
+
+    >>> cpu_compiler_flags("-march=native -mllvm=-slp-recursion-max-depth=4")
+    '-march=native -mllvm=-slp-recursion-max-depth=12'
+    >>> cpu_compiler_flags("-march=native") is None
+    True
+    """
+    capped = f"{SLP_DEPTH_FLAG}4"
+    if not isinstance(configured, str) or capped not in configured.split():
+        return None
+    return " ".join(f"{SLP_DEPTH_FLAG}12" if flag == capped else flag for flag in configured.split())
+
+
 def load_source(source: str, stem: str):
     """Import generated source as a module of its own (written once, atomically, to a file
-    named after its hash: Warp reads a kernel's source from its file)."""
+    named after its hash: Warp reads a kernel's source from its file), compiled with
+    :func:`cpu_compiler_flags`."""
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
     name = f"cl_warp_{stem}_{digest}"
     if name in _MODULES:
@@ -812,6 +842,10 @@ def load_source(source: str, stem: str):
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # Warp looks a kernel's module up by name
     spec.loader.exec_module(module)
+    wp = warp_module()
+    flags = cpu_compiler_flags(getattr(wp.config, "cpu_compiler_flags", None))
+    if flags is not None:
+        wp.set_module_options({"cpu_compiler_flags": flags}, module=name)
     _MODULES[name] = module
     return module
 

@@ -373,6 +373,39 @@ def test_kernels_take_1d_arrays_and_no_runtime_isfinite(compiled, case):
     assert "wp.isfinite(" not in Path(module.__file__).read_text()
 
 
+@pytest.mark.parametrize("configured, ours", [
+    ("-march=native -mllvm=-slp-recursion-max-depth=4 -mllvm=-undef-reg-clearance=4294967295",
+     "-march=native -mllvm=-slp-recursion-max-depth=12 -mllvm=-undef-reg-clearance=4294967295"),
+    ("-march=native", None),  # a user's own flags: inherited as they are
+    ("-march=native -mllvm=-slp-recursion-max-depth=8", None),
+    ("", None),  # the generic CPU target
+    (None, None),
+])
+def test_generated_modules_lift_only_warps_slp_depth_cap(configured, ours):
+    from constraint_lab.solver.warp_backend import cpu_compiler_flags
+
+    assert cpu_compiler_flags(configured) == ours
+
+
+def test_every_generated_module_is_compiled_with_our_cpu_flags(compiled, monkeypatch):
+    """Constraint modules, the steps module and program modules all go through
+    ``load_source``: each carries the flags of ``cpu_compiler_flags`` (Warp's default with the
+    SLP depth lifted), and a user's own ``wp.config.cpu_compiler_flags`` is left to apply."""
+    from constraint_lab.solver import warp_backend as wb
+
+    configured = wp.config.cpu_compiler_flags  # what this session's modules are built with
+    c, d = CASES[0]
+    built = wb.constraint_module(c, d)
+    assert wp.get_module(built.__name__).options.get("cpu_compiler_flags") == wb.cpu_compiler_flags(configured)
+    default = "-march=native -mllvm=-slp-recursion-max-depth=4"
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", default)
+    module = wb.load_source("import warp as wp\n\nX = 1\n", "test_flags_default")
+    assert wp.get_module(module.__name__).options["cpu_compiler_flags"] == wb.cpu_compiler_flags(default)
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native")
+    module = wb.load_source("import warp as wp\n\nX = 2\n", "test_flags_own")
+    assert wp.get_module(module.__name__).options.get("cpu_compiler_flags") is None
+
+
 def test_empty_scene_and_zero_iterations(compiled):
     scene = cl.Scene(np.zeros((0, 3)))
     solver = cl.Solver(scene, backend="warp", device="cpu")
