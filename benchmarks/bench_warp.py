@@ -29,7 +29,9 @@ Warp rows run on one CPU thread (``CONSTRAINT_LAB_WARP_THREADS=1``, as the refer
 and the colored central and symbolic rows once more with the backend's own team of threads
 (``solver.cpu_team``: every core, by the size of the colors).  Targets: colored
 central on warp >= 5x faster than numpy's colored central and <= 1.5x the analytic kernel;
-symbolic <= 1.2x; serial gauss-seidel on warp <= 3x warp colored.
+symbolic <= 1.2x; serial gauss-seidel on warp <= 3x warp colored.  Memory O(constraints):
+the bytes of the Warp arrays a solver holds, per constraint, printed per size (the same at
+every size); that a call allocates none is ``test_sweeps_and_steps_allocate_nothing_on_warp``.
 
     python benchmarks/bench_warp.py [--sizes 64 256] [--sweeps 20] [--repeats 5] [--compile] [--jax]
 """
@@ -199,6 +201,27 @@ class JaxColored:
         return np.asarray(self._run(start).block_until_ready())
 
 
+def held_bytes(root) -> int:
+    """Bytes of the Warp arrays that ``root`` holds (its attributes, and theirs, through lists,
+    tuples, dicts and structs), each array once and only those that own their memory: what
+    a solver keeps on the device (a view of a numpy array or of another Warp array is free)."""
+    seen, total, todo = set(), 0, [root]
+    while todo:
+        obj = todo.pop()
+        if id(obj) in seen or isinstance(obj, (str, bytes, int, float, np.ndarray, type)):
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, wp.array):
+            total += obj.capacity if obj.deleter is not None else 0
+        elif isinstance(obj, dict):
+            todo.extend(obj.values())
+        elif isinstance(obj, (list, tuple, set)):
+            todo.extend(obj)
+        elif hasattr(obj, "__dict__") and type(obj).__module__.startswith(("constraint_lab", "cl_warp", "warp")):
+            todo.extend(vars(obj).values())
+    return total
+
+
 def timed(fn, rounds: list[float]) -> None:
     """Wall-clock time (the team of CPU threads works in parallel: its CPU time is the sum of
     its threads').  Run it on a quiet machine; the load average is printed at the start."""
@@ -225,7 +248,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
             os.environ[THREADS_ENV] = threads
         solver = cl.Solver(scene, gradient=gradient, scheme=scheme, backend=backend, **kw)
         os.environ.pop(THREADS_ENV, None)
-        out = {"threads": getattr(solver.backend, "parties", 1)}
+        out = {"threads": getattr(solver.backend, "parties", 1), "solver": solver}
 
         def project():
             scene.positions[...] = start
@@ -291,6 +314,10 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
             res = f"  {out['residual']:.2e}" if col == "project" else ""
             print(f"{name + ' | ' + col:44s} {t * 1e3:9.2f} {t / ci * 1e9:8.1f} {t / t_ref:7.2f}{res}")
     scene.positions[...] = start
+    team_central = next(name for name in impls if name.startswith("warp colored central x"))
+    for name in ("warp colored central", team_central):  # O(constraints): the same bytes at every size
+        held = held_bytes(impls[name][2]["solver"].backend)
+        print(f"device memory held by {name}: {held / 2**20:.2f} MiB, {held / k:.0f} bytes per constraint")
     print(f"reference final residual {max(np.abs(np.linalg.norm(ref_x[c[:, 0]] - ref_x[c[:, 1]], axis=1) - np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1)).max() for c in colors):.2e}")
 
     def ratio(a, b):

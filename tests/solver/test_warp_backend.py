@@ -406,6 +406,71 @@ def test_every_generated_module_is_compiled_with_our_cpu_flags(compiled, monkeyp
     assert wp.get_module(module.__name__).options.get("cpu_compiler_flags") is None
 
 
+def _grid_scene(n: int) -> cl.Scene:
+    """An n x n 3D cloth of structural distance constraints, perturbed, one corner pinned."""
+    g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
+    x = np.concatenate([g, np.zeros((len(g), 1))], axis=1)
+    x += np.random.default_rng(0).normal(scale=0.05, size=x.shape)
+    inv_mass = np.ones(len(x))
+    inv_mass[0] = 0.0
+    scene = cl.Scene(x, inv_mass=inv_mass)
+    idx = np.arange(n * n).reshape(n, n)
+    distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
+    scene.add(distance, np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1), compliance=1e-6)
+    scene.add(distance, np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1))
+    return scene
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_sweeps_and_steps_allocate_nothing_on_warp(scheme, threads, monkeypatch):
+    """Issue 12's "no per-sweep allocation": once a solver has run its longest call, a call
+    allocates no Warp memory (the scene's numpy arrays are copied in and out through views),
+    and ten times the sweeps or the steps retain no more Python memory (the per-sweep launches
+    of one thread and of a team, the whole calls, Jacobi's gather and the residual history
+    included).  The peak is not compared: a returned history holds a float per sweep, and
+    Warp leaves each launch's ctypes arguments to the garbage collector."""
+    import gc
+    import tracemalloc
+
+    from constraint_lab.solver.cpu_team import THREADS_ENV
+
+    monkeypatch.setenv(THREADS_ENV, threads)
+    scene = _grid_scene(12)
+    solver = cl.Solver(scene, backend="warp", device="cpu", scheme=scheme, substeps=2, iterations=3,
+                       gravity=(0.0, 0.0, -9.8), damping=0.1)
+    assert solver.backend.parties == int(threads)
+    created = []
+    original = wp.array.__init__
+
+    def counting(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        if self.deleter is not None:  # owns memory (a view of the caller's numpy array does not)
+            created.append(self.shape)
+
+    def measured(call):
+        created.clear()
+        gc.collect()
+        tracemalloc.start()
+        call()
+        gc.collect()  # a launch's ctypes arguments are Warp's cyclic garbage, freed by the collector
+        retained = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        return len(created), retained
+
+    solver.project(400)  # the longest call first: the residual history is sized once
+    for _ in range(3):
+        solver.step(1 / 60)
+    monkeypatch.setattr(wp.array, "__init__", counting)
+    for few_call, many_call in [(lambda: solver.project(40), lambda: solver.project(400)),
+                                (lambda: solver.step(1 / 60),
+                                 lambda: [solver.step(1 / 60) for _ in range(10)])]:
+        few, many = measured(few_call), measured(many_call)
+        assert few[0] == many[0] == 0, (scheme, threads, few, many)
+        assert many[1] <= few[1] + 8192, (scheme, threads, few, many)
+    assert np.isfinite(scene.positions).all()
+
+
 def test_empty_scene_and_zero_iterations(compiled):
     scene = cl.Scene(np.zeros((0, 3)))
     solver = cl.Solver(scene, backend="warp", device="cpu")
