@@ -933,6 +933,19 @@ def share(offset: int, count: int, me: int, parties: int) -> tuple[int, int]:
 _NATIVE_STDERR = threading.Lock()
 
 
+class _HeldLines:
+    """What :func:`_native_stderr` yields: call it for ``no_cuda`` (true once Warp found no
+    CUDA device); set ``init_failed`` when Warp's initialisation raised, so that our one-line
+    error is not followed by Warp's CUDA lines and Warp is not asked again."""
+
+    def __init__(self) -> None:
+        self.no_cuda = False
+        self.init_failed = False
+
+    def __call__(self) -> bool:
+        return self.no_cuda
+
+
 @contextlib.contextmanager
 def _native_stderr(wp):
     """Hold back what Warp's native library writes to file descriptor 2 while it looks for a
@@ -940,8 +953,8 @@ def _native_stderr(wp):
     CPU-only machine would otherwise print "Warp CUDA warning: Could not find or load the
     NVIDIA CUDA driver" (and, asked for ``cuda``, two more "Warp CUDA error" lines beside our
     own one-line error).  Anything else, and everything on a machine with a CUDA device, is
-    passed on to stderr as written.  Yields ``no_cuda()``: true once Warp found no device."""
-    state = {"no_cuda": False}
+    passed on to stderr as written.  Yields a :class:`_HeldLines`."""
+    held_lines = _HeldLines()
     stream = sys.stderr
     with _NATIVE_STDERR:  # fd 2 is the process's: two threads swapping it would lose it
         try:
@@ -950,27 +963,38 @@ def _native_stderr(wp):
             stream.flush()
             saved = os.dup(2)
         except (OSError, ValueError):  # no stderr at all (or a closed one): nothing to hold back
-            yield lambda: state["no_cuda"]
+            yield held_lines
             return
         with tempfile.TemporaryFile() as held:
             os.dup2(held.fileno(), 2)
             try:
-                yield lambda: state["no_cuda"]
+                yield held_lines
             finally:
                 os.dup2(saved, 2)
                 os.close(saved)
                 held.seek(0)
                 text = held.read().decode("utf-8", "replace")
-                try:
-                    state["no_cuda"] = wp.get_cuda_device_count() == 0
-                except Exception:  # Warp's initialisation itself failed: pass everything on
-                    pass
-                if state["no_cuda"]:
+                if not held_lines.init_failed:
+                    try:
+                        held_lines.no_cuda = wp.get_cuda_device_count() == 0
+                    except Exception:  # Warp's initialisation itself failed: pass everything on
+                        pass
+                if held_lines.no_cuda or held_lines.init_failed:
                     text = "".join(line for line in text.splitlines(keepends=True)
                                    if not line.startswith("Warp CUDA "))
                 if text:
                     stream.write(text)
                     stream.flush()
+
+
+def _cache_error(wp, exc: OSError, *, starting: bool = False) -> SceneError:
+    """One sentence for Warp failing on the file system: its kernel cache (``$WARP_CACHE_PATH``,
+    else ``~/.cache/warp``) cannot be made (``starting``: Warp's initialisation) or written (the
+    first launches, which compile: a read-only home or disk, a full one)."""
+    folder = getattr(wp.config, "kernel_cache_dir", None) or exc.filename or "(unknown)"
+    doing, fails = ("start Warp", "made") if starting else ("compile its kernels", "written")
+    return SceneError(f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
+                      f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder")
 
 
 class WarpBackend(Backend):
@@ -994,14 +1018,22 @@ class WarpBackend(Backend):
     @classmethod
     def check_device(cls, device: Any) -> str:
         wp = warp_module()
-        with _native_stderr(wp) as no_cuda:
-            wp.init()
+        with _native_stderr(wp) as held:
             try:
-                return str(wp.get_device(device))
-            except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
-                available = ", ".join(str(x) for x in wp.get_devices())
+                wp.init()
+            except OSError as exc:  # its kernel cache cannot be made (read-only home, a file in the way)
+                held.init_failed = True
+                failure = _cache_error(wp, exc, starting=True)
+            else:
+                try:
+                    return str(wp.get_device(device))
+                except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
+                    available = ", ".join(str(x) for x in wp.get_devices())
+                failure = None
+        if failure is not None:
+            raise failure
         asked_cuda = str(device).startswith("cuda")
-        why = "; Warp found no CUDA device or driver on this machine" if asked_cuda and no_cuda() else ""
+        why = "; Warp found no CUDA device or driver on this machine" if asked_cuda and held.no_cuda else ""
         raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
                          f"{available}{why})")
 
@@ -1070,7 +1102,10 @@ class WarpBackend(Backend):
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self.scaled = int(self._scheme_refresh)  # the kernels read the scheme's factors
-        self._record()
+        try:
+            self._record()  # the first launches compile (or load from Warp's cache) every kernel
+        except OSError as exc:  # a cache Warp can read but not write: a read-only or full disk
+            raise _cache_error(wp, exc) from None
 
     @staticmethod
     def _walks_on_host(device) -> bool:

@@ -16,7 +16,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+import constraint_lab as cl
 
 pytest.importorskip("warp")
 from constraint_lab.errors import SceneError  # noqa: E402
@@ -169,6 +172,49 @@ def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
         "constraint-lab: error: scene 'chain': bad solver settings: solver device 'cuda' is not a Warp "
         "device here (available: cpu; Warp found no CUDA device or driver on this machine)"]
     assert not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.parametrize("command", [["simulate", "chain", "--frames", "1"], ["report", "distance", "--dim", "3", "-q"]])
+def test_a_kernel_cache_warp_cannot_make_is_one_line_from_the_cli(tmp_path, command):
+    """``WARP_CACHE_PATH`` (or a read-only home) where no folder can be made: Warp's own
+    initialisation raises; the user gets one sentence naming the folder and the variable, the
+    bad-settings exit code, no file, and none of Warp's CUDA lines."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    out = tmp_path / "x.npz"
+    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", *command, "--backend", "warp",
+                          *(["--out", str(out)] if command[0] == "simulate" else [])],
+                         capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, WARP_CACHE_PATH=str(blocker / "warp")))
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1, run.stderr
+    assert lines[0].startswith("constraint-lab: error: ")
+    assert (f"the warp backend cannot start Warp: Warp's kernel cache {blocker / 'warp'}{os.sep}"
+            in lines[0]), lines[0]
+    assert lines[0].endswith(" cannot be made (Not a directory); set WARP_CACHE_PATH to a writable folder")
+    assert not out.exists()
+
+
+def test_a_kernel_cache_warp_cannot_write_is_one_sentence_when_the_solver_is_built(monkeypatch):
+    """A cache Warp can read but not write (a read-only home or disk: checked by hand on a
+    read-only bind mount) fails in the first launches, which compile: a ``SceneError`` naming
+    the folder and the variable, raised by ``Solver``, before anything moves."""
+    wp = warp_backend.warp_module()
+    folder = str(wp.config.kernel_cache_dir)
+
+    def read_only(self):
+        raise OSError(30, "Read-only file system", os.path.join(folder, "wp_cl_warp_x"))
+
+    monkeypatch.setattr(warp_backend.WarpBackend, "_record", read_only)
+    scene = cl.Scene(np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0]]))
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
+    before = scene.positions.copy()
+    with pytest.raises(SceneError) as err:
+        cl.Solver(scene, backend="warp", device="cpu")
+    assert str(err.value) == (f"the warp backend cannot compile its kernels: Warp's kernel cache {folder} cannot "
+                              "be written (Read-only file system); set WARP_CACHE_PATH to a writable folder")
+    assert (scene.positions == before).all()
 
 
 def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
