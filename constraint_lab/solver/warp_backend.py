@@ -42,10 +42,13 @@ the end; in between everything stays on the device, and nothing is allocated per
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import importlib.util
 import math
 import os
+import re
+import shutil
 import sys
 import tempfile
 import threading
@@ -941,6 +944,7 @@ class _HeldLines:
     def __init__(self) -> None:
         self.no_cuda = False
         self.init_failed = False
+        self.dropped: list[str] = []  # beginnings of other lines the caller has answered for
 
     def __call__(self) -> bool:
         return self.no_cuda
@@ -979,9 +983,11 @@ def _native_stderr(wp):
                         held_lines.no_cuda = wp.get_cuda_device_count() == 0
                     except Exception:  # Warp's initialisation itself failed: pass everything on
                         pass
+                dropped = tuple(held_lines.dropped)
                 if held_lines.no_cuda or held_lines.init_failed:
-                    text = "".join(line for line in text.splitlines(keepends=True)
-                                   if not line.startswith("Warp CUDA "))
+                    dropped += ("Warp CUDA ",)
+                if dropped:
+                    text = "".join(line for line in text.splitlines(keepends=True) if not line.startswith(dropped))
                 if text:
                     stream.write(text)
                     stream.flush()
@@ -995,6 +1001,36 @@ def _cache_error(wp, exc: OSError, *, starting: bool = False) -> SceneError:
     doing, fails = ("start Warp", "made") if starting else ("compile its kernels", "written")
     return SceneError(f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
                       f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder")
+
+
+_UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR}
+"""The errors of a kernel cache that cannot be written (a read-only or full disk, no
+permission, a file in the way)."""
+
+_LOAD_FAILURE = re.compile(r"Failed to load CPU module '([^']+)' \(.*module_hash=([0-9a-f]+)\)")
+_META_MISSING = re.compile(r"Module metadata file (.+) was not found in the cache")
+_NATIVE_LOAD_LINE = "Failed to add object file"  # what Warp's native linker prints for a bad one
+
+
+def _damaged_cache_entry(wp, exc: BaseException) -> Path | None:
+    """The folder in Warp's kernel cache of a module Warp failed to load, if that is what
+    ``exc`` says (Warp 1.x: "Failed to load CPU module 'NAME' (..., module_hash=H)" when the
+    object file is not one; "Module metadata file PATH was not found" when its metadata is
+    gone), and it lies inside the cache; else ``None``."""
+    cache = getattr(wp.config, "kernel_cache_dir", None)
+    if not cache:
+        return None
+    cache = Path(cache).resolve()
+    text = str(exc)
+    folders: list[Path] = []
+    if m := _LOAD_FAILURE.search(text):
+        folders = sorted(cache.glob(f"wp_{m.group(1)}_{m.group(2)}*"))
+    elif m := _META_MISSING.search(text):
+        folders = [Path(m.group(1)).resolve().parent]
+    for folder in folders:
+        if folder.is_dir() and folder.parent == cache:
+            return folder
+    return None
 
 
 class WarpBackend(Backend):
@@ -1102,10 +1138,7 @@ class WarpBackend(Backend):
         self.inv_dt2 = 1.0
         self._scheme_refresh = type(plan.scheme).refresh is not Scheme.refresh
         self.scaled = int(self._scheme_refresh)  # the kernels read the scheme's factors
-        try:
-            self._record()  # the first launches compile (or load from Warp's cache) every kernel
-        except OSError as exc:  # a cache Warp can read but not write: a read-only or full disk
-            raise _cache_error(wp, exc) from None
+        self._record_or_recompile()
 
     @staticmethod
     def _walks_on_host(device) -> bool:
@@ -1142,6 +1175,33 @@ class WarpBackend(Backend):
         first = np.concatenate([[0], np.cumsum(np.bincount(coords, minlength=size))])
         self.first = wp.array(first.astype(np.int32), dtype=wp.int32, device=dev)
         self.source = wp.array(source.astype(np.int32), dtype=wp.int32, device=dev)
+
+    def _record_or_recompile(self) -> None:
+        """:meth:`_record`, whose first launches compile every kernel or load it from Warp's
+        kernel cache.  A damaged cache entry (an object file cut short by a full disk or a
+        killed process, its metadata gone) is only a cache miss: its folder is removed and the
+        module compiled again (each folder once; Warp's own line about the file is dropped).
+        A cache Warp cannot write is one sentence."""
+        wp = self.wp
+        removed: set[Path] = set()
+        while True:
+            with _native_stderr(wp) as held:
+                try:
+                    return self._record()
+                except Exception as exc:  # Warp raises bare Exceptions for a module it cannot load
+                    damaged = _damaged_cache_entry(wp, exc)
+                    if damaged is None or damaged in removed:
+                        if isinstance(exc, OSError) and exc.errno in _UNWRITABLE:
+                            raise _cache_error(wp, exc) from None
+                        if damaged is not None:
+                            raise SceneError(
+                                f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
+                                f"kernel cache is damaged and compiling it again did not mend it ({exc}); "
+                                "delete that folder or set WARP_CACHE_PATH to another one") from None
+                        raise
+                    held.dropped.append(_NATIVE_LOAD_LINE)  # Warp's own line about that file
+            removed.add(damaged)
+            shutil.rmtree(damaged, ignore_errors=True)  # a cache miss now: compiled again
 
     def _record(self) -> None:
         """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):

@@ -217,6 +217,76 @@ def test_a_kernel_cache_warp_cannot_write_is_one_sentence_when_the_solver_is_bui
     assert (scene.positions == before).all()
 
 
+def test_a_damaged_kernel_cache_is_compiled_again_silently(tmp_path):
+    """An object file cut short (a full disk, a killed process), then a module whose metadata
+    is gone, in Warp's kernel cache: each next run compiles that module again and says
+    nothing about it (not even Warp's native "Failed to add object file" line)."""
+    env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
+
+    def simulate(name: str) -> np.ndarray:
+        run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain",
+                              "--frames", "2", "--backend", "warp", "--device", "cpu",
+                              "--out", str(tmp_path / f"{name}.npz")], capture_output=True, text=True,
+                             timeout=300, env=env)
+        assert run.returncode == 0, run.stderr
+        assert run.stderr == ""
+        with np.load(tmp_path / f"{name}.npz") as out:
+            return out["positions"]
+
+    first = simulate("first")
+    module = [p for p in (tmp_path / "warp").rglob("wp_cl_warp_distance_2d_*") if p.is_dir()]
+    assert len(module) == 1
+    (obj,), (meta,) = module[0].glob("*.o"), module[0].glob("*.meta")
+    obj.write_bytes(b"")
+    assert np.array_equal(simulate("cut_short"), first)
+    assert obj.stat().st_size > 0  # compiled into the same place
+    meta.unlink()
+    assert np.array_equal(simulate("no_metadata"), first)
+    assert meta.is_file()
+
+
+def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_path, monkeypatch):
+    wp = warp_backend.warp_module()
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
+    folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
+    calls = []
+
+    def damaged(self):
+        calls.append(folder.is_dir())
+        folder.mkdir(exist_ok=True)  # as if compiled again, and again unloadable
+        raise Exception("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, "
+                        "module_hash=abcdef0)")
+
+    folder.mkdir()
+    monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
+    scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
+    with pytest.raises(SceneError) as err:
+        cl.Solver(scene, backend="warp", device="cpu")
+    assert calls == [True, False]  # removed once, then compiled again: still damaged
+    assert str(err.value).startswith(f"the warp backend cannot load its compiled kernels: {folder} in Warp's "
+                                     "kernel cache is damaged and compiling it again did not mend it (")
+    assert str(err.value).endswith("delete that folder or set WARP_CACHE_PATH to another one")
+
+
+@pytest.mark.parametrize("message, found", [
+    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)", True),
+    ("Module metadata file {cache}/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache", True),
+    ("Module metadata file {elsewhere}/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache", False),
+    ("Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)", False),
+    ("some other failure", False),
+])
+def test_only_a_folder_of_warps_cache_is_taken_for_a_damaged_entry(tmp_path, monkeypatch, message, found):
+    wp = warp_backend.warp_module()
+    cache, elsewhere = tmp_path / "cache", tmp_path / "elsewhere"
+    for root in (cache, elsewhere):
+        (root / "wp_cl_warp_x_2d_0123_abcdef0").mkdir(parents=True)
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(cache))
+    exc = Exception(message.format(cache=cache, elsewhere=elsewhere))
+    expected = (cache / "wp_cl_warp_x_2d_0123_abcdef0").resolve() if found else None
+    assert warp_backend._damaged_cache_entry(wp, exc) == expected
+
+
 def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
     """pythonw or a service: ``sys.stderr`` is None; picking a device must still work."""
     wp = warp_backend.warp_module()
