@@ -76,6 +76,20 @@ def test_exact_far_from_the_origin(generated, case):
     assert_exact_far_from_the_origin(c, d, lambda x, p: fn(x, p)[1])
 
 
+def test_the_generated_module_compiles_for_cuda(generated):
+    """``codegen --lang warp`` ships a constraint into a GPU engine: the module of every case
+    (each one's batch kernel, and a user's kernel calling the funcs) compiles to PTX with
+    Warp's bundled NVRTC, on this machine without a GPU (:mod:`warp_cuda`)."""
+    from warp_cuda import cuda_kernel_names, nvrtc_arch
+
+    arch = nvrtc_arch()
+    if arch is None:
+        pytest.skip("this Warp has no NVRTC to compile for CUDA")
+    module, names = generated
+    kernels = cuda_kernel_names(module.__name__, arch)
+    assert {f"{f}_kernel" for f in names.values()} | {"user_kernel"} <= kernels
+
+
 def test_only_warp_and_numpy_are_imported():
     for c, d in CASES:
         tree = ast.parse(c.codegen("warp", d))
