@@ -481,13 +481,23 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
         elif me > 1:  # two workers that failed before the Ctrl-C: the Ctrl-C still wins
             raise RuntimeError(f"a launch failed on thread {me}")
 
-    timer = threading.Timer(0.2, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
-    timer.start()
+    stop = threading.Event()
+
+    def ctrl_c_after_the_two_failures():
+        # not a fixed delay: on a loaded machine the failures may come later than any delay
+        while not stop.wait(0.001):
+            if len(aborts) == 2:
+                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=ctrl_c_after_the_two_failures, daemon=True)
+    watcher.start()
     try:
         with pytest.raises(KeyboardInterrupt):
             team.run(4, program, lambda: aborts.append(1) or (len(aborts) == 3 and released.set()))
     finally:
-        timer.cancel()
+        stop.set()
+        watcher.join()
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
@@ -507,13 +517,23 @@ def test_ctrl_c_stops_a_long_call_between_its_launches(monkeypatch, threads, who
     assert backend.whole_calls == whole and backend.parties == threads
     backend.SWEEP_WORK_PER_LAUNCH = 10 * backend.coordinates
     launches = count_launches(monkeypatch, backend)
-    timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
-    timer.start()
+    stop = threading.Event()
+
+    def ctrl_c_once_every_thread_is_launching():
+        # not a fixed delay: on a loaded machine a thread may not have launched twice by then
+        while not stop.wait(0.001):
+            if all(n >= 2 for n in launches):
+                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=ctrl_c_once_every_thread_is_launching, daemon=True)
+    watcher.start()
     try:
         with pytest.raises(KeyboardInterrupt):
             solver.project(10**6)
     finally:
-        timer.cancel()
+        stop.set()
+        watcher.join()
     total = 10**5 if whole else 10**6
     assert all(1 < n < total for n in launches)  # every thread between two of its launches
     assert np.array_equal(scene.positions, start)
