@@ -202,9 +202,10 @@ class JaxColored:
 
 
 def held_bytes(root) -> int:
-    """Bytes of the Warp arrays that ``root`` holds (its attributes, and theirs, through lists,
-    tuples, dicts and structs), each array once and only those that own their memory: what
-    a solver keeps on the device (a view of a numpy array or of another Warp array is free)."""
+    """Bytes of the Warp arrays that ``root`` holds (its attributes, and those of the
+    constraint_lab objects among them, through lists, tuples and dicts; not into Warp's own
+    objects), each array once and only those that own their memory: what a solver keeps on
+    the device (a view of a numpy array or of another Warp array is free)."""
     seen, total, todo = set(), 0, [root]
     while todo:
         obj = todo.pop()
@@ -217,7 +218,7 @@ def held_bytes(root) -> int:
             todo.extend(obj.values())
         elif isinstance(obj, (list, tuple, set)):
             todo.extend(obj)
-        elif hasattr(obj, "__dict__") and type(obj).__module__.startswith(("constraint_lab", "cl_warp", "warp")):
+        elif hasattr(obj, "__dict__") and type(obj).__module__.startswith("constraint_lab"):
             todo.extend(vars(obj).values())
     return total
 

@@ -805,20 +805,21 @@ def cpu_compiler_flags(configured: str | None) -> str | None:
     ``C`` is a tree deeper than 4, so LLVM packs them two by two (``vsqrtpd xmm``) instead of
     across all of them.  Lifting it for our modules makes colored central 7 % faster on the
     3D cloth, does not change the compile time, and cannot change a bit: SLP packs
-    operations, it never reorders them (docs/performance.md).  Only that one flag of Warp's
-    default string is replaced; any other string (a user's own, or ``None``) is kept as is.
-    An explicit depth in every module we compile also keeps LLVM's process-wide option state
-    from leaking into the next module.
+    operations, it never reorders them (docs/performance.md).  The rule: wherever the flags
+    hold that cap, ``-mllvm=-slp-recursion-max-depth=4`` (Warp's default string does), it
+    becomes 12 and every other flag is kept; flags without it (a user's own, ``""`` for the
+    generic target, ``None``) are inherited as they are.
 
-    >>> cpu_compiler_flags("-march=native -mllvm=-slp-recursion-max-depth=4")
-    '-march=native -mllvm=-slp-recursion-max-depth=12'
+    >>> cpu_compiler_flags("-march=native -mllvm=-slp-recursion-max-depth=4 -ffp-contract=off")
+    '-march=native -mllvm=-slp-recursion-max-depth=12 -ffp-contract=off'
     >>> cpu_compiler_flags("-march=native") is None
     True
     """
     capped = f"{SLP_DEPTH_FLAG}4"
-    if not isinstance(configured, str) or capped not in configured.split():
+    flags = configured.split() if isinstance(configured, str) else []
+    if capped not in flags:
         return None
-    return " ".join(f"{SLP_DEPTH_FLAG}12" if flag == capped else flag for flag in configured.split())
+    return " ".join(f"{SLP_DEPTH_FLAG}12" if flag == capped else flag for flag in flags)
 
 
 def load_source(source: str, stem: str):
@@ -937,17 +938,13 @@ _NATIVE_STDERR = threading.Lock()
 
 
 class _HeldLines:
-    """What :func:`_native_stderr` yields: call it for ``no_cuda`` (true once Warp found no
-    CUDA device); set ``init_failed`` when Warp's initialisation raised, so that our one-line
-    error is not followed by Warp's CUDA lines and Warp is not asked again."""
+    """What :func:`_native_stderr` yields: ``no_cuda``, true once Warp found no CUDA device;
+    set ``init_failed`` when Warp's initialisation raised, so that our one-line error is not
+    followed by Warp's CUDA lines and Warp is not asked again."""
 
     def __init__(self) -> None:
         self.no_cuda = False
         self.init_failed = False
-        self.dropped: list[str] = []  # beginnings of other lines the caller has answered for
-
-    def __call__(self) -> bool:
-        return self.no_cuda
 
 
 @contextlib.contextmanager
@@ -983,24 +980,34 @@ def _native_stderr(wp):
                         held_lines.no_cuda = wp.get_cuda_device_count() == 0
                     except Exception:  # Warp's initialisation itself failed: pass everything on
                         pass
-                dropped = tuple(held_lines.dropped)
                 if held_lines.no_cuda or held_lines.init_failed:
-                    dropped += ("Warp CUDA ",)
-                if dropped:
-                    text = "".join(line for line in text.splitlines(keepends=True) if not line.startswith(dropped))
+                    text = "".join(line for line in text.splitlines(keepends=True)
+                                   if not line.startswith("Warp CUDA "))
                 if text:
                     stream.write(text)
                     stream.flush()
 
 
 def _cache_error(wp, exc: OSError, *, starting: bool = False) -> SceneError:
-    """One sentence for Warp failing on the file system: its kernel cache (``$WARP_CACHE_PATH``,
-    else ``~/.cache/warp``) cannot be made (``starting``: Warp's initialisation) or written (the
-    first launches, which compile: a read-only home or disk, a full one)."""
+    """One sentence for Warp's kernel cache (``$WARP_CACHE_PATH``, else ``~/.cache/warp``)
+    failing on the file system: it cannot be made (``starting``: Warp's initialisation; a
+    file in the way, a read-only home) or written (the first compile: a read-only disk, no
+    permission, no space left)."""
     folder = getattr(wp.config, "kernel_cache_dir", None) or exc.filename or "(unknown)"
     doing, fails = ("start Warp", "made") if starting else ("compile its kernels", "written")
     return SceneError(f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
-                      f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder")
+                      f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder and run again")
+
+
+def _write_error(wp, exc: OSError) -> SceneError:
+    """A file the first compile could not write: in Warp's kernel cache, :func:`_cache_error`;
+    elsewhere (a temporary folder of Warp's) one sentence naming that file."""
+    cache = getattr(wp.config, "kernel_cache_dir", None)
+    name = exc.filename
+    if name is None or (cache and Path(os.path.abspath(name)).is_relative_to(os.path.abspath(cache))):
+        return _cache_error(wp, exc)
+    return SceneError(f"the warp backend cannot compile its kernels: {name} cannot be written "
+                      f"({exc.strerror or exc})")
 
 
 _UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR}
@@ -1008,29 +1015,20 @@ _UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUO
 permission, a file in the way)."""
 
 _LOAD_FAILURE = re.compile(r"Failed to load CPU module '([^']+)' \(.*module_hash=([0-9a-f]+)\)")
-_META_MISSING = re.compile(r"Module metadata file (.+) was not found in the cache")
-_NATIVE_LOAD_LINE = "Failed to add object file"  # what Warp's native linker prints for a bad one
 
 
 def _damaged_cache_entry(wp, exc: BaseException) -> Path | None:
-    """The folder in Warp's kernel cache of a module Warp failed to load, if that is what
+    """The folder in Warp's kernel cache of a CPU module Warp failed to load, if that is what
     ``exc`` says (Warp 1.x: "Failed to load CPU module 'NAME' (..., module_hash=H)" when the
-    object file is not one; "Module metadata file PATH was not found" when its metadata is
-    gone), and it lies inside the cache; else ``None``."""
+    object file is not one), and it is a folder of the cache (``wp_NAME_H``, exactly: the
+    build folders of processes compiling it beside, ``wp_NAME_H_p<pid>_t<tid>``, are not);
+    else ``None``.  (A module whose metadata file is gone Warp compiles again by itself.)"""
     cache = getattr(wp.config, "kernel_cache_dir", None)
-    if not cache:
+    m = _LOAD_FAILURE.search(str(exc))
+    if not cache or not m:
         return None
-    cache = Path(cache).resolve()
-    text = str(exc)
-    folders: list[Path] = []
-    if m := _LOAD_FAILURE.search(text):
-        folders = sorted(cache.glob(f"wp_{m.group(1)}_{m.group(2)}*"))
-    elif m := _META_MISSING.search(text):
-        folders = [Path(m.group(1)).resolve().parent]
-    for folder in folders:
-        if folder.is_dir() and folder.parent == cache:
-            return folder
-    return None
+    folder = Path(cache).resolve() / f"wp_{m.group(1)}_{m.group(2)}"
+    return folder if folder.is_dir() and not folder.is_symlink() else None
 
 
 class WarpBackend(Backend):
@@ -1178,30 +1176,33 @@ class WarpBackend(Backend):
 
     def _record_or_recompile(self) -> None:
         """:meth:`_record`, whose first launches compile every kernel or load it from Warp's
-        kernel cache.  A damaged cache entry (an object file cut short by a full disk or a
-        killed process, its metadata gone) is only a cache miss: its folder is removed and the
-        module compiled again (each folder once; Warp's own line about the file is dropped).
-        A cache Warp cannot write is one sentence."""
+        kernel cache (CPU modules).  A damaged entry of the cache (an object file cut short by
+        a full disk or a killed process) is only a cache miss: its folder is removed and the
+        module compiled again, each folder once (Warp's native linker has printed a line about
+        the file by then).  A cache Warp cannot write is one sentence."""
         wp = self.wp
         removed: set[Path] = set()
         while True:
-            with _native_stderr(wp) as held:
-                try:
-                    return self._record()
-                except Exception as exc:  # Warp raises bare Exceptions for a module it cannot load
-                    damaged = _damaged_cache_entry(wp, exc)
-                    if damaged is None or damaged in removed:
-                        if isinstance(exc, OSError) and exc.errno in _UNWRITABLE:
-                            raise _cache_error(wp, exc) from None
-                        if damaged is not None:
-                            raise SceneError(
-                                f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
-                                f"kernel cache is damaged and compiling it again did not mend it ({exc}); "
-                                "delete that folder or set WARP_CACHE_PATH to another one") from None
-                        raise
-                    held.dropped.append(_NATIVE_LOAD_LINE)  # Warp's own line about that file
-            removed.add(damaged)
-            shutil.rmtree(damaged, ignore_errors=True)  # a cache miss now: compiled again
+            try:
+                return self._record()
+            except Exception as exc:  # Warp raises bare Exceptions for a module it cannot load
+                damaged = _damaged_cache_entry(wp, exc)
+                if damaged is None or damaged in removed:
+                    if isinstance(exc, OSError) and exc.errno in _UNWRITABLE:
+                        raise _write_error(wp, exc) from None
+                    if damaged is not None:
+                        raise SceneError(
+                            f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
+                            f"kernel cache is damaged and compiling it again did not mend it ({exc}); "
+                            "delete that folder or set WARP_CACHE_PATH to another one") from None
+                    raise
+            problems: list[str] = []
+            shutil.rmtree(damaged, onerror=lambda _f, path, info: problems.append(f"{path}: {info[1]}"))
+            if damaged.exists():
+                raise SceneError(f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
+                                 f"kernel cache is damaged and cannot be removed ({problems[0] if problems else '?'}); "
+                                 "delete that folder or set WARP_CACHE_PATH to a writable one")
+            removed.add(damaged)  # a cache miss now: compiled again
 
     def _record(self) -> None:
         """Record every launch of a call once per thread (``wp.launch(..., record_cmd=True)``):

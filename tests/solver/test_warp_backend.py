@@ -458,16 +458,20 @@ def test_sweeps_and_steps_allocate_nothing_on_warp(scheme, threads, monkeypatch)
         tracemalloc.stop()
         return len(created), retained
 
-    solver.project(400)  # the longest call first: the residual history is sized once
-    for _ in range(3):
+    solver.project(4000)  # the longest call first: the residual history is sized once
+    for _ in range(1000):  # and long enough for numpy's and ctypes' own bounded caches to fill
         solver.step(1 / 60)
     monkeypatch.setattr(wp.array, "__init__", counting)
-    for few_call, many_call in [(lambda: solver.project(40), lambda: solver.project(400)),
-                                (lambda: solver.step(1 / 60),
-                                 lambda: [solver.step(1 / 60) for _ in range(10)])]:
+    for call, few_call, many_call in [("project", lambda: solver.project(400), lambda: solver.project(4000)),
+                                      ("step", lambda: [solver.step(1 / 60) for _ in range(100)],
+                                       lambda: [solver.step(1 / 60) for _ in range(1000)])]:
         few, many = measured(few_call), measured(many_call)
-        assert few[0] == many[0] == 0, (scheme, threads, few, many)
-        assert many[1] <= few[1] + 8192, (scheme, threads, few, many)
+        assert few[0] == many[0] == 0, (call, scheme, threads, few, many)
+        # 3,600 more sweeps or 900 more steps: under 7 bytes a sweep, 28 a step.  Not 0: what
+        # a call replaces (a block's refreshed factors, Warp's view of a numpy array) is
+        # traced in one measurement and not the other, and other threads' allocations (such
+        # as pytest-xdist's) are traced too -- up to 16 KiB apart, measured
+        assert many[1] <= few[1] + 24576, (call, scheme, threads, few, many)
     assert np.isfinite(scene.positions).all()
 
 

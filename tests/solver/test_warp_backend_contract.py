@@ -152,13 +152,13 @@ def test_picking_the_default_device_writes_nothing_to_stderr():
 
 def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
     wp = warp_backend.warp_module()
-    with warp_backend._native_stderr(wp) as no_cuda:
+    with warp_backend._native_stderr(wp) as held:
         os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver.\n"
                     b"a line of someone else's\n")
     err = capfd.readouterr().err
-    assert no_cuda() == (wp.get_cuda_device_count() == 0)
+    assert held.no_cuda == (wp.get_cuda_device_count() == 0)
     assert "a line of someone else's\n" in err
-    assert ("Warp CUDA" in err) == (not no_cuda())  # with a CUDA device, nothing is dropped
+    assert ("Warp CUDA" in err) == (not held.no_cuda)  # with a CUDA device, nothing is dropped
 
 
 def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
@@ -192,57 +192,89 @@ def test_a_kernel_cache_warp_cannot_make_is_one_line_from_the_cli(tmp_path, comm
     assert lines[0].startswith("constraint-lab: error: ")
     assert (f"the warp backend cannot start Warp: Warp's kernel cache {blocker / 'warp'}{os.sep}"
             in lines[0]), lines[0]
-    assert lines[0].endswith(" cannot be made (Not a directory); set WARP_CACHE_PATH to a writable folder")
+    assert lines[0].endswith(" cannot be made (Not a directory); set WARP_CACHE_PATH to a writable folder and run again")
     assert not out.exists()
 
 
-def test_a_kernel_cache_warp_cannot_write_is_one_sentence_when_the_solver_is_built(monkeypatch):
-    """A cache Warp can read but not write (a read-only home or disk: checked by hand on a
-    read-only bind mount) fails in the first launches, which compile: a ``SceneError`` naming
-    the folder and the variable, raised by ``Solver``, before anything moves."""
-    wp = warp_backend.warp_module()
-    folder = str(wp.config.kernel_cache_dir)
+_CACHE_UNDER_A_FILE = """
+import sys
+import numpy as np
+import warp as wp
+import constraint_lab as cl
+from constraint_lab.solver.warp_backend import WarpBackend
 
-    def read_only(self):
-        raise OSError(30, "Read-only file system", os.path.join(folder, "wp_cl_warp_x"))
+WarpBackend.check_device("cpu")  # Warp starts with a good cache, then it cannot be written
+wp.config.kernel_cache_dir = sys.argv[1]
+scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
+scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
+try:
+    cl.Solver(scene, backend="warp", device="cpu")
+except cl.SceneError as exc:
+    print(exc)
+"""
 
-    monkeypatch.setattr(warp_backend.WarpBackend, "_record", read_only)
-    scene = cl.Scene(np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0]]))
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
-    before = scene.positions.copy()
+
+def test_a_kernel_cache_warp_cannot_write_is_one_sentence_when_the_solver_is_built(tmp_path):
+    """A cache Warp can start with but not write (a read-only disk: checked by hand on a
+    read-only bind mount; here a file in the way of the first compile's folders): the
+    solver's first launches fail, and the user gets one sentence naming the folder."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    run = subprocess.run([sys.executable, "-c", _CACHE_UNDER_A_FILE, str(blocker / "warp")],
+                         capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "good"),
+                                  CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl")))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == (f"the warp backend cannot compile its kernels: Warp's kernel cache "
+                                  f"{blocker / 'warp'} cannot be written (Not a directory); set "
+                                  "WARP_CACHE_PATH to a writable folder and run again")
+
+
+def test_a_file_outside_the_cache_that_cannot_be_written_is_named(monkeypatch):
+    """Warp's precompiled headers live in a temporary folder: no space there is not the
+    kernel cache's fault, and the sentence names the file instead."""
+    def full(self):
+        raise OSError(28, "No space left on device", "/tmp/wp_pch_x/builtin.h.pch")
+
+    monkeypatch.setattr(warp_backend.WarpBackend, "_record", full)
     with pytest.raises(SceneError) as err:
-        cl.Solver(scene, backend="warp", device="cpu")
-    assert str(err.value) == (f"the warp backend cannot compile its kernels: Warp's kernel cache {folder} cannot "
-                              "be written (Read-only file system); set WARP_CACHE_PATH to a writable folder")
-    assert (scene.positions == before).all()
+        cl.Solver(_two_points(), backend="warp", device="cpu")
+    assert str(err.value) == ("the warp backend cannot compile its kernels: /tmp/wp_pch_x/builtin.h.pch cannot be "
+                              "written (No space left on device)")
 
 
-def test_a_damaged_kernel_cache_is_compiled_again_silently(tmp_path):
-    """An object file cut short (a full disk, a killed process), then a module whose metadata
-    is gone, in Warp's kernel cache: each next run compiles that module again and says
-    nothing about it (not even Warp's native "Failed to add object file" line)."""
+def _two_points() -> cl.Scene:
+    scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
+    return scene
+
+
+def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
+    """An object file cut short (a full disk, a killed process) in Warp's kernel cache made
+    every later solver of that constraint an internal error: now the next run compiles the
+    module again, gives the same positions and says nothing but Warp's own native line
+    about the file."""
     env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
 
-    def simulate(name: str) -> np.ndarray:
+    def simulate(name: str) -> tuple[np.ndarray, str]:
         run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain",
                               "--frames", "2", "--backend", "warp", "--device", "cpu",
                               "--out", str(tmp_path / f"{name}.npz")], capture_output=True, text=True,
                              timeout=300, env=env)
         assert run.returncode == 0, run.stderr
-        assert run.stderr == ""
         with np.load(tmp_path / f"{name}.npz") as out:
-            return out["positions"]
+            return out["positions"], run.stderr
 
-    first = simulate("first")
+    first, quiet = simulate("first")
+    assert quiet == ""
     module = [p for p in (tmp_path / "warp").rglob("wp_cl_warp_distance_2d_*") if p.is_dir()]
     assert len(module) == 1
-    (obj,), (meta,) = module[0].glob("*.o"), module[0].glob("*.meta")
+    (obj,) = module[0].glob("*.o")
     obj.write_bytes(b"")
-    assert np.array_equal(simulate("cut_short"), first)
+    again, said = simulate("cut_short")
+    assert np.array_equal(again, first)
+    assert all(line.startswith("Failed to add object file") for line in said.splitlines()), said
     assert obj.stat().st_size > 0  # compiled into the same place
-    meta.unlink()
-    assert np.array_equal(simulate("no_metadata"), first)
-    assert meta.is_file()
 
 
 def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_path, monkeypatch):
@@ -259,41 +291,64 @@ def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_p
 
     folder.mkdir()
     monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
-    scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
     with pytest.raises(SceneError) as err:
-        cl.Solver(scene, backend="warp", device="cpu")
+        cl.Solver(_two_points(), backend="warp", device="cpu")
     assert calls == [True, False]  # removed once, then compiled again: still damaged
-    assert str(err.value).startswith(f"the warp backend cannot load its compiled kernels: {folder} in Warp's "
-                                     "kernel cache is damaged and compiling it again did not mend it (")
+    assert str(err.value).startswith(f"the warp backend cannot load its compiled kernels: {folder.resolve()} in "
+                                     "Warp's kernel cache is damaged and compiling it again did not mend it (")
     assert str(err.value).endswith("delete that folder or set WARP_CACHE_PATH to another one")
 
 
-@pytest.mark.parametrize("message, found", [
-    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)", True),
-    ("Module metadata file {cache}/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache", True),
-    ("Module metadata file {elsewhere}/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache", False),
-    ("Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)", False),
-    ("some other failure", False),
-])
-def test_only_a_folder_of_warps_cache_is_taken_for_a_damaged_entry(tmp_path, monkeypatch, message, found):
+def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
     wp = warp_backend.warp_module()
-    cache, elsewhere = tmp_path / "cache", tmp_path / "elsewhere"
-    for root in (cache, elsewhere):
-        (root / "wp_cl_warp_x_2d_0123_abcdef0").mkdir(parents=True)
-    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(cache))
-    exc = Exception(message.format(cache=cache, elsewhere=elsewhere))
-    expected = (cache / "wp_cl_warp_x_2d_0123_abcdef0").resolve() if found else None
-    assert warp_backend._damaged_cache_entry(wp, exc) == expected
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
+    folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
+    folder.mkdir()
+
+    def damaged(self):
+        raise Exception("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, "
+                        "module_hash=abcdef0)")
+
+    def read_only(path, onerror):
+        onerror(os.rmdir, str(path), (OSError, OSError(30, "Read-only file system"), None))
+
+    monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
+    monkeypatch.setattr(warp_backend.shutil, "rmtree", read_only)
+    with pytest.raises(SceneError) as err:
+        cl.Solver(_two_points(), backend="warp", device="cpu")
+    assert str(err.value) == (f"the warp backend cannot load its compiled kernels: {folder.resolve()} in Warp's "
+                              f"kernel cache is damaged and cannot be removed ({folder.resolve()}: [Errno 30] "
+                              "Read-only file system); delete that folder or set WARP_CACHE_PATH to a writable one")
+
+
+@pytest.mark.parametrize("message, folder, found", [
+    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
+     "wp_cl_warp_x_2d_0123_abcdef0", True),
+    # another process's build folder beside it is not the module's folder
+    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
+     "wp_cl_warp_x_2d_0123_abcdef0_p4242_t139", False),
+    ("Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)",
+     "wp_cl_warp_x_2d_0123_abcdef0", False),
+    ("Module metadata file /c/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache",  # Warp recompiles
+     "wp_cl_warp_x_2d_0123_abcdef0", False),
+    ("some other failure", "wp_cl_warp_x_2d_0123_abcdef0", False),
+])
+def test_only_a_module_folder_of_warps_cache_is_taken_for_a_damaged_entry(tmp_path, monkeypatch, message, folder,
+                                                                         found):
+    wp = warp_backend.warp_module()
+    (tmp_path / folder).mkdir()
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
+    expected = (tmp_path / folder).resolve() if found else None
+    assert warp_backend._damaged_cache_entry(wp, Exception(message)) == expected
 
 
 def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
     """pythonw or a service: ``sys.stderr`` is None; picking a device must still work."""
     wp = warp_backend.warp_module()
     monkeypatch.setattr(sys, "stderr", None)
-    with warp_backend._native_stderr(wp) as no_cuda:
+    with warp_backend._native_stderr(wp) as held:
         wp.init()
-    assert no_cuda() is False  # nothing was looked at
+    assert held.no_cuda is False  # nothing was looked at
 
 
 def test_only_a_cuda_device_that_is_missing_mentions_cuda():
