@@ -1057,15 +1057,11 @@ class WarpBackend(Backend):
                 wp.init()
             except OSError as exc:  # its kernel cache cannot be made (read-only home, a file in the way)
                 held.init_failed = True
-                failure = _cache_error(wp, exc, starting=True)
-            else:
-                try:
-                    return str(wp.get_device(device))
-                except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
-                    available = ", ".join(str(x) for x in wp.get_devices())
-                failure = None
-        if failure is not None:
-            raise failure
+                raise _cache_error(wp, exc, starting=True) from None
+            try:
+                return str(wp.get_device(device))
+            except Exception:  # Warp raises ValueError / RuntimeError for an unknown device
+                available = ", ".join(str(x) for x in wp.get_devices())
         asked_cuda = str(device).startswith("cuda")
         why = "; Warp found no CUDA device or driver on this machine" if asked_cuda and held.no_cuda else ""
         raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
@@ -1187,20 +1183,18 @@ class WarpBackend(Backend):
                 return self._record()
             except Exception as exc:  # Warp raises bare Exceptions for a module it cannot load
                 damaged = _damaged_cache_entry(wp, exc)
+                said = f"the warp backend cannot load its compiled kernels: {damaged} in Warp's kernel cache is damaged"
                 if damaged is None or damaged in removed:
                     if isinstance(exc, OSError) and exc.errno in _UNWRITABLE:
                         raise _write_error(wp, exc) from None
                     if damaged is not None:
-                        raise SceneError(
-                            f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
-                            f"kernel cache is damaged and compiling it again did not mend it ({exc}); "
-                            "delete that folder or set WARP_CACHE_PATH to another one") from None
+                        raise SceneError(f"{said} and compiling it again did not mend it ({exc}); "
+                                         "delete that folder or set WARP_CACHE_PATH to another one") from None
                     raise
             problems: list[str] = []
             shutil.rmtree(damaged, onerror=lambda _f, path, info: problems.append(f"{path}: {info[1]}"))
             if damaged.exists():
-                raise SceneError(f"the warp backend cannot load its compiled kernels: {damaged} in Warp's "
-                                 f"kernel cache is damaged and cannot be removed ({problems[0] if problems else '?'}); "
+                raise SceneError(f"{said} and cannot be removed ({problems[0] if problems else '?'}); "
                                  "delete that folder or set WARP_CACHE_PATH to a writable one")
             removed.add(damaged)  # a cache miss now: compiled again
 

@@ -9,6 +9,7 @@ threads of its own), the thread-count rule and its environment variable.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import signal
 import threading
@@ -118,6 +119,28 @@ def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case,
         assert np.array_equal(x1, x2) and h1 == h2
         for a, b in zip(l1, l2):
             assert np.array_equal(a, b)
+
+
+@contextlib.contextmanager
+def ctrl_c_once(condition):
+    """Ctrl-C (SIGINT to the main thread) as soon as ``condition()`` holds, polled every
+    millisecond while the block runs.  Not a fixed delay: on a loaded machine the moment a
+    test waits for (a thread's second launch, two failures) may come later than any delay."""
+    stop = threading.Event()
+
+    def watch():
+        while not stop.wait(0.001):
+            if condition():
+                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        watcher.join()
 
 
 def count_launches(monkeypatch, backend) -> list[int]:
@@ -481,23 +504,8 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
         elif me > 1:  # two workers that failed before the Ctrl-C: the Ctrl-C still wins
             raise RuntimeError(f"a launch failed on thread {me}")
 
-    stop = threading.Event()
-
-    def ctrl_c_after_the_two_failures():
-        # not a fixed delay: on a loaded machine the failures may come later than any delay
-        while not stop.wait(0.001):
-            if len(aborts) == 2:
-                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
-                return
-
-    watcher = threading.Thread(target=ctrl_c_after_the_two_failures, daemon=True)
-    watcher.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            team.run(4, program, lambda: aborts.append(1) or (len(aborts) == 3 and released.set()))
-    finally:
-        stop.set()
-        watcher.join()
+    with ctrl_c_once(lambda: len(aborts) == 2), pytest.raises(KeyboardInterrupt):  # after the failures
+        team.run(4, program, lambda: aborts.append(1) or (len(aborts) == 3 and released.set()))
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
@@ -517,23 +525,8 @@ def test_ctrl_c_stops_a_long_call_between_its_launches(monkeypatch, threads, who
     assert backend.whole_calls == whole and backend.parties == threads
     backend.SWEEP_WORK_PER_LAUNCH = 10 * backend.coordinates
     launches = count_launches(monkeypatch, backend)
-    stop = threading.Event()
-
-    def ctrl_c_once_every_thread_is_launching():
-        # not a fixed delay: on a loaded machine a thread may not have launched twice by then
-        while not stop.wait(0.001):
-            if all(n >= 2 for n in launches):
-                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
-                return
-
-    watcher = threading.Thread(target=ctrl_c_once_every_thread_is_launching, daemon=True)
-    watcher.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            solver.project(10**6)
-    finally:
-        stop.set()
-        watcher.join()
+    with ctrl_c_once(lambda: all(n >= 2 for n in launches)), pytest.raises(KeyboardInterrupt):
+        solver.project(10**6)
     total = 10**5 if whole else 10**6
     assert all(1 < n < total for n in launches)  # every thread between two of its launches
     assert np.array_equal(scene.positions, start)
