@@ -117,7 +117,7 @@ class _Printer(ExpandedPowers, KernelPrinting, PythonCodePrinter):
         return f"wp.where({u} > {f64(0)}, {f64(1)}, wp.where({u} < {f64(0)}, {f64(0)}, {h0} + {u}))"
 
 
-def _needed(k: Kernel, outputs) -> list:
+def needed_temporaries(k: Kernel, outputs) -> list:
     """The temporaries ``outputs`` depend on, in program order."""
     need = set().union(set(), *(e.free_symbols for e in outputs))
     keep = []
@@ -130,12 +130,18 @@ def _needed(k: Kernel, outputs) -> list:
 
 def _body(k: Kernel, pr: _Printer, outputs, indent: str) -> list[str]:
     """Reads of the inputs used, then the temporaries, of a function computing ``outputs``."""
-    temps = _needed(k, outputs)
+    temps = needed_temporaries(k, outputs)
     used = set().union(set(), *(e.free_symbols for e in outputs), *(e.free_symbols for _, e in temps))
     lines = [f"{indent}{k.names[inp.symbol]} = {inp.array}[{inp.index}]"
              for inp in k.program.inputs if inp.symbol in used]
     lines += [f"{indent}{k.names[sym]} = {pr.code(e)}" for sym, e in temps]
     return lines
+
+
+def expression_printer(k: Kernel) -> _Printer:
+    """The printer of ``k``'s expressions as Warp text (``.code(expr)``); the Warp backend's
+    CPU lanes translate what it prints (solver/warp_lanes.py)."""
+    return _Printer(k.names, k.constraint.name)
 
 
 def function_source(k: Kernel) -> str:
@@ -144,7 +150,7 @@ def function_source(k: Kernel) -> str:
     Deterministic: the same constraint and dimension always give the same text, which is
     what lets Warp's on-disk kernel cache serve later processes.
     """
-    pr = _Printer(k.names, k.constraint.name)
+    pr = expression_printer(k)
     f = k.function
     rows, n, n_params = k.constraint.rows_for(k.d), k.n_coordinates, k.n_params
     prog = k.program

@@ -67,6 +67,7 @@ from .backends import Backend
 from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
 from .kernel import DEGENERATE
 from .schemes import Plan, Scheme
+from . import warp_lanes
 
 __all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
 
@@ -173,14 +174,17 @@ def tree_sum(terms: list[str]) -> str:
     return terms[0]
 
 
-def module_source(constraint, d: int) -> str:
-    """The Warp module of one constraint in ``d`` dimensions (deterministic text).
+def module_source(constraint, d: int, lanes: bool = True) -> str:
+    """The Warp module of one constraint in ``d`` dimensions (deterministic text); with
+    ``lanes`` a CPU walk projects ``warp_lanes.LANES`` instances of a span at a time where it
+    can (:mod:`.warp_lanes`; without, every instance by the scalar code: the A/B check).
 
     Raises :class:`constraint_lab.NotTraceable` when the error function cannot be traced or
     printed as Warp."""
     from ..codegen.warp_module import function_source, make
 
-    k = make(constraint, d, "cl")
+    kernel = make(constraint, d, "cl")
+    lane_program = _lane_program(kernel) if lanes else None
     arity, rows = constraint.arity, constraint.rows_for(d)
     n = arity * d
     inequality = constraint.kind == "inequality"
@@ -190,7 +194,7 @@ def module_source(constraint, d: int) -> str:
         "",
         "import warp as wp",
         "",
-        function_source(k),
+        function_source(kernel),
         "",
         f"ARITY = {arity}",
         f"D = {d}",
@@ -457,11 +461,16 @@ def module_source(constraint, d: int) -> str:
             "        v = wp.max(v, e)",
             "    return v",
             "", "",
+            *_native("violation_lanes", lane_program and lane_program.violation(inequality=inequality),
+                     f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), prm: wp.array(dtype={F}_p), "
+                     "span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int",
+                     "the largest violation of the span's instances"),
             "@wp.func",
             f"def violation_span(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
             f"prm: wp.array(dtype={F}_p), span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int):",
             f"    v = {zero}",
-            "    for i in range(span[0], span[1]):",
+            "    for i in range(" + ("violation_lanes(pos, idx, prm, span, out, slot)" if lane_program else "span[0]")
+            + ", span[1]):",
             "        v = wp.max(v, violation_of(pos, idx, prm, i))",
             "    out[slot] = wp.max(out[slot], v)",
             "", "",
@@ -516,11 +525,16 @@ def module_source(constraint, d: int) -> str:
                       "        wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])"])
     OWN = stores(["for j in range(N):",
                   "    acc[i * N + j] = dx[j]"])
+    args = "pos, idx, prm, comp, lam, scale, inv_mass, inv_dt2, rel, scaled"
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
             grad = [f"C, G = {F}_value_and_gradient(x, p)"]
         else:
             grad = [f"C = {F}_value(x, p)", f"G = fd_{method}(x, p, C, rel)"]
+        snippet = _lane_projection(lane_program, method, inequality) if lane_program else None
+        if snippet is not None:
+            src += ["", "", *_native(f"lanes_{method}", snippet, f"simultaneous: int, span: wp.vec2i, {arrays}, "
+                                     "acc: wp.array(dtype=wp.float64)", "the projection of the span's instances")]
         src += [
             "", "",
             "@wp.kernel",
@@ -534,8 +548,16 @@ def module_source(constraint, d: int) -> str:
             "@wp.func",
             f"def sweep_span_{method}(simultaneous: int, span: wp.vec2i, {arrays}, acc: wp.array(dtype=wp.float64)):",
             "    # a thread's span of one block, in order (a color, a run of Gauss-Seidel, Jacobi)",
-            "    for i in range(span[0], span[1]):",
-            *body("        ", grad, OWN),
+            *(["    for i in range(span[0], span[1]):", *body("        ", grad, OWN)] if snippet is None else [
+                "    # in lanes while they can (a serial batch is one span across its runs: the lanes",
+                "    # stop at an instance that shares a particle with one before it in its group),",
+                "    # then one instance by the scalar code, then the lanes again",
+                "    i = span[0]",
+                "    while i < span[1]:",
+                f"        i = lanes_{method}(simultaneous, wp.vec2i(i, span[1]), {args}, acc)",
+                "        if i < span[1]:",
+                *body("            ", grad, OWN),
+                "            i = i + 1"]),
             "", "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
@@ -796,6 +818,43 @@ SLP_DEPTH_FLAG = "-mllvm=-slp-recursion-max-depth="
 """The LLVM option that bounds how deep the SLP vectorizer follows one tree of operations."""
 
 
+def _native(name: str, snippet: str | None, params: str, what: str) -> list[str]:
+    """The source of a ``wp.func_native`` of the lanes (none without a snippet): ``what``
+    ``warp_lanes.LANES`` instances at a time on the CPU, returning the first instance left for
+    the scalar loop (on CUDA the span's first)."""
+    if snippet is None:
+        return []
+    const = name.upper() + "_CPP"
+    return [f"{const} = r'''", snippet + "'''", "", "",
+            f"@wp.func_native({const})",
+            f"def {name}({params}) -> int:",
+            f"    # {what}, {warp_lanes.LANES} at a time in SIMD lanes on the CPU (warp_lanes); returns",
+            "    # the first instance left for the scalar loop",
+            "    ...", "", ""]
+
+
+def _lane_program(kernel) -> "warp_lanes.LaneProgram | None":
+    """The lane C++ of a constraint (:mod:`.warp_lanes`), or ``None`` where the lanes cannot
+    say it (its scalar code then projects every instance)."""
+    try:
+        return warp_lanes.LaneProgram(kernel)
+    except NotTraceable:
+        return None
+
+
+def _lane_projection(lanes, method: str, inequality: bool) -> str | None:
+    """The snippet of ``lanes_<method>``, or ``None`` (see :func:`_lane_program`)."""
+    fd = None
+    if method != EXACT_METHOD:
+        m = METHODS[method]
+        fd = {"offsets": [float(o.real) for o in m.offsets], "binary_step": m.binary_step,
+              "combine": _COMBINE[m.combine]}
+    try:
+        return lanes.projection(fd, inequality=inequality, noise=NOISE, degenerate=DEGENERATE)
+    except NotTraceable:
+        return None
+
+
 def cpu_compiler_flags(configured: str | None) -> str | None:
     """The CPU compiler flags of a generated module, from Warp's configured ones
     (``wp.config.cpu_compiler_flags``), or ``None`` to inherit them unchanged.
@@ -858,8 +917,8 @@ def _stem(name: str) -> str:
     return "".join(ch if ch.isascii() and (ch.isalnum() or ch == "_") else "_" for ch in name)[:40]
 
 
-_BY_CONSTRAINT: "weakref.WeakKeyDictionary[Any, dict[int, Any]]" = weakref.WeakKeyDictionary()
-"""Per constraint object and dimension, its loaded module: printing the trace is the slow
+_BY_CONSTRAINT: "weakref.WeakKeyDictionary[Any, dict[tuple[int, bool], Any]]" = weakref.WeakKeyDictionary()
+"""Per constraint object, dimension and lanes (:func:`.warp_lanes.lanes_enabled`), its loaded module: printing the trace is the slow
 part of building a solver once the kernels are in Warp's cache."""
 
 
@@ -867,17 +926,18 @@ def constraint_module(constraint, d: int):
     """The compiled-on-first-launch Warp module of ``constraint`` in ``d`` dims; raises
     :class:`NotTraceable` naming the constraint, the reason, and that numpy runs it."""
     known = _BY_CONSTRAINT.setdefault(constraint, {})
-    if d in known:
-        return known[d]
+    lanes = warp_lanes.lanes_enabled()
+    if (d, lanes) in known:
+        return known[d, lanes]
     try:
-        source = module_source(constraint, d)
+        source = module_source(constraint, d, lanes)
     except NotTraceable as exc:
         reason = getattr(exc, "reason", str(exc))
         raise NotTraceable(constraint.name, f"{reason}. The warp backend compiles the traced "
                                             "error function; the numpy backend (backend='numpy') "
                                             "runs this constraint as it is") from None
-    known[d] = load_source(source, f"{_stem(constraint.name)}_{d}d")
-    return known[d]
+    known[d, lanes] = load_source(source, f"{_stem(constraint.name)}_{d}d")
+    return known[d, lanes]
 
 
 # --------------------------------------------------------------------------- the backend

@@ -54,11 +54,12 @@ def _cases():
 CASES = _cases()
 
 
-def build_scene(c: cl.Constraint, d: int, seed: int = 3) -> cl.Scene:
-    """``INSTANCES`` sampled configurations of ``c`` on their own particles (the sampler's
+def build_scene(c: cl.Constraint, d: int, seed: int = 3, instances: int = INSTANCES) -> cl.Scene:
+    """``instances`` sampled configurations of ``c`` on their own particles (the sampler's
     params), plus as many instances linking neighbouring configurations (sharing particles, so
     the colored scheme has more than one color and Jacobi more than one instance per
     particle), at the harness's perturbed poses; random masses, one pin."""
+    INSTANCES = instances
     s = draw_samples(c, d, INSTANCES, seed)
     a = c.arity
     rest = s.rest.reshape(-1, d)

@@ -1,0 +1,137 @@
+"""The SIMD lanes of the Warp backend's CPU walk give the scalar kernel's bits (the A/B check).
+
+``solver/warp_lanes.py`` projects eight instances of a span at a time in the lanes of clang
+vectors; the scalar Warp code takes the rest of a span and every multi-row constraint.  Each
+lane must round exactly like the scalar kernel: with ``CONSTRAINT_LAB_WARP_LANES=0`` (the
+scalar code alone) every position, multiplier and residual of a projection and of a time step
+is the same to the bit, for every standard constraint the lanes can say, every scheme, every
+gradient method, on one thread and on a team (whose spans cut the blocks elsewhere), and at the
+edges of the kernel's rules (coincident points, pinned instances, an astronomically large
+coordinate, the inequality clamp).  The scenes hold enough instances for whole groups of eight
+plus a tail in every span (the backend tests' scenes are smaller than one group).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import constraint_lab as cl
+from constraint_lab.solver import SCHEMES
+
+wp = pytest.importorskip("warp")
+pytestmark = pytest.mark.xdist_group("warp")
+from constraint_lab.solver import warp_backend, warp_lanes  # noqa: E402  (needs warp)
+from constraint_lab.solver.cpu_team import THREADS_ENV  # noqa: E402
+from test_warp_backend import CASES, WARP_METHODS, build_scene  # noqa: E402
+
+LANE_CASES = [(c, d) for c, d in CASES if c.rows_for(d) == 1]
+BLOCK_CASES = [(c, d) for c, d in CASES if c.rows_for(d) > 1]
+INSTANCES = 2 * warp_lanes.LANES + 3  # a colored block of 19: two groups and a tail (one thread)
+SWEEPS = 6
+
+
+def _ids(case):
+    return f"{case[0].name}-{case[1]}d"
+
+
+def run(scene_of, monkeypatch, lanes: bool, threads: int, **settings):
+    """Positions, velocities, multipliers and residual history of ``project(SWEEPS)`` then one
+    ``step`` of a fresh scene, with the lanes on or off, on ``threads`` threads."""
+    monkeypatch.setenv(warp_lanes.LANES_ENV, "1" if lanes else "0")
+    monkeypatch.setenv(THREADS_ENV, str(threads))
+    scene = scene_of()
+    solver = cl.Solver(scene, backend="warp", device="cpu", **settings)
+    history = solver.project(SWEEPS)
+    lambdas = [lam.copy() for lam in solver.backend.lambdas()]
+    after_project = scene.positions.copy()
+    solver.step(1e-2)
+    return {"history": np.array(history), "lambdas": lambdas, "project": after_project,
+            "step": scene.positions.copy(), "velocities": scene.velocities.copy()}
+
+
+def assert_same_bits(a: dict, b: dict) -> None:
+    for key in ("history", "project", "step", "velocities"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for la, lb in zip(a["lambdas"], b["lambdas"], strict=True):
+        np.testing.assert_array_equal(la, lb, err_msg="lambdas")
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("method", WARP_METHODS)
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("case", LANE_CASES, ids=_ids)
+def test_lanes_give_the_scalar_bits(monkeypatch, case, scheme, method, threads):
+    c, d = case
+    scene_of = lambda: build_scene(c, d, instances=INSTANCES)  # noqa: E731
+    lanes = run(scene_of, monkeypatch, True, threads, scheme=scheme, gradient=method)
+    scalar = run(scene_of, monkeypatch, False, threads, scheme=scheme, gradient=method)
+    assert_same_bits(lanes, scalar)
+    assert not np.array_equal(lanes["project"], scene_of().positions)  # it projected something
+
+
+@pytest.mark.parametrize("case", LANE_CASES, ids=_ids)
+def test_every_one_row_constraint_has_lanes(case):
+    """Each method's projection and the residual run in lanes (the switch is real: without it
+    the module holds none), and the generated module compiles (``LANE_CASES`` above run it)."""
+    c, d = case
+    with_lanes = warp_backend.module_source(c, d, lanes=True)
+    for method in WARP_METHODS:
+        assert f"def lanes_{method}(" in with_lanes
+        assert f"i = lanes_{method}(" in with_lanes
+    assert "for i in range(violation_lanes(" in with_lanes
+    assert "def lanes_" not in warp_backend.module_source(c, d, lanes=False)
+
+
+@pytest.mark.parametrize("case", BLOCK_CASES, ids=_ids)
+def test_vector_valued_rows_stay_scalar(case):
+    """A block solve per instance (rows > 1) has no lanes: the scalar kernel projects it."""
+    assert "def lanes_" not in warp_backend.module_source(*case, lanes=True)
+
+
+@cl.constraint(arity=1)
+def faint(a, rest):
+    """Barely a function of ``a``: at ``rest = -1e200`` on a point of inverse mass 1e200 the
+    multiplier is finite (-1e300) but the exact correction ``-C / g = 1e350`` is not
+    (kernel.xpbd_update's last guard skips it)."""
+    return 1e-150 * a[..., 0] - rest
+
+
+def _edge_scene():
+    """Instances at the edges of the kernel's rules, 3 x 8 + 5 of each kind: distances with
+    coincident points (no length scale: the step falls back to 1; no direction: degenerate),
+    both points pinned (degenerate), a coordinate of 1e300, a rest length of 1e10 (the
+    perturbed values differ only by rounding: no slope), compliant and rigid; tethers
+    (inequality) on the same points, some slack (clamped to no push) and some taut; and
+    ``faint`` instances whose exact correction overflows (skipped), on points of their own."""
+    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    rng = np.random.default_rng(11)
+    n = 3 * warp_lanes.LANES + 5
+    x = rng.normal(size=(4 * n, 3))
+    x[1:2 * n:7] = x[0:2 * n:7][: len(x[1:2 * n:7])]  # coincident pairs
+    x[20, 0] = 1e300
+    inv_mass = rng.uniform(0.5, 2.0, 4 * n)
+    inv_mass[[4, 5]] = 0.0  # a pinned instance
+    inv_mass[2 * n:3 * n] = 1e200  # faint's light points
+    scene = cl.Scene(x, inv_mass=inv_mass)
+    pairs = np.arange(2 * n).reshape(n, 2)
+    rest = rng.uniform(0.5, 1.5, n)
+    rest[3::5] = 1e10
+    scene.add(stdlib["distance"], pairs, rest=rest, compliance=np.where(np.arange(n) % 3, 0.0, 1e-3))
+    scene.add(stdlib["tether"], pairs, max_length=rng.uniform(0.2, 3.0, n))
+    scene.add(faint, np.arange(2 * n, 3 * n)[:, None], rest=np.where(np.arange(n) % 2, -1e200, 0.5))
+    return scene
+
+
+@pytest.mark.parametrize("method", WARP_METHODS)
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_lanes_at_the_edges_of_the_rules(monkeypatch, scheme, method):
+    lanes = run(_edge_scene, monkeypatch, True, 1, scheme=scheme, gradient=method)
+    scalar = run(_edge_scene, monkeypatch, False, 1, scheme=scheme, gradient=method)
+    assert_same_bits(lanes, scalar)
+
+
+def test_the_switch_names_itself(monkeypatch):
+    monkeypatch.setenv(warp_lanes.LANES_ENV, "yes")
+    with pytest.raises(cl.SceneError, match=warp_lanes.LANES_ENV):
+        warp_lanes.lanes_enabled()
