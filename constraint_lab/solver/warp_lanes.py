@@ -209,6 +209,7 @@ class LaneProgram:
             f"enum {{ LANES = {LANES}, N = {self.n}, D = {self.d}, ARITY = {self.arity}, P = {self.n_params} }};",
             "typedef double V __attribute__((ext_vector_type(LANES)));",
             "typedef decltype(V() < V()) M;",
+            "typedef int VI __attribute__((ext_vector_type(LANES)));",
             "auto L_finite = [](V v) -> M { return v - v == ((V)(0.0)); };  // is_finite",
             *tr.helpers(),
             *body,
@@ -374,14 +375,23 @@ class LaneProgram:
         """Stop before a group whose instances share a particle.  A color's or a Jacobi
         sweep's never do; a serial Gauss-Seidel batch is walked as one span across its runs,
         and an instance that shares a particle with an earlier one must see its correction
-        first: the scalar loop takes it (one instance), then the lanes go on."""
+        first: the scalar loop takes it (one instance), then the lanes go on.  Every point
+        slot's indices against every rotation of every slot's: ARITY^2 (LANES - 1) compares
+        of eight at once (a loop over the pairs cost a colored central sweep 15 %)."""
+        rotate = ", ".join(str((lane + 1) % LANES) for lane in range(LANES))
         return [
-            "bool clash = false;",
-            "for (int m = ARITY; m < LANES * ARITY && !clash; ++m) {",
-            "    const int k = Q[i * ARITY + m];",
-            "    for (int e = 0; e < m - m % ARITY; ++e) clash |= Q[i * ARITY + e] == k;",
+            "VI q[ARITY];",
+            "for (int l = 0; l < LANES; ++l)",
+            "    for (int a = 0; a < ARITY; ++a) q[a][l] = Q[(i + l) * ARITY + a];",
+            "VI clash = (VI)(0);",
+            "for (int t = 0; t < ARITY; ++t) {",
+            "    VI r = q[t];",
+            "    for (int k = 1; k < LANES; ++k) {",
+            f"        r = __builtin_shufflevector(r, r, {rotate});",
+            "        for (int s = 0; s < ARITY; ++s) clash |= (VI)(q[s] == r);",
+            "    }",
             "}",
-            "if (clash) break;",
+            "if (__builtin_reduce_or(clash)) break;",
         ]
 
     def arrays(self) -> list[str]:
