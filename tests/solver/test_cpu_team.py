@@ -125,8 +125,12 @@ def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case,
 def ctrl_c_once(condition):
     """Ctrl-C (SIGINT to the main thread) as soon as ``condition()`` holds, polled every
     millisecond while the block runs.  Not a fixed delay: on a loaded machine the moment a
-    test waits for (a thread's second launch, two failures) may come later than any delay."""
+    test waits for (a thread's second launch, two failures) may come later than any delay.
+    SIGINT raises KeyboardInterrupt meanwhile, as under a terminal: a suite started in the
+    background of a non-interactive shell (``pytest &``) inherits SIGINT ignored, and the
+    signal would never arrive (the test then failed after its 30 s wait)."""
     stop = threading.Event()
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def watch():
         while not stop.wait(0.001):
@@ -141,6 +145,7 @@ def ctrl_c_once(condition):
     finally:
         stop.set()
         watcher.join()
+        signal.signal(signal.SIGINT, previous)
 
 
 def count_launches(monkeypatch, backend) -> list[int]:
