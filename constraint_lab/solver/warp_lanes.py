@@ -216,21 +216,22 @@ class LaneProgram:
             "#endif",
         ]) + "\n"
 
-    def gather(self, masses: bool) -> list[str]:
-        """Lanes ``l`` of the coordinates ``x`` and params ``p`` (with ``masses`` also the
-        inverse masses ``w``, the multiplier, ``at = comp * inv_dt2`` and the factor) of
-        instance ``i + l``."""
+    @staticmethod
+    def gather() -> list[str]:
+        """The group's coordinates ``x``, params ``p``, inverse masses ``w``, multipliers,
+        ``at = comp * inv_dt2`` and factors, lane ``l`` from instance ``i + l``."""
         return [
-            "    const int t = i + l;",
-            "    for (int a = 0; a < ARITY; ++a) {",
-            "        const int k = Q[t * ARITY + a];",
-            *(["        w[a][l] = IM[k];"] if masses else []),
-            "        for (int c = 0; c < D; ++c) x[a * D + c][l] = X[k * D + c];",
-            "    }",
-            "    for (int s = 0; s < P; ++s) p[s][l] = PR[t * P + s];",
-            *(["    lam_i[l] = LA[t];",
-               "    at[l] = CO[t] * inv_dt2;",
-               "    if (scaled != 0) factor[l] = SC[t];"] if masses else []),
+            "for (int a = 0; a < ARITY; ++a)",
+            "    for (int c = 0; c < D; ++c)",
+            "        for (int l = 0; l < LANES; ++l) x[a * D + c][l] = X[q[a][l] * D + c];",
+            "for (int s = 0; s < P; ++s)",
+            "    for (int l = 0; l < LANES; ++l) p[s][l] = PR[(i + l) * P + s];",
+            "for (int a = 0; a < ARITY; ++a)",
+            "    for (int l = 0; l < LANES; ++l) w[a][l] = IM[q[a][l]];",
+            "for (int l = 0; l < LANES; ++l) lam_i[l] = LA[i + l];",
+            "for (int l = 0; l < LANES; ++l) at[l] = CO[i + l] * inv_dt2;",
+            "if (scaled != 0)",
+            "    for (int l = 0; l < LANES; ++l) factor[l] = SC[i + l];",
         ]
 
     def projection(self, fd: dict | None, *, inequality: bool, noise: float, degenerate: float) -> str:
@@ -346,29 +347,38 @@ class LaneProgram:
             "double* AC = (double*)acc.data;",
             "int i = span[0];",
             "for (; i + LANES <= span[1]; i += LANES) {",
-            *["    " + line for line in self.independent()],
+            *["    " + line for line in self.indices() + self.independent()],
             "    V x[N], w[ARITY], p[P], lam_i, at, factor = (V)(1.0);",
-            "    for (int l = 0; l < LANES; ++l) {  // the gather",
-            *["    " + g for g in self.gather(masses=True)],
-            "    }",
+            *["    " + line for line in self.gather()],
             "    V G[N];",
             *["    " + g for g in grad + update],
-            "    for (int l = 0; l < LANES; ++l) {  // the scatter (a block's particles are distinct)",
-            "        const int t = i + l;",
-            "        LA[t] = lam_new[l];",
-            "        if (simultaneous != 0) {",
-            "            for (int j = 0; j < N; ++j) AC[t * N + j] = dx[j][l];",
-            "        } else {",
-            "            for (int a = 0; a < ARITY; ++a) {",
-            "                const int k = Q[t * ARITY + a];",
-            "                for (int c = 0; c < D; ++c) X[k * D + c] = (x[a * D + c] + dx[a * D + c])[l];",
+            "    // the scatter (a block's particles are distinct; slot after slot, as the scalar code)",
+            "    for (int l = 0; l < LANES; ++l) LA[i + l] = lam_new[l];",
+            "    if (simultaneous != 0) {",
+            "        for (int l = 0; l < LANES; ++l)",
+            "            for (int j = 0; j < N; ++j) AC[(i + l) * N + j] = dx[j][l];",
+            "    } else {",
+            "        for (int a = 0; a < ARITY; ++a)",
+            "            for (int c = 0; c < D; ++c) {",
+            "                const V nx = x[a * D + c] + dx[a * D + c];",
+            "                for (int l = 0; l < LANES; ++l) X[q[a][l] * D + c] = nx[l];",
             "            }",
-            "        }",
             "    }",
             "}",
             "return i;",
         ]
         return self.snippet(body, used)
+
+    @staticmethod
+    def indices() -> list[str]:
+        """The group's particle indices, one lane vector per point slot: the gather, the
+        scatter and the shared-particle test go slot by slot over them (lane by lane, with
+        the slots inside, a colored central sweep took 1.3x as long)."""
+        return [
+            "VI q[ARITY];",
+            "for (int a = 0; a < ARITY; ++a)",
+            "    for (int l = 0; l < LANES; ++l) q[a][l] = Q[(i + l) * ARITY + a];",
+        ]
 
     @staticmethod
     def independent() -> list[str]:
@@ -380,9 +390,6 @@ class LaneProgram:
         of eight at once (a loop over the pairs cost a colored central sweep 15 %)."""
         rotate = ", ".join(str((lane + 1) % LANES) for lane in range(LANES))
         return [
-            "VI q[ARITY];",
-            "for (int l = 0; l < LANES; ++l)",
-            "    for (int a = 0; a < ARITY; ++a) q[a][l] = Q[(i + l) * ARITY + a];",
             "VI clash = (VI)(0);",
             "for (int t = 0; t < ARITY; ++t) {",
             "    VI r = q[t];",
@@ -412,8 +419,15 @@ class LaneProgram:
             "V most = (V)(0.0);",
             "for (; i + LANES <= span[1]; i += LANES) {",
             "    V x[N], p[P];",
-            "    for (int l = 0; l < LANES; ++l) {  // the gather",
-            *["    " + g for g in self.gather(masses=False)],
+            # lane by lane here (0.85 against 1.2 ns an instance slot by slot, the other way
+            # round from the projection's: a value alone is too short to hide the inserts)
+            "    for (int l = 0; l < LANES; ++l) {",
+            "        const int t = i + l;",
+            "        for (int a = 0; a < ARITY; ++a) {",
+            "            const int k = Q[t * ARITY + a];",
+            "            for (int c = 0; c < D; ++c) x[a * D + c][l] = X[k * D + c];",
+            "        }",
+            "        for (int s = 0; s < P; ++s) p[s][l] = PR[t * P + s];",
             "    }",
             "    const V C = value(x, p);",
             f"    most = L_max(most, L_where(L_finite(C), {e}, (V)(-1.0)));",
