@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import constraint_lab as cl
+from constraint_lab import ops
 from constraint_lab.solver import SCHEMES
 
 wp = pytest.importorskip("warp")
@@ -135,3 +136,57 @@ def test_the_switch_names_itself(monkeypatch):
     monkeypatch.setenv(warp_lanes.LANES_ENV, "yes")
     with pytest.raises(cl.SceneError, match=warp_lanes.LANES_ENV):
         warp_lanes.lanes_enabled()
+
+
+@cl.constraint(arity=2)
+def every_function(a, b, k):
+    """Every function the Warp printer speaks, and the steps of their derivatives (sign,
+    Heaviside), a Piecewise and a fractional power: each goes through its own lane helper."""
+    d = a - b
+    r = ops.norm(d)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return (ops.sin(r) + ops.cos(y) * ops.exp(-r) + ops.asin(0.5 * ops.tanh(x)) + ops.acos(0.5 * ops.tanh(y))
+            + ops.atan(z) + ops.atan2(y, x) + ops.sinh(0.1 * r) + ops.cosh(0.1 * z) + ops.tan(0.1 * r)
+            + ops.log(1.0 + r * r) + ops.sqrt(1.0 + r) + ops.abs(x) + ops.minimum(y, z) + ops.maximum(x, 0.1)
+            + ops.where(x > 0.0, r, -r) + ops.where((y > 0.0) & (z < 0.5), y, 0.5 * z) + (1.0 + r * r) ** 1.5
+            + (2.0 + x * y) ** (1.0 / 3.0) - k)
+
+
+def _every_function_scene():
+    rng = np.random.default_rng(5)
+    n = 3 * warp_lanes.LANES + 5
+    scene = cl.Scene(rng.normal(size=(2 * n, 3)), inv_mass=rng.uniform(0.5, 2.0, 2 * n))
+    scene.add(every_function, np.arange(2 * n).reshape(n, 2), k=rng.uniform(1.0, 3.0, n))
+    return scene
+
+
+def test_every_function_of_the_printer_has_a_lane_form():
+    source = warp_backend.module_source(every_function, 3, lanes=True)
+    assert "def lanes_central(" in source and "L_atan2" in source and "L_where" in source
+
+
+@pytest.mark.parametrize("method", WARP_METHODS)
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_every_function_in_lanes_gives_the_scalar_bits(monkeypatch, scheme, method):
+    lanes = run(_every_function_scene, monkeypatch, True, 1, scheme=scheme, gradient=method)
+    scalar = run(_every_function_scene, monkeypatch, False, 1, scheme=scheme, gradient=method)
+    assert_same_bits(lanes, scalar)
+
+
+@cl.constraint(arity=2)
+def soft(a, b, rest):
+    return ops.exp(ops.norm(a - b)) - rest
+
+
+def test_a_trace_the_lanes_cannot_say_runs_on_the_scalar_kernel(monkeypatch):
+    """A function without a lane form (here exp, taken away) leaves the constraint to its
+    scalar kernel, quietly: the module has no lanes, and the solver projects as before."""
+    monkeypatch.setattr(warp_lanes, "_LANEWISE", warp_lanes._LANEWISE - {"exp"})
+    source = warp_backend.module_source(soft, 3, lanes=True)
+    assert "def lanes_" not in source and "def violation_lanes" not in source
+    rng = np.random.default_rng(2)
+    scene = cl.Scene(rng.normal(size=(40, 3)))
+    scene.add(soft, np.arange(40).reshape(20, 2), rest=np.full(20, 3.0))
+    start = scene.positions.copy()
+    cl.Solver(scene, backend="warp", device="cpu").project(3)
+    assert np.isfinite(scene.positions).all() and not np.array_equal(scene.positions, start)
