@@ -124,14 +124,6 @@ def _edge_scene():
     return scene
 
 
-@pytest.mark.parametrize("method", WARP_METHODS)
-@pytest.mark.parametrize("scheme", list(SCHEMES))
-def test_lanes_at_the_edges_of_the_rules(monkeypatch, scheme, method):
-    lanes = run(_edge_scene, monkeypatch, True, 1, scheme=scheme, gradient=method)
-    scalar = run(_edge_scene, monkeypatch, False, 1, scheme=scheme, gradient=method)
-    assert_same_bits(lanes, scalar)
-
-
 def test_the_switch_names_itself(monkeypatch):
     monkeypatch.setenv(warp_lanes.LANES_ENV, "yes")
     with pytest.raises(cl.SceneError, match=warp_lanes.LANES_ENV):
@@ -167,9 +159,10 @@ def test_every_function_of_the_printer_has_a_lane_form():
 
 @pytest.mark.parametrize("method", WARP_METHODS)
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-def test_every_function_in_lanes_gives_the_scalar_bits(monkeypatch, scheme, method):
-    lanes = run(_every_function_scene, monkeypatch, True, 1, scheme=scheme, gradient=method)
-    scalar = run(_every_function_scene, monkeypatch, False, 1, scheme=scheme, gradient=method)
+@pytest.mark.parametrize("scene_of", [_edge_scene, _every_function_scene], ids=["edges of the rules", "every function"])
+def test_hard_scenes_in_lanes_give_the_scalar_bits(monkeypatch, scene_of, scheme, method):
+    lanes = run(scene_of, monkeypatch, True, 1, scheme=scheme, gradient=method)
+    scalar = run(scene_of, monkeypatch, False, 1, scheme=scheme, gradient=method)
     assert_same_bits(lanes, scalar)
 
 
