@@ -16,10 +16,9 @@ kernels:
   atomic adds and applied by one more launch;
 * ``walk_<method>`` -- one thread projects its span of every block in turn, in order, and
   meets the other threads of its team at the end of each (:mod:`.cpu_team`).  On the CPU
-  device every scheme runs this way (but Jacobi on one thread, which keeps the block kernel's
-  atomic adds), one launch per batch and sweep on each thread of the team (Warp runs a CPU
-  launch on the calling thread); a team's Jacobi walk stores each instance's corrections for
-  a gather that sums them per coordinate in instance order.  A plan of one batch on the CPU
+  device every scheme runs this way, one launch per batch and sweep on each thread of the
+  team (Warp runs a CPU launch on the calling thread); Jacobi's walk stores each instance's
+  corrections for a gather that sums them per coordinate in instance order.  A plan of one batch on the CPU
   runs a whole ``project`` or ``step`` in one walk launch per thread (its ``Program``
   argument: substeps, prediction, sweeps, residuals, velocities), so a team's threads are not
   handed back to Python between sweeps; a plan of several batches on a team does the same
@@ -1158,8 +1157,8 @@ class WarpBackend(Backend):
         # Several, on a team: the plan's program module (a kernel of its own calling the
         # batches' functions, for this gradient method only).  Per sweep: serial Gauss-Seidel's
         # runs (batches of their own: a program per run count, walked by one thread anyway),
-        # several batches on one thread (~5 us a launch, less than compiling one more module)
-        # and Jacobi on one thread (the block kernel's atomic adds).
+        # and several batches on one thread (~5 us a launch, less than compiling one more
+        # module).
         walked = self._walked = [db for db in self.batches if db.blocks]  # the batches a sweep projects
         one_launch = bool(self.WHOLE_CALLS and self.cpu and walked and (len(walked) == 1 or not plan.scheme.serial))
         # CPU threads (solver.cpu_team): every block split into one share per thread, as many
@@ -1202,16 +1201,17 @@ class WarpBackend(Backend):
         return bool(device.is_cpu)
 
     def _jacobi_arrays(self, simultaneous: bool, size: int) -> None:
-        """Jacobi's accumulator.  CUDA and one CPU thread: ``acc`` per coordinate, summed into
-        with atomic adds.  A CPU team (``self.gather``): ``acc`` holds every instance's own
+        """Jacobi's accumulator.  CUDA: ``acc`` per coordinate, summed into with atomic adds.
+        The CPU (``self.gather``, one thread or a team): ``acc`` holds every instance's own
         corrections (batch after batch, ``N`` per instance; ``db.own`` each batch's view), and
         coordinate ``k`` sums ``acc[source[first[k]:first[k + 1]]]``: the instances that move
         it, in the order one thread's atomic adds would take them (batch, instance, point), so
         any team gives the bits of one thread."""
         wp, dev = self.wp, self.device
-        # one CPU thread: the atomic adds are the faster way to the same sums (33 vs 40 ns per
-        # constraint-iteration on the 64x64 cloth, docs/performance.md), as on CUDA
-        self.gather = bool(simultaneous and self.cpu and self.parties > 1)
+        # one CPU thread too: in SIMD lanes the walk and gather are the faster way to the same
+        # sums (28 vs 42 ns per constraint-iteration on the 64x64 cloth; before the lanes the
+        # block kernel's atomic adds were, 33 vs 40: docs/performance.md)
+        self.gather = bool(simultaneous and self.cpu)
         if not self.gather:
             self.acc = wp.zeros(size if simultaneous else 0, dtype=wp.float64, device=dev)
             return
@@ -1360,13 +1360,13 @@ class WarpBackend(Backend):
         if self.gather:  # a CPU team's Jacobi
             cmds["apply"].append(record(steps.gather_walk, 1, [coords, *team, self.x, self.first,
                                                                 self.source, self.acc]))
-        elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA, one CPU thread)
+        elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA)
             cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
 
     def _walks(self, db) -> bool:
-        """Whether batch ``db`` is projected by walk kernels: every batch on the CPU (Jacobi
-        only on a team: one thread keeps the block kernel's atomic adds), and a serial batch
-        anywhere (one thread, its exact order).  Else one block kernel launch per block."""
+        """Whether batch ``db`` is projected by walk kernels: every batch on the CPU, and a
+        serial batch anywhere (one thread, its exact order).  Else one block kernel launch
+        per block."""
         return (self.cpu and (self.gather or not self.plan.scheme.simultaneous)) or db.serial
 
     def _all(self, role: str):

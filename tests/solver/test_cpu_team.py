@@ -100,10 +100,10 @@ def test_a_whole_call_projects_the_bits_of_a_launch_per_sweep(monkeypatch, case,
         scene = build_scene(c, d)
         solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme)
         backend = solver.backend
-        # one batch (Gauss-Seidel's runs are batches of their own, walked per sweep), and
-        # Jacobi on one thread keeps the block kernel's atomic adds: launched per sweep
+        # one batch (Gauss-Seidel's runs are batches of their own, walked per sweep); Jacobi
+        # walks and gathers on one thread too
         one_batch = len([db for db in backend.batches if db.blocks]) == 1
-        assert backend.whole_calls == (whole and one_batch and not (scheme == "jacobi" and threads == 1))
+        assert backend.whole_calls == (whole and one_batch)
         assert backend.program is None
         assert one_batch or scheme == "gauss-seidel"
         if per_launch:  # a long call: launches of 4 sweeps (their residual slots offset)
