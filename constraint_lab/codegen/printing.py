@@ -1,5 +1,6 @@
 """What the C99 and numpy printers share: kernel identifiers, exact floats, one-line
-``Piecewise`` and one error for anything the language lacks."""
+``Piecewise`` and one error for anything the language lacks; and the pairwise sums the Warp
+backend's generated kernels write (:func:`tree_sum`)."""
 
 from __future__ import annotations
 
@@ -104,3 +105,18 @@ class ExpandedPowers:
         if e == sympy.Rational(1, 3):
             return f"{self.CBRT}({self._print(base)})"
         return f"{self.POW}({self._print(base)}, {self._print(e)})"
+
+
+def tree_sum(terms: list[str]) -> str:
+    """``terms`` summed pairwise, as one expression.
+
+    A kernel's instances are independent, so the CPU overlaps several of them; how many is
+    bounded by the longest dependency chain of one.  A running sum over the ``arity*d``
+    coordinates is such a chain (one add latency per term); the pairwise sum is log2 of it
+    (docs/performance.md, Warp section; the Warp backend's scalar kernels and its lanes both
+    sum this way).  The rounding differs from numpy's left-to-right sum by a few ulps, far
+    inside the backends' 1e-9 agreement."""
+    while len(terms) > 1:
+        terms = [f"({terms[k]} + {terms[k + 1]})" if k + 1 < len(terms) else terms[k]
+                 for k in range(0, len(terms), 2)]
+    return terms[0]

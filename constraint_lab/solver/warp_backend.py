@@ -61,6 +61,7 @@ from ..errors import NotTraceable, SceneError
 from ..gradients import EXACT_METHOD, METHODS
 from ..gradients import quotients
 from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
+from ..codegen.printing import tree_sum
 from ..gradients.steps import EPS, relative_step
 from .backends import Backend
 from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
@@ -157,20 +158,6 @@ def source_folder() -> Path:
 
 def _lines(*parts: str) -> str:
     return "\n".join(parts)
-
-
-def tree_sum(terms: list[str]) -> str:
-    """``terms`` summed pairwise, as one expression.
-
-    A kernel's instances are independent, so the CPU overlaps several of them; how many is
-    bounded by the longest dependency chain of one.  A running sum over the ``arity*d``
-    coordinates is such a chain (one add latency per term); the pairwise sum is log2 of it
-    (docs/performance.md, Warp section).  The rounding differs from numpy's left-to-right
-    sum by a few ulps, far inside the backends' 1e-9 agreement."""
-    while len(terms) > 1:
-        terms = [f"({terms[k]} + {terms[k + 1]})" if k + 1 < len(terms) else terms[k]
-                 for k in range(0, len(terms), 2)]
-    return terms[0]
 
 
 def module_source(constraint, d: int, lanes: bool = True) -> str:

@@ -22,8 +22,10 @@ the constraint's one module) for a constraint of one row:
   of :func:`~.warp_backend.module_source` operation for operation.
 
 The scalar code stays beside it and takes the rest of a span (fewer than ``LANES``
-instances), every multi-row constraint, and everything on CUDA (where the snippet is a
-no-op: a GPU thread is one instance already).  ``tests/solver/test_warp_lanes.py`` holds the
+instances), an instance that shares a particle with an earlier one of its group (serial
+Gauss-Seidel walks a batch as one span across its runs), every multi-row constraint, a trace
+the translation has no form for, and everything on CUDA (where the snippet is a no-op: a GPU
+thread is one instance already).  ``tests/solver/test_warp_lanes.py`` holds the
 two to the same bits, instance by instance (the A/B check)."""
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from __future__ import annotations
 import ast
 import os
 
+from ..codegen.printing import tree_sum
 from ..codegen.program import CodegenError, Kernel
 from ..errors import SceneError
 
@@ -50,6 +53,7 @@ def lanes_enabled() -> bool:
                          f"default), got {text!r}")
     return text != "0"
 
+
 # Warp builtins of the trace and of the combine lines, applied lane by lane through Warp's
 # own scalar function (its rounding and NaN rules; clang vectorizes the simple ones)
 _LANEWISE = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
@@ -60,7 +64,7 @@ class LaneExpressions:
     """Warp expression text (what the Warp printer and the combine lines say) as lane C++.
 
     ``V`` is the lane vector of doubles, ``M`` the lane mask (a comparison's result);
-    ``wp.f(...)`` becomes ``L_f(...)``, defined by :meth:`helpers` for the functions used.
+    ``wp.f(...)`` becomes ``L_f(...)``, defined by :func:`lane_helpers` for the functions used.
     Anything else (a construct the translation does not know) is a :class:`CodegenError`:
     the constraint then runs on the scalar kernel alone."""
 
@@ -137,24 +141,21 @@ class LaneExpressions:
             return f"(-{self.constant(node.operand)})"
         self.fail("constant of this form")
 
-    def helpers(self) -> list[str]:
-        """The lambdas of the functions used: Warp's scalar function in every lane."""
-        lines = []
-        if "where" in self.used:
-            lines.append("auto L_where = [](M c, V a, V b) -> V { return c ? a : b; "
-                         "}; (void)L_where;")
-        for key in sorted(self.used - {"where"}):
-            name, n = key.split("/")
-            params = ", ".join(f"V a{k}" for k in range(int(n)))
-            call = ", ".join(f"a{k}[l]" for k in range(int(n)))
-            lines.append(f"auto L_{name} = []({params}) {{ V r; for (int l = 0; l < LANES; ++l) "
-                         f"r[l] = wp::{name}({call}); return r; }}; (void)L_{name};")
-        return lines
 
 
-def _tree_sum(terms: list[str]) -> str:
-    from .warp_backend import tree_sum
-    return tree_sum(terms)
+def lane_helpers(used: set[str]) -> list[str]:
+    """The lambdas of the functions ``used`` (``"where"``, ``"name/arity"``): Warp's scalar
+    function in every lane."""
+    lines = []
+    if "where" in used:
+        lines.append("auto L_where = [](M c, V a, V b) -> V { return c ? a : b; }; (void)L_where;")
+    for key in sorted(used - {"where"}):
+        name, n = key.split("/")
+        params = ", ".join(f"V a{k}" for k in range(int(n)))
+        call = ", ".join(f"a{k}[l]" for k in range(int(n)))
+        lines.append(f"auto L_{name} = []({params}) {{ V r; for (int l = 0; l < LANES; ++l) "
+                     f"r[l] = wp::{name}({call}); return r; }}; (void)L_{name};")
+    return lines
 
 
 class LaneProgram:
@@ -199,8 +200,6 @@ class LaneProgram:
     def snippet(self, body: list[str], used: set[str]) -> str:
         """A whole ``wp.func_native`` snippet around ``body`` (one C++ statement per line): a
         no-op on CUDA, the lane types and the helpers ``used``."""
-        tr = LaneExpressions(self.k.constraint.name)
-        tr.used = set(used) | self.used
         return "\n".join([
             "#if defined(__CUDA_ARCH__)",
             "return span[0];  // a GPU thread is one instance: the scalar loop does all",
@@ -211,7 +210,7 @@ class LaneProgram:
             "typedef decltype(V() < V()) M;",
             "typedef int VI __attribute__((ext_vector_type(LANES)));",
             "auto L_finite = [](V v) -> M { return v - v == ((V)(0.0)); };  // is_finite",
-            *tr.helpers(),
+            *lane_helpers(set(used) | self.used),
             *body,
             "#endif",
         ]) + "\n"
@@ -318,7 +317,7 @@ class LaneProgram:
         update = [
             "V wg[N];",
             "for (int j = 0; j < N; ++j) wg[j] = w[j / D] * G[j];",
-            f"const V wg2 = {_tree_sum([f'wg[{j}] * G[{j}]' for j in range(n)])};",
+            f"const V wg2 = {tree_sum([f'wg[{j}] * G[{j}]' for j in range(n)])};",
             "V dlam = (-C - at * lam_i) / (wg2 + at);",
             f"const M ok = (wg2 > ((V)({degenerate!r}))) & L_finite(dlam * wg2);",
         ]
@@ -332,7 +331,7 @@ class LaneProgram:
             "V dx[N];",
             "for (int j = 0; j < N; ++j) dx[j] = wg[j] * dlam;",
             # a finite but astronomically large step overflowed: skip it
-            f"const M fine = L_finite({_tree_sum([f'(dx[{j}] - dx[{j}])' for j in range(n)])});",
+            f"const M fine = L_finite({tree_sum([f'(dx[{j}] - dx[{j}])' for j in range(n)])});",
             "dlam = L_where(fine, dlam, (V)(0.0));",
             "for (int j = 0; j < N; ++j) dx[j] = L_where(fine, dx[j], (V)(0.0));",
             "const V lam_new = lam_i + dlam;",
