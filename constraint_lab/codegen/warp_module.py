@@ -128,12 +128,18 @@ def needed_temporaries(k: Kernel, outputs) -> list:
     return keep[::-1]
 
 
-def _body(k: Kernel, pr: _Printer, outputs, indent: str) -> list[str]:
-    """Reads of the inputs used, then the temporaries, of a function computing ``outputs``."""
+def function_parts(k: Kernel, outputs) -> tuple[list, list]:
+    """What a function computing ``outputs`` reads and computes: the inputs it uses, then its
+    temporaries ``(symbol, expr)``, in program order (also the Warp backend's CPU lanes)."""
     temps = needed_temporaries(k, outputs)
     used = set().union(set(), *(e.free_symbols for e in outputs), *(e.free_symbols for _, e in temps))
-    lines = [f"{indent}{k.names[inp.symbol]} = {inp.array}[{inp.index}]"
-             for inp in k.program.inputs if inp.symbol in used]
+    return [inp for inp in k.program.inputs if inp.symbol in used], temps
+
+
+def _body(k: Kernel, pr: _Printer, outputs, indent: str) -> list[str]:
+    """Reads of the inputs used, then the temporaries, of a function computing ``outputs``."""
+    inputs, temps = function_parts(k, outputs)
+    lines = [f"{indent}{k.names[inp.symbol]} = {inp.array}[{inp.index}]" for inp in inputs]
     lines += [f"{indent}{k.names[sym]} = {pr.code(e)}" for sym, e in temps]
     return lines
 

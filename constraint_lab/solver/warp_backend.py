@@ -57,11 +57,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..codegen.printing import tree_sum
 from ..errors import NotTraceable, SceneError
 from ..gradients import EXACT_METHOD, METHODS
 from ..gradients import quotients
 from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
-from ..codegen.printing import tree_sum
 from ..gradients.steps import EPS, relative_step
 from .backends import Backend
 from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
@@ -250,7 +250,8 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
     # --- finite differences, one function per method; every loop has a constant trip count
     # (unrolled by Warp: vector indices become constants and the vectors live in registers)
     for method in FD_KERNELS:
-        offsets = [float(o.real) for o in METHODS[method].offsets]
+        fd = _fd_spec(method)
+        offsets = fd["offsets"]
         src += ["", "", "@wp.func",
                 f"def fd_{method}(x: {F}_x, p: {F}_p, f0: {F}_c, rel: wp.float64):",
                 f"    # gradients.finite, {method}: the step is relative to the length scale and",
@@ -258,7 +259,7 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
                 "    h = rel * length_scale(x)",
                 *(["    # binary_step: a power of two (np.exp2(np.round(np.log2(h))); rint rounds",
                    "    # halves to even like np.round), so x +- h/2^i are exact",
-                   f"    h = wp.pow({f64}(2.0), wp.rint(wp.log2(h)))"] if METHODS[method].binary_step else []),
+                   f"    h = wp.pow({f64}(2.0), wp.rint(wp.log2(h)))"] if fd["binary_step"] else []),
                 f"    g = {F}_grad()",
                 "    for j in range(N):",
                 "        xj = x[j]"]
@@ -267,7 +268,7 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             src += [f"        y{k} = xj + {shift}",
                     f"        v{k} = {F}_value(shifted(x, j, y{k}), p)"]
         src.append("        for r in range(ROWS):")
-        src += ["            " + line for line in _COMBINE[METHODS[method].combine]]
+        src += ["            " + line for line in fd["combine"]]
         src.append("    return g")
 
     def overflow_check(no_dlam: str) -> list[str]:
@@ -536,21 +537,23 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             "    # a thread's span of one block, in order (a color, a run of Gauss-Seidel, Jacobi)",
             *(["    for i in range(span[0], span[1]):", *body("        ", grad, OWN)] if snippet is None else [
                 "    # in lanes while they can (a serial batch is one span across its runs: the lanes",
-                "    # stop at an instance that shares a particle with one before it in its group),",
-                "    # then one instance by the scalar code, then the lanes again",
-                "    i = span[0]",
-                "    while i < span[1]:",
-                f"        i = lanes_{method}(simultaneous, wp.vec2i(i, span[1]), {args}, acc)",
-                "        if i < span[1]:",
+                "    # stop at a group whose instances share a particle), then that group by the scalar",
+                "    # code (one failed test per group where neighbours share particles throughout, as",
+                "    # in a batch added row by row), then the lanes again",
+                "    first = span[0]",
+                "    while first < span[1]:",
+                f"        first = lanes_{method}(simultaneous, wp.vec2i(first, span[1]), {args}, acc)",
+                f"        stop = wp.min(first + {warp_lanes.LANES}, span[1])",
+                "        for i in range(first, stop):",
                 *body("            ", grad, OWN),
-                "            i = i + 1"]),
+                "        first = stop"]),
             "", "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
             f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64), run: Program):",
             "    # one thread walks its span of every block in turn, in order, and meets the other",
             "    # threads of its team at the end of each (solver.cpu_team): on the CPU device every",
-            "    # scheme (Jacobi on a team only); on CUDA serial Gauss-Seidel (one span, one thread).",
+            "    # scheme; on CUDA serial Gauss-Seidel (one span, one thread).",
             "    # The steps around the sweeps run only for a whole call (run: Program).",
             *program_lines(method, [_BatchNames("", "spans", "", "acc", 0)]),
         ]
@@ -647,7 +650,7 @@ class Program:
     sweep0: int  # the call's sweeps before this launch's (their residual slots)
     sweeping: int  # 0: no sweep, the residual alone (the seam's residual())
     stepping: int  # step(): lambdas cleared and points predicted before the sweeps, velocities after
-    gather: int  # a team's Jacobi: the instances' own corrections summed per coordinate
+    gather: int  # Jacobi on the CPU: the instances' own corrections summed per coordinate
     residual: int  # after each sweep: the largest violation of this thread's instances
     me: int
     shares: wp.array(dtype=wp.vec2i)  # this thread's share of each batch's instances
@@ -828,13 +831,17 @@ def _lane_program(kernel) -> "warp_lanes.LaneProgram | None":
         return None
 
 
+def _fd_spec(method: str) -> dict:
+    """A finite-difference method of the table as the kernels take it: the real offsets of its
+    perturbed points, its ``binary_step`` rounding and its combine lines."""
+    m = METHODS[method]
+    return {"offsets": [float(o.real) for o in m.offsets], "binary_step": m.binary_step,
+            "combine": _COMBINE[m.combine]}
+
+
 def _lane_projection(lanes, method: str, inequality: bool) -> str | None:
     """The snippet of ``lanes_<method>``, or ``None`` (see :func:`_lane_program`)."""
-    fd = None
-    if method != EXACT_METHOD:
-        m = METHODS[method]
-        fd = {"offsets": [float(o.real) for o in m.offsets], "binary_step": m.binary_step,
-              "combine": _COMBINE[m.combine]}
+    fd = None if method == EXACT_METHOD else _fd_spec(method)
     try:
         return lanes.projection(fd, inequality=inequality, noise=NOISE, degenerate=DEGENERATE)
     except NotTraceable:
@@ -1344,7 +1351,7 @@ class WarpBackend(Backend):
         else:
             cmds["predict"].append(record(steps.predict, size, state))
             cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
-        if self.gather:  # a CPU team's Jacobi
+        if self.gather:  # Jacobi on the CPU
             cmds["apply"].append(record(steps.gather_walk, 1, [coords, *team, self.x, self.first,
                                                                 self.source, self.acc]))
         elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA)

@@ -1,7 +1,8 @@
 """SIMD lanes for the Warp backend's CPU walk: ``LANES`` instances of one block at a time.
 
-The instances of a block share no particle (a color, a Gauss-Seidel run, Jacobi's sweep from
-the start-of-sweep positions), so a thread may project several at once.  One Warp thread per
+The instances of a block are independent -- a color's and a Gauss-Seidel run's share no
+particle; Jacobi's read the start-of-sweep positions and write only their own corrections --
+so a thread may project several at once.  One Warp thread per
 instance keeps every instance in scalar registers: on the CPU, LLVM then packs the operations
 of one instance (at most two wide, docs/performance.md), and the square roots and divisions
 of a finite difference run one at a time.  Here ``LANES`` consecutive instances of a span go
@@ -22,8 +23,8 @@ the constraint's one module) for a constraint of one row:
   of :func:`~.warp_backend.module_source` operation for operation.
 
 The scalar code stays beside it and takes the rest of a span (fewer than ``LANES``
-instances), an instance that shares a particle with an earlier one of its group (serial
-Gauss-Seidel walks a batch as one span across its runs), every multi-row constraint, a trace
+instances), a group whose instances share a particle (serial Gauss-Seidel walks a batch as
+one span across its runs), every multi-row constraint, a trace
 the translation has no form for, and everything on CUDA (where the snippet is a no-op: a GPU
 thread is one instance already).  ``tests/solver/test_warp_lanes.py`` holds the
 two to the same bits, instance by instance (the A/B check)."""
@@ -68,9 +69,10 @@ class LaneExpressions:
     Anything else (a construct the translation does not know) is a :class:`CodegenError`:
     the constraint then runs on the scalar kernel alone."""
 
-    def __init__(self, constraint: str, rename: dict[str, str] | None = None):
+    def __init__(self, constraint: str, rename: dict[str, str] | None = None, local=()):
         self.constraint = constraint
         self.rename = rename or {}  # a Warp name -> its C++ name
+        self.local = set(local)  # names the snippet declares under the same name
         self.used: set[str] = set()
 
     def fail(self, what: str):
@@ -81,7 +83,11 @@ class LaneExpressions:
 
     def expr(self, node: ast.AST) -> str:
         if isinstance(node, ast.Name):
-            return self.rename.get(node.id, node.id)
+            if node.id in self.rename:
+                return self.rename[node.id]
+            if node.id in self.local:
+                return node.id
+            self.fail(f"name {node.id!r}")
         if isinstance(node, ast.Constant) and isinstance(node.value, bool):
             return "((M)(-1))" if node.value else "((M)(0))"
         if isinstance(node, ast.Subscript):  # v0[r]: one row, the value itself
@@ -120,7 +126,7 @@ class LaneExpressions:
                 self.used.add("where")
                 return f"L_where({', '.join(self.expr(a) for a in args)})"
             if name == "sqrt" and len(args) == 1:  # correctly rounded in every lane at once
-                return f"__builtin_elementwise_sqrt({self.expr(args[0])})"
+                return f"L_sqrt({self.expr(args[0])})"
             if name in _LANEWISE:
                 self.used.add(f"{name}/{len(args)}")
                 return f"L_{name}({', '.join(self.expr(a) for a in args)})"
@@ -142,10 +148,9 @@ class LaneExpressions:
         self.fail("constant of this form")
 
 
-
 def lane_helpers(used: set[str]) -> list[str]:
-    """The lambdas of the functions ``used`` (``"where"``, ``"name/arity"``): Warp's scalar
-    function in every lane."""
+    """The lambdas of the functions ``used``: ``"where"`` a lane select, ``"name/arity"``
+    Warp's scalar function in every lane."""
     lines = []
     if "where" in used:
         lines.append("auto L_where = [](M c, V a, V b) -> V { return c ? a : b; }; (void)L_where;")
@@ -185,13 +190,11 @@ class LaneProgram:
         """A lambda of the trace computing ``outputs`` (reads of its inputs, its temporaries),
         each expression printed by the Warp printer and translated (:class:`LaneExpressions`);
         raises :class:`CodegenError` for an expression the translation does not know."""
-        from ..codegen.warp_module import needed_temporaries
+        from ..codegen.warp_module import function_parts
 
         k, tr = self.k, LaneExpressions(self.k.constraint.name, self.own)
-        temps = needed_temporaries(k, outputs)
-        used = set().union(set(), *(e.free_symbols for e in outputs), *(e.free_symbols for _, e in temps))
-        body = [f"    const V {self.own[k.names[i.symbol]]} = {i.array}[{i.index}];"
-                for i in k.program.inputs if i.symbol in used]
+        inputs, temps = function_parts(k, outputs)
+        body = [f"    const V {self.own[k.names[i.symbol]]} = {i.array}[{i.index}];" for i in inputs]
         body += [f"    const auto {self.own[k.names[sym]]} = {tr(self.printer.code(e))};" for sym, e in temps]
         lines = [head, *body, *result_lines([tr(self.printer.code(e)) for e in outputs]), "};"]
         self.used |= tr.used
@@ -210,6 +213,14 @@ class LaneProgram:
             "typedef decltype(V() < V()) M;",
             "typedef int VI __attribute__((ext_vector_type(LANES)));",
             "auto L_finite = [](V v) -> M { return v - v == ((V)(0.0)); };  // is_finite",
+            # one vsqrtpd for every lane (correctly rounded, as wp::sqrt is); a clang without the
+            # builtin (Warp's bundled clang 15 on some platforms) gets the lane loop
+            "#if __has_builtin(__builtin_elementwise_sqrt)",
+            "auto L_sqrt = [](V v) -> V { return __builtin_elementwise_sqrt(v); };",
+            "#else",
+            "auto L_sqrt = [](V v) -> V { V r; for (int l = 0; l < LANES; ++l) r[l] = wp::sqrt(v[l]); return r; };",
+            "#endif",
+            "(void)L_sqrt;",
             *lane_helpers(set(used) | self.used),
             *body,
             "#endif",
@@ -252,7 +263,7 @@ class LaneProgram:
         lines.append("auto length_scale = [&](const V* x) -> V {")
         if arity == 2:
             terms = " + ".join(f"(x[{q}] - x[{d + q}]) * (x[{q}] - x[{d + q}])" for q in range(d))
-            lines.append(f"    V scale = __builtin_elementwise_sqrt({terms}) * ((V)(0.5));")
+            lines.append(f"    V scale = L_sqrt({terms}) * ((V)(0.5));")
         else:
             for q in range(d):
                 total = " + ".join(f"(x[{a * d + q}] - x[{q}])" for a in range(arity))
@@ -261,7 +272,7 @@ class LaneProgram:
             for a in range(arity):
                 lines.append("    sq = sq + (" + " + ".join(
                     f"(x[{a * d + q}] - x[{q}] - m{q}) * (x[{a * d + q}] - x[{q}] - m{q})" for q in range(d)) + ");")
-            lines.append(f"    V scale = __builtin_elementwise_sqrt(sq / ((V)({float(arity)!r})));")
+            lines.append(f"    V scale = L_sqrt(sq / ((V)({float(arity)!r})));")
         lines += [
             "    return L_where(~((scale > ((V)(0.0))) & L_finite(scale)), (V)(1.0), scale);",
             "};",
@@ -300,16 +311,18 @@ class LaneProgram:
                          f"    xs[j] = y{q};",
                          f"    const V v{q} = value(xs, p);"]
             # the backend's combine lines (f0 is C; g[r * N + j] the gradient's slot j)
-            combine = LaneExpressions(self.k.constraint.name, {"quotient": "quotient", "f0": "C"})
-            declared: set[str] = set()
+            perturbed = [f"{v}{q}" for q in range(len(fd["offsets"])) for v in "vy"]
+            combine = LaneExpressions(self.k.constraint.name, {"quotient": "quotient", "f0": "C"},
+                                      local=["xj", *perturbed])
             for line in fd["combine"]:
                 target, _, text = (part.strip() for part in line.partition(" = "))
+                code = combine(text)
                 if target == "g[r * N + j]":
                     target = "G[j]"
-                elif target not in declared:  # the first assignment declares (V or M: auto)
-                    declared.add(target)
+                elif target not in combine.local:  # the first assignment declares (V or M: auto)
+                    combine.local.add(target)
                     target = f"auto {target}"
-                grad.append(f"    {target} = {combine(text)};")
+                grad.append(f"    {target} = {code};")
             used |= combine.used
             grad.append("}")
 
@@ -381,12 +394,13 @@ class LaneProgram:
 
     @staticmethod
     def independent() -> list[str]:
-        """Stop before a group whose instances share a particle.  A color's or a Jacobi
-        sweep's never do; a serial Gauss-Seidel batch is walked as one span across its runs,
-        and an instance that shares a particle with an earlier one must see its correction
-        first: the scalar loop takes it (one instance), then the lanes go on.  Every point
-        slot's indices against every rotation of every slot's: ARITY^2 (LANES - 1) compares
-        of eight at once (a loop over the pairs cost a colored central sweep 15 %)."""
+        """Stop before a group whose instances share a particle, outside Jacobi (whose
+        instances write no position during the sweep: they may share).  A color's never do; a
+        serial Gauss-Seidel batch is walked as one span across its runs, and an instance that
+        shares a particle with an earlier one must see its correction first: the scalar loop
+        takes that group, in order, then the lanes try the next.  Every point slot's indices
+        against every rotation of every slot's: ARITY^2 (LANES - 1) compares of eight at once
+        (a loop over the pairs cost a colored central sweep 15 %)."""
         rotate = ", ".join(str((lane + 1) % LANES) for lane in range(LANES))
         return [
             "VI clash = (VI)(0);",
@@ -397,10 +411,11 @@ class LaneProgram:
             "        for (int s = 0; s < ARITY; ++s) clash |= (VI)(q[s] == r);",
             "    }",
             "}",
-            "if (__builtin_reduce_or(clash)) break;",
+            "if (simultaneous == 0 && __builtin_reduce_or(clash)) break;",
         ]
 
-    def arrays(self) -> list[str]:
+    @staticmethod
+    def arrays() -> list[str]:
         return ["double* X = (double*)pos.data;",
                 "const int* Q = (const int*)idx.data;",
                 "const double* PR = (const double*)prm.data;"]

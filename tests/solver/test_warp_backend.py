@@ -59,20 +59,19 @@ def build_scene(c: cl.Constraint, d: int, seed: int = 3, instances: int = INSTAN
     params), plus as many instances linking neighbouring configurations (sharing particles, so
     the colored scheme has more than one color and Jacobi more than one instance per
     particle), at the harness's perturbed poses; random masses, one pin."""
-    INSTANCES = instances
-    s = draw_samples(c, d, INSTANCES, seed)
+    s = draw_samples(c, d, instances, seed)
     a = c.arity
     rest = s.rest.reshape(-1, d)
     rng = np.random.default_rng(seed)
     inv_mass = rng.uniform(0.5, 2.0, len(rest))
     inv_mass[0] = 0.0
     scene = cl.Scene(rest, inv_mass=inv_mass)
-    own = np.arange(INSTANCES * a).reshape(INSTANCES, a)
+    own = np.arange(instances * a).reshape(instances, a)
     params = {k: np.asarray(v) for k, v in s.params.items()}
-    scene.add(c, own, compliance=np.where(np.arange(INSTANCES) % 2, 1e-3, 0.0), **params)
+    scene.add(c, own, compliance=np.where(np.arange(instances) % 2, 1e-3, 0.0), **params)
     if a > 1:
         links = np.concatenate([own[:-1, :a - 1], own[1:, :1]], axis=1)  # share particles
-        given = {k: params[k][: INSTANCES - 1] for k in s.given if np.ndim(params[k])}
+        given = {k: params[k][: instances - 1] for k in s.given if np.ndim(params[k])}
         scene.add(c, links, compliance=1e-4, **given)
     scene.positions[...] = s.X.reshape(-1, d)
     return scene

@@ -79,7 +79,7 @@ def test_every_one_row_constraint_has_lanes(case):
     with_lanes = warp_backend.module_source(c, d, lanes=True)
     for method in WARP_METHODS:
         assert f"def lanes_{method}(" in with_lanes
-        assert f"i = lanes_{method}(" in with_lanes
+        assert f"first = lanes_{method}(" in with_lanes
     assert "for i in range(violation_lanes(" in with_lanes
     assert "def lanes_" not in warp_backend.module_source(c, d, lanes=False)
 
@@ -183,3 +183,48 @@ def test_a_trace_the_lanes_cannot_say_runs_on_the_scalar_kernel(monkeypatch):
     start = scene.positions.copy()
     cl.Solver(scene, backend="warp", device="cpu").project(3)
     assert np.isfinite(scene.positions).all() and not np.array_equal(scene.positions, start)
+
+
+def _grid(order: str):
+    """A 16 x 16 grid of distance springs, added color by color (no two neighbours in a run
+    share a particle) or row by row (each edge shares a particle with the one before)."""
+    n = 16
+    idx = np.arange(n * n).reshape(n, n)
+    by_color = [np.stack([idx[:, :-1][:, p::2].ravel(), idx[:, 1:][:, p::2].ravel()], 1) for p in (0, 1)]
+    by_color += [np.stack([idx[:-1][p::2].ravel(), idx[1:][p::2].ravel()], 1) for p in (0, 1)]
+    edges = np.concatenate(by_color)
+    if order == "rows":
+        edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+    jj, ii = np.meshgrid(np.arange(n), np.arange(n))
+    x = np.stack([jj.ravel(), ii.ravel(), np.zeros(n * n)], 1)
+    scene = cl.Scene(x + np.random.default_rng(1).normal(scale=0.05, size=x.shape))
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], edges, rest=np.ones(len(edges)))
+    return scene
+
+
+MARK = -12345.0
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("order", ["colors", "rows"])
+def test_the_lanes_do_run(monkeypatch, scheme, order):
+    """The lanes are not only the same bits, they do the work: with every lane-projected
+    instance marked (its multiplier stored as MARK), one sweep of a grid marks the instances
+    the lanes took.  A color and Jacobi go in lanes whatever the order (Jacobi's instances
+    may share particles: none writes a position during the sweep); serial Gauss-Seidel only
+    where neighbours in its runs share no particle (added row by row, each edge shares one
+    with the one before: the scalar code takes them)."""
+    projection = warp_lanes.LaneProgram.projection
+
+    def marked(self, *args, **kwargs):
+        return projection(self, *args, **kwargs).replace("LA[i + l] = lam_new[l];", f"LA[i + l] = {MARK!r};")
+
+    monkeypatch.setattr(warp_lanes.LaneProgram, "projection", marked)
+    monkeypatch.setenv(THREADS_ENV, "1")
+    solver = cl.Solver(_grid(order), backend="warp", device="cpu", scheme=scheme)
+    solver.project(1)
+    in_lanes = np.mean(np.concatenate(solver.backend.lambdas()).ravel() == MARK)
+    if scheme == "gauss-seidel" and order == "rows":
+        assert in_lanes < 0.1
+    else:
+        assert in_lanes > 0.9, f"{in_lanes:.0%} of the instances went through the lanes"
