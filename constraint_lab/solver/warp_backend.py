@@ -17,9 +17,10 @@ kernels:
 * ``walk_<method>`` -- one thread projects its span of every block in turn, in order, and
   meets the other threads of its team at the end of each (:mod:`.cpu_team`).  On the CPU
   device every scheme runs this way, one launch per batch and sweep on each thread of the
-  team (Warp runs a CPU launch on the calling thread); Jacobi's walk stores each instance's
-  corrections for a gather that sums them per coordinate in instance order.  A plan of one batch on the CPU
-  runs a whole ``project`` or ``step`` in one walk launch per thread (its ``Program``
+  team (Warp runs a CPU launch on the calling thread), eight instances at a time in SIMD
+  lanes where it can (:mod:`.warp_lanes`); Jacobi's walk stores each instance's corrections
+  for a gather that sums them per coordinate in instance order.  A plan of one batch on the
+  CPU runs a whole ``project`` or ``step`` in one walk launch per thread (its ``Program``
   argument: substeps, prediction, sweeps, residuals, velocities), so a team's threads are not
   handed back to Python between sweeps; a plan of several batches on a team does the same
   through a program module of its own (:func:`plan_source`: one kernel calling each batch's
