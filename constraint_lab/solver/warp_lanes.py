@@ -182,14 +182,15 @@ class LaneProgram:
         # the trace's identifiers get a prefix: a name valid in Warp may be a C++ keyword
         # (new, class) or one of this snippet's own (x, N, V, L_where)
         self.own = {name: f"n_{name}" for name in k.names.values()}
-        self.used: set[str] = {"where"}  # the helpers the trace's lambdas call
-        self.value_lines = self.function("auto value = [&](const V* x, const V* p) -> V {",
-                                         list(k.program.values), lambda out: [f"    return {out[0]};"])
+        # the value lambda and the helpers it calls, shared by every snippet of the constraint
+        self.value_lines, self.used = self.function("auto value = [&](const V* x, const V* p) -> V {",
+                                                    list(k.program.values), lambda out: [f"    return {out[0]};"])
 
-    def function(self, head: str, outputs: list, result_lines) -> list[str]:
+    def function(self, head: str, outputs: list, result_lines) -> tuple[list[str], set[str]]:
         """A lambda of the trace computing ``outputs`` (reads of its inputs, its temporaries),
-        each expression printed by the Warp printer and translated (:class:`LaneExpressions`);
-        raises :class:`CodegenError` for an expression the translation does not know."""
+        each expression printed by the Warp printer and translated (:class:`LaneExpressions`),
+        and the helpers it calls; raises :class:`CodegenError` for an expression the
+        translation does not know."""
         from ..codegen.warp_module import function_parts
 
         k, tr = self.k, LaneExpressions(self.k.constraint.name, self.own)
@@ -197,8 +198,7 @@ class LaneProgram:
         body = [f"    const V {self.own[k.names[i.symbol]]} = {i.array}[{i.index}];" for i in inputs]
         body += [f"    const auto {self.own[k.names[sym]]} = {tr(self.printer.code(e))};" for sym, e in temps]
         lines = [head, *body, *result_lines([tr(self.printer.code(e)) for e in outputs]), "};"]
-        self.used |= tr.used
-        return lines
+        return lines, tr.used | {"where"}
 
     def snippet(self, body: list[str], used: set[str]) -> str:
         """A whole ``wp.func_native`` snippet around ``body`` (one C++ statement per line): a
@@ -250,51 +250,31 @@ class LaneProgram:
         the first instance left for the scalar loop.
         ``fd``: the finite difference (``offsets``, ``binary_step``, the ``combine`` lines),
         ``None`` for the exact gradient."""
-        d, arity, n = self.d, self.arity, self.n
-        used = {"abs/1"}
+        n = self.n
+        used: set[str] = set()
         lines = list(self.value_lines)
-        if fd is None:
+        if fd is None:  # the exact gradient: the trace's, no step taken
             k = self.k
-            lines += self.function("auto value_and_gradient = [&](const V* x, const V* p, V* G) -> V {",
-                                   list(k.program.values) + list(k.program.gradient),
-                                   lambda out: [f"    G[{j}] = {g};" for j, g in enumerate(out[1:])]
-                                   + [f"    return {out[0]};"])
-        # gradients.steps.length_scale_of_points, as length_scale() of the scalar module
-        lines.append("auto length_scale = [&](const V* x) -> V {")
-        if arity == 2:
-            terms = " + ".join(f"(x[{q}] - x[{d + q}]) * (x[{q}] - x[{d + q}])" for q in range(d))
-            lines.append(f"    V scale = L_sqrt({terms}) * ((V)(0.5));")
-        else:
-            for q in range(d):
-                total = " + ".join(f"(x[{a * d + q}] - x[{q}])" for a in range(arity))
-                lines.append(f"    const V m{q} = ({total}) / ((V)({float(arity)!r}));")
-            lines.append("    V sq = (V)(0.0);")
-            for a in range(arity):
-                lines.append("    sq = sq + (" + " + ".join(
-                    f"(x[{a * d + q}] - x[{q}] - m{q}) * (x[{a * d + q}] - x[{q}] - m{q})" for q in range(d)) + ");")
-            lines.append(f"    V scale = L_sqrt(sq / ((V)({float(arity)!r})));")
-        lines += [
-            "    return L_where(~((scale > ((V)(0.0))) & L_finite(scale)), (V)(1.0), scale);",
-            "};",
-            "auto quotient = [&](V f1, V f0, V step) -> V {",
-            "    // gradients.finite._quotient: rounding noise is no slope; no step taken is NaN",
-            "    const V num = f1 - f0;",
-            "    V q = num / step;",
-            f"    q = L_where(L_abs(num) <= L_abs(f1) * ((V)({noise!r})), (V)(0.0), q);",
-            "    q = L_where(step == ((V)(0.0)), ((V)(0.0)) / ((V)(0.0)), q);",
-            "    return q;",
-            "};",
-        ]
-        if fd is None:
-            lines.append("(void)length_scale; (void)quotient;  // the exact gradient takes no step")
-
-        # the gradient: exact, or the finite difference of the scalar fd_<method>
-        grad = []
-        if fd is None:
-            grad.append("const V C = value_and_gradient(x, p, G);")
-        else:
-            grad += ["const V C = value(x, p);",
-                     "V h = ((V)(rel)) * length_scale(x);"]
+            exact, used = self.function("auto value_and_gradient = [&](const V* x, const V* p, V* G) -> V {",
+                                        list(k.program.values) + list(k.program.gradient),
+                                        lambda out: [f"    G[{j}] = {g};" for j, g in enumerate(out[1:])]
+                                        + [f"    return {out[0]};"])
+            lines += exact
+            grad = ["const V C = value_and_gradient(x, p, G);"]
+        else:  # the step and the quotient of the scalar module, then its fd_<method>
+            used.add("abs/1")
+            lines += self.length_scale() + [
+                "auto quotient = [&](V f1, V f0, V step) -> V {",
+                "    // gradients.finite._quotient: rounding noise is no slope; no step taken is NaN",
+                "    const V num = f1 - f0;",
+                "    V q = num / step;",
+                f"    q = L_where(L_abs(num) <= L_abs(f1) * ((V)({noise!r})), (V)(0.0), q);",
+                "    q = L_where(step == ((V)(0.0)), ((V)(0.0)) / ((V)(0.0)), q);",
+                "    return q;",
+                "};",
+            ]
+            grad = ["const V C = value(x, p);",
+                    "V h = ((V)(rel)) * length_scale(x);"]
             if fd["binary_step"]:
                 grad.append("h = L_pow((V)(2.0), L_rint(L_log2(h)));")
                 used |= {"pow/2", "rint/1", "log2/1"}
@@ -381,6 +361,24 @@ class LaneProgram:
         ]
         return self.snippet(body, used)
 
+    def length_scale(self) -> list[str]:
+        """gradients.steps.length_scale_of_points, as length_scale() of the scalar module."""
+        d, arity = self.d, self.arity
+        lines = ["auto length_scale = [&](const V* x) -> V {"]
+        if arity == 2:
+            terms = " + ".join(f"(x[{q}] - x[{d + q}]) * (x[{q}] - x[{d + q}])" for q in range(d))
+            lines.append(f"    V scale = L_sqrt({terms}) * ((V)(0.5));")
+        else:
+            for q in range(d):
+                total = " + ".join(f"(x[{a * d + q}] - x[{q}])" for a in range(arity))
+                lines.append(f"    const V m{q} = ({total}) / ((V)({float(arity)!r}));")
+            lines.append("    V sq = (V)(0.0);")
+            for a in range(arity):
+                lines.append("    sq = sq + (" + " + ".join(
+                    f"(x[{a * d + q}] - x[{q}] - m{q}) * (x[{a * d + q}] - x[{q}] - m{q})" for q in range(d)) + ");")
+            lines.append(f"    V scale = L_sqrt(sq / ((V)({float(arity)!r})));")
+        return lines + ["    return L_where(~((scale > ((V)(0.0))) & L_finite(scale)), (V)(1.0), scale);", "};"]
+
     @staticmethod
     def indices() -> list[str]:
         """The group's particle indices, one lane vector per point slot: the gather, the
@@ -403,15 +401,17 @@ class LaneProgram:
         (a loop over the pairs cost a colored central sweep 15 %)."""
         rotate = ", ".join(str((lane + 1) % LANES) for lane in range(LANES))
         return [
-            "VI clash = (VI)(0);",
-            "for (int t = 0; t < ARITY; ++t) {",
-            "    VI r = q[t];",
-            "    for (int k = 1; k < LANES; ++k) {",
-            f"        r = __builtin_shufflevector(r, r, {rotate});",
-            "        for (int s = 0; s < ARITY; ++s) clash |= (VI)(q[s] == r);",
+            "if (simultaneous == 0) {",
+            "    VI clash = (VI)(0);",
+            "    for (int t = 0; t < ARITY; ++t) {",
+            "        VI r = q[t];",
+            "        for (int k = 1; k < LANES; ++k) {",
+            f"            r = __builtin_shufflevector(r, r, {rotate});",
+            "            for (int s = 0; s < ARITY; ++s) clash |= (VI)(q[s] == r);",
+            "        }",
             "    }",
+            "    if (__builtin_reduce_or(clash)) break;",
             "}",
-            "if (simultaneous == 0 && __builtin_reduce_or(clash)) break;",
         ]
 
     @staticmethod
