@@ -22,12 +22,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_gradients import best_time  # benchmarks/ is on sys.path when run as a script
 
 import constraint_lab as cl
 from constraint_lab.gradients import value_and_gradient
 from constraint_lab.harness.sampling import draw_samples
-
-from bench_gradients import best_time  # benchmarks/ is on sys.path when run as a script
 
 CASES = [("distance", 3), ("angle", 3), ("dihedral", 3), ("strain_triangle", 3)]
 
@@ -56,23 +55,36 @@ def flat(c, d, X, params):
 def c_batch(c, d, folder: Path):
     """The generated C plus a batch loop, compiled; a callable ``(x, p, out_c, out_g)``."""
     src = c.codegen("c", d)
-    fn = src[src.index("void ") + 5:src.index("(const double *x")]
+    fn = src[src.index("void ") + 5 : src.index("(const double *x")]
     n_params = sum(int(np.prod(s.resolved_shape(d), dtype=int)) for s in c.param_specs.values())
     nx = c.arity * d
     (folder / f"{fn}.c").write_text(src)
-    (folder / f"{fn}_batch.c").write_text(BATCH_C.format(fn=fn, nx=nx, np=n_params, rows=c.rows,
-                                                         ng=c.rows * nx))
+    (folder / f"{fn}_batch.c").write_text(BATCH_C.format(fn=fn, nx=nx, np=n_params, rows=c.rows, ng=c.rows * nx))
     lib = folder / f"lib{fn}.so"
-    subprocess.run(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-o", str(lib),
-                    str(folder / f"{fn}.c"), str(folder / f"{fn}_batch.c")], check=True)
+    subprocess.run(
+        [
+            "cc",
+            "-std=c99",
+            "-O2",
+            "-shared",
+            "-fPIC",
+            "-o",
+            str(lib),
+            str(folder / f"{fn}.c"),
+            str(folder / f"{fn}_batch.c"),
+        ],
+        check=True,
+    )
     batch = getattr(ctypes.CDLL(str(lib)), f"{fn}_batch")
     ptr = ctypes.POINTER(ctypes.c_double)
     batch.argtypes = [ctypes.c_long, ptr, ptr, ptr, ptr]
     batch.restype = None
 
     def run(x, p, out_c, out_g):
-        batch(len(x), x.ctypes.data_as(ptr), p.ctypes.data_as(ptr), out_c.ctypes.data_as(ptr),
-              out_g.ctypes.data_as(ptr))
+        batch(
+            len(x), x.ctypes.data_as(ptr), p.ctypes.data_as(ptr), out_c.ctypes.data_as(ptr), out_g.ctypes.data_as(ptr)
+        )
+
     return run
 
 
@@ -83,7 +95,7 @@ def numpy_module(c, d, folder: Path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     src = path.read_text()
-    return getattr(module, src[src.index("\ndef ") + 5:src.index("(x, p")])
+    return getattr(module, src[src.index("\ndef ") + 5 : src.index("(x, p")])
 
 
 def main() -> None:
@@ -93,10 +105,13 @@ def main() -> None:
     args = ap.parse_args()
     reg = cl.load(plugins_dir=False, entry_points=False)
     have_cc = shutil.which("cc") is not None
-    print(f"# {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
-          f"numpy {np.__version__}, batch {args.batch}; time per batch relative to central FD")
-    print(f"{'constraint':<16} {'d':>2} {'central ms':>10} {'lambdify':>9} {'numpy mod':>9} "
-          f"{'C99':>7} {'codegen s':>9}")
+    print(
+        f"# {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
+        f"numpy {np.__version__}, batch {args.batch}; time per batch relative to central FD"
+    )
+    print(
+        f"{'constraint':<16} {'d':>2} {'central ms':>10} {'lambdify':>9} {'numpy mod':>9} {'C99':>7} {'codegen s':>9}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for name, d in CASES:

@@ -30,7 +30,7 @@ def numdifftools_gradient(nd, c, X, params):
     n, arity, d = X.shape
     out, calls = np.empty((n, arity * d)), [0]
     for i in range(n):
-        p = {k: np.asarray(v)[i:i + 1] if np.ndim(v) else v for k, v in params.items()}
+        p = {k: np.asarray(v)[i : i + 1] if np.ndim(v) else v for k, v in params.items()}
 
         def f(x, p=p):
             calls[0] += 1
@@ -49,8 +49,10 @@ def main() -> None:
 
     reg = cl.load(plugins_dir=False, entry_points=False)
     print(f"numdifftools {nd.__version__}; {args.samples} poses per constraint, seed {args.seed}\n")
-    print("| constraint | richardson at 0 / 1e4 / 1e6 | extrapolated at 0 / 1e4 / 1e6 "
-          "| numdifftools at 0 / 1e4 / 1e6 | evaluations (extrapolated / numdifftools) |")
+    print(
+        "| constraint | richardson at 0 / 1e4 / 1e6 | extrapolated at 0 / 1e4 / 1e6 "
+        "| numdifftools at 0 / 1e4 / 1e6 | evaluations (extrapolated / numdifftools) |"
+    )
     print("| --- | --- | --- | --- | --- |")
     for name in sorted(reg):
         c = reg[name]
@@ -69,9 +71,11 @@ def main() -> None:
                 g, nd_evals = numdifftools_gradient(nd, c, X, s.params)
                 cols["nd"].append(finite_median(relative_errors(g, ref)))
             fmt = lambda v: " / ".join(f"{x:.1e}" for x in v)  # noqa: E731
-            print(f"| {name} {d}D | {fmt(cols['richardson'])} | {fmt(cols['extrapolated'])} | "
-                  f"{fmt(cols['nd'])} | {METHODS['extrapolated'].evaluations(c.arity, d)} / {nd_evals:.0f} |",
-                  flush=True)
+            print(
+                f"| {name} {d}D | {fmt(cols['richardson'])} | {fmt(cols['extrapolated'])} | "
+                f"{fmt(cols['nd'])} | {METHODS['extrapolated'].evaluations(c.arity, d)} / {nd_evals:.0f} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,10 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=15)
     args = ap.parse_args()
-    print(f"# {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
-          f"numpy {np.__version__}, batch {args.batch}")
+    print(
+        f"# {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
+        f"numpy {np.__version__}, batch {args.batch}"
+    )
     print(f"{'constraint':<10} {'d':>2} {'evals':>5} {'single ms':>10} {'central ms':>11} {'ratio':>6}")
     worst = 0.0
     for c in standard_library():

@@ -56,17 +56,42 @@ def main() -> None:
     print("renderers: " + ", ".join(f"{k} {v:.2f} s" for k, v in renders.items()))
 
     print(f"\nimport + plugin load   {t_import:6.2f} s")
-    print(f"run_report ({len(doc['constraints'])} entries) {t_report:6.2f} s   ratio to the {BUDGET:.0f} s budget: "
-          f"{t_report / BUDGET:.3f}")
+    print(
+        f"run_report ({len(doc['constraints'])} entries) {t_report:6.2f} s   ratio to the {BUDGET:.0f} s budget: "
+        f"{t_report / BUDGET:.3f}"
+    )
     if not args.no_cli:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp)
-            for extra in ([], ["--html", str(out / "r.html"), "--json", str(out / "r.json"),
-                               "--markdown", str(out / "r.md"), "--junit", str(out / "r.xml")]):
+            for extra in (
+                [],
+                [
+                    "--html",
+                    str(out / "r.html"),
+                    "--json",
+                    str(out / "r.json"),
+                    "--markdown",
+                    str(out / "r.md"),
+                    "--junit",
+                    str(out / "r.xml"),
+                ],
+            ):
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "report",
-                                "--samples", str(args.samples), *extra],
-                               cwd=tmp, check=True, stdout=subprocess.DEVNULL)
+                subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "constraint_lab",
+                        "--no-entry-points",
+                        "report",
+                        "--samples",
+                        str(args.samples),
+                        *extra,
+                    ],
+                    cwd=tmp,
+                    check=True,
+                    stdout=subprocess.DEVNULL,
+                )
                 dt = time.perf_counter() - t0
                 label = "CLI report (table only)" if not extra else "CLI report + all files"
                 print(f"{label:<24} {dt:6.2f} s   ratio to the budget: {dt / BUDGET:.3f}")

@@ -43,15 +43,14 @@ def distance(a, b, rest):
 def cloth_edges(N: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Structural and shear edges of an N x N grid, each split into its 4 natural colors."""
     idx = np.arange(N * N).reshape(N, N)
-    structural = [  # horizontal by parity of the column, vertical by parity of the row
-        np.stack([idx[:, :-1][:, p::2].ravel(), idx[:, 1:][:, p::2].ravel()], 1) for p in (0, 1)
-    ] + [
-        np.stack([idx[:-1][p::2].ravel(), idx[1:][p::2].ravel()], 1) for p in (0, 1)
-    ]
-    shear = [
-        np.stack([idx[:N - 1, :N - 1][p::2].ravel(), idx[1:, 1:][p::2].ravel()], 1) for p in (0, 1)
-    ] + [
-        np.stack([idx[:N - 1, 1:][p::2].ravel(), idx[1:, :N - 1][p::2].ravel()], 1) for p in (0, 1)
+    structural = (
+        [  # horizontal by parity of the column, vertical by parity of the row
+            np.stack([idx[:, :-1][:, p::2].ravel(), idx[:, 1:][:, p::2].ravel()], 1) for p in (0, 1)
+        ]
+        + [np.stack([idx[:-1][p::2].ravel(), idx[1:][p::2].ravel()], 1) for p in (0, 1)]
+    )
+    shear = [np.stack([idx[: N - 1, : N - 1][p::2].ravel(), idx[1:, 1:][p::2].ravel()], 1) for p in (0, 1)] + [
+        np.stack([idx[: N - 1, 1:][p::2].ravel(), idx[1:, : N - 1][p::2].ravel()], 1) for p in (0, 1)
     ]
     return structural, shear
 
@@ -63,8 +62,7 @@ def in_row_order(edges: np.ndarray) -> np.ndarray:
     return edges[np.lexsort((edges[:, 1], edges[:, 0]))]
 
 
-def cloth(N: int, seed: int = 0, dim: int = 2,
-          rows: bool = False) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
+def cloth(N: int, seed: int = 0, dim: int = 2, rows: bool = False) -> tuple[cl.Scene, list[np.ndarray], np.ndarray]:
     """The benchmark scene through the public API, the 8 color classes for the reference and
     the rest pose (a flat sheet; in 3D it lies in the z = 0 plane and is perturbed off it).
     The edges are added color by color, or with ``rows`` in row order (:func:`in_row_order`)."""
@@ -108,12 +106,10 @@ class Analytic:
             x[j] = xj + wj * delta
 
     def residual(self, x: np.ndarray) -> float:
-        return max(float(np.max(np.abs(np.linalg.norm(x[i] - x[j], axis=1) - rest)))
-                   for i, j, rest, *_ in self.colors)
+        return max(float(np.max(np.abs(np.linalg.norm(x[i] - x[j], axis=1) - rest))) for i, j, rest, *_ in self.colors)
 
 
-def naive_sweep(x: np.ndarray, inv_mass: np.ndarray, edges: np.ndarray, rest: np.ndarray,
-                h: float = 1e-7) -> None:
+def naive_sweep(x: np.ndarray, inv_mass: np.ndarray, edges: np.ndarray, rest: np.ndarray, h: float = 1e-7) -> None:
     """The seed's loop: per constraint, error then one forward difference per component."""
     d = x.shape[1]
     for (a, b), r in zip(edges.tolist(), rest.tolist()):
@@ -168,6 +164,7 @@ def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
         def run():
             scene.positions[...] = x0
             return solver.project(iterations=n_sweeps)[-1]
+
         return run
 
     central = cl.Solver(scene, gradient="central", scheme="colored")
@@ -218,8 +215,10 @@ def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
     central.project(iterations=sweeps * 3)
     again = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    print(f"peak traced memory: {first / 2**20:.1f} MiB for {sweeps} sweeps, "
-          f"{again / 2**20:.1f} MiB for {3 * sweeps} (no per-sweep growth)")
+    print(
+        f"peak traced memory: {first / 2**20:.1f} MiB for {sweeps} sweeps, "
+        f"{again / 2**20:.1f} MiB for {3 * sweeps} (no per-sweep growth)"
+    )
 
     if naive:
         edges = np.concatenate(colors)
@@ -228,8 +227,10 @@ def bench(N: int, dim: int, sweeps: int, repeats: int, naive: bool) -> None:
         t0 = time.perf_counter()
         naive_sweep(x, scene.inv_mass, edges, rest)
         t_naive = (time.perf_counter() - t0) * sweeps
-        print(f"{'naive Python loop, forward (1 sweep x20)':34s} {t_naive:9.2f} {t_naive / t_ref:10.1f}"
-              f"   solver colored central is {t_naive / t_fd:.0f}x faster")
+        print(
+            f"{'naive Python loop, forward (1 sweep x20)':34s} {t_naive:9.2f} {t_naive / t_ref:10.1f}"
+            f"   solver colored central is {t_naive / t_fd:.0f}x faster"
+        )
 
 
 def main() -> None:

@@ -60,12 +60,19 @@ wp.config.log_level = wp.LOG_WARNING
 # Warp initialized the way the backend does it: on a machine without CUDA its native
 # "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver" line is held back
 from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402
+
 WarpBackend.check_device("cpu")
 
 
 @wp.kernel
-def analytic_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
-                   rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64), offset: int):
+def analytic_color(
+    x: wp.array(dtype=wp.vec3d),
+    i: wp.array(dtype=wp.int32),
+    j: wp.array(dtype=wp.int32),
+    rest: wp.array(dtype=wp.float64),
+    w: wp.array(dtype=wp.float64),
+    offset: int,
+):
     """One color of PBD distance constraints, analytic gradient (a - b) / |a - b|."""
     t = offset + wp.tid()
     a = i[t]
@@ -84,8 +91,14 @@ def distance_value(pa: wp.vec3d, pb: wp.vec3d, rest: wp.float64):
 
 
 @wp.kernel
-def central_fd_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
-                     rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64), offset: int):
+def central_fd_color(
+    x: wp.array(dtype=wp.vec3d),
+    i: wp.array(dtype=wp.int32),
+    j: wp.array(dtype=wp.int32),
+    rest: wp.array(dtype=wp.float64),
+    w: wp.array(dtype=wp.float64),
+    offset: int,
+):
     """The same PBD update with the gradient by central differences in the kernel, written by
     hand: the six coordinates perturbed by +-h, h = 6e-6 |a - b| / 2 (the cube-root-of-eps
     step, relative to the configuration's size).  What a Warp user who does not derive the
@@ -112,10 +125,17 @@ def central_fd_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j
 
 
 @wp.kernel
-def xpbd_color(x: wp.array(dtype=wp.vec3d), i: wp.array(dtype=wp.int32), j: wp.array(dtype=wp.int32),
-               rest: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64),
-               compliance: wp.array(dtype=wp.float64), lam: wp.array(dtype=wp.float64),
-               inv_dt2: wp.float64, offset: int):
+def xpbd_color(
+    x: wp.array(dtype=wp.vec3d),
+    i: wp.array(dtype=wp.int32),
+    j: wp.array(dtype=wp.int32),
+    rest: wp.array(dtype=wp.float64),
+    w: wp.array(dtype=wp.float64),
+    compliance: wp.array(dtype=wp.float64),
+    lam: wp.array(dtype=wp.float64),
+    inv_dt2: wp.float64,
+    offset: int,
+):
     """XPBD by hand with the analytic gradient (as in Warp's own ``integrator_xpbd`` springs):
     the multiplier, compliance alpha / h^2 and a zero-length guard -- the bookkeeping the
     generated kernels do too, without their degenerate-instance and overflow tests."""
@@ -141,15 +161,27 @@ class AnalyticWarp:
         i = np.concatenate([c[:, 0] for c in colors]).astype(np.int32)
         j = np.concatenate([c[:, 1] for c in colors]).astype(np.int32)
         self.x = wp.zeros(len(x0), dtype=wp.vec3d, device="cpu")
-        args = [self.x, wp.array(i, device="cpu"), wp.array(j, device="cpu"),
-                wp.array(np.linalg.norm(x0[i] - x0[j], axis=1), dtype=wp.float64, device="cpu"),
-                wp.array(inv_mass, dtype=wp.float64, device="cpu")]
+        args = [
+            self.x,
+            wp.array(i, device="cpu"),
+            wp.array(j, device="cpu"),
+            wp.array(np.linalg.norm(x0[i] - x0[j], axis=1), dtype=wp.float64, device="cpu"),
+            wp.array(inv_mass, dtype=wp.float64, device="cpu"),
+        ]
         if kernel is xpbd_color:
             self.lam = wp.zeros(len(i), dtype=wp.float64, device="cpu")
             args += [wp.zeros(len(i), dtype=wp.float64, device="cpu"), self.lam, 1.0]
         offsets = np.cumsum([0] + [len(c) for c in colors])
-        self.cmds = [wp.launch(kernel, dim=int(offsets[k + 1] - offsets[k]), inputs=[*args, int(offsets[k])],
-                               device="cpu", record_cmd=True) for k in range(len(colors))]
+        self.cmds = [
+            wp.launch(
+                kernel,
+                dim=int(offsets[k + 1] - offsets[k]),
+                inputs=[*args, int(offsets[k])],
+                device="cpu",
+                record_cmd=True,
+            )
+            for k in range(len(colors))
+        ]
 
     def run(self, start: np.ndarray, sweeps: int) -> np.ndarray:
         self.x.assign(start)
@@ -180,8 +212,10 @@ class JaxColored:
         grad = jax.vmap(jax.grad(value, argnums=(0, 1)))
         batch = jax.vmap(value)
         w = jnp.asarray(inv_mass)
-        per_color = [(jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1]),
-                      jnp.asarray(np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1))) for c in colors]
+        per_color = [
+            (jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1]), jnp.asarray(np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1)))
+            for c in colors
+        ]
 
         def sweep(_, x):
             for i, j, rest in per_color:
@@ -236,8 +270,10 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
     start = scene.positions.copy()
     k = sum(len(c) for c in colors)
     ref = AnalyticWarp(x0, scene.inv_mass, colors)
-    by_hand = {"hand-written central FD warp": AnalyticWarp(x0, scene.inv_mass, colors, central_fd_color),
-               "hand-written XPBD warp": AnalyticWarp(x0, scene.inv_mass, colors, xpbd_color)}
+    by_hand = {
+        "hand-written central FD warp": AnalyticWarp(x0, scene.inv_mass, colors, central_fd_color),
+        "hand-written XPBD warp": AnalyticWarp(x0, scene.inv_mass, colors, xpbd_color),
+    }
     if jax:
         by_hand["jax jit vmap(grad) (all cores)"] = JaxColored(x0, scene.inv_mass, colors, sweeps)
 
@@ -266,11 +302,18 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
                 x = start.copy()
                 for _ in range(sweeps):
                     b.sweep(x)
+
         return project, sweeps_only, out
 
     impls = {}
-    for scheme, gradient in [("colored", "central"), ("colored", "forward"), ("colored", "richardson"),
-                             ("colored", "symbolic"), ("gauss-seidel", "central"), ("jacobi", "central")]:
+    for scheme, gradient in [
+        ("colored", "central"),
+        ("colored", "forward"),
+        ("colored", "richardson"),
+        ("colored", "symbolic"),
+        ("gauss-seidel", "central"),
+        ("jacobi", "central"),
+    ]:
         impls[f"warp {scheme} {gradient}"] = solver_runs("warp", scheme, gradient, threads="1")
     team = {}
     for scheme, gradient in [("colored", "central"), ("colored", "symbolic"), ("jacobi", "central")]:
@@ -285,7 +328,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
         times[name + " | sweeps"] = []
     for hand in [ref, *by_hand.values()]:
         hand.run(start, sweeps)  # warm (compiled before timing)
-    for name, (project, sweeps_only, _) in impls.items():
+    for project, sweeps_only, _ in impls.values():
         project()
         sweeps_only()
     ref_x = ref.run(start, sweeps)
@@ -294,7 +337,7 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
         timed(lambda: ref.run(start, sweeps), times["analytic warp (ref)"])
         for name, hand in by_hand.items():
             timed(lambda: hand.run(start, sweeps), times[name])
-        for name, (project, sweeps_only, _) in impls.items():
+        for project, sweeps_only, _ in impls.values():
             if name.startswith("numpy") and r >= numpy_repeats:
                 continue
             timed(project, times[name + " | project"])
@@ -302,8 +345,10 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
     best = {name: min(ts) for name, ts in times.items()}
     t_ref = best["analytic warp (ref)"]
     ci = k * sweeps
-    print(f"\n{N}x{N} cloth, 3D: {k} constraints, {len(colors)} colors, {sweeps} sweeps, "
-          f"device cpu ({ci} constraint-iterations)")
+    print(
+        f"\n{N}x{N} cloth, 3D: {k} constraints, {len(colors)} colors, {sweeps} sweeps, "
+        f"device cpu ({ci} constraint-iterations)"
+    )
     print(f"{'implementation':44s} {'ms':>9s} {'ns/c-it':>8s} {'x ref':>7s}  final residual")
     for name in ["analytic warp (ref)", *by_hand]:
         t = best[name]
@@ -319,7 +364,9 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
     for name in ("warp colored central", team_central):  # O(constraints): the same bytes at every size
         held = held_bytes(impls[name][2]["solver"].backend)
         print(f"device memory held by {name}: {held / 2**20:.2f} MiB, {held / k:.0f} bytes per constraint")
-    print(f"reference final residual {max(np.abs(np.linalg.norm(ref_x[c[:, 0]] - ref_x[c[:, 1]], axis=1) - np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1)).max() for c in colors):.2e}")
+    print(
+        f"reference final residual {max(np.abs(np.linalg.norm(ref_x[c[:, 0]] - ref_x[c[:, 1]], axis=1) - np.linalg.norm(x0[c[:, 0]] - x0[c[:, 1]], axis=1)).max() for c in colors):.2e}"
+    )
 
     def ratio(a, b):
         return best[a] / best[b]
@@ -328,38 +375,61 @@ def bench(N: int, sweeps: int, repeats: int, numpy_repeats: int, jax: bool = Fal
     many = {g: f"warp colored {g} x{team[g][2]['threads']} threads" for g in ("central", "symbolic")}
     many["jacobi"] = f"warp jacobi central x{team['jacobi'][2]['threads']} threads"
     print("targets (sweeps only; project in brackets), one thread:")
-    print(f"  numpy colored central / warp colored central = "
-          f"{ratio(f'numpy colored central | {s}', f'warp colored central | {s}'):.1f}x  (>= 5) "
-          f"[{ratio('numpy colored central | project', 'warp colored central | project'):.1f}x]")
-    print(f"  warp colored central / analytic = {ratio(f'warp colored central | {s}', 'analytic warp (ref)'):.2f}  (<= 1.5) "
-          f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]")
-    print(f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
-          f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]")
+    print(
+        f"  numpy colored central / warp colored central = "
+        f"{ratio(f'numpy colored central | {s}', f'warp colored central | {s}'):.1f}x  (>= 5) "
+        f"[{ratio('numpy colored central | project', 'warp colored central | project'):.1f}x]"
+    )
+    print(
+        f"  warp colored central / analytic = {ratio(f'warp colored central | {s}', 'analytic warp (ref)'):.2f}  (<= 1.5) "
+        f"[{ratio('warp colored central | project', 'analytic warp (ref)'):.2f}]"
+    )
+    print(
+        f"  warp colored symbolic / analytic = {ratio(f'warp colored symbolic | {s}', 'analytic warp (ref)'):.2f}  (<= 1.2) "
+        f"[{ratio('warp colored symbolic | project', 'analytic warp (ref)'):.2f}]"
+    )
     central, symbolic, jacobi = many["central"], many["symbolic"], many["jacobi"]
-    print(f"the same with the backend's team of CPU threads ({team['central'][2]['threads']}; the "
-          "references run on one):")
-    print(f"  numpy colored central / warp colored central = "
-          f"{ratio(f'numpy colored central | {s}', f'{central} | {s}'):.1f}x  (>= 5) "
-          f"[{ratio('numpy colored central | project', f'{central} | project'):.1f}x]")
-    print(f"  warp colored central / analytic = {ratio(f'{central} | {s}', 'analytic warp (ref)'):.2f}  "
-          f"[{ratio(f'{central} | project', 'analytic warp (ref)'):.2f}]")
-    print(f"  warp colored symbolic / analytic = {ratio(f'{symbolic} | {s}', 'analytic warp (ref)'):.2f}  "
-          f"[{ratio(f'{symbolic} | project', 'analytic warp (ref)'):.2f}]")
-    print(f"  speed-up of the team over one thread: central "
-          f"{ratio(f'warp colored central | {s}', f'{central} | {s}'):.2f}x, symbolic "
-          f"{ratio(f'warp colored symbolic | {s}', f'{symbolic} | {s}'):.2f}x, jacobi central "
-          f"{ratio(f'warp jacobi central | {s}', f'{jacobi} | {s}'):.2f}x")
+    print(
+        f"the same with the backend's team of CPU threads ({team['central'][2]['threads']}; the references run on one):"
+    )
+    print(
+        f"  numpy colored central / warp colored central = "
+        f"{ratio(f'numpy colored central | {s}', f'{central} | {s}'):.1f}x  (>= 5) "
+        f"[{ratio('numpy colored central | project', f'{central} | project'):.1f}x]"
+    )
+    print(
+        f"  warp colored central / analytic = {ratio(f'{central} | {s}', 'analytic warp (ref)'):.2f}  "
+        f"[{ratio(f'{central} | project', 'analytic warp (ref)'):.2f}]"
+    )
+    print(
+        f"  warp colored symbolic / analytic = {ratio(f'{symbolic} | {s}', 'analytic warp (ref)'):.2f}  "
+        f"[{ratio(f'{symbolic} | project', 'analytic warp (ref)'):.2f}]"
+    )
+    print(
+        f"  speed-up of the team over one thread: central "
+        f"{ratio(f'warp colored central | {s}', f'{central} | {s}'):.2f}x, symbolic "
+        f"{ratio(f'warp colored symbolic | {s}', f'{symbolic} | {s}'):.2f}x, jacobi central "
+        f"{ratio(f'warp jacobi central | {s}', f'{jacobi} | {s}'):.2f}x"
+    )
     print("beside the targets, against the other hand-written kernels:")
-    print(f"  warp colored central / hand-written central FD = "
-          f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}")
-    print(f"  warp colored symbolic / hand-written XPBD = "
-          f"{ratio(f'warp colored symbolic | {s}', 'hand-written XPBD warp'):.2f}")
+    print(
+        f"  warp colored central / hand-written central FD = "
+        f"{ratio(f'warp colored central | {s}', 'hand-written central FD warp'):.2f}"
+    )
+    print(
+        f"  warp colored symbolic / hand-written XPBD = "
+        f"{ratio(f'warp colored symbolic | {s}', 'hand-written XPBD warp'):.2f}"
+    )
     if jax:
         j = "jax jit vmap(grad) (all cores)"
-        print(f"  the team's colored central / jax = {ratio(f'{central} | {s}', j):.2f}, "
-              f"symbolic / jax = {ratio(f'{symbolic} | {s}', j):.2f}  (the team's goal: <= 1)")
-    print(f"  warp gauss-seidel / warp colored (central) = "
-          f"{ratio(f'warp gauss-seidel central | {s}', f'warp colored central | {s}'):.2f}  (<= 3)")
+        print(
+            f"  the team's colored central / jax = {ratio(f'{central} | {s}', j):.2f}, "
+            f"symbolic / jax = {ratio(f'{symbolic} | {s}', j):.2f}  (the team's goal: <= 1)"
+        )
+    print(
+        f"  warp gauss-seidel / warp colored (central) = "
+        f"{ratio(f'warp gauss-seidel central | {s}', f'warp colored central | {s}'):.2f}  (<= 3)"
+    )
 
 
 COMPILE_SNIPPET = """
@@ -380,14 +450,18 @@ print(f"{{t1 - t0:.2f}} {{t2 - t1:.2f}} {{c2 - c1:.2f}}")
 def compile_times() -> None:
     """First compile (empty caches) and cached start, each in a fresh process."""
     with tempfile.TemporaryDirectory() as tmp:
-        env = dict(os.environ, WARP_CACHE_PATH=os.path.join(tmp, "warp"),
-                   CONSTRAINT_LAB_WARP_CACHE=os.path.join(tmp, "cl"))
+        env = dict(
+            os.environ, WARP_CACHE_PATH=os.path.join(tmp, "warp"), CONSTRAINT_LAB_WARP_CACHE=os.path.join(tmp, "cl")
+        )
         code = COMPILE_SNIPPET.format(bench=str(Path(__file__).parent))
         for label in ("first compile (empty caches)", "cached start"):
-            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                                 check=True).stdout.split()
-            print(f"{label:30s}: imports + scene {float(out[0]):.2f} s; Solver(backend='warp') + "
-                  f"first project {float(out[1]):.2f} s wall, {float(out[2]):.2f} s CPU")
+            out = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            ).stdout.split()
+            print(
+                f"{label:30s}: imports + scene {float(out[0]):.2f} s; Solver(backend='warp') + "
+                f"first project {float(out[1]):.2f} s wall, {float(out[2]):.2f} s CPU"
+            )
 
 
 def main() -> None:
@@ -398,9 +472,11 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="also measure first-compile and cached-start times")
     ap.add_argument("--jax", action="store_true", help="also time the same sweeps in JAX (needs jax installed)")
     args = ap.parse_args()
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}, "
-          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, numpy {np.__version__}, warp {wp.__version__}, "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     if args.compile:
         compile_times()
     for N in args.sizes:

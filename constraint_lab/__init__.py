@@ -15,7 +15,8 @@ array(0.)
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 from . import ops, sampling
 from .authoring.constraint import Constraint, Matrix, ParamSpec, Scalar, Vector, constraint
@@ -29,8 +30,8 @@ from .errors import (
     SceneError,
 )
 from .registry import PluginInfo, Registry, hookimpl, hookspec, load
-from .solver import Scene, Solver
 from .simulation import DrawingHints, TrackedGroup, Trajectory, simulate
+from .solver import Scene, Solver
 
 try:
     __version__ = _version("constraint-lab")
@@ -38,16 +39,48 @@ except PackageNotFoundError:  # running from a source checkout
     __version__ = "0.0.0+source"
 
 __all__ = [
-    "ComplexStepWarning", "Constraint", "ConstraintError", "ConstraintLabError",
-    "DuplicateConstraintError", "Matrix", "NotTraceable", "ParamSpec", "PluginError",
-    "PluginInfo", "Registry", "Scalar", "Scene", "SceneError", "Solver", "SymbolicConstraint", "Vector", "constraint",
-    "DrawingHints", "TrackedGroup", "Trajectory",
-    "hookimpl", "hookspec", "load", "ops", "report", "sampling", "simulate", "__version__",
+    "ComplexStepWarning",
+    "Constraint",
+    "ConstraintError",
+    "ConstraintLabError",
+    "DuplicateConstraintError",
+    "Matrix",
+    "NotTraceable",
+    "ParamSpec",
+    "PluginError",
+    "PluginInfo",
+    "Registry",
+    "Scalar",
+    "Scene",
+    "SceneError",
+    "Solver",
+    "SymbolicConstraint",
+    "Vector",
+    "constraint",
+    "DrawingHints",
+    "TrackedGroup",
+    "Trajectory",
+    "hookimpl",
+    "hookspec",
+    "load",
+    "ops",
+    "report",
+    "sampling",
+    "simulate",
+    "__version__",
 ]
 
 
-def report(names=None, dims=None, samples: int = 64, seed: int = 0, registry=None, *,
-           backend: str = "numpy", device: str | None = None):
+def report(
+    names=None,
+    dims=None,
+    samples: int = 64,
+    seed: int = 0,
+    registry=None,
+    *,
+    backend: str = "numpy",
+    device: str | None = None,
+):
     """Measure constraints like ``constraint-lab report``; a :class:`~constraint_lab.reports.notebook.Report`
     with the JSON document (``.json``), ``to_html()``, ``to_markdown()`` and ``_repr_html_``
     (a notebook shows the table and plots inline).  ``backend``/``device`` run the
@@ -55,8 +88,7 @@ def report(names=None, dims=None, samples: int = 64, seed: int = 0, registry=Non
     :func:`constraint_lab.reports.notebook.report`."""
     from .reports.notebook import report as _report  # the harness loads with the first report
 
-    return _report(names, dims=dims, samples=samples, seed=seed, registry=registry, backend=backend,
-                   device=device)
+    return _report(names, dims=dims, samples=samples, seed=seed, registry=registry, backend=backend, device=device)
 
 
 def __getattr__(name: str):

@@ -22,8 +22,9 @@ import json
 import os
 import stat
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 try:  # advisory locks for concurrent appends; absent on Windows
     import fcntl
@@ -69,8 +70,9 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     special = _is_special(target)
     # a special file's folder may be unwritable (/dev): its temporary goes to the system's
     tmp_dir = None if special else folder
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-                               dir=tmp_dir)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix, dir=tmp_dir
+    )
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -104,7 +106,7 @@ def _write_all(write: Callable[[memoryview], int | None], data: bytes) -> None:
     view = memoryview(data)
     while view:
         written = write(view)
-        view = view[written or 0:]
+        view = view[written or 0 :]
 
 
 def _write_through(source: Path, target: Path) -> None:
@@ -130,8 +132,7 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     write_bytes(path, text.encode("utf-8"))
 
 
-def append_once(path: str | os.PathLike, data: bytes | Callable[[bytes], bytes],
-                tail_bytes: int = 0) -> None:
+def append_once(path: str | os.PathLike, data: bytes | Callable[[bytes], bytes], tail_bytes: int = 0) -> None:
     """Append ``data`` to ``path`` in one ``O_APPEND`` write, so concurrent writers (several
     CI steps sharing ``$GITHUB_STEP_SUMMARY``) never lose each other's entries: a
     read-then-rewrite would keep only the last.

@@ -29,14 +29,38 @@ import contextvars
 import math
 import operator
 import sys
-from typing import Any, Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
 __all__ = [
-    "sqrt", "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
-    "exp", "log", "abs", "minimum", "maximum", "clip", "where", "dot", "cross", "norm",
-    "normalize", "stack", "sum", "pi", "nonanalytic_ops",
+    "sqrt",
+    "sin",
+    "cos",
+    "tan",
+    "asin",
+    "acos",
+    "atan",
+    "atan2",
+    "sinh",
+    "cosh",
+    "tanh",
+    "exp",
+    "log",
+    "abs",
+    "minimum",
+    "maximum",
+    "clip",
+    "where",
+    "dot",
+    "cross",
+    "norm",
+    "normalize",
+    "stack",
+    "sum",
+    "pi",
+    "nonanalytic_ops",
 ]
 
 
@@ -119,11 +143,12 @@ class TraceArray(np.ndarray):
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         # numpy turns a Python float operand into float64 before an object loop, which would
         # make ``x - ops.pi`` a 15-digit Float: hand ``ops.pi`` over as an object instead
-        args = [np.array(x, dtype=object) if isinstance(x, _Pi)
-                else x.view(np.ndarray) if isinstance(x, TraceArray) else x for x in inputs]
+        args = [
+            np.array(x, dtype=object) if isinstance(x, _Pi) else x.view(np.ndarray) if isinstance(x, TraceArray) else x
+            for x in inputs
+        ]
         if "out" in kwargs:
-            kwargs["out"] = tuple(o.view(np.ndarray) if isinstance(o, TraceArray) else o
-                                  for o in kwargs["out"])
+            kwargs["out"] = tuple(o.view(np.ndarray) if isinstance(o, TraceArray) else o for o in kwargs["out"])
         out = getattr(ufunc, method)(*args, **kwargs)
         if isinstance(out, np.ndarray) and out.dtype.kind == "O":
             return out.view(TraceArray)

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,8 +36,7 @@ from .validation import integer, number
 if TYPE_CHECKING:
     from .registry import Registry
 
-__all__ = ["DrawingHints", "TrackedGroup", "Trajectory", "WRITERS", "build_scene", "scene_parameters",
-           "simulate"]
+__all__ = ["DrawingHints", "TrackedGroup", "Trajectory", "WRITERS", "build_scene", "scene_parameters", "simulate"]
 
 Progress = Callable[[int, int, str], None]
 
@@ -66,21 +66,24 @@ class DrawingHints:
         try:
             items = list(self.planes)
         except TypeError:
-            raise SceneError(f"DrawingHints planes must be a list of (point, normal) pairs, "
-                             f"got {type(self.planes).__name__}") from None
+            raise SceneError(
+                f"DrawingHints planes must be a list of (point, normal) pairs, got {type(self.planes).__name__}"
+            ) from None
         for i, item in enumerate(items):
             try:
                 point, normal = (np.array(v, dtype=float) for v in item)
             except (TypeError, ValueError):
-                raise SceneError(f"DrawingHints plane {i} must be a (point, normal) pair of vectors, "
-                                 f"got {item!r}") from None
+                raise SceneError(
+                    f"DrawingHints plane {i} must be a (point, normal) pair of vectors, got {item!r}"
+                ) from None
             if point.ndim != 1 or point.shape != normal.shape or len(point) not in (2, 3):
-                raise SceneError(f"DrawingHints plane {i}: point and normal must be vectors of one length "
-                                 f"2 or 3, got shapes {point.shape} and {normal.shape}")
+                raise SceneError(
+                    f"DrawingHints plane {i}: point and normal must be vectors of one length "
+                    f"2 or 3, got shapes {point.shape} and {normal.shape}"
+                )
             length = float(np.linalg.norm(normal))
             if not (np.all(np.isfinite(point)) and math.isfinite(length)) or length == 0:
-                raise SceneError(f"DrawingHints plane {i}: point and normal must be finite and the normal "
-                                 "non-zero")
+                raise SceneError(f"DrawingHints plane {i}: point and normal must be finite and the normal non-zero")
             planes.append((point, normal / length))
         object.__setattr__(self, "planes", planes)
         if self.edges is not None:
@@ -88,8 +91,9 @@ class DrawingHints:
             if edges.size == 0:
                 edges = np.zeros((0, 2), dtype=np.intp)
             if edges.ndim != 2 or edges.shape[1] != 2 or not np.issubdtype(edges.dtype, np.integer):
-                raise SceneError(f"DrawingHints edges must be integer particle pairs shaped (m, 2), "
-                                 f"got {edges.dtype} {edges.shape}")
+                raise SceneError(
+                    f"DrawingHints edges must be integer particle pairs shaped (m, 2), got {edges.dtype} {edges.shape}"
+                )
             object.__setattr__(self, "edges", edges.astype(np.intp))
 
     def resolved(self, scene: Scene) -> DrawingHints:
@@ -130,11 +134,11 @@ class TrackedGroup:
     ``C`` cannot be evaluated (a degenerate instance the solver skips).
     """
 
-    name: str                 # the constraint's name
-    kind: str                 # "equality" | "inequality"
+    name: str  # the constraint's name
+    kind: str  # "equality" | "inequality"
     arity: int
-    indices: np.ndarray       # (k, arity) particle indices
-    violation: np.ndarray     # (F, k)
+    indices: np.ndarray  # (k, arity) particle indices
+    violation: np.ndarray  # (F, k)
 
     def __repr__(self) -> str:
         return f"<TrackedGroup {self.name!r} x{len(self.indices)}>"
@@ -170,11 +174,15 @@ class Trajectory:
 
     def npz_arrays(self) -> dict[str, np.ndarray]:
         """The arrays :meth:`to_npz` stores (see there)."""
-        arrays = {"positions": self.positions, "time": self.times, "residual": self.residual,
-                  "inv_mass": self.inv_mass, "edges": self.hints.edges,
-                  "settings": np.array(dumps_json(self.settings)),
-                  "groups": np.array(dumps_json([{"name": g.name, "kind": g.kind, "arity": g.arity}
-                                                 for g in self.groups]))}
+        arrays = {
+            "positions": self.positions,
+            "time": self.times,
+            "residual": self.residual,
+            "inv_mass": self.inv_mass,
+            "edges": self.hints.edges,
+            "settings": np.array(dumps_json(self.settings)),
+            "groups": np.array(dumps_json([{"name": g.name, "kind": g.kind, "arity": g.arity} for g in self.groups])),
+        }
         for i, g in enumerate(self.groups):
             arrays[f"indices_{i}"] = g.indices
             arrays[f"violation_{i}"] = g.violation
@@ -205,8 +213,14 @@ class Trajectory:
         with atomic_path(path) as tmp:
             write_png(self, tmp)
 
-    def to_html(self, path: str | Path, *, color_range: tuple[float, float] | None = None,
-                scale: str = "log", max_bytes: int | None = None) -> None:
+    def to_html(
+        self,
+        path: str | Path,
+        *,
+        color_range: tuple[float, float] | None = None,
+        scale: str = "log",
+        max_bytes: int | None = None,
+    ) -> None:
         """Write the interactive player, one self-contained HTML page, atomically: 3D
         playback (orbit, zoom, pan, time slider, speed), every constraint instance coloured by
         its violation, a legend with toggles (see ``docs/scenes.md``).  ``color_range=(lo,
@@ -269,8 +283,11 @@ def _wants_registry(builder: Callable) -> bool:
         return False
 
 
-def build_scene(name: str, registry: Registry | None = None, params: Mapping[str, Any] | None = None,
-                ) -> tuple[Scene, dict[str, Any], DrawingHints | None]:
+def build_scene(
+    name: str,
+    registry: Registry | None = None,
+    params: Mapping[str, Any] | None = None,
+) -> tuple[Scene, dict[str, Any], DrawingHints | None]:
     """Call the builder of scene ``name`` with ``params``: ``(scene, solver settings,
     hints)``.  ``registry`` defaults to :func:`constraint_lab.load`'s.  Any failure is a
     :class:`~constraint_lab.SceneError` naming the scene and its plugin."""
@@ -286,8 +303,9 @@ def build_scene(name: str, registry: Registry | None = None, params: Mapping[str
     accepted = scene_parameters(builder)
     for key in params:
         if accepted is not None and key not in accepted:
-            raise SceneError(f"scene '{name}' has no parameter '{key}' "
-                             f"(its parameters: {', '.join(accepted) or 'none'})")
+            raise SceneError(
+                f"scene '{name}' has no parameter '{key}' (its parameters: {', '.join(accepted) or 'none'})"
+            )
     where = f"scene '{name}' ({registry.scene_plugin_of(name).source})"
     kwargs = dict(params)
     if _wants_registry(builder):
@@ -304,11 +322,14 @@ def build_scene(name: str, registry: Registry | None = None, params: Mapping[str
         result, settings, *rest = result
         hints = rest[0] if rest else None
     if not isinstance(result, Scene) or not isinstance(settings, dict):
-        raise SceneError(f"{where}: the builder must return a cl.Scene or a (Scene, solver settings dict) "
-                         f"pair, got {type(result).__name__} (a third item may be cl.DrawingHints)")
+        raise SceneError(
+            f"{where}: the builder must return a cl.Scene or a (Scene, solver settings dict) "
+            f"pair, got {type(result).__name__} (a third item may be cl.DrawingHints)"
+        )
     if hints is not None and not isinstance(hints, DrawingHints):
-        raise SceneError(f"{where}: the builder's third item must be cl.DrawingHints or None, "
-                         f"got {type(hints).__name__}")
+        raise SceneError(
+            f"{where}: the builder's third item must be cl.DrawingHints or None, got {type(hints).__name__}"
+        )
     if result.n == 0:
         raise SceneError(f"{where}: the builder returned a scene with no particles")
     return result, dict(settings), hints
@@ -407,8 +428,9 @@ def simulate(
     if progress is not None and backend != "numpy":
         # building a device backend's solver compiles its kernels (seconds per constraint, the
         # first time on a machine): say so rather than sit silent before the first frame
-        progress(0, max(frames - 1, 1), f"building the {backend} solver (its kernels compile "
-                                         "the first time on a machine)")
+        progress(
+            0, max(frames - 1, 1), f"building the {backend} solver (its kernels compile the first time on a machine)"
+        )
     try:
         solver = Solver(built, **settings)
     except (TypeError, ConstraintLabError) as exc:  # TypeError: a setting Solver has no keyword for
@@ -438,14 +460,43 @@ def simulate(
         progress(frames, frames, "")
 
     scheme = getattr(solver.scheme, "name", solver.scheme)
-    used = {"gradient": solver.gradient, "scheme": scheme, "iterations": solver.iterations,
-            "substeps": solver.substeps, "gravity": solver.gravity.tolist(), "damping": solver.damping}
-    record_settings = {"scene": name, "params": _jsonable(used_params), "frames": frames, "dt": dt,
-                       "solver": used, "backend": backend, "device": device,
-                       "threads": int(getattr(solver.backend, "parties", 1)),  # the Warp CPU team's
-                       "constraint_lab": __version__}
-    groups = [TrackedGroup(name=g.constraint.name, kind=g.constraint.kind, arity=g.constraint.arity,
-                           indices=g.indices.copy(), violation=v) for g, v in zip(built.groups, violations)]
-    return Trajectory(name=name, dim=built.dim, times=dt * np.arange(frames), positions=positions,
-                      inv_mass=built.inv_mass.copy(), residual=residual, groups=groups, hints=resolved,
-                      settings=record_settings)
+    used = {
+        "gradient": solver.gradient,
+        "scheme": scheme,
+        "iterations": solver.iterations,
+        "substeps": solver.substeps,
+        "gravity": solver.gravity.tolist(),
+        "damping": solver.damping,
+    }
+    record_settings = {
+        "scene": name,
+        "params": _jsonable(used_params),
+        "frames": frames,
+        "dt": dt,
+        "solver": used,
+        "backend": backend,
+        "device": device,
+        "threads": int(getattr(solver.backend, "parties", 1)),  # the Warp CPU team's
+        "constraint_lab": __version__,
+    }
+    groups = [
+        TrackedGroup(
+            name=g.constraint.name,
+            kind=g.constraint.kind,
+            arity=g.constraint.arity,
+            indices=g.indices.copy(),
+            violation=v,
+        )
+        for g, v in zip(built.groups, violations)
+    ]
+    return Trajectory(
+        name=name,
+        dim=built.dim,
+        times=dt * np.arange(frames),
+        positions=positions,
+        inv_mass=built.inv_mass.copy(),
+        residual=residual,
+        groups=groups,
+        hints=resolved,
+        settings=record_settings,
+    )

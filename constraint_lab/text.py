@@ -50,14 +50,17 @@ def printable(text: Any, *, newlines: bool = False) -> str:
     if text.isprintable():
         return text
     keep = "\t\n" if newlines else "\t"
-    return "".join(ch if ch in keep or (ch.isprintable() or ch == " ")
-                   or unicodedata.category(ch) not in _HIDDEN else _escape(ch) for ch in text)
+    return "".join(
+        ch if ch in keep or (ch.isprintable() or ch == " ") or unicodedata.category(ch) not in _HIDDEN else _escape(ch)
+        for ch in text
+    )
 
 
 def _xml_ok(ch: str) -> bool:
     code = ord(ch)
-    return (code in (0x9, 0xA, 0xD) or 0x20 <= code <= 0xD7FF or 0xE000 <= code <= 0xFFFD
-            or 0x10000 <= code <= 0x10FFFF) and not 0x7F <= code <= 0x9F
+    return (
+        code in (0x9, 0xA, 0xD) or 0x20 <= code <= 0xD7FF or 0xE000 <= code <= 0xFFFD or 0x10000 <= code <= 0x10FFFF
+    ) and not 0x7F <= code <= 0x9F
 
 
 def xml_text(text: Any) -> str:
@@ -89,7 +92,6 @@ def markdown_text(text: Any) -> str:
     as it is: GitHub does not read it as emphasis)."""
     text = printable(" ".join(str(text).splitlines()))
     return _MARKDOWN_SPECIAL.sub(lambda m: "&amp;" if m.group() == "&" else "\\" + m.group(), text)
-
 
 
 def markdown_code(text: Any) -> str:

@@ -38,8 +38,7 @@ def is_integer(value: Any) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def integer(what: str, value: Any, minimum: int | None = None, *,
-            error: type[Exception] = SceneError) -> int:
+def integer(what: str, value: Any, minimum: int | None = None, *, error: type[Exception] = SceneError) -> int:
     """``value`` as an ``int`` (``>= minimum`` when given), or ``error``."""
     if not is_integer(value) or (minimum is not None and value < minimum):
         bound = "" if minimum is None else f" >= {minimum}"
@@ -55,8 +54,9 @@ def _is_real_scalar(value: Any) -> bool:
     return isinstance(value, numbers.Real)
 
 
-def number(what: str, value: Any, *, low: float | None = None, low_open: bool = False,
-           error: type[Exception] = SceneError) -> float:
+def number(
+    what: str, value: Any, *, low: float | None = None, low_open: bool = False, error: type[Exception] = SceneError
+) -> float:
     """``value`` as a finite ``float`` (``> low`` when ``low_open``, else ``>= low``), or
     ``error``.  Strings, bools and complex numbers are not numbers."""
     if not _is_real_scalar(value):
@@ -68,8 +68,7 @@ def number(what: str, value: Any, *, low: float | None = None, low_open: bool = 
     return v
 
 
-def real_array(what: str, value: Any, *, got: str = "type",
-               error: type[Exception] = SceneError) -> np.ndarray:
+def real_array(what: str, value: Any, *, got: str = "type", error: type[Exception] = SceneError) -> np.ndarray:
     """``value`` as a fresh, C-ordered float64 array, or ``error`` when it is not made of real
     numbers.
 
@@ -78,6 +77,7 @@ def real_array(what: str, value: Any, *, got: str = "type",
     value: ``"type"`` (its type name, for large arrays) or ``"repr"``.  Finiteness is the
     caller's business (NaN is a number; where it is an error the caller says where it is).
     """
+
     def reject() -> SceneError:
         shown = type(value).__name__ if got == "type" else repr(value)
         return error(f"{what} must be numeric, got {shown}")

@@ -25,11 +25,11 @@ def _sample(rng, n, d):
     t_c, t_d = rng.uniform(-0.5, 1.5, size=(2, n))
     h_c, h_d = rng.uniform(0.5, 1.5, size=(2, n))
     X = np.zeros((n, 4, 3))
-    X[:, 1, 0] = 1.0                                             # hinge a=(0,0,0) .. b=(1,0,0)
-    X[:, 2] = np.stack([t_c, h_c, 0 * h_c], axis=-1)             # wing c in the plane z = 0
+    X[:, 1, 0] = 1.0  # hinge a=(0,0,0) .. b=(1,0,0)
+    X[:, 2] = np.stack([t_c, h_c, 0 * h_c], axis=-1)  # wing c in the plane z = 0
     # wing d: flat (theta = 0) is y = -h_d; folding by theta rotates it about the hinge
     X[:, 3] = np.stack([t_d, -h_d * np.cos(theta), h_d * np.sin(theta)], axis=-1)
-    q = cl.sampling.random_rotation(rng, n, 3)                    # proper: keeps the sign of theta
+    q = cl.sampling.random_rotation(rng, n, 3)  # proper: keeps the sign of theta
     return X @ np.swapaxes(q, 1, 2) + rng.normal(size=(n, 1, 3))
 
 

@@ -55,8 +55,11 @@ def _count(name, value, minimum):
 
 
 def _settings(dim, substeps, iterations):
-    return {"gravity": _gravity(dim), "substeps": _count("substeps", substeps, 1),
-            "iterations": _count("iterations", iterations, 1)}
+    return {
+        "gravity": _gravity(dim),
+        "substeps": _count("substeps", substeps, 1),
+        "iterations": _count("iterations", iterations, 1),
+    }
 
 
 def _pinned_line(links, spacing, angle, compliance, dim, registry):
@@ -121,8 +124,18 @@ def _hinges(triangles):
     return np.c_[edges[shared], opposite[shared], opposite[shared + 1]]
 
 
-def cloth(size=16, width=1.0, compliance=0.0, shear_compliance=None, bending_compliance=1.0,
-          stretch="distance", hanging=False, substeps=10, iterations=1, registry=None):
+def cloth(
+    size=16,
+    width=1.0,
+    compliance=0.0,
+    shear_compliance=None,
+    bending_compliance=1.0,
+    stretch="distance",
+    hanging=False,
+    substeps=10,
+    iterations=1,
+    registry=None,
+):
     """A size x size cloth pinned at two corners, released flat and level (falls and swings).
 
     Stretch: ``distance`` constraints along the grid lines and, for shear, along both
@@ -140,21 +153,23 @@ def cloth(size=16, width=1.0, compliance=0.0, shear_compliance=None, bending_com
     settings = _settings(3, substeps, iterations)
     spacing = _positive("width", width) / (size - 1)
     i, j = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
-    uv = np.c_[j.ravel(), i.ravel()] * spacing                  # material coordinates
+    uv = np.c_[j.ravel(), i.ravel()] * spacing  # material coordinates
     if hanging:  # in the xy plane, row 0 on top at height `width`
         x = np.c_[uv[:, 0], width - uv[:, 1], np.zeros(size * size)]
-    else:        # level, at height `width`
+    else:  # level, at height `width`
         x = np.c_[uv[:, 0], np.full(size * size, width), uv[:, 1]]
     w = np.ones(size * size)
-    w[[0, size - 1]] = 0.0                                      # the two corners of row 0
+    w[[0, size - 1]] = 0.0  # the two corners of row 0
     scene = cl.Scene(x, inv_mass=w)
     ids = np.arange(size * size).reshape(size, size)
     tris = _grid_triangles(size)
     if stretch == "distance":
-        grid = np.concatenate([np.c_[ids[:, :-1].ravel(), ids[:, 1:].ravel()],
-                               np.c_[ids[:-1, :].ravel(), ids[1:, :].ravel()]])
-        diagonals = np.concatenate([np.c_[ids[:-1, :-1].ravel(), ids[1:, 1:].ravel()],
-                                    np.c_[ids[:-1, 1:].ravel(), ids[1:, :-1].ravel()]])
+        grid = np.concatenate(
+            [np.c_[ids[:, :-1].ravel(), ids[:, 1:].ravel()], np.c_[ids[:-1, :].ravel(), ids[1:, :].ravel()]]
+        )
+        diagonals = np.concatenate(
+            [np.c_[ids[:-1, :-1].ravel(), ids[1:, 1:].ravel()], np.c_[ids[:-1, 1:].ravel(), ids[1:, :-1].ravel()]]
+        )
         scene.add(distance, grid, compliance=compliance)
         scene.add(distance, diagonals, compliance=compliance if shear_compliance is None else shear_compliance)
     else:
@@ -186,8 +201,17 @@ def _tet_block(cells):
     return vertices, tets
 
 
-def softbody(cells=3, width=0.5, height=0.6, tilt=25.0, edge_compliance=1e-4, volume_compliance=0.0,
-             substeps=5, iterations=1, registry=None):
+def softbody(
+    cells=3,
+    width=0.5,
+    height=0.6,
+    tilt=25.0,
+    edge_compliance=1e-4,
+    volume_compliance=0.0,
+    substeps=5,
+    iterations=1,
+    registry=None,
+):
     """A tetrahedral block dropped on a floor: edge and volume constraints, a plane below.
 
     A cube of ``cells``^3 cells (6 tetrahedra each), ``width`` wide, tilted by ``tilt``

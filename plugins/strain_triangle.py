@@ -44,8 +44,8 @@ def strain_triangle(a, b, c, rest_inverse: (2, 2)):
     g00, g01, g11 = ops.dot(e1, e1), ops.dot(e1, e2), ops.dot(e2, e2)
     m00, m01 = rest_inverse[..., 0, 0], rest_inverse[..., 0, 1]
     m10, m11 = rest_inverse[..., 1, 0], rest_inverse[..., 1, 1]
-    s00 = m00 * m00 * g00 + 2.0 * m00 * m10 * g01 + m10 * m10 * g11   # f0 . f0
-    s11 = m01 * m01 * g00 + 2.0 * m01 * m11 * g01 + m11 * m11 * g11   # f1 . f1
+    s00 = m00 * m00 * g00 + 2.0 * m00 * m10 * g01 + m10 * m10 * g11  # f0 . f0
+    s11 = m01 * m01 * g00 + 2.0 * m01 * m11 * g01 + m11 * m11 * g11  # f1 . f1
     s01 = m00 * m01 * g00 + (m00 * m11 + m10 * m01) * g01 + m10 * m11 * g11
     return ops.stack([0.5 * (s00 - 1.0), 0.5 * (s11 - 1.0), 0.5 * s01])
 

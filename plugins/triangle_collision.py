@@ -16,10 +16,10 @@ def _sample(rng, n, d):
     corners = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.866, 0.0]])
     X = np.empty((n, 4, 3))
     X[:, 1:] = corners + rng.uniform(-0.2, 0.2, size=(n, 3, 3)) * [1.0, 1.0, 0.0]
-    w = rng.dirichlet([2.0, 2.0, 2.0], size=n)                  # inside the triangle
+    w = rng.dirichlet([2.0, 2.0, 2.0], size=n)  # inside the triangle
     X[:, 0] = np.einsum("nk,nkj->nj", w, X[:, 1:])
-    X[:, 0, 2] = rng.uniform(0.05, 1.0, size=n)                  # above it
-    q = cl.sampling.random_rotation(rng, n, 3)                    # proper rotation: keeps "above"
+    X[:, 0, 2] = rng.uniform(0.05, 1.0, size=n)  # above it
+    q = cl.sampling.random_rotation(rng, n, 3)  # proper rotation: keeps "above"
     return X @ np.swapaxes(q, 1, 2) + rng.normal(size=(n, 1, 3))
 
 

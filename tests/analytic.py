@@ -86,16 +86,17 @@ def _coordinate_jacobian(c, d: int):
     if key in _JACOBIANS and _JACOBIANS[key][0] is c:
         return _JACOBIANS[key][1:]
     import sympy
+
     from constraint_lab.ops import TraceArray, register_sympy_pi
 
     register_sympy_pi()
-    points = np.array([[sympy.Symbol(f"q{i}_{j}", real=True) for j in range(d)]
-                       for i in range(c.arity)], dtype=object)
+    points = np.array([[sympy.Symbol(f"q{i}_{j}", real=True) for j in range(d)] for i in range(c.arity)], dtype=object)
     psyms, kwargs = [], {}
     for name, spec in c.param_specs.items():
         shape = spec.resolved_shape(d)
-        sym = np.array([sympy.Symbol(f"p_{name}_{k}", real=True)
-                        for k in range(int(np.prod(shape, dtype=int)))], dtype=object)
+        sym = np.array(
+            [sympy.Symbol(f"p_{name}_{k}", real=True) for k in range(int(np.prod(shape, dtype=int)))], dtype=object
+        )
         kwargs[name] = sym.reshape(shape).view(TraceArray) if shape else sym[0]
         psyms += list(sym)
     out = c.fn(*[points[i].view(TraceArray) for i in range(c.arity)], **kwargs)

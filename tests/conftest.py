@@ -7,11 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reliability_helpers import Result
 
 import constraint_lab as cl
-from constraint_lab import ops
 from constraint_lab.cli import main
-from reliability_helpers import Result
 
 # Test modules import shared helpers (tests/analytic.py, tests/*/..._cases.py) by name: their
 # folders are on the import path by `pythonpath` in pyproject.toml, the one place it is set.

@@ -19,17 +19,17 @@ PACKAGE = Path(__file__).resolve().parents[1] / "constraint_lab"
 
 LAYERS: list[tuple[str, ...]] = [
     ("errors", "validation", "io", "names", "text"),  # foundations: no constraint_lab imports but each other
-    ("ops", "sampling"),              # what error functions and samplers are written with
-    ("authoring",),                   # Constraint, params, @cl.constraint
-    ("registry",),                    # plugin discovery: yields constraints and scene builders
-    ("gradients",),                   # the method table, finite differences, symbolic traces
-    ("codegen",),                     # printers of the traced expressions (backends compile them)
-    ("solver",),                      # Scene, Solver, schemes, the kernel seam, solver/backends
-    ("harness", "simulation"),        # measuring constraints; running scenes (cl.simulate)
-    ("reports",),                     # renderers of report documents and trajectories, formatting
-    ("regression",),                  # baselines, check, theory findings
-    ("pytest_plugin", "__init__"),    # entry points of the library: pytest11, `import constraint_lab`
-    ("cli", "__main__"),              # the command line, on top of everything
+    ("ops", "sampling"),  # what error functions and samplers are written with
+    ("authoring",),  # Constraint, params, @cl.constraint
+    ("registry",),  # plugin discovery: yields constraints and scene builders
+    ("gradients",),  # the method table, finite differences, symbolic traces
+    ("codegen",),  # printers of the traced expressions (backends compile them)
+    ("solver",),  # Scene, Solver, schemes, the kernel seam, solver/backends
+    ("harness", "simulation"),  # measuring constraints; running scenes (cl.simulate)
+    ("reports",),  # renderers of report documents and trajectories, formatting
+    ("regression",),  # baselines, check, theory findings
+    ("pytest_plugin", "__init__"),  # entry points of the library: pytest11, `import constraint_lab`
+    ("cli", "__main__"),  # the command line, on top of everything
 ]
 LEVEL = {name: i for i, names in enumerate(LAYERS) for name in names}
 
@@ -94,11 +94,15 @@ def upward_imports() -> list[str]:
             for target in _targets(node, module, is_package):
                 there = _layer(target)
                 if there not in LEVEL:
-                    problems.append(f"{path.name}:{node.lineno}: {target} is in no layer (add it to LAYERS "
-                                    "and docs/architecture.md)")
+                    problems.append(
+                        f"{path.name}:{node.lineno}: {target} is in no layer (add it to LAYERS "
+                        "and docs/architecture.md)"
+                    )
                 elif LEVEL[there] > LEVEL[here]:
-                    problems.append(f"{path.relative_to(PACKAGE)}:{node.lineno}: layer {here} imports "
-                                    f"{target} (layer {there}) at module level")
+                    problems.append(
+                        f"{path.relative_to(PACKAGE)}:{node.lineno}: layer {here} imports "
+                        f"{target} (layer {there}) at module level"
+                    )
     return problems
 
 
@@ -127,11 +131,14 @@ def test_no_library_module_imports_the_cli():
     assert cli_imports() == []
 
 
-@pytest.mark.parametrize("source, expected", [
-    ("from ..cli.main import main\n", "layer gradients imports constraint_lab.cli.main"),
-    ("from ..solver import Scene\n", "layer gradients imports constraint_lab.solver"),
-    ("import constraint_lab.harness\n", "layer gradients imports constraint_lab.harness"),
-])
+@pytest.mark.parametrize(
+    "source, expected",
+    [
+        ("from ..cli.main import main\n", "layer gradients imports constraint_lab.cli.main"),
+        ("from ..solver import Scene\n", "layer gradients imports constraint_lab.solver"),
+        ("import constraint_lab.harness\n", "layer gradients imports constraint_lab.harness"),
+    ],
+)
 def test_the_checker_catches_an_upward_import(tmp_path, monkeypatch, source, expected):
     """The check can fail: a gradients module importing upward is reported."""
     fake = tmp_path / "constraint_lab"
@@ -153,6 +160,7 @@ def test_a_function_level_import_may_delegate_upward(tmp_path, monkeypatch):
     (fake / "authoring" / "__init__.py").write_text("")
     (fake / "authoring" / "ok.py").write_text(
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..solver import Scene\n"
-        "def f():\n    from ..gradients import gradient\n    return gradient\n")
+        "def f():\n    from ..gradients import gradient\n    return gradient\n"
+    )
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", fake)
     assert upward_imports() == [] and cli_imports() == []

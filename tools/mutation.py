@@ -29,8 +29,9 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-IGNORE = shutil.ignore_patterns(".git", "__pycache__", "*.pyc", ".pytest_cache", ".hypothesis",
-                                "build", "dist", "*.egg-info", "mutants", "*.sqlite")
+IGNORE = shutil.ignore_patterns(
+    ".git", "__pycache__", "*.pyc", ".pytest_cache", ".hypothesis", "build", "dist", "*.egg-info", "mutants", "*.sqlite"
+)
 
 
 def settings() -> dict:
@@ -55,26 +56,29 @@ def write_config(path: Path, module: str, tests: list[str], timeout: float, excl
     # its doctests count; the project's own pytest settings (importlib import mode, doctest
     # flags, pythonpath) apply unchanged, from the copy's pyproject.toml
     command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests, module]
-    path.write_text("\n".join([
-        "[cosmic-ray]",
-        f"module-path = {toml_string(module)}",
-        f"timeout = {float(timeout)}",
-        "excluded-modules = []",
-        f"test-command = {toml_string(shlex.join(command))}",
-        "",
-        "[cosmic-ray.distributor]",
-        'name = "local"',
-        "",
-        "[cosmic-ray.filters.operators-filter]",
-        "exclude-operators = [" + ", ".join(toml_string(e) for e in exclude) + "]",
-        "",
-    ]))
+    path.write_text(
+        "\n".join(
+            [
+                "[cosmic-ray]",
+                f"module-path = {toml_string(module)}",
+                f"timeout = {float(timeout)}",
+                "excluded-modules = []",
+                f"test-command = {toml_string(shlex.join(command))}",
+                "",
+                "[cosmic-ray.distributor]",
+                'name = "local"',
+                "",
+                "[cosmic-ray.filters.operators-filter]",
+                "exclude-operators = [" + ", ".join(toml_string(e) for e in exclude) + "]",
+                "",
+            ]
+        )
+    )
 
 
 def summarise(dump: str) -> dict:
     """Counts and survivors from ``cosmic-ray dump`` (one JSON ``[work_item, result]`` a line)."""
-    counts = {"mutants": 0, "killed": 0, "survived": 0, "incompetent": 0, "timeout": 0, "skipped": 0,
-              "pending": 0}
+    counts = {"mutants": 0, "killed": 0, "survived": 0, "incompetent": 0, "timeout": 0, "skipped": 0, "pending": 0}
     survivors = []
     for line in dump.splitlines():
         item, result = json.loads(line)
@@ -92,8 +96,14 @@ def summarise(dump: str) -> dict:
             counts[outcome] += 1
         if outcome == "survived":
             m = item["mutations"][0]
-            survivors.append({"line": m["start_pos"][0], "operator": m["operator_name"],
-                              "occurrence": m["occurrence"], "diff": result.get("diff") or ""})
+            survivors.append(
+                {
+                    "line": m["start_pos"][0],
+                    "operator": m["operator_name"],
+                    "occurrence": m["occurrence"],
+                    "diff": result.get("diff") or "",
+                }
+            )
     counts["survivors"] = sorted(survivors, key=lambda s: (s["line"], s["operator"]))
     return counts
 
@@ -105,8 +115,12 @@ def recheck(args, module: str, tests: list[str], copy: Path, cfg: Path) -> int:
     command = tomllib.loads(cfg.read_text())["cosmic-ray"]["test-command"]
     left, killed = [], 0
     for s in before["survivors"]:
-        out = subprocess.run([tool("cosmic-ray"), "mutate-and-test", module, s["operator"],
-                              str(s["occurrence"]), command], cwd=copy, text=True, capture_output=True)
+        out = subprocess.run(
+            [tool("cosmic-ray"), "mutate-and-test", module, s["operator"], str(s["occurrence"]), command],
+            cwd=copy,
+            text=True,
+            capture_output=True,
+        )
         outcome = json.loads(out.stdout or "{}").get("test_outcome")
         if outcome == "survived":
             left.append(s)
@@ -114,8 +128,10 @@ def recheck(args, module: str, tests: list[str], copy: Path, cfg: Path) -> int:
             killed += 1
     result = dict(before, module=module, tests=tests, survived=len(left), survivors=left)
     result["killed"] = before["killed"] + killed
-    print(f"{module}: of {len(before['survivors'])} earlier survivors {killed} are killed now, "
-          f"{len(left)} survive; totals {result['mutants']} mutants, {result['killed']} killed")
+    print(
+        f"{module}: of {len(before['survivors'])} earlier survivors {killed} are killed now, "
+        f"{len(left)} survive; totals {result['mutants']} mutants, {result['killed']} killed"
+    )
     for s in left:
         print(f"\n--- survived: line {s['line']} {s['operator']} #{s['occurrence']}\n{s['diff']}")
     if args.json:
@@ -128,14 +144,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("module", help="the module file to mutate, e.g. constraint_lab/gradients/steps.py")
     ap.add_argument("--tests", nargs="+", help="test paths (default: the module's subset in pyproject.toml)")
-    ap.add_argument("--timeout", type=float, default=conf.get("timeout", 120.0),
-                    help="seconds per mutant's test run")
+    ap.add_argument("--timeout", type=float, default=conf.get("timeout", 120.0), help="seconds per mutant's test run")
     ap.add_argument("--workdir", type=Path, help="scratch folder (default: a new temporary one)")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder (session.sqlite, config)")
     ap.add_argument("--json", type=Path, help="write the counts and survivors here")
-    ap.add_argument("--recheck", type=Path, metavar="JSON",
-                    help="re-test only the survivors of an earlier run's --json (after adding tests; "
-                         "the module must be unchanged since, so each mutant is found again)")
+    ap.add_argument(
+        "--recheck",
+        type=Path,
+        metavar="JSON",
+        help="re-test only the survivors of an earlier run's --json (after adding tests; "
+        "the module must be unchanged since, so each mutant is found again)",
+    )
     args = ap.parse_args(argv)
 
     module = Path(args.module).as_posix()
@@ -144,8 +163,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     tests = args.tests or conf["tests"].get(module)
     if not tests:
-        print(f"mutation: no test subset for {module}: add it to [tool.constraint_lab.mutation.tests] "
-              "in pyproject.toml or pass --tests", file=sys.stderr)
+        print(
+            f"mutation: no test subset for {module}: add it to [tool.constraint_lab.mutation.tests] "
+            "in pyproject.toml or pass --tests",
+            file=sys.stderr,
+        )
         return 2
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="cl-mutation-"))
@@ -171,8 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         run(tool("cr-filter-operators"), str(session), str(cfg))
         base = run(tool("cosmic-ray"), "baseline", str(cfg), check=False)
         if base.returncode != 0:
-            print(f"mutation: the unmutated tests fail ({' '.join(tests)}):\n{base.stdout}{base.stderr}",
-                  file=sys.stderr)
+            print(
+                f"mutation: the unmutated tests fail ({' '.join(tests)}):\n{base.stdout}{base.stderr}", file=sys.stderr
+            )
             return 1
         print(f"mutation: {module} against {' '.join(tests)} in {copy}", flush=True)
         run(tool("cosmic-ray"), "exec", str(cfg), str(session))
@@ -182,9 +205,11 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(work, ignore_errors=True)
     result.update(module=module, tests=tests)
     n, killed = result["mutants"], result["killed"]
-    print(f"{module}: {n} mutants, {killed} killed ({100 * killed / max(n, 1):.0f} %), "
-          f"{result['survived']} survived, {result['incompetent']} incompetent, "
-          f"{result['skipped']} skipped by the operator filter")
+    print(
+        f"{module}: {n} mutants, {killed} killed ({100 * killed / max(n, 1):.0f} %), "
+        f"{result['survived']} survived, {result['incompetent']} incompetent, "
+        f"{result['skipped']} skipped by the operator filter"
+    )
     for s in result["survivors"]:
         print(f"\n--- survived: line {s['line']} {s['operator']} #{s['occurrence']}\n{s['diff']}")
     if args.json:

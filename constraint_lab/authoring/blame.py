@@ -9,7 +9,7 @@ from __future__ import annotations
 import linecache
 import os
 import traceback
-from typing import Callable
+from collections.abc import Callable
 
 
 def blame(exc: BaseException, fn: Callable | None) -> str | None:

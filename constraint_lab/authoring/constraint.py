@@ -19,14 +19,15 @@ import contextlib
 import functools
 import inspect
 import io
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
 from ..errors import PASS_THROUGH, ConstraintError
-from ..validation import is_integer
 from ..names import check_name
+from ..validation import is_integer
 
 KINDS = ("equality", "inequality")
 
@@ -119,8 +120,9 @@ class Constraint:
         if kind not in KINDS:
             raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
         if rows != "d" and (not is_integer(rows) or rows < 1):
-            raise TypeError(f"constraint '{self.name}': rows must be a positive int or 'd' (one "
-                            f"row per coordinate), got {rows!r}")
+            raise TypeError(
+                f"constraint '{self.name}': rows must be a positive int or 'd' (one row per coordinate), got {rows!r}"
+            )
         dims = tuple(int(x) for x in dims)
         if not dims or any(x not in (2, 3) for x in dims):
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
@@ -152,8 +154,7 @@ class Constraint:
         for p in sig.parameters.values():
             if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
                 raise TypeError(
-                    f"constraint '{self.name}': *args/**kwargs are not supported; name every "
-                    "point and param"
+                    f"constraint '{self.name}': *args/**kwargs are not supported; name every point and param"
                 )
             if len(positional) < self.arity and p.kind != p.KEYWORD_ONLY and p.default is _MISSING:
                 positional.append(p.name)
@@ -233,8 +234,7 @@ class Constraint:
         if unknown:
             known = ", ".join(self.params) or "none"
             raise ConstraintError(
-                f"constraint '{self.name}' has no param {', '.join(map(repr, unknown))} "
-                f"(its params: {known})",
+                f"constraint '{self.name}' has no param {', '.join(map(repr, unknown))} (its params: {known})",
                 constraint=self.name,
             )
         out = {}
@@ -244,9 +244,7 @@ class Constraint:
             elif not spec.required:
                 out[name] = spec.default
             elif not partial:
-                raise ConstraintError(
-                    f"constraint '{self.name}' needs param '{name}'", constraint=self.name
-                )
+                raise ConstraintError(f"constraint '{self.name}' needs param '{name}'", constraint=self.name)
         return out
 
     def _check_param(self, name: str, value: Any) -> Any:
@@ -259,9 +257,7 @@ class Constraint:
                 constraint=self.name,
             )
         if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
-            raise ConstraintError(
-                f"constraint '{self.name}': param '{name}' is NaN or inf", constraint=self.name
-            )
+            raise ConstraintError(f"constraint '{self.name}': param '{name}' is NaN or inf", constraint=self.name)
         return read_only(value)  # the caller's array: the error function must not edit it
 
     def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
@@ -273,8 +269,7 @@ class Constraint:
         points = [X[..., i, :] for i in range(self.arity)]
         return self.evaluate_points(points, params, check=check)
 
-    def evaluate_points(self, points: list[np.ndarray], params: Mapping[str, Any], *,
-                        check: bool = True) -> np.ndarray:
+    def evaluate_points(self, points: list[np.ndarray], params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
         """:meth:`evaluate` on one array ``(..., d)`` per point: the one place the user's
         function is called.  Finite differences pass contiguous per-point stacks here, which
         numpy evaluates markedly faster than strided views of an ``(..., arity, d)`` array."""
@@ -314,10 +309,9 @@ class Constraint:
                 constraint=self.name,
             )
         return ConstraintError(
-                f"constraint '{self.name}': the error function raised "
-                f"{type(exc).__name__}: {exc}{at}",
-                constraint=self.name,
-            )
+            f"constraint '{self.name}': the error function raised {type(exc).__name__}: {exc}{at}",
+            constraint=self.name,
+        )
 
     def _shape_output(self, out: Any, point: np.ndarray, check: bool) -> np.ndarray:
         out = np.asarray(out)
@@ -359,8 +353,7 @@ class Constraint:
         except ValueError:
             want = batch if rows == 1 else expected
             raise ConstraintError(
-                f"constraint '{self.name}' returned shape {out.shape} for a batch of shape "
-                f"{batch}; expected {want}",
+                f"constraint '{self.name}' returned shape {out.shape} for a batch of shape {batch}; expected {want}",
                 constraint=self.name,
             ) from None
         if out.dtype.kind in "iub":
@@ -368,8 +361,7 @@ class Constraint:
         if check and not np.all(np.isfinite(out)):
             bad = ~np.isfinite(out).reshape(-1, rows).all(axis=-1)
             raise ConstraintError(
-                f"constraint '{self.name}' returned NaN or inf for {int(bad.sum())} of "
-                f"{bad.size} configuration(s)",
+                f"constraint '{self.name}' returned NaN or inf for {int(bad.sum())} of {bad.size} configuration(s)",
                 constraint=self.name,
             )
         return out
@@ -405,7 +397,8 @@ class Constraint:
         *relative* step (multiplied by the configuration's length scale, see
         ``docs/gradients.md``).
         """
-        from ..gradients import DEFAULT_METHOD, gradient as _gradient
+        from ..gradients import DEFAULT_METHOD
+        from ..gradients import gradient as _gradient
 
         method = DEFAULT_METHOD if method is None else method
         X = self.check_points(X)
@@ -485,8 +478,7 @@ def _split(fn: Callable, arity: int) -> tuple[list[str], dict[str, tuple]] | Non
     return (points, params) if len(points) == arity else None
 
 
-def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *,
-           per_configuration: bool = False) -> bool:
+def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *, per_configuration: bool = False) -> bool:
     """Does ``fn`` evaluate with ``arity`` points on a small float batch, to the right shape?
 
     Points are ``(5, d)``; required params are scalars (their annotated shape), or with
@@ -503,8 +495,10 @@ def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *,
     n = PROBE_SAMPLES
     lead = (n,) if per_configuration else ()
     args = [rng.normal(size=(n, d)) for _ in points]
-    kwargs = {name: 0.5 + 0.1 * rng.random(lead + tuple(d if s == "d" else int(s) for s in shape))
-              for name, shape in params.items()}
+    kwargs = {
+        name: 0.5 + 0.1 * rng.random(lead + tuple(d if s == "d" else int(s) for s in shape))
+        for name, shape in params.items()
+    }
     expected = (n,) if rows == 1 else (n, d if rows == "d" else rows)
     try:
         with np.errstate(all="ignore"), contextlib.redirect_stdout(io.StringIO()):
@@ -521,6 +515,7 @@ def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | No
     evaluating once on 5 configurations: the declared arity fails there while one point more
     or fewer works.  None when the declared arity works, or no neighbour does either (then the
     function has another problem, which the harness reports with its own message)."""
+
     def works(k: int, per: bool) -> bool:
         return k >= 1 and _probe(fn, k, rows, dims, per_configuration=per)
 
@@ -532,10 +527,12 @@ def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | No
         if split is None:
             return None
         moved = split[0][-1]
-        return (f"constraint '{name}': arity={arity} makes '{moved}' a param, but the function fails "
-                f"when '{moved}' has one value per configuration (as params solved from a pose do) "
-                f"and works with '{moved}' as a point (arity={arity + 1}); write "
-                f"@cl.constraint(arity={arity + 1}), or broadcast the param ({moved}[..., None])")
+        return (
+            f"constraint '{name}': arity={arity} makes '{moved}' a param, but the function fails "
+            f"when '{moved}' has one value per configuration (as params solved from a pose do) "
+            f"and works with '{moved}' as a point (arity={arity + 1}); write "
+            f"@cl.constraint(arity={arity + 1}), or broadcast the param ({moved}[..., None])"
+        )
     for k in (arity - 1, arity + 1):
         if works(k, False):
             declared, working = _split(fn, arity), _split(fn, k)
@@ -547,8 +544,10 @@ def _arity_mismatch(fn: Callable, name: str, arity: int, rows, dims) -> str | No
             else:
                 moved = working[0][-1]
                 role = "a param", "a point"
-            return (f"constraint '{name}': arity={arity} makes '{moved}' {role[0]}, but the function "
-                    f"uses it as {role[1]} (it works with arity={k}); write @cl.constraint(arity={k})")
+            return (
+                f"constraint '{name}': arity={arity} makes '{moved}' {role[0]}, but the function "
+                f"uses it as {role[1]} (it works with arity={k}); write @cl.constraint(arity={k})"
+            )
     return None
 
 
@@ -606,8 +605,11 @@ def _bare_decorator_message(fn: Callable) -> str:
     fname = getattr(fn, "__name__", "the function")
     try:
         sig = f"def {fname}{inspect.signature(fn)}"
-        npos = sum(1 for p in inspect.signature(fn).parameters.values()
-                   if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is _MISSING)
+        npos = sum(
+            1
+            for p in inspect.signature(fn).parameters.values()
+            if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is _MISSING
+        )
     except (TypeError, ValueError):
         sig, npos = f"def {fname}(...)", 0
     working = [k for k in range(1, npos + 1) if _probe(fn, k, 1, (2, 3), per_configuration=True)]
@@ -617,5 +619,7 @@ def _bare_decorator_message(fn: Callable) -> str:
         hint = f"@cl.constraint(arity={k}) (its {k} point(s): {points})"
     else:
         hint = "@cl.constraint(arity=N), N the number of points"
-    return (f"@cl.constraint needs its arity: write {hint} above {sig} "
-            "-- the decorator is called with arguments, not used bare")
+    return (
+        f"@cl.constraint needs its arity: write {hint} above {sig} "
+        "-- the decorator is called with arguments, not used bare"
+    )

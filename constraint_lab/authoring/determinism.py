@@ -22,7 +22,8 @@ constraint_lab.errors.ConstraintError: constraint 'noisy' is not deterministic: 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -75,7 +76,7 @@ few ulps; a function that sums, averages or rolls over the batch is off by O(1).
 def _one(value: Any, i: int, n: int, trailing: int) -> Any:
     """Configuration ``i`` of a param: its row when it has one per configuration."""
     arr = np.asarray(value)
-    return value[i:i + 1] if arr.ndim > trailing and arr.shape[0] == n else value
+    return value[i : i + 1] if arr.ndim > trailing and arr.shape[0] == n else value
 
 
 def check_batch_independent(c: "Constraint", X: np.ndarray, params: Mapping[str, Any]) -> None:
@@ -89,9 +90,11 @@ def check_batch_independent(c: "Constraint", X: np.ndarray, params: Mapping[str,
         return
     batch = np.array(c.evaluate(X, params, check=False), dtype=float)
     for i in sorted({0, n // 2, n - 1})[:BATCH_PROBES]:
-        own = {k: _one(v, i, n, len(c.param_specs[k].resolved_shape(d)) if k in c.param_specs else 0)
-               for k, v in params.items()}
-        alone = np.array(c.evaluate(X[i:i + 1], own, check=False), dtype=float)[0]
+        own = {
+            k: _one(v, i, n, len(c.param_specs[k].resolved_shape(d)) if k in c.param_specs else 0)
+            for k, v in params.items()
+        }
+        alone = np.array(c.evaluate(X[i : i + 1], own, check=False), dtype=float)[0]
         inside = batch[i]
         with np.errstate(all="ignore"):
             diff = np.abs(alone - inside) / np.maximum(1.0, np.abs(inside))

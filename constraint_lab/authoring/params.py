@@ -8,7 +8,8 @@ exactly in one step; later steps use central differences for the nonlinear case.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -44,7 +45,7 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
     def unpack(p: np.ndarray) -> dict[str, np.ndarray]:
         out, at = dict(params), 0
         for name, shape, size in zip(missing, shapes, sizes):
-            out[name] = p[..., at:at + size].reshape(p.shape[:-1] + shape)
+            out[name] = p[..., at : at + size].reshape(p.shape[:-1] + shape)
             at += size
         return out
 
@@ -56,9 +57,9 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
     # start at the pose's own length scale, then at 1.
     from ..gradients.steps import length_scale
 
-    starts = np.stack([np.zeros(batch + (n,)),
-                       np.broadcast_to(length_scale(X)[..., None], batch + (n,)),
-                       np.ones(batch + (n,))])
+    starts = np.stack(
+        [np.zeros(batch + (n,)), np.broadcast_to(length_scale(X)[..., None], batch + (n,)), np.ones(batch + (n,))]
+    )
     finite = np.all(np.isfinite(residual(starts)), axis=-1)  # (3, *batch)
     first = np.argmax(finite, axis=0)
     p = np.take_along_axis(starts, first[None, ..., None], axis=0)[0]

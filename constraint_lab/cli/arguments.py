@@ -17,6 +17,7 @@ def int_in(name: str, lo: int, hi: int):
     >>> int_in("--samples", 1, 9)("3")
     3
     """
+
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -35,14 +36,28 @@ def add_sampling_arguments(parser: argparse.ArgumentParser, *, defaults: bool = 
     Without ``defaults`` an option not given is None, so a command can tell it from one given
     with the default value (``baseline`` keeps an existing file's own settings).
     """
-    parser.add_argument("--dim", type=int, choices=(2, 3), action="append", metavar="D",
-                        help="only dimension D (2 or 3; repeatable; default: each constraint's declared dims)")
-    parser.add_argument("--samples", type=int_in("--samples", 1, MAX_SAMPLES),
-                        default=DEFAULT_SAMPLES if defaults else None, metavar="N",
-                        help=f"random configurations per constraint and dimension (default {DEFAULT_SAMPLES})")
-    parser.add_argument("--seed", type=int_in("--seed", 0, MAX_SEED),
-                        default=DEFAULT_SEED if defaults else None, metavar="S",
-                        help=f"random seed; the same seed gives the same numbers (default {DEFAULT_SEED})")
+    parser.add_argument(
+        "--dim",
+        type=int,
+        choices=(2, 3),
+        action="append",
+        metavar="D",
+        help="only dimension D (2 or 3; repeatable; default: each constraint's declared dims)",
+    )
+    parser.add_argument(
+        "--samples",
+        type=int_in("--samples", 1, MAX_SAMPLES),
+        default=DEFAULT_SAMPLES if defaults else None,
+        metavar="N",
+        help=f"random configurations per constraint and dimension (default {DEFAULT_SAMPLES})",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int_in("--seed", 0, MAX_SEED),
+        default=DEFAULT_SEED if defaults else None,
+        metavar="S",
+        help=f"random seed; the same seed gives the same numbers (default {DEFAULT_SEED})",
+    )
 
 
 def positive_seconds(text: str) -> float:
@@ -62,25 +77,39 @@ def positive_seconds(text: str) -> float:
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """``--jobs N`` and ``--timeout SECONDS``: how the entries are measured (never what)."""
-    parser.add_argument("--jobs", "-j", type=int_in("--jobs", 0, 1024), default=1, metavar="N",
-                        help="measure entries in N parallel processes (0: one per core; results are "
-                             "identical to a serial run; default 1)")
-    parser.add_argument("--timeout", type=positive_seconds, default=None, metavar="SECONDS",
-                        help="fail an entry (constraint and dimension) that takes longer than this "
-                             "instead of hanging (default: no limit)")
-    parser.add_argument("--quiet", "-q", action="store_true",
-                        help="no progress on stderr")
+    parser.add_argument(
+        "--jobs",
+        "-j",
+        type=int_in("--jobs", 0, 1024),
+        default=1,
+        metavar="N",
+        help="measure entries in N parallel processes (0: one per core; results are "
+        "identical to a serial run; default 1)",
+    )
+    parser.add_argument(
+        "--timeout",
+        type=positive_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="fail an entry (constraint and dimension) that takes longer than this "
+        "instead of hanging (default: no limit)",
+    )
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
 
 
 def add_backend_arguments(parser: argparse.ArgumentParser, *, what: str) -> None:
     """``--backend NAME`` and ``--device D``: what runs ``what`` (a solver's choices)."""
     from ..solver import BACKENDS
 
-    parser.add_argument("--backend", choices=list(BACKENDS), default="numpy",
-                        help=f"backend of {what}: numpy (the reference, default) or warp (compiled "
-                             "kernels; needs the [warp] extra)")
-    parser.add_argument("--device", metavar="D",
-                        help="backend device, e.g. cpu, cuda, cuda:1 (warp; default: Warp's default)")
+    parser.add_argument(
+        "--backend",
+        choices=list(BACKENDS),
+        default="numpy",
+        help=f"backend of {what}: numpy (the reference, default) or warp (compiled kernels; needs the [warp] extra)",
+    )
+    parser.add_argument(
+        "--device", metavar="D", help="backend device, e.g. cpu, cuda, cuda:1 (warp; default: Warp's default)"
+    )
 
 
 def run_options(args: argparse.Namespace, stderr) -> dict:
@@ -93,8 +122,11 @@ def run_options(args: argparse.Namespace, stderr) -> dict:
 
     if args.timeout is not None and not can_limit_time():
         raise CLIError(ExitCode.USAGE, "--timeout needs SIGALRM (POSIX) and the main thread; run without it here")
-    return {"jobs": args.jobs or default_jobs(), "timeout": args.timeout,
-            "progress": Progress(stderr, quiet=args.quiet)}
+    return {
+        "jobs": args.jobs or default_jobs(),
+        "timeout": args.timeout,
+        "progress": Progress(stderr, quiet=args.quiet),
+    }
 
 
 def chosen_dims(args: argparse.Namespace) -> list[int] | None:

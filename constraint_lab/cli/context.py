@@ -6,10 +6,10 @@ import argparse
 import contextlib
 import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, TextIO
+from typing import Any, TextIO
 
 from ..errors import DuplicateConstraintError, PluginError
 from ..io import atomic_path, dumps_json, write_text
@@ -51,8 +51,10 @@ class Context:
                     self.warn(message)
                 found = self._registry.plugins_dir
                 if a.plugins_dir is None and found is not None and found != Path("plugins"):
-                    print(f"constraint-lab: using the plugins folder {found} (the nearest one "
-                          "above the current folder)", file=self.stderr)
+                    print(
+                        f"constraint-lab: using the plugins folder {found} (the nearest one above the current folder)",
+                        file=self.stderr,
+                    )
         return self._registry
 
     def warn(self, message: str) -> None:
@@ -70,8 +72,10 @@ class Context:
         if dims is not None:
             chosen = [c for c in chosen if set(c.dims) & set(dims)]
             if not chosen:
-                raise CLIError(ExitCode.NO_MATCH, f"none of the selected constraints is declared for "
-                                                  f"dim {'/'.join(map(str, dims))}")
+                raise CLIError(
+                    ExitCode.NO_MATCH,
+                    f"none of the selected constraints is declared for dim {'/'.join(map(str, dims))}",
+                )
         return chosen
 
     def emit_json(self, obj: Any, dest: str) -> None:
@@ -104,8 +108,7 @@ class Context:
         if not folder.is_dir():
             raise CLIError(ExitCode.USAGE, f"cannot write {named}: the folder {folder} does not exist")
 
-    def check_outputs(self, outputs: Mapping[str, str | None],
-                      inputs: Mapping[str, str | None] | None = None) -> bool:
+    def check_outputs(self, outputs: Mapping[str, str | None], inputs: Mapping[str, str | None] | None = None) -> bool:
         """Check every output a command was given before it measures anything (exit 2):
         each must be writable, no two may be one file (or both stdout), and none may be one
         of the command's inputs (``check`` never writes its baseline; no output replaces a
@@ -116,22 +119,28 @@ class Context:
             self.check_destination(dest, opt)
         to_stdout = [opt for opt, dest in given if dest == STDOUT]
         if len(to_stdout) > 1:
-            raise CLIError(ExitCode.USAGE, f"{' and '.join(to_stdout)} both write to stdout ('-'); "
-                                           "give all but one of them a file")
+            raise CLIError(
+                ExitCode.USAGE, f"{' and '.join(to_stdout)} both write to stdout ('-'); give all but one of them a file"
+            )
         files = [(opt, dest) for opt, dest in given if dest != STDOUT]
         for i, (opt, dest) in enumerate(files):
             for other, other_dest in files[:i]:
                 if same_file(dest, other_dest):
-                    raise CLIError(ExitCode.USAGE, f"{other} {other_dest} and {opt} {dest} are one "
-                                                   "file; each output needs a path of its own")
+                    raise CLIError(
+                        ExitCode.USAGE,
+                        f"{other} {other_dest} and {opt} {dest} are one file; each output needs a path of its own",
+                    )
         read = dict(inputs or {})
         read.update(self._plugin_inputs())
         for opt, dest in files:
             for label, source in read.items():
                 if source is not None and same_file(dest, source):
-                    raise CLIError(ExitCode.USAGE, f"{opt} {dest} is {label}, an input of this "
-                                                   "command; outputs never overwrite inputs: "
-                                                   "choose another path")
+                    raise CLIError(
+                        ExitCode.USAGE,
+                        f"{opt} {dest} is {label}, an input of this "
+                        "command; outputs never overwrite inputs: "
+                        "choose another path",
+                    )
         return bool(to_stdout)
 
     def _plugin_inputs(self) -> dict[str, str]:

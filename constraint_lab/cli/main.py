@@ -15,7 +15,8 @@ import signal
 import sys
 import threading
 import warnings
-from typing import NoReturn, Sequence
+from collections.abc import Sequence
+from typing import NoReturn
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
 from ..text import printable
@@ -53,22 +54,35 @@ class _Exit(Exception):
 def _global_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
     d = (lambda v: v) if defaults else (lambda v: argparse.SUPPRESS)
     g = parser.add_argument_group("plugin options")
-    g.add_argument("--plugin", action="append", metavar="PATH|MODULE", default=d(None),
-                   help="load a plugin file, folder or importable module (repeatable)")
-    g.add_argument("--plugins-dir", metavar="DIR", default=d(None),
-                   help="folder of plugin files (default: ./plugins when present)")
-    g.add_argument("--no-entry-points", action="store_true", default=d(False),
-                   help="do not load plugins from installed entry points")
-    g.add_argument("--strict-plugins", action="store_true", default=d(False),
-                   help="a plugin that fails to load is fatal (exit 3)")
+    g.add_argument(
+        "--plugin",
+        action="append",
+        metavar="PATH|MODULE",
+        default=d(None),
+        help="load a plugin file, folder or importable module (repeatable)",
+    )
+    g.add_argument(
+        "--plugins-dir", metavar="DIR", default=d(None), help="folder of plugin files (default: ./plugins when present)"
+    )
+    g.add_argument(
+        "--no-entry-points",
+        action="store_true",
+        default=d(False),
+        help="do not load plugins from installed entry points",
+    )
+    g.add_argument(
+        "--strict-plugins", action="store_true", default=d(False), help="a plugin that fails to load is fatal (exit 3)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    parser = _Parser(prog="constraint-lab",
-                     description="Prototype PBD constraints from their error function and "
-                                 "compare finite-difference gradients with exact ones.")
+    parser = _Parser(
+        prog="constraint-lab",
+        description="Prototype PBD constraints from their error function and "
+        "compare finite-difference gradients with exact ones.",
+    )
     parser.add_argument("--version", action="version", version=f"constraint-lab {__version__}")
     _global_options(parser, defaults=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -103,13 +117,15 @@ def console_main() -> NoReturn:
     the command's output is flushed and the process ends (a warning names the threads)."""
     code = main()
     threading.excepthook = _thread_failed  # threads that fail after main() returned
-    stray = [t for t in threading.enumerate()
-             if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    stray = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive() and not t.daemon]
     if not stray:
         sys.exit(code)
     names = ", ".join(printable(t.name) for t in stray[:5]) + (" …" if len(stray) > 5 else "")
-    print(f"constraint-lab: warning: {len(stray)} thread(s) started by a plugin still running "
-          f"({names}); exiting without waiting for them", file=sys.stderr)
+    print(
+        f"constraint-lab: warning: {len(stray)} thread(s) started by a plugin still running "
+        f"({names}); exiting without waiting for them",
+        file=sys.stderr,
+    )
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
@@ -121,9 +137,11 @@ def _thread_failed(args) -> None:
     if args.exc_type is SystemExit:
         return
     name = getattr(args.thread, "name", "?")
-    print(f"constraint-lab: warning: thread {printable(name)} raised "
-          f"{args.exc_type.__name__}: {printable(' '.join(str(args.exc_value).split()))}",
-          file=sys.stderr)
+    print(
+        f"constraint-lab: warning: thread {printable(name)} raised "
+        f"{args.exc_type.__name__}: {printable(' '.join(str(args.exc_value).split()))}",
+        file=sys.stderr,
+    )
 
 
 class _Interrupted(KeyboardInterrupt):
@@ -137,6 +155,7 @@ class _Interrupted(KeyboardInterrupt):
 def _terminate_as_interrupt():
     """SIGTERM (a CI job cancelled, ``kill``) unwinds like Ctrl-C, so the atomic writers remove
     their temporary files instead of the process vanishing mid-write."""
+
     def handler(signum, frame):
         raise _Interrupted
 
@@ -160,8 +179,9 @@ def _run(argv: list[str]) -> int:
         args = parser.parse_args(argv)
         if getattr(args, "command", None) is None:
             parser.print_usage(sys.stderr)
-            raise CLIError(ExitCode.USAGE, f"a command is required: {', '.join(COMMANDS)} "
-                                           "(see 'constraint-lab --help')")
+            raise CLIError(
+                ExitCode.USAGE, f"a command is required: {', '.join(COMMANDS)} (see 'constraint-lab --help')"
+            )
         ctx = Context(args)  # binds the real stdout: the command's own output goes there
         # whatever user code prints (plugins, error functions, scene builders) goes to stderr,
         # so `--json -` and `codegen` output stay clean
@@ -187,8 +207,7 @@ def _run(argv: list[str]) -> int:
     except Exception as exc:  # a bug of ours: one sentence, traceback only on request
         if os.environ.get("CONSTRAINT_LAB_DEBUG"):
             raise
-        _fail(f"internal error (please report; set CONSTRAINT_LAB_DEBUG=1 for details): "
-              f"{type(exc).__name__}: {exc}")
+        _fail(f"internal error (please report; set CONSTRAINT_LAB_DEBUG=1 for details): {type(exc).__name__}: {exc}")
         return ExitCode.INTERNAL
 
 

@@ -45,8 +45,9 @@ class Progress:
         from tqdm import tqdm
 
         if self._bar is None:
-            self._bar = tqdm(total=total, file=self.stream, unit="entry", dynamic_ncols=True,
-                             leave=False, desc="constraint-lab")
+            self._bar = tqdm(
+                total=total, file=self.stream, unit="entry", dynamic_ncols=True, leave=False, desc="constraint-lab"
+            )
         self._bar.update(done - self._bar.n)
         if label:
             self._bar.set_postfix_str(label, refresh=True)

@@ -56,8 +56,7 @@ LANGUAGES = {"c": c99.generate, "python": numpy_module.generate, "warp": warp_mo
 __all__ = ["CodegenError", "LANGUAGES", "generate"]
 
 
-def generate(c: "Constraint", lang: str = "c", dim: int | None = None, *,
-             function: str | None = None) -> str:
+def generate(c: "Constraint", lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
     """Source of the exact ``C`` and ``dC/dx`` of ``c`` in ``lang`` (``"c"``, ``"python"`` or
     ``"warp"``).
 
@@ -70,6 +69,5 @@ def generate(c: "Constraint", lang: str = "c", dim: int | None = None, *,
     try:
         gen = LANGUAGES[lang]
     except KeyError:
-        raise ValueError(f"unknown codegen language {lang!r}; choose from "
-                         f"{', '.join(LANGUAGES)}") from None
+        raise ValueError(f"unknown codegen language {lang!r}; choose from {', '.join(LANGUAGES)}") from None
     return gen(c, dim, function)

@@ -16,16 +16,18 @@ from __future__ import annotations
 
 from sympy.printing.c import C99CodePrinter
 
-from .program import Kernel, header_lines, make_kernel
 from .printing import ExpandedPowers, KernelPrinting
+from .program import Kernel, header_lines, make_kernel
 
 LANGUAGE = "C99"
 
-C99_KEYWORDS = frozenset("""
+C99_KEYWORDS = frozenset(
+    """
 auto break case char const continue default do double else enum extern float for goto if
 inline int long register restrict return short signed sizeof static struct switch typedef
 union unsigned void volatile while _Bool _Complex _Imaginary bool true false complex
-""".split())
+""".split()
+)
 
 _MATH_FUNCTIONS = """
 acos acosh asin asinh atan atan2 atanh cbrt ceil copysign cos cosh erf erfc exp exp2 expm1
@@ -37,7 +39,9 @@ rint round scalbln scalbn sin sinh sqrt tan tanh tgamma trunc
 # Everything <math.h> may declare: C99's functions in their double, float and long double
 # forms, its macros, and the POSIX/BSD extras many libcs add (j0, y0, gamma, M_PI, ...).
 MATH_H_NAMES = frozenset(
-    _MATH_FUNCTIONS + [f + s for f in _MATH_FUNCTIONS for s in "fl"] + """
+    _MATH_FUNCTIONS
+    + [f + s for f in _MATH_FUNCTIONS for s in "fl"]
+    + """
     NAN INFINITY HUGE_VAL HUGE_VALF HUGE_VALL FP_NAN FP_INFINITE FP_ZERO FP_SUBNORMAL
     FP_NORMAL FP_FAST_FMA FP_FAST_FMAF FP_FAST_FMAL FP_ILOGB0 FP_ILOGBNAN MATH_ERRNO
     MATH_ERREXCEPT math_errhandling float_t double_t fpclassify isfinite isinf isnan
@@ -50,7 +54,8 @@ MATH_H_NAMES = frozenset(
 
 # Functions of the C library that GCC and Clang know as builtins: a function of ours with one
 # of these names draws "conflicting types for built-in function" even without the header.
-C_LIBRARY_BUILTINS = frozenset("""
+C_LIBRARY_BUILTINS = frozenset(
+    """
 abs labs llabs imaxabs div ldiv exit _Exit abort atexit malloc calloc realloc free alloca
 memcpy memmove memset memcmp memchr strlen strnlen strcpy strncpy strcat strncat strcmp
 strncmp strchr strrchr strstr strpbrk strspn strcspn strdup strndup stpcpy stpncpy bzero
@@ -58,12 +63,14 @@ bcopy bcmp index rindex ffs printf fprintf sprintf snprintf vprintf vfprintf vsp
 vsnprintf puts putchar putc fputs fputc fwrite scanf fscanf sscanf isalnum isalpha isascii
 isblank iscntrl isdigit isgraph islower isprint ispunct isspace isupper isxdigit toascii
 tolower toupper
-""".split())
+""".split()
+)
 
 # the generated function's own names, and main (a shared library must not define it)
 LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "main"})
 
 RESERVED = C99_KEYWORDS | MATH_H_NAMES | C_LIBRARY_BUILTINS | LAYOUT_NAMES
+
 
 class _Printer(ExpandedPowers, KernelPrinting, C99CodePrinter):
     """C99CodePrinter with kernel identifiers and one-line, NaN-preserving control flow."""
@@ -137,20 +144,24 @@ def render(k: Kernel) -> str:
             body.append(f"    (void){array};")
     for inp in inputs:
         body.append(f"    const double {k.names[inp.symbol]} = {inp.array}[{inp.index}];")
-    body += k.statements(code, lambda name, text, is_condition:
-                         f"    const {'int' if is_condition else 'double'} {name} = {text};",
-                         lambda array, j, text: f"    {array}[{j}] = {text};")
-    return "\n".join([
-        _comment(header_lines(k, span)),
-        "",
-        "#include <math.h>",
-        "",
-        f"void {k.function}(const double *x, const double *p, double *c, double *grad)",
-        "{",
-        *body,
-        "}",
-        "",
-    ])
+    body += k.statements(
+        code,
+        lambda name, text, is_condition: f"    const {'int' if is_condition else 'double'} {name} = {text};",
+        lambda array, j, text: f"    {array}[{j}] = {text};",
+    )
+    return "\n".join(
+        [
+            _comment(header_lines(k, span)),
+            "",
+            "#include <math.h>",
+            "",
+            f"void {k.function}(const double *x, const double *p, double *c, double *grad)",
+            "{",
+            *body,
+            "}",
+            "",
+        ]
+    )
 
 
 def generate(c, d: int | None = None, function: str | None = None) -> str:

@@ -19,8 +19,8 @@ import keyword
 
 from sympy.printing.numpy import NumPyPrinter
 
-from .program import Kernel, header_lines, make_kernel, plural
 from .printing import KernelPrinting
+from .program import Kernel, header_lines, make_kernel, plural
 
 LANGUAGE = "numpy"
 
@@ -28,8 +28,7 @@ LANGUAGE = "numpy"
 # call abs; a param or function named like a builtin would shadow it)
 LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "numpy", "shape"})
 
-RESERVED = (frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(dir(builtins))
-            | LAYOUT_NAMES)
+RESERVED = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(dir(builtins)) | LAYOUT_NAMES
 
 
 class _Printer(KernelPrinting, NumPyPrinter):
@@ -79,8 +78,10 @@ def argument_lines(k: Kernel) -> list[str]:
         lines.append("    p = numpy.asarray(p, dtype=numpy.float64)")
     else:
         lines.append("    p = numpy.zeros((0,)) if p is None else numpy.asarray(p, dtype=numpy.float64)")
-    for array, size, what in (("x", n, f"{plural(c.arity, 'point')} in {k.d}D"),
-                              ("p", n_params, f"the params of {c.name!r}")):
+    for array, size, what in (
+        ("x", n, f"{plural(c.arity, 'point')} in {k.d}D"),
+        ("p", n_params, f"the params of {c.name!r}"),
+    ):
         message = repr(f"{f}: {array} must be shaped (..., {size}) ({what}), got ")
         lines.append(f"    if {array}.ndim == 0 or {array}.shape[-1] != {size}:")
         lines.append(f"        raise ValueError({message} + str({array}.shape))")
@@ -102,16 +103,24 @@ def render(k: Kernel) -> str:
     lines = ["# " + line if line else "#" for line in header_lines(k, span)]
     lines += ["", "import numpy", "", ""]
     lines.append(f"def {f}(x, p{'=None' if not n_params else ''}):")
-    lines.append("    " + repr(f"C and dC/dx of {c.name!r} in {k.d}D: x (..., {n}), p (..., "
-                              f"{n_params}) -> c (..., {rows}), grad (..., {rows * n})."))
+    lines.append(
+        "    "
+        + repr(
+            f"C and dC/dx of {c.name!r} in {k.d}D: x (..., {n}), p (..., "
+            f"{n_params}) -> c (..., {rows}), grad (..., {rows * n})."
+        )
+    )
     lines += argument_lines(k)
     for inp in k.inputs:
         lines.append(f"    {k.names[inp.symbol]} = {inp.array}[..., {inp.index}]")
     lines.append(f"    c = numpy.empty(shape + ({rows},))")
     lines.append(f"    grad = numpy.empty(shape + ({rows * n},))")
-    lines.append("    with numpy.errstate(all=\"ignore\"):  # untaken where() branches")
-    lines += k.statements(code, lambda name, text, is_condition: f"        {name} = {text}",
-                          lambda array, j, text: f"        {array}[..., {j}] = {text}")
+    lines.append('    with numpy.errstate(all="ignore"):  # untaken where() branches')
+    lines += k.statements(
+        code,
+        lambda name, text, is_condition: f"        {name} = {text}",
+        lambda array, j, text: f"        {array}[..., {j}] = {text}",
+    )
     lines.append("    return c, grad")
     return "\n".join(lines) + "\n"
 

@@ -32,9 +32,11 @@ class KernelPrinting:
             return self.doprint(expr)
         except PrintMethodNotImplementedError as exc:
             what = str(exc).splitlines()[0].split(":")[-1].strip() or type(expr).__name__
-            raise CodegenError(self._constraint, self.LANGUAGE,
-                               f"the traced expression uses {what}, which {self.LANGUAGE} has "
-                               "no equivalent for") from None
+            raise CodegenError(
+                self._constraint,
+                self.LANGUAGE,
+                f"the traced expression uses {what}, which {self.LANGUAGE} has no equivalent for",
+            ) from None
 
     def select(self, cond: str, value: str, otherwise: str) -> str:
         raise NotImplementedError
@@ -117,6 +119,5 @@ def tree_sum(terms: list[str]) -> str:
     sum this way).  The rounding differs from numpy's left-to-right sum by a few ulps, far
     inside the backends' 1e-9 agreement."""
     while len(terms) > 1:
-        terms = [f"({terms[k]} + {terms[k + 1]})" if k + 1 < len(terms) else terms[k]
-                 for k in range(0, len(terms), 2)]
+        terms = [f"({terms[k]} + {terms[k + 1]})" if k + 1 < len(terms) else terms[k] for k in range(0, len(terms), 2)]
     return terms[0]

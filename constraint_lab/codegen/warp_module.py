@@ -23,23 +23,38 @@ import keyword
 
 from sympy.printing.pycode import PythonCodePrinter
 
-from .program import Kernel, header_lines, make_kernel, plural
 from .numpy_module import argument_lines
 from .printing import ExpandedPowers, KernelPrinting
+from .program import Kernel, header_lines, make_kernel, plural
 
 LANGUAGE = "Warp"
 
 # Names the generated module uses itself, besides Python's keywords and builtins.
-LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "wp", "warp", "numpy", "shape", "i", "n",
-                          "device", "cv", "gv"})
-RESERVED = (frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(dir(builtins))
-            | LAYOUT_NAMES)
+LAYOUT_NAMES = frozenset({"x", "p", "c", "grad", "wp", "warp", "numpy", "shape", "i", "n", "device", "cv", "gv"})
+RESERVED = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(dir(builtins)) | LAYOUT_NAMES
 SUFFIXES = ("_x", "_p", "_c", "_grad", "_value", "_gradient", "_value_and_gradient", "_kernel")
 """The generated function name ``f`` also defines ``f`` + each of these."""
 
-_FUNCTIONS = {name: f"wp.{name}" for name in (
-    "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
-    "floor", "sqrt", "cbrt")}
+_FUNCTIONS = {
+    name: f"wp.{name}"
+    for name in (
+        "sin",
+        "cos",
+        "tan",
+        "asin",
+        "acos",
+        "atan",
+        "atan2",
+        "sinh",
+        "cosh",
+        "tanh",
+        "exp",
+        "log",
+        "floor",
+        "sqrt",
+        "cbrt",
+    )
+}
 _FUNCTIONS.update({"Abs": "wp.abs", "ceiling": "wp.ceil", "log2": "wp.log2", "log10": "wp.log10"})
 
 
@@ -179,13 +194,24 @@ def function_source(k: Kernel) -> str:
         return f"{type_name}(" + ", ".join(pr.code(e) for e in exprs) + ")"
 
     values, gradient = list(prog.values), list(prog.gradient)
-    func(f"{f}_value", f"C of {k.constraint.name!r} in {k.d}D: {plural(rows, 'value')}.",
-         values, vector(f"{f}_c", values))
-    func(f"{f}_gradient", f"dC/dx of {k.constraint.name!r} in {k.d}D, row-major "
-         f"({plural(rows * n, 'partial')}).", gradient, vector(f"{f}_grad", gradient))
-    func(f"{f}_value_and_gradient", f"(C, dC/dx) of {k.constraint.name!r} in {k.d}D, sharing "
-         "their subexpressions.", values + gradient,
-         vector(f"{f}_c", values) + ", " + vector(f"{f}_grad", gradient))
+    func(
+        f"{f}_value",
+        f"C of {k.constraint.name!r} in {k.d}D: {plural(rows, 'value')}.",
+        values,
+        vector(f"{f}_c", values),
+    )
+    func(
+        f"{f}_gradient",
+        f"dC/dx of {k.constraint.name!r} in {k.d}D, row-major ({plural(rows * n, 'partial')}).",
+        gradient,
+        vector(f"{f}_grad", gradient),
+    )
+    func(
+        f"{f}_value_and_gradient",
+        f"(C, dC/dx) of {k.constraint.name!r} in {k.d}D, sharing their subexpressions.",
+        values + gradient,
+        vector(f"{f}_c", values) + ", " + vector(f"{f}_grad", gradient),
+    )
     return "\n".join(out)
 
 
@@ -202,8 +228,7 @@ def render(k: Kernel) -> str:
         "#",
         f"# Warp: @wp.func {f}_value(x: {f}_x, p: {f}_p) -> {f}_c, {f}_gradient(x, p) -> {f}_grad",
         f"# and {f}_value_and_gradient(x, p) -> ({f}_c, {f}_grad) for your own kernels (float64",
-        "# vectors in the layout above); numpy: "
-        f"{f}(x, p=None, device=None) -> (c, grad) over leading axes.",
+        f"# vectors in the layout above); numpy: {f}(x, p=None, device=None) -> (c, grad) over leading axes.",
         "",
         "import numpy",
         "import warp as wp",
@@ -221,8 +246,11 @@ def render(k: Kernel) -> str:
         "",
         "",
         f"def {f}(x, p{'=None' if not n_params else ''}, device=None):",
-        "    " + repr(f"C and dC/dx of {c.name!r} in {k.d}D on a Warp device: x (..., {n}), p "
-                      f"(..., {n_params}) -> c (..., {rows}), grad (..., {rows * n})."),
+        "    "
+        + repr(
+            f"C and dC/dx of {c.name!r} in {k.d}D on a Warp device: x (..., {n}), p "
+            f"(..., {n_params}) -> c (..., {rows}), grad (..., {rows * n})."
+        ),
     ]
     lines += argument_lines(k)
     lines += [
@@ -230,8 +258,9 @@ def render(k: Kernel) -> str:
         f"    xs = numpy.ascontiguousarray(numpy.broadcast_to(x, shape + ({n},)).reshape(n, {n}))",
     ]
     if n_params:
-        lines.append(f"    ps = numpy.ascontiguousarray(numpy.broadcast_to(p, shape + ({n_params},))"
-                     f".reshape(n, {n_params}))")
+        lines.append(
+            f"    ps = numpy.ascontiguousarray(numpy.broadcast_to(p, shape + ({n_params},)).reshape(n, {n_params}))"
+        )
     else:
         lines.append("    ps = numpy.zeros((n, 1))  # the unused slot")
     lines += [
@@ -251,8 +280,9 @@ def make(c, d: int | None = None, function: str | None = None) -> Kernel:
     derived = {k.function + s for s in SUFFIXES}
     if derived & set(k.names.values()):
         # an input named like a derived name (f_x): rebuild with those reserved
-        k = make_kernel(c, d, k.function if function is None else function, LANGUAGE,
-                        RESERVED | derived, ascii_only=True)
+        k = make_kernel(
+            c, d, k.function if function is None else function, LANGUAGE, RESERVED | derived, ascii_only=True
+        )
     return k
 
 

@@ -19,7 +19,8 @@ import math
 import threading
 import warnings
 import weakref
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +37,7 @@ CHUNK_BYTES = 1 << 21
 cache).  A batch larger than this is split into equal blocks of instances (thousands each)
 so the error function's temporaries stay in cache; smaller blocks slow the cheapest
 constraints down (figures: ``docs/performance.md``).  A batch that fits is exactly one call."""
+
 
 def _to_gradient(D: np.ndarray, batch: tuple, rows: int, arity: int, d: int) -> np.ndarray:
     """``(k, *batch, rows)`` difference quotients -> ``(*batch, rows, arity, d)``."""
@@ -66,8 +68,16 @@ class _Workspace(threading.local):
 _workspace = _Workspace()
 
 
-def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offsets: tuple,
-                    h: np.ndarray, dtype, taken: np.ndarray | None = None) -> list[np.ndarray]:
+def _stacked_points(
+    coords: np.ndarray,
+    arity: int,
+    batch: tuple,
+    nb: int,
+    offsets: tuple,
+    h: np.ndarray,
+    dtype,
+    taken: np.ndarray | None = None,
+) -> list[np.ndarray]:
     """One ``(nb + m*k, *batch, d)`` array per point: ``nb`` unperturbed copies, then for each
     stencil offset ``o`` and coordinate ``j`` the configuration with ``x_j += o*h``.
 
@@ -88,8 +98,13 @@ def _stacked_points(coords: np.ndarray, arity: int, batch: tuple, nb: int, offse
     W = _workspace.get((arity, d, rows, n), dtype)
     np.copyto(W, coords.reshape(arity, d, 1, n))
     item = W.itemsize
-    diag = np.ndarray((arity, m, d, n), dtype=W.dtype, buffer=W, offset=nb * n * item,
-                      strides=((d * rows + d) * n * item, k * n * item, (rows + 1) * n * item, item))
+    diag = np.ndarray(
+        (arity, m, d, n),
+        dtype=W.dtype,
+        buffer=W,
+        offset=nb * n * item,
+        strides=((d * rows + d) * n * item, k * n * item, (rows + 1) * n * item, item),
+    )
     diag += np.multiply.outer(np.asarray(offsets), np.reshape(h, -1))[None, :, None, :]
     if taken is not None:
         out = taken.reshape(m, arity, d, n).transpose(1, 0, 2, 3)
@@ -188,8 +203,17 @@ def value_and_gradient(
         if flat is not None:
             Xf = X.reshape((n, arity, d))
             shared, per_instance = flat
-            parts = [_block(c, Xf[s:s + block], {**shared, **{k: v[s:s + block] for k, v in per_instance.items()}},
-                            m, rel, with_value) for s in range(0, n, block)]
+            parts = [
+                _block(
+                    c,
+                    Xf[s : s + block],
+                    {**shared, **{k: v[s : s + block] for k, v in per_instance.items()}},
+                    m,
+                    rel,
+                    with_value,
+                )
+                for s in range(0, n, block)
+            ]
             rows = c.rows_for(d)
             f0 = None if parts[0][0] is None else np.concatenate([p[0] for p in parts]).reshape(batch + (rows,))
             grad = np.concatenate([p[1] for p in parts]).reshape(batch + (rows, arity, d))
@@ -197,8 +221,7 @@ def value_and_gradient(
     return _block(c, X, params, m, rel, with_value)
 
 
-def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple,
-                 d: int) -> tuple[dict, dict] | None:
+def _flat_params(c: "Constraint", params: Mapping[str, Any], batch: tuple, d: int) -> tuple[dict, dict] | None:
     """``(shared, per_instance)``: the params the same for every instance (a scalar, or a
     ``(d,)`` vector of a vector param: never sliced into blocks), and the others broadcast to
     the batch and flattened like it; None when they don't broadcast (then the batch is

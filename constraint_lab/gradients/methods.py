@@ -27,9 +27,9 @@ three digits on its own is still a good constraint).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -88,14 +88,18 @@ class Method:
             return
         # An FD method lacking one of these would be skipped silently downstream (no theory
         # limit, no default step); refuse it here instead.
-        problems = [name for name, ok in (
-            ("offsets", bool(self.offsets)),
-            ("weights matching the offsets", len(self.weights) == len(self.offsets)),
-            ("a positive finite default_step", np.isfinite(self.default_step) and self.default_step > 0),
-            ("a positive order", self.order > 0),
-            ("a positive finite error_limit", np.isfinite(self.error_limit) and self.error_limit > 0),
-            ("a combine function", callable(self.combine)),
-        ) if not ok]
+        problems = [
+            name
+            for name, ok in (
+                ("offsets", bool(self.offsets)),
+                ("weights matching the offsets", len(self.weights) == len(self.offsets)),
+                ("a positive finite default_step", np.isfinite(self.default_step) and self.default_step > 0),
+                ("a positive order", self.order > 0),
+                ("a positive finite error_limit", np.isfinite(self.error_limit) and self.error_limit > 0),
+                ("a combine function", callable(self.combine)),
+            )
+            if not ok
+        ]
         if problems:
             raise ValueError(f"gradient method {self.name!r} needs {', '.join(problems)}")
 
@@ -170,8 +174,7 @@ class MethodTable(Mapping[str, Method]):
         return f"unknown gradient method {name!r}; choose from {', '.join(self._methods)}"
 
 
-_EXTRAPOLATION_OFFSETS = tuple(o * 2.0 ** -i for i in range(quotients.EXTRAPOLATION_STEPS)
-                               for o in (1.0, -1.0))
+_EXTRAPOLATION_OFFSETS = tuple(o * 2.0**-i for i in range(quotients.EXTRAPOLATION_STEPS) for o in (1.0, -1.0))
 """``+-h, +-h/2, ..., +-h/16``: the central pairs the ``extrapolated`` method combines."""
 
 
@@ -182,36 +185,88 @@ def _extrapolation_weights() -> tuple[float, ...]:
     m = quotients.EXTRAPOLATION_STEPS
     T = [np.eye(m)[i] for i in range(m)]  # T[i] = weights of central quotient D_i over the D's
     for level in range(1, m):
-        r = 4.0 ** level
+        r = 4.0**level
         T = [(r * T[i] - T[i - 1]) / (r - 1.0) for i in range(1, len(T))]
     w = []
     for i in range(m):  # D_i = (f(x + h_i) - f(x - h_i)) / (2 h_i), h_i = h / 2^i
-        half = T[0][i] * 2.0 ** i / 2.0
+        half = T[0][i] * 2.0**i / 2.0
         w += [half, -half]
     return tuple(w)
 
 
-METHODS = MethodTable((
-    Method("forward", "forward", color="#d62728", marker="o", base=True,
-           offsets=(1.0,), weights=(1.0,), base_weight=-1.0,
-           default_step=EPS ** 0.5, order=1, error_limit=1e-5, combine=quotients.forward),
-    Method("central", "central", color="#1f77b4", marker="s",
-           offsets=(1.0, -1.0), weights=(0.5, -0.5),
-           default_step=EPS ** (1.0 / 3.0), order=2, error_limit=1e-8, combine=quotients.central),
-    Method("complex", "complex step", color="#2ca02c", marker="^", dtype=complex,
-           offsets=(1j,), weights=(-1j,),  # Im f(x + ih) / h = Re(-i f(x + ih)) / h
-           default_step=1e-20, order=2, error_limit=1e-12, analytic_only=True,
-           combine=quotients.complex_step),
-    Method("richardson", "richardson", color="#9467bd", marker="D",
-           offsets=(1.0, -1.0, 0.5, -0.5), weights=(-1.0 / 6.0, 1.0 / 6.0, 4.0 / 3.0, -4.0 / 3.0),
-           default_step=EPS ** 0.2, order=4, error_limit=1e-10, combine=quotients.richardson),
-    Method("extrapolated", "extrapolated", color="#ff7f0e", marker="*",
-           offsets=_EXTRAPOLATION_OFFSETS, weights=_extrapolation_weights(),
-           default_step=0.125, order=2 * quotients.EXTRAPOLATION_STEPS, error_limit=1e-11,
-           adaptive_order=True, binary_step=True, combine=quotients.extrapolated),
-    Method("symbolic", "symbolic", color="black", marker="", linestyle="--",
-           plot_label="exact (symbolic)", exact=True),
-))
+METHODS = MethodTable(
+    (
+        Method(
+            "forward",
+            "forward",
+            color="#d62728",
+            marker="o",
+            base=True,
+            offsets=(1.0,),
+            weights=(1.0,),
+            base_weight=-1.0,
+            default_step=EPS**0.5,
+            order=1,
+            error_limit=1e-5,
+            combine=quotients.forward,
+        ),
+        Method(
+            "central",
+            "central",
+            color="#1f77b4",
+            marker="s",
+            offsets=(1.0, -1.0),
+            weights=(0.5, -0.5),
+            default_step=EPS ** (1.0 / 3.0),
+            order=2,
+            error_limit=1e-8,
+            combine=quotients.central,
+        ),
+        Method(
+            "complex",
+            "complex step",
+            color="#2ca02c",
+            marker="^",
+            dtype=complex,
+            offsets=(1j,),
+            weights=(-1j,),  # Im f(x + ih) / h = Re(-i f(x + ih)) / h
+            default_step=1e-20,
+            order=2,
+            error_limit=1e-12,
+            analytic_only=True,
+            combine=quotients.complex_step,
+        ),
+        Method(
+            "richardson",
+            "richardson",
+            color="#9467bd",
+            marker="D",
+            offsets=(1.0, -1.0, 0.5, -0.5),
+            weights=(-1.0 / 6.0, 1.0 / 6.0, 4.0 / 3.0, -4.0 / 3.0),
+            default_step=EPS**0.2,
+            order=4,
+            error_limit=1e-10,
+            combine=quotients.richardson,
+        ),
+        Method(
+            "extrapolated",
+            "extrapolated",
+            color="#ff7f0e",
+            marker="*",
+            offsets=_EXTRAPOLATION_OFFSETS,
+            weights=_extrapolation_weights(),
+            default_step=0.125,
+            order=2 * quotients.EXTRAPOLATION_STEPS,
+            error_limit=1e-11,
+            adaptive_order=True,
+            binary_step=True,
+            combine=quotients.extrapolated,
+        ),
+        Method(
+            "symbolic", "symbolic", color="black", marker="", linestyle="--", plot_label="exact (symbolic)", exact=True
+        ),
+    )
+)
 """Every gradient method, FD ones in report order, then the exact one."""
 
 DEFAULT_METHOD = "central"

@@ -101,7 +101,7 @@ def extrapolated(f0, fv, taken, h):
         best, best_err = D[-1].copy(), np.full(D[-1].shape, np.inf)
         prev = D
         for level in range(1, m):
-            r = 4.0 ** level
+            r = 4.0**level
             cur = [(r * prev[i] - prev[i - 1]) / (r - 1.0) for i in range(1, len(prev))]
             for i, T in enumerate(cur):
                 t = np.abs(taken[2 * (i + level)] - taken[2 * (i + level) + 1])[..., None]

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import threading
 import weakref
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sympy
-from sympy.printing.numpy import NumPyPrinter
 from sympy.core.function import AppliedUndef
+from sympy.printing.numpy import NumPyPrinter
 
 from ..authoring.blame import blame
 from ..errors import NotTraceable
@@ -43,7 +44,7 @@ if TYPE_CHECKING:
 AXES = "xyz"
 """Coordinate names of the traced symbols (``a_x``, ``rest_y``): the generated code's too."""
 
-SMALL_DENOMINATOR = 10 ** 6
+SMALL_DENOMINATOR = 10**6
 """A float constant becomes ``p/q`` (``q`` at most this) when ``p/q`` rounds to it."""
 
 
@@ -56,8 +57,12 @@ class _FullPrecisionNumPyPrinter(NumPyPrinter):
 
 
 # what lambdify gives its own printer
-_LAMBDIFY_SETTINGS = {"fully_qualified_modules": False, "inline": True,
-                      "allow_unknown_functions": True, "user_functions": {}}
+_LAMBDIFY_SETTINGS = {
+    "fully_qualified_modules": False,
+    "inline": True,
+    "allow_unknown_functions": True,
+    "user_functions": {},
+}
 
 
 def exact_constants(expr: sympy.Basic) -> sympy.Basic:
@@ -90,8 +95,10 @@ def _why(exc: Exception, fn=None) -> str:
     where = blame(exc, fn)
     at = f" {where}" if where else ""
     if "truth value" in low or "relational" in low:
-        return (f"a Python branch (if/and/or/min/max/bool) on a traced value{at}; use ops.where, "
-                f"ops.minimum or ops.maximum ({text})")
+        return (
+            f"a Python branch (if/and/or/min/max/bool) on a traced value{at}; use ops.where, "
+            f"ops.minimum or ops.maximum ({text})"
+        )
     # sympy's "Cannot convert expression to float", Python's "float() argument must be ...",
     # and numpy's refusal to turn an array of symbols into one number (float(a[..., 0]),
     # math.sqrt(a[..., 0]): the traced points are arrays)
@@ -111,9 +118,15 @@ class SymbolicConstraint:
     mpmath at ``dps`` digits.
     """
 
-    def __init__(self, constraint: "Constraint", d: int, expr_in_differences: sympy.Matrix,
-                 point_symbols: np.ndarray, param_symbols: dict[str, Any],
-                 differences: dict[sympy.Symbol, tuple[sympy.Symbol, sympy.Symbol]]):
+    def __init__(
+        self,
+        constraint: "Constraint",
+        d: int,
+        expr_in_differences: sympy.Matrix,
+        point_symbols: np.ndarray,
+        param_symbols: dict[str, Any],
+        differences: dict[sympy.Symbol, tuple[sympy.Symbol, sympy.Symbol]],
+    ):
         self.constraint = constraint
         self.d = d
         self.point_symbols = point_symbols
@@ -134,8 +147,14 @@ class SymbolicConstraint:
         self.jacobian = self.jacobian_in_differences.xreplace(back)
         outputs = list(expr_in_differences) + list(self.jacobian_in_differences)
         # dummify: a param named like a module function (exp, numpy) must not shadow it
-        self._numpy = sympy.lambdify(self.variables, outputs, modules="numpy", cse=True, dummify=True,
-                                     printer=_FullPrecisionNumPyPrinter(_LAMBDIFY_SETTINGS))
+        self._numpy = sympy.lambdify(
+            self.variables,
+            outputs,
+            modules="numpy",
+            cse=True,
+            dummify=True,
+            printer=_FullPrecisionNumPyPrinter(_LAMBDIFY_SETTINGS),
+        )
         self._mpmath = None
         self._outputs = outputs
 
@@ -148,7 +167,7 @@ class SymbolicConstraint:
         deltas = list(self.differences)
         partial = {s: E.diff(s) for s in deltas}
         for i in range(1, c.arity):
-            by_point[i] = [partial[s] for s in deltas[(i - 1) * d:i * d]]
+            by_point[i] = [partial[s] for s in deltas[(i - 1) * d : i * d]]
         for j, a in enumerate(first):
             col = E.diff(a)
             for i in range(1, c.arity):
@@ -210,8 +229,7 @@ class SymbolicConstraint:
         grad = self.value_and_gradient(X, self.constraint.resolve_params(params))[1]
         return grad[..., 0, :, :] if self.constraint.rows_for(self.d) == 1 else grad
 
-    def value_and_gradient_mp(self, X: np.ndarray, params: Mapping[str, Any], dps: int = 40,
-                              as_float: bool = True):
+    def value_and_gradient_mp(self, X: np.ndarray, params: Mapping[str, Any], dps: int = 40, as_float: bool = True):
         """``(C, dC/dX)`` evaluated in mpmath at ``dps`` digits, one configuration at a time.
 
         The float64 inputs are taken exactly; the result is rounded once to float64 (or kept
@@ -220,13 +238,14 @@ class SymbolicConstraint:
         import mpmath
 
         if self._mpmath is None:
-            self._mpmath = sympy.lambdify(self.variables, self._outputs, modules="mpmath", cse=True,
-                                          dummify=True)
+            self._mpmath = sympy.lambdify(self.variables, self._outputs, modules="mpmath", cse=True, dummify=True)
         c = self.constraint
         X = np.asarray(X, dtype=float)
         # the coordinates themselves (not their float64 differences) go in; the differences
         # are taken in mpmath, exactly
-        args = [X[..., i, j] for i in range(c.arity) for j in range(self.d)] + self._flat_args(X, params)[c.arity * self.d:]
+        args = [X[..., i, j] for i in range(c.arity) for j in range(self.d)] + self._flat_args(X, params)[
+            c.arity * self.d :
+        ]
         batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
         flat_args = [np.broadcast_to(np.asarray(a, dtype=float), batch).reshape(-1) for a in args]
         n = int(np.prod(batch, dtype=int))
@@ -254,8 +273,9 @@ def _symbols(prefix: str, shape: tuple[int, ...]):
     return arr.view(TraceArray)
 
 
-_TRACES: "weakref.WeakKeyDictionary[Constraint, dict[int, SymbolicConstraint | Exception]]" = \
+_TRACES: "weakref.WeakKeyDictionary[Constraint, dict[int, SymbolicConstraint | Exception]]" = (
     weakref.WeakKeyDictionary()
+)
 _TRACES_LOCK = threading.Lock()
 
 
@@ -321,8 +341,10 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
         if arr.ndim in ((1, 2) if rows == 1 else (2,)) and arr.shape[0] == 1:
             arr = np.asarray(arr).reshape(arr.shape[1:])
         if arr.shape not in ((), (rows,)) and not (rows == 1 and arr.shape == (1,)):
-            raise NotTraceable(c.name, f"traced output has shape {arr.shape}, expected "
-                                       f"{'()' if rows == 1 else (rows,)} per configuration")
+            raise NotTraceable(
+                c.name,
+                f"traced output has shape {arr.shape}, expected {'()' if rows == 1 else (rows,)} per configuration",
+            )
         exprs = [exact_constants(sympy.sympify(e)) for e in arr.reshape(-1)]
     except NotTraceable:
         raise
@@ -335,19 +357,29 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
             raise NotTraceable(c.name, f"the traced output {e!r} is not an expression")
         if e.has(sympy.I) or e.has(sympy.zoo, sympy.nan, sympy.oo):
             raise NotTraceable(c.name, f"the traced output is not a finite real expression: {e}")
-    known = set(points[:1].reshape(-1)) | set(differences) | {s for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
+    known = (
+        set(points[:1].reshape(-1))
+        | set(differences)
+        | {s for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
+    )
     stray = sorted({str(s) for e in exprs for s in e.free_symbols} - {str(s) for s in known})
     if stray:  # e.g. a returned string that sympify made a Symbol: its exact gradient would be 0
-        raise NotTraceable(c.name, f"the traced output depends on {', '.join(stray)}, which are "
-                                   "not its points or params")
-    undefined = sorted({str(f.func) for e in exprs for f in e.atoms(AppliedUndef)
-                        if not hasattr(f.func, "_imp_")})  # implemented_function has a value
+        raise NotTraceable(
+            c.name, f"the traced output depends on {', '.join(stray)}, which are not its points or params"
+        )
+    undefined = sorted(
+        {str(f.func) for e in exprs for f in e.atoms(AppliedUndef) if not hasattr(f.func, "_imp_")}
+    )  # implemented_function has a value
     if undefined:  # sympy.Function("g")(x): neither its value nor its derivative is known
-        raise NotTraceable(c.name, f"the traced output calls {', '.join(undefined)}, a sympy function "
-                                   "without a definition (no value, no derivative); write it with "
-                                   "constraint_lab.ops")
+        raise NotTraceable(
+            c.name,
+            f"the traced output calls {', '.join(undefined)}, a sympy function "
+            "without a definition (no value, no derivative); write it with "
+            "constraint_lab.ops",
+        )
     try:
         return SymbolicConstraint(c, d, sympy.Matrix(exprs), points, params, differences)
     except Exception as exc:  # differentiation or printing failed (e.g. floor, custom functions)
-        raise NotTraceable(c.name, f"sympy could not differentiate or compile the traced "
-                                   f"expression ({type(exc).__name__}: {exc})") from exc
+        raise NotTraceable(
+            c.name, f"sympy could not differentiate or compile the traced expression ({type(exc).__name__}: {exc})"
+        ) from exc

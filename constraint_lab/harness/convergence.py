@@ -63,8 +63,9 @@ def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
     return dx.T.reshape(n, arity, d)
 
 
-def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: str,
-                        g_ref: np.ndarray) -> dict[str, Any]:
+def isolated_projection(
+    c: "Constraint", X0: np.ndarray, params: dict, method: str, g_ref: np.ndarray
+) -> dict[str, Any]:
     """Project every configuration of ``X0`` on its own with ``method``'s gradient.
 
     Returns the JSON ``convergence.<method>`` fields (without the coupled rate) plus
@@ -82,8 +83,13 @@ def isolated_projection(c: "Constraint", X0: np.ndarray, params: dict, method: s
     residuals[-1] = np.linalg.norm(c.evaluate(X, params, check=False), axis=-1) / denom  # no gradient needed
     valid = np.all(np.isfinite(residuals), axis=0)
     if not np.any(valid):
-        return {"iterations": None, "converged": 0.0, "order": None, "final_residual": None,
-                "history": [None] * (MAX_ITERATIONS + 1)}
+        return {
+            "iterations": None,
+            "converged": 0.0,
+            "order": None,
+            "final_residual": None,
+            "history": [None] * (MAX_ITERATIONS + 1),
+        }
     r = residuals[:, valid]
     hit = r <= TOLERANCE
     converged = hit.any(axis=0)
@@ -138,8 +144,7 @@ def coupled_layout(c: "Constraint", samples: Samples, seed: int) -> tuple[np.nda
 def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
     """Given scalar params to solve again at the glued pose (the translation moved it), as
     many as ``C`` has rows, when the params missing anyway leave room for them."""
-    missing = sum(int(np.prod(c.param_specs[p].resolved_shape(d), dtype=int))
-                  for p in c.params if p not in given)
+    missing = sum(int(np.prod(c.param_specs[p].resolved_shape(d), dtype=int)) for p in c.params if p not in given)
     out: set[str] = set()
     for p in given:
         if missing + len(out) >= c.rows_for(d):
@@ -149,8 +154,15 @@ def _resolvable(c: "Constraint", d: int, given: tuple[str, ...]) -> set[str]:
     return out if missing + len(out) == c.rows_for(d) else set()
 
 
-def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: int, *,
-                  backend: str = "numpy", device: str | None = None) -> dict[str, dict]:
+def coupled_rates(
+    c: "Constraint",
+    samples: Samples,
+    methods: list[str],
+    seed: int,
+    *,
+    backend: str = "numpy",
+    device: str | None = None,
+) -> dict[str, dict]:
     """``{method: {"coupled_rate", "coupled_history", "coupled_backend"}}`` from the real
     colored solver.
 
@@ -176,6 +188,9 @@ def coupled_rates(c: "Constraint", samples: Samples, methods: list[str], seed: i
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]
-        out[method] = {"coupled_rate": linear_rate(np.array(history)), "coupled_history": history,
-                       "coupled_backend": backend}
+        out[method] = {
+            "coupled_rate": linear_rate(np.array(history)),
+            "coupled_history": history,
+            "coupled_backend": backend,
+        }
     return out

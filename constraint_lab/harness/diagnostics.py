@@ -65,8 +65,7 @@ def _count(mask: np.ndarray) -> int:
     return int(np.sum(mask))
 
 
-def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict,
-                  symbolic: Any) -> list[str]:
+def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict, symbolic: Any) -> list[str]:
     out = []
     for label, X in poses:
         fwd = fd_gradient(c, X, params, "forward", step=KINK_STEP)
@@ -75,15 +74,19 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
         dis = _disagreement(fwd, bwd)
         bad = dis > KINK_TOLERANCE
         if np.any(bad):
-            out.append(f"kink: forward and backward differences disagree (by more than "
-                       f"{KINK_TOLERANCE:g} relative) at {_count(bad)} of {len(X)} {label} poses")
+            out.append(
+                f"kink: forward and backward differences disagree (by more than "
+                f"{KINK_TOLERANCE:g} relative) at {_count(bad)} of {len(X)} {label} poses"
+            )
     if symbolic is not None:
         import sympy
 
         found = sorted({name for name in _PIECEWISE if symbolic.expr.has(getattr(sympy, name))})
         if found:
-            out.append(f"kink: the exact expression is piecewise ({', '.join(found)}); gradients "
-                       "are undefined on the switching surface")
+            out.append(
+                f"kink: the exact expression is piecewise ({', '.join(found)}); gradients "
+                "are undefined on the switching surface"
+            )
     return out
 
 
@@ -104,8 +107,10 @@ def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -
     steps ``g_default`` (None where a method could not run)."""
     out = []
     if c.nonanalytic:
-        out.append(f"non-analytic ops under complex step ({', '.join(sorted(c.nonanalytic))}): the "
-                   "complex-step derivative is exact away from the kink, undefined on it")
+        out.append(
+            f"non-analytic ops under complex step ({', '.join(sorted(c.nonanalytic))}): the "
+            "complex-step derivative is exact away from the kink, undefined on it"
+        )
     base = g_default.get(DEFAULT_METHOD)
     for method, g in g_default.items():
         if g is None or base is None or not METHODS[method].analytic_only:
@@ -113,9 +118,11 @@ def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -
         diff = relative_errors(g, base)
         bad = diff > COMPLEX_TOLERANCE
         if np.any(bad):
-            out.append(f"{METHODS[method].label} inconsistent with {DEFAULT_METHOD} differences (relative "
-                       f"difference above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
-                       "non-analytic operation")
+            out.append(
+                f"{METHODS[method].label} inconsistent with {DEFAULT_METHOD} differences (relative "
+                f"difference above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
+                "non-analytic operation"
+            )
     return out
 
 
@@ -151,10 +158,12 @@ def translation_warnings(c: "Constraint", X: np.ndarray, params: dict, ref) -> l
     growth = e1 / max(e0, 1e-16)
     if growth <= GROWTH_LIMIT or e1 <= TRANSLATION_FLOOR:
         return []
-    return [f"conditioning: constraint '{c.name}' loses digits far from the origin: moved "
-            f"{TRANSLATION:g} length scales away, its {DEFAULT_METHOD} gradient error grows "
-            f"{growth:.1e}x (median {e0:.1e} -> {e1:.1e}); the function, not the step, loses "
-            "them: write C in coordinate differences such as b - a"]
+    return [
+        f"conditioning: constraint '{c.name}' loses digits far from the origin: moved "
+        f"{TRANSLATION:g} length scales away, its {DEFAULT_METHOD} gradient error grows "
+        f"{growth:.1e}x (median {e0:.1e} -> {e1:.1e}); the function, not the step, loses "
+        "them: write C in coordinate differences such as b - a"
+    ]
 
 
 def reference_warnings(ref) -> list[str]:
@@ -162,14 +171,18 @@ def reference_warnings(ref) -> list[str]:
     n = ref.grad.shape[0]
     nonfinite = nonfinite_count(ref.grad)
     if nonfinite:
-        out.append(f"non-finite values: the reference gradient is NaN or inf at "
-                   f"{nonfinite} of {n} sampled poses (excluded from the statistics)")
+        out.append(
+            f"non-finite values: the reference gradient is NaN or inf at "
+            f"{nonfinite} of {n} sampled poses (excluded from the statistics)"
+        )
     if ref.symbolic is not None:
         bad = relative_errors(ref.grad64, ref.grad) > ILL_CONDITIONED
         if np.any(bad):
-            out.append(f"ill-conditioned reference: the float64 exact gradient differs from the "
-                       f"extended-precision one by more than {ILL_CONDITIONED:g} at {_count(bad)} "
-                       f"of {n} poses")
+            out.append(
+                f"ill-conditioned reference: the float64 exact gradient differs from the "
+                f"extended-precision one by more than {ILL_CONDITIONED:g} at {_count(bad)} "
+                f"of {n} poses"
+            )
     else:
         out.append(f"not traceable: {ref.reason}; the reference is {ref.label}")
     return out
@@ -182,12 +195,15 @@ def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
             out.append(f"{method}: not available ({e['reason']})")
             continue
         if e["nonfinite"]:
-            out.append(f"non-finite values: the {method} gradient is NaN or inf at {e['nonfinite']} "
-                       f"of {n} sampled poses")
+            out.append(
+                f"non-finite values: the {method} gradient is NaN or inf at {e['nonfinite']} of {n} sampled poses"
+            )
         adaptive = method in METHODS and METHODS[method].adaptive_order
         if e["order"] is not None and not adaptive and abs(e["order"] - e["expected_order"]) > ORDER_SLACK:
-            out.append(f"{method}: observed order {e['order']:.2f}, expected {e['expected_order']}: "
-                       "the function may not be smooth at the sampled poses")
+            out.append(
+                f"{method}: observed order {e['order']:.2f}, expected {e['expected_order']}: "
+                "the function may not be smooth at the sampled poses"
+            )
     return out
 
 
@@ -209,8 +225,10 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
                 parts.append(f"{DEFAULT_METHOD} median error {central:.1e}")
             if nonfinite:
                 parts.append("non-finite " + ", ".join(f"{m} {k}/{p['samples']}" for m, k in nonfinite.items()))
-            why = ("although the exact gradient is defined at the singular pose itself" if
-                   p.get("formula_singular") is False else "(no exact gradient to tell whether the "
-                   "formula is singular there)")
+            why = (
+                "although the exact gradient is defined at the singular pose itself"
+                if p.get("formula_singular") is False
+                else "(no exact gradient to tell whether the formula is singular there)"
+            )
             out.append(f"singular configurations ({kind} probes): {'; '.join(parts)} {why}")
     return out

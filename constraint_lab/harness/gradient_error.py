@@ -30,8 +30,7 @@ TIMING_SECONDS = 0.02
 """Minimum total wall time of the timing loop (best of the repeats is kept)."""
 
 
-def quiet_value_and_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str,
-                             step: float | None = None):
+def quiet_value_and_gradient(c: "Constraint", X: np.ndarray, params: dict, method: str, step: float | None = None):
     """``value_and_gradient`` with the complex-step warning silenced: the harness reports
     non-analytic ops itself (``c.nonanalytic``), once, in the report."""
     with warnings.catch_warnings():
@@ -66,16 +65,25 @@ def unavailable(method: str, c: "Constraint", d: int, reason: str) -> GradientEn
     that drops the imaginary part, say)."""
     m = METHODS[method]
     return GradientEntry(
-        available=False, reason=reason, step=m.default_step,
-        median_error=None, max_error=None, best_step=None, best_error=None,
-        order=None, expected_order=m.order,
-        evaluations=m.evaluations(c.arity, d), seconds_per_gradient=None,
-        nonfinite=None, sweep=[],
+        available=False,
+        reason=reason,
+        step=m.default_step,
+        median_error=None,
+        max_error=None,
+        best_step=None,
+        best_error=None,
+        order=None,
+        expected_order=m.order,
+        evaluations=m.evaluations(c.arity, d),
+        seconds_per_gradient=None,
+        nonfinite=None,
+        sweep=[],
     )
 
 
-def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray,
-                 method: str) -> tuple[GradientEntry, np.ndarray | None]:
+def method_error(
+    c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray, method: str
+) -> tuple[GradientEntry, np.ndarray | None]:
     """The gradient entry of ``method`` (the JSON ``gradient.<method>`` object) and the
     gradient at the default step (None when the method cannot run)."""
     n, _, d = X.shape
@@ -87,9 +95,12 @@ def method_error(c: "Constraint", X: np.ndarray, params: dict, g_ref: np.ndarray
         return unavailable(method, c, d, str(exc)), None
     err = relative_errors(g, g_ref)
     median = finite_median(err)
-    sweep = [SweepPoint(step=h, median_error=finite_median(
-                 relative_errors(fd_gradient(c, X, params, method, step=h), g_ref)))
-             for h in SWEEP_STEPS]
+    sweep = [
+        SweepPoint(
+            step=h, median_error=finite_median(relative_errors(fd_gradient(c, X, params, method, step=h), g_ref))
+        )
+        for h in SWEEP_STEPS
+    ]
     # the best step is looked for over the sweep and the default step
     steps = np.array(SWEEP_STEPS + (step,))
     medians = np.array([np.nan if e is None else e for e in [s["median_error"] for s in sweep] + [median]])

@@ -83,8 +83,12 @@ def observed_order(steps: np.ndarray, errors: np.ndarray) -> float | None:
         return None
     best = np.argmin(np.where(ok, errors, np.inf))
     floor = errors[best]
-    window = (ok & (steps > steps[best]) & (errors >= max(ROUNDING_MARGIN * floor, ABSOLUTE_FLOOR))
-              & (errors <= ASYMPTOTIC_LIMIT))
+    window = (
+        ok
+        & (steps > steps[best])
+        & (errors >= max(ROUNDING_MARGIN * floor, ABSOLUTE_FLOOR))
+        & (errors <= ASYMPTOTIC_LIMIT)
+    )
     if np.sum(window) < 2:
         return None
     x, y = np.log(steps[window]), np.log(errors[window])

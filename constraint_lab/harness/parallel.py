@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 from ..solver.cpu_team import THREADS_ENV, usable_cpus
 from .limits import EntryTimeout, time_limit
@@ -33,22 +34,35 @@ def timeout_entry(c: "Constraint", d: int, plugin: str | None, seconds: float) -
     from .run import _fail, _skeleton
 
     entry = _skeleton(c, d, plugin)
-    _fail(entry, c, d, f"constraint '{c.name}' ({d}D): measuring took longer than the "
-                       f"--timeout of {seconds:g} s and was stopped (a slow error function? a "
-                       "Python loop over the batch? raise --timeout if it is just big)")
+    _fail(
+        entry,
+        c,
+        d,
+        f"constraint '{c.name}' ({d}D): measuring took longer than the "
+        f"--timeout of {seconds:g} s and was stopped (a slow error function? a "
+        "Python loop over the batch? raise --timeout if it is just big)",
+    )
     entry["seconds"] = float(seconds)
     return entry
 
 
-def measure_one(c: "Constraint", d: int, plugin: str | None, *, samples: int, seed: int,
-                timeout: float | None, backend: str = "numpy", device: str | None = None) -> dict[str, Any]:
+def measure_one(
+    c: "Constraint",
+    d: int,
+    plugin: str | None,
+    *,
+    samples: int,
+    seed: int,
+    timeout: float | None,
+    backend: str = "numpy",
+    device: str | None = None,
+) -> dict[str, Any]:
     """One entry, within ``timeout`` seconds when given."""
     from .run import report_entry
 
     try:
         with time_limit(timeout):
-            return report_entry(c, d, samples=samples, seed=seed, plugin=plugin, backend=backend,
-                                device=device)
+            return report_entry(c, d, samples=samples, seed=seed, plugin=plugin, backend=backend, device=device)
     except EntryTimeout:
         return timeout_entry(c, d, plugin, timeout)  # type: ignore[arg-type]
 
@@ -70,10 +84,17 @@ def _finished(entry: dict[str, Any]) -> str:
     return f"{entry['name']} {entry['dim']}D {status} in {entry.get('seconds', 0.0):.2f} s"
 
 
-def measure_entries(work: Sequence[tuple["Constraint", int, str | None]], *, samples: int, seed: int,
-                    jobs: int = 1, timeout: float | None = None,
-                    progress: Progress | None = None, backend: str = "numpy",
-                    device: str | None = None) -> list[dict[str, Any]]:
+def measure_entries(
+    work: Sequence[tuple["Constraint", int, str | None]],
+    *,
+    samples: int,
+    seed: int,
+    jobs: int = 1,
+    timeout: float | None = None,
+    progress: Progress | None = None,
+    backend: str = "numpy",
+    device: str | None = None,
+) -> list[dict[str, Any]]:
     """The entries of ``work`` ((constraint, dim, plugin source) each), in its order.
 
     ``progress(done, total, label)`` is called before an entry starts (``label`` the entry,
@@ -103,8 +124,9 @@ def measure_entries(work: Sequence[tuple["Constraint", int, str | None]], *, sam
     done = 0
     try:
         context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_share_cores,
-                                 initargs=(jobs,)) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs, mp_context=context, initializer=_share_cores, initargs=(jobs,)
+        ) as pool:
             pending = {pool.submit(_worker, i) for i in range(total)}
             if progress is not None:
                 progress(0, total, f"{jobs} processes")

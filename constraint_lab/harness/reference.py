@@ -88,8 +88,10 @@ def _trace(c: "Constraint", d: int, X: np.ndarray, params: dict) -> Reference | 
     bad = ~(diff <= TRACE_AGREEMENT)
     if np.any(bad):
         k = int(np.sum(np.any(bad, axis=-1)))
-        return (f"the traced expression disagrees with the float64 function at {k} of "
-                f"{len(X)} configurations (a branch fixed at trace time?)")
+        return (
+            f"the traced expression disagrees with the float64 function at {k} of "
+            f"{len(X)} configurations (a branch fixed at trace time?)"
+        )
     return Reference(grad, EXACT_METHOD, symbolic_label(), True, None, sym, grad64)
 
 

@@ -10,23 +10,23 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..authoring.determinism import check_batch_independent, check_deterministic
 from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError, NotTraceable
-from ..validation import is_integer
 from ..gradients import EXACT_METHOD, METHODS
+from ..validation import is_integer
 from . import convergence as conv
 from . import diagnostics, sampling
 from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
-from .parallel import measure_entries
-from .solver_cost import solver_cost
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
+from .parallel import measure_entries
 from .reference import DPS, compute_reference
 from .schema import SCHEMA_VERSION, Document, Entry, Probe, Settings, SymbolicInfo, failed_convergence
+from .solver_cost import solver_cost
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -117,9 +117,16 @@ def run_report(
         raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
     work = [(c, d, _plugin(c, registry)) for c in constraints for d in c.dims if dims is None or d in dims]
     t0 = time.perf_counter()
-    entries = measure_entries(work, samples=int(samples), seed=int(seed), jobs=jobs,
-                              timeout=None if timeout is None else float(timeout), progress=progress,
-                              backend=backend, device=device)
+    entries = measure_entries(
+        work,
+        samples=int(samples),
+        seed=int(seed),
+        jobs=jobs,
+        timeout=None if timeout is None else float(timeout),
+        progress=progress,
+        backend=backend,
+        device=device,
+    )
     if progress is not None:
         progress(len(work), len(work), "")
     return Document(
@@ -149,16 +156,38 @@ def _plugin(c: "Constraint", registry) -> str | None:
 
 def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
     return Entry(
-        name=c.name, plugin=plugin, arity=c.arity, rows=c.rows_for(d), kind=c.kind,
-        dim=d, status="ok", failure=None,
+        name=c.name,
+        plugin=plugin,
+        arity=c.arity,
+        rows=c.rows_for(d),
+        kind=c.kind,
+        dim=d,
+        status="ok",
+        failure=None,
         symbolic=SymbolicInfo(available=False, reason=None),
-        reference=None, reference_method=None, samples=0, gradient={}, convergence={}, degenerate={},
-        warnings=[], singularities=[], seconds=0.0, seconds_by_phase={},
+        reference=None,
+        reference_method=None,
+        samples=0,
+        gradient={},
+        convergence={},
+        degenerate={},
+        warnings=[],
+        singularities=[],
+        seconds=0.0,
+        seconds_by_phase={},
     )
 
 
-def report_entry(c: "Constraint", d: int, *, samples: int, seed: int, plugin: str | None = None,
-                 backend: str = "numpy", device: str | None = None) -> Entry:
+def report_entry(
+    c: "Constraint",
+    d: int,
+    *,
+    samples: int,
+    seed: int,
+    plugin: str | None = None,
+    backend: str = "numpy",
+    device: str | None = None,
+) -> Entry:
     """One constraint in one dimension (the JSON ``constraints[]`` object); ``backend`` and
     ``device`` run its coupled system (:func:`run_report`)."""
     t0 = time.perf_counter()
@@ -197,8 +226,9 @@ class _Phases:
             self.out[name] = self.out.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _measure(entry: Entry, c: "Constraint", d: int, n: int, seed: int, backend: str = "numpy",
-             device: str | None = None) -> None:
+def _measure(
+    entry: Entry, c: "Constraint", d: int, n: int, seed: int, backend: str = "numpy", device: str | None = None
+) -> None:
     phase = _Phases(entry.setdefault("seconds_by_phase", {}))
     with phase("sampling"):
         s = sampling.draw_samples(c, d, n, seed)
@@ -282,7 +312,8 @@ def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[st
         X = X - np.einsum("kjr,kr->kj", np.linalg.pinv(J), np.asarray(C).reshape(n, rows)).reshape(X.shape)
     C, G = value_and_gradient(X)
     solved = np.max(np.abs(np.asarray(C).reshape(n, rows)), axis=-1) < 1e-9 * np.maximum(
-        sampling.length_scale(X), 1e-300)
+        sampling.length_scale(X), 1e-300
+    )
     rank, measurable = block_ranks(np.asarray(G, dtype=float).reshape(n, rows, c.arity, d), rtol=1e-8)
     message = rank_message(c.name, rows, rank, measurable & solved, where=f"({d}D) where it is satisfied")
     return [message] if message else []
@@ -295,14 +326,21 @@ def _symbolic_entry(ref, s: sampling.Samples) -> SymbolicInfo:
         out.update(
             float64_median_error=finite_median(err),
             float64_max_error=finite_max(err),
-            seconds_per_gradient=seconds_per_gradient(
-                lambda: ref.symbolic.value_and_gradient(s.X, s.params), s.n),
+            seconds_per_gradient=seconds_per_gradient(lambda: ref.symbolic.value_and_gradient(s.X, s.params), s.n),
         )
     return out
 
 
-def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed: int,
-             warnings: list[str], backend: str = "numpy", device: str | None = None) -> None:
+def _coupled(
+    convergence: dict,
+    c,
+    s: sampling.Samples,
+    methods: list[str],
+    seed: int,
+    warnings: list[str],
+    backend: str = "numpy",
+    device: str | None = None,
+) -> None:
     """Add ``coupled_rate``/``coupled_history``/``coupled_backend`` to each method's
     convergence entry, measured on ``backend``; what it cannot run on numpy: a method it does
     not have (complex step on Warp), or every method of a constraint it cannot compile (an
@@ -313,8 +351,10 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
             try:
                 coupled = conv.coupled_rates(c, s, methods, seed, backend=backend, device=device)
             except NotTraceable as exc:
-                warnings.append(f"coupled system measured on the numpy backend: the {backend} backend "
-                                f"cannot run it ({getattr(exc, 'reason', exc)})")
+                warnings.append(
+                    f"coupled system measured on the numpy backend: the {backend} backend "
+                    f"cannot run it ({getattr(exc, 'reason', exc)})"
+                )
         missing = [m for m in methods if m not in coupled]
         if missing:
             coupled.update(conv.coupled_rates(c, s, missing, seed))
@@ -322,12 +362,19 @@ def _coupled(convergence: dict, c, s: sampling.Samples, methods: list[str], seed
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [],
-                                              "coupled_backend": None}))
+        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [], "coupled_backend": None}))
 
 
-def _solver_cost(convergence: dict, c, s: sampling.Samples, methods: list[str], seed: int,
-                 warnings: list[str], backend: str, device: str | None) -> None:
+def _solver_cost(
+    convergence: dict,
+    c,
+    s: sampling.Samples,
+    methods: list[str],
+    seed: int,
+    warnings: list[str],
+    backend: str,
+    device: str | None,
+) -> None:
     """Add ``solver_seconds_per_constraint_iteration`` to each method's convergence entry:
     measured on a backend other than numpy (:mod:`.solver_cost`), else None."""
     cost: dict[str, float] = {}
@@ -342,8 +389,7 @@ def _solver_cost(convergence: dict, c, s: sampling.Samples, methods: list[str], 
         convergence[m]["solver_seconds_per_constraint_iteration"] = cost.get(m)
 
 
-def _formula_singular(ref, kind: str, s: sampling.Samples, seed: int, name: str,
-                      g_probe: np.ndarray) -> bool | None:
+def _formula_singular(ref, kind: str, s: sampling.Samples, seed: int, name: str, g_probe: np.ndarray) -> bool | None:
     """Is the formula singular at the degenerate pose?  Then finite differences near it are
     inaccurate as theory says -- expected, not a problem.  None when there is no exact
     gradient to tell.

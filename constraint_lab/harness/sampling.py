@@ -160,13 +160,11 @@ def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
         )
     X = X.astype(float)
     if not np.all(np.isfinite(X)):
-        raise ConstraintError(f"constraint '{c.name}': its sampler returned NaN or inf positions",
-                              constraint=c.name)
+        raise ConstraintError(f"constraint '{c.name}': its sampler returned NaN or inf positions", constraint=c.name)
     return X, given
 
 
-def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int,
-                    given: dict) -> tuple[dict, str | None]:
+def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int, given: dict) -> tuple[dict, str | None]:
     """Values for the params the pose cannot determine, and a note when some had to be guessed.
 
     ``C`` has ``rows`` equations, so exactly ``rows`` unknown param entries can be solved from
@@ -202,10 +200,12 @@ def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int,
     note = None
     scalars = sorted(p for p in out if not shapes[p])
     if total != rows or scalars:
-        note = (f"param{'s' if len(out) > 1 else ''} {', '.join(sorted(out))} cannot be solved from "
-                f"the pose ({rows} equation(s)); sampled with "
-                + ("random unit vectors" if not scalars else "1.0 for scalars")
-                + " (give a sampler= to choose them)")
+        note = (
+            f"param{'s' if len(out) > 1 else ''} {', '.join(sorted(out))} cannot be solved from "
+            f"the pose ({rows} equation(s)); sampled with "
+            + ("random unit vectors" if not scalars else "1.0 for scalars")
+            + " (give a sampler= to choose them)"
+        )
     return out, note
 
 
@@ -242,8 +242,9 @@ def degenerate_kinds(arity: int, d: int) -> list[str]:
     return [k for k in DEGENERATE_KINDS if arity >= least_arity[k] and (k != "near-flat" or d == 3)]
 
 
-def degenerate_probe(kind: str, samples: Samples, seed: int, name: str, *,
-                     offset: float = DEGENERATE_OFFSET) -> tuple[np.ndarray, dict]:
+def degenerate_probe(
+    kind: str, samples: Samples, seed: int, name: str, *, offset: float = DEGENERATE_OFFSET
+) -> tuple[np.ndarray, dict]:
     """``DEGENERATE_SAMPLES`` configurations a relative ``DEGENERATE_OFFSET`` away from a
     singular pose of ``kind``, built from the first rest poses (their params kept):
 

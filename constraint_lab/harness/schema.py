@@ -13,7 +13,7 @@ special case; ``status`` says whether the numbers mean anything.
 
 # No ``from __future__ import annotations``: TypedDict reads ``NotRequired`` from evaluated
 # annotations (``__required_keys__``).
-from typing import Annotated, Any, NotRequired, Optional, TypedDict, TypeVar, get_type_hints
+from typing import Annotated, Any, NotRequired, TypedDict, TypeVar, get_type_hints
 
 T = TypeVar("T")
 
@@ -26,66 +26,66 @@ SCHEMA_VERSION = 1
 
 class SweepPoint(TypedDict):
     step: float
-    median_error: Optional[float]
+    median_error: float | None
 
 
 class GradientEntry(TypedDict):
     """``gradient.<method>``: one FD method against the reference."""
 
     available: bool
-    reason: Optional[str]
+    reason: str | None
     step: Contract[float]
-    median_error: Contract[Optional[float]]
-    max_error: Contract[Optional[float]]
-    best_step: Contract[Optional[float]]
-    best_error: Contract[Optional[float]]
-    order: Contract[Optional[float]]
+    median_error: Contract[float | None]
+    max_error: Contract[float | None]
+    best_step: Contract[float | None]
+    best_error: Contract[float | None]
+    order: Contract[float | None]
     expected_order: int
     evaluations: Contract[int]
-    seconds_per_gradient: Contract[Optional[float]]
-    nonfinite: Optional[int]
+    seconds_per_gradient: Contract[float | None]
+    nonfinite: int | None
     sweep: Contract[list[SweepPoint]]
 
 
 class ConvergenceEntry(TypedDict):
     """``convergence.<method or "symbolic">``: isolated projection and the coupled system."""
 
-    iterations: Contract[Optional[float]]
-    converged: Contract[Optional[float]]
-    order: Contract[Optional[float]]
-    final_residual: Contract[Optional[float]]
-    history: list[Optional[float]]
-    coupled_rate: Contract[Optional[float]]
+    iterations: Contract[float | None]
+    converged: Contract[float | None]
+    order: Contract[float | None]
+    final_residual: Contract[float | None]
+    history: list[float | None]
+    coupled_rate: Contract[float | None]
     coupled_history: list[float]
-    coupled_backend: Optional[str]  # what ran the coupled system (None: not measured)
+    coupled_backend: str | None  # what ran the coupled system (None: not measured)
     # report --backend B: B's colored solver per constraint-iteration (harness/solver_cost.py)
-    solver_seconds_per_constraint_iteration: Optional[float]
+    solver_seconds_per_constraint_iteration: float | None
 
 
 class SymbolicInfo(TypedDict):
     """``symbolic``: whether the exact gradient exists (and its float64 quality when it does)."""
 
     available: Contract[bool]
-    reason: Contract[Optional[str]]
-    float64_median_error: NotRequired[Optional[float]]
-    float64_max_error: NotRequired[Optional[float]]
+    reason: Contract[str | None]
+    float64_median_error: NotRequired[float | None]
+    float64_max_error: NotRequired[float | None]
     seconds_per_gradient: NotRequired[float]
 
 
 class ProbeGradient(TypedDict):
-    median_error: Optional[float]
-    max_error: Optional[float]
+    median_error: float | None
+    max_error: float | None
 
 
 class Probe(TypedDict):
     """``degenerate.<kind>``: the gradient error at near-singular poses."""
 
     samples: int
-    reference_nonfinite: Optional[int]
+    reference_nonfinite: int | None
     nonfinite: dict[str, int]
     gradient: dict[str, ProbeGradient]
-    error: Optional[str]
-    formula_singular: NotRequired[Optional[bool]]
+    error: str | None
+    formula_singular: NotRequired[bool | None]
     """The formula itself is singular at this kind of pose (the exact gradient is undefined or
     varies below any FD step there): large errors are expected.  None without an exact
     gradient; absent when the reference could not be evaluated at the probes."""
@@ -95,17 +95,17 @@ class Entry(TypedDict):
     """``constraints[]``: one constraint in one dimension."""
 
     name: Contract[str]
-    plugin: Contract[Optional[str]]
+    plugin: Contract[str | None]
     arity: Contract[int]
     rows: Contract[int]
     kind: Contract[str]
     dim: Contract[int]
     status: Contract[str]
-    failure: Contract[Optional[str]]
+    failure: Contract[str | None]
     symbolic: Contract[SymbolicInfo]
-    reference: Contract[Optional[str]]
+    reference: Contract[str | None]
     """The reference's label, for people (``symbolic (mpmath 40 digits)``)."""
-    reference_method: Contract[Optional[str]]
+    reference_method: Contract[str | None]
     """The reference's method name, for programs: ``symbolic`` or the FD method used."""
     samples: int
     gradient: Contract[dict[str, GradientEntry]]
@@ -121,9 +121,9 @@ class Entry(TypedDict):
 class Settings(TypedDict):
     samples: int
     seed: int
-    dims: Optional[list[int]]
+    dims: list[int] | None
     backend: str  # what ran the coupled-system convergence run ("numpy" unless chosen)
-    device: Optional[str]  # its device (None: the backend's default; numpy: always None)
+    device: str | None  # its device (None: the backend's default; numpy: always None)
 
 
 class Document(TypedDict):
@@ -155,6 +155,14 @@ def required_keys(schema: type) -> frozenset[str]:
 
 def failed_convergence() -> ConvergenceEntry:
     """The convergence entry of a method that was not measured (every metric ``None``)."""
-    return ConvergenceEntry(iterations=None, converged=None, order=None, final_residual=None,
-                            history=[], coupled_rate=None, coupled_history=[], coupled_backend=None,
-                            solver_seconds_per_constraint_iteration=None)
+    return ConvergenceEntry(
+        iterations=None,
+        converged=None,
+        order=None,
+        final_residual=None,
+        history=[],
+        coupled_rate=None,
+        coupled_history=[],
+        coupled_backend=None,
+        solver_seconds_per_constraint_iteration=None,
+    )

@@ -56,12 +56,14 @@ def tiled_layout(c: "Constraint", samples: Samples, seed: int, instances: int = 
     return big_rest, big_indices, big_given
 
 
-def solver_cost(c: "Constraint", samples: Samples, methods: list[str], seed: int, *,
-                backend: str, device: str | None = None) -> dict[str, float]:
+def solver_cost(
+    c: "Constraint", samples: Samples, methods: list[str], seed: int, *, backend: str, device: str | None = None
+) -> dict[str, float]:
     """``{method: seconds per constraint-iteration}`` of ``cl.Solver`` on ``backend`` for each
     of ``methods`` (those the backend has; :class:`~constraint_lab.NotTraceable` when it
     cannot compile ``c``)."""
     import constraint_lab as cl
+
     from ..solver.backends import backend_class
 
     available = getattr(backend_class(backend), "GRADIENTS", None)
@@ -77,7 +79,7 @@ def solver_cost(c: "Constraint", samples: Samples, methods: list[str], seed: int
         scene.add(c, indices, **given)
         solver = cl.Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
 
-        def project() -> None:
+        def project(scene=scene, solver=solver) -> None:
             scene.positions[...] = start
             solver.project(iterations=COST_SWEEPS)
 

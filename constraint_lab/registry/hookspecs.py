@@ -53,7 +53,8 @@ def constraint_lab_scenes():
 
 
 HOOK_NAMES: tuple[str, ...] = tuple(
-    name for name, obj in list(globals().items())
+    name
+    for name, obj in list(globals().items())
     if callable(obj) and hasattr(obj, f"{PROJECT}_spec")  # what @hookspec marks
 )
 """Every hook a plugin may implement, in definition order (the loader names them in errors)."""

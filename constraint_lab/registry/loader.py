@@ -27,9 +27,9 @@ import os
 import re
 import sys
 import types
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import pluggy
 
@@ -150,8 +150,7 @@ def _describe_exception(exc: BaseException, where: str) -> str:
 def _describe_validation(exc: pluggy.PluginValidationError, source: str) -> str:
     """pluggy's message spans three lines; make it one sentence naming the hook."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    definition = next((ln.split(":", 1)[1].strip() for ln in lines
-                       if ln.startswith("hookimpl definition:")), None)
+    definition = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("hookimpl definition:")), None)
     reason = lines[-1] if lines else "invalid hook"
     if reason.startswith("Argument(s)"):
         reason += " (constraint_lab hooks take no arguments)"
@@ -228,14 +227,17 @@ class _Loader:
         unmarked = _unmarked_hooks(plugin, {hc.name for hc in callers})
         if unmarked:
             self.pm.unregister(plugin)
-            info.error = (f"plugin {info.source}: {', '.join(unmarked)} is not marked with "
-                          "@cl.hookimpl, so it would never be called")
+            info.error = (
+                f"plugin {info.source}: {', '.join(unmarked)} is not marked with "
+                "@cl.hookimpl, so it would never be called"
+            )
             return
         unknown = [hc.name for hc in callers if not hc.has_spec()]
         if unknown:
             self.pm.unregister(plugin)
-            info.error = (f"plugin {info.source}: unknown hook(s) {', '.join(unknown)} "
-                          f"(known: {', '.join(hookspecs.HOOK_NAMES)})")
+            info.error = (
+                f"plugin {info.source}: unknown hook(s) {', '.join(unknown)} (known: {', '.join(hookspecs.HOOK_NAMES)})"
+            )
             return
         self._collect(plugin, info)
 
@@ -243,8 +245,9 @@ class _Loader:
         caller = getattr(self.pm.hook, hook_name)
         return [impl for impl in caller.get_hookimpls() if impl.plugin is plugin]
 
-    def _call(self, hook_name: str, plugin: Any, info: PluginInfo,
-              convert: Callable[[Any, PluginInfo], list]) -> list[Any]:
+    def _call(
+        self, hook_name: str, plugin: Any, info: PluginInfo, convert: Callable[[Any, PluginInfo], list]
+    ) -> list[Any]:
         """Call the plugin's ``hook_name`` and ``convert`` each result.  Reading the result
         is inside the guard too: a generator hook raises while it is iterated."""
         out: list[Any] = []
@@ -254,16 +257,19 @@ class _Loader:
             except (PluginError, KeyboardInterrupt):
                 raise
             except BaseException as exc:  # SystemExit too: a plugin never ends the run
-                raise PluginError(_describe_exception(exc, f"plugin {info.source}: {hook_name}() raised"),
-                                  source=info.source) from exc
+                raise PluginError(
+                    _describe_exception(exc, f"plugin {info.source}: {hook_name}() raised"), source=info.source
+                ) from exc
         return out
 
     def _collect(self, plugin: Any, info: PluginInfo) -> None:
         try:
             constraints: list[Constraint] = self._call(
-                hookspecs.constraint_lab_constraints.__name__, plugin, info, self._constraints_of)
+                hookspecs.constraint_lab_constraints.__name__, plugin, info, self._constraints_of
+            )
             scenes: list[tuple[str, Callable]] = self._call(
-                hookspecs.constraint_lab_scenes.__name__, plugin, info, self._scenes_of)
+                hookspecs.constraint_lab_scenes.__name__, plugin, info, self._scenes_of
+            )
         except PluginError as exc:
             self.pm.unregister(plugin)
             info.error = str(exc)
@@ -297,7 +303,8 @@ class _Loader:
             info.warnings.append(
                 f"plugin {info.source} defines constraint(s) {listed} but has no "
                 f"constraint_lab_constraints hook, so none is registered (add: @cl.hookimpl "
-                f"def constraint_lab_constraints(): return [{listed}])")
+                f"def constraint_lab_constraints(): return [{listed}])"
+            )
 
     @staticmethod
     def _constraints_of(result: Any, info: PluginInfo) -> list[Constraint]:
@@ -307,14 +314,17 @@ class _Loader:
         if isinstance(result, Constraint):
             result = [result]
         if isinstance(result, (str, bytes, Mapping)) or not isinstance(result, Iterable):
-            raise PluginError(f"{where} must return an iterable of constraints, got "
-                              f"{type(result).__name__}", source=info.source)
+            raise PluginError(
+                f"{where} must return an iterable of constraints, got {type(result).__name__}", source=info.source
+            )
         out = []
         for item in result:
             if not isinstance(item, Constraint):
                 raise PluginError(
                     f"{where} returned {_short(item)}, which is not a constraint (decorate the error "
-                    "function with @cl.constraint)", source=info.source)
+                    "function with @cl.constraint)",
+                    source=info.source,
+                )
             why = check_name(item.name)  # checked again: .name may have been reassigned
             if why is not None:
                 raise PluginError(f"{where}: constraint name {why}", source=info.source)
@@ -331,12 +341,15 @@ class _Loader:
         elif isinstance(result, Iterable) and not isinstance(result, (str, bytes)):
             items = [(getattr(b, "__name__", None), b) for b in result]
         else:
-            raise PluginError(f"{where} must return a mapping name -> builder, got "
-                              f"{type(result).__name__}", source=info.source)
+            raise PluginError(
+                f"{where} must return a mapping name -> builder, got {type(result).__name__}", source=info.source
+            )
         for name, builder in items:
             if not isinstance(name, str) or not name or not callable(builder):
-                raise PluginError(f"{where}: entry {_short(name)} -> {_short(builder)} is not a named "
-                                  "callable scene builder", source=info.source)
+                raise PluginError(
+                    f"{where}: entry {_short(name)} -> {_short(builder)} is not a named callable scene builder",
+                    source=info.source,
+                )
             why = check_name(name)
             if why is not None:
                 raise PluginError(f"{where}: scene name {why}", source=info.source)
@@ -352,8 +365,11 @@ class _Loader:
         self._files.add(resolved)
         self._digests.add(digest)
         if not resolved.is_file():
-            self.registry.plugins.append(PluginInfo(name=path.stem, kind=kind, source=str(path),
-                                                    error=f"plugin {path}: no such file (a dangling link?)"))
+            self.registry.plugins.append(
+                PluginInfo(
+                    name=path.stem, kind=kind, source=str(path), error=f"plugin {path}: no such file (a dangling link?)"
+                )
+            )
             return
         self.add(PluginInfo(name=path.stem, kind=kind, source=str(path)), lambda: _load_file(path))
 
@@ -383,9 +399,14 @@ class _Loader:
 
     def add_explicit(self, spec: str) -> None:
         if not spec.strip():  # Path("") is the current folder: never load that by accident
-            self.registry.plugins.append(PluginInfo(
-                name=spec, kind="file", source=repr(spec),
-                error="plugin '': an empty --plugin value (give a .py file, a folder or a module name)"))
+            self.registry.plugins.append(
+                PluginInfo(
+                    name=spec,
+                    kind="file",
+                    source=repr(spec),
+                    error="plugin '': an empty --plugin value (give a .py file, a folder or a module name)",
+                )
+            )
             return
         looks_like_path = spec.endswith(".py") or os.sep in spec or "/" in spec or Path(spec).exists()
         if looks_like_path:
@@ -394,24 +415,26 @@ class _Loader:
                 self.add_directory(path)
                 return
             if not path.is_file():
-                info = PluginInfo(name=path.stem, kind="file", source=spec,
-                                  error=f"plugin {spec}: no such file")
+                info = PluginInfo(name=path.stem, kind="file", source=spec, error=f"plugin {spec}: no such file")
                 self.registry.plugins.append(info)
                 return
             if path.suffix != ".py":
-                info = PluginInfo(name=path.stem, kind="file", source=spec,
-                                  error=f"plugin {spec}: not a .py file")
+                info = PluginInfo(name=path.stem, kind="file", source=spec, error=f"plugin {spec}: not a .py file")
                 self.registry.plugins.append(info)
                 return
             self.add_file(path, "file")
             return
         if not all(part.isidentifier() for part in spec.split(".")):
-            self.registry.plugins.append(PluginInfo(
-                name=spec, kind="module", source=spec,
-                error=f"plugin {spec!r}: neither an existing .py file nor a module name"))
+            self.registry.plugins.append(
+                PluginInfo(
+                    name=spec,
+                    kind="module",
+                    source=spec,
+                    error=f"plugin {spec!r}: neither an existing .py file nor a module name",
+                )
+            )
             return
-        self.add(PluginInfo(name=spec, kind="module", source=f"module {spec}"),
-                 lambda: importlib.import_module(spec))
+        self.add(PluginInfo(name=spec, kind="module", source=f"module {spec}"), lambda: importlib.import_module(spec))
 
 
 def load(
@@ -451,9 +474,14 @@ def load(
         folder = Path(plugins_dir)
         loader.registry.plugins_dir = folder
         if not folder.is_dir():
-            loader.registry.plugins.append(PluginInfo(
-                name=str(folder), kind="directory", source=str(folder),
-                error=f"plugins dir {folder}: no such directory"))
+            loader.registry.plugins.append(
+                PluginInfo(
+                    name=str(folder),
+                    kind="directory",
+                    source=str(folder),
+                    error=f"plugins dir {folder}: no such directory",
+                )
+            )
         else:
             loader.add_directory(folder)
     if isinstance(plugins, (str, os.PathLike)):  # load(plugins="mine.py"), not its letters

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import fnmatch
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from ..authoring.constraint import Constraint
 
@@ -106,8 +106,10 @@ class Registry(Mapping):
         if self.plugins_dir is not None:
             return f"plugins folder: {self.plugins_dir}"
         if self.plugins_dir_searched:
-            return (f"no plugins folder found: searched {describe_search(self.plugins_dir_searched)} "
-                    "for plugins/*.py (give --plugins-dir DIR)")
+            return (
+                f"no plugins folder found: searched {describe_search(self.plugins_dir_searched)} "
+                "for plugins/*.py (give --plugins-dir DIR)"
+            )
         return "no plugins folder loaded"
 
     def no_match_message(self, unmatched: list[str]) -> str:
@@ -117,8 +119,10 @@ class Registry(Mapping):
         known = ", ".join(sorted(self)) or "none"
         text = f"no constraint matches {', '.join(map(repr, unmatched))} (registered: {known})"
         near = {id(i): i for pat in unmatched for i in self.unregistered(pat)}.values()
-        hints = [f"{info.source} defines {', '.join(info.unregistered)} but has no "
-                 "constraint_lab_constraints hook" for info in near]
+        hints = [
+            f"{info.source} defines {', '.join(info.unregistered)} but has no constraint_lab_constraints hook"
+            for info in near
+        ]
         return text + "; " + "; ".join(hints or [self.plugins_dir_note()])
 
     def plugin_of(self, name: str) -> PluginInfo:

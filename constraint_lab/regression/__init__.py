@@ -8,5 +8,16 @@ from .baseline import Baseline, BaselineError, from_report, read, write
 from .compare import Comparison, Finding, compare, compare_entry
 from .tolerances import METRICS, Tolerance
 
-__all__ = ["Baseline", "BaselineError", "Comparison", "Finding", "METRICS", "Tolerance",
-           "compare", "compare_entry", "from_report", "read", "write"]
+__all__ = [
+    "Baseline",
+    "BaselineError",
+    "Comparison",
+    "Finding",
+    "METRICS",
+    "Tolerance",
+    "compare",
+    "compare_entry",
+    "from_report",
+    "read",
+    "write",
+]

@@ -32,19 +32,21 @@ import errno
 import json
 import math
 import os
+import platform
 import re
 import stat
-import platform
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version as _dist_version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 from ..errors import ConstraintLabError
 from ..harness.run import MAX_SAMPLES, MAX_SEED
 from ..harness.schema import Entry
-from ..names import check_name, shown
 from ..io import dumps_json, write_text
+from ..names import check_name, shown
 from ..validation import is_integer
 from . import tolerances as tol
 
@@ -108,6 +110,7 @@ class Baseline:
 
 # ----------------------------------------------------------------------------- from a report
 
+
 def environment() -> dict[str, str]:
     """Versions and platform recorded in a baseline's metadata (informational only)."""
 
@@ -141,8 +144,11 @@ def entry_of(result: Entry) -> dict[str, Any]:
         for method, metrics in sorted((result.get(section) or {}).items()):
             if not isinstance(metrics, Mapping):
                 continue
-            kept = {name: _plain(metrics[name]) for name in sorted(metrics)
-                    if tol.metric_of(f"{section}.{method}.{name}") is not None}
+            kept = {
+                name: _plain(metrics[name])
+                for name in sorted(metrics)
+                if tol.metric_of(f"{section}.{method}.{name}") is not None
+            }
             if kept:
                 methods[method] = kept
         if methods:
@@ -156,8 +162,9 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def from_report(report: Mapping[str, Any], *, previous: Baseline | None = None,
-                keep_unselected: bool = False) -> Baseline:
+def from_report(
+    report: Mapping[str, Any], *, previous: Baseline | None = None, keep_unselected: bool = False
+) -> Baseline:
     """A baseline holding ``report``'s metrics.
 
     With ``previous`` its tolerance tables (the global one and each constraint's) carry over,
@@ -181,11 +188,11 @@ def from_report(report: Mapping[str, Any], *, previous: Baseline | None = None,
             if name in constraints and spec.get("tolerances"):
                 constraints[name]["tolerances"] = spec["tolerances"]
     table = dict(previous.tolerances) if previous is not None else tol.default_table()
-    return Baseline(settings=settings, metadata=metadata, tolerances=table,
-                    constraints=constraints)
+    return Baseline(settings=settings, metadata=metadata, tolerances=table, constraints=constraints)
 
 
 # ----------------------------------------------------------------------------- files
+
 
 def write(path: str | os.PathLike, baseline: Baseline) -> None:
     """Write ``baseline`` to ``path`` atomically (a reader sees the old file or the new one)."""
@@ -218,8 +225,9 @@ def read(path: str | os.PathLike) -> Baseline:
     try:
         text = _read_bounded(p)
     except FileNotFoundError:
-        raise BaselineError(f"baseline {p} does not exist (write one with "
-                            f"'constraint-lab baseline {p}')", path=p) from None
+        raise BaselineError(
+            f"baseline {p} does not exist (write one with 'constraint-lab baseline {p}')", path=p
+        ) from None
     except IsADirectoryError:
         raise BaselineError(f"baseline {p} is a directory, not a baseline file", path=p) from None
     except UnicodeDecodeError:
@@ -244,8 +252,9 @@ def _read_bounded(p: Path) -> str:
             raise BaselineError(f"baseline {p} is not a regular file (a device, FIFO or socket)", path=p)
         data = f.read(MAX_BYTES + 1)
     if len(data) > MAX_BYTES:
-        raise BaselineError(f"baseline {p} is larger than {MAX_BYTES // (1024 * 1024)} MiB, "
-                            "too large to be a baseline", path=p)
+        raise BaselineError(
+            f"baseline {p} is larger than {MAX_BYTES // (1024 * 1024)} MiB, too large to be a baseline", path=p
+        )
     return data.decode("utf-8")
 
 
@@ -282,23 +291,20 @@ def _float(text: str) -> float:
 def loads(text: str, where: str = "<baseline>") -> Baseline:
     """Parse and validate baseline text (``where`` names it in errors)."""
     try:
-        data = json.loads(text, object_pairs_hook=_pairs, parse_constant=_constant,
-                          parse_int=_int, parse_float=_float)
+        data = json.loads(text, object_pairs_hook=_pairs, parse_constant=_constant, parse_int=_int, parse_float=_float)
     except _Refused as exc:
-        raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}",
-                            path=where) from None
+        raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}", path=where) from None
     except json.JSONDecodeError as exc:
-        raise BaselineError(f"baseline {where} is not valid JSON: {exc.msg} at line {exc.lineno} "
-                            f"column {exc.colno}", path=where) from None
+        raise BaselineError(
+            f"baseline {where} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", path=where
+        ) from None
     except RecursionError:
-        raise BaselineError(f"baseline {where} is nested too deeply to be a baseline",
-                            path=where) from None
+        raise BaselineError(f"baseline {where} is nested too deeply to be a baseline", path=where) from None
     try:
         _check_text(data)
         baseline = _validate(data)
     except ValueError as exc:
-        raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}",
-                            path=where) from None
+        raise BaselineError(f"baseline {where} is not a valid constraint_lab baseline: {exc}", path=where) from None
     baseline.path = where
     return baseline
 
@@ -336,8 +342,10 @@ def _validate(data: Any) -> Baseline:
         raise ValueError(f"'schema' is {shown(data.get('schema'))}, expected {SCHEMA!r}")
     version = data.get("schema_version")
     if not is_integer(version) or version != SCHEMA_VERSION:  # true == 1 and 1.0 == 1 in Python
-        raise ValueError(f"schema_version {shown(version)} is not supported (this constraint_lab "
-                         f"reads version {SCHEMA_VERSION}, an integer)")
+        raise ValueError(
+            f"schema_version {shown(version)} is not supported (this constraint_lab "
+            f"reads version {SCHEMA_VERSION}, an integer)"
+        )
     _unknown(data, TOP_KEYS, "the top level")
     settings = data.get("settings")
     if not isinstance(settings, dict):
@@ -345,14 +353,19 @@ def _validate(data: Any) -> Baseline:
     _unknown(settings, SETTINGS_KEYS, "'settings'")
     samples, seed, dims = settings.get("samples"), settings.get("seed"), settings.get("dims")
     if not is_integer(samples) or not 1 <= samples <= MAX_SAMPLES:  # the bounds of --samples
-        raise ValueError(f"settings.samples must be a positive integer up to {MAX_SAMPLES} "
-                         f"(as --samples), got {shown(samples)}")
+        raise ValueError(
+            f"settings.samples must be a positive integer up to {MAX_SAMPLES} (as --samples), got {shown(samples)}"
+        )
     if not is_integer(seed) or not 0 <= seed <= MAX_SEED:
-        raise ValueError(f"settings.seed must be a non-negative integer up to {MAX_SEED} "
-                         f"(as --seed), got {shown(seed)}")
-    if dims is not None and (not isinstance(dims, list) or not dims
-                             or not all(is_integer(d) and d in (2, 3) for d in dims)
-                             or len(set(dims)) != len(dims)):
+        raise ValueError(
+            f"settings.seed must be a non-negative integer up to {MAX_SEED} (as --seed), got {shown(seed)}"
+        )
+    if dims is not None and (
+        not isinstance(dims, list)
+        or not dims
+        or not all(is_integer(d) and d in (2, 3) for d in dims)
+        or len(set(dims)) != len(dims)
+    ):
         raise ValueError(f"settings.dims must be null or a list of dimensions 2 and 3, got {shown(dims)}")
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
@@ -376,11 +389,16 @@ def _validate(data: Any) -> Baseline:
             tol.validate_table(spec["tolerances"], f"{where} tolerances")
         for d, entry in spec["dims"].items():
             if not DIM_KEY.match(d):  # not "02", "²" or "٢", which int() or isdigit() accept
-                raise ValueError(f"{where}: dimension key {shown(d)} is not a positive integer "
-                                 "written in ASCII digits (\"2\", \"3\")")
+                raise ValueError(
+                    f'{where}: dimension key {shown(d)} is not a positive integer written in ASCII digits ("2", "3")'
+                )
             _validate_entry(entry, f"{where} dim {d}")
-    return Baseline(settings={"samples": samples, "seed": seed, "dims": dims},
-                    metadata=metadata, tolerances=table, constraints=constraints)
+    return Baseline(
+        settings={"samples": samples, "seed": seed, "dims": dims},
+        metadata=metadata,
+        tolerances=table,
+        constraints=constraints,
+    )
 
 
 def _validate_entry(entry: Any, where: str) -> None:
@@ -403,12 +421,11 @@ def _validate_entry(entry: Any, where: str) -> None:
             _unknown(metrics, tol.section_metrics(section), f"{where}: {section}.{method}")
             for name, value in metrics.items():
                 if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-                    raise ValueError(f"{where}: {section}.{method}.{name} must be a number or "
-                                     f"null, got {_kind(value)}")
+                    raise ValueError(f"{where}: {section}.{method}.{name} must be a number or null, got {_kind(value)}")
                 compared[section] += value is not None
     status = entry.get("status")
     if status not in ("ok", "failed"):
-        raise ValueError(f"{where}: status must be \"ok\" or \"failed\", got {shown(status)}")
+        raise ValueError(f'{where}: status must be "ok" or "failed", got {shown(status)}')
     if not isinstance(entry.get("symbolic", False), bool):
         raise ValueError(f"{where}: symbolic must be true or false")
     for key in ("reference", "failure"):
@@ -417,10 +434,13 @@ def _validate_entry(entry: Any, where: str) -> None:
     if status == "ok":  # an ok entry that compares nothing would pass whatever happens
         empty = [s for s in tol.SECTIONS if not compared[s]]
         if empty:
-            raise ValueError(f"{where} has status \"ok\" but no {' or '.join(empty)} metric to "
-                             "compare (a corrupt or hand-emptied entry; re-baseline it)")
+            raise ValueError(
+                f'{where} has status "ok" but no {" or ".join(empty)} metric to '
+                "compare (a corrupt or hand-emptied entry; re-baseline it)"
+            )
 
 
 def _kind(v: Any) -> str:
-    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean",
-            type(None): "null"}.get(type(v), "a number")
+    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean", type(None): "null"}.get(
+        type(v), "a number"
+    )

@@ -7,16 +7,24 @@ run on them.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 from .baseline import Baseline
 from .compare import Comparison, compare
 
 
-def run_check(baseline: Baseline, constraints: Sequence[Any], *, registry=None,
-              patterns: Iterable[str] = (), only_dims: Iterable[int] | None = None,
-              progress: Callable[[int, int, str], None] | None = None, jobs: int = 1,
-              timeout: float | None = None) -> Comparison:
+def run_check(
+    baseline: Baseline,
+    constraints: Sequence[Any],
+    *,
+    registry=None,
+    patterns: Iterable[str] = (),
+    only_dims: Iterable[int] | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+    jobs: int = 1,
+    timeout: float | None = None,
+) -> Comparison:
     """Compare ``constraints`` (the selected ones) with ``baseline``; ``patterns`` are the
     NAMES they were selected by (none: everything) and ``only_dims`` the dimensions the check
     is restricted to (none: the baseline's), which bound the unused entries."""
@@ -27,10 +35,23 @@ def run_check(baseline: Baseline, constraints: Sequence[Any], *, registry=None,
         only = sorted({int(d) for d in only_dims})
         dims = only if dims is None else [d for d in dims if d in only]
     measured = [c for c in constraints if c.name in baseline.constraints]
-    unmeasured = [(c.name, d) for c in constraints if c.name not in baseline.constraints
-                  for d in c.dims if dims is None or d in dims]
+    unmeasured = [
+        (c.name, d)
+        for c in constraints
+        if c.name not in baseline.constraints
+        for d in c.dims
+        if dims is None or d in dims
+    ]
     report: dict[str, Any] = {"constraints": []}
     if measured:
-        report = run_report(measured, registry=registry, dims=dims, samples=baseline.settings["samples"],
-                            seed=baseline.settings["seed"], progress=progress, jobs=jobs, timeout=timeout)
+        report = run_report(
+            measured,
+            registry=registry,
+            dims=dims,
+            samples=baseline.settings["samples"],
+            seed=baseline.settings["seed"],
+            progress=progress,
+            jobs=jobs,
+            timeout=timeout,
+        )
     return compare(baseline, report, patterns=patterns, unmeasured=unmeasured, dims=only_dims)

@@ -23,8 +23,9 @@ and a constraint whose exact (sympy) gradient was available and now is not.
 from __future__ import annotations
 
 import fnmatch
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from . import tolerances as tol
 from .baseline import Baseline, entry_of
@@ -93,18 +94,20 @@ class Comparison:
         CI check must not pass over.  Only a run restricted by NAMES or ``--dim`` is exempt,
         since the entry may just be outside the selection.
         """
-        return ([_count(len(self.regressions), "regression")] if self.regressions else []) + \
-            self._entry_failures(strict)
+        return ([_count(len(self.regressions), "regression")] if self.regressions else []) + self._entry_failures(
+            strict
+        )
 
     def _entry_failures(self, strict: bool) -> list[str]:
         """The failure reasons other than regressions (gone and, strictly, missing entries)."""
         out = []
         if self.unused and (strict or not self.subset):
-            out.append(f"{_count(len(self.unused), 'baseline entry', 'baseline entries')} "
-                       "with no constraint (re-baseline if it was removed on purpose)")
+            out.append(
+                f"{_count(len(self.unused), 'baseline entry', 'baseline entries')} "
+                "with no constraint (re-baseline if it was removed on purpose)"
+            )
         if self.missing and strict:
-            out.append(f"{_count(len(self.missing), 'entry', 'entries')} missing from the "
-                       "baseline (--strict)")
+            out.append(f"{_count(len(self.missing), 'entry', 'entries')} missing from the baseline (--strict)")
         return out
 
     @property
@@ -129,8 +132,7 @@ class Comparison:
         'no regressions in 1 constraint; 1 entry missing from the baseline; check failed: 1 entry missing from the baseline (--strict)'
         """
         n, m = len(self.regressions), len(self.constraints)
-        text = (f"{_count(n, 'regression') if n else 'no regressions'} in "
-                f"{_count(m, 'constraint')}")
+        text = f"{_count(n, 'regression') if n else 'no regressions'} in {_count(m, 'constraint')}"
         if self.missing:
             text += f"; {_count(len(self.missing), 'entry', 'entries')} missing from the baseline"
         if self.unused:
@@ -150,16 +152,16 @@ def failed_finding(name: str, dim: int, entry: Mapping[str, Any]) -> Finding:
     return Finding(name, dim, "status", "ok", "failed", "ok", True, note=str(entry.get("failure") or ""))
 
 
-def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any],
-                  tolerance) -> list[Finding]:
+def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any], tolerance) -> list[Finding]:
     """Findings for one entry.  ``base`` and ``now`` are baseline-shaped entries
     (:func:`~.baseline.entry_of`); ``tolerance(path)`` gives each metric's tolerance."""
     findings: list[Finding] = []
     if base.get("status", "ok") == "ok" and now.get("status", "ok") != "ok":
         return [failed_finding(name, dim, now)]  # a failed entry has no metrics to compare
     if base.get("symbolic") and not now.get("symbolic"):
-        findings.append(Finding(name, dim, "symbolic", True, False, "true", True,
-                                note="the exact gradient is no longer available"))
+        findings.append(
+            Finding(name, dim, "symbolic", True, False, "true", True, note="the exact gradient is no longer available")
+        )
     for section in tol.SECTIONS:
         for method, metrics in sorted((base.get(section) or {}).items()):
             current = (now.get(section) or {}).get(method) or {}
@@ -170,8 +172,11 @@ def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str
                 t = tolerance(path)
                 n = current.get(metric)
                 regressed = t.regressed(b, n)
-                findings.append(Finding(name, dim, path, b, n, t.describe(b), regressed,
-                                        improved=not regressed and _improved(t, b, n)))
+                findings.append(
+                    Finding(
+                        name, dim, path, b, n, t.describe(b), regressed, improved=not regressed and _improved(t, b, n)
+                    )
+                )
     return findings
 
 
@@ -187,10 +192,14 @@ def _improved(t: tol.Tolerance, base: Any, now: Any) -> bool:
     return -delta > t.slack if t.better == tol.LOWER else delta > t.slack
 
 
-def compare(baseline: Baseline, report: Mapping[str, Any], *,
-            patterns: Iterable[str] = (),
-            unmeasured: Iterable[tuple[str, int | None]] = (),
-            dims: Iterable[int] | None = None) -> Comparison:
+def compare(
+    baseline: Baseline,
+    report: Mapping[str, Any],
+    *,
+    patterns: Iterable[str] = (),
+    unmeasured: Iterable[tuple[str, int | None]] = (),
+    dims: Iterable[int] | None = None,
+) -> Comparison:
     """Compare ``report`` with ``baseline``.
 
     ``patterns``: the NAMES the check was given (globs; none means everything).  Baseline
@@ -214,18 +223,17 @@ def compare(baseline: Baseline, report: Mapping[str, Any], *,
             continue
         out.compared.append((name, dim))
         now = entry_of(r)
-        out.findings += compare_entry(name, dim, base, now,
-                                      lambda path, _n=name: baseline.tolerance(_n, path))
+        out.findings += compare_entry(name, dim, base, now, lambda path, _n=name: baseline.tolerance(_n, path))
         if _reference_changed(base, now):
             out.reference_changed.append((name, dim, base.get("reference"), now.get("reference")))
     out.missing += [m for m in unmeasured if m not in out.missing]
 
     def in_scope(name: str, dim: int) -> bool:
-        return ((not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns))
-                and (dims is None or dim in dims))
+        return (not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns)) and (dims is None or dim in dims)
 
-    out.unused = [(name, dim) for name, dim, _ in baseline.entries()
-                  if in_scope(name, dim) and (name, dim) not in measured]
+    out.unused = [
+        (name, dim) for name, dim, _ in baseline.entries() if in_scope(name, dim) and (name, dim) not in measured
+    ]
     return out
 
 

@@ -7,7 +7,7 @@ whichever ran: constraint, dim, metric, baseline, now, allowed.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 from ..reports.formatting import format_number, markdown_table, render_table
 from ..text import markdown_code, markdown_text, printable, xml_tree
@@ -48,19 +48,27 @@ def text(result: Comparison, *, verbose: bool = False, strict: bool = False) -> 
     if shown:
         out.append(findings_table(shown))
     if result.missing:
-        out.append(f"missing from the baseline: {entry_list(result.missing)} (add them with "
-                   f"'constraint-lab baseline {result.baseline_path or 'PATH'} NAMES')\n")
+        out.append(
+            f"missing from the baseline: {entry_list(result.missing)} (add them with "
+            f"'constraint-lab baseline {result.baseline_path or 'PATH'} NAMES')\n"
+        )
     if result.unused:
-        out.append(f"baseline entries with no constraint: {entry_list(result.unused)} (the "
-                   "constraint was removed or renamed, lost that dimension, or its plugin no longer "
-                   "loads)\n")
+        out.append(
+            f"baseline entries with no constraint: {entry_list(result.unused)} (the "
+            "constraint was removed or renamed, lost that dimension, or its plugin no longer "
+            "loads)\n"
+        )
     for name, dim, was, now in result.reference_changed:
-        out.append(f"{name} (dim {dim}) was baselined against the reference {was or '—'} and is now "
-                   f"measured against {now or '—'}: its errors are not comparable\n")
+        out.append(
+            f"{name} (dim {dim}) was baselined against the reference {was or '—'} and is now "
+            f"measured against {now or '—'}: its errors are not comparable\n"
+        )
     if result.advise_rebaseline and not verbose:
         n = len(result.improvements)
-        out.append(f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
-                   "the tolerance; re-baseline to lock the gain in\n")
+        out.append(
+            f"{n} metric{'s are' if n > 1 else ' is'} better than the baseline by more than "
+            "the tolerance; re-baseline to lock the gain in\n"
+        )
     out.append(result.verdict(strict) + "\n")
     return printable("".join(out), newlines=True)  # paths and notes may hold escape sequences
 
@@ -77,8 +85,11 @@ def markdown(result: Comparison, *, strict: bool = False) -> str:
             cells[2] = f"`{f.metric}`"
             rows.append(cells)
         lines.append(markdown_table(HEADERS, rows))
-        lines += [f"- **{markdown_text(f.constraint)}** (dim {f.dim}) `{f.metric}`: {markdown_text(f.note)}"
-                  for f in result.regressions if f.note]
+        lines += [
+            f"- **{markdown_text(f.constraint)}** (dim {f.dim}) `{f.metric}`: {markdown_text(f.note)}"
+            for f in result.regressions
+            if f.note
+        ]
     if result.missing:
         lines += [f"Missing from the baseline: {markdown_text(entry_list(result.missing))}", ""]
     if result.unused:
@@ -102,12 +113,15 @@ def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_
             failures += 1
             message = "; ".join(f"{f.metric} {format_number(f.now)} (allowed {f.allowed})" for f in bad)
             ET.SubElement(case, "failure", message=message).text = findings_table(bad)
-    for items, why, fails in ((result.missing, "no baseline entry", strict),
-                              (result.unused, "baseline entry with no constraint", strict or not result.subset)):
+    for items, why, fails in (
+        (result.missing, "no baseline entry", strict),
+        (result.unused, "baseline entry with no constraint", strict or not result.subset),
+    ):
         for name, dim in items:
             tests += 1
-            case = ET.SubElement(ts, "testcase", classname=suite,
-                                 name=f"test_constraint[{name}-{'?' if dim is None else dim}]")
+            case = ET.SubElement(
+                ts, "testcase", classname=suite, name=f"test_constraint[{name}-{'?' if dim is None else dim}]"
+            )
             if fails:
                 failures += 1
                 ET.SubElement(case, "failure", message=why)

@@ -23,12 +23,13 @@ iterations to the exact gradient, so FD may need at most ``ITERATION_SLACK`` mor
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS, REFERENCE_CANDIDATES
 from ..harness.schema import Entry
-from .compare import Finding, failed_finding
 from ..reports.formatting import format_number
+from .compare import Finding, failed_finding
 
 ITERATION_SLACK = 2
 """FD projection may take this many more iterations than projection with the exact gradient."""
@@ -53,17 +54,35 @@ def theory_findings(entry: Entry) -> list[Finding]:
         m = METHODS.get(method)
         now = metrics.get("median_error")
         if m is None or m.exact:
-            findings.append(Finding(name, dim, f"gradient.{method}.median_error", "theory", now,
-                                    "a finite-difference method of gradients.METHODS", True,
-                                    note=f"no theoretical limit for {method!r}: not an FD method of this version"))
+            findings.append(
+                Finding(
+                    name,
+                    dim,
+                    f"gradient.{method}.median_error",
+                    "theory",
+                    now,
+                    "a finite-difference method of gradients.METHODS",
+                    True,
+                    note=f"no theoretical limit for {method!r}: not an FD method of this version",
+                )
+            )
             continue
         if not metrics.get("available", True):
             continue  # a method that cannot run here (complex step on a real-only op) is reported, not judged
         if m.analytic_only and not _analytic(gradient, method):
             continue  # the method's theory assumes an analytic function; this one is not
         limit = m.error_limit if exact else max(m.error_limit, reference_floor)
-        findings.append(Finding(name, dim, f"gradient.{method}.median_error", "theory", now,
-                                f"<= {format_number(limit)}", now is None or now > limit))
+        findings.append(
+            Finding(
+                name,
+                dim,
+                f"gradient.{method}.median_error",
+                "theory",
+                now,
+                f"<= {format_number(limit)}",
+                now is None or now > limit,
+            )
+        )
     conv = entry.get("convergence") or {}
     ref = (conv.get(EXACT_METHOD) or {}).get("iterations") if exact else None
     if ref is not None:
@@ -72,9 +91,17 @@ def theory_findings(entry: Entry) -> list[Finding]:
                 continue
             now = metrics.get("iterations")
             limit = ref + ITERATION_SLACK
-            findings.append(Finding(name, dim, f"convergence.{method}.iterations",
-                                    f"exact {format_number(ref)}", now, f"<= {format_number(limit)}",
-                                    now is None or now > limit))
+            findings.append(
+                Finding(
+                    name,
+                    dim,
+                    f"convergence.{method}.iterations",
+                    f"exact {format_number(ref)}",
+                    now,
+                    f"<= {format_number(limit)}",
+                    now is None or now > limit,
+                )
+            )
     return findings
 
 

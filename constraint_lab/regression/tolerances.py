@@ -36,8 +36,9 @@ from __future__ import annotations
 
 import fnmatch
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from ..gradients import METHODS
 from ..reports.formatting import format_number
@@ -82,28 +83,78 @@ class Metric:
 
 
 METRICS: tuple[Metric, ...] = (
-    Metric("gradient", "median_error", LOG, LOWER, {"factor": 10.0, "floor": ERROR_FLOOR},
-           "median relative gradient error at the method's default step"),
-    Metric("gradient", "max_error", LOG, LOWER, {"factor": 10.0, "floor": ERROR_FLOOR},
-           "largest relative gradient error over the samples"),
-    Metric("gradient", "best_error", LOG, LOWER, {"factor": 10.0, "floor": ERROR_FLOOR},
-           "smallest median error over the step sweep"),
-    Metric("gradient", "order", LINEAR, HIGHER, {"slack": 0.5},
-           "observed truncation order (slope of error against step)", optional=True),
-    Metric("gradient", "evaluations", LINEAR, LOWER, {"slack": 0},
-           "error-function evaluations per gradient"),
-    Metric("gradient", "nonfinite", LINEAR, LOWER, {"slack": 0},
-           "configurations whose gradient at the default step was NaN or inf"),
-    Metric("convergence", "iterations", LINEAR, LOWER, {"slack": 1},
-           "median projection iterations to tolerance"),
-    Metric("convergence", "converged", LINEAR, HIGHER, {"slack": 0.05},
-           "fraction of isolated projections that converged"),
-    Metric("convergence", "order", LINEAR, HIGHER, {"slack": 0.5},
-           "observed order of convergence of isolated projections", optional=True),
-    Metric("convergence", "final_residual", LOG, LOWER, {"factor": 10.0, "floor": RESIDUAL_FLOOR},
-           "median residual after the last iteration"),
-    Metric("convergence", "coupled_rate", LINEAR, LOWER, {"slack": 0.05},
-           "linear convergence rate of a coupled random system (lower is faster)", optional=True),
+    Metric(
+        "gradient",
+        "median_error",
+        LOG,
+        LOWER,
+        {"factor": 10.0, "floor": ERROR_FLOOR},
+        "median relative gradient error at the method's default step",
+    ),
+    Metric(
+        "gradient",
+        "max_error",
+        LOG,
+        LOWER,
+        {"factor": 10.0, "floor": ERROR_FLOOR},
+        "largest relative gradient error over the samples",
+    ),
+    Metric(
+        "gradient",
+        "best_error",
+        LOG,
+        LOWER,
+        {"factor": 10.0, "floor": ERROR_FLOOR},
+        "smallest median error over the step sweep",
+    ),
+    Metric(
+        "gradient",
+        "order",
+        LINEAR,
+        HIGHER,
+        {"slack": 0.5},
+        "observed truncation order (slope of error against step)",
+        optional=True,
+    ),
+    Metric("gradient", "evaluations", LINEAR, LOWER, {"slack": 0}, "error-function evaluations per gradient"),
+    Metric(
+        "gradient",
+        "nonfinite",
+        LINEAR,
+        LOWER,
+        {"slack": 0},
+        "configurations whose gradient at the default step was NaN or inf",
+    ),
+    Metric("convergence", "iterations", LINEAR, LOWER, {"slack": 1}, "median projection iterations to tolerance"),
+    Metric(
+        "convergence", "converged", LINEAR, HIGHER, {"slack": 0.05}, "fraction of isolated projections that converged"
+    ),
+    Metric(
+        "convergence",
+        "order",
+        LINEAR,
+        HIGHER,
+        {"slack": 0.5},
+        "observed order of convergence of isolated projections",
+        optional=True,
+    ),
+    Metric(
+        "convergence",
+        "final_residual",
+        LOG,
+        LOWER,
+        {"factor": 10.0, "floor": RESIDUAL_FLOOR},
+        "median residual after the last iteration",
+    ),
+    Metric(
+        "convergence",
+        "coupled_rate",
+        LINEAR,
+        LOWER,
+        {"slack": 0.05},
+        "linear convergence rate of a coupled random system (lower is faster)",
+        optional=True,
+    ),
 )
 
 _BY_NAME: dict[tuple[str, str], Metric] = {(m.section, m.name): m for m in METRICS}
@@ -166,6 +217,7 @@ class Tolerance:
 
 # ----------------------------------------------------------------------------- key matching
 
+
 def matches(key: str, path: str) -> bool:
     """Does tolerance key ``key`` name metric ``path``?  The whole path or its last
     components, shell wildcards allowed.
@@ -222,16 +274,19 @@ def validate_table(table: Any, where: str) -> dict[str, dict[str, Any]]:
     for key, spec in table.items():
         named = [p for p in paths if matches(key, p)]
         if not named:
-            raise ValueError(f"{where}: '{key}' names no baselined metric (known: "
-                             f"{', '.join(m.name for m in METRICS)})")
+            raise ValueError(
+                f"{where}: '{key}' names no baselined metric (known: {', '.join(m.name for m in METRICS)})"
+            )
         if not isinstance(spec, dict):
             raise ValueError(f"{where}: '{key}' must be an object such as {{\"factor\": 10}}")
         scales = {metric_of(p).scale for p in named}
         allowed = {f for s in scales for f in _FIELDS[s]} | {"ignore"}
         for field, value in spec.items():
             if field not in allowed:
-                raise ValueError(f"{where}: '{key}' has '{field}', which applies to none of "
-                                 f"the metrics it names (allowed: {', '.join(sorted(allowed))})")
+                raise ValueError(
+                    f"{where}: '{key}' has '{field}', which applies to none of "
+                    f"the metrics it names (allowed: {', '.join(sorted(allowed))})"
+                )
             if field == "ignore":
                 if not isinstance(value, bool):
                     raise ValueError(f"{where}: '{key}'.ignore must be true or false")
@@ -239,7 +294,8 @@ def validate_table(table: Any, where: str) -> dict[str, dict[str, Any]]:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{where}: '{key}'.{field} must be a finite number")
             if value < (1 if field == "factor" else 0):
-                raise ValueError(f"{where}: '{key}'.{field} must be at least "
-                                 f"{1 if field == 'factor' else 0}, got {value}")
+                raise ValueError(
+                    f"{where}: '{key}'.{field} must be at least {1 if field == 'factor' else 0}, got {value}"
+                )
         out[key] = dict(spec)
     return out

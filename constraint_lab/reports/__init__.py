@@ -13,8 +13,9 @@ option follows from it).
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 __all__ = ["FORMATS", "Format"]
 
@@ -37,10 +38,13 @@ class Format:
         return importlib.import_module(self.module, __name__).render
 
 
-FORMATS: dict[str, Format] = {f.name: f for f in (
-    Format("json", ".json_report", "write the JSON report to PATH ('-': stdout, which then holds only JSON)"),
-    Format("markdown", ".markdown", "write a Markdown summary to PATH ('-': stdout)"),
-    Format("html", ".html", "write a self-contained HTML report with plots ('-': stdout)"),
-    Format("junit", ".junit", "write JUnit XML, one testcase per constraint and dimension ('-': stdout)"),
-)}
+FORMATS: dict[str, Format] = {
+    f.name: f
+    for f in (
+        Format("json", ".json_report", "write the JSON report to PATH ('-': stdout, which then holds only JSON)"),
+        Format("markdown", ".markdown", "write a Markdown summary to PATH ('-': stdout)"),
+        Format("html", ".html", "write a self-contained HTML report with plots ('-': stdout)"),
+        Format("junit", ".junit", "write JUnit XML, one testcase per constraint and dimension ('-': stdout)"),
+    )
+}
 """Report file formats by CLI option name, in the order they are written."""

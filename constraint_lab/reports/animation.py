@@ -12,8 +12,9 @@ What is drawn comes from the trajectory, never from constraint names: its
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -149,8 +150,7 @@ def write_gif(traj: Trajectory, path: str | Path, progress: Progress | None = No
         if progress is not None:
             progress(i + 1, n, "drawing")
     dt = float(traj.settings.get("dt", traj.times[1] - traj.times[0] if n > 1 else 0.0))
-    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
-                   duration=gif_delay_ms(dt), loop=0)
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=gif_delay_ms(dt), loop=0)
 
 
 def write_png(traj: Trajectory, path: str | Path, panels: int = FILMSTRIP_PANELS) -> None:

@@ -12,15 +12,16 @@ alike without a library module importing the CLI (see ``docs/architecture.md``).
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from ..text import printable
 
-__all__ = ["fmt_fixed", "fmt_iterations", "fmt_sci", "format_number", "markdown_cell",
-           "markdown_table", "render_table"]
+__all__ = ["fmt_fixed", "fmt_iterations", "fmt_sci", "format_number", "markdown_cell", "markdown_table", "render_table"]
 
 
 # ----------------------------------------------------------------------------- numbers
+
 
 def fmt_sci(x: Any, digits: int = 1) -> str:
     """``1.2e-08`` style; ``-`` for missing values (report tables)."""
@@ -61,6 +62,7 @@ def format_number(v: Any) -> str:
 
 # ----------------------------------------------------------------------------- tables
 
+
 def render_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A plain-text table for the terminal (stable widths): left-aligned text, right-aligned
     numbers, a rule under the header.
@@ -99,7 +101,9 @@ def markdown_cell(text: str) -> str:
 def markdown_table(headers, rows) -> str:
     """A GitHub pipe table: the first three columns (names) left-aligned, the others
     (numbers) right."""
-    out = ["| " + " | ".join(markdown_cell(h) for h in headers) + " |",
-           "|" + "|".join("---" if i < 3 else "---:" for i in range(len(headers))) + "|"]
+    out = [
+        "| " + " | ".join(markdown_cell(h) for h in headers) + " |",
+        "|" + "|".join("---" if i < 3 else "---:" for i in range(len(headers))) + "|",
+    ]
     out += ["| " + " | ".join(markdown_cell(c) for c in r) + " |" for r in rows]
     return "\n".join(out) + "\n"

@@ -9,8 +9,18 @@ from ..gradients import METHODS
 from ..harness.schema import Document, Entry
 from . import plots
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
-from .summary import (COLUMN_HELP, REPORT_DOC, headers, legend_lines, notes, settings_line,
-                      singularity_note, solver_cost_lines, summary_row, verdict)
+from .summary import (
+    COLUMN_HELP,
+    REPORT_DOC,
+    headers,
+    legend_lines,
+    notes,
+    settings_line,
+    singularity_note,
+    solver_cost_lines,
+    summary_row,
+    verdict,
+)
 
 
 def _report_doc_url() -> str:
@@ -43,8 +53,12 @@ code { background: #f6f6f6; padding: 0 0.2em; }
 
 def _table(headers, rows) -> str:
     """A table whose header cells carry what the column means as a ``title`` (hover)."""
-    head = "".join(f'<th title="{escape(COLUMN_HELP[h])}">{escape(str(h))}</th>' if h in COLUMN_HELP
-                   else f"<th>{escape(str(h))}</th>" for h in headers)
+    head = "".join(
+        f'<th title="{escape(COLUMN_HELP[h])}">{escape(str(h))}</th>'
+        if h in COLUMN_HELP
+        else f"<th>{escape(str(h))}</th>"
+        for h in headers
+    )
     body = "".join("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
 
@@ -63,19 +77,48 @@ def _gradient_table(entry: Entry) -> str:
             rows.append([m, "not available: " + (g.get("reason") or "")] + [""] * 7)
             continue
         us = g["seconds_per_gradient"]
-        rows.append([m, fmt_sci(g["step"]), fmt_sci(g["median_error"], 2), fmt_sci(g["max_error"], 2),
-                     fmt_sci(g["best_step"]), fmt_sci(g["best_error"], 2),
-                     f"{fmt_fixed(g['order'])} ({g['expected_order']})", g["evaluations"],
-                     "-" if us is None else f"{us * 1e6:.2f}"])
-    return _table(["method", "step", "median error", "max error", "best step", "best error",
-                   "order (theory)", "evaluations", "µs/grad"], rows)
+        rows.append(
+            [
+                m,
+                fmt_sci(g["step"]),
+                fmt_sci(g["median_error"], 2),
+                fmt_sci(g["max_error"], 2),
+                fmt_sci(g["best_step"]),
+                fmt_sci(g["best_error"], 2),
+                f"{fmt_fixed(g['order'])} ({g['expected_order']})",
+                g["evaluations"],
+                "-" if us is None else f"{us * 1e6:.2f}",
+            ]
+        )
+    return _table(
+        [
+            "method",
+            "step",
+            "median error",
+            "max error",
+            "best step",
+            "best error",
+            "order (theory)",
+            "evaluations",
+            "µs/grad",
+        ],
+        rows,
+    )
 
 
 def _convergence_table(entry: Entry) -> str:
     conv = entry["convergence"]  # in method order, like the gradient table, whatever the dict's order
-    rows = [[m, fmt_iterations(c["iterations"]), fmt_fixed(c["converged"]), fmt_fixed(c["order"]),
-             fmt_sci(c["final_residual"]), fmt_fixed(c["coupled_rate"], 3)]
-            for m, c in ((m, conv[m]) for m in METHODS if m in conv)]
+    rows = [
+        [
+            m,
+            fmt_iterations(c["iterations"]),
+            fmt_fixed(c["converged"]),
+            fmt_fixed(c["order"]),
+            fmt_sci(c["final_residual"]),
+            fmt_fixed(c["coupled_rate"], 3),
+        ]
+        for m, c in ((m, conv[m]) for m in METHODS if m in conv)
+    ]
     return _table(["gradient", "iterations", "converged", "order", "final residual", "coupled rate"], rows)
 
 
@@ -85,10 +128,14 @@ def _degenerate_table(entry: Entry) -> str:
         if p.get("error"):
             rows.append([kind, p["samples"], p["error"]] + [""] * 3)
             continue
-        rows.append([kind, p["samples"]] + [
-            fmt_sci(p["gradient"].get(m, {}).get("median_error")) + (
-                f" ({p['nonfinite'][m]} non-finite)" if p["nonfinite"].get(m) else "")
-            for m in METHODS.fd])
+        rows.append(
+            [kind, p["samples"]]
+            + [
+                fmt_sci(p["gradient"].get(m, {}).get("median_error"))
+                + (f" ({p['nonfinite'][m]} non-finite)" if p["nonfinite"].get(m) else "")
+                for m in METHODS.fd
+            ]
+        )
     if not rows:
         return ""
     return "<h3>Degenerate probes (median error)</h3>\n" + _table(["probe", "samples", *METHODS.fd], rows)
@@ -96,9 +143,11 @@ def _degenerate_table(entry: Entry) -> str:
 
 def _section(entry: Entry, tolerance: float | None) -> str:
     title = f"{entry['name']} {entry['dim']}D"
-    out = [f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
-           f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
-           f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(entry.get('reference') or '—')}</b>"]
+    out = [
+        f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
+        f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
+        f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(entry.get('reference') or '—')}</b>",
+    ]
     if not entry["symbolic"]["available"] and entry["symbolic"].get("reason"):
         out.append(f" · not traceable: {escape(entry['symbolic']['reason'])}")
     out.append("</p>\n")
@@ -111,8 +160,10 @@ def _section(entry: Entry, tolerance: float | None) -> str:
     if entry["warnings"]:
         out.append("<ul>" + "".join(f'<li class="warn">{escape(w)}</li>' for w in entry["warnings"]) + "</ul>\n")
     png = base64.b64encode(plots.entry_figure(entry, tolerance)).decode("ascii")
-    out.append(f'<img alt="{escape(title)}: error vs step, residual vs iteration" '
-               f'src="data:image/png;base64,{png}">\n</section>\n')
+    out.append(
+        f'<img alt="{escape(title)}: error vs step, residual vs iteration" '
+        f'src="data:image/png;base64,{png}">\n</section>\n'
+    )
     return "".join(out)
 
 
@@ -121,21 +172,30 @@ def render(doc: Document) -> str:
     tolerance = doc.get("harness", {}).get("tolerance")
     summary = _table(headers(), [summary_row(e) for e in doc["constraints"]])
     listed = notes(doc)
-    note_html = ("<ul>" + "".join(f"<li><b>{escape(l)}</b>: {escape(m)}</li>" for l, m in listed) + "</ul>\n"
-                 if listed else "")
+    note_html = (
+        "<ul>" + "".join(f"<li><b>{escape(label)}</b>: {escape(m)}</li>" for label, m in listed) + "</ul>\n"
+        if listed
+        else ""
+    )
     singular = singularity_note(doc)
     if singular:
         note_html += f'<p class="note">{escape(singular)}</p>\n'
     cost = solver_cost_lines(doc)
     if cost:
-        note_html += (f"<p>{escape(cost[0])}</p><ul>" + "".join(f"<li>{escape(line)}</li>" for line in cost[1:])
-                      + "</ul>\n")
-    legend = ("<details><summary>What the columns mean</summary><dl>"
-              + "".join(f"<dt>{escape(line.split(': ', 1)[0])}</dt><dd>{escape(line.split(': ', 1)[1])}</dd>"
-                        for line in legend_lines(headers()[2:])) + "</dl></details>\n")
+        note_html += (
+            f"<p>{escape(cost[0])}</p><ul>" + "".join(f"<li>{escape(line)}</li>" for line in cost[1:]) + "</ul>\n"
+        )
+    legend = (
+        "<details><summary>What the columns mean</summary><dl>"
+        + "".join(
+            f"<dt>{escape(line.split(': ', 1)[0])}</dt><dd>{escape(line.split(': ', 1)[1])}</dd>"
+            for line in legend_lines(headers()[2:])
+        )
+        + "</dl></details>\n"
+    )
     sections = "".join(_section(e, tolerance) for e in doc["constraints"])
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         "<title>constraint_lab report</title>"
         f"<style>{_CSS}</style></head><body>\n"
         "<h1>constraint_lab report</h1>\n"

@@ -25,16 +25,35 @@ def render(doc: Document) -> str:
     entries = doc["constraints"]
     failures = sum(e["status"] != "ok" for e in entries)
     total = sum(float(e.get("seconds") or 0.0) for e in entries)
-    root = ET.Element("testsuites", name="constraint-lab report", tests=str(len(entries)),
-                      failures=str(failures), errors="0", time=f"{total:.3f}")
-    suite = ET.SubElement(root, "testsuite", name=SUITE, tests=str(len(entries)),
-                          failures=str(failures), errors="0", skipped="0", time=f"{total:.3f}")
+    root = ET.Element(
+        "testsuites",
+        name="constraint-lab report",
+        tests=str(len(entries)),
+        failures=str(failures),
+        errors="0",
+        time=f"{total:.3f}",
+    )
+    suite = ET.SubElement(
+        root,
+        "testsuite",
+        name=SUITE,
+        tests=str(len(entries)),
+        failures=str(failures),
+        errors="0",
+        skipped="0",
+        time=f"{total:.3f}",
+    )
     props = ET.SubElement(suite, "properties")
     for k, v in doc["settings"].items():
         ET.SubElement(props, "property", name=k, value="declared" if v is None else str(v))
     for e in entries:
-        case = ET.SubElement(suite, "testcase", classname=f"{SUITE}.{e['name']}", name=testcase_name(e),
-                             time=f"{float(e.get('seconds') or 0.0):.3f}")
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            classname=f"{SUITE}.{e['name']}",
+            name=testcase_name(e),
+            time=f"{float(e.get('seconds') or 0.0):.3f}",
+        )
         if e["status"] != "ok":
             fail = ET.SubElement(case, "failure", message=str(e["failure"]), type="ConstraintError")
             fail.text = str(e["failure"])

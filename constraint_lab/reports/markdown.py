@@ -7,7 +7,8 @@ import os
 from ..harness.schema import Document
 from ..io import append_once
 from ..text import markdown_text
-from .formatting import markdown_cell as _cell, markdown_table
+from .formatting import markdown_cell as _cell
+from .formatting import markdown_table
 from .summary import REPORT_DOC, closing_sections, headers, legend_lines, settings_line, summary_row
 
 
@@ -20,14 +21,21 @@ def render(doc: Document) -> str:
         "tolerance with central differences / with the reference gradient.\n\n",
         markdown_table(headers(), [summary_row(e) for e in doc["constraints"]]),
         "\n<details><summary>What the columns mean</summary>\n\n",
-        *(f"- **{_cell(line.split(': ', 1)[0])}**: {_cell(line.split(': ', 1)[1])}\n"
-          for line in legend_lines(headers()[2:])),
+        *(
+            f"- **{_cell(line.split(': ', 1)[0])}**: {_cell(line.split(': ', 1)[1])}\n"
+            for line in legend_lines(headers()[2:])
+        ),
         f"\nEvery metric is defined in `{REPORT_DOC}`.\n\n</details>\n",
     ]
     # messages come from user code: literal text, no heading, link or image of theirs
-    out += closing_sections(doc, notes_head="\n### Failures and warnings\n\n",
-                            note=lambda label, msg: f"- **{markdown_text(label)}**: {markdown_text(msg)}\n",
-                            paragraph=_cell, item=lambda line: f"- {markdown_text(line)}\n", list_gap="\n")
+    out += closing_sections(
+        doc,
+        notes_head="\n### Failures and warnings\n\n",
+        note=lambda label, msg: f"- **{markdown_text(label)}**: {markdown_text(msg)}\n",
+        paragraph=_cell,
+        item=lambda line: f"- {markdown_text(line)}\n",
+        list_gap="\n",
+    )
     return "".join(out)
 
 

@@ -77,8 +77,10 @@ class Report:
 
     def __repr__(self) -> str:
         failed = sum(1 for e in self.entries if e.get("status") != "ok")
-        return (f"<Report {len(self.entries)} entries, {failed} failed, "
-                f"{self.json['settings']['samples']} samples, seed {self.json['settings']['seed']}>")
+        return (
+            f"<Report {len(self.entries)} entries, {failed} failed, "
+            f"{self.json['settings']['samples']} samples, seed {self.json['settings']['seed']}>"
+        )
 
     def _repr_html_(self) -> str:
         """The HTML page as a fragment for a notebook cell, its CSS scoped to the fragment."""
@@ -91,16 +93,25 @@ class Report:
 
 def _scoped(css: str) -> str:
     """Prefix every selector with the fragment's class (``body`` becomes the fragment)."""
+
     def scope(match: re.Match) -> str:
         selectors = [s.strip() for s in match.group(1).split(",")]
         scoped = [f".{ROOT_CLASS}" if s == "body" else f".{ROOT_CLASS} {s}" for s in selectors if s]
         return ", ".join(scoped) + " {"
+
     return re.sub(r"([^{}]+)\{", scope, css)
 
 
-def report(names: str | Iterable[str] | None = None, dims: Iterable[int] | None = None,
-           samples: int = 64, seed: int = 0, registry: "Registry | None" = None, *,
-           backend: str = "numpy", device: str | None = None) -> Report:
+def report(
+    names: str | Iterable[str] | None = None,
+    dims: Iterable[int] | None = None,
+    samples: int = 64,
+    seed: int = 0,
+    registry: "Registry | None" = None,
+    *,
+    backend: str = "numpy",
+    device: str | None = None,
+) -> Report:
     """Measure constraints as ``constraint-lab report`` does and return a :class:`Report`.
 
     ``names``: a name or shell glob, or several (None: every registered constraint);
@@ -120,5 +131,6 @@ def report(names: str | Iterable[str] | None = None, dims: Iterable[int] | None 
     chosen, unmatched = registry.select(patterns)
     if unmatched:
         raise LookupError(registry.no_match_message(unmatched))
-    return Report(run_report(chosen, registry=registry, dims=dims, samples=samples, seed=seed,
-                             backend=backend, device=device))
+    return Report(
+        run_report(chosen, registry=registry, dims=dims, samples=samples, seed=seed, backend=backend, device=device)
+    )

@@ -34,17 +34,18 @@ import math
 import os
 import re
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..io import write_text
 
-MAX_BYTES = 3_000_000            # default bound on the whole file
-DECADES = 12                     # violations below max * 1e-12 are stored as that floor
-_LEVELS = 65533                  # uint16 codes 1..65534 carry log10 |C|; 0 is zero, 65535 NaN
+MAX_BYTES = 3_000_000  # default bound on the whole file
+DECADES = 12  # violations below max * 1e-12 are stored as that floor
+_LEVELS = 65533  # uint16 codes 1..65534 carry log10 |C|; 0 is zero, 65535 NaN
 _NAN_CODE = 65535
 _COLORMAP_STOPS = 64
 _ASSETS = "player_assets"
@@ -55,19 +56,19 @@ class _Group(Protocol):
     name: str
     kind: str
     arity: int
-    indices: np.ndarray          # (k, arity)
-    violation: np.ndarray        # (F, k)
+    indices: np.ndarray  # (k, arity)
+    violation: np.ndarray  # (F, k)
 
 
 class _Trajectory(Protocol):
     name: str
     dim: int
-    times: np.ndarray            # (F,)
-    positions: np.ndarray        # (F, n, d)
-    inv_mass: np.ndarray         # (n,)
-    residual: np.ndarray         # (F,)
+    times: np.ndarray  # (F,)
+    positions: np.ndarray  # (F, n, d)
+    inv_mass: np.ndarray  # (n,)
+    residual: np.ndarray  # (F,)
     groups: Sequence[_Group]
-    hints: Any                   # .planes: [(point (d,), normal (d,)), ...]
+    hints: Any  # .planes: [(point (d,), normal (d,)), ...]
     settings: dict
 
 
@@ -144,8 +145,10 @@ def _check(traj: _Trajectory) -> tuple[np.ndarray, list[tuple[Any, np.ndarray, n
         viol = np.asarray(g.violation, dtype=np.float64)
         k = idx.shape[0] if idx.ndim == 2 else -1
         if idx.ndim != 2 or idx.shape[1] != g.arity or viol.shape != (frames, k):
-            raise ValueError(f"trajectory '{name}', group '{g.name}': indices must be (k, {g.arity}) "
-                             f"and violation (frames, k), got {idx.shape} and {viol.shape}")
+            raise ValueError(
+                f"trajectory '{name}', group '{g.name}': indices must be (k, {g.arity}) "
+                f"and violation (frames, k), got {idx.shape} and {viol.shape}"
+            )
         if k and (idx.min() < 0 or idx.max() >= n):
             raise ValueError(f"trajectory '{name}', group '{g.name}': indices out of range 0..{n - 1}")
         groups.append((g, idx, viol))
@@ -175,8 +178,9 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
-def encode(traj: _Trajectory, *, max_bytes: int = MAX_BYTES, color_range: tuple[float, float] | None = None,
-           scale: str = "log") -> dict[str, Any]:
+def encode(
+    traj: _Trajectory, *, max_bytes: int = MAX_BYTES, color_range: tuple[float, float] | None = None, scale: str = "log"
+) -> dict[str, Any]:
     """The player's data document (JSON-ready) for ``traj``.
 
     ``color_range=(lo, hi)`` fixes the colour bar (pass the same range to compare two runs);
@@ -208,23 +212,34 @@ def encode(traj: _Trajectory, *, max_bytes: int = MAX_BYTES, color_range: tuple[
     keep = _frame_selection(frames, per_frame, fixed, max_bytes)
     note = None
     if len(keep) < frames:
-        note = (f"Showing {len(keep)} of {frames} frames, evenly spaced, to keep this file under "
-                f"{max_bytes / 1e6:.1f} MB; the full trajectory is in to_npz / --out run.npz.")
+        note = (
+            f"Showing {len(keep)} of {frames} frames, evenly spaced, to keep this file under "
+            f"{max_bytes / 1e6:.1f} MB; the full trajectory is in to_npz / --out run.npz."
+        )
 
     bounds_lo, bounds_hi = x.reshape(-1, d).min(axis=0), x.reshape(-1, d).max(axis=0)
     doc_groups = []
     for g, idx, viol in groups:
         codes, _, _ = encode_violation(viol[keep], hi=code_hi)
         gmax = viol[np.isfinite(viol)]
-        doc_groups.append({
-            "name": str(g.name), "kind": str(g.kind), "arity": int(g.arity), "count": int(idx.shape[0]),
-            "indices": _b64(idx.reshape(-1), "<u4"), "violation": _b64(codes.reshape(-1), "<u2"),
-            "max": float(np.abs(gmax).max()) if gmax.size else None,
-        })
+        doc_groups.append(
+            {
+                "name": str(g.name),
+                "kind": str(g.kind),
+                "arity": int(g.arity),
+                "count": int(idx.shape[0]),
+                "indices": _b64(idx.reshape(-1), "<u4"),
+                "violation": _b64(codes.reshape(-1), "<u2"),
+                "max": float(np.abs(gmax).max()) if gmax.size else None,
+            }
+        )
     return {
         "format": FORMAT_VERSION,
-        "name": str(traj.name), "dim": int(d), "n": int(n),
-        "frames_total": int(frames), "frames": keep.tolist(),
+        "name": str(traj.name),
+        "dim": int(d),
+        "n": int(n),
+        "frames_total": int(frames),
+        "frames": keep.tolist(),
         "times": [float(t) for t in np.asarray(traj.times, dtype=float)[keep]],
         "residual": [_finite_or_none(r) for r in np.asarray(traj.residual, dtype=float)[keep]],
         "positions": _b64(x[keep].reshape(-1), "<f4"),
@@ -259,10 +274,10 @@ def _jsonable(obj: Any) -> Any:
 class Decoded:
     """:func:`decode`'s view of a data document, what the page sees (for tests and tools)."""
 
-    frames: np.ndarray             # original frame indices kept
-    positions: np.ndarray          # (kept, n, d) float32
-    indices: list[np.ndarray]      # per group (k, arity)
-    violation: list[np.ndarray]    # per group (kept, k) float64 (NaN for degenerate)
+    frames: np.ndarray  # original frame indices kept
+    positions: np.ndarray  # (kept, n, d) float32
+    indices: list[np.ndarray]  # per group (k, arity)
+    violation: list[np.ndarray]  # per group (kept, k) float64 (NaN for degenerate)
 
 
 def decode(doc: dict[str, Any]) -> Decoded:
@@ -273,8 +288,10 @@ def decode(doc: dict[str, Any]) -> Decoded:
         frames=np.array(doc["frames"]),
         positions=_unb64(doc["positions"], "<f4").reshape(m, n, d),
         indices=[_unb64(g["indices"], "<u4").reshape(g["count"], g["arity"]) for g in doc["groups"]],
-        violation=[decode_violation(_unb64(g["violation"], "<u2").reshape(m, g["count"]),
-                                    code["log10_lo"], code["log10_hi"]) for g in doc["groups"]],
+        violation=[
+            decode_violation(_unb64(g["violation"], "<u2").reshape(m, g["count"]), code["log10_lo"], code["log10_hi"])
+            for g in doc["groups"]
+        ],
     )
 
 
@@ -290,8 +307,14 @@ def _script_safe(text: str) -> str:
     return text.replace("</", "<\\/").replace("<!--", "<\\!--")
 
 
-def render(traj: _Trajectory, *, title: str | None = None, max_bytes: int = MAX_BYTES,
-           color_range: tuple[float, float] | None = None, scale: str = "log") -> str:
+def render(
+    traj: _Trajectory,
+    *,
+    title: str | None = None,
+    max_bytes: int = MAX_BYTES,
+    color_range: tuple[float, float] | None = None,
+    scale: str = "log",
+) -> str:
     """The self-contained HTML document of the player for ``traj`` (see :func:`encode`)."""
     doc = encode(traj, max_bytes=max_bytes, color_range=color_range, scale=scale)
     uid = "clp-" + uuid.uuid4().hex[:12]
@@ -312,9 +335,11 @@ def notebook_html(traj: _Trajectory, *, height: int = 600, **options: Any) -> st
     """The player for a notebook cell: the same document in an ``<iframe srcdoc>``, so that
     several players in one notebook keep their own ids, styles and scripts."""
     page = render(traj, **options)
-    return (f'<iframe class="constraint-lab-player" title="{html.escape(str(traj.name))} player" '
-            f'style="width:100%;height:{int(height)}px;border:0" srcdoc="{html.escape(page, quote=True)}">'
-            f"</iframe>")
+    return (
+        f'<iframe class="constraint-lab-player" title="{html.escape(str(traj.name))} player" '
+        f'style="width:100%;height:{int(height)}px;border:0" srcdoc="{html.escape(page, quote=True)}">'
+        f"</iframe>"
+    )
 
 
 def write(traj: _Trajectory, path: str | os.PathLike, **options: Any) -> None:

@@ -35,8 +35,7 @@ def _floor_note(ax, drawn: bool) -> None:
     """Say that values of exactly zero sit on the floor line (a log axis has no zero)."""
     if drawn:
         ax.axhline(FLOOR, color="grey", linewidth=0.6, linestyle="-.")
-        ax.set_title(f"{ax.get_title()}\n(a residual of exactly 0 is drawn at {_decade(FLOOR)})",
-                     fontsize=8)
+        ax.set_title(f"{ax.get_title()}\n(a residual of exactly 0 is drawn at {_decade(FLOOR)})", fontsize=8)
 
 
 def _label(entry: Entry, method: str) -> str:
@@ -54,11 +53,25 @@ def error_vs_step(ax, entry: dict) -> None:
             continue
         style = METHODS.style(method)
         steps = [p["step"] for p in g["sweep"]]
-        ax.loglog(steps, _clip([p["median_error"] for p in g["sweep"]]), color=style["color"],
-                  marker=style["marker"], markersize=3, linewidth=1.2, label=_label(entry, method))
+        ax.loglog(
+            steps,
+            _clip([p["median_error"] for p in g["sweep"]]),
+            color=style["color"],
+            marker=style["marker"],
+            markersize=3,
+            linewidth=1.2,
+            label=_label(entry, method),
+        )
         if g["median_error"] is not None and g["step"] >= 1e-16:
-            ax.loglog([g["step"]], _clip([g["median_error"]]), color=style["color"], marker="*",
-                      markersize=11, markeredgecolor="black", linestyle="")
+            ax.loglog(
+                [g["step"]],
+                _clip([g["median_error"]]),
+                color=style["color"],
+                marker="*",
+                markersize=11,
+                markeredgecolor="black",
+                linestyle="",
+            )
     ax.set_xlabel("relative step h / L")
     ax.set_ylabel("median relative error")
     ax.set_title("gradient error vs step (★ default step)", fontsize=9)
@@ -73,9 +86,16 @@ def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
             continue
         style = METHODS.style(method)
         zeros |= any(v is not None and v <= FLOOR for v in c["history"])
-        ax.semilogy(range(len(c["history"])), _clip(c["history"]), color=style["color"],
-                    marker=style["marker"] or None, markersize=3, linestyle=style["linestyle"],
-                    linewidth=1.2, label=_label(entry, method))
+        ax.semilogy(
+            range(len(c["history"])),
+            _clip(c["history"]),
+            color=style["color"],
+            marker=style["marker"] or None,
+            markersize=3,
+            linestyle=style["linestyle"],
+            linewidth=1.2,
+            label=_label(entry, method),
+        )
     if tolerance:
         ax.axhline(tolerance, color="grey", linewidth=0.8, linestyle=":", label="tolerance")
     ax.set_xlabel("iteration")
@@ -97,10 +117,18 @@ def coupled_vs_sweep(ax, entry: dict) -> None:
         # the methods' curves usually coincide: markers at staggered sweeps and thinner lines
         # drawn later keep every one of them visible
         every = max(1, len(hist) // 6)
-        ax.semilogy(range(1, len(hist) + 1), _clip(hist), color=style["color"],
-                    linestyle=style["linestyle"], linewidth=2.2 - 0.35 * i, alpha=0.85,
-                    marker=style["marker"] or "x", markersize=4,
-                    markevery=(i * every // max(len(curves), 1), every), label=_label(entry, method))
+        ax.semilogy(
+            range(1, len(hist) + 1),
+            _clip(hist),
+            color=style["color"],
+            linestyle=style["linestyle"],
+            linewidth=2.2 - 0.35 * i,
+            alpha=0.85,
+            marker=style["marker"] or "x",
+            markersize=4,
+            markevery=(i * every // max(len(curves), 1), every),
+            label=_label(entry, method),
+        )
     ax.set_xlabel("sweep (colored Gauss-Seidel)")
     ax.set_ylabel("max violation")
     ax.set_title("coupled random system", fontsize=9)
@@ -126,9 +154,14 @@ def entry_figure(entry: Entry, tolerance: float | None = None, dpi: int = 80) ->
             if axis.get_scale() == "log":
                 axis.set_major_formatter(FuncFormatter(_decade))
                 axis.set_minor_locator(NullLocator())
-    fig.suptitle(printable(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference') or '—'}"),
-                 fontsize=10, **PLAIN_TEXT)  # names and labels are text, never math markup
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.15, top=0.80, wspace=0.28)  # not tight_layout: faster (docs/performance.md)
+    fig.suptitle(
+        printable(f"{entry['name']} {entry['dim']}D — reference: {entry.get('reference') or '—'}"),
+        fontsize=10,
+        **PLAIN_TEXT,
+    )  # names and labels are text, never math markup
+    fig.subplots_adjust(
+        left=0.06, right=0.99, bottom=0.15, top=0.80, wspace=0.28
+    )  # not tight_layout: faster (docs/performance.md)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

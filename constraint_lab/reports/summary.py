@@ -12,23 +12,24 @@ def headers() -> tuple[str, ...]:
     the reference of an untraceable constraint); best step and µs per gradient of central
     differences; observed order of forward/central; iterations of the isolated projection
     with central differences and with the reference gradient."""
-    return ("constraint", "dim", "reference", *METHODS.fd, "best step", "order f/c", "iters FD/exact",
-            "µs/grad")
+    return ("constraint", "dim", "reference", *METHODS.fd, "best step", "order f/c", "iters FD/exact", "µs/grad")
 
 
 COLUMN_HELP: dict[str, str] = {
     "reference": "what the errors are measured against: symbolic (the exact sympy gradient in 40-digit "
-                 "mpmath), or the best finite difference (FD) of an untraceable constraint, whose own "
-                 "column then reads (ref)",
-    **{m: "median relative gradient error ||g - g_ref|| / ||g_ref|| of each finite-difference "
-          "method at its default step" for m in METHODS.fd},
+    "mpmath), or the best finite difference (FD) of an untraceable constraint, whose own "
+    "column then reads (ref)",
+    **{
+        m: "median relative gradient error ||g - g_ref|| / ||g_ref|| of each finite-difference "
+        "method at its default step"
+        for m in METHODS.fd
+    },
     "best step": "the relative step (h / configuration size) with the smallest central error in the sweep",
     "order f/c": "observed order of the error against the step, forward / central (theory: 1 / 2)",
     "iters FD/exact": "iterations of an isolated projection from perturbed poses to tolerance, with "
-                      "central differences / with the reference gradient",
+    "central differences / with the reference gradient",
     "µs/grad": "microseconds per central-difference gradient of one configuration",
-    "coupled rate": "linear convergence rate of a coupled random system (violation ratio per sweep; "
-                    "smaller is faster)",
+    "coupled rate": "linear convergence rate of a coupled random system (violation ratio per sweep; smaller is faster)",
 }
 """What each column means, for the legend under the terminal and Markdown tables and the
 ``title`` of each HTML header cell (``docs/report.md`` defines every metric)."""
@@ -68,11 +69,15 @@ def summary_row(entry: Entry) -> list[str]:
     conv = entry["convergence"]
     central = g.get(DEFAULT_METHOD, {})
     exact = entry.get("reference_method")
-    iters = f"{fmt_iterations(conv.get(DEFAULT_METHOD, {}).get('iterations'))}/" \
-            f"{fmt_iterations(conv.get(exact, {}).get('iterations')) if exact else '-'}"
+    iters = (
+        f"{fmt_iterations(conv.get(DEFAULT_METHOD, {}).get('iterations'))}/"
+        f"{fmt_iterations(conv.get(exact, {}).get('iterations')) if exact else '-'}"
+    )
     us = central.get("seconds_per_gradient")
     return [
-        entry["name"], str(entry["dim"]), short_reference(entry),
+        entry["name"],
+        str(entry["dim"]),
+        short_reference(entry),
         *("(ref)" if m == exact else fmt_sci(g.get(m, {}).get("median_error")) for m in METHODS.fd),
         fmt_sci(central.get("best_step")),
         f"{fmt_fixed(g.get('forward', {}).get('order'))}/{fmt_fixed(central.get('order'))}",
@@ -86,8 +91,10 @@ def settings_line(doc: Document) -> str:
     then the backend of the coupled run when it is not numpy (``· coupled on warp (cpu)``)."""
     s = doc["settings"]
     dims = "declared dims" if s["dims"] is None else "dims " + "/".join(map(str, s["dims"]))
-    return (f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
-            + backend_note(s, " · "))
+    return (
+        f"constraint_lab {doc['constraint_lab']} · {s['samples']} samples · seed {s['seed']} · {dims}"
+        + backend_note(s, " · ")
+    )
 
 
 def backend_note(settings: dict, sep: str) -> str:
@@ -112,8 +119,11 @@ def notes(doc: Document) -> list[tuple[str, str]]:
     return out
 
 
-SINGULAR_KINDS = {"coincident": "where two points coincide", "near-collinear": "at collinear points",
-                  "near-flat": "at coplanar points"}
+SINGULAR_KINDS = {
+    "coincident": "where two points coincide",
+    "near-collinear": "at collinear points",
+    "near-flat": "at coplanar points",
+}
 
 
 def singularity_note(doc: Document) -> str | None:
@@ -131,9 +141,11 @@ def singularity_note(doc: Document) -> str | None:
     if not by_kind:
         return None
     where = "; ".join(f"{SINGULAR_KINDS.get(k, k)}: {', '.join(v)}" for k, v in by_kind.items())
-    return (f"expected singularities (not problems): {where} -- there the exact gradient is "
-            "undefined, or changes on a scale far below any finite-difference step, so finite "
-            "differences are inaccurate close to those poses, as theory says")
+    return (
+        f"expected singularities (not problems): {where} -- there the exact gradient is "
+        "undefined, or changes on a scale far below any finite-difference step, so finite "
+        "differences are inaccurate close to those poses, as theory says"
+    )
 
 
 def solver_cost_lines(doc: Document) -> list[str]:
@@ -154,8 +166,7 @@ def solver_cost_lines(doc: Document) -> list[str]:
         return []
     lines = []
     for e in doc["constraints"]:
-        cost = {m: c.get("solver_seconds_per_constraint_iteration")
-                for m, c in (e.get("convergence") or {}).items()}
+        cost = {m: c.get("solver_seconds_per_constraint_iteration") for m, c in (e.get("convergence") or {}).items()}
         cost = {m: v for m, v in cost.items() if v is not None}
         if e.get("status") != "ok" or not cost:
             continue
@@ -175,8 +186,10 @@ def verdict(doc: Document) -> str:
     entries = doc["constraints"]
     failed = sum(e["status"] != "ok" for e in entries)
     warned = sum(len(e["warnings"]) for e in entries if e["status"] == "ok")
-    return (f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {failed} failed, "
-            f"{warned} warning{'' if warned == 1 else 's'}")
+    return (
+        f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, {failed} failed, "
+        f"{warned} warning{'' if warned == 1 else 's'}"
+    )
 
 
 def closing_sections(doc: Document, *, notes_head: str, note, paragraph, item, list_gap: str = "") -> list[str]:

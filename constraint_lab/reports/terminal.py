@@ -6,8 +6,8 @@ import sys
 from typing import TextIO
 
 from ..harness.schema import Document
-from .formatting import render_table
 from ..text import printable
+from .formatting import render_table
 from .summary import REPORT_DOC, backend_note, closing_sections, headers, legend_lines, summary_row
 
 
@@ -15,13 +15,20 @@ def render(doc: Document) -> str:
     """Header line, the summary table (median relative errors), notes and a verdict."""
     s = doc["settings"]
     dims = "declared" if s["dims"] is None else "/".join(map(str, s["dims"]))
-    out = [f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
-           f"dims {dims}{backend_note(s, ', ')}; median relative gradient error per method\n\n"]
+    out = [
+        f"constraint_lab {doc['constraint_lab']} report: {s['samples']} samples, seed {s['seed']}, "
+        f"dims {dims}{backend_note(s, ', ')}; median relative gradient error per method\n\n"
+    ]
     out.append(render_table(headers(), [summary_row(e) for e in doc["constraints"]]))
     out.append("\n" + "".join(f"  {line}\n" for line in legend_lines(headers()[2:])))
     out.append(f"  (every metric is defined in {REPORT_DOC})\n")
-    out += closing_sections(doc, notes_head="\n", note=lambda label, msg: f"{printable(label)}: {printable(msg)}\n",
-                            paragraph=str, item=lambda line: f"  {printable(line)}\n")
+    out += closing_sections(
+        doc,
+        notes_head="\n",
+        note=lambda label, msg: f"{printable(label)}: {printable(msg)}\n",
+        paragraph=str,
+        item=lambda line: f"  {printable(line)}\n",
+    )
     return "".join(out)
 
 

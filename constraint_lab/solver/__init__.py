@@ -10,5 +10,16 @@ from .scene import ConstraintGroup, Scene
 from .schemes import SCHEMES, Plan, Scheme
 from .solver import Solver
 
-__all__ = ["BACKENDS", "Backend", "Block", "ConstraintGroup", "NumpyBackend", "NumpyKernel", "Plan",
-           "SCHEMES", "Scene", "Scheme", "Solver"]
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "Block",
+    "ConstraintGroup",
+    "NumpyBackend",
+    "NumpyKernel",
+    "Plan",
+    "SCHEMES",
+    "Scene",
+    "Scheme",
+    "Solver",
+]

@@ -103,8 +103,18 @@ class Backend:
             history.append(self.residual(x))
         return history
 
-    def step(self, x: np.ndarray, v: np.ndarray, inv_mass: np.ndarray, *, h: float, substeps: int,
-             iterations: int, gravity: np.ndarray, damping: float) -> None:
+    def step(
+        self,
+        x: np.ndarray,
+        v: np.ndarray,
+        inv_mass: np.ndarray,
+        *,
+        h: float,
+        substeps: int,
+        iterations: int,
+        gravity: np.ndarray,
+        damping: float,
+    ) -> None:
         """``substeps`` XPBD substeps of length ``h`` (the loop of :mod:`.solver`)."""
         movable = (inv_mass > 0)[:, None]
         kick = np.where(movable, gravity * h, 0.0)
@@ -180,7 +190,9 @@ def backend_class(name: Any) -> type[Backend]:
         try:
             entry = getattr(importlib.import_module(module), attr)
         except ImportError as exc:
-            raise SceneError(f"solver backend {name!r} could not be loaded ({exc}); is its optional "
-                             f"dependency installed? (pip install 'constraint-lab[{name}]')") from None
+            raise SceneError(
+                f"solver backend {name!r} could not be loaded ({exc}); is its optional "
+                f"dependency installed? (pip install 'constraint-lab[{name}]')"
+            ) from None
         BACKENDS[name] = entry
     return entry

@@ -64,15 +64,15 @@ class Block:
     """
 
     constraint: Constraint
-    particles: np.ndarray                 # (k, arity) intp, no repeats inside the block
-    params: dict[str, np.ndarray]         # name -> (k, *shape)
-    compliance: np.ndarray                # (k,)
-    lam: np.ndarray                       # (k, rows) view
+    particles: np.ndarray  # (k, arity) intp, no repeats inside the block
+    params: dict[str, np.ndarray]  # name -> (k, *shape)
+    compliance: np.ndarray  # (k,)
+    lam: np.ndarray  # (k, rows) view
     d: int
     elem: np.ndarray = field(init=False)  # (arity * d, k) flat element indices into x
-    wT: np.ndarray | None = None          # (arity * d, k) inverse mass per coordinate
-    at: np.ndarray | None = None          # (k,) alpha / dt^2, None when every alpha is 0
-    scale: np.ndarray | None = None       # (k,) Jacobi under-relaxation, None for 1
+    wT: np.ndarray | None = None  # (arity * d, k) inverse mass per coordinate
+    at: np.ndarray | None = None  # (k,) alpha / dt^2, None when every alpha is 0
+    scale: np.ndarray | None = None  # (k,) Jacobi under-relaxation, None for 1
     rank_checked: bool = field(default=False, init=False)  # J W J^T rank warned about once
 
     def __post_init__(self) -> None:
@@ -99,9 +99,7 @@ class Block:
 def element_indices(particles: np.ndarray, d: int) -> np.ndarray:
     """``(arity * d, k)`` indices into ``x.reshape(-1)`` of every coordinate of every instance."""
     k, arity = particles.shape
-    return np.ascontiguousarray(
-        (particles.T[:, None, :] * d + np.arange(d)[None, :, None]).reshape(arity * d, k)
-    )
+    return np.ascontiguousarray((particles.T[:, None, :] * d + np.arange(d)[None, :, None]).reshape(arity * d, k))
 
 
 class NumpyKernel:
@@ -134,9 +132,15 @@ class NumpyKernel:
         return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality")
 
 
-def xpbd_update(C: np.ndarray, G: np.ndarray, wT: np.ndarray, lam: np.ndarray,
-                at: np.ndarray | None = None, scale: np.ndarray | None = None,
-                inequality: bool = False) -> np.ndarray:
+def xpbd_update(
+    C: np.ndarray,
+    G: np.ndarray,
+    wT: np.ndarray,
+    lam: np.ndarray,
+    at: np.ndarray | None = None,
+    scale: np.ndarray | None = None,
+    inequality: bool = False,
+) -> np.ndarray:
     """The XPBD correction of ``k`` independent instances from their values and gradients:
     steps 2 and 3 of the module docstring and the degenerate-instance rule.
 
@@ -154,13 +158,20 @@ def xpbd_update(C: np.ndarray, G: np.ndarray, wT: np.ndarray, lam: np.ndarray,
     return dx.reshape(C.shape[0], -1).T
 
 
-def _scalar_correction(C: np.ndarray, G: np.ndarray, wT: np.ndarray, at: np.ndarray | None,
-                       lam: np.ndarray, scale: np.ndarray | None, inequality: bool) -> np.ndarray:
+def _scalar_correction(
+    C: np.ndarray,
+    G: np.ndarray,
+    wT: np.ndarray,
+    at: np.ndarray | None,
+    lam: np.ndarray,
+    scale: np.ndarray | None,
+    inequality: bool,
+) -> np.ndarray:
     k = C.shape[0]
     g = np.ascontiguousarray(G.reshape(k, -1).T)  # (arity * d, k)
-    with np.errstate(all="ignore"):              # inf * 0 in a pinned slot: masked below
-        wg = wT * g                              # W grad C
-        wg2 = np.einsum("jk,jk->k", wg, g)       # grad C^T W grad C
+    with np.errstate(all="ignore"):  # inf * 0 in a pinned slot: masked below
+        wg = wT * g  # W grad C
+        wg2 = np.einsum("jk,jk->k", wg, g)  # grad C^T W grad C
         if at is None:
             dlam = -C / wg2
         else:
@@ -176,7 +187,7 @@ def _scalar_correction(C: np.ndarray, G: np.ndarray, wT: np.ndarray, at: np.ndar
     if scale is not None:
         dlam *= scale
     with np.errstate(all="ignore"):
-        wg *= dlam                               # the corrections W grad C dlam
+        wg *= dlam  # the corrections W grad C dlam
     if not np.isfinite(wg).all():  # a finite but astronomically large step overflowed: skip it
         bad = ~np.isfinite(wg).all(axis=0)
         dlam[bad] = 0.0
@@ -185,12 +196,19 @@ def _scalar_correction(C: np.ndarray, G: np.ndarray, wT: np.ndarray, at: np.ndar
     return wg
 
 
-def _vector_correction(C: np.ndarray, G: np.ndarray, w: np.ndarray, at: np.ndarray | None,
-                       lam: np.ndarray, scale: np.ndarray | None, inequality: bool) -> np.ndarray:
+def _vector_correction(
+    C: np.ndarray,
+    G: np.ndarray,
+    w: np.ndarray,
+    at: np.ndarray | None,
+    lam: np.ndarray,
+    scale: np.ndarray | None,
+    inequality: bool,
+) -> np.ndarray:
     k, rows = C.shape
     with np.errstate(all="ignore"):
-        WG = G * w[:, None, :, None]             # (k, rows, arity, d)
-        A = np.einsum("krad,ksad->krs", WG, G)   # J W J^T, (k, rows, rows)
+        WG = G * w[:, None, :, None]  # (k, rows, arity, d)
+        A = np.einsum("krad,ksad->krs", WG, G)  # J W J^T, (k, rows, rows)
         rhs = -C if at is None else -C - at[:, None] * lam
         eye = np.eye(rows)
         if inequality:

@@ -16,8 +16,7 @@ RANK_RTOL = 1e-10
 """An eigenvalue of ``J W J^T`` at or below this times its largest counts as zero."""
 
 
-def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
-                rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.ndarray]:
+def block_ranks(G: np.ndarray, w: np.ndarray | None = None, rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.ndarray]:
     """``(rank, measurable)`` per instance of ``J W J^T``.
 
     ``G`` is the gradient ``(k, rows, arity, d)``, ``w`` the inverse masses ``(k, arity)``
@@ -42,18 +41,21 @@ def block_ranks(G: np.ndarray, w: np.ndarray | None = None,
     return rank, measurable
 
 
-def rank_message(name: str, rows: int, rank: np.ndarray, measurable: np.ndarray, where: str,
-                 noun: str = "configurations") -> str | None:
+def rank_message(
+    name: str, rows: int, rank: np.ndarray, measurable: np.ndarray, where: str, noun: str = "configurations"
+) -> str | None:
     """The warning sentence when some measurable instances are rank-deficient, else None."""
     bad = measurable & (rank < rows)
     if not bad.any():
         return None
     r = int(np.min(rank[bad]))
-    return (f"constraint '{name}' {where}: its {rows} rows have rank {r} at {int(bad.sum())} of "
-            f"{int(measurable.sum())} {noun} (J W J^T is singular): the solver cannot solve "
-            "for their multipliers and skips them, so they do not move; make the rows independent "
-            "-- fewer rows (e.g. only the components orthogonal to a line) or a scalar form (e.g. "
-            "the squared distance), or pin fewer of its particles")
+    return (
+        f"constraint '{name}' {where}: its {rows} rows have rank {r} at {int(bad.sum())} of "
+        f"{int(measurable.sum())} {noun} (J W J^T is singular): the solver cannot solve "
+        "for their multipliers and skips them, so they do not move; make the rows independent "
+        "-- fewer rows (e.g. only the components orthogonal to a line) or a scalar form (e.g. "
+        "the squared distance), or pin fewer of its particles"
+    )
 
 
 def warn_if_rank_deficient(name: str, G: np.ndarray, w: np.ndarray) -> None:
@@ -64,7 +66,8 @@ def warn_if_rank_deficient(name: str, G: np.ndarray, w: np.ndarray) -> None:
 
     from ..errors import RankDeficientWarning, user_stacklevel
 
-    message = rank_message(name, G.shape[1], *block_ranks(G, w), noun="instances",
-                           where=f"(a block of {len(G)} instance(s) in the solver)")
+    message = rank_message(
+        name, G.shape[1], *block_ranks(G, w), noun="instances", where=f"(a block of {len(G)} instance(s) in the solver)"
+    )
     if message:
         warnings.warn(RankDeficientWarning(message), stacklevel=user_stacklevel())

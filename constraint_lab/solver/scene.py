@@ -28,7 +28,7 @@ array([5., 5.])
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -44,8 +44,8 @@ class ConstraintGroup:
     """The instances added by one :meth:`Scene.add` call (validated, per-instance arrays)."""
 
     constraint: Constraint
-    indices: np.ndarray                  # (k, arity) intp
-    compliance: np.ndarray               # (k,) float64, >= 0
+    indices: np.ndarray  # (k, arity) intp
+    compliance: np.ndarray  # (k,) float64, >= 0
     params: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (k, *shape)
 
     def __len__(self) -> int:
@@ -64,6 +64,7 @@ class ConstraintGroup:
 
 # The one definition of a violation; the scene, the solver's residual, its plan and the
 # reports all measure through these three functions.
+
 
 def violation_of(kind: str, C: np.ndarray) -> np.ndarray:
     """How far values ``C`` of one constraint kind are from satisfied, entry by entry:
@@ -190,9 +191,7 @@ class Scene:
         new :class:`ConstraintGroup`; raises :class:`~constraint_lab.SceneError` (a ``ValueError``) saying what is wrong.
         """
         if not isinstance(constraint, Constraint):
-            raise SceneError(
-                f"Scene.add needs a constraint made by @cl.constraint, got {type(constraint).__name__}"
-            )
+            raise SceneError(f"Scene.add needs a constraint made by @cl.constraint, got {type(constraint).__name__}")
         name = constraint.name
         idx = self._check_indices(constraint, indices)
         k = idx.shape[0]
@@ -236,9 +235,7 @@ class Scene:
             )
         if idx.size and (idx.min() < 0 or idx.max() >= self.n):
             bad = int(idx[(idx < 0) | (idx >= self.n)][0])
-            raise SceneError(
-                f"constraint '{c.name}': index {bad} is out of range for a scene of {self.n} particle(s)"
-            )
+            raise SceneError(f"constraint '{c.name}': index {bad} is out of range for a scene of {self.n} particle(s)")
         if c.arity > 1 and idx.size:
             s = np.sort(idx, axis=1)
             dup = np.any(s[:, 1:] == s[:, :-1], axis=1)

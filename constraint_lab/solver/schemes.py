@@ -72,10 +72,10 @@ class Batch:
     """
 
     constraint: Constraint
-    groups: list[tuple[int, int, int]]    # (scene group id, start, stop) in batch order
-    indices: np.ndarray                   # (K, arity)
-    params: dict[str, np.ndarray]         # name -> (K, *shape)
-    compliance: np.ndarray                # (K,)
+    groups: list[tuple[int, int, int]]  # (scene group id, start, stop) in batch order
+    indices: np.ndarray  # (K, arity)
+    params: dict[str, np.ndarray]  # name -> (K, *shape)
+    compliance: np.ndarray  # (K,)
     order: np.ndarray = field(default=None)
     lam: np.ndarray = field(default=None)
     blocks: list[Block] = field(default_factory=list)
@@ -118,22 +118,26 @@ class Batch:
         self.lam = np.zeros((self.order.size, self.constraint.rows_for(d)))
         elem = element_indices(self.indices, d)
         self.chunks = [
-            (np.ascontiguousarray(elem[:, at:at + RESIDUAL_CHUNK]),
-             {p: v[at:at + RESIDUAL_CHUNK] for p, v in self.params.items()})
+            (
+                np.ascontiguousarray(elem[:, at : at + RESIDUAL_CHUNK]),
+                {p: v[at : at + RESIDUAL_CHUNK] for p, v in self.params.items()},
+            )
             for at in range(0, len(self.indices), RESIDUAL_CHUNK)
         ]
         self.blocks, at = [], 0
         for ids in parts:
-            self.blocks.append(Block(
-                self.constraint,
-                np.ascontiguousarray(self.indices[ids]),
-                # read-only (once per plan): an error function that edits a param in place
-                # (rest += 1e-3) is an error, not a solve that drifts step after step
-                {name: read_only(np.ascontiguousarray(v[ids])) for name, v in self.params.items()},
-                self.compliance[ids],
-                self.lam[at:at + ids.size],
-                d,
-            ))
+            self.blocks.append(
+                Block(
+                    self.constraint,
+                    np.ascontiguousarray(self.indices[ids]),
+                    # read-only (once per plan): an error function that edits a param in place
+                    # (rest += 1e-3) is an error, not a solve that drifts step after step
+                    {name: read_only(np.ascontiguousarray(v[ids])) for name, v in self.params.items()},
+                    self.compliance[ids],
+                    self.lam[at : at + ids.size],
+                    d,
+                )
+            )
             at += ids.size
 
 
@@ -254,8 +258,7 @@ class Jacobi(Scheme):
         return [np.arange(len(batch.indices))]
 
     def prepare(self, plan: "Plan") -> None:
-        every = (np.concatenate([b.indices.reshape(-1) for b in plan.batches]) if plan.batches
-                 else np.zeros(0, int))
+        every = np.concatenate([b.indices.reshape(-1) for b in plan.batches]) if plan.batches else np.zeros(0, int)
         self.touching = np.bincount(every, minlength=plan.n).astype(float)
         self.accumulator = np.zeros(plan.n * plan.d)
 

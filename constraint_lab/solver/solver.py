@@ -53,8 +53,10 @@ leave floating-point range and a single step could write inf into the positions.
 def _time_step(dt: Any, substeps: int) -> float:
     dt = number("solver dt", dt, low=0.0, low_open=True)
     if not DT_RANGE[0] <= dt / substeps <= DT_RANGE[1]:
-        raise SceneError(f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
-                         f"seconds, got dt={dt!r} with {substeps} substep(s)")
+        raise SceneError(
+            f"solver dt must give substeps between {DT_RANGE[0]:g} and {DT_RANGE[1]:g} "
+            f"seconds, got dt={dt!r} with {substeps} substep(s)"
+        )
     return dt
 
 
@@ -133,7 +135,7 @@ class Solver:
         self.device = self._backend_class.check_device(device)
         self._plan: Plan | None = None
         self._backend: Backend | None = None
-        self.backend  # build now: bad topologies and untraceable constraints fail here
+        self.backend  # noqa: B018 -- build now: bad topologies and untraceable constraints fail here
 
     # ----------------------------------------------------------------- plan
 
@@ -146,8 +148,7 @@ class Solver:
                 for g in self.scene.groups:
                     g.constraint.symbolic(self.scene.dim)  # raises NotTraceable with the reason
             plan = Plan(self.scene, self._make_scheme())
-            self._backend = self._backend_class(plan, gradient=self.gradient, step=self.step_size,
-                                                device=self.device)
+            self._backend = self._backend_class(plan, gradient=self.gradient, step=self.step_size, device=self.device)
             self._plan = plan
         return self._backend
 
@@ -189,24 +190,35 @@ class Solver:
         h = dt / self.substeps
         with _all_or_nothing(scene):
             with np.errstate(over="ignore", invalid="ignore"):  # checked just below, once per step
-                backend.step(scene.positions, scene.velocities, scene.inv_mass, h=h,
-                             substeps=self.substeps, iterations=self.iterations,
-                             gravity=self.gravity, damping=self.damping)
+                backend.step(
+                    scene.positions,
+                    scene.velocities,
+                    scene.inv_mass,
+                    h=h,
+                    substeps=self.substeps,
+                    iterations=self.iterations,
+                    gravity=self.gravity,
+                    damping=self.damping,
+                )
             positions_ok = bool(np.all(np.isfinite(scene.positions)))
             if positions_ok and not np.all(np.isfinite(scene.velocities)):
                 # the corrections of the last substep divided by a tiny h: a larger one helps
                 raise ValueError(
                     f"solver step overflowed: the velocities (the corrections divided by h = "
                     f"{h:.3g} s) left floating-point range; the scene was restored; use a larger "
-                    "dt or fewer substeps")
+                    "dt or fewer substeps"
+                )
             if not positions_ok:
                 # gravity * h**2 or v * h beyond floating-point range: refuse the step (the
                 # scene is restored) rather than write inf into the positions
                 raise ValueError(
                     f"solver step overflowed: the prediction left floating-point range (gravity "
                     f"up to {float(np.max(np.abs(self.gravity), initial=0.0)):.3g} with h = {h:.3g} s); the "
-                    "scene was restored; use a smaller dt or gravity")
+                    "scene was restored; use a smaller dt or gravity"
+                )
 
     def __repr__(self) -> str:
-        return (f"<Solver scheme={self.scheme} gradient={self.gradient} iterations={self.iterations} "
-                f"substeps={self.substeps} backend={self.backend_name}>")
+        return (
+            f"<Solver scheme={self.scheme} gradient={self.gradient} iterations={self.iterations} "
+            f"substeps={self.substeps} backend={self.backend_name}>"
+        )

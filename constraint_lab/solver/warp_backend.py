@@ -60,15 +60,14 @@ import numpy as np
 
 from ..codegen.printing import tree_sum
 from ..errors import NotTraceable, SceneError
-from ..gradients import EXACT_METHOD, METHODS
-from ..gradients import quotients
+from ..gradients import EXACT_METHOD, METHODS, quotients
 from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
 from ..gradients.steps import EPS, relative_step
+from . import warp_lanes
 from .backends import Backend
 from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
 from .kernel import DEGENERATE
 from .schemes import Plan, Scheme
-from . import warp_lanes
 
 __all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
 
@@ -78,9 +77,11 @@ __all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
 _COMBINE = {
     quotients.forward: ["g[r * N + j] = quotient(v0[r], f0[r], y0 - xj)"],
     quotients.central: ["g[r * N + j] = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))"],
-    quotients.richardson: ["full = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))",
-                   "half = quotient(v2[r], v3[r], (y2 - xj) - (y3 - xj))",
-                   "g[r * N + j] = (wp.float64(4.0) * half - full) / wp.float64(3.0)"],
+    quotients.richardson: [
+        "full = quotient(v0[r], v1[r], (y0 - xj) - (y1 - xj))",
+        "half = quotient(v2[r], v3[r], (y2 - xj) - (y3 - xj))",
+        "g[r * N + j] = (wp.float64(4.0) * half - full) / wp.float64(3.0)",
+    ],
 }
 
 
@@ -100,16 +101,18 @@ def _extrapolated_combine() -> list[str]:
     lines += [f"s = {scale}", f"best = d{m - 1}", "best_err = wp.float64(wp.inf)"]
     prev = [f"d{i}" for i in range(m)]
     for level in range(1, m):
-        r = 4.0 ** level
+        r = 4.0**level
         cur = []
         for i in range(1, len(prev)):
             name = f"e{level}_{i - 1}"
-            lines += [f"{name} = (wp.float64({r!r}) * {prev[i]} - {prev[i - 1]}) / wp.float64({r - 1.0!r})",
-                      f"err = wp.max(wp.abs({name} - {prev[i]}), wp.abs({name} - {prev[i - 1]}))"
-                      f" + wp.float64({ROUNDING_ULPS * EPS!r}) * s / wp.abs({step[i - 1 + level]})",
-                      "better = err < best_err",
-                      f"best = wp.where(better, {name}, best)",
-                      "best_err = wp.where(better, err, best_err)"]
+            lines += [
+                f"{name} = (wp.float64({r!r}) * {prev[i]} - {prev[i - 1]}) / wp.float64({r - 1.0!r})",
+                f"err = wp.max(wp.abs({name} - {prev[i]}), wp.abs({name} - {prev[i - 1]}))"
+                f" + wp.float64({ROUNDING_ULPS * EPS!r}) * s / wp.abs({step[i - 1 + level]})",
+                "better = err < best_err",
+                f"best = wp.where(better, {name}, best)",
+                "best_err = wp.where(better, err, best_err)",
+            ]
             cur.append(name)
         prev = cur
     return lines + ["g[r * N + j] = best"]
@@ -133,8 +136,10 @@ def warp_module():
     try:
         import warp as wp
     except ImportError as exc:
-        raise SceneError(f"solver backend 'warp' needs NVIDIA Warp, which is not importable ({exc}); "
-                         "pip install 'constraint-lab[warp]' (or warp-lang)") from None
+        raise SceneError(
+            f"solver backend 'warp' needs NVIDIA Warp, which is not importable ({exc}); "
+            "pip install 'constraint-lab[warp]' (or warp-lang)"
+        ) from None
     if not getattr(wp, "_constraint_lab_quiet", False):
         if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
             wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
@@ -196,7 +201,8 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
     f64 = "wp.float64"
     zero, one = f"{f64}(0.0)", f"{f64}(1.0)"
     src += [
-        "", "",
+        "",
+        "",
         "@wp.func",
         "def is_finite(v: wp.float64):",
         "    # v - v is 0 for every finite v and NaN for inf and NaN.  Not wp.isfinite: on the",
@@ -220,16 +226,19 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
         for a in range(arity):
             # numpy adds each point's dot(centred, centred) whole: sq + (c0^2 + c1^2 + c2^2),
             # not ((sq + c0^2) + c1^2) + c2^2, which rounds differently (an ulp of the step)
-            ls.append("    sq = sq + " + "({})".format(" + ".join(
-                f"(x[{a * d + c}] - x[{c}] - m{c}) * (x[{a * d + c}] - x[{c}] - m{c})" for c in range(d))))
+            ls.append(
+                "    sq = sq + "
+                + "({})".format(
+                    " + ".join(f"(x[{a * d + c}] - x[{c}] - m{c}) * (x[{a * d + c}] - x[{c}] - m{c})" for c in range(d))
+                )
+            )
         ls.append(f"    scale = wp.sqrt(sq / {f64}({float(arity)!r}))")
-    ls += [f"    if not (scale > {zero} and is_finite(scale)):",
-           f"        scale = {one}",
-           "    return scale"]
+    ls += [f"    if not (scale > {zero} and is_finite(scale)):", f"        scale = {one}", "    return scale"]
     src += ls
 
     src += [
-        "", "",
+        "",
+        "",
         "@wp.func",
         "def quotient(f1: wp.float64, f0: wp.float64, step: wp.float64):",
         "    # gradients.finite._quotient: rounding noise is no slope; no step taken is NaN",
@@ -240,34 +249,45 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
         f"    if step == {zero}:",
         f"        q = {zero} / {zero}",
         "    return q",
-        "", "",
+        "",
+        "",
         "@wp.func",
         f"def shifted(y: {F}_x, j: int, v: wp.float64):",
         "    z = y",
         "    z[j] = v",
         "    return z",
-        "", "",
+        "",
+        "",
     ]
     # --- finite differences, one function per method; every loop has a constant trip count
     # (unrolled by Warp: vector indices become constants and the vectors live in registers)
     for method in FD_KERNELS:
         fd = _fd_spec(method)
         offsets = fd["offsets"]
-        src += ["", "", "@wp.func",
-                f"def fd_{method}(x: {F}_x, p: {F}_p, f0: {F}_c, rel: wp.float64):",
-                f"    # gradients.finite, {method}: the step is relative to the length scale and",
-                "    # the divisor is the step actually taken, (x + o h) - x",
-                "    h = rel * length_scale(x)",
-                *(["    # binary_step: a power of two (np.exp2(np.round(np.log2(h))); rint rounds",
-                   "    # halves to even like np.round), so x +- h/2^i are exact",
-                   f"    h = wp.pow({f64}(2.0), wp.rint(wp.log2(h)))"] if fd["binary_step"] else []),
-                f"    g = {F}_grad()",
-                "    for j in range(N):",
-                "        xj = x[j]"]
+        src += [
+            "",
+            "",
+            "@wp.func",
+            f"def fd_{method}(x: {F}_x, p: {F}_p, f0: {F}_c, rel: wp.float64):",
+            f"    # gradients.finite, {method}: the step is relative to the length scale and",
+            "    # the divisor is the step actually taken, (x + o h) - x",
+            "    h = rel * length_scale(x)",
+            *(
+                [
+                    "    # binary_step: a power of two (np.exp2(np.round(np.log2(h))); rint rounds",
+                    "    # halves to even like np.round), so x +- h/2^i are exact",
+                    f"    h = wp.pow({f64}(2.0), wp.rint(wp.log2(h)))",
+                ]
+                if fd["binary_step"]
+                else []
+            ),
+            f"    g = {F}_grad()",
+            "    for j in range(N):",
+            "        xj = x[j]",
+        ]
         for k, o in enumerate(offsets):
             shift = "h" if o == 1.0 else f"({f64}({o!r}) * h)"
-            src += [f"        y{k} = xj + {shift}",
-                    f"        v{k} = {F}_value(shifted(x, j, y{k}), p)"]
+            src += [f"        y{k} = xj + {shift}", f"        v{k} = {F}_value(shifted(x, j, y{k}), p)"]
         src.append("        for r in range(ROWS):")
         src += ["            " + line for line in fd["combine"]]
         src.append("    return g")
@@ -275,15 +295,20 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
     def overflow_check(no_dlam: str) -> list[str]:
         # a finite but astronomically large step overflowed: skip it (x - x is 0 for every
         # finite x, NaN for inf and NaN, so one test covers all coordinates)
-        return [f"    probe = {tree_sum([f'(dx[{j}] - dx[{j}])' for j in range(n)])}",
-                "    if not is_finite(probe):",
-                f"        dlam = {no_dlam}",
-                f"        dx = {F}_x()"]
+        return [
+            f"    probe = {tree_sum([f'(dx[{j}] - dx[{j}])' for j in range(n)])}",
+            "    if not is_finite(probe):",
+            f"        dlam = {no_dlam}",
+            f"        dx = {F}_x()",
+        ]
 
     # --- the XPBD correction: kernel.xpbd_update for one instance
-    src += ["", "", "@wp.func",
-            f"def correction(C: {F}_c, G: {F}_grad, w: {F}_w, lam: {F}_c, at: wp.float64, "
-            "scale: wp.float64):"]
+    src += [
+        "",
+        "",
+        "@wp.func",
+        f"def correction(C: {F}_c, G: {F}_grad, w: {F}_w, lam: {F}_c, at: wp.float64, scale: wp.float64):",
+    ]
     if rows == 1:
         src += [
             f"    wg = {F}_x()",
@@ -312,7 +337,7 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             "    for r in range(ROWS):",
             "        for j in range(N):",
             "            WG[r * N + j] = G[r * N + j] * w[j // D]",
-            f"    A = cl_m()",
+            "    A = cl_m()",
             "    for r in range(ROWS):",
             "        for s in range(ROWS):",
             f"            acc = {zero}",
@@ -394,8 +419,7 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             "            dlam[kk] = acc / LU[kk, kk]",
         ]
         if inequality:
-            src += ["    for r in range(ROWS):",
-                    f"        dlam[r] = wp.max(lam[r] + dlam[r], {zero}) - lam[r]"]
+            src += ["    for r in range(ROWS):", f"        dlam[r] = wp.max(lam[r] + dlam[r], {zero}) - lam[r]"]
         src += [
             "    for r in range(ROWS):",
             "        if not is_finite(dlam[r]):",
@@ -419,54 +443,66 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
     # and an int task counter (its "linear contiguous" path), which LLVM optimizes far better
     # than the general strided loop a single 2D array argument forces, and one access per
     # vector carries one bounds wrap instead of one per component (docs/performance.md).
-    arrays = (f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
-              f"prm: wp.array(dtype={F}_p), comp: wp.array(dtype=wp.float64), "
-              f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
-              "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int")
+    arrays = (
+        f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), comp: wp.array(dtype=wp.float64), "
+        f"lam: wp.array(dtype={F}_c), scale: wp.array(dtype=wp.float64), "
+        "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int"
+    )
     # Per gradient method two kernels: one block (a CUDA color, or Jacobi's all-at-once) and
     # the walk (a CPU thread's spans; CUDA's serial Gauss-Seidel).  Each holds only its own
     # method's code; all live in this one module (one compile per constraint and dimension).
     src += ["", "", "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})"]
-    src += [STEP_FUNCTIONS, "", "",
-            "@wp.func",
-            f"def violation_of(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
-            f"prm: wp.array(dtype={F}_p), i: int):",
-            "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
-            "    # non-finite instance is left out (-1)",
-            f"    x = {F}_x()",
-            "    q = idx[i]",
-            "    for a in range(ARITY):",
-            "        pa = pos[q[a]]",
-            "        for c in range(D):",
-            "            x[a * D + c] = pa[c]",
-            "    p = prm[i]",
-            f"    C = {F}_value(x, p)",
-            f"    v = {zero}",
-            "    for r in range(ROWS):",
-            (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
-            "        if not is_finite(C[r]):",
-            f"            return {f64}(-1.0)",
-            "        v = wp.max(v, e)",
-            "    return v",
-            "", "",
-            *_native("violation_lanes", lane_program and lane_program.violation(inequality=inequality),
-                     f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), prm: wp.array(dtype={F}_p), "
-                     "span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int",
-                     "the largest violation of the span's instances"),
-            "@wp.func",
-            f"def violation_span(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
-            f"prm: wp.array(dtype={F}_p), span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int):",
-            f"    v = {zero}",
-            "    for i in range(" + ("violation_lanes(pos, idx, prm, span, out, slot)" if lane_program else "span[0]")
-            + ", span[1]):",
-            "        v = wp.max(v, violation_of(pos, idx, prm, i))",
-            "    out[slot] = wp.max(out[slot], v)",
-            "", "",
-            "@wp.func",
-            f"def clear_span(lam: wp.array(dtype={F}_c), span: wp.vec2i):",
-            "    for i in range(span[0], span[1]):",
-            f"        lam[i] = {F}_c()",
-            PROGRAM_SOURCE]
+    src += [
+        STEP_FUNCTIONS,
+        "",
+        "",
+        "@wp.func",
+        f"def violation_of(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), i: int):",
+        "    # scene.largest_violation: |C| (inequality: max(0, -C)), the largest row; a",
+        "    # non-finite instance is left out (-1)",
+        f"    x = {F}_x()",
+        "    q = idx[i]",
+        "    for a in range(ARITY):",
+        "        pa = pos[q[a]]",
+        "        for c in range(D):",
+        "            x[a * D + c] = pa[c]",
+        "    p = prm[i]",
+        f"    C = {F}_value(x, p)",
+        f"    v = {zero}",
+        "    for r in range(ROWS):",
+        (f"        e = wp.max(-C[r], {zero})" if inequality else "        e = wp.abs(C[r])"),
+        "        if not is_finite(C[r]):",
+        f"            return {f64}(-1.0)",
+        "        v = wp.max(v, e)",
+        "    return v",
+        "",
+        "",
+        *_native(
+            "violation_lanes",
+            lane_program and lane_program.violation(inequality=inequality),
+            f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), prm: wp.array(dtype={F}_p), "
+            "span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int",
+            "the largest violation of the span's instances",
+        ),
+        "@wp.func",
+        f"def violation_span(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
+        f"prm: wp.array(dtype={F}_p), span: wp.vec2i, out: wp.array(dtype=wp.float64), slot: int):",
+        f"    v = {zero}",
+        "    for i in range("
+        + ("violation_lanes(pos, idx, prm, span, out, slot)" if lane_program else "span[0]")
+        + ", span[1]):",
+        "        v = wp.max(v, violation_of(pos, idx, prm, i))",
+        "    out[slot] = wp.max(out[slot], v)",
+        "",
+        "",
+        "@wp.func",
+        f"def clear_span(lam: wp.array(dtype={F}_c), span: wp.vec2i):",
+        "    for i in range(span[0], span[1]):",
+        f"        lam[i] = {F}_c()",
+        PROGRAM_SOURCE,
+    ]
 
     def body(indent: str, grad: list[str], store: list[str]) -> list[str]:
         lines = [
@@ -493,11 +529,14 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
 
     # the scatter: a color's particles are distinct, so plain stores (the indices were read
     # once, at the gather)
-    STORE = ["for a in range(ARITY):",
-             f"    pa = {F}_pt()",
-             "    for c in range(D):",
-             "        pa[c] = x[a * D + c] + dx[a * D + c]",
-             "    pos[q[a]] = pa"]
+    STORE = [
+        "for a in range(ARITY):",
+        f"    pa = {F}_pt()",
+        "    for c in range(D):",
+        "        pa[c] = x[a * D + c] + dx[a * D + c]",
+        "    pos[q[a]] = pa",
+    ]
+
     # Jacobi (simultaneous): every instance from the start-of-sweep positions.  On CUDA the
     # block kernel sums the corrections into acc per coordinate with atomic adds; a CPU walk
     # stores each instance's own corrections in acc (i * N + j) instead, and the steps module's
@@ -505,14 +544,17 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
     # threads must not share a target; the fixed order gives the same bits on any team).
     # Otherwise the plain stores.
     def stores(jacobi: list[str]) -> list[str]:
-        return ["if simultaneous != 0:", *["    " + line for line in jacobi],
-                "else:", *["    " + line for line in STORE]]
+        return [
+            "if simultaneous != 0:",
+            *["    " + line for line in jacobi],
+            "else:",
+            *["    " + line for line in STORE],
+        ]
 
-    SCATTER = stores(["for a in range(ARITY):",
-                      "    for c in range(D):",
-                      "        wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])"])
-    OWN = stores(["for j in range(N):",
-                  "    acc[i * N + j] = dx[j]"])
+    SCATTER = stores(
+        ["for a in range(ARITY):", "    for c in range(D):", "        wp.atomic_add(acc, q[a] * D + c, dx[a * D + c])"]
+    )
+    OWN = stores(["for j in range(N):", "    acc[i * N + j] = dx[j]"])
     args = "pos, idx, prm, comp, lam, scale, inv_mass, inv_dt2, rel, scaled"
     for method in FD_KERNELS + (EXACT_METHOD,):
         if method == EXACT_METHOD:
@@ -521,10 +563,19 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             grad = [f"C = {F}_value(x, p)", f"G = fd_{method}(x, p, C, rel)"]
         snippet = _lane_projection(lane_program, method, inequality) if lane_program else None
         if snippet is not None:
-            src += ["", "", *_native(f"lanes_{method}", snippet, f"simultaneous: int, span: wp.vec2i, {arrays}, "
-                                     "acc: wp.array(dtype=wp.float64)", "the projection of the span's instances")]
+            src += [
+                "",
+                "",
+                *_native(
+                    f"lanes_{method}",
+                    snippet,
+                    f"simultaneous: int, span: wp.vec2i, {arrays}, acc: wp.array(dtype=wp.float64)",
+                    "the projection of the span's instances",
+                ),
+            ]
         src += [
-            "", "",
+            "",
+            "",
             "@wp.kernel",
             f"def block_{method}(simultaneous: int, offset: int, {arrays}, acc: wp.array(dtype=wp.float64)):",
             "    # one block: thread i projects instance offset + i.  A color (simultaneous = 0):",
@@ -532,23 +583,30 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             "    # start-of-sweep positions, corrections summed into acc (applied by the caller).",
             "    i = offset + wp.tid()",
             *body("    ", grad, SCATTER),
-            "", "",
+            "",
+            "",
             "@wp.func",
             f"def sweep_span_{method}(simultaneous: int, span: wp.vec2i, {arrays}, acc: wp.array(dtype=wp.float64)):",
             "    # a thread's span of one block, in order (a color, a run of Gauss-Seidel, Jacobi)",
-            *(["    for i in range(span[0], span[1]):", *body("        ", grad, OWN)] if snippet is None else [
-                "    # in lanes while they can (a serial batch is one span across its runs: the lanes",
-                "    # stop at a group whose instances share a particle), then that group by the scalar",
-                "    # code (one failed test per group where neighbours share particles throughout, as",
-                "    # in a batch added row by row), then the lanes again",
-                "    first = span[0]",
-                "    while first < span[1]:",
-                f"        first = lanes_{method}(simultaneous, wp.vec2i(first, span[1]), {args}, acc)",
-                f"        stop = wp.min(first + {warp_lanes.LANES}, span[1])",
-                "        for i in range(first, stop):",
-                *body("            ", grad, OWN),
-                "        first = stop"]),
-            "", "",
+            *(
+                ["    for i in range(span[0], span[1]):", *body("        ", grad, OWN)]
+                if snippet is None
+                else [
+                    "    # in lanes while they can (a serial batch is one span across its runs: the lanes",
+                    "    # stop at a group whose instances share a particle), then that group by the scalar",
+                    "    # code (one failed test per group where neighbours share particles throughout, as",
+                    "    # in a batch added row by row), then the lanes again",
+                    "    first = span[0]",
+                    "    while first < span[1]:",
+                    f"        first = lanes_{method}(simultaneous, wp.vec2i(first, span[1]), {args}, acc)",
+                    f"        stop = wp.min(first + {warp_lanes.LANES}, span[1])",
+                    "        for i in range(first, stop):",
+                    *body("            ", grad, OWN),
+                    "        first = stop",
+                ]
+            ),
+            "",
+            "",
             "@wp.kernel",
             f"def walk_{method}(simultaneous: int, spans: wp.array(dtype=wp.vec2i), sync: wp.array(dtype=wp.int32), "
             f"parties: int, yield_fn: wp.uint64, {arrays}, acc: wp.array(dtype=wp.float64), run: Program):",
@@ -564,7 +622,8 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
         f"def violation(pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), "
         f"prm: wp.array(dtype={F}_p), out: wp.array(dtype=wp.float64), slot: int):",
         "    wp.atomic_max(out, slot, violation_of(pos, idx, prm, wp.tid()))",
-        "", "",
+        "",
+        "",
         "@wp.kernel",
         f"def violation_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64, "
         f"pos: wp.array(dtype={F}_pt), idx: wp.array(dtype={F}_q), prm: wp.array(dtype={F}_p), "
@@ -599,6 +658,7 @@ def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
     ``sweep * parties + me``; without ``run.sweeping`` only the residual), then
     (``run.stepping``) the velocities.  A barrier after every stage: the next reads what
     every thread wrote."""
+
     def each(fmt: str) -> list[str]:
         return [fmt.format(m=b.module, s=b.suffix, k=b.k) for b in batches]
 
@@ -616,18 +676,22 @@ def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
     ]
     for b in batches:
         s = b.suffix
-        lines += [f"            for b in range({b.spans}.shape[0]):",
-                  f"                {b.module}sweep_span_{method}(simultaneous, {b.spans}[b], pos, idx{s}, prm{s}, "
-                  f"comp{s}, lam{s}, scale{s}, inv_mass, inv_dt2, rel, scaled, {b.own})",
-                  f"                {sync}"]
+        lines += [
+            f"            for b in range({b.spans}.shape[0]):",
+            f"                {b.module}sweep_span_{method}(simultaneous, {b.spans}[b], pos, idx{s}, prm{s}, "
+            f"comp{s}, lam{s}, scale{s}, inv_mass, inv_dt2, rel, scaled, {b.own})",
+            f"                {sync}",
+        ]
     lines += [
         "            if run.gather != 0:",
         "                for k in range(run.coords[0], run.coords[1]):",
         "                    gather_at(k, run.x, run.first, run.source, acc)",
         f"                {sync}",
         "        if run.residual != 0:",
-        *each("            {m}violation_span(pos, idx{s}, prm{s}, run.shares[{k}], run.history, "
-              "(run.sweep0 + sweep) * parties + run.me)"),
+        *each(
+            "            {m}violation_span(pos, idx{s}, prm{s}, run.shares[{k}], run.history, "
+            "(run.sweep0 + sweep) * parties + run.me)"
+        ),
         f"            {sync}",
         "    if run.stepping != 0:",
         "        for k in range(run.coords[0], run.coords[1]):",
@@ -637,7 +701,7 @@ def program_lines(method: str, batches: list[_BatchNames]) -> list[str]:
     return ["    " + line for line in lines]
 
 
-PROGRAM_SOURCE = '''
+PROGRAM_SOURCE = """
 
 @wp.struct
 class Program:
@@ -667,7 +731,7 @@ class Program:
     h: wp.float64
     first: wp.array(dtype=wp.int32)
     source: wp.array(dtype=wp.int32)
-'''
+"""
 
 
 def plan_source(modules: list[str], method: str, d: int) -> str:
@@ -676,17 +740,21 @@ def plan_source(modules: list[str], method: str, d: int) -> str:
     the functions of its constraint's module (``modules``, by name, imported: Warp compiles
     the functions it calls into this module, for ``method`` only)."""
     aliases = {name: f"b{k}" for k, name in enumerate(dict.fromkeys(modules))}
-    args = [f"simultaneous: int, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64, "
-            f"pos: wp.array(dtype=wp.types.vector(length={d}, dtype=wp.float64)), "
-            "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int, "
-            "acc: wp.array(dtype=wp.float64)"]
+    args = [
+        f"simultaneous: int, sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64, "
+        f"pos: wp.array(dtype=wp.types.vector(length={d}, dtype=wp.float64)), "
+        "inv_mass: wp.array(dtype=wp.float64), inv_dt2: wp.float64, rel: wp.float64, scaled: int, "
+        "acc: wp.array(dtype=wp.float64)"
+    ]
     batches = []
     for k, name in enumerate(modules):
         m = aliases[name]
-        args.append(f"spans_{k}: wp.array(dtype=wp.vec2i), idx_{k}: wp.array(dtype={m}.cl_q), "
-                    f"prm_{k}: wp.array(dtype={m}.cl_p), comp_{k}: wp.array(dtype=wp.float64), "
-                    f"lam_{k}: wp.array(dtype={m}.cl_c), scale_{k}: wp.array(dtype=wp.float64), "
-                    f"own_{k}: wp.array(dtype=wp.float64)")
+        args.append(
+            f"spans_{k}: wp.array(dtype=wp.vec2i), idx_{k}: wp.array(dtype={m}.cl_q), "
+            f"prm_{k}: wp.array(dtype={m}.cl_p), comp_{k}: wp.array(dtype=wp.float64), "
+            f"lam_{k}: wp.array(dtype={m}.cl_c), scale_{k}: wp.array(dtype=wp.float64), "
+            f"own_{k}: wp.array(dtype=wp.float64)"
+        )
         batches.append(_BatchNames(f"{m}.", f"spans_{k}", f"_{k}", f"own_{k}", k))
     return _lines(
         f'"""Generated by constraint_lab: the Warp backend\'s program of a plan of {len(modules)} batches, '
@@ -697,7 +765,9 @@ def plan_source(modules: list[str], method: str, d: int) -> str:
         *[f"import {name} as {alias}" for name, alias in aliases.items()],
         "",
         "wp.set_module_options({'enable_backward': False, 'max_unroll': 256})",
-        BARRIER_SOURCE, STEP_FUNCTIONS, PROGRAM_SOURCE,
+        BARRIER_SOURCE,
+        STEP_FUNCTIONS,
+        PROGRAM_SOURCE,
         "",
         "@wp.kernel",
         f"def walk({', '.join(args)}, run: Program):",
@@ -706,7 +776,7 @@ def plan_source(modules: list[str], method: str, d: int) -> str:
     )
 
 
-STEP_FUNCTIONS = '''
+STEP_FUNCTIONS = """
 
 @wp.func
 def predict_at(k: int, x: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
@@ -737,16 +807,20 @@ def gather_at(k: int, x: wp.array(dtype=wp.float64), first: wp.array(dtype=wp.in
     for t in range(first[k], first[k + 1]):
         total = total + own[source[t]]
     x[k] = x[k] + total
-'''
+"""
 """The per-coordinate steps of a call, shared by the steps module's kernels and the programs
 (the walk kernels of :func:`module_source`, the program modules of :func:`plan_source`)."""
 
-STEP_SOURCE = '''"""Generated by constraint_lab: the Warp backend's time-stepping kernels; do not edit."""
+STEP_SOURCE = (
+    '''"""Generated by constraint_lab: the Warp backend's time-stepping kernels; do not edit."""
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
-''' + BARRIER_SOURCE + STEP_FUNCTIONS + '''
+'''
+    + BARRIER_SOURCE
+    + STEP_FUNCTIONS
+    + """
 
 
 # one thread per coordinate (CUDA)
@@ -798,7 +872,8 @@ def gather_walk(span: wp.vec2i, sync: wp.array(dtype=wp.int32), parties: int, yi
     for k in range(span[0], span[1]):
         gather_at(k, x, first, source, own)
     barrier(sync, parties, yield_fn)
-'''
+"""
+)
 
 
 _MODULES: dict[str, Any] = {}
@@ -815,12 +890,19 @@ def _native(name: str, snippet: str | None, params: str, what: str) -> list[str]
     if snippet is None:
         return []
     const = name.upper() + "_CPP"
-    return [f"{const} = r'''", snippet + "'''", "", "",
-            f"@wp.func_native({const})",
-            f"def {name}({params}) -> int:",
-            f"    # {what}, {warp_lanes.LANES} at a time in SIMD lanes on the CPU (warp_lanes); returns",
-            "    # the first instance left for the scalar loop",
-            "    ...", "", ""]
+    return [
+        f"{const} = r'''",
+        snippet + "'''",
+        "",
+        "",
+        f"@wp.func_native({const})",
+        f"def {name}({params}) -> int:",
+        f"    # {what}, {warp_lanes.LANES} at a time in SIMD lanes on the CPU (warp_lanes); returns",
+        "    # the first instance left for the scalar loop",
+        "    ...",
+        "",
+        "",
+    ]
 
 
 def _lane_program(kernel) -> "warp_lanes.LaneProgram | None":
@@ -836,8 +918,7 @@ def _fd_spec(method: str) -> dict:
     """A finite-difference method of the table as the kernels take it: the real offsets of its
     perturbed points, its ``binary_step`` rounding and its combine lines."""
     m = METHODS[method]
-    return {"offsets": [float(o.real) for o in m.offsets], "binary_step": m.binary_step,
-            "combine": _COMBINE[m.combine]}
+    return {"offsets": [float(o.real) for o in m.offsets], "binary_step": m.binary_step, "combine": _COMBINE[m.combine]}
 
 
 def _lane_projection(lanes, method: str, inequality: bool) -> str | None:
@@ -893,8 +974,10 @@ def load_source(source: str, stem: str):
                 fh.write(source)
             os.replace(tmp, path)
     except OSError as exc:
-        raise SceneError(f"the warp backend cannot write its generated kernels to {folder} ({exc}); "
-                         "set CONSTRAINT_LAB_WARP_CACHE to a writable folder") from None
+        raise SceneError(
+            f"the warp backend cannot write its generated kernels to {folder} ({exc}); "
+            "set CONSTRAINT_LAB_WARP_CACHE to a writable folder"
+        ) from None
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # Warp looks a kernel's module up by name
@@ -927,9 +1010,12 @@ def constraint_module(constraint, d: int):
         source = module_source(constraint, d, lanes)
     except NotTraceable as exc:
         reason = getattr(exc, "reason", str(exc))
-        raise NotTraceable(constraint.name, f"{reason}. The warp backend compiles the traced "
-                                            "error function; the numpy backend (backend='numpy') "
-                                            "runs this constraint as it is") from None
+        raise NotTraceable(
+            constraint.name,
+            f"{reason}. The warp backend compiles the traced "
+            "error function; the numpy backend (backend='numpy') "
+            "runs this constraint as it is",
+        ) from None
     known[d, lanes] = load_source(source, f"{_stem(constraint.name)}_{d}d")
     return known[d, lanes]
 
@@ -949,14 +1035,14 @@ class _Batch:
         # one vector per instance (the kernels take 1D arrays only: see module_source)
         self.indices = np.ascontiguousarray(batch.indices[order], dtype=np.int32)  # (size, arity)
         self.idx = wp.array(self.indices, dtype=module.cl_q, device=device)
-        cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1)
-                for name in c.param_specs]
+        cols = [np.asarray(batch.params[name], dtype=float)[order].reshape(self.size, -1) for name in c.param_specs]
         prm = np.concatenate(cols, axis=1) if cols else np.zeros((self.size, 0))
         if prm.shape[1] == 0:
             prm = np.zeros((self.size, 1))  # the unused slot
         self.prm = wp.array(np.ascontiguousarray(prm), dtype=module.cl_p, device=device)
-        self.comp = wp.array(np.ascontiguousarray(batch.compliance[order], dtype=float), dtype=wp.float64,
-                             device=device)
+        self.comp = wp.array(
+            np.ascontiguousarray(batch.compliance[order], dtype=float), dtype=wp.float64, device=device
+        )
         self.lam = wp.zeros(self.size, dtype=module.cl_c, device=device)
         self.scale = wp.array(np.ones(self.size), dtype=wp.float64, device=device)
         # blocks as (offset, count) into the batch's block order
@@ -969,8 +1055,9 @@ class _Batch:
         # particle), or blocks of one instance each (colors of one), are projected by one thread
         # walking the batch: the same order, one span instead of one per block.  (Blocks of a
         # simultaneous scheme all start from the sweep's positions: never a serial walk.)
-        self.serial = (not simultaneous and len(self.blocks) > 1
-                       and (serial_scheme or all(count == 1 for _, count in self.blocks)))
+        self.serial = (
+            not simultaneous and len(self.blocks) > 1 and (serial_scheme or all(count == 1 for _, count in self.blocks))
+        )
 
     def spans(self, me: int, parties: int) -> np.ndarray:
         """What thread ``me`` of ``parties`` walks, one ``(start, stop)`` per block: its
@@ -978,8 +1065,9 @@ class _Batch:
         and nothing on the others (one span each, so every thread meets the same barriers)."""
         if self.serial:
             return np.array([(0, self.size if me == 0 else 0)], dtype=np.int32)
-        return np.array([share(offset, count, me, parties) for offset, count in self.blocks],
-                        dtype=np.int32).reshape(-1, 2)
+        return np.array([share(offset, count, me, parties) for offset, count in self.blocks], dtype=np.int32).reshape(
+            -1, 2
+        )
 
 
 def share(offset: int, count: int, me: int, parties: int) -> tuple[int, int]:
@@ -1035,8 +1123,7 @@ def _native_stderr(wp):
                     except Exception:  # Warp's initialisation itself failed: pass everything on
                         pass
                 if held_lines.no_cuda or held_lines.init_failed:
-                    text = "".join(line for line in text.splitlines(keepends=True)
-                                   if not line.startswith("Warp CUDA "))
+                    text = "".join(line for line in text.splitlines(keepends=True) if not line.startswith("Warp CUDA "))
                 if text:
                     stream.write(text)
                     stream.flush()
@@ -1049,8 +1136,10 @@ def _cache_error(wp, exc: OSError, *, starting: bool = False) -> SceneError:
     permission, no space left)."""
     folder = getattr(wp.config, "kernel_cache_dir", None) or exc.filename or "(unknown)"
     doing, fails = ("start Warp", "made") if starting else ("compile its kernels", "written")
-    return SceneError(f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
-                      f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder and run again")
+    return SceneError(
+        f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
+        f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder and run again"
+    )
 
 
 def _write_error(wp, exc: OSError) -> SceneError:
@@ -1060,8 +1149,7 @@ def _write_error(wp, exc: OSError) -> SceneError:
     name = exc.filename
     if name is None or (cache and Path(os.path.abspath(name)).is_relative_to(os.path.abspath(cache))):
         return _cache_error(wp, exc)
-    return SceneError(f"the warp backend cannot compile its kernels: {name} cannot be written "
-                      f"({exc.strerror or exc})")
+    return SceneError(f"the warp backend cannot compile its kernels: {name} cannot be written ({exc.strerror or exc})")
 
 
 _UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR}
@@ -1118,16 +1206,17 @@ class WarpBackend(Backend):
                 available = ", ".join(str(x) for x in wp.get_devices())
         asked_cuda = str(device).startswith("cuda")
         why = "; Warp found no CUDA device or driver on this machine" if asked_cuda and held.no_cuda else ""
-        raise SceneError(f"solver device {device!r} is not a Warp device here (available: "
-                         f"{available}{why})")
+        raise SceneError(f"solver device {device!r} is not a Warp device here (available: {available}{why})")
 
     def __init__(self, plan: Plan, *, gradient: str, step: float | None, device: Any = None):
         super().__init__(plan, gradient=gradient, step=step, device=device)
         if gradient not in self.GRADIENTS:
             available = ", ".join(self.GRADIENTS)
-            raise SceneError(f"gradient {gradient!r} is not available on the warp backend ("
-                             + ("Warp has no complex type; " if gradient == "complex" else "")
-                             + f"choose from {available}, or use backend='numpy')")
+            raise SceneError(
+                f"gradient {gradient!r} is not available on the warp backend ("
+                + ("Warp has no complex type; " if gradient == "complex" else "")
+                + f"choose from {available}, or use backend='numpy')"
+            )
         self.rel = 0.0 if gradient == EXACT_METHOD else relative_step(METHODS[gradient].default_step, step)
         wp = self.wp = warp_module()
         dev = self.device = self.check_device(device)
@@ -1137,9 +1226,10 @@ class WarpBackend(Backend):
             if key not in modules:
                 modules[key] = constraint_module(b.constraint, plan.d)
         self.steps = load_source(STEP_SOURCE, "steps")
-        self.batches = [_Batch(wp, modules[id(b.constraint)], b, plan.d, dev, plan.scheme.serial,
-                               plan.scheme.simultaneous)
-                        for b in plan.batches]
+        self.batches = [
+            _Batch(wp, modules[id(b.constraint)], b, plan.d, dev, plan.scheme.serial, plan.scheme.simultaneous)
+            for b in plan.batches
+        ]
         for db in self.batches:
             db.block = getattr(db.module, f"block_{gradient}")
             db.walk = getattr(db.module, f"walk_{gradient}")
@@ -1160,8 +1250,9 @@ class WarpBackend(Backend):
         # threads as the blocks' coordinates (instances x arity x d) make worthwhile.  CUDA:
         # one launch per block, one thread per instance.
         blocks = [count * db.module.N for db in self.batches if not db.serial for _, count in db.blocks]
-        self.parties = (thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=one_launch)
-                        if self.cpu else 1)
+        self.parties = (
+            thread_count(sum(blocks) / len(blocks) if blocks else 0.0, whole_calls=one_launch) if self.cpu else 1
+        )
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
         self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
         self.yield_fn = yield_address() if self.cpu else 0
@@ -1169,8 +1260,17 @@ class WarpBackend(Backend):
         size = plan.n * plan.d
         self.x = wp.zeros(size, dtype=wp.float64, device=dev)
         # the same memory as one vector per point, for the constraint kernels (self.x owns it)
-        self.points = wp.array(ptr=self.x.ptr, dtype=wp.types.vector(length=plan.d, dtype=wp.float64),
-                               shape=(plan.n,), device=dev, copy=False) if size else self.x
+        self.points = (
+            wp.array(
+                ptr=self.x.ptr,
+                dtype=wp.types.vector(length=plan.d, dtype=wp.float64),
+                shape=(plan.n,),
+                device=dev,
+                copy=False,
+            )
+            if size
+            else self.x
+        )
         self.v = wp.zeros(size, dtype=wp.float64, device=dev)
         self.x_prev = wp.zeros(size, dtype=wp.float64, device=dev)
         self.kick = wp.zeros(size, dtype=wp.float64, device=dev)
@@ -1179,8 +1279,14 @@ class WarpBackend(Backend):
         self._jacobi_arrays(plan.scheme.simultaneous, size)
         self.history = wp.zeros(self.parties, dtype=wp.float64, device=dev)
         several = one_launch and len(walked) > 1 and self.parties > 1
-        self.program = (load_source(plan_source([db.module.__name__ for db in walked], gradient, plan.d),
-                                    f"program_{len(walked)}b_{gradient}") if several else None)
+        self.program = (
+            load_source(
+                plan_source([db.module.__name__ for db in walked], gradient, plan.d),
+                f"program_{len(walked)}b_{gradient}",
+            )
+            if several
+            else None
+        )
         self.whole_calls = several or (one_launch and len(walked) == 1 and self._walks(walked[0]))
         self.coordinates = sum(db.size * db.module.N for db in self.batches)  # one sweep's
         self.inv_dt2 = 1.0
@@ -1214,12 +1320,14 @@ class WarpBackend(Backend):
         self.acc = wp.zeros(sum(n), dtype=wp.float64, device=dev)
         at = 0
         for db, count in zip(self.batches, n):
-            db.own = self.acc[at:at + count] if count else self.acc
+            db.own = self.acc[at : at + count] if count else self.acc
             at += count
         # the coordinate each slot of acc moves, slot by slot: (batch, instance, point, c)
         d = self.plan.d
-        coords = np.concatenate([(db.indices[:, :, None] * d + np.arange(d)).reshape(-1)
-                                 for db in self.batches] or [np.zeros(0, dtype=np.int64)])
+        coords = np.concatenate(
+            [(db.indices[:, :, None] * d + np.arange(d)).reshape(-1) for db in self.batches]
+            or [np.zeros(0, dtype=np.int64)]
+        )
         source = np.argsort(coords, kind="stable")  # slots by coordinate, in slot order within one
         first = np.concatenate([[0], np.cumsum(np.bincount(coords, minlength=size))])
         self.first = wp.array(first.astype(np.int32), dtype=wp.int32, device=dev)
@@ -1243,14 +1351,18 @@ class WarpBackend(Backend):
                     if isinstance(exc, OSError) and exc.errno in _UNWRITABLE:
                         raise _write_error(wp, exc) from None
                     if damaged is not None:
-                        raise SceneError(f"{said} and compiling it again did not mend it ({exc}); "
-                                         "delete that folder or set WARP_CACHE_PATH to another one") from None
+                        raise SceneError(
+                            f"{said} and compiling it again did not mend it ({exc}); "
+                            "delete that folder or set WARP_CACHE_PATH to another one"
+                        ) from None
                     raise
             problems: list[str] = []
-            shutil.rmtree(damaged, onerror=lambda _f, path, info: problems.append(f"{path}: {info[1]}"))
+            shutil.rmtree(damaged, onerror=lambda _f, path, info: problems.append(f"{path}: {info[1]}"))  # noqa: B023
             if damaged.exists():
-                raise SceneError(f"{said} and cannot be removed ({problems[0] if problems else '?'}); "
-                                 "delete that folder or set WARP_CACHE_PATH to a writable one")
+                raise SceneError(
+                    f"{said} and cannot be removed ({problems[0] if problems else '?'}); "
+                    "delete that folder or set WARP_CACHE_PATH to a writable one"
+                )
             removed.add(damaged)  # a cache miss now: compiled again
 
     def _record(self) -> None:
@@ -1286,10 +1398,15 @@ class WarpBackend(Backend):
             # plan's own corrections are all of acc, other batches being empty)
             run.gather = int(self.whole_calls and self.gather)
             run.me, run.coords = me, coords
-            run.shares = kept(wp.array([share(0, db.size, me, parties) for db in batches], dtype=wp.vec2i,
-                                       device=dev))
+            run.shares = kept(wp.array([share(0, db.size, me, parties) for db in batches], dtype=wp.vec2i, device=dev))
             run.history, run.x, run.v, run.x_prev, run.kick, run.movable = (
-                self.history, self.x, self.v, self.x_prev, self.kick, self.movable)
+                self.history,
+                self.x,
+                self.v,
+                self.x_prev,
+                self.kick,
+                self.movable,
+            )
             run.first, run.source = (self.first, self.source) if self.gather else (no_ints, no_ints)
             return run
 
@@ -1301,11 +1418,26 @@ class WarpBackend(Backend):
             coords = wp.vec2i(*share(0, size, me, parties))
             if self.program is not None:  # several batches, one launch per call: the plan's program
                 run = program(self.program, me, coords, walked)
-                per_batch = [[spans_of(db, me), db.idx, db.prm, db.comp, db.lam, db.scale,
-                              db.own if self.gather else self.acc] for db in walked]
-                cmd = record(self.program.walk, 1, [simultaneous, *team, self.points, self.inv_mass, self.inv_dt2,
-                                                    self.rel, self.scaled, self.acc,
-                                                    *[a for arrays in per_batch for a in arrays], run])
+                per_batch = [
+                    [spans_of(db, me), db.idx, db.prm, db.comp, db.lam, db.scale, db.own if self.gather else self.acc]
+                    for db in walked
+                ]
+                cmd = record(
+                    self.program.walk,
+                    1,
+                    [
+                        simultaneous,
+                        *team,
+                        self.points,
+                        self.inv_mass,
+                        self.inv_dt2,
+                        self.rel,
+                        self.scaled,
+                        self.acc,
+                        *[a for arrays in per_batch for a in arrays],
+                        run,
+                    ],
+                )
                 cmds["sweep"].append(cmd)
                 self._whole.append((cmd, run))
             else:
@@ -1318,8 +1450,10 @@ class WarpBackend(Backend):
                         if self.whole_calls:
                             self._whole.append((cmd, run))
                     else:
-                        cmds["sweep"] += [record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
-                                          for offset, count in db.blocks]
+                        cmds["sweep"] += [
+                            record(db.block, count, [simultaneous, offset, *self._inputs(db), self.acc])
+                            for offset, count in db.blocks
+                        ]
             if not self.whole_calls:  # (a whole call's one launch does all of these)
                 self._record_steps(cmds, me, coords)
             self._cmds.append(cmds)
@@ -1336,25 +1470,40 @@ class WarpBackend(Backend):
             if not db.size:
                 continue
             if self.cpu:
-                cmds["residual"].append(record(db.module.violation_walk, 1, [
-                    wp.vec2i(*share(0, db.size, me, parties)), *team, self.points, db.idx, db.prm,
-                    self.history, 0]))
+                cmds["residual"].append(
+                    record(
+                        db.module.violation_walk,
+                        1,
+                        [
+                            wp.vec2i(*share(0, db.size, me, parties)),
+                            *team,
+                            self.points,
+                            db.idx,
+                            db.prm,
+                            self.history,
+                            0,
+                        ],
+                    )
+                )
             else:
-                cmds["residual"].append(record(db.module.violation, db.size,
-                                               [self.points, db.idx, db.prm, self.history, 0]))
+                cmds["residual"].append(
+                    record(db.module.violation, db.size, [self.points, db.idx, db.prm, self.history, 0])
+                )
         if not size:
             return
         state = [self.x, self.v, self.x_prev, self.kick, self.movable, 1.0, 0, 1.0]
         if self.cpu:
             cmds["predict"].append(record(steps.predict_walk, 1, [coords, *team, *state]))
-            cmds["velocities"].append(record(steps.velocities_walk, 1,
-                                             [coords, *team, self.x, self.v, self.x_prev, 1.0]))
+            cmds["velocities"].append(
+                record(steps.velocities_walk, 1, [coords, *team, self.x, self.v, self.x_prev, 1.0])
+            )
         else:
             cmds["predict"].append(record(steps.predict, size, state))
             cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
         if self.gather:  # Jacobi on the CPU
-            cmds["apply"].append(record(steps.gather_walk, 1, [coords, *team, self.x, self.first,
-                                                                self.source, self.acc]))
+            cmds["apply"].append(
+                record(steps.gather_walk, 1, [coords, *team, self.x, self.first, self.source, self.acc])
+            )
         elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA)
             cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
 
@@ -1389,8 +1538,11 @@ class WarpBackend(Backend):
                 blk.refresh(inv_mass, inv_dt2)
             plan.scheme.refresh(plan)
             for b, db in zip(plan.batches, self.batches):
-                scale = np.concatenate([np.ones(len(blk)) if blk.scale is None else blk.scale
-                                        for blk in b.blocks]) if b.blocks else np.ones(0)
+                scale = (
+                    np.concatenate([np.ones(len(blk)) if blk.scale is None else blk.scale for blk in b.blocks])
+                    if b.blocks
+                    else np.ones(0)
+                )
                 self._put(db.scale, scale)
         self.reset()
 
@@ -1411,7 +1563,7 @@ class WarpBackend(Backend):
             self._run(lambda me: self._calls(me, 1, 1, residual=True, sweeping=False))
         else:
             self._run(lambda me: self._residual(me, 0))
-        return float(self.history.numpy()[:self.parties].max())
+        return float(self.history.numpy()[: self.parties].max())
 
     def lambdas(self) -> list[np.ndarray]:
         return self.plan.lambdas([db.lam.numpy().reshape(db.size, db.rows).copy() for db in self.batches])
@@ -1419,8 +1571,18 @@ class WarpBackend(Backend):
     # ----------------------------------------------------------------- device loops
 
     def _inputs(self, db):
-        return [self.points, db.idx, db.prm, db.comp, db.lam, db.scale, self.inv_mass, self.inv_dt2,
-                self.rel, self.scaled]
+        return [
+            self.points,
+            db.idx,
+            db.prm,
+            db.comp,
+            db.lam,
+            db.scale,
+            self.inv_mass,
+            self.inv_dt2,
+            self.rel,
+            self.scaled,
+        ]
 
     def _run(self, program) -> None:
         """``program(me)`` on each of the backend's threads (one: the caller; CUDA: always)."""
@@ -1431,8 +1593,16 @@ class WarpBackend(Backend):
     def _abort(self) -> None:
         self._sync_host[2] = 1  # read by every thread waiting in a barrier
 
-    def _calls(self, me: int, substeps: int, iterations: int, *, stepping: bool = False,
-               residual: bool = False, sweeping: bool = True) -> None:
+    def _calls(
+        self,
+        me: int,
+        substeps: int,
+        iterations: int,
+        *,
+        stepping: bool = False,
+        residual: bool = False,
+        sweeping: bool = True,
+    ) -> None:
         """Thread ``me``'s part of a call: ``substeps`` times (with ``stepping``: the
         multipliers cleared and the points predicted), ``iterations`` sweeps (with
         ``residual``: each followed by the residual into history slot ``sweep * parties +
@@ -1440,6 +1610,7 @@ class WarpBackend(Backend):
         With whole calls all in one launch (a long call in several: ``SWEEP_WORK_PER_LAUNCH``,
         whole substeps for a step); else launched sweep by sweep.  A thread stops launching
         once another failed or Ctrl-C came (the barrier's abort flag): the call raises."""
+
         def aborted() -> bool:
             return self.parties > 1 and bool(self._sync_host[2])
 
@@ -1448,11 +1619,17 @@ class WarpBackend(Backend):
             sweeps = max(1, self.SWEEP_WORK_PER_LAUNCH // max(1, self.coordinates))  # per launch
             if stepping:
                 chunk = max(1, sweeps // max(1, iterations))
-                launches = [self._call_fields(min(chunk, substeps - first), iterations, substep0=first,
-                                              stepping=True) for first in range(0, substeps, chunk)]
+                launches = [
+                    self._call_fields(min(chunk, substeps - first), iterations, substep0=first, stepping=True)
+                    for first in range(0, substeps, chunk)
+                ]
             else:
-                launches = [self._call_fields(1, min(sweeps, iterations - first), sweep0=first, sweeping=sweeping,
-                                              residual=residual) for first in range(0, iterations, sweeps)]
+                launches = [
+                    self._call_fields(
+                        1, min(sweeps, iterations - first), sweep0=first, sweeping=sweeping, residual=residual
+                    )
+                    for first in range(0, iterations, sweeps)
+                ]
             for fields in launches:
                 if aborted():
                     return
@@ -1477,12 +1654,27 @@ class WarpBackend(Backend):
                 cmds["velocities"][0].launch()
 
     @staticmethod
-    def _call_fields(substeps: int, iterations: int, *, substep0: int = 0, sweep0: int = 0,
-                     sweeping: bool = True, stepping: bool = False, residual: bool = False) -> dict:
+    def _call_fields(
+        substeps: int,
+        iterations: int,
+        *,
+        substep0: int = 0,
+        sweep0: int = 0,
+        sweeping: bool = True,
+        stepping: bool = False,
+        residual: bool = False,
+    ) -> dict:
         """The ``Program`` fields of one launch of a call (``me``, the shares, the arrays and
         ``gather`` are set when recorded; ``decay``, ``damped`` and ``h`` per step)."""
-        return {"substeps": substeps, "substep0": substep0, "iterations": iterations, "sweep0": sweep0,
-                "sweeping": int(sweeping), "stepping": int(stepping), "residual": int(residual)}
+        return {
+            "substeps": substeps,
+            "substep0": substep0,
+            "iterations": iterations,
+            "sweep0": sweep0,
+            "sweeping": int(sweeping),
+            "stepping": int(stepping),
+            "residual": int(residual),
+        }
 
     def _configure(self, me: int, **fields) -> None:
         """Write ``fields`` into thread ``me``'s whole-call Program, every call (nothing is
@@ -1526,11 +1718,21 @@ class WarpBackend(Backend):
         self.history.zero_()
         self._run(lambda me: self._calls(me, 1, iterations, residual=True))
         self._get(self.x, x)
-        slots = self.history.numpy()[:iterations * self.parties].reshape(iterations, self.parties)
+        slots = self.history.numpy()[: iterations * self.parties].reshape(iterations, self.parties)
         return [float(r) for r in slots.max(axis=1)]
 
-    def step(self, x: np.ndarray, v: np.ndarray, inv_mass: np.ndarray, *, h: float, substeps: int,
-             iterations: int, gravity: np.ndarray, damping: float) -> None:
+    def step(
+        self,
+        x: np.ndarray,
+        v: np.ndarray,
+        inv_mass: np.ndarray,
+        *,
+        h: float,
+        substeps: int,
+        iterations: int,
+        gravity: np.ndarray,
+        damping: float,
+    ) -> None:
         movable = (inv_mass > 0)[:, None]
         self._put(self.kick, np.broadcast_to(np.where(movable, gravity * h, 0.0), x.shape))
         self._put(self.movable, np.broadcast_to(movable, x.shape).astype(float))

@@ -50,15 +50,38 @@ def lanes_enabled() -> bool:
     anything else is a :class:`SceneError` naming the variable."""
     text = os.environ.get(LANES_ENV, "").strip()
     if text not in ("", "0", "1"):
-        raise SceneError(f"{LANES_ENV} must be 0 (the scalar kernels alone) or 1 (SIMD lanes, the "
-                         f"default), got {text!r}")
+        raise SceneError(
+            f"{LANES_ENV} must be 0 (the scalar kernels alone) or 1 (SIMD lanes, the default), got {text!r}"
+        )
     return text != "0"
 
 
 # Warp builtins of the trace and of the combine lines, applied lane by lane through Warp's
 # own scalar function (its rounding and NaN rules; clang vectorizes the simple ones)
-_LANEWISE = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
-             "log", "floor", "ceil", "cbrt", "abs", "log2", "log10", "min", "max", "pow", "rint"}
+_LANEWISE = {
+    "sin",
+    "cos",
+    "tan",
+    "asin",
+    "acos",
+    "atan",
+    "atan2",
+    "sinh",
+    "cosh",
+    "tanh",
+    "exp",
+    "log",
+    "floor",
+    "ceil",
+    "cbrt",
+    "abs",
+    "log2",
+    "log10",
+    "min",
+    "max",
+    "pow",
+    "rint",
+}
 
 
 class LaneExpressions:
@@ -117,8 +140,13 @@ class LaneExpressions:
         if isinstance(node, ast.BoolOp):
             op = " & " if isinstance(node.op, ast.And) else " | "
             return "(" + op.join(self.expr(v) for v in node.values) + ")"
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
-                and isinstance(node.func.value, ast.Name) and node.func.value.id == "wp" and not node.keywords:
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and isinstance(node.func.value, ast.Name)
+            and node.func.value.id == "wp"
+            and not node.keywords
+        ):
             name, args = node.func.attr, node.args
             if name == "float64" and len(args) == 1:
                 return f"((V)({self.constant(args[0])}))"
@@ -136,12 +164,15 @@ class LaneExpressions:
         self.fail(f"form {ast.dump(node)[:60]}")
 
     def constant(self, node: ast.AST) -> str:
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
-                and not isinstance(node.value, bool):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
             text = repr(float(node.value))
             return {"inf": "INFINITY", "-inf": "(-INFINITY)", "nan": "NAN"}.get(text, text)
-        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "wp" \
-                and node.attr == "inf":
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id == "wp"
+            and node.attr == "inf"
+        ):
             return "INFINITY"
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
             return f"(-{self.constant(node.operand)})"
@@ -158,8 +189,10 @@ def lane_helpers(used: set[str]) -> list[str]:
         name, n = key.split("/")
         params = ", ".join(f"V a{k}" for k in range(int(n)))
         call = ", ".join(f"a{k}[l]" for k in range(int(n)))
-        lines.append(f"auto L_{name} = []({params}) {{ V r; for (int l = 0; l < LANES; ++l) "
-                     f"r[l] = wp::{name}({call}); return r; }}; (void)L_{name};")
+        lines.append(
+            f"auto L_{name} = []({params}) {{ V r; for (int l = 0; l < LANES; ++l) "
+            f"r[l] = wp::{name}({call}); return r; }}; (void)L_{name};"
+        )
     return lines
 
 
@@ -183,8 +216,11 @@ class LaneProgram:
         # (new, class) or one of this snippet's own (x, N, V, L_where)
         self.own = {name: f"n_{name}" for name in k.names.values()}
         # the value lambda and the helpers it calls, shared by every snippet of the constraint
-        self.value_lines, self.used = self.function("auto value = [&](const V* x, const V* p) -> V {",
-                                                    list(k.program.values), lambda out: [f"    return {out[0]};"])
+        self.value_lines, self.used = self.function(
+            "auto value = [&](const V* x, const V* p) -> V {",
+            list(k.program.values),
+            lambda out: [f"    return {out[0]};"],
+        )
 
     def function(self, head: str, outputs: list, result_lines) -> tuple[list[str], set[str]]:
         """A lambda of the trace computing ``outputs`` (reads of its inputs, its temporaries),
@@ -203,28 +239,33 @@ class LaneProgram:
     def snippet(self, body: list[str], used: set[str]) -> str:
         """A whole ``wp.func_native`` snippet around ``body`` (one C++ statement per line): a
         no-op on CUDA, the lane types and the helpers ``used``."""
-        return "\n".join([
-            "#if defined(__CUDA_ARCH__)",
-            "return span[0];  // a GPU thread is one instance: the scalar loop does all",
-            "#else",
-            "#pragma clang fp contract(off)",
-            f"enum {{ LANES = {LANES}, N = {self.n}, D = {self.d}, ARITY = {self.arity}, P = {self.n_params} }};",
-            "typedef double V __attribute__((ext_vector_type(LANES)));",
-            "typedef decltype(V() < V()) M;",
-            "typedef int VI __attribute__((ext_vector_type(LANES)));",
-            "auto L_finite = [](V v) -> M { return v - v == ((V)(0.0)); };  // is_finite",
-            # one vsqrtpd for every lane (correctly rounded, as wp::sqrt is); a clang without the
-            # builtin (Warp's bundled clang 15 on some platforms) gets the lane loop
-            "#if __has_builtin(__builtin_elementwise_sqrt)",
-            "auto L_sqrt = [](V v) -> V { return __builtin_elementwise_sqrt(v); };",
-            "#else",
-            "auto L_sqrt = [](V v) -> V { V r; for (int l = 0; l < LANES; ++l) r[l] = wp::sqrt(v[l]); return r; };",
-            "#endif",
-            "(void)L_sqrt;",
-            *lane_helpers(set(used) | self.used),
-            *body,
-            "#endif",
-        ]) + "\n"
+        return (
+            "\n".join(
+                [
+                    "#if defined(__CUDA_ARCH__)",
+                    "return span[0];  // a GPU thread is one instance: the scalar loop does all",
+                    "#else",
+                    "#pragma clang fp contract(off)",
+                    f"enum {{ LANES = {LANES}, N = {self.n}, D = {self.d}, ARITY = {self.arity}, P = {self.n_params} }};",
+                    "typedef double V __attribute__((ext_vector_type(LANES)));",
+                    "typedef decltype(V() < V()) M;",
+                    "typedef int VI __attribute__((ext_vector_type(LANES)));",
+                    "auto L_finite = [](V v) -> M { return v - v == ((V)(0.0)); };  // is_finite",
+                    # one vsqrtpd for every lane (correctly rounded, as wp::sqrt is); a clang without the
+                    # builtin (Warp's bundled clang 15 on some platforms) gets the lane loop
+                    "#if __has_builtin(__builtin_elementwise_sqrt)",
+                    "auto L_sqrt = [](V v) -> V { return __builtin_elementwise_sqrt(v); };",
+                    "#else",
+                    "auto L_sqrt = [](V v) -> V { V r; for (int l = 0; l < LANES; ++l) r[l] = wp::sqrt(v[l]); return r; };",
+                    "#endif",
+                    "(void)L_sqrt;",
+                    *lane_helpers(set(used) | self.used),
+                    *body,
+                    "#endif",
+                ]
+            )
+            + "\n"
+        )
 
     @staticmethod
     def gather() -> list[str]:
@@ -255,10 +296,11 @@ class LaneProgram:
         lines = list(self.value_lines)
         if fd is None:  # the exact gradient: the trace's, no step taken
             k = self.k
-            exact, used = self.function("auto value_and_gradient = [&](const V* x, const V* p, V* G) -> V {",
-                                        list(k.program.values) + list(k.program.gradient),
-                                        lambda out: [f"    G[{j}] = {g};" for j, g in enumerate(out[1:])]
-                                        + [f"    return {out[0]};"])
+            exact, used = self.function(
+                "auto value_and_gradient = [&](const V* x, const V* p, V* G) -> V {",
+                list(k.program.values) + list(k.program.gradient),
+                lambda out: [f"    G[{j}] = {g};" for j, g in enumerate(out[1:])] + [f"    return {out[0]};"],
+            )
             lines += exact
             grad = ["const V C = value_and_gradient(x, p, G);"]
         else:  # the step and the quotient of the scalar module, then its fd_<method>
@@ -273,27 +315,31 @@ class LaneProgram:
                 "    return q;",
                 "};",
             ]
-            grad = ["const V C = value(x, p);",
-                    "V h = ((V)(rel)) * length_scale(x);"]
+            grad = ["const V C = value(x, p);", "V h = ((V)(rel)) * length_scale(x);"]
             if fd["binary_step"]:
                 grad.append("h = L_pow((V)(2.0), L_rint(L_log2(h)));")
                 used |= {"pow/2", "rint/1", "log2/1"}
             # unrolled: the coordinate j is then a constant, and the perturbed copies of x
             # live in registers (a loop keeps them in memory, stored and reloaded per value)
-            grad += ["#pragma clang loop unroll(full)",
-                     "for (int j = 0; j < N; ++j) {",
-                     "    const V xj = x[j];",
-                     "    V xs[N];"]
+            grad += [
+                "#pragma clang loop unroll(full)",
+                "for (int j = 0; j < N; ++j) {",
+                "    const V xj = x[j];",
+                "    V xs[N];",
+            ]
             for q, o in enumerate(fd["offsets"]):
                 shift = "h" if o == 1.0 else f"(((V)({o!r})) * h)"
-                grad += [f"    const V y{q} = xj + {shift};",
-                         "    for (int s = 0; s < N; ++s) xs[s] = x[s];",
-                         f"    xs[j] = y{q};",
-                         f"    const V v{q} = value(xs, p);"]
+                grad += [
+                    f"    const V y{q} = xj + {shift};",
+                    "    for (int s = 0; s < N; ++s) xs[s] = x[s];",
+                    f"    xs[j] = y{q};",
+                    f"    const V v{q} = value(xs, p);",
+                ]
             # the backend's combine lines (f0 is C; g[r * N + j] the gradient's slot j)
             perturbed = [f"{v}{q}" for q in range(len(fd["offsets"])) for v in "vy"]
-            combine = LaneExpressions(self.k.constraint.name, {"quotient": "quotient", "f0": "C"},
-                                      local=["xj", *perturbed])
+            combine = LaneExpressions(
+                self.k.constraint.name, {"quotient": "quotient", "f0": "C"}, local=["xj", *perturbed]
+            )
             for line in fd["combine"]:
                 target, _, text = (part.strip() for part in line.partition(" = "))
                 code = combine(text)
@@ -374,8 +420,13 @@ class LaneProgram:
                 lines.append(f"    const V m{q} = ({total}) / ((V)({float(arity)!r}));")
             lines.append("    V sq = (V)(0.0);")
             for a in range(arity):
-                lines.append("    sq = sq + (" + " + ".join(
-                    f"(x[{a * d + q}] - x[{q}] - m{q}) * (x[{a * d + q}] - x[{q}] - m{q})" for q in range(d)) + ");")
+                lines.append(
+                    "    sq = sq + ("
+                    + " + ".join(
+                        f"(x[{a * d + q}] - x[{q}] - m{q}) * (x[{a * d + q}] - x[{q}] - m{q})" for q in range(d)
+                    )
+                    + ");"
+                )
             lines.append(f"    V scale = L_sqrt(sq / ((V)({float(arity)!r})));")
         return lines + ["    return L_where(~((scale > ((V)(0.0))) & L_finite(scale)), (V)(1.0), scale);", "};"]
 
@@ -416,9 +467,11 @@ class LaneProgram:
 
     @staticmethod
     def arrays() -> list[str]:
-        return ["double* X = (double*)pos.data;",
-                "const int* Q = (const int*)idx.data;",
-                "const double* PR = (const double*)prm.data;"]
+        return [
+            "double* X = (double*)pos.data;",
+            "const int* Q = (const int*)idx.data;",
+            "const double* PR = (const double*)prm.data;",
+        ]
 
     def violation(self, *, inequality: bool) -> str:
         """The snippet of ``violation_lanes``: violation_of() of the scalar module for the

@@ -35,7 +35,9 @@ def test_affine_param_solved_exactly(rng):
     X = rng.normal(size=(50, 3, 2))
     params = area.solve_params(X)
     e1, e2 = X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]
-    np.testing.assert_allclose(params["rest"], 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        params["rest"], 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), rtol=1e-14, atol=1e-15
+    )
     assert np.max(np.abs(area.error(X, **params))) < 1e-14
 
 

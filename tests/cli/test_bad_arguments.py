@@ -7,7 +7,6 @@ import json
 import shlex
 
 import pytest
-
 from reliability_helpers import GOOD_PLUGIN, assert_clean, bad_input_folder, write_plugin
 
 USAGE, NO_MATCH, PLUGIN, FAILED = 2, 5, 3, 1
@@ -22,7 +21,7 @@ def workdir(tmp_path_factory):
     return d
 
 
-UNTRACEABLE = '''
+UNTRACEABLE = """
 import constraint_lab as cl
 from constraint_lab import ops
 
@@ -34,7 +33,7 @@ def branchy(a, b, rest):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [branchy]
-'''
+"""
 
 
 CASES = [
@@ -140,8 +139,12 @@ def test_tampered_baseline_fails_with_exit_1(cli, workdir, monkeypatch, tmp_path
 
     def shrink(node):
         if isinstance(node, dict):
-            return {k: (v * 1e-6 if k in ("median_error", "max_error", "best_error")
-                        and isinstance(v, float) else shrink(v)) for k, v in node.items()}
+            return {
+                k: (
+                    v * 1e-6 if k in ("median_error", "max_error", "best_error") and isinstance(v, float) else shrink(v)
+                )
+                for k, v in node.items()
+            }
         if isinstance(node, list):
             return [shrink(v) for v in node]
         return node
@@ -155,8 +158,19 @@ def test_tampered_baseline_fails_with_exit_1(cli, workdir, monkeypatch, tmp_path
 
 def test_json_to_stdout_is_only_json(cli, workdir, monkeypatch):
     monkeypatch.chdir(workdir)
-    result = cli("--no-entry-points", "--plugin", "good_plugin.py", "report", "distance", "--dim", "2",
-                 "--samples", "2", "--json", "-")
+    result = cli(
+        "--no-entry-points",
+        "--plugin",
+        "good_plugin.py",
+        "report",
+        "distance",
+        "--dim",
+        "2",
+        "--samples",
+        "2",
+        "--json",
+        "-",
+    )
     assert_clean(result, codes={0})
     doc = json.loads(result.out)
     assert [c["name"] for c in doc["constraints"]] == ["distance"]
@@ -172,6 +186,7 @@ def _set(path, value):
         for k in path[:-1]:
             node = node[k] if not callable(k) else k(node)
         node[path[-1]] = value
+
     return mutate
 
 
@@ -190,8 +205,10 @@ CORRUPTIONS = {
     "future schema": (_set(["schema_version"], 99), "schema_version 99 is not supported"),
     "other schema": (_set(["schema"], "something.else"), "'schema' is 'something.else'"),
     "tolerance factor text": (_set(["tolerances", "best_error", "factor"], "x"), "must be a finite number"),
-    "metric text": (lambda d: _entry(d)["gradient"]["central"].__setitem__("median_error", "small"),
-                    "median_error must be a number or null"),
+    "metric text": (
+        lambda d: _entry(d)["gradient"]["central"].__setitem__("median_error", "small"),
+        "median_error must be a number or null",
+    ),
     "status unknown": (lambda d: _entry(d).__setitem__("status", "meh"), "status must be"),
 }
 

@@ -74,8 +74,12 @@ def test_bad_baselines_exit_2_with_one_sentence(project, capsys, spring_baseline
     wrong = json.loads(spring_baseline)
     wrong["schema_version"] = 7
     (project / "wrong.json").write_text(json.dumps(wrong))
-    for name, words in (("corrupt.json", "not valid JSON"), ("missing.json", "does not exist"),
-                        ("wrong.json", "schema_version 7"), ("plugins", "is a directory")):
+    for name, words in (
+        ("corrupt.json", "not valid JSON"),
+        ("missing.json", "does not exist"),
+        ("wrong.json", "schema_version 7"),
+        ("plugins", "is a directory"),
+    ):
         code, out, err = run(capsys, "check", "--baseline", name)
         assert code == 2 and out == ""
         assert err.count("\n") == 1 and name in err and words in err, err

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import codegen_cases
 import pytest
 
-import codegen_cases
 from constraint_lab.cli import ExitCode, main
 
 CASES_FILE = str(Path(codegen_cases.__file__))
@@ -26,8 +26,7 @@ def test_prints_c_for_the_last_declared_dim(capsys):
 
 def test_python_to_a_file(capsys, tmp_path):
     dest = tmp_path / "quadric_2d.py"
-    code, out, err = run(capsys, "codegen", "quadric", "--lang", "python", "--dim", "2",
-                         "--out", str(dest))
+    code, out, err = run(capsys, "codegen", "quadric", "--lang", "python", "--dim", "2", "--out", str(dest))
     assert code == ExitCode.OK and out == "" and err == ""
     assert dest.read_text() == codegen_cases.quadric.codegen("python", 2)
     assert [p.name for p in tmp_path.iterdir()] == ["quadric_2d.py"]  # no temp file left
@@ -38,18 +37,34 @@ def test_function_name_option(capsys):
     assert code == ExitCode.OK and "void quadric_3d(const double *x" in out
 
 
-@pytest.mark.parametrize(("argv", "exit_code", "message"), [
-    (["codegen", "untraceable"], ExitCode.USAGE,
-     "constraint 'untraceable' cannot be traced with sympy: a Python branch"),
-    (["codegen", "soft-min.2", "--dim", "3"], ExitCode.USAGE,
-     "constraint 'soft-min.2' is declared for dims 2, not 3"),
-    (["codegen", "no_such_constraint"], ExitCode.NO_MATCH, "no constraint matches 'no_such_constraint'"),
-    (["codegen", "p[ao]*"], ExitCode.USAGE, "'p[ao]*' matches 2 constraints (pair_rows, powers)"),
-    (["codegen", "quadric", "--function", "double"], ExitCode.USAGE,
-     "'double' cannot name the generated C99 function"),
-    (["codegen", "quadric", "--lang", "fortran"], ExitCode.USAGE, "invalid choice: 'fortran'"),
-    (["codegen", "quadric", "--out", "/no/such/folder/q.c"], ExitCode.USAGE, "cannot write --out /no/such/folder/q.c"),
-])
+@pytest.mark.parametrize(
+    ("argv", "exit_code", "message"),
+    [
+        (
+            ["codegen", "untraceable"],
+            ExitCode.USAGE,
+            "constraint 'untraceable' cannot be traced with sympy: a Python branch",
+        ),
+        (
+            ["codegen", "soft-min.2", "--dim", "3"],
+            ExitCode.USAGE,
+            "constraint 'soft-min.2' is declared for dims 2, not 3",
+        ),
+        (["codegen", "no_such_constraint"], ExitCode.NO_MATCH, "no constraint matches 'no_such_constraint'"),
+        (["codegen", "p[ao]*"], ExitCode.USAGE, "'p[ao]*' matches 2 constraints (pair_rows, powers)"),
+        (
+            ["codegen", "quadric", "--function", "double"],
+            ExitCode.USAGE,
+            "'double' cannot name the generated C99 function",
+        ),
+        (["codegen", "quadric", "--lang", "fortran"], ExitCode.USAGE, "invalid choice: 'fortran'"),
+        (
+            ["codegen", "quadric", "--out", "/no/such/folder/q.c"],
+            ExitCode.USAGE,
+            "cannot write --out /no/such/folder/q.c",
+        ),
+    ],
+)
 def test_failures_are_one_sentence(capsys, argv, exit_code, message):
     code, out, err = run(capsys, *argv)
     assert code == exit_code

@@ -18,11 +18,12 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from reliability_helpers import GOOD_PLUGIN, Result, assert_clean, bad_input_folder, write_plugin
 
 from constraint_lab.cli import main
 from constraint_lab.gradients import METHODS
 from constraint_lab.solver import SCHEMES
-from reliability_helpers import GOOD_PLUGIN, Result, assert_clean, bad_input_folder, write_plugin
+
 
 class Draw:
     """Seeded choices: mostly valid values (so the fuzz reaches past argument parsing into
@@ -39,8 +40,10 @@ class Draw:
         return self.rng.random() < p
 
 
-OUTPUTS = (["out.json", "out.npz", "out.gif", "out.png", "out.html", "out.md", "out.xml", "out.c", "-"],
-           ["out.txt", "missing/out.json", "afile/out.json", "adir", ""])
+OUTPUTS = (
+    ["out.json", "out.npz", "out.gif", "out.png", "out.html", "out.md", "out.xml", "out.c", "-"],
+    ["out.txt", "missing/out.json", "afile/out.json", "adir", ""],
+)
 NAMES = (["distance", "area", "dist*", "fuzz_good", "fuzz_bad_*", "tether"], ["nope", "", "*x*"])
 SEEDS = (["0", "1", "12345"], ["-1", "abc", "", "1e9", "2.5", "--"])
 
@@ -48,25 +51,44 @@ SEEDS = (["0", "1", "12345"], ["-1", "abc", "", "1e9", "2.5", "--"])
 OPTIONS = {
     "plugins": [("--json", None, None)],
     "list": [("--json", None, None)],
-    "report": [("--dim", ["2", "3"], ["4", "0", "x"]), ("--samples", ["1", "2"], ["0", "-1", "x"]),
-               ("--seed", *SEEDS), ("--json", *OUTPUTS), ("--json", None, None),
-               ("--markdown", *OUTPUTS), ("--junit", *OUTPUTS), ("--html", *OUTPUTS)],
+    "report": [
+        ("--dim", ["2", "3"], ["4", "0", "x"]),
+        ("--samples", ["1", "2"], ["0", "-1", "x"]),
+        ("--seed", *SEEDS),
+        ("--json", *OUTPUTS),
+        ("--json", None, None),
+        ("--markdown", *OUTPUTS),
+        ("--junit", *OUTPUTS),
+        ("--html", *OUTPUTS),
+    ],
     "baseline": [("--dim", ["2", "3"], ["4"]), ("--samples", ["1", "2"], ["0", "-1"]), ("--seed", *SEEDS)],
     "check": [("--strict", None, None), ("-v", None, None), ("--markdown", *OUTPUTS), ("--junit", *OUTPUTS)],
-    "simulate": [("--frames", ["2", "3"], ["0", "-1", "x"]),
-                 ("--dt", ["0.01", "0.1"], ["0", "-1", "1e-300", "1e300", "nan", "x"]),
-                 ("--substeps", ["1", "2"], ["0", "x"]), ("--iterations", ["1", "3"], ["0", "-3"]),
-                 ("--gradient", list(METHODS), ["bogus"]),  # every method and scheme the CLI offers
-                 ("--scheme", list(SCHEMES), ["bogus"]),
-                 ("--param", ["n=3", "n=5", "size=3"], ["n=0", "n=-2", "n=abc", "nosuch=1", "n"]),
-                 ("--out", *OUTPUTS)],
-    "codegen": [("--lang", ["c", "python"], ["fortran"]), ("--dim", ["2", "3"], ["4", "x"]),
-                ("--out", *OUTPUTS), ("--function", ["f", "grad_c"], ["two words", "int", "9x"])],
+    "simulate": [
+        ("--frames", ["2", "3"], ["0", "-1", "x"]),
+        ("--dt", ["0.01", "0.1"], ["0", "-1", "1e-300", "1e300", "nan", "x"]),
+        ("--substeps", ["1", "2"], ["0", "x"]),
+        ("--iterations", ["1", "3"], ["0", "-3"]),
+        ("--gradient", list(METHODS), ["bogus"]),  # every method and scheme the CLI offers
+        ("--scheme", list(SCHEMES), ["bogus"]),
+        ("--param", ["n=3", "n=5", "size=3"], ["n=0", "n=-2", "n=abc", "nosuch=1", "n"]),
+        ("--out", *OUTPUTS),
+    ],
+    "codegen": [
+        ("--lang", ["c", "python"], ["fortran"]),
+        ("--dim", ["2", "3"], ["4", "x"]),
+        ("--out", *OUTPUTS),
+        ("--function", ["f", "grad_c"], ["two words", "int", "9x"]),
+    ],
 }
-GLOBALS = [("--strict-plugins", None, None),
-           ("--plugin", ["fuzz_good.py", "fuzz_bad_fn.py"],
-            ["fuzz_broken.py", "missing.py", "", "a b", "adir", "os.path", ".hidden"]),
-           ("--plugins-dir", ["plugdir"], ["missing", "afile", ""])]
+GLOBALS = [
+    ("--strict-plugins", None, None),
+    (
+        "--plugin",
+        ["fuzz_good.py", "fuzz_bad_fn.py"],
+        ["fuzz_broken.py", "missing.py", "", "a b", "adir", "os.path", ".hidden"],
+    ),
+    ("--plugins-dir", ["plugdir"], ["missing", "afile", ""]),
+]
 NOISE = ["--bogus", "-x", "list", "--json", "--", "-", "--help", "--version"]
 
 
@@ -102,7 +124,7 @@ def command_line(seed: int) -> list[str]:
     return argv
 
 
-BAD_FUNCTIONS = '''
+BAD_FUNCTIONS = """
 import constraint_lab as cl
 from constraint_lab import ops
 
@@ -128,7 +150,7 @@ def fuzz_bad_random(a, b, rest):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [fuzz_bad_nan, fuzz_bad_raises, fuzz_bad_shape, fuzz_bad_random]
-'''
+"""
 
 
 @pytest.fixture(scope="module")
@@ -184,14 +206,34 @@ def test_fuzzed_command_lines(playground, capsys, monkeypatch):
 
 def test_broken_error_functions_do_not_stop_the_report(playground, capsys):
     """The harness goes on: good constraints measured, broken ones failed entries, exit 1."""
-    result = run_in(playground, ["--no-entry-points", "--plugin", "fuzz_bad_fn.py", "report", "distance",
-                                 "fuzz_bad_*", "--dim", "2", "--samples", "2", "--json", "-"], capsys)
+    result = run_in(
+        playground,
+        [
+            "--no-entry-points",
+            "--plugin",
+            "fuzz_bad_fn.py",
+            "report",
+            "distance",
+            "fuzz_bad_*",
+            "--dim",
+            "2",
+            "--samples",
+            "2",
+            "--json",
+            "-",
+        ],
+        capsys,
+    )
     assert_clean(result, codes={1})
     doc = json.loads(result.out)
     by_name = {c["name"]: c for c in doc["constraints"]}
     assert by_name["distance"]["status"] == "ok"
-    for name, fragment in (("fuzz_bad_nan", "NaN"), ("fuzz_bad_raises", "not written yet"),
-                           ("fuzz_bad_shape", "shape"), ("fuzz_bad_random", "not deterministic")):
+    for name, fragment in (
+        ("fuzz_bad_nan", "NaN"),
+        ("fuzz_bad_raises", "not written yet"),
+        ("fuzz_bad_shape", "shape"),
+        ("fuzz_bad_random", "not deterministic"),
+    ):
         entry = by_name[name]
         assert entry["status"] != "ok" and fragment in entry["failure"] and name in entry["failure"], entry
 
@@ -199,24 +241,33 @@ def test_broken_error_functions_do_not_stop_the_report(playground, capsys):
 def subprocess_run(folder: Path, *argv: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("GITHUB_STEP_SUMMARY", None)
-    return subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", *argv],
-                          cwd=folder, capture_output=True, text=True, timeout=120, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", *argv],
+        cwd=folder,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
 
 
-@pytest.mark.parametrize("argv, code", [
-    (["report", "nope"], 5),
-    (["--strict-plugins", "--plugin", "fuzz_broken.py", "list"], 3),
-    (["check", "--baseline", "corrupt.json"], 2),
-    (["simulate", "chain", "--frames", "2", "--out", "missing/x.gif"], 2),
-    (["codegen", "distance", "--dim", "4"], 2),
-])
+@pytest.mark.parametrize(
+    "argv, code",
+    [
+        (["report", "nope"], 5),
+        (["--strict-plugins", "--plugin", "fuzz_broken.py", "list"], 3),
+        (["check", "--baseline", "corrupt.json"], 2),
+        (["simulate", "chain", "--frames", "2", "--out", "missing/x.gif"], 2),
+        (["codegen", "distance", "--dim", "4"], 2),
+    ],
+)
 def test_real_processes(playground, argv, code):
     run = subprocess_run(playground, *argv)
     assert run.returncode == code, run
     assert "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
 
 
-CHATTY = '''
+CHATTY = """
 import numpy as np
 import constraint_lab as cl
 from constraint_lab import ops
@@ -239,14 +290,17 @@ def constraint_lab_constraints():
 @cl.hookimpl
 def constraint_lab_scenes():
     return [chatty_scene]
-'''
+"""
 
 
-@pytest.mark.parametrize("argv, parse", [
-    (["report", "chatty", "--dim", "2", "--samples", "2", "--json", "-"], json.loads),
-    (["list", "--json"], json.loads),
-    (["codegen", "chatty", "--lang", "python"], lambda text: compile(text, "generated", "exec")),
-])
+@pytest.mark.parametrize(
+    "argv, parse",
+    [
+        (["report", "chatty", "--dim", "2", "--samples", "2", "--json", "-"], json.loads),
+        (["list", "--json"], json.loads),
+        (["codegen", "chatty", "--lang", "python"], lambda text: compile(text, "generated", "exec")),
+    ],
+)
 def test_prints_in_user_code_never_corrupt_stdout(capsys, tmp_path, argv, parse):
     write_plugin(tmp_path, "chatty", CHATTY)
     result = run_in(tmp_path, ["--no-entry-points", "--plugin", "chatty.py", *argv], capsys)
@@ -257,13 +311,14 @@ def test_prints_in_user_code_never_corrupt_stdout(capsys, tmp_path, argv, parse)
 
 def test_prints_in_a_scene_builder_go_to_stderr(capsys, tmp_path):
     write_plugin(tmp_path, "chatty", CHATTY)
-    result = run_in(tmp_path, ["--no-entry-points", "--plugin", "chatty.py", "simulate", "chatty_scene",
-                               "--frames", "2"], capsys)
+    result = run_in(
+        tmp_path, ["--no-entry-points", "--plugin", "chatty.py", "simulate", "chatty_scene", "--frames", "2"], capsys
+    )
     assert_clean(result, codes={0})
     assert "building the scene" in result.err and "building" not in result.out
 
 
-KINKY_SCENE = '''
+KINKY_SCENE = """
 import warnings
 import numpy as np
 import constraint_lab as cl
@@ -282,13 +337,26 @@ def kinky_scene(n=3):
 @cl.hookimpl
 def constraint_lab_scenes():
     return [kinky_scene]
-'''
+"""
 
 
 def test_python_warnings_are_one_line(capsys, tmp_path):
     write_plugin(tmp_path, "kinky", KINKY_SCENE)
-    result = run_in(tmp_path, ["--no-entry-points", "--plugin", "kinky.py", "simulate", "kinky_scene",
-                               "--frames", "2", "--gradient", "complex"], capsys)
+    result = run_in(
+        tmp_path,
+        [
+            "--no-entry-points",
+            "--plugin",
+            "kinky.py",
+            "simulate",
+            "kinky_scene",
+            "--frames",
+            "2",
+            "--gradient",
+            "complex",
+        ],
+        capsys,
+    )
     assert_clean(result, codes={0})
     assert result.err.splitlines() == [
         "constraint-lab: warning: UserWarning: this scene is experimental",

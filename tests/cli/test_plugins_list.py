@@ -48,8 +48,14 @@ def test_list_json_shows_plugin_constraint(capsys, plugin_file, tmp_path, monkey
     assert {"distance", "angle", "tet_volume"} <= set(by_name)
     tet = by_name["tet_volume"]
     assert tet == {
-        "name": "tet_volume", "arity": 4, "rows": 1, "kind": "equality", "params": ["rest"],
-        "dims": [3], "plugin": str(plugin_file), "doc": "Signed volume of a tetrahedron.",
+        "name": "tet_volume",
+        "arity": 4,
+        "rows": 1,
+        "kind": "equality",
+        "params": ["rest"],
+        "dims": [3],
+        "plugin": str(plugin_file),
+        "doc": "Signed volume of a tetrahedron.",
     }
 
 

@@ -39,8 +39,24 @@ def test_table_and_every_file_format(capsys, tmp_path, monkeypatch):
     summary = tmp_path / "summary.md"
     summary.write_text("earlier\n")
     monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
-    code, out, _ = run(capsys, "report", "distance", "npnorm", "--samples", "4", "--seed", "3",
-                       "--json", "r.json", "--markdown", "r.md", "--html", "r.html", "--junit", "r.xml")
+    code, out, _ = run(
+        capsys,
+        "report",
+        "distance",
+        "npnorm",
+        "--samples",
+        "4",
+        "--seed",
+        "3",
+        "--json",
+        "r.json",
+        "--markdown",
+        "r.md",
+        "--html",
+        "r.html",
+        "--junit",
+        "r.xml",
+    )
     assert code == 0
     assert out.splitlines()[2].startswith("constraint")
     doc = json.loads((tmp_path / "r.json").read_text())
@@ -61,12 +77,15 @@ def test_a_failing_constraint_is_reported_and_exits_1(capsys):
     assert any(l.startswith("distance") for l in out.splitlines())
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--samples", "0"], "--samples must be between 1"),
-    (["--samples", "many"], "--samples must be an integer"),
-    (["--seed", "-1"], "--seed must be between 0"),
-    (["--dim", "4"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--samples", "0"], "--samples must be between 1"),
+        (["--samples", "many"], "--samples must be an integer"),
+        (["--seed", "-1"], "--seed must be between 0"),
+        (["--dim", "4"], "invalid choice"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_sentence(capsys, args, words):
     code, out, err = run(capsys, "report", "distance", *args)
     assert code == 2

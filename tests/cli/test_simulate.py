@@ -43,20 +43,45 @@ def test_npz_holds_the_trajectory_and_settings(cli, tmp_path, stdlib):
     assert positions.shape == (5, 20, 2) and np.all(np.isfinite(positions))
     initial, _ = stdlib.scenes["chain"](registry=stdlib)
     np.testing.assert_array_equal(positions[0], initial.positions)  # frame 0: the initial pose
-    assert np.all(positions[-1, 1:, 1] < 0)                         # then it falls
+    assert np.all(positions[-1, 1:, 1] < 0)  # then it falls
     np.testing.assert_allclose(times, np.arange(5) / 60)
     assert residual.shape == (5,) and edges.shape == (19, 2) and inv_mass[0] == 0
     assert settings["scene"] == "chain" and settings["frames"] == 5
     assert settings["dt"] == pytest.approx(1 / 60)
-    assert settings["solver"] == {"gradient": "central", "scheme": "colored", "iterations": 1,
-                                  "substeps": 10, "gravity": [0.0, -9.81], "damping": 0.0}
+    assert settings["solver"] == {
+        "gradient": "central",
+        "scheme": "colored",
+        "iterations": 1,
+        "substeps": 10,
+        "gravity": [0.0, -9.81],
+        "damping": 0.0,
+    }
     assert sorted(p.name for p in tmp_path.iterdir()) == ["chain.npz"]  # no temp file left
 
 
 def test_flags_and_params_override_the_scene(cli, tmp_path):
-    code, _, err = cli("simulate", "cloth", "-p", "size=4", "--param", "stretch='strain'",
-                       "--frames", "3", "--dt", "0.01", "--substeps", "2", "--iterations", "3",
-                       "--gradient", "symbolic", "--scheme", "jacobi", "--out", "c.npz")
+    code, _, err = cli(
+        "simulate",
+        "cloth",
+        "-p",
+        "size=4",
+        "--param",
+        "stretch='strain'",
+        "--frames",
+        "3",
+        "--dt",
+        "0.01",
+        "--substeps",
+        "2",
+        "--iterations",
+        "3",
+        "--gradient",
+        "symbolic",
+        "--scheme",
+        "jacobi",
+        "--out",
+        "c.npz",
+    )
     assert code == 0, err
     with np.load(tmp_path / "c.npz") as f:
         settings = json.loads(str(f["settings"]))
@@ -92,18 +117,21 @@ def test_without_out_it_only_reports(cli, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["simulate", "rope"], "unknown scene 'rope' (registered scenes: chain, cloth, pendulum, softbody)"),
-    (["simulate", "chain", "-p", "colour=red"], "scene 'chain' has no parameter 'colour'"),
-    (["simulate", "chain", "-p", "n"], "--param needs NAME=VALUE"),
-    (["simulate", "chain", "-p", "n=1"], "could not be built: ValueError: n must be an integer >= 2"),
-    (["simulate", "chain", "--out", "x.mp4"], "the extension must be one of .npz, .gif, .png, .html"),
-    (["simulate", "chain", "--out", "missing/x.npz"], "the folder missing does not exist"),
-    (["simulate", "chain", "--frames", "0"], "--frames"),
-    (["simulate", "chain", "--dt", "-1"], "--dt"),
-    (["simulate", "chain", "--gradient", "magic"], "--gradient"),
-    (["simulate", "chain", "--scheme", "sor"], "--scheme"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["simulate", "rope"], "unknown scene 'rope' (registered scenes: chain, cloth, pendulum, softbody)"),
+        (["simulate", "chain", "-p", "colour=red"], "scene 'chain' has no parameter 'colour'"),
+        (["simulate", "chain", "-p", "n"], "--param needs NAME=VALUE"),
+        (["simulate", "chain", "-p", "n=1"], "could not be built: ValueError: n must be an integer >= 2"),
+        (["simulate", "chain", "--out", "x.mp4"], "the extension must be one of .npz, .gif, .png, .html"),
+        (["simulate", "chain", "--out", "missing/x.npz"], "the folder missing does not exist"),
+        (["simulate", "chain", "--frames", "0"], "--frames"),
+        (["simulate", "chain", "--dt", "-1"], "--dt"),
+        (["simulate", "chain", "--gradient", "magic"], "--gradient"),
+        (["simulate", "chain", "--scheme", "sor"], "--scheme"),
+    ],
+)
 def test_bad_input_is_one_sentence_and_exit_2(cli, tmp_path, argv, message):
     code, out, err = cli(*argv)
     assert code == 2
@@ -114,7 +142,8 @@ def test_bad_input_is_one_sentence_and_exit_2(cli, tmp_path, argv, message):
 
 def test_a_broken_scene_plugin_is_exit_2_naming_it(cli, tmp_path):
     plugin = tmp_path / "scenes_mine.py"
-    plugin.write_text(textwrap.dedent("""
+    plugin.write_text(
+        textwrap.dedent("""
         import constraint_lab as cl
 
         def junk():
@@ -128,7 +157,8 @@ def test_a_broken_scene_plugin_is_exit_2_naming_it(cli, tmp_path):
         @cl.hookimpl
         def constraint_lab_scenes():
             return [junk, boom]
-    """))
+    """)
+    )
     code, _, err = cli("--plugin", str(plugin), "simulate", "junk")
     assert code == 2 and "scene 'junk'" in err and "must return a cl.Scene" in err and "scenes_mine.py" in err
     _no_traceback(err)

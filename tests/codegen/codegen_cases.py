@@ -12,9 +12,11 @@ from constraint_lab import ops
 
 def _params(**draw):
     """A sampler: Gaussian points plus ``name=fn(rng, n, d)`` params."""
+
     def sample(rng, n, d, arity):
         X = rng.normal(size=(n, arity, d))
         return X, {k: fn(rng, n, d) for k, fn in draw.items()}
+
     return sample
 
 
@@ -83,8 +85,9 @@ def powers(a, b, c):
     t = ops.dot(c - b, c - b)
     r = ops.sqrt(s)
     q = s**-2  # used twice: a temporary of its own, not a denominator
-    return (r**3 - 0.1 * q + t**2.5 / 7 + (1 + t) ** (1.0 / 3.0) - r**5 * t**-1.5 + s * t**-1 / 3
-            + ops.sin(q) * ops.cos(q))
+    return (
+        r**3 - 0.1 * q + t**2.5 / 7 + (1 + t) ** (1.0 / 3.0) - r**5 * t**-1.5 + s * t**-1 / 3 + ops.sin(q) * ops.cos(q)
+    )
 
 
 @cl.constraint(arity=3, sampler=_with_arity(_params(gain=_scalar), 3))
@@ -104,9 +107,16 @@ def every_op(a, b, c, gain):
     return gain * ops.sum(rows) + logs + ops.where(twist > 0.5, picks, angle)
 
 
-@cl.constraint(arity=2, name="sin", sampler=_with_arity(
-    _params(c=_scalar, grad=_scalar, t0=_scalar, fmax=_scalar, pow=_scalar, exp=_scalar,
-            numpy=_scalar, shape=_scalar), 2))
+@cl.constraint(
+    arity=2,
+    name="sin",
+    sampler=_with_arity(
+        _params(
+            c=_scalar, grad=_scalar, t0=_scalar, fmax=_scalar, pow=_scalar, exp=_scalar, numpy=_scalar, shape=_scalar
+        ),
+        2,
+    ),
+)
 def clash(x, p, c, grad, t0, fmax, pow, exp, numpy, shape):  # noqa: A002 - the point of the test
     """Names that collide with C, math.h and the generated code's own: points x and p,
     params c, grad, t0, fmax, pow, exp, numpy and shape, constraint name sin."""
@@ -134,8 +144,7 @@ def untraceable(a, b, rest):
     return rest - ops.norm(a - b)
 
 
-TRACEABLE = [kinked, gated, steps, pair_rows, quadric, powers, every_op, clash, builtin_names,
-             soft_min]
+TRACEABLE = [kinked, gated, steps, pair_rows, quadric, powers, every_op, clash, builtin_names, soft_min]
 
 
 @cl.hookimpl

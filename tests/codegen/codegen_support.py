@@ -15,14 +15,13 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import codegen_cases
 import numpy as np
 import pytest
+from analytic import OFFSETS, coordinate_reference, median_relative_error, translated
 
 import constraint_lab as cl
 from constraint_lab.harness.sampling import draw_samples
-
-import codegen_cases
-from analytic import OFFSETS, coordinate_reference, median_relative_error, translated
 
 CC = shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on PATH")
@@ -92,8 +91,9 @@ def flat_inputs(c: cl.Constraint, d: int, X: np.ndarray, params: dict) -> tuple[
         shape = spec.resolved_shape(d)
         v = np.asarray(params[name], dtype=float)
         v = np.broadcast_to(v, v.shape[: v.ndim - len(shape)] + shape)
-        cols.append(np.broadcast_to(v.reshape(v.shape[: v.ndim - len(shape)] + (-1,)),
-                                    (n, int(np.prod(shape, dtype=int)))))
+        cols.append(
+            np.broadcast_to(v.reshape(v.shape[: v.ndim - len(shape)] + (-1,)), (n, int(np.prod(shape, dtype=int))))
+        )
     return x, np.ascontiguousarray(np.concatenate(cols, axis=1))
 
 
@@ -145,8 +145,11 @@ class CLibrary:
             path.write_text(source)
             by_dim.setdefault(d, []).append(path)
         with ThreadPoolExecutor(max_workers=2) as pool:  # one cc per dimension, side by side
-            libs = dict(zip(by_dim, pool.map(lambda item: compile_shared(item[1], folder / f"lib{item[0]}d.so"),
-                                             by_dim.items())))
+            libs = dict(
+                zip(
+                    by_dim, pool.map(lambda item: compile_shared(item[1], folder / f"lib{item[0]}d.so"), by_dim.items())
+                )
+            )
         self.libs = {d: ctypes.CDLL(str(path)) for d, path in libs.items()}
 
     def function(self, c: cl.Constraint, d: int):
@@ -157,8 +160,7 @@ class CLibrary:
 
 
 def compile_shared(sources: list[Path], out: Path, flags=CFLAGS) -> Path:
-    proc = subprocess.run([CC, *flags, "-o", str(out), *map(str, sources)],
-                          capture_output=True, text=True)
+    proc = subprocess.run([CC, *flags, "-o", str(out), *map(str, sources)], capture_output=True, text=True)
     assert proc.returncode == 0, f"cc failed:\n{proc.stderr[-4000:]}"
     return out
 
@@ -172,8 +174,7 @@ def call_c(fn, c: cl.Constraint, d: int, x: np.ndarray, p: np.ndarray):
     p = p if p.shape[1] else np.zeros((n, 1))  # a valid pointer even with no params
     for i in range(n):
         xi, pi = np.ascontiguousarray(x[i]), np.ascontiguousarray(p[i])
-        fn(xi.ctypes.data_as(ptr), pi.ctypes.data_as(ptr), values[i].ctypes.data_as(ptr),
-           grad[i].ctypes.data_as(ptr))
+        fn(xi.ctypes.data_as(ptr), pi.ctypes.data_as(ptr), values[i].ctypes.data_as(ptr), grad[i].ctypes.data_as(ptr))
     return values, grad
 
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import re
 
+import codegen_cases
 import numpy as np
 import pytest
+from codegen_support import function_name
 
-import codegen_cases
 import constraint_lab as cl
 from constraint_lab.codegen import LANGUAGES, CodegenError, generate
-from codegen_support import function_name
 
 
 def test_dim_defaults_to_the_last_declared():
@@ -28,23 +28,31 @@ def test_header_documents_the_layout(lang):
     assert "dC_r/dx[j] at grad[4*r + j]" in src
 
 
-@pytest.mark.parametrize(("c", "lang", "expected"), [
-    (codegen_cases.clash, "c", "sin_"),              # math.h's sin
-    (codegen_cases.clash, "python", "sin"),          # fine in Python
-    (codegen_cases.builtin_names, "c", "abs_"),      # a GCC builtin
-    (codegen_cases.builtin_names, "python", "abs_"),  # the numpy module calls abs()
-    (codegen_cases.soft_min, "c", "soft_min_2"),
-    (codegen_cases.soft_min, "python", "soft_min_2"),
-])
+@pytest.mark.parametrize(
+    ("c", "lang", "expected"),
+    [
+        (codegen_cases.clash, "c", "sin_"),  # math.h's sin
+        (codegen_cases.clash, "python", "sin"),  # fine in Python
+        (codegen_cases.builtin_names, "c", "abs_"),  # a GCC builtin
+        (codegen_cases.builtin_names, "python", "abs_"),  # the numpy module calls abs()
+        (codegen_cases.soft_min, "c", "soft_min_2"),
+        (codegen_cases.soft_min, "python", "soft_min_2"),
+    ],
+)
 def test_constraint_names_become_identifiers(c, lang, expected):
     assert function_name(c.codegen(lang, c.dims[0]), lang) == expected
 
 
 def test_inputs_that_clash_are_renamed():
     src = codegen_cases.clash.codegen("c", 2)
-    for line in ("const double c_ = p[0];", "const double grad_ = p[1];", "const double t0 = p[2];",
-                 "const double fmax_ = p[3];", "const double pow_ = p[4];",
-                 "const double exp_ = p[5];"):
+    for line in (
+        "const double c_ = p[0];",
+        "const double grad_ = p[1];",
+        "const double t0 = p[2];",
+        "const double fmax_ = p[3];",
+        "const double pow_ = p[4];",
+        "const double exp_ = p[5];",
+    ):
         assert line in src
     assert re.search(r"const double t_0 = ", src)  # temporaries step around the param t0
     py = codegen_cases.clash.codegen("python", 2)
@@ -90,6 +98,7 @@ def test_expression_without_a_c_equivalent_is_codegen_error():
 
 def test_param_named_like_a_coordinate_is_its_own_input():
     """The tracer keeps a param named 'a_x' distinct from coordinate x of point 'a'."""
+
     @cl.constraint(arity=1, dims=(2,))
     def aliased(a, a_x):
         return a[..., 0] - a_x
@@ -120,6 +129,7 @@ def test_shared_condition_is_an_int_in_c():
 
 def test_sympy_failing_past_the_tracer_is_not_traceable():
     """floor has no derivative sympy can print: one NotTraceable, not a printer exception."""
+
     @cl.constraint(arity=1, dims=(2,))
     def stepped(a):  # traced only
         import sympy

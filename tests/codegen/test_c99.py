@@ -4,13 +4,23 @@ from __future__ import annotations
 
 import re
 
+import codegen_cases
 import numpy as np
 import pytest
-
-import codegen_cases
-from codegen_support import (CLibrary, all_cases, assert_exact_far_from_the_origin, assert_matches,
-                             call_c, case_id, compile_shared, configurations, far_cases,
-                             flat_inputs, needs_cc, reference)
+from codegen_support import (
+    CLibrary,
+    all_cases,
+    assert_exact_far_from_the_origin,
+    assert_matches,
+    call_c,
+    case_id,
+    compile_shared,
+    configurations,
+    far_cases,
+    flat_inputs,
+    needs_cc,
+    reference,
+)
 
 CASES = all_cases()
 

@@ -4,14 +4,24 @@ from __future__ import annotations
 
 import ast
 
+import codegen_cases
 import numpy as np
 import pytest
+from codegen_support import (
+    all_cases,
+    assert_batch_matches_the_reference,
+    assert_exact_far_from_the_origin,
+    assert_matches,
+    case_id,
+    configurations,
+    far_cases,
+    flat_inputs,
+    load_python,
+    reference,
+)
 
-import codegen_cases
 import constraint_lab as cl
 from constraint_lab import ops
-from codegen_support import (all_cases, assert_batch_matches_the_reference, assert_exact_far_from_the_origin,
-                             assert_matches, case_id, configurations, far_cases, flat_inputs, load_python, reference)
 
 CASES = all_cases()
 
@@ -72,6 +82,7 @@ def test_wrong_shapes_are_one_sentence(tmp_path):
 
 def test_untaken_where_branch_does_not_warn(tmp_path, recwarn):
     """numpy.where evaluates both branches; the invalid one must not leak a warning."""
+
     @cl.constraint(arity=1, dims=(2,))
     def guarded(a):
         return ops.where(a[..., 0] > 0, ops.sqrt(a[..., 0]), a[..., 1])
@@ -94,6 +105,7 @@ def test_steps_at_zero_and_nan(tmp_path):
 
 def test_condition_on_a_param_broadcasts(tmp_path):
     """A compound condition mixing a per-configuration coordinate and one shared param."""
+
     @cl.constraint(arity=1, dims=(2,))
     def lever(a, k):
         return ops.where((a[..., 0] > 0) & (k > 1), a[..., 0] * k, a[..., 1])

@@ -12,13 +12,22 @@ import ast
 import importlib.util
 import sys
 
+import codegen_cases
 import numpy as np
 import pytest
+from codegen_support import (
+    all_cases,
+    assert_batch_matches_the_reference,
+    assert_exact_far_from_the_origin,
+    assert_matches,
+    case_id,
+    configurations,
+    far_cases,
+    flat_inputs,
+    reference,
+)
 
-import codegen_cases
 import constraint_lab as cl
-from codegen_support import (all_cases, assert_batch_matches_the_reference, assert_exact_far_from_the_origin,
-                             assert_matches, case_id, configurations, far_cases, flat_inputs, reference)
 from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
@@ -113,8 +122,16 @@ def test_funcs_from_a_user_kernel(generated):
     n = len(x)
     out_c = wp.empty(n, dtype=getattr(module, f + "_c"))
     out_g = wp.empty(n, dtype=getattr(module, f + "_grad"))
-    wp.launch(module.user_kernel, dim=n, inputs=[wp.array(x, dtype=getattr(module, f + "_x")),
-                                                 wp.array(p, dtype=getattr(module, f + "_p")), out_c, out_g])
+    wp.launch(
+        module.user_kernel,
+        dim=n,
+        inputs=[
+            wp.array(x, dtype=getattr(module, f + "_x")),
+            wp.array(p, dtype=getattr(module, f + "_p")),
+            out_c,
+            out_g,
+        ],
+    )
     values, grad = getattr(module, f)(x, p)
     np.testing.assert_array_equal(out_c.numpy(), values)
     np.testing.assert_array_equal(out_g.numpy(), grad)
@@ -149,7 +166,9 @@ def test_no_params_accepts_none(generated):
 def test_wrong_shapes_are_one_sentence(generated):
     module, names = generated
     fn = getattr(module, names["quadric", 2])
-    with pytest.raises(ValueError, match=r"quadric_2d: x must be shaped \(\.\.\., 4\) \(2 points in 2D\), got \(5, 3\)"):
+    with pytest.raises(
+        ValueError, match=r"quadric_2d: x must be shaped \(\.\.\., 4\) \(2 points in 2D\), got \(5, 3\)"
+    ):
         fn(np.zeros((5, 3)), np.zeros(5))
     with pytest.raises(ValueError, match=r"p must be shaped \(\.\.\., 5\)"):
         fn(np.zeros((5, 4)), np.zeros((5, 4)))

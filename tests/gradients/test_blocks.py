@@ -32,8 +32,11 @@ def cases(rng, n: int, d: int):
     X = rng.normal(size=(n, 2, d))
     shared = {"rest": 0.25, "w": np.array([0.5, -1.0, 2.0][:d])}
     per_instance = {"rest": rng.uniform(0.1, 1.0, n), "w": rng.normal(size=(n, d))}
-    return X, {"shared": shared, "per-instance": per_instance,
-               "mixed": {"rest": per_instance["rest"], "w": shared["w"]}}
+    return X, {
+        "shared": shared,
+        "per-instance": per_instance,
+        "mixed": {"rest": per_instance["rest"], "w": shared["w"]},
+    }
 
 
 def one_block(monkeypatch, *args):
@@ -125,5 +128,4 @@ def test_with_value_false_skips_the_unperturbed_evaluation_where_the_stencil_all
 
 def test_complex_positions_are_refused():
     with pytest.raises(ValueError, match="finite differences need real positions"):
-        value_and_gradient(weighted, np.zeros((3, 2, 3), dtype=complex), {"rest": 0.0, "w": np.ones(3)},
-                           "central")
+        value_and_gradient(weighted, np.zeros((3, 2, 3), dtype=complex), {"rest": 0.0, "w": np.ones(3)}, "central")

@@ -11,9 +11,18 @@ from constraint_lab.harness.sampling import draw_samples
 
 # Constraints of the relative position of their points (a single point against a plane is
 # a function of absolute position: see docs/gradients.md, "Limits").
-INTERNAL = [("distance", 2), ("distance", 3), ("angle", 2), ("angle", 3), ("area", 3),
-            ("volume", 3), ("dihedral", 3), ("tether", 3), ("triangle_collision", 3),
-            ("strain_triangle", 3)]
+INTERNAL = [
+    ("distance", 2),
+    ("distance", 3),
+    ("angle", 2),
+    ("angle", 3),
+    ("area", 3),
+    ("volume", 3),
+    ("dihedral", 3),
+    ("tether", 3),
+    ("triangle_collision", 3),
+    ("strain_triangle", 3),
+]
 
 
 def _poses(c, d, n, offset):
@@ -28,8 +37,7 @@ def test_flat_at_every_offset(stdlib, name, d):
     c = stdlib[name]
     for offset in OFFSETS:
         X, params = _poses(c, d, 16, offset)
-        err = median_relative_error(c.gradient(X, "extrapolated", **params),
-                                    coordinate_reference(c, d, X, params))
+        err = median_relative_error(c.gradient(X, "extrapolated", **params), coordinate_reference(c, d, X, params))
         assert err < 2e-13, f"{name} {d}D at {offset:g}: {err:.1e}"
 
 

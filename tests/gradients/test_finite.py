@@ -13,8 +13,14 @@ from constraint_lab import ops
 from constraint_lab.gradients import METHODS
 
 # Median relative error each method must reach on smooth, well-conditioned poses.
-BOUNDS = {"forward": 1e-6, "central": 1e-9, "richardson": 1e-11, "extrapolated": 2e-13, "complex": 1e-13,
-          "symbolic": 1e-13}
+BOUNDS = {
+    "forward": 1e-6,
+    "central": 1e-9,
+    "richardson": 1e-11,
+    "extrapolated": 2e-13,
+    "complex": 1e-13,
+    "symbolic": 1e-13,
+}
 
 
 @cl.constraint(arity=2)
@@ -117,8 +123,7 @@ def test_one_stacked_call_per_method(rng):
         return ops.norm(a - b) - rest
 
     X = rng.normal(size=(1000, 2, 3))
-    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24),
-                      ("extrapolated", 60)):
+    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24), ("extrapolated", 60)):
         calls.clear()
         counted.gradient(X, method=method, rest=1.0)
         # the public gradient first checks C itself (one plain call), then one stacked call:
@@ -191,7 +196,6 @@ def test_property_translation_invariance_and_accuracy(seed, shift, scale):
     # accuracy degrades only by the digits lost to the shift
     lost = max(1.0, abs(shift) / scale)
     assert np.median(relative_error(g, ref, 3, 3)) < 1e-8 * lost
-
 
 
 def test_configuration_below_the_coordinate_resolution_is_reported_not_guessed():

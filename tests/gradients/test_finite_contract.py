@@ -26,6 +26,7 @@ def counting(calls: list, arity: int = 2):
         calls.append((points[0].shape, points[0].nbytes, np.shape(rest), np.shape(w)))
 
     if arity == 1:
+
         @cl.constraint(arity=1)
         def counted1(a, rest, w: cl.Vector):
             record([a], rest, w)
@@ -147,5 +148,6 @@ def test_the_complex_step_warning_names_the_users_line_through_constraint_gradie
     X = np.random.default_rng(0).normal(size=(500, 2, 3))
     with warnings.catch_warnings(record=True) as out:
         warnings.simplefilter("always")
-        kinked_public.gradient(X, method="complex", rest=0.1); line = inspect.currentframe().f_lineno
+        kinked_public.gradient(X, method="complex", rest=0.1)
+        line = inspect.currentframe().f_lineno - 1
     assert [(w.filename, w.lineno) for w in out] == [(__file__, line)]

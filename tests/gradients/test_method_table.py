@@ -29,13 +29,24 @@ def test_weights_describe_what_combine_computes(name):
     assert abs(D.item() - formula) <= 1e-9 * abs(formula), name
     # and the order in the table is the order the quotient has: error ~ h^order (down to the
     # rounding of the values, ~eps/h, which a high-order method reaches at this step)
-    assert abs(D.item() - f(x)) < max(10 * h ** m.order, 100 * EPS / h), name
+    assert abs(D.item() - f(x)) < max(10 * h**m.order, 100 * EPS / h), name
 
 
 def test_a_method_without_its_facts_is_refused():
     with pytest.raises(ValueError, match="error_limit"):
-        Method("half", "half", color="k", marker="o", offsets=(1.0,), weights=(1.0,), base=True,
-               base_weight=-1.0, default_step=1e-8, order=1, combine=quotients.forward)
+        Method(
+            "half",
+            "half",
+            color="k",
+            marker="o",
+            offsets=(1.0,),
+            weights=(1.0,),
+            base=True,
+            base_weight=-1.0,
+            default_step=1e-8,
+            order=1,
+            combine=quotients.forward,
+        )
     with pytest.raises(ValueError, match="already registered"):
         METHODS.register(METHODS["central"])
 
@@ -47,10 +58,22 @@ def _backward(f0, fv, taken, h):
 
 @pytest.fixture
 def backward():
-    m = METHODS.register(Method(
-        "backward", "backward differences", color="#8c564b", marker="v", base=True,
-        offsets=(-1.0,), weights=(-1.0,), base_weight=1.0,
-        default_step=EPS ** 0.5, order=1, error_limit=1e-5, combine=_backward))
+    m = METHODS.register(
+        Method(
+            "backward",
+            "backward differences",
+            color="#8c564b",
+            marker="v",
+            base=True,
+            offsets=(-1.0,),
+            weights=(-1.0,),
+            base_weight=1.0,
+            default_step=EPS**0.5,
+            order=1,
+            error_limit=1e-5,
+            combine=_backward,
+        )
+    )
     try:
         yield m
     finally:
@@ -82,7 +105,7 @@ def test_registered_method_flows_through_report_renderers_plots_and_theory(backw
     b = e["gradient"]["backward"]
     assert b["expected_order"] == 1 and b["evaluations"] == 2 * 2 + 1
     assert b["median_error"] < 1e-6 and abs(b["order"] - 1) < 0.5
-    assert "backward" in e["convergence"] and doc["harness"]["default_steps"]["backward"] == EPS ** 0.5
+    assert "backward" in e["convergence"] and doc["harness"]["default_steps"]["backward"] == EPS**0.5
     assert json_report.check_document(doc) == []
     assert "backward" in terminal.render(doc).splitlines()[2]  # the table's header row
     assert "backward" in markdown.render(doc) and "backward" in junit.render(doc)
@@ -98,9 +121,13 @@ def test_plots_draw_a_method_this_version_does_not_know():
     """A report written by another version (a method the table lacks) still draws."""
     from constraint_lab.reports import plots
 
-    e = {"name": "x", "dim": 2, "reference": "symbolic", "reference_method": "symbolic",
-         "symbolic": {"available": True},
-         "gradient": {"newer": {"sweep": [{"step": 1e-3, "median_error": 1e-6}],
-                                "median_error": 1e-7, "step": 1e-4}},
-         "convergence": {"newer": {"history": [1.0, 1e-3], "coupled_history": [1.0, 0.5]}}}
+    e = {
+        "name": "x",
+        "dim": 2,
+        "reference": "symbolic",
+        "reference_method": "symbolic",
+        "symbolic": {"available": True},
+        "gradient": {"newer": {"sweep": [{"step": 1e-3, "median_error": 1e-6}], "median_error": 1e-7, "step": 1e-4}},
+        "convergence": {"newer": {"history": [1.0, 1e-3], "coupled_history": [1.0, 0.5]}},
+    }
     assert plots.entry_figure(e).startswith(b"\x89PNG")

@@ -24,7 +24,7 @@ def moments(m: Method, upto: int) -> list[float]:
     ``f'(x) + O(h^p)`` exactly when moment 1 is 1 and moments 0, 2 .. p are 0."""
     out = []
     for j in range(upto + 1):
-        s = sum(w * o ** j for w, o in zip(m.weights, m.offsets)) + (m.base_weight if j == 0 else 0.0)
+        s = sum(w * o**j for w, o in zip(m.weights, m.offsets)) + (m.base_weight if j == 0 else 0.0)
         out.append(complex(s).real)  # complex step: the real part (Re(-i f(x + ih)) / h)
     return out
 
@@ -42,8 +42,7 @@ def test_each_stencil_has_exactly_the_order_of_the_table(name):
 
 def _documented(field: str) -> dict[str, str]:
     """``method -> value`` in the row ``field`` of docs/report.md's per-method table."""
-    row = next(line for line in (DOCS / "report.md").read_text().splitlines()
-               if line.startswith(f"| `{field}` |"))
+    row = next(line for line in (DOCS / "report.md").read_text().splitlines() if line.startswith(f"| `{field}` |"))
     return dict(re.findall(r"(forward|central|complex|richardson|extrapolated) (\d+|`[^`]+`)", row))
 
 
@@ -69,8 +68,12 @@ def test_forward_differences_count_the_base_evaluation_once():
 def test_error_limits_are_those_of_docs_ci():
     text = (DOCS / "ci.md").read_text()
     documented = {}
-    for label, name in (("forward", "forward"), ("central", "central"),
-                        ("Richardson", "richardson"), ("complex-step", "complex")):
+    for label, name in (
+        ("forward", "forward"),
+        ("central", "central"),
+        ("Richardson", "richardson"),
+        ("complex-step", "complex"),
+    ):
         value = re.search(rf"^\| {label} median error \| ≤ ([0-9e.-]+) \|", text, re.M).group(1)
         documented[name] = float(value)
     assert documented == {n: METHODS[n].error_limit for n in documented}
@@ -80,8 +83,16 @@ def test_error_limits_are_those_of_docs_ci():
 
 
 def test_the_flags_of_each_method():
-    flags = {n: (METHODS[n].base, METHODS[n].dtype is complex, METHODS[n].analytic_only,
-                 METHODS[n].adaptive_order, METHODS[n].binary_step) for n in METHODS.fd}
+    flags = {
+        n: (
+            METHODS[n].base,
+            METHODS[n].dtype is complex,
+            METHODS[n].analytic_only,
+            METHODS[n].adaptive_order,
+            METHODS[n].binary_step,
+        )
+        for n in METHODS.fd
+    }
     assert flags == {
         "forward": (True, False, False, False, False),
         "central": (False, False, False, False, False),
@@ -95,7 +106,7 @@ def test_the_flags_of_each_method():
 
 
 def test_the_extrapolation_stencil_is_five_central_pairs_halving_the_step():
-    h = [2.0 ** -i for i in range(quotients.EXTRAPOLATION_STEPS)]
+    h = [2.0**-i for i in range(quotients.EXTRAPOLATION_STEPS)]
     assert quotients.EXTRAPOLATION_STEPS == 5
     assert METHODS["extrapolated"].offsets == tuple(o for s in h for o in (s, -s))
     assert METHODS["extrapolated"].default_step == 0.125
@@ -110,9 +121,20 @@ def test_full_table_weights_reach_order_ten_at_a_large_step():
     assert abs(D - math.exp(x)) < 1e-13
 
 
-FACTS = dict(name="half", label="half", color="k", marker="o", offsets=(1.0,), weights=(1.0,),
-             base=True, base_weight=-1.0, default_step=1e-8, order=1, error_limit=1e-5,
-             combine=quotients.forward)
+FACTS = dict(
+    name="half",
+    label="half",
+    color="k",
+    marker="o",
+    offsets=(1.0,),
+    weights=(1.0,),
+    base=True,
+    base_weight=-1.0,
+    default_step=1e-8,
+    order=1,
+    error_limit=1e-5,
+    combine=quotients.forward,
+)
 """A forward-difference method with every fact given."""
 
 
@@ -120,23 +142,26 @@ def _fd(**changes):
     return Method(**{**FACTS, **changes})
 
 
-@pytest.mark.parametrize("changes, problem", [
-    ({"offsets": (), "weights": ()}, "offsets"),
-    ({"weights": (1.0, 2.0)}, "weights matching the offsets"),
-    ({"weights": ()}, "weights matching the offsets"),
-    ({"offsets": (1.0, -1.0)}, "weights matching the offsets"),
-    ({"default_step": 0.0}, "a positive finite default_step"),
-    ({"default_step": -1e-8}, "a positive finite default_step"),
-    ({"default_step": math.inf}, "a positive finite default_step"),
-    ({"default_step": math.nan}, "a positive finite default_step"),
-    ({"order": 0}, "a positive order"),
-    ({"order": -1}, "a positive order"),
-    ({"error_limit": 0.0}, "a positive finite error_limit"),
-    ({"error_limit": -1e-5}, "a positive finite error_limit"),
-    ({"error_limit": math.inf}, "a positive finite error_limit"),
-    ({"error_limit": math.nan}, "a positive finite error_limit"),
-    ({"combine": None}, "a combine function"),
-])
+@pytest.mark.parametrize(
+    "changes, problem",
+    [
+        ({"offsets": (), "weights": ()}, "offsets"),
+        ({"weights": (1.0, 2.0)}, "weights matching the offsets"),
+        ({"weights": ()}, "weights matching the offsets"),
+        ({"offsets": (1.0, -1.0)}, "weights matching the offsets"),
+        ({"default_step": 0.0}, "a positive finite default_step"),
+        ({"default_step": -1e-8}, "a positive finite default_step"),
+        ({"default_step": math.inf}, "a positive finite default_step"),
+        ({"default_step": math.nan}, "a positive finite default_step"),
+        ({"order": 0}, "a positive order"),
+        ({"order": -1}, "a positive order"),
+        ({"error_limit": 0.0}, "a positive finite error_limit"),
+        ({"error_limit": -1e-5}, "a positive finite error_limit"),
+        ({"error_limit": math.inf}, "a positive finite error_limit"),
+        ({"error_limit": math.nan}, "a positive finite error_limit"),
+        ({"combine": None}, "a combine function"),
+    ],
+)
 def test_a_method_lacking_one_fact_is_refused_naming_it(changes, problem):
     with pytest.raises(ValueError, match=rf"^gradient method 'half' needs {re.escape(problem)}$"):
         _fd(**changes)
@@ -147,8 +172,12 @@ def test_a_fact_left_out_is_refused_not_defaulted(left_out):
     # the defaults (NaN, 0, None) are no value an FD method may have: downstream code would
     # skip it silently (no theory limit, no default step)
     base = {k: v for k, v in FACTS.items() if k != left_out}
-    with pytest.raises(ValueError, match=rf"^gradient method 'half' needs [a-z ]*{left_out}"
-                       if left_out != "combine" else "needs a combine function$"):
+    with pytest.raises(
+        ValueError,
+        match=rf"^gradient method 'half' needs [a-z ]*{left_out}"
+        if left_out != "combine"
+        else "needs a combine function$",
+    ):
         Method(**base)
 
 

@@ -36,7 +36,7 @@ def test_side_by_side_with_numdifftools(stdlib, name, d):
         calls = [0]
         theirs = np.empty((len(X), k))
         for i in range(len(X)):
-            p = {key: np.asarray(v)[i:i + 1] if np.ndim(v) else v for key, v in params.items()}
+            p = {key: np.asarray(v)[i : i + 1] if np.ndim(v) else v for key, v in params.items()}
 
             def f(x, p=p):
                 calls[0] += 1

@@ -64,13 +64,19 @@ def _stack(f, x, h):
 def _documented_extrapolation(fv, taken):
     """docs/gradients.md's rule for one coordinate of one instance, in plain floats."""
     m = len(fv) // 2
-    D = [float(quotients.quotient(np.array([[fv[2 * i]]]), np.array([[fv[2 * i + 1]]]),
-                                  np.array([taken[2 * i] - taken[2 * i + 1]]))[0, 0]) for i in range(m)]
+    D = [
+        float(
+            quotients.quotient(
+                np.array([[fv[2 * i]]]), np.array([[fv[2 * i + 1]]]), np.array([taken[2 * i] - taken[2 * i + 1]])
+            )[0, 0]
+        )
+        for i in range(m)
+    ]
     scale = max(abs(v) for v in fv)
     best, best_err = D[-1], float("inf")  # the smallest step when no estimate is finite
     prev = D
     for level in range(1, m):
-        r = 4.0 ** level
+        r = 4.0**level
         cur = []
         for i in range(len(prev) - 1):
             T = (r * prev[i + 1] - prev[i]) / (r - 1.0)  # T[i+level, level]
@@ -93,12 +99,12 @@ def test_extrapolated_picks_the_entry_with_the_smallest_estimate(offset):
     w = rng.uniform(0.5, 30.0, n)
     phase = rng.uniform(0.0, 6.0, n)
     h = 2.0 ** rng.integers(-8, 0, n).astype(float)
-    fv, taken = _stack(lambda xs: offset + np.sin(w * xs + phase) + 0.1 * xs ** 3, x, h)
+    fv, taken = _stack(lambda xs: offset + np.sin(w * xs + phase) + 0.1 * xs**3, x, h)
     value, D = quotients.extrapolated(None, fv, taken, h)
     assert value is None and D.shape == (1, n, 1)
     want = [_documented_extrapolation(fv[:, 0, j, 0].tolist(), taken[:, 0, j].tolist()) for j in range(n)]
     assert D[0, :, 0].tolist() == want
-    exact = w * np.cos(w * x + phase) + 0.3 * x ** 2
+    exact = w * np.cos(w * x + phase) + 0.3 * x**2
     assert np.median(np.abs(D[0, :, 0] - exact)) < 1e-6 * max(offset, 1.0)
 
 
@@ -124,11 +130,11 @@ def test_extrapolated_falls_back_to_the_smallest_step_without_a_finite_estimate(
     x, h = np.array([1.0, 2.0]), np.array([0.5, 0.25])
 
     def f(xs):
-        out = xs ** 3
+        out = xs**3
         out[np.abs(xs - x) == h] = np.inf
         return out
 
     fv, taken = _stack(f, x, h)
     with np.errstate(invalid="ignore"):
         _, D = quotients.extrapolated(None, fv, taken, h)
-    assert D[0, :, 0].tolist() == (3 * x ** 2 + (h / 16) ** 2).tolist()
+    assert D[0, :, 0].tolist() == (3 * x**2 + (h / 16) ** 2).tolist()

@@ -23,9 +23,9 @@ FD = METHODS.fd
 # The documented stencils and default relative steps (docs/gradients.md), held independently
 # of the table: a doubled forward offset would otherwise be "what the table says".
 DOCUMENTED = {
-    "forward": ((1.0,), EPS ** 0.5),
+    "forward": ((1.0,), EPS**0.5),
     "central": ((1.0, -1.0), EPS ** (1.0 / 3.0)),
-    "richardson": ((1.0, -1.0, 0.5, -0.5), EPS ** 0.2),
+    "richardson": ((1.0, -1.0, 0.5, -0.5), EPS**0.2),
     "complex": ((1j,), 1e-20),
 }
 
@@ -62,7 +62,7 @@ def expected_scale(X: np.ndarray) -> np.ndarray:
     """RMS distance of the points from their centroid per instance, 1 when it is 0."""
     D = X - X[..., :1, :]  # exact for nearby points (Sterbenz), also far from the origin
     centred = D - D.mean(axis=-2, keepdims=True)
-    L = np.sqrt((centred ** 2).sum(axis=-1).mean(axis=-1))
+    L = np.sqrt((centred**2).sum(axis=-1).mean(axis=-1))
     return np.where(L > 0, L, 1.0)
 
 
@@ -70,8 +70,8 @@ def perturbations(calls, X: np.ndarray):
     """``{(instance, point, axis): sorted perturbations}`` from the recorded stacks, checking
     that every row perturbs at most one coordinate of each instance."""
     assert len(calls) == 1, "one stacked call per gradient"
-    P = np.stack(calls[0], axis=0)                      # (arity, rows, n, d)
-    base = np.moveaxis(X, 1, 0)[:, None]                # (arity, 1, n, d)
+    P = np.stack(calls[0], axis=0)  # (arity, rows, n, d)
+    base = np.moveaxis(X, 1, 0)[:, None]  # (arity, 1, n, d)
     if np.iscomplexobj(P):
         np.testing.assert_array_equal(P.real, np.broadcast_to(base, P.shape))
         delta = P.imag * 1j
@@ -100,7 +100,7 @@ def check_steps(method: str, X: np.ndarray, offsets, rel: float, step=None) -> N
         x = X[i, a, j]
         want = [o * h[i] for o in offsets]
         assert len(got) == len(want), (method, i, a, j)
-        key = (lambda v: (v.real, v.imag))
+        key = lambda v: (v.real, v.imag)
         for g, w in zip(sorted(got, key=key), sorted(want, key=key)):
             if isinstance(w, complex):
                 assert g == w, (method, i, a, j, g, w)  # x + ih: the imaginary part is exact
@@ -179,12 +179,14 @@ def test_a_step_that_is_not_positive_and_finite_is_refused(bad):
 def test_length_scale_of_singular_inputs_is_one():
     from constraint_lab.gradients.steps import length_scale
 
-    X = np.array([
-        [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0]],          # coincident
-        [[np.nan, 0.0], [1.0, 0.0], [2.0, 0.0]],       # NaN input
-        [[np.inf, 0.0], [1.0, 0.0], [2.0, 0.0]],       # infinite input
-        [[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]],          # an ordinary one, by hand below
-    ])
+    X = np.array(
+        [
+            [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0]],  # coincident
+            [[np.nan, 0.0], [1.0, 0.0], [2.0, 0.0]],  # NaN input
+            [[np.inf, 0.0], [1.0, 0.0], [2.0, 0.0]],  # infinite input
+            [[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]],  # an ordinary one, by hand below
+        ]
+    )
     with np.errstate(invalid="ignore"):  # inf - inf: the NaN the rule maps to 1
         L = length_scale(X)
     # centroid (1, 1): squared distances 2, 5, 5 -> RMS sqrt(4) = 2

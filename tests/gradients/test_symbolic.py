@@ -63,8 +63,13 @@ def test_extended_precision_reference_agrees_with_mpmath_diff(rng):
         for i in range(3):
             a = [mpmath.mpf(float(v)) for v in X[i, 0]]
             b = [mpmath.mpf(float(v)) for v in X[i, 1]]
-            f = lambda x: mpmath.sqrt(sum((x - bj) ** 2 for bj, x in zip(b[:1], [x]))
-                                      + sum((aj - bj) ** 2 for aj, bj in zip(a[1:], b[1:]))) - mpmath.mpf(0.25)
+            f = lambda x: (
+                mpmath.sqrt(
+                    sum((x - bj) ** 2 for bj, x in zip(b[:1], [x]))
+                    + sum((aj - bj) ** 2 for aj, bj in zip(a[1:], b[1:]))
+                )
+                - mpmath.mpf(0.25)
+            )
             assert abs(mpmath.diff(f, a[0]) - grads[i, 0, 0, 0]) < mpmath.mpf(10) ** -40
             assert abs(f(a[0]) - vals[i, 0]) < mpmath.mpf(10) ** -40
 

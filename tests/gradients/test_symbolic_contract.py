@@ -17,25 +17,34 @@ import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.gradients.symbolic import SMALL_DENOMINATOR, exact_constants, traced
 
-
 # -- exact constants ------------------------------------------------------------------------
 
+
 def test_the_denominator_limit():
-    assert SMALL_DENOMINATOR == 10 ** 6
-    at = exact_constants(sympy.Float(1 / 10 ** 6) * sympy.Symbol("x"))
-    assert at.has(sympy.Rational(1, 10 ** 6)) and not at.atoms(sympy.Float)
-    past = exact_constants(sympy.Float(1 / (10 ** 6 + 1)) * sympy.Symbol("x"))
-    assert [float(f) for f in past.atoms(sympy.Float)] == [1 / (10 ** 6 + 1)]
+    assert SMALL_DENOMINATOR == 10**6
+    at = exact_constants(sympy.Float(1 / 10**6) * sympy.Symbol("x"))
+    assert at.has(sympy.Rational(1, 10**6)) and not at.atoms(sympy.Float)
+    past = exact_constants(sympy.Float(1 / (10**6 + 1)) * sympy.Symbol("x"))
+    assert [float(f) for f in past.atoms(sympy.Float)] == [1 / (10**6 + 1)]
     assert exact_constants(sympy.Float(999_999 / 1_000_000)) == sympy.Rational(999_999, 1_000_000)
 
 
-@pytest.mark.parametrize("value, exact", [(2.0, sympy.Integer(2)), (0.5, sympy.Rational(1, 2)),
-                                          (-0.25, sympy.Rational(-1, 4)), (1 / 3, sympy.Rational(1, 3)),
-                                          (1 / 6, sympy.Rational(1, 6)), (0.1, sympy.Rational(1, 10)),
-                                          (123456.0, sympy.Integer(123456)), (0.0, sympy.Integer(0))])
+@pytest.mark.parametrize(
+    "value, exact",
+    [
+        (2.0, sympy.Integer(2)),
+        (0.5, sympy.Rational(1, 2)),
+        (-0.25, sympy.Rational(-1, 4)),
+        (1 / 3, sympy.Rational(1, 3)),
+        (1 / 6, sympy.Rational(1, 6)),
+        (0.1, sympy.Rational(1, 10)),
+        (123456.0, sympy.Integer(123456)),
+        (0.0, sympy.Integer(0)),
+    ],
+)
 def test_doubles_nearest_a_small_fraction_become_it(value, exact):
     x = sympy.Symbol("x")
-    assert exact_constants(sympy.Float(value) * x + x ** 2) == exact * x + x ** 2
+    assert exact_constants(sympy.Float(value) * x + x**2) == exact * x + x**2
 
 
 def test_other_constants_stay_what_they_are():
@@ -47,7 +56,7 @@ def test_other_constants_stay_what_they_are():
         assert exact_constants(special + x).atoms(sympy.Float) == (special + x).atoms(sympy.Float)
     odd = sympy.Float(np.pi)
     assert exact_constants(odd * x).atoms(sympy.Float) == {odd}
-    plain = x ** 2 + sympy.Rational(1, 3)
+    plain = x**2 + sympy.Rational(1, 3)
     assert exact_constants(plain) is plain
 
 
@@ -57,15 +66,21 @@ def test_every_double_becomes_its_fraction_beside_constants_that_stay():
     x, y, z = sympy.symbols("x y z")
     precise = [sympy.Float("0.1", 30), sympy.Float("0.3", 30), sympy.Float("1.7", 25)]
     doubles = [0.125, 0.25, 1.5, 2.5, 0.75]
-    expr = precise[0] * x + precise[1] * y + precise[2] * z + sum(
-        sympy.Float(v) * t for v, t in zip(doubles, [z ** 2, x * y, x * z, y * z, x ** 3]))
+    expr = (
+        precise[0] * x
+        + precise[1] * y
+        + precise[2] * z
+        + sum(sympy.Float(v) * t for v, t in zip(doubles, [z**2, x * y, x * z, y * z, x**3]))
+    )
     exact = exact_constants(expr)
     assert exact.atoms(sympy.Float) == set(precise)
     assert exact == precise[0] * x + precise[1] * y + precise[2] * z + sum(
-        sympy.Rational(v) * t for v, t in zip(doubles, [z ** 2, x * y, x * z, y * z, x ** 3]))
+        sympy.Rational(v) * t for v, t in zip(doubles, [z**2, x * y, x * z, y * z, x**3])
+    )
 
 
 # -- the chain rule through b = a + db --------------------------------------------------------
+
 
 @cl.constraint(arity=2)
 def pair_dot(a, b):
@@ -124,6 +139,7 @@ def test_one_point_has_no_differences():
 
 # -- shapes and broadcasting ---------------------------------------------------------------------
 
+
 @cl.constraint(arity=2, rows=2, dims=(2,))
 def offsets(a, b, shift: cl.Vector):
     return b - a - shift
@@ -139,8 +155,9 @@ def test_constant_gradients_broadcast_to_the_batch():
     np.testing.assert_array_equal(G[..., :, 0, :], np.broadcast_to(-eye, (4, 3, 2, 2)))
     np.testing.assert_array_equal(G[..., :, 1, :], np.broadcast_to(eye, (4, 3, 2, 2)))
     per_instance = np.random.default_rng(6).normal(size=(4, 3, 2))
-    np.testing.assert_allclose(sym.error(X, shift=per_instance),
-                               X[..., 1, :] - X[..., 0, :] - per_instance, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        sym.error(X, shift=per_instance), X[..., 1, :] - X[..., 0, :] - per_instance, rtol=1e-14, atol=1e-15
+    )
     assert sym.gradient(X, shift=per_instance).shape == (4, 3, 2, 2, 2)  # rows kept: rows > 1
     assert sym.scalar_expr.shape == (2, 1)
 
@@ -148,8 +165,10 @@ def test_constant_gradients_broadcast_to_the_batch():
 def test_a_matrix_param_s_symbols_and_values():
     @cl.constraint(arity=1, dims=(2,))
     def sheared(p, M: cl.Matrix):
-        pm = ops.stack([p[..., 0] * M[..., 0, 0] + p[..., 1] * M[..., 1, 0],
-                        p[..., 0] * M[..., 0, 1] + p[..., 1] * M[..., 1, 1]], axis=-1)  # p M
+        pm = ops.stack(
+            [p[..., 0] * M[..., 0, 0] + p[..., 1] * M[..., 1, 0], p[..., 0] * M[..., 0, 1] + p[..., 1] * M[..., 1, 1]],
+            axis=-1,
+        )  # p M
         return ops.dot(pm, p)
 
     sym = sheared.symbolic(2)
@@ -162,6 +181,7 @@ def test_a_matrix_param_s_symbols_and_values():
 
 
 # -- the extended-precision path ----------------------------------------------------------------
+
 
 def test_the_reference_takes_the_coordinates_exactly_far_from_the_origin():
     """The mpmath path differences the exact coordinates itself: at 1e17, where float64
@@ -199,6 +219,7 @@ def test_the_reference_has_the_batch_shape():
 
 # -- NotTraceable ----------------------------------------------------------------------------
 
+
 def _reason(fn, arity=1, **kw) -> str:
     c = cl.constraint(arity=arity, dims=(2,), **kw)(fn)
     with pytest.raises(cl.NotTraceable) as info:
@@ -232,10 +253,15 @@ def _np_float64_of_a_coordinate(p):
     return np.float64(p[..., 0]) * p[..., 1]
 
 
-@pytest.mark.parametrize("fn, call", [(_float_of_a_coordinate, "float(p[..., 0])"),
-                                      (_math_sqrt_of_a_coordinate, "math.sqrt(p[..., 0])"),
-                                      (_int_of_a_coordinate, "int(p[..., 0])"),
-                                      (_np_float64_of_a_coordinate, "np.float64(p[..., 0])")])
+@pytest.mark.parametrize(
+    "fn, call",
+    [
+        (_float_of_a_coordinate, "float(p[..., 0])"),
+        (_math_sqrt_of_a_coordinate, "math.sqrt(p[..., 0])"),
+        (_int_of_a_coordinate, "int(p[..., 0])"),
+        (_np_float64_of_a_coordinate, "np.float64(p[..., 0])"),
+    ],
+)
 def test_a_number_conversion_of_a_traced_array_is_named_too(fn, call):
     # what users write: float(a[..., 0]), math.sqrt(...) on a coordinate -- an array of
     # symbols while traced, which numpy refuses to turn into one number
@@ -244,11 +270,14 @@ def test_a_number_conversion_of_a_traced_array_is_named_too(fn, call):
     assert call in reason
 
 
-@pytest.mark.parametrize("message", [
-    "Cannot convert expression to float",                              # sympy
-    "float() argument must be a string or a real number, not 'Mul'",   # Python
-    "only 0-dimensional arrays can be converted to Python scalars",    # numpy
-])
+@pytest.mark.parametrize(
+    "message",
+    [
+        "Cannot convert expression to float",  # sympy
+        "float() argument must be a string or a real number, not 'Mul'",  # Python
+        "only 0-dimensional arrays can be converted to Python scalars",  # numpy
+    ],
+)
 def test_each_conversion_message_is_recognised(message):
     from constraint_lab.gradients.symbolic import _why
 
@@ -271,22 +300,26 @@ def test_a_type_error_is_a_call_that_rejects_symbols():
     assert _reason(typed).startswith("a numpy or math call that rejects symbols at ")
 
 
-@pytest.mark.parametrize("fn, words", [
-    (lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1), "expected () per configuration"),
-    (lambda p: sympy.I * p[..., 0], "not a finite real expression"),
-    (lambda p: p[..., 0] * ops.asin(p[..., 0] * 0 + 2.0), "not a finite real expression"),
-    (lambda p: p[..., 0] + sympy.Symbol("stranger"), "depends on stranger, which are not its points or params"),
-    (lambda p: sympy.Function("g")(p[..., 0]) + sympy.Function("f")(p[..., 1]),
-     "calls f, g, a sympy function without a definition (no value, no derivative); write it with "
-     "constraint_lab.ops"),
-])
+@pytest.mark.parametrize(
+    "fn, words",
+    [
+        (lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1), "expected () per configuration"),
+        (lambda p: sympy.I * p[..., 0], "not a finite real expression"),
+        (lambda p: p[..., 0] * ops.asin(p[..., 0] * 0 + 2.0), "not a finite real expression"),
+        (lambda p: p[..., 0] + sympy.Symbol("stranger"), "depends on stranger, which are not its points or params"),
+        (
+            lambda p: sympy.Function("g")(p[..., 0]) + sympy.Function("f")(p[..., 1]),
+            "calls f, g, a sympy function without a definition (no value, no derivative); write it with "
+            "constraint_lab.ops",
+        ),
+    ],
+)
 def test_outputs_that_are_not_exact_values(fn, words):
     assert words in _reason(fn)
 
 
 def test_a_vector_constraint_s_wrong_shape_names_the_rows():
-    assert "expected (3,) per configuration" in _reason(lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1),
-                                                        rows=3)
+    assert "expected (3,) per configuration" in _reason(lambda p: ops.stack([p[..., 0], p[..., 1]], axis=-1), rows=3)
 
 
 def test_the_right_shapes_are_accepted():
@@ -366,8 +399,10 @@ def test_a_sympy_function_without_a_definition_is_not_traceable(of):
 
     with pytest.raises(cl.NotTraceable) as info:
         unknown.symbolic(2)
-    assert info.value.reason == ("the traced output calls g, a sympy function without a definition (no "
-                                 "value, no derivative); write it with constraint_lab.ops")
+    assert info.value.reason == (
+        "the traced output calls g, a sympy function without a definition (no "
+        "value, no derivative); write it with constraint_lab.ops"
+    )
 
 
 def test_an_expression_sympy_cannot_compile_is_not_traceable():
@@ -387,13 +422,16 @@ def test_an_expression_sympy_cannot_compile_is_not_traceable():
     assert reason.startswith("sympy could not differentiate or compile the traced expression (")
 
 
-@pytest.mark.parametrize("fn, rows, words", [
-    (lambda p: p[0], 1, "traced output has shape (2,), expected () per configuration"),
-    (lambda p: ops.norm(p), 2, "traced output has shape (1,), expected (2,) per configuration"),
-    (lambda p: p[..., :0], 1, "traced output has shape (0,), expected () per configuration"),
-    (lambda p: p[:0, 0], 1, "traced output has shape (0,), expected () per configuration"),  # no batch axis
-    (lambda p: p[:0], 2, "traced output has shape (0, 2), expected (2,) per configuration"),
-])
+@pytest.mark.parametrize(
+    "fn, rows, words",
+    [
+        (lambda p: p[0], 1, "traced output has shape (2,), expected () per configuration"),
+        (lambda p: ops.norm(p), 2, "traced output has shape (1,), expected (2,) per configuration"),
+        (lambda p: p[..., :0], 1, "traced output has shape (0,), expected () per configuration"),
+        (lambda p: p[:0, 0], 1, "traced output has shape (0,), expected () per configuration"),  # no batch axis
+        (lambda p: p[:0], 2, "traced output has shape (0, 2), expected (2,) per configuration"),
+    ],
+)
 def test_too_many_or_too_few_values_per_configuration(fn, rows, words):
     """Two values for a scalar constraint, one unbroadcast value for two rows, or none at all:
     refused (the float path refuses them too), never silently cut or stretched."""
@@ -482,6 +520,7 @@ def test_the_reference_is_real_where_40_digits_round_a_cosine_past_one():
 def test_a_python_branch_on_a_whole_point_is_named_a_branch():
     """``if b > a:`` compares arrays of symbols: numpy's "truth value of an array ... is
     ambiguous", not sympy's Relational message -- a Python branch all the same."""
+
     def branch_on_points(a, b):
         return ops.norm(b - a) if b > a else -ops.norm(b - a)
 

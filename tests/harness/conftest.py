@@ -1,8 +1,7 @@
 """Fixtures of the harness tests: the known-answer constraints of ``harness_cases.py``."""
 
-import pytest
-
 import harness_cases
+import pytest
 
 
 @pytest.fixture(scope="session")

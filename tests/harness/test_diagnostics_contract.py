@@ -58,7 +58,7 @@ def _probe(monkeypatch, near: float, far: float, arity_constraint=_span):
 
 
 def test_the_conditioning_probe_warns_above_both_thresholds_only(monkeypatch):
-    e0 = 2.0 ** -30
+    e0 = 2.0**-30
     assert D.GROWTH_LIMIT == 100.0 and D.TRANSLATION_FLOOR == 1e-9
     assert _probe(monkeypatch, e0, 100.0 * e0) == []  # growth exactly the limit: no warning
     out = _probe(monkeypatch, e0, 101.0 * e0)
@@ -102,24 +102,37 @@ def test_the_reference_warning_counts_poses_not_coordinates():
     grad = np.ones((5, 1, 2, 3))
     grad[2, 0, 1, 1] = np.nan
     out = D.reference_warnings(_FDRef(grad))
-    assert out[0] == "non-finite values: the reference gradient is NaN or inf at 1 of 5 sampled poses (excluded from the statistics)"
+    assert (
+        out[0]
+        == "non-finite values: the reference gradient is NaN or inf at 1 of 5 sampled poses (excluded from the statistics)"
+    )
     assert out[1] == "not traceable: np.sqrt rejects symbols; the reference is complex step (FD)"
 
 
 def _probe_entry(central, nonfinite, formula_singular=False):
-    return {"coincident": {"formula_singular": formula_singular, "samples": 8, "nonfinite": nonfinite,
-                           "gradient": {"central": {"median_error": central}}}}
+    return {
+        "coincident": {
+            "formula_singular": formula_singular,
+            "samples": 8,
+            "nonfinite": nonfinite,
+            "gradient": {"central": {"median_error": central}},
+        }
+    }
 
 
 def test_a_singular_probe_warns_on_non_finite_values_or_a_large_central_error():
     small, large = 1e-9, 2 * D.PROBE_TOLERANCE
     assert D.probe_warnings(_probe_entry(small, {"forward": 0})) == []
     out = D.probe_warnings(_probe_entry(small, {"forward": 2, "central": 0}))
-    assert out == ["singular configurations (coincident probes): central median error 1.0e-09; "
-                   "non-finite forward 2/8 although the exact gradient is defined at the singular pose itself"]
+    assert out == [
+        "singular configurations (coincident probes): central median error 1.0e-09; "
+        "non-finite forward 2/8 although the exact gradient is defined at the singular pose itself"
+    ]
     out = D.probe_warnings(_probe_entry(large, {"forward": 0}))
-    assert out == ["singular configurations (coincident probes): central median error 2.0e-03 "
-                   "although the exact gradient is defined at the singular pose itself"]
+    assert out == [
+        "singular configurations (coincident probes): central median error 2.0e-03 "
+        "although the exact gradient is defined at the singular pose itself"
+    ]
     assert D.probe_warnings(_probe_entry(large, {"forward": 3}, formula_singular=True)) == []  # expected
     out = D.probe_warnings(_probe_entry(D.PROBE_TOLERANCE, {}, formula_singular=None))
     assert out == []  # exactly the tolerance is no warning
@@ -139,8 +152,13 @@ def test_the_conditioning_probe_uses_the_first_16_poses_and_their_params(monkeyp
     monkeypatch.setattr(D, "relative_errors", lambda g, ref: np.full(len(g), 1e-12))
     X = np.random.default_rng(0).normal(size=(20, 2, 2))
     # a per-instance param is cut to the probed poses, a shared (scalar) one kept as it is
-    params = {"rest": np.ones(20), "k": 2.0, "normal": np.ones((20, 2)),
-              "short": np.ones(18), "long": np.ones(25)}  # shared params that are not per instance
+    params = {
+        "rest": np.ones(20),
+        "k": 2.0,
+        "normal": np.ones((20, 2)),
+        "short": np.ones(18),
+        "long": np.ones(25),
+    }  # shared params that are not per instance
     assert D.translation_warnings(_span, X, params, _Ref(20)) == []
     cut = {"rest": (16,), "k": (), "normal": (16, 2), "short": (18,), "long": (25,)}
     assert seen == [(16, cut), (16, cut)]
@@ -180,12 +198,20 @@ def test_the_conditioning_probe_moves_the_poses_translation_length_scales_along_
 
 
 def test_an_expected_singularity_does_not_hide_the_next_probe():
-    degenerate = {**_probe_entry(1.0, {"forward": 3}, formula_singular=True),
-                  "near-collinear": {"formula_singular": False, "samples": 8, "nonfinite": {},
-                                     "gradient": {"central": {"median_error": 0.5}}}}
+    degenerate = {
+        **_probe_entry(1.0, {"forward": 3}, formula_singular=True),
+        "near-collinear": {
+            "formula_singular": False,
+            "samples": 8,
+            "nonfinite": {},
+            "gradient": {"central": {"median_error": 0.5}},
+        },
+    }
     out = D.probe_warnings(degenerate)
-    assert out == ["singular configurations (near-collinear probes): central median error 5.0e-01 "
-                   "although the exact gradient is defined at the singular pose itself"]
+    assert out == [
+        "singular configurations (near-collinear probes): central median error 5.0e-01 "
+        "although the exact gradient is defined at the singular pose itself"
+    ]
     assert D.expected_singularities(degenerate) == ["coincident"]
 
 

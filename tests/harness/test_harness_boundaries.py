@@ -59,7 +59,7 @@ def test_linear_rate_edges():
     assert mt.linear_rate(np.array([1.0])) is None
     assert mt.linear_rate(np.array([np.nan, 1.0])) is None
     assert mt.linear_rate(np.array([mt.RESIDUAL_FLOOR, 1e-14])) == 0.0  # converged already
-    assert mt.linear_rate(np.array([1.0, 1e-13])) == 0.0                # below 1e-12 v_1 at once
+    assert mt.linear_rate(np.array([1.0, 1e-13])) == 0.0  # below 1e-12 v_1 at once
     # the sweep exactly at the floor max(1e-13, 1e-12 * v_1) = 1e-12 ends the fit
     assert mt.linear_rate(np.array([1.0, 0.5, 0.25, 1e-12])) == pytest.approx(0.5)
     assert mt.linear_rate(np.array([1.0, 0.5, np.nan, 0.1])) == pytest.approx(0.5)
@@ -103,8 +103,7 @@ def test_isolated_projection_with_nothing_valid():
     X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 2)
     g_ref = np.full((2, 1, 2, 2), np.nan)
     out = conv.isolated_projection(gap, X0, {"rest": 1.0}, "central", g_ref)
-    assert out == {"iterations": None, "converged": 0.0, "order": None, "final_residual": None,
-                   "history": [None] * 21}
+    assert out == {"iterations": None, "converged": 0.0, "order": None, "final_residual": None, "history": [None] * 21}
 
 
 def test_a_configuration_that_never_converges_counts_max_iterations():
@@ -124,9 +123,9 @@ def test_a_configuration_that_never_converges_counts_max_iterations():
 def test_relative_errors_are_nan_exactly_where_they_mean_nothing():
     ref = np.ones((4, 1, 1, 2))
     g = np.ones((4, 1, 1, 2))
-    g[1, 0, 0, 0] = np.inf       # gradient not finite, reference fine
-    ref[2] = 0.0                 # reference zero: no relative error
-    ref[3, 0, 0, 1] = np.inf     # reference not finite
+    g[1, 0, 0, 0] = np.inf  # gradient not finite, reference fine
+    ref[2] = 0.0  # reference zero: no relative error
+    ref[3, 0, 0, 1] = np.inf  # reference not finite
     with np.errstate(all="ignore"):
         err = mt.relative_errors(g, ref)
     assert err[0] == 0.0 and np.isnan(err[1:]).all()

@@ -3,7 +3,6 @@ naming it, the growth and the remedy; the standard library (written in differenc
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import constraint_lab as cl
@@ -23,8 +22,7 @@ def _bending_sample(rng, n, d):
 
 
 def _energy(points, Q, rel):
-    return 0.5 * sum(Q[..., i, j] * ops.dot(points[i] - rel, points[j] - rel)
-                     for i in range(4) for j in range(4))
+    return 0.5 * sum(Q[..., i, j] * ops.dot(points[i] - rel, points[j] - rel) for i in range(4) for j in range(4))
 
 
 @cl.constraint(arity=4, dims=(3,), sampler=_bending_sample)
@@ -56,8 +54,9 @@ def test_the_same_energy_in_differences_is_not():
     assert _probe(bending_differences, 3) == []
 
 
-@pytest.mark.parametrize("name", ["distance", "angle", "area", "volume", "dihedral", "tether",
-                                  "triangle_collision", "strain_triangle"])
+@pytest.mark.parametrize(
+    "name", ["distance", "angle", "area", "volume", "dihedral", "tether", "triangle_collision", "strain_triangle"]
+)
 def test_standard_library_is_not_flagged(stdlib, name):
     c = stdlib[name]
     for d in c.dims:

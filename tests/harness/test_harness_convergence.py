@@ -125,12 +125,15 @@ def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
 
 
 def test_the_fixed_budgets_are_the_documented_ones(stdlib):
-    from pathlib import Path
     import re
+    from pathlib import Path
 
     text = (Path(__file__).resolve().parents[2] / "docs" / "report.md").read_text()
-    found = re.search(r"(\d+) sweep steps, (\d+) isolated iterations, (\d+) coupled instances × (\d+) "
-                      r"sweeps", text)
+    found = re.search(
+        r"(\d+) sweep steps, (\d+) isolated iterations, (\d+) coupled instances × (\d+) "
+        r"sweeps",
+        text,
+    )
     assert found, "docs/report.md states the fixed budgets"
     iterations, instances, sweeps = (int(v) for v in found.groups()[1:])
     assert (conv.MAX_ITERATIONS, conv.COUPLED_INSTANCES, conv.COUPLED_SWEEPS) == (iterations, instances, sweeps)
@@ -196,8 +199,9 @@ def test_every_coupled_instance_keeps_the_shape_of_its_rest_pose(stdlib):
             assert len(rest) == c.arity + (len(idx) - 1) * (c.arity - 1), name
         for j, pose in enumerate(s.rest[: len(idx)]):
             shift = rest[idx[j]] - pose
-            np.testing.assert_allclose(shift, np.broadcast_to(shift[0], shift.shape), atol=1e-12,
-                                       err_msg=f"{name} instance {j}")
+            np.testing.assert_allclose(
+                shift, np.broadcast_to(shift[0], shift.shape), atol=1e-12, err_msg=f"{name} instance {j}"
+            )
         assert len(np.unique(idx)) < idx.size  # and instances do share particles
 
 
@@ -307,8 +311,7 @@ def test_the_coupled_start_scales_with_the_rest_pose(stdlib):
 
     c = stdlib["distance"]
     s = sampling.draw_samples(c, 3, 30, seed=0)
-    big = Samples(rest=10.0 * s.rest, X=10.0 * s.X, params={"rest": 10.0 * np.asarray(s.params["rest"])},
-                  given=s.given)
+    big = Samples(rest=10.0 * s.rest, X=10.0 * s.X, params={"rest": 10.0 * np.asarray(s.params["rest"])}, given=s.given)
     v = conv.coupled_rates(c, s, ["symbolic"], seed=0)["symbolic"]["coupled_history"]
     w = conv.coupled_rates(c, big, ["symbolic"], seed=0)["symbolic"]["coupled_history"]
     assert w[0] == pytest.approx(10.0 * v[0], rel=1e-9)

@@ -7,8 +7,7 @@ from constraint_lab.harness import report_entry
 
 @pytest.fixture(scope="module")
 def entries(cases):
-    return {c.name: report_entry(c, 2, samples=12, seed=0)
-            for c in (cases.kinky, cases.conj, cases.ripple, cases.wavy)}
+    return {c.name: report_entry(c, 2, samples=12, seed=0) for c in (cases.kinky, cases.conj, cases.ripple, cases.wavy)}
 
 
 def _has(entry, prefix):
@@ -31,8 +30,7 @@ def test_kinks_at_sampled_poses_are_found_by_forward_backward_disagreement(stdli
     X = np.random.default_rng(0).normal(size=(10, 2, 2))
     X[:4, 1, 0] = X[:4, 0, 0]  # four poses right on the kink
     out = diagnostics.kink_warnings(c, [("test", X)], {}, None)
-    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) "
-                   "at 4 of 10 test poses"]
+    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) at 4 of 10 test poses"]
 
 
 def test_a_disagreement_of_exactly_the_tolerance_is_no_kink(monkeypatch):
@@ -44,12 +42,12 @@ def test_a_disagreement_of_exactly_the_tolerance_is_no_kink(monkeypatch):
     from constraint_lab.harness import diagnostics
 
     t = diagnostics.KINK_TOLERANCE
-    monkeypatch.setattr(diagnostics, "_disagreement",
-                        lambda fwd, bwd: np.array([t, np.nextafter(t, 1.0), np.nextafter(t, 0.0), 0.0]))
+    monkeypatch.setattr(
+        diagnostics, "_disagreement", lambda fwd, bwd: np.array([t, np.nextafter(t, 1.0), np.nextafter(t, 0.0), 0.0])
+    )
     c = cl.constraint(arity=2, name="any")(lambda a, b: a[..., 0] - b[..., 0])
     out = diagnostics.kink_warnings(c, [("test", np.zeros((4, 2, 2)))], {}, None)
-    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) "
-                   "at 1 of 4 test poses"]
+    assert out == ["kink: forward and backward differences disagree (by more than 0.1 relative) at 1 of 4 test poses"]
 
 
 def test_disagreement_is_relative_to_the_mean_norm_and_zero_where_undefined():
@@ -85,8 +83,9 @@ def test_method_warnings_count_non_finite_values_and_off_orders():
 
     entry = {"available": True, "nonfinite": 3, "order": 0.4, "expected_order": 1}
     out = diagnostics.method_warnings({"forward": entry}, 64)
-    assert out == ["non-finite values: the forward gradient is NaN or inf at 3 of 64 sampled poses",
-                   "forward: observed order 0.40, expected 1: the function may not be smooth at "
-                   "the sampled poses"]
+    assert out == [
+        "non-finite values: the forward gradient is NaN or inf at 3 of 64 sampled poses",
+        "forward: observed order 0.40, expected 1: the function may not be smooth at the sampled poses",
+    ]
     ok = {"available": True, "nonfinite": 0, "order": 1.1, "expected_order": 1}
     assert diagnostics.method_warnings({"forward": ok}, 64) == []

@@ -1,9 +1,9 @@
 """Gradient-error metrics on constraints with known answers."""
 
+import analytic  # tests/analytic.py: hand-derived gradients
 import numpy as np
 import pytest
 
-import analytic  # tests/analytic.py: hand-derived gradients
 from constraint_lab.harness import report_entry
 from constraint_lab.harness.gradient_error import SWEEP_STEPS
 

@@ -15,8 +15,13 @@ from constraint_lab.reports.json_report import check_document
 
 @pytest.fixture(scope="module")
 def doc(stdlib, cases):
-    return run_report([stdlib["distance"], cases.raiser, cases.nanny, cases.badshape, cases.npnorm],
-                      registry=stdlib, dims=[2], samples=12, seed=0)
+    return run_report(
+        [stdlib["distance"], cases.raiser, cases.nanny, cases.badshape, cases.npnorm],
+        registry=stdlib,
+        dims=[2],
+        samples=12,
+        seed=0,
+    )
 
 
 def _strip_timings(obj):
@@ -39,9 +44,11 @@ def test_document_has_every_contract_key_and_is_json(doc):
 def test_broken_constraints_fail_with_the_reason_and_the_others_are_reported(doc):
     by_name = {e["name"]: e for e in doc["constraints"]}
     assert by_name["distance"]["status"] == "ok"
-    assert by_name["distance"]["plugin"] == "constraint_lab.library.distance" or "distance" in by_name["distance"]["plugin"]
-    for name, words in (("raiser", "raised RuntimeError: boom"), ("nanny", "NaN or inf"),
-                        ("badshape", "shape")):
+    assert (
+        by_name["distance"]["plugin"] == "constraint_lab.library.distance"
+        or "distance" in by_name["distance"]["plugin"]
+    )
+    for name, words in (("raiser", "raised RuntimeError: boom"), ("nanny", "NaN or inf"), ("badshape", "shape")):
         e = by_name[name]
         assert e["status"] == "failed"
         assert words in e["failure"] and name in e["failure"]
@@ -79,8 +86,10 @@ def test_same_seed_same_numbers_and_one_constraint_alone_matches_the_full_report
     alone = run_report([stdlib["distance"]], registry=stdlib, samples=8, seed=5)
     assert _strip_timings(full["constraints"][2:]) == _strip_timings(alone["constraints"])
     other = run_report([stdlib["distance"]], registry=stdlib, samples=8, seed=6)
-    assert (other["constraints"][0]["gradient"]["central"]["median_error"]
-            != alone["constraints"][0]["gradient"]["central"]["median_error"])
+    assert (
+        other["constraints"][0]["gradient"]["central"]["median_error"]
+        != alone["constraints"][0]["gradient"]["central"]["median_error"]
+    )
 
 
 def test_dims_filter_and_declared_dims(stdlib):
@@ -91,10 +100,16 @@ def test_dims_filter_and_declared_dims(stdlib):
     assert all(e["plugin"] for e in doc["constraints"])
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    ({"samples": 0}, "samples"), ({"samples": 2.5}, "samples"), ({"seed": -1}, "seed"),
-    ({"dims": [4]}, "dims"), ({"dims": []}, "dims"),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"samples": 0}, "samples"),
+        ({"samples": 2.5}, "samples"),
+        ({"seed": -1}, "seed"),
+        ({"dims": [4]}, "dims"),
+        ({"dims": []}, "dims"),
+    ],
+)
 def test_bad_settings_are_one_sentence_value_errors(stdlib, kwargs, words):
     with pytest.raises(ValueError, match=words):
         run_report([stdlib["distance"]], **kwargs)
@@ -105,8 +120,13 @@ def test_progress_is_called_per_entry_and_at_the_end(stdlib):
     run_report([stdlib["distance"]], samples=4, progress=lambda *a: calls.append(a))
     # before each entry, after each (with its outcome), and once at the end
     labels = [(done, total, label.split(" in ")[0]) for done, total, label in calls]
-    assert labels == [(0, 2, "distance 2D"), (1, 2, "distance 2D ok"), (1, 2, "distance 3D"),
-                      (2, 2, "distance 3D ok"), (2, 2, "")]
+    assert labels == [
+        (0, 2, "distance 2D"),
+        (1, 2, "distance 2D ok"),
+        (1, 2, "distance 3D"),
+        (2, 2, "distance 3D ok"),
+        (2, 2, ""),
+    ]
 
 
 def test_vector_valued_and_sampler_constraints(stdlib, cases):

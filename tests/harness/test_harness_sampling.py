@@ -98,8 +98,10 @@ def test_surplus_scalar_params_are_set_to_one_and_noted():
     s = sampling.draw_samples(spring, 2, 6, seed=0)
     np.testing.assert_array_equal(s.params["stiffness"], 1.0)  # the last one is guessed
     assert np.max(np.abs(spring.error(s.rest, **s.params))) < 1e-12  # rest is still solved
-    assert s.notes == ["param stiffness cannot be solved from the pose (1 equation(s)); sampled "
-                       "with 1.0 for scalars (give a sampler= to choose them)"]
+    assert s.notes == [
+        "param stiffness cannot be solved from the pose (1 equation(s)); sampled "
+        "with 1.0 for scalars (give a sampler= to choose them)"
+    ]
 
 
 def test_too_few_params_for_the_rows_are_all_guessed():

@@ -36,9 +36,16 @@ def fake_entries(monkeypatch):
         i = int(c.name[1:])
         time.sleep(0.02 * (len(WORK) - i))
         status = "failed" if c.name == "c1" else "ok"
-        return {"name": c.name, "dim": d, "plugin": plugin, "status": status, "seconds": 0.25 * i,
-                "pid": os.getpid(), "settings": (samples, seed, backend, device),
-                "threads": os.environ.get("CONSTRAINT_LAB_WARP_THREADS")}
+        return {
+            "name": c.name,
+            "dim": d,
+            "plugin": plugin,
+            "status": status,
+            "seconds": 0.25 * i,
+            "pid": os.getpid(),
+            "settings": (samples, seed, backend, device),
+            "threads": os.environ.get("CONSTRAINT_LAB_WARP_THREADS"),
+        }
 
     monkeypatch.setattr(run, "report_entry", fake)
 
@@ -59,9 +66,14 @@ def test_entries_come_back_in_the_serial_order_with_every_setting(fake_entries, 
 def test_serial_progress_is_reported_before_and_after_each_entry(fake_entries):
     calls = []
     parallel.measure_entries(WORK[:3], samples=7, seed=11, jobs=1, progress=lambda *a: calls.append(a))
-    assert calls == [(0, 3, "c0 2D"), (1, 3, "c0 2D ok in 0.00 s"),
-                     (1, 3, "c1 3D"), (2, 3, "c1 3D FAILED in 0.25 s"),
-                     (2, 3, "c2 2D"), (3, 3, "c2 2D ok in 0.50 s")]
+    assert calls == [
+        (0, 3, "c0 2D"),
+        (1, 3, "c0 2D ok in 0.00 s"),
+        (1, 3, "c1 3D"),
+        (2, 3, "c1 3D FAILED in 0.25 s"),
+        (2, 3, "c2 2D"),
+        (3, 3, "c2 2D ok in 0.50 s"),
+    ]
 
 
 def test_parallel_progress_counts_the_finished_entries(fake_entries):
@@ -70,8 +82,14 @@ def test_parallel_progress_counts_the_finished_entries(fake_entries):
     assert calls[0] == (0, 5, "2 processes")
     assert [c[0] for c in calls[1:]] == [1, 2, 3, 4, 5] and all(c[1] == 5 for c in calls)
     assert sorted(c[2] for c in calls[1:]) == sorted(
-        ["c0 2D ok in 0.00 s", "c1 3D FAILED in 0.25 s", "c2 2D ok in 0.50 s", "c3 3D ok in 0.75 s",
-         "c4 2D ok in 1.00 s"])
+        [
+            "c0 2D ok in 0.00 s",
+            "c1 3D FAILED in 0.25 s",
+            "c2 2D ok in 0.50 s",
+            "c3 3D ok in 0.75 s",
+            "c4 2D ok in 1.00 s",
+        ]
+    )
 
 
 def test_a_cuda_device_is_driven_by_one_process(fake_entries):
@@ -105,9 +123,11 @@ def test_a_timeout_fails_that_entry_alone_with_its_sentence(monkeypatch):
     assert time.perf_counter() - start < 4
     assert [e["status"] for e in out] == ["ok", "failed", "ok"]
     failed = out[1]
-    assert failed["failure"] == ("constraint 'c1' (3D): measuring took longer than the --timeout of 0.2 s and "
-                                 "was stopped (a slow error function? a Python loop over the batch? raise "
-                                 "--timeout if it is just big)")
+    assert failed["failure"] == (
+        "constraint 'c1' (3D): measuring took longer than the --timeout of 0.2 s and "
+        "was stopped (a slow error function? a Python loop over the batch? raise "
+        "--timeout if it is just big)"
+    )
     assert failed["seconds"] == 0.2 and failed["plugin"] == "plugin1.py" and failed["warnings"] == [failed["failure"]]
 
 
@@ -157,10 +177,8 @@ def test_default_jobs_without_affinity_uses_the_cpu_count(monkeypatch, count, jo
     assert parallel.default_jobs() == jobs
 
 
-@pytest.mark.parametrize("chosen, jobs, expected", [(None, 2, "4"), (None, 3, "2"), (None, 16, "1"),
-                                                     ("7", 2, "7")])
-def test_forked_workers_share_the_cores_among_their_warp_threads(fake_entries, monkeypatch, chosen, jobs,
-                                                                 expected):
+@pytest.mark.parametrize("chosen, jobs, expected", [(None, 2, "4"), (None, 3, "2"), (None, 16, "1"), ("7", 2, "7")])
+def test_forked_workers_share_the_cores_among_their_warp_threads(fake_entries, monkeypatch, chosen, jobs, expected):
     """``--jobs N``: each worker's Warp CPU team gets its share of the cores (8 here), unless the
     user set ``CONSTRAINT_LAB_WARP_THREADS``; this process's setting is left as it was."""
     monkeypatch.setattr(parallel, "usable_cpus", lambda: 8)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import mpmath
 import numpy as np
 import pytest
+from harness_cases import hyp, kinky, npnorm
 
 import constraint_lab as cl
 from constraint_lab import ops
@@ -14,8 +15,6 @@ from constraint_lab.gradients import REFERENCE_CANDIDATES
 from constraint_lab.harness import reference as R
 from constraint_lab.harness.gradient_error import fd_gradient
 from constraint_lab.harness.metrics import relative_errors
-
-from harness_cases import hyp, kinky, npnorm
 
 N = 8
 
@@ -33,7 +32,6 @@ def test_documented_constants_and_labels():
     assert R.fd_label("extrapolated") == "extrapolated (FD, labeled: not traceable)"
 
 
-
 def test_the_docstrings_name_the_candidates_of_the_table():
     """The fallback named in the module's and ``best_fd_reference``'s docstrings is the table's
     last candidate (it was Richardson's until extrapolated replaced it)."""
@@ -43,6 +41,7 @@ def test_the_docstrings_name_the_candidates_of_the_table():
     assert f"{first}, else\nthe {last} method" in R.__doc__
     assert f"({first}), else the last ({last})" in R.best_fd_reference.__doc__
     assert "Richardson" not in R.__doc__ + R.best_fd_reference.__doc__
+
 
 def _distance_gradient_mp(X: np.ndarray) -> np.ndarray:
     """(a - b) / |a - b| and its negative, in mpmath at 40 digits from the float64 inputs,
@@ -82,7 +81,7 @@ def cubed(a, b):
 def test_the_mpmath_reference_keeps_the_digits_float64_loses():
     X = np.zeros((N, 2, 2))
     X[:, 0, 0] = 100.0 + np.arange(N) * 1e-3  # large enough to cancel, small enough that C
-    X[:, 1, 0] = 100.0 - 2e-3                 # itself still passes the trace cross-check
+    X[:, 1, 0] = 100.0 - 2e-3  # itself still passes the trace cross-check
     ref = R.compute_reference(cubed, 2, X, {})
     assert ref.method == "symbolic"
     exact = 3.0 * (X[:, 0, 0] - X[:, 1, 0]) ** 2  # b - a is exact here (Sterbenz), so is its square to 1 ulp
@@ -118,8 +117,10 @@ def test_a_trace_that_disagrees_with_the_function_beyond_1e_8_is_not_trusted(off
         assert ref.method == "symbolic" and ref.reason is None
     else:
         assert ref.method == "complex" and not ref.available
-        assert ref.reason == (f"the traced expression disagrees with the float64 function at {N} of {N} "
-                              "configurations (a branch fixed at trace time?)")
+        assert ref.reason == (
+            f"the traced expression disagrees with the float64 function at {N} of {N} "
+            "configurations (a branch fixed at trace time?)"
+        )
         assert ref.label == R.fd_label("complex") and ref.symbolic is None and ref.grad64 is None
 
 
@@ -142,8 +143,9 @@ def test_a_flagged_piecewise_op_rules_complex_step_out():
 
 def test_complex_step_counts_when_its_difference_from_central_is_at_most_the_agreement(monkeypatch):
     X, params = poses()
-    err = float(np.nanmedian(relative_errors(fd_gradient(hyp, X, params, "complex"),
-                                             fd_gradient(hyp, X, params, "central"))))
+    err = float(
+        np.nanmedian(relative_errors(fd_gradient(hyp, X, params, "complex"), fd_gradient(hyp, X, params, "central")))
+    )
     assert 0 < err < R.COMPLEX_AGREEMENT
     monkeypatch.setattr(R, "COMPLEX_AGREEMENT", err)
     assert R.best_fd_reference(hyp, X, params)[0] == "complex"  # "≤ 1e-6": equality counts
@@ -186,6 +188,7 @@ def test_a_candidate_with_non_finite_values_is_not_valid():
 # --- the trace cross-check, "in extended precision and in float64, whichever is closer":
 # the two evaluations of the trace replaced by offsets of the function's own values
 
+
 @cl.constraint(arity=2)
 def gap(a, b):
     return a[..., 0] - b[..., 0]
@@ -195,8 +198,7 @@ def _cross_check(monkeypatch, X, mp_offset: float, f64_offset: float):
     sym = gap.symbolic(X.shape[-1])
     ours = gap.evaluate(X, {}, check=False)
     exact_mp, exact_64 = sym.value_and_gradient_mp, sym.value_and_gradient
-    monkeypatch.setattr(sym, "value_and_gradient_mp",
-                        lambda X, p, dps: (ours + mp_offset, exact_mp(X, p, dps=dps)[1]))
+    monkeypatch.setattr(sym, "value_and_gradient_mp", lambda X, p, dps: (ours + mp_offset, exact_mp(X, p, dps=dps)[1]))
     monkeypatch.setattr(sym, "value_and_gradient", lambda X, p: (ours + f64_offset, exact_64(X, p)[1]))
     return R.compute_reference(gap, X.shape[-1], X, {})
 
@@ -241,8 +243,9 @@ def test_a_trace_mpmath_cannot_evaluate_falls_back_to_finite_differences(monkeyp
     monkeypatch.setattr(sym, "value_and_gradient_mp", refuse)
     ref = R.compute_reference(hyp_traceable, 3, X, params)
     assert ref.method == "complex" and not ref.available
-    assert ref.reason == ("the traced expression cannot be evaluated in mpmath "
-                          "(ValueError: no mpmath version of this function)")
+    assert ref.reason == (
+        "the traced expression cannot be evaluated in mpmath (ValueError: no mpmath version of this function)"
+    )
 
 
 @cl.constraint(arity=2)
@@ -252,6 +255,7 @@ def hyp_traceable(a, b, rest):
 
 # --- "the first of REFERENCE_CANDIDATES that is valid": with a longer candidate list (a
 # method table may grow), an invalid candidate is skipped, not the end of the search
+
 
 def test_an_invalid_candidate_passes_the_turn_to_the_next_one(monkeypatch):
     monkeypatch.setattr(R, "REFERENCE_CANDIDATES", ("complex", "richardson", "extrapolated"))

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import json
 
+import harness_cases as cases
 import numpy as np
 import pytest
 
 import constraint_lab as cl
 from constraint_lab.harness import run_report
-
-import harness_cases as cases
 
 pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
@@ -26,8 +25,10 @@ from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402  (needs
 @pytest.fixture(scope="module")
 def distance_on_both(stdlib):
     kw = {"registry": stdlib, "dims": [2], "samples": 6, "seed": 1}
-    return (run_report([stdlib["distance"]], **kw),
-            run_report([stdlib["distance"]], backend="warp", device="cpu", **kw))
+    return (
+        run_report([stdlib["distance"]], **kw),
+        run_report([stdlib["distance"]], backend="warp", device="cpu", **kw),
+    )
 
 
 def test_settings_record_the_backend(distance_on_both):
@@ -63,24 +64,36 @@ def test_an_untraceable_constraint_is_measured_on_numpy_with_a_warning():
     doc = run_report([cases.hyp], dims=[2], samples=4, seed=0, backend="warp", device="cpu")
     entry = doc["constraints"][0]
     assert entry["status"] == "ok"
-    assert all(c["coupled_backend"] == "numpy" and c["coupled_rate"] is not None
-               for c in entry["convergence"].values())
+    assert all(c["coupled_backend"] == "numpy" and c["coupled_rate"] is not None for c in entry["convergence"].values())
     [warning] = [w for w in entry["warnings"] if "coupled system" in w]
     assert "numpy backend" in warning and "warp backend cannot run it" in warning
 
 
 def test_a_bad_device_is_refused_before_anything_is_measured(stdlib):
     with pytest.raises(cl.SceneError, match=r"solver device 'nowhere' is not a Warp device"):
-        run_report([stdlib["distance"]], registry=stdlib, dims=[2], samples=4,
-                   backend="warp", device="nowhere")
+        run_report([stdlib["distance"]], registry=stdlib, dims=[2], samples=4, backend="warp", device="nowhere")
     with pytest.raises(cl.SceneError, match=r"numpy backend runs on the host"):
         run_report([stdlib["distance"]], registry=stdlib, dims=[2], samples=4, device="cpu")
 
 
 def test_cli_report_on_warp(cli, tmp_path):
     out = tmp_path / "r.json"
-    r = cli("--no-entry-points", "report", "distance", "--dim", "2", "--samples", "4", "-q",
-            "--backend", "warp", "--device", "cpu", "--json", out)
+    r = cli(
+        "--no-entry-points",
+        "report",
+        "distance",
+        "--dim",
+        "2",
+        "--samples",
+        "4",
+        "-q",
+        "--backend",
+        "warp",
+        "--device",
+        "cpu",
+        "--json",
+        out,
+    )
     assert r.code == 0, r.err
     assert "coupled on warp (cpu)" in r.out.splitlines()[0]
     doc = json.loads(out.read_text())
@@ -89,8 +102,20 @@ def test_cli_report_on_warp(cli, tmp_path):
 
 
 def test_cli_report_bad_device_is_one_sentence(cli):
-    r = cli("--no-entry-points", "report", "distance", "--dim", "2", "--samples", "4", "-q",
-            "--backend", "warp", "--device", "nowhere")
+    r = cli(
+        "--no-entry-points",
+        "report",
+        "distance",
+        "--dim",
+        "2",
+        "--samples",
+        "4",
+        "-q",
+        "--backend",
+        "warp",
+        "--device",
+        "nowhere",
+    )
     assert r.code == 2
     assert "Traceback" not in r.err
     assert "solver device 'nowhere' is not a Warp device" in r.err
@@ -103,6 +128,7 @@ def test_notebook_report_takes_the_backend(stdlib):
 
 
 # ----------------------------------------------------------------- solver cost at compiled speed
+
 
 def test_solver_cost_is_measured_on_warp_only(distance_on_both):
     on_numpy, on_warp = distance_on_both
@@ -117,7 +143,8 @@ def test_solver_cost_is_measured_on_warp_only(distance_on_both):
 
 
 def test_solver_cost_divides_by_instances_and_sweeps(stdlib, monkeypatch):
-    from constraint_lab.harness import sampling, solver_cost as sc
+    from constraint_lab.harness import sampling
+    from constraint_lab.harness import solver_cost as sc
 
     calls = []
 
@@ -148,9 +175,9 @@ def test_tiled_layout_is_disjoint_copies_of_the_coupled_system(stdlib):
     copies = len(big_indices) // len(indices)
     assert copies * len(indices) == len(big_indices) >= 100 > (copies - 1) * len(indices)
     for k in range(copies):
-        block = big_indices[k * len(indices):(k + 1) * len(indices)]
+        block = big_indices[k * len(indices) : (k + 1) * len(indices)]
         np.testing.assert_array_equal(block, indices + k * len(rest))  # its own particles
-        np.testing.assert_array_equal(big_rest[k * len(rest):(k + 1) * len(rest)], rest)
+        np.testing.assert_array_equal(big_rest[k * len(rest) : (k + 1) * len(rest)], rest)
     for name, v in given.items():
         if np.ndim(v):
             np.testing.assert_array_equal(big_given[name], np.concatenate([v] * copies))

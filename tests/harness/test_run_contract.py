@@ -19,8 +19,8 @@ import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.errors import ConstraintError, NotTraceable, SceneError, StopMeasuring
 from constraint_lab.gradients import EXACT_METHOD, METHODS
-from constraint_lab.harness import run as R
 from constraint_lab.harness import diagnostics, sampling
+from constraint_lab.harness import run as R
 from constraint_lab.harness.gradient_error import SWEEP_STEPS
 from constraint_lab.harness.reference import compute_reference
 from constraint_lab.harness.schema import SCHEMA_VERSION, failed_convergence
@@ -48,9 +48,18 @@ def test_harness_settings_are_the_budgets_of_the_modules():
     from constraint_lab.harness import convergence as conv
 
     out = R.harness_settings()
-    assert list(out) == ["dps", "default_steps", "sweep_steps", "perturbation", "degenerate_offset",
-                         "degenerate_samples", "tolerance", "max_iterations", "coupled_instances",
-                         "coupled_sweeps"]
+    assert list(out) == [
+        "dps",
+        "default_steps",
+        "sweep_steps",
+        "perturbation",
+        "degenerate_offset",
+        "degenerate_samples",
+        "tolerance",
+        "max_iterations",
+        "coupled_instances",
+        "coupled_sweeps",
+    ]
     assert out["dps"] == 40 and out["sweep_steps"] == list(SWEEP_STEPS)
     assert out["default_steps"] == {m: METHODS[m].default_step for m in METHODS.fd}
     assert list(out["default_steps"]) == list(METHODS.fd)
@@ -117,18 +126,27 @@ def test_the_document_around_the_entries(stdlib, measured):
     elapsed = time.perf_counter() - t0
     [(work, kw)] = measured
     assert [(c.name, d) for c, d, _ in work] == [("distance", 2), ("distance", 3), ("volume", 3)]
-    assert kw == {"samples": 8, "seed": 3, "jobs": 1, "timeout": None, "progress": None,
-                  "backend": "numpy", "device": None}
+    assert kw == {
+        "samples": 8,
+        "seed": 3,
+        "jobs": 1,
+        "timeout": None,
+        "progress": None,
+        "backend": "numpy",
+        "device": None,
+    }
     assert type(kw["samples"]) is int and type(kw["seed"]) is int
     assert doc["schema_version"] == SCHEMA_VERSION and doc["constraint_lab"] == __version__
     assert doc["settings"] == {"samples": 8, "seed": 3, "dims": None, "backend": "numpy", "device": None}
     assert type(doc["settings"]["samples"]) is int and type(doc["settings"]["seed"]) is int
     assert doc["harness"] == R.harness_settings()
     assert 0.01 <= doc["seconds"] <= elapsed  # the wall time of the measurements
-    assert doc["constraints"] == [{"name": "distance", "dim": 2}, {"name": "distance", "dim": 3},
-                                  {"name": "volume", "dim": 3}]
-    assert list(doc) == ["schema_version", "constraint_lab", "settings", "harness", "seconds",
-                         "constraints"]
+    assert doc["constraints"] == [
+        {"name": "distance", "dim": 2},
+        {"name": "distance", "dim": 3},
+        {"name": "volume", "dim": 3},
+    ]
+    assert list(doc) == ["schema_version", "constraint_lab", "settings", "harness", "seconds", "constraints"]
 
 
 def test_the_options_are_keyword_only(stdlib, measured, monkeypatch):
@@ -201,8 +219,7 @@ def test_settings_and_device_are_checked_before_anything_is_measured(stdlib, mea
 
 def test_progress_gets_the_final_call(stdlib, measured):
     calls = []
-    R.run_report([stdlib["distance"], stdlib["angle"]], dims=[2],
-                 progress=lambda *a: calls.append(a))
+    R.run_report([stdlib["distance"], stdlib["angle"]], dims=[2], progress=lambda *a: calls.append(a))
     assert calls == [(2, 2, "")]  # measure_entries makes the others
     assert measured[0][1]["progress"] is not None
 
@@ -252,10 +269,24 @@ def test_the_skeleton(stdlib, monkeypatch):
     seconds = e.pop("seconds")
     assert 0.01 <= seconds <= elapsed
     assert e == {
-        "name": "attachment", "plugin": "here", "arity": 1, "rows": 3, "kind": "equality", "dim": 3,
-        "status": "ok", "failure": None, "symbolic": {"available": False, "reason": None},
-        "reference": None, "reference_method": None, "samples": 0, "gradient": {}, "convergence": {},
-        "degenerate": {}, "warnings": [], "singularities": [], "seconds_by_phase": {},
+        "name": "attachment",
+        "plugin": "here",
+        "arity": 1,
+        "rows": 3,
+        "kind": "equality",
+        "dim": 3,
+        "status": "ok",
+        "failure": None,
+        "symbolic": {"available": False, "reason": None},
+        "reference": None,
+        "reference_method": None,
+        "samples": 0,
+        "gradient": {},
+        "convergence": {},
+        "degenerate": {},
+        "warnings": [],
+        "singularities": [],
+        "seconds_by_phase": {},
     }
     assert R.report_entry(stdlib["distance"], 2, samples=4, seed=0)["plugin"] is None
 
@@ -290,8 +321,9 @@ def _assert_failed_shape(e, c, d, reason):
     assert 0 <= e["seconds"] < 5.0
 
 
-@pytest.mark.parametrize("exc", [ConstraintError("constraint 'distance': it broke"),
-                                 NotTraceable("distance", "no"), SceneError("a scene")])
+@pytest.mark.parametrize(
+    "exc", [ConstraintError("constraint 'distance': it broke"), NotTraceable("distance", "no"), SceneError("a scene")]
+)
 def test_our_errors_fail_the_entry_with_their_message(stdlib, monkeypatch, exc):
     _failing(monkeypatch, exc)
     e = R.report_entry(stdlib["distance"], 2, samples=4, seed=0)
@@ -338,8 +370,16 @@ def test_a_measured_entry(stdlib):
     e = R.report_entry(stdlib["distance"], 2, samples=5, seed=0)
     assert e["status"] == "ok" and e["samples"] == 5
     assert e["reference"] == "symbolic (mpmath 40 digits)" and e["reference_method"] == "symbolic"
-    assert list(e["seconds_by_phase"]) == ["sampling", "reference", "gradient", "isolated", "coupled",
-                                           "solver cost", "degenerate", "warnings"]
+    assert list(e["seconds_by_phase"]) == [
+        "sampling",
+        "reference",
+        "gradient",
+        "isolated",
+        "coupled",
+        "solver cost",
+        "degenerate",
+        "warnings",
+    ]
     assert all(0 <= t < 30 for t in e["seconds_by_phase"].values())
     assert list(e["gradient"]) == list(METHODS.fd)
     assert list(e["convergence"]) == list(METHODS.fd) + [EXACT_METHOD]
@@ -375,8 +415,9 @@ def test_the_order_of_an_entrys_warnings(stdlib, monkeypatch):
 
     for name in ("reference_warnings", "complex_warnings", "method_warnings"):
         monkeypatch.setattr(diagnostics, name, lambda *a, _n=name: [_n])
-    monkeypatch.setattr(diagnostics, "kink_warnings", lambda c, poses, params, symbolic: [
-        "kink " + ",".join(p for p, _ in poses)])
+    monkeypatch.setattr(
+        diagnostics, "kink_warnings", lambda c, poses, params, symbolic: ["kink " + ",".join(p for p, _ in poses)]
+    )
     monkeypatch.setattr(diagnostics, "translation_warnings", lambda *a: ["translation"])
     monkeypatch.setattr(diagnostics, "probe_warnings", lambda degenerate: ["probe " + ",".join(degenerate)])
     monkeypatch.setattr(diagnostics, "expected_singularities", lambda degenerate: ["sing"] + list(degenerate))
@@ -393,9 +434,18 @@ def test_the_order_of_an_entrys_warnings(stdlib, monkeypatch):
     e = R.report_entry(spring, 2, samples=4, seed=0)
     assert e["status"] == "ok", e["failure"]
     note = sampling.draw_samples(spring, 2, 4, 0).notes[0]
-    assert e["warnings"] == [note, "reference_warnings", "kink rest,perturbed", "complex_warnings",
-                             "method_warnings", "translation", "coupled", "cost", "rank",
-                             "probe coincident"]
+    assert e["warnings"] == [
+        note,
+        "reference_warnings",
+        "kink rest,perturbed",
+        "complex_warnings",
+        "method_warnings",
+        "translation",
+        "coupled",
+        "cost",
+        "rank",
+        "probe coincident",
+    ]
     assert e["singularities"] == ["sing", "coincident"]
 
 
@@ -415,8 +465,7 @@ def nan_when_perturbed(a, b, rest):
     return np.where(np.abs(r) > 1e-9, np.nan, r)
 
 
-@pytest.mark.parametrize("c, words", [(noisy, "noisy"), (pooled, "pooled"),
-                                      (nan_when_perturbed, "nan_when_perturbed")])
+@pytest.mark.parametrize("c, words", [(noisy, "noisy"), (pooled, "pooled"), (nan_when_perturbed, "nan_when_perturbed")])
 def test_the_sampled_poses_are_checked_before_anything_is_measured(c, words, monkeypatch):
     called = []
     monkeypatch.setattr(R, "compute_reference", lambda *a: called.append(a))
@@ -437,8 +486,10 @@ def line_case():
 def test_dependent_rows_are_warned_where_the_constraint_is_satisfied(line_case):
     s, ref = line_case
     [message] = R._rank_warnings(point_on_line, 3, ref, s)
-    assert message.startswith("constraint 'point_on_line' (3D) where it is satisfied: its 3 rows "
-                              "have rank 2 at 8 of 8 configurations (J W J^T is singular)")
+    assert message.startswith(
+        "constraint 'point_on_line' (3D) where it is satisfied: its 3 rows "
+        "have rank 2 at 8 of 8 configurations (J W J^T is singular)"
+    )
 
 
 def test_the_rank_is_measured_after_the_newton_steps(line_case, monkeypatch):
@@ -558,8 +609,7 @@ def test_the_symbolic_entry(monkeypatch):
         return 1.25
 
     monkeypatch.setattr(R, "seconds_per_gradient", timer)
-    out = R._symbolic_entry(SimpleNamespace(available=True, reason=None, symbolic=sym, grad=grad,
-                                            grad64=grad64), s)
+    out = R._symbolic_entry(SimpleNamespace(available=True, reason=None, symbolic=sym, grad=grad, grad64=grad64), s)
     assert out["available"] is True and out["reason"] is None
     assert out["float64_median_error"] == pytest.approx(1e-10, rel=1e-4)
     assert out["float64_max_error"] == pytest.approx(4e-10, rel=1e-4)
@@ -574,8 +624,7 @@ METHODS3 = ["forward", "central", "symbolic"]
 
 
 def _rates(methods, backend):
-    return {m: {"coupled_rate": 0.5, "coupled_history": [1.0, 0.5], "coupled_backend": backend}
-            for m in methods}
+    return {m: {"coupled_rate": 0.5, "coupled_history": [1.0, 0.5], "coupled_backend": backend} for m in methods}
 
 
 @pytest.fixture
@@ -624,8 +673,9 @@ def test_any_backend_but_numpy_is_another_backend(rates, costs):
 
 def test_coupled_on_another_backend_that_runs_everything(monkeypatch):
     calls = []
-    monkeypatch.setattr(R.conv, "coupled_rates", lambda c, s, methods, seed, **kw: calls.append(kw)
-                        or _rates(methods, "other"))
+    monkeypatch.setattr(
+        R.conv, "coupled_rates", lambda c, s, methods, seed, **kw: calls.append(kw) or _rates(methods, "other")
+    )
     conv = _convergence()
     R._coupled(conv, "c", "s", METHODS3, 4, [], "other", None)
     assert calls == [{"backend": "other", "device": None}]  # nothing left for numpy
@@ -644,8 +694,10 @@ def test_an_untraceable_constraint_is_coupled_on_numpy_with_a_warning(monkeypatc
     conv, warnings = _convergence(), ["earlier"]
     R._coupled(conv, "c", "s", METHODS3, 0, warnings, "warp", None)
     assert calls == ["warp", "numpy"]
-    assert warnings == ["earlier", "coupled system measured on the numpy backend: the warp backend "
-                        "cannot run it (a Python branch)"]
+    assert warnings == [
+        "earlier",
+        "coupled system measured on the numpy backend: the warp backend cannot run it (a Python branch)",
+    ]
     assert all(conv[m]["coupled_backend"] == "numpy" for m in METHODS3)
 
 
@@ -660,8 +712,7 @@ def test_a_refused_coupled_scene_is_a_warning(monkeypatch, exc, backend):
     R._coupled(conv, "c", "s", METHODS3, 0, warnings, backend, None)
     assert warnings == [f"coupled system not measured: {exc}"]
     for m in METHODS3:
-        assert conv[m] == {"iterations": 1.0, "coupled_rate": None, "coupled_history": [],
-                           "coupled_backend": None}
+        assert conv[m] == {"iterations": 1.0, "coupled_rate": None, "coupled_history": [], "coupled_backend": None}
 
 
 def test_a_numpy_failure_after_the_other_backend_is_a_warning(monkeypatch):
@@ -702,8 +753,7 @@ def test_no_solver_cost_on_numpy(costs):
     conv, warnings = _convergence(), []
     R._solver_cost(conv, "c", "s", METHODS3, 0, warnings, "numpy", None)
     assert costs == [] and warnings == []
-    assert all(conv[m] == {"iterations": 1.0, "solver_seconds_per_constraint_iteration": None}
-               for m in METHODS3)
+    assert all(conv[m] == {"iterations": 1.0, "solver_seconds_per_constraint_iteration": None} for m in METHODS3)
 
 
 def test_solver_cost_on_another_backend(costs):
@@ -713,11 +763,14 @@ def test_solver_cost_on_another_backend(costs):
     assert [conv[m]["solver_seconds_per_constraint_iteration"] for m in METHODS3] == [None, 1e-8, 1e-8]
 
 
-@pytest.mark.parametrize("exc, warned", [
-    (NotTraceable("c", "a branch"), []),  # the coupled run said so already
-    (ValueError("bad"), ["solver cost on the other backend not measured: bad"]),
-    (ConstraintError("raised"), ["solver cost on the other backend not measured: raised"]),
-])
+@pytest.mark.parametrize(
+    "exc, warned",
+    [
+        (NotTraceable("c", "a branch"), []),  # the coupled run said so already
+        (ValueError("bad"), ["solver cost on the other backend not measured: bad"]),
+        (ConstraintError("raised"), ["solver cost on the other backend not measured: raised"]),
+    ],
+)
 def test_solver_cost_failures(monkeypatch, exc, warned):
     def fake(*a, **kw):
         raise exc
@@ -755,12 +808,13 @@ def test_formula_singular(angle_samples):
     g = np.ones((8, 1, 3, 2))
     assert R._formula_singular(SimpleNamespace(symbolic=None), "coincident", s, 0, "angle", g) is None
     for exc in (ZeroDivisionError("x"), FloatingPointError("x"), ValueError("x")):
-        assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(exc=exc)), "coincident",
-                                   s, 0, "angle", g) is True
+        assert (
+            R._formula_singular(SimpleNamespace(symbolic=FixedGradient(exc=exc)), "coincident", s, 0, "angle", g)
+            is True
+        )
     bad = g.copy()
     bad[3, 0, 1, 1] = np.inf
-    assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(bad)), "coincident", s, 0,
-                               "angle", g) is True
+    assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(bad)), "coincident", s, 0, "angle", g) is True
     same = FixedGradient(g.copy())
     assert R._formula_singular(SimpleNamespace(symbolic=same), "near-collinear", s, 3, "angle", g) is False
     X0, params = sampling.degenerate_probe("near-collinear", s, 3, "angle", offset=0.0)
@@ -770,23 +824,33 @@ def test_formula_singular(angle_samples):
     # the median relative change against the tolerance (0.001), strictly above
     for change, singular in [(0.5e-3, False), (2e-3, True)]:
         moved = g * (1 + change)
-        assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(moved)), "coincident", s, 0,
-                                   "angle", g) is singular
+        assert (
+            R._formula_singular(SimpleNamespace(symbolic=FixedGradient(moved)), "coincident", s, 0, "angle", g)
+            is singular
+        )
     at = np.zeros_like(g)
     at[:, 0, 0, 0] = 1000.0
     exactly = at.copy()
     exactly[:, 0, 0, 0] = 1001.0  # a relative change of exactly 1 / 1000 = PROBE_TOLERANCE
-    assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(exactly)), "coincident", s, 0,
-                               "angle", at) is False
+    assert (
+        R._formula_singular(SimpleNamespace(symbolic=FixedGradient(exactly)), "coincident", s, 0, "angle", at) is False
+    )
     probe_nan = np.full_like(g, np.nan)  # nothing to compare: no finite change
-    assert R._formula_singular(SimpleNamespace(symbolic=FixedGradient(g)), "coincident", s, 0,
-                               "angle", probe_nan) is True
+    assert (
+        R._formula_singular(SimpleNamespace(symbolic=FixedGradient(g)), "coincident", s, 0, "angle", probe_nan) is True
+    )
 
 
 def test_other_errors_of_the_exact_gradient_propagate(angle_samples):
     with pytest.raises(TypeError):
-        R._formula_singular(SimpleNamespace(symbolic=FixedGradient(exc=TypeError("bug"))), "coincident",
-                            angle_samples, 0, "angle", np.ones((8, 1, 3, 2)))
+        R._formula_singular(
+            SimpleNamespace(symbolic=FixedGradient(exc=TypeError("bug"))),
+            "coincident",
+            angle_samples,
+            0,
+            "angle",
+            np.ones((8, 1, 3, 2)),
+        )
 
 
 def test_a_probe_whose_reference_fails_says_so_and_the_next_is_measured(stdlib, angle_samples):
@@ -801,9 +865,13 @@ def test_a_probe_whose_reference_fails_says_so_and_the_next_is_measured(stdlib, 
     ref = SimpleNamespace(evaluate=evaluate, symbolic=None)
     out = R._degenerate(stdlib["angle"], angle_samples, ref, 0)
     assert list(out) == ["coincident", "near-collinear"]
-    assert out["coincident"] == {"samples": 8, "reference_nonfinite": None, "nonfinite": {},
-                                 "gradient": {}, "error": "the reference cannot be evaluated: "
-                                                           "ValueError: singular"}
+    assert out["coincident"] == {
+        "samples": 8,
+        "reference_nonfinite": None,
+        "nonfinite": {},
+        "gradient": {},
+        "error": "the reference cannot be evaluated: ValueError: singular",
+    }
     assert out["near-collinear"]["error"] is None and out["near-collinear"]["formula_singular"] is None
     assert calls == [8, 8]
 
@@ -833,16 +901,13 @@ def test_a_probe_per_kind_with_every_method_that_runs(stdlib, angle_samples, mon
         assert probe["reference_nonfinite"] == int(np.sum(~np.isfinite(g_ref))) == 0
         assert probe["formula_singular"] is True
         assert list(probe["gradient"]) == [m for m in METHODS.fd if m != "forward"]
-        from constraint_lab.harness.metrics import (finite_max, finite_median, nonfinite_count,
-                                                    relative_errors)
+        from constraint_lab.harness.metrics import finite_max, finite_median, nonfinite_count, relative_errors
 
-        assert probe["nonfinite"] == {m: nonfinite_count(fd(c, X, params, m))
-                                      for m in METHODS.fd if m != "forward"}
+        assert probe["nonfinite"] == {m: nonfinite_count(fd(c, X, params, m)) for m in METHODS.fd if m != "forward"}
         assert probe["nonfinite"]["central"] >= 1
 
         err = relative_errors(real(c, X, params, "richardson"), g_ref)
-        assert probe["gradient"]["richardson"] == {"median_error": finite_median(err),
-                                                   "max_error": finite_max(err)}
+        assert probe["gradient"]["richardson"] == {"median_error": finite_median(err), "max_error": finite_max(err)}
 
 
 def test_the_kinds_are_those_of_the_arity_and_dimension(stdlib):

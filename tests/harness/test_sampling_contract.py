@@ -31,10 +31,10 @@ def test_the_stream_is_seed_name_dimension_and_stream():
     for seed, name, d, stream in [(0, "distance", 2, 0), (7, "wéird", 3, 12), (3, "a", 1, 2)]:
         want = np.random.default_rng([seed, zlib.crc32(name.encode("utf-8")), d, stream]).normal(size=5)
         np.testing.assert_array_equal(S.rng_for(seed, name, d, stream).normal(size=5), want)
-    np.testing.assert_array_equal(S.rng_for(4, "x", 2).normal(size=3),
-                                  S.rng_for(4, "x", 2, stream=0).normal(size=3))
-    np.testing.assert_array_equal(S.rng_for(np.int64(4), "x", np.int64(2), 1).normal(size=3),
-                                  S.rng_for(4, "x", 2, 1).normal(size=3))
+    np.testing.assert_array_equal(S.rng_for(4, "x", 2).normal(size=3), S.rng_for(4, "x", 2, stream=0).normal(size=3))
+    np.testing.assert_array_equal(
+        S.rng_for(np.int64(4), "x", np.int64(2), 1).normal(size=3), S.rng_for(4, "x", 2, 1).normal(size=3)
+    )
 
 
 # ------------------------------------------------------------------------ Samples, take_params
@@ -51,8 +51,14 @@ def test_samples_count_and_defaults():
 def test_take_indexes_per_configuration_params_only():
     n = 4
     per = np.arange(8.0).reshape(n, 2)
-    params = {"per": per, "scalar": 2.5, "zero_d": np.float64(1.5), "other": np.arange(3.0),
-              "longer": np.arange(5.0), "list": [1.0, 2.0, 3.0, 4.0]}
+    params = {
+        "per": per,
+        "scalar": 2.5,
+        "zero_d": np.float64(1.5),
+        "other": np.arange(3.0),
+        "longer": np.arange(5.0),
+        "list": [1.0, 2.0, 3.0, 4.0],
+    }
     out = S.take_params(params, [2, 0], n)
     np.testing.assert_array_equal(out["per"], per[[2, 0]])
     assert out["scalar"] is params["scalar"] and out["zero_d"] is params["zero_d"]
@@ -74,8 +80,7 @@ def _reference_shape_ok(X, relax):
     out = []
     for x in X:
         scale = np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=-1)))
-        ok = all(np.linalg.norm(x[i] - x[j]) >= relax * 0.3 * scale
-                 for i, j in itertools.combinations(range(arity), 2))
+        ok = all(np.linalg.norm(x[i] - x[j]) >= relax * 0.3 * scale for i, j in itertools.combinations(range(arity), 2))
         if d >= 2:
             for i, j, k in itertools.combinations(range(arity), 3):
                 e1, e2 = x[j] - x[i], x[k] - x[i]
@@ -132,7 +137,7 @@ def test_each_test_rejects_on_its_own():
 
 
 def test_each_threshold_is_met_at_equality():
-    """"No two points close" is a separation of at least 0.3 scales, and so on: a configuration
+    """ "No two points close" is a separation of at least 0.3 scales, and so on: a configuration
     exactly at a threshold is kept (the floats below make each side equal, in the module's own
     arithmetic), and one a little under it is not."""
     # 2 area = 1 * 0.08 against 0.08 * longest^2 = 0.08 * 1
@@ -173,7 +178,7 @@ def _scripted(monkeypatch, passes):
     def fake(batch, relax=1.0):
         seen.append((batch.copy(), relax))
         ok = np.zeros(len(batch), dtype=bool)
-        ok[:passes[min(len(seen), len(passes)) - 1]] = True
+        ok[: passes[min(len(seen), len(passes)) - 1]] = True
         return ok
 
     monkeypatch.setattr(S, "_shape_ok", fake)
@@ -225,13 +230,16 @@ def test_default_poses_pass_the_rule_they_were_drawn_with():
 
 def _with_sampler(sampler, arity=2):
     if arity == 2:
+
         @cl.constraint(arity=2, sampler=sampler)
         def sampled(a, b, rest):
             return ops.norm(a - b) - rest
     else:
+
         @cl.constraint(arity=1, sampler=sampler)
         def sampled(p, centre: cl.Vector, radius):
             return ops.norm(p - centre) - radius
+
     return sampled
 
 
@@ -280,38 +288,47 @@ def test_a_pair_of_points_and_params_is_unpacked():
 
 @pytest.mark.parametrize("dtype", [np.int64, np.uint8, np.float32])
 def test_integer_points_are_accepted_as_floats(dtype):
-    s = S.draw_samples(_with_sampler(lambda rng, n, d: np.arange(n * 2 * d).reshape(n, 2, d).astype(dtype)),
-                       2, 3, 0)
+    s = S.draw_samples(_with_sampler(lambda rng, n, d: np.arange(n * 2 * d).reshape(n, 2, d).astype(dtype)), 2, 3, 0)
     assert s.rest.dtype == np.float64
     np.testing.assert_array_equal(s.rest, np.arange(12.0).reshape(3, 2, 2))
 
 
-@pytest.mark.parametrize("out, described", [
-    (np.zeros((4, 2, 2), dtype=bool), "bool (4, 2, 2)"),
-    (np.zeros((4, 2, 2), dtype=complex), "complex128 (4, 2, 2)"),
-    (np.zeros((4, 2, 3)), "float64 (4, 2, 3)"),
-    (np.zeros((3, 2, 2)), "float64 (3, 2, 2)"),
-    (np.zeros((4, 1, 2)), "float64 (4, 1, 2)"),
-    ((np.zeros((4, 2, 2)), np.zeros((4, 2, 2))), "float64 (2, 4, 2, 2)"),  # not (X, dict)
-    ((np.zeros((4, 2, 2)),), "float64 (1, 4, 2, 2)"),  # a tuple of one: not a pair
-])
+@pytest.mark.parametrize(
+    "out, described",
+    [
+        (np.zeros((4, 2, 2), dtype=bool), "bool (4, 2, 2)"),
+        (np.zeros((4, 2, 2), dtype=complex), "complex128 (4, 2, 2)"),
+        (np.zeros((4, 2, 3)), "float64 (4, 2, 3)"),
+        (np.zeros((3, 2, 2)), "float64 (3, 2, 2)"),
+        (np.zeros((4, 1, 2)), "float64 (4, 1, 2)"),
+        ((np.zeros((4, 2, 2)), np.zeros((4, 2, 2))), "float64 (2, 4, 2, 2)"),  # not (X, dict)
+        ((np.zeros((4, 2, 2)),), "float64 (1, 4, 2, 2)"),  # a tuple of one: not a pair
+    ],
+)
 def test_a_wrong_sampler_result_is_described(out, described):
     with pytest.raises(cl.ConstraintError) as info:
         S.draw_samples(_with_sampler(lambda rng, n, d: out), 2, 4, 0)
-    assert str(info.value) == (f"constraint 'sampled': its sampler returned {described}, expected a "
-                               "float array shaped (4, 2, 2) (or a pair (X, params))")
+    assert str(info.value) == (
+        f"constraint 'sampled': its sampler returned {described}, expected a "
+        "float array shaped (4, 2, 2) (or a pair (X, params))"
+    )
     assert info.value.constraint == "sampled"
 
 
-@pytest.mark.parametrize("out, kind", [
-    ((np.zeros((4, 2, 2)), {}, np.zeros((4, 2, 2))), "tuple"),  # three, not a pair
-    ([np.zeros((4, 2, 2)), np.zeros((3, 2, 2))], "list"),
-])
+@pytest.mark.parametrize(
+    "out, kind",
+    [
+        ((np.zeros((4, 2, 2)), {}, np.zeros((4, 2, 2))), "tuple"),  # three, not a pair
+        ([np.zeros((4, 2, 2)), np.zeros((3, 2, 2))], "list"),
+    ],
+)
 def test_a_ragged_sampler_result_is_refused_naming_the_constraint(out, kind):
     with pytest.raises(cl.ConstraintError) as info:
         S.draw_samples(_with_sampler(lambda rng, n, d: out), 2, 4, 0)
-    assert str(info.value) == (f"constraint 'sampled': its sampler returned a {kind} that is not one "
-                               "array, expected a float array shaped (4, 2, 2) (or a pair (X, params))")
+    assert str(info.value) == (
+        f"constraint 'sampled': its sampler returned a {kind} that is not one "
+        "array, expected a float array shaped (4, 2, 2) (or a pair (X, params))"
+    )
     assert info.value.constraint == "sampled" and isinstance(info.value.__cause__, ValueError)
 
 
@@ -322,8 +339,11 @@ def test_non_finite_sampled_points_are_refused(bad):
         X[-1, -1, -1] = bad
         return X
 
-    with pytest.raises(cl.ConstraintError, match=r"^constraint 'sampled': its sampler returned NaN or "
-                                                 r"inf positions$") as info:
+    with pytest.raises(
+        cl.ConstraintError,
+        match=r"^constraint 'sampled': its sampler returned NaN or "
+        r"inf positions$",
+    ) as info:
         S.draw_samples(_with_sampler(sampler), 2, 4, 0)
     assert info.value.constraint == "sampled"
 
@@ -345,8 +365,10 @@ def test_surplus_params_are_guessed_vectors_and_matrices_first_then_scalars_last
     np.testing.assert_array_equal(out["normal"], v / np.linalg.norm(v, axis=-1, keepdims=True))
     np.testing.assert_array_equal(out["M"], np.eye(2) + 0.1 * ref.normal(size=(5, 2, 2)))
     np.testing.assert_array_equal(out["k"], np.ones(5))
-    assert note == ("params M, k, normal cannot be solved from the pose (1 equation(s)); sampled "
-                    "with 1.0 for scalars (give a sampler= to choose them)")
+    assert note == (
+        "params M, k, normal cannot be solved from the pose (1 equation(s)); sampled "
+        "with 1.0 for scalars (give a sampler= to choose them)"
+    )
 
 
 def test_other_array_params_are_the_identity_of_their_last_two_axes_plus_noise():
@@ -362,11 +384,11 @@ def test_other_array_params_are_the_identity_of_their_last_two_axes_plus_noise()
 
 
 def test_a_given_param_is_not_guessed():
-    out, note = S._default_params(many, np.random.default_rng(0), 3, 2,
-                                  {"normal": np.ones(2), "M": np.eye(2)})
+    out, note = S._default_params(many, np.random.default_rng(0), 3, 2, {"normal": np.ones(2), "M": np.eye(2)})
     assert list(out) == ["k"] and note == (
         "param k cannot be solved from the pose (1 equation(s)); sampled with 1.0 for scalars "
-        "(give a sampler= to choose them)")
+        "(give a sampler= to choose them)"
+    )
 
 
 def test_as_many_unknowns_as_rows_or_none_guess_nothing():
@@ -384,8 +406,9 @@ def test_as_many_unknowns_as_rows_or_none_guess_nothing():
 
     for c in (nothing, only_optional, two):
         assert S._default_params(c, np.random.default_rng(0), 4, 2, {}) == ({}, None)
-    assert S._default_params(many, np.random.default_rng(0), 4, 2,
-                             {"k": 1.0, "normal": np.ones(2), "M": np.eye(2)}) == ({}, None)
+    assert S._default_params(
+        many, np.random.default_rng(0), 4, 2, {"k": 1.0, "normal": np.ones(2), "M": np.eye(2)}
+    ) == ({}, None)
 
 
 def test_vectors_that_leave_exactly_the_rows_are_not_noted():
@@ -406,8 +429,10 @@ def test_too_few_unknowns_are_all_guessed_and_noted():
 
     out, note = S._default_params(short, np.random.default_rng(0), 4, 2, {})
     assert list(out) == ["normal"]
-    assert note == ("param normal cannot be solved from the pose (3 equation(s)); sampled with "
-                    "random unit vectors (give a sampler= to choose them)")
+    assert note == (
+        "param normal cannot be solved from the pose (3 equation(s)); sampled with "
+        "random unit vectors (give a sampler= to choose them)"
+    )
 
     @cl.constraint(arity=2, rows=3, dims=(2,))
     def scaled(a, b, scale, shift):
@@ -415,8 +440,10 @@ def test_too_few_unknowns_are_all_guessed_and_noted():
 
     out, note = S._default_params(scaled, np.random.default_rng(0), 4, 2, {})
     assert list(out) == ["shift", "scale"]  # last declared first
-    assert note == ("params scale, shift cannot be solved from the pose (3 equation(s)); sampled "
-                    "with 1.0 for scalars (give a sampler= to choose them)")
+    assert note == (
+        "params scale, shift cannot be solved from the pose (3 equation(s)); sampled "
+        "with 1.0 for scalars (give a sampler= to choose them)"
+    )
 
 
 # -------------------------------------------------------------------------------- draw_samples
@@ -442,8 +469,7 @@ def test_draw_samples_is_rest_then_guesses_then_the_perturbation_from_one_stream
 
 
 def test_a_samplers_points_are_checked_as_points():
-    s = S.draw_samples(_with_sampler(lambda rng, n, d: np.ones((n, 2, d)) * np.arange(2)[None, :, None]),
-                       3, 2, 0)
+    s = S.draw_samples(_with_sampler(lambda rng, n, d: np.ones((n, 2, d)) * np.arange(2)[None, :, None]), 3, 2, 0)
     np.testing.assert_array_equal(s.rest, np.ones((2, 2, 3)) * np.arange(2)[None, :, None])
     assert not s.rest.flags.writeable or s.rest.dtype == float
 
@@ -451,12 +477,21 @@ def test_a_samplers_points_are_checked_as_points():
 # ---------------------------------------------------------------------------- degenerate probes
 
 
-@pytest.mark.parametrize("arity, d, kinds", [
-    (1, 2, []), (1, 3, []), (2, 2, ["coincident"]), (2, 3, ["coincident"]),
-    (3, 2, ["coincident", "near-collinear"]), (3, 3, ["coincident", "near-collinear"]),
-    (4, 2, ["coincident", "near-collinear"]), (4, 3, ["coincident", "near-collinear", "near-flat"]),
-    (5, 3, ["coincident", "near-collinear", "near-flat"]), (5, 1, ["coincident", "near-collinear"]),
-])
+@pytest.mark.parametrize(
+    "arity, d, kinds",
+    [
+        (1, 2, []),
+        (1, 3, []),
+        (2, 2, ["coincident"]),
+        (2, 3, ["coincident"]),
+        (3, 2, ["coincident", "near-collinear"]),
+        (3, 3, ["coincident", "near-collinear"]),
+        (4, 2, ["coincident", "near-collinear"]),
+        (4, 3, ["coincident", "near-collinear", "near-flat"]),
+        (5, 3, ["coincident", "near-collinear", "near-flat"]),
+        (5, 1, ["coincident", "near-collinear"]),
+    ],
+)
 def test_degenerate_kinds(arity, d, kinds):
     assert S.degenerate_kinds(arity, d) == kinds
 
@@ -477,8 +512,9 @@ def test_a_probe_is_the_singular_pose_plus_relative_noise(dihedral_samples, kind
     rest = s.rest[:8]
     assert X.shape == X0.shape == (8, 4, 3)
     noise = S.rng_for(5, "probe", 3, stream=STREAM[kind]).normal(size=rest.shape)
-    np.testing.assert_allclose(X - X0, S.DEGENERATE_OFFSET * length_scale(rest)[:, None, None] * noise,
-                               rtol=1e-6, atol=1e-15)
+    np.testing.assert_allclose(
+        X - X0, S.DEGENERATE_OFFSET * length_scale(rest)[:, None, None] * noise, rtol=1e-6, atol=1e-15
+    )
     X2, _ = S.degenerate_probe(kind, s, 5, "probe", offset=1e-3)
     np.testing.assert_allclose(X2 - X0, 1e4 * (X - X0), rtol=1e-6, atol=1e-15)
     for p in (params, params1):
@@ -487,8 +523,11 @@ def test_a_probe_is_the_singular_pose_plus_relative_noise(dihedral_samples, kind
 
 def test_every_kind_has_its_stream_and_an_unknown_kind_is_named(dihedral_samples):
     assert S.DEGENERATE_KINDS == tuple(STREAM)
-    with pytest.raises(ValueError, match=r"^unknown degenerate probe 'near-round' \(one of coincident, "
-                                         r"near-collinear, near-flat\)$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^unknown degenerate probe 'near-round' \(one of coincident, "
+        r"near-collinear, near-flat\)$",
+    ):
         S.degenerate_probe("near-round", dihedral_samples, 5, "probe")
 
 

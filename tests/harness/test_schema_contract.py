@@ -5,17 +5,41 @@ definition order, the required keys, the version, a failed convergence entry."""
 from __future__ import annotations
 
 import json
-from typing import Optional, TypedDict
+from typing import TypedDict
 
 from constraint_lab.harness import schema
 
 # docs/report.md, the JSON contract, key by key
 DOCUMENT = ("schema_version", "constraint_lab", "settings", "constraints")
-ENTRY = ("name", "plugin", "arity", "rows", "kind", "dim", "status", "failure", "symbolic",
-         "reference", "reference_method", "gradient", "convergence", "degenerate", "warnings")
+ENTRY = (
+    "name",
+    "plugin",
+    "arity",
+    "rows",
+    "kind",
+    "dim",
+    "status",
+    "failure",
+    "symbolic",
+    "reference",
+    "reference_method",
+    "gradient",
+    "convergence",
+    "degenerate",
+    "warnings",
+)
 SYMBOLIC = ("available", "reason")
-GRADIENT = ("step", "median_error", "max_error", "best_step", "best_error", "order", "evaluations",
-            "seconds_per_gradient", "sweep")
+GRADIENT = (
+    "step",
+    "median_error",
+    "max_error",
+    "best_step",
+    "best_error",
+    "order",
+    "evaluations",
+    "seconds_per_gradient",
+    "sweep",
+)
 CONVERGENCE = ("iterations", "converged", "order", "final_residual", "coupled_rate")
 
 
@@ -30,15 +54,25 @@ def test_contract_keys_are_the_documented_ones_in_order():
 
 
 def test_keys_are_every_key_in_definition_order():
-    assert schema.keys(schema.Document) == ("schema_version", "constraint_lab", "settings", "harness",
-                                            "seconds", "constraints")
+    assert schema.keys(schema.Document) == (
+        "schema_version",
+        "constraint_lab",
+        "settings",
+        "harness",
+        "seconds",
+        "constraints",
+    )
     assert schema.keys(schema.SweepPoint) == ("step", "median_error")
-    assert schema.keys(schema.SymbolicInfo) == ("available", "reason", "float64_median_error",
-                                                "float64_max_error", "seconds_per_gradient")
+    assert schema.keys(schema.SymbolicInfo) == (
+        "available",
+        "reason",
+        "float64_median_error",
+        "float64_max_error",
+        "seconds_per_gradient",
+    )
     assert schema.keys(schema.Settings) == ("samples", "seed", "dims", "backend", "device")
     # the contract keys are among them, in the same order
-    for td in (schema.Document, schema.Entry, schema.SymbolicInfo, schema.GradientEntry,
-               schema.ConvergenceEntry):
+    for td in (schema.Document, schema.Entry, schema.SymbolicInfo, schema.GradientEntry, schema.ConvergenceEntry):
         every = schema.keys(td)
         assert [k for k in every if k in schema.contract_keys(td)] == list(schema.contract_keys(td))
 
@@ -46,7 +80,7 @@ def test_keys_are_every_key_in_definition_order():
 def test_contract_marks_only_keys_annotated_with_the_contract_tag():
     class Local(TypedDict):
         plain: int
-        tagged: schema.Contract[Optional[int]]
+        tagged: schema.Contract[int | None]
         other: "schema.Annotated[int, 'not the contract']"
 
     assert schema.keys(Local) == ("plain", "tagged", "other")
@@ -68,9 +102,17 @@ def test_schema_version_is_1():
 def test_a_failed_convergence_entry_has_every_key_and_no_metric():
     entry = schema.failed_convergence()
     assert tuple(entry) == schema.keys(schema.ConvergenceEntry)
-    assert entry == {"iterations": None, "converged": None, "order": None, "final_residual": None,
-                     "history": [], "coupled_rate": None, "coupled_history": [], "coupled_backend": None,
-                     "solver_seconds_per_constraint_iteration": None}
+    assert entry == {
+        "iterations": None,
+        "converged": None,
+        "order": None,
+        "final_residual": None,
+        "history": [],
+        "coupled_rate": None,
+        "coupled_history": [],
+        "coupled_backend": None,
+        "solver_seconds_per_constraint_iteration": None,
+    }
     json.dumps(entry)  # plain JSON data
     again = schema.failed_convergence()
     assert again == entry and again is not entry and again["history"] is not entry["history"]

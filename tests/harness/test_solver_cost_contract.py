@@ -14,6 +14,7 @@ import warnings
 
 import numpy as np
 import pytest
+from harness_cases import circle
 
 import constraint_lab as cl
 import constraint_lab.solver.backends as backends
@@ -22,8 +23,6 @@ from constraint_lab.gradients.steps import length_scale
 from constraint_lab.harness import sampling
 from constraint_lab.harness import solver_cost as sc
 from constraint_lab.harness.convergence import COUPLED_INSTANCES, coupled_layout
-
-from harness_cases import circle
 
 
 def test_documented_constants():
@@ -58,8 +57,8 @@ def test_copies_are_the_fewest_that_reach_the_count(distance, samples, instances
     big_rest, big_indices, _ = sc.tiled_layout(distance, samples, 0, instances=instances)
     assert big_indices.shape == (copies * 24, 2) and big_rest.shape == (copies * len(rest), 2)
     for k in range(copies):
-        np.testing.assert_array_equal(big_indices[24 * k:24 * (k + 1)], indices + k * len(rest))
-        np.testing.assert_array_equal(big_rest[k * len(rest):(k + 1) * len(rest)], rest)
+        np.testing.assert_array_equal(big_indices[24 * k : 24 * (k + 1)], indices + k * len(rest))
+        np.testing.assert_array_equal(big_rest[k * len(rest) : (k + 1) * len(rest)], rest)
 
 
 def test_one_instance_is_copied_once_per_instance_asked(distance):
@@ -84,8 +83,11 @@ def test_shared_params_are_given_as_they_are(distance, samples, monkeypatch):
     m = len(indices)
     scalar, vector, wide, long = 0.5, np.arange(3.0), np.ones((2, m)), np.arange(m + 1.0)
     per_instance = np.arange(float(m))
-    monkeypatch.setattr(sc, "coupled_layout", lambda c, s, seed: (
-        rest, indices, {"s": scalar, "v": vector, "w": wide, "l": long, "p": per_instance}))
+    monkeypatch.setattr(
+        sc,
+        "coupled_layout",
+        lambda c, s, seed: (rest, indices, {"s": scalar, "v": vector, "w": wide, "l": long, "p": per_instance}),
+    )
     _, big_indices, big_given = sc.tiled_layout(distance, samples, 0, instances=3 * m)
     assert len(big_indices) == 3 * m
     assert big_given["s"] is scalar and big_given["v"] is vector and big_given["w"] is wide
@@ -143,7 +145,8 @@ def test_each_method_is_timed_as_documented(distance, samples, recorded):
     start = rest + sampling.PERTURBATION * L * rng.normal(size=rest.shape)
     assert [s.kw for s in built] == [
         {"gradient": m, "scheme": "colored", "backend": "numpy", "device": None}
-        for m in ["central", "symbolic", "forward"]]
+        for m in ["central", "symbolic", "forward"]
+    ]
     for solver in built:
         np.testing.assert_array_equal(solver.initial, rest)  # the scene is built at rest
         np.testing.assert_array_equal(solver.scene.inv_mass, np.ones(len(rest)))
@@ -198,8 +201,9 @@ def test_methods_the_backend_lacks_are_left_out(distance, samples, recorded, mon
 
     asked = []
     monkeypatch.setattr(backends, "backend_class", lambda name: asked.append(name) or Partial)
-    cost = sc.solver_cost(distance, samples, ["complex", "central", "forward", "symbolic"], 0,
-                          backend="other", device="dev0")
+    cost = sc.solver_cost(
+        distance, samples, ["complex", "central", "forward", "symbolic"], 0, backend="other", device="dev0"
+    )
     assert asked == ["other"]
     assert list(cost) == ["central", "symbolic"]  # a missing one does not stop the others
     assert [s.kw["gradient"] for s in built] == ["central", "symbolic"]

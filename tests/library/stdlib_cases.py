@@ -26,8 +26,7 @@ CONTRACT = {
 CASES = [(name, d) for name, spec in CONTRACT.items() for d in spec["dims"]]
 
 # Constraints of the relative position of their points only (no external plane or target).
-INTERNAL = ["distance", "angle", "area", "volume", "dihedral", "tether", "triangle_collision",
-            "strain_triangle"]
+INTERNAL = ["distance", "angle", "area", "volume", "dihedral", "tether", "triangle_collision", "strain_triangle"]
 
 
 def typical_poses(c, d: int, n: int, rng: np.random.Generator, perturb: float = 0.05):

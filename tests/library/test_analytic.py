@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from analytic import distance_gradient, relative_error
 from stdlib_cases import typical_poses
 
@@ -95,9 +94,25 @@ def hand_gradient(name, X, params):
     raise KeyError(name)
 
 
-HAND = [("distance", 2), ("distance", 3), ("tether", 2), ("tether", 3), ("area", 2), ("area", 3),
-        ("volume", 3), ("dihedral", 3), ("plane", 2), ("plane", 3), ("attachment", 2), ("attachment", 3),
-        ("triangle_collision", 3), ("strain_triangle", 2), ("strain_triangle", 3), ("box", 2), ("box", 3)]
+HAND = [
+    ("distance", 2),
+    ("distance", 3),
+    ("tether", 2),
+    ("tether", 3),
+    ("area", 2),
+    ("area", 3),
+    ("volume", 3),
+    ("dihedral", 3),
+    ("plane", 2),
+    ("plane", 3),
+    ("attachment", 2),
+    ("attachment", 3),
+    ("triangle_collision", 3),
+    ("strain_triangle", 2),
+    ("strain_triangle", 3),
+    ("box", 2),
+    ("box", 3),
+]
 
 
 @pytest.mark.parametrize("name,d", HAND)
@@ -134,5 +149,7 @@ def test_values_by_hand(stdlib):
     assert stdlib["triangle_collision"].error(above[[0, 1, 3, 2]], thickness=0.1) == pytest.approx(-0.8)
     # box [0, 2] x [0, 4] x [-1, 1]: inside on x (C = 1 * 1 / 2), outside on y by 1
     # (C = 5 * -1 / 4), on the wall in z
-    np.testing.assert_allclose(stdlib["box"].error(np.array([[1.0, 5.0, 1.0]]), lower=[0.0, 0.0, -1.0],
-                                                  upper=[2.0, 4.0, 1.0]), [0.5, -1.25, 0.0])
+    np.testing.assert_allclose(
+        stdlib["box"].error(np.array([[1.0, 5.0, 1.0]]), lower=[0.0, 0.0, -1.0], upper=[2.0, 4.0, 1.0]),
+        [0.5, -1.25, 0.0],
+    )

@@ -11,9 +11,9 @@ from contextlib import redirect_stdout
 from pathlib import Path
 
 import pytest
+from stdlib_cases import CONTRACT
 
 from constraint_lab.cli.main import main
-from stdlib_cases import CONTRACT
 
 PLUGINS = Path(__file__).resolve().parents[2] / "plugins"
 ALLOWED_IMPORTS = {"constraint_lab", "numpy"}  # and the Python standard library

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from stdlib_cases import random_rotation
 
 ANGLES = [0.0, 0.3, -0.3, np.pi / 2, 2.0, -2.0, 2.5, 0.9 * np.pi, -0.95 * np.pi, 0.99 * np.pi]

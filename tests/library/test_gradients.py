@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from analytic import OFFSETS, coordinate_reference, median_relative_error, relative_error, translated
 from stdlib_cases import CASES, typical_poses
 
@@ -22,8 +21,11 @@ def test_central_matches_the_extended_precision_gradient(stdlib, name, d):
     values = c.evaluate(X, params)
     np.testing.assert_allclose(values, value_mp, rtol=1e-12, atol=1e-14)
     grad_fd = c.gradient(X, "central", **params).reshape(grad_mp.shape)
-    per_row = [relative_error(grad_fd[:, r], grad_mp[:, r], c.arity, d) for r in range(c.rows_for(d))
-               if np.all(np.linalg.norm(grad_mp[:, r].reshape(N, -1), axis=1) > 0)]
+    per_row = [
+        relative_error(grad_fd[:, r], grad_mp[:, r], c.arity, d)
+        for r in range(c.rows_for(d))
+        if np.all(np.linalg.norm(grad_mp[:, r].reshape(N, -1), axis=1) > 0)
+    ]
     err = np.concatenate(per_row)
     assert np.median(err) < 1e-7, f"{name} {d}D: central median error {np.median(err):.2e}"
     assert np.max(err) < 1e-5

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from stdlib_cases import CONTRACT, INTERNAL, random_rotation, typical_poses
 
 INTERNAL_CASES = [(n, d) for n in INTERNAL for d in CONTRACT[n]["dims"]]
@@ -20,8 +20,7 @@ def _torque(X, G):
 
 
 @settings(max_examples=15, deadline=None)
-@given(case=st.sampled_from(INTERNAL_CASES), seed=st.integers(0, 2**32 - 1),
-       shift=st.floats(-1e3, 1e3))
+@given(case=st.sampled_from(INTERNAL_CASES), seed=st.integers(0, 2**32 - 1), shift=st.floats(-1e3, 1e3))
 def test_rigid_motion_changes_nothing(stdlib, case, seed, shift):
     name, d = case
     c = stdlib[name]

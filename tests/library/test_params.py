@@ -5,12 +5,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-import constraint_lab as cl
 from stdlib_cases import CONTRACT
 
-SOLVABLE = {"distance": "rest", "angle": "rest", "area": "rest", "volume": "rest", "dihedral": "rest",
-            "tether": "max_length", "attachment": "target", "triangle_collision": "thickness"}
+import constraint_lab as cl
+
+SOLVABLE = {
+    "distance": "rest",
+    "angle": "rest",
+    "area": "rest",
+    "volume": "rest",
+    "dihedral": "rest",
+    "tether": "max_length",
+    "attachment": "target",
+    "triangle_collision": "thickness",
+}
 
 
 @pytest.mark.parametrize("name", sorted(SOLVABLE))
@@ -68,9 +76,13 @@ def test_inequalities_are_satisfied_on_the_positive_side(stdlib, name):
     c = stdlib[name]
     assert c.kind == "inequality"
     d = CONTRACT[name]["dims"][-1]
-    X = {"plane": [[0.0, 2.0, 0.0]], "tether": [[0.0, 0, 0], [1, 0, 0]],
-         "triangle_collision": [[0.2, 0.2, 0.5], [0, 0, 0], [1, 0, 0], [0, 1, 0]]}[name]
-    ok = {"plane": dict(normal=[0, 1, 0]), "tether": dict(max_length=1.5),
-          "triangle_collision": dict(thickness=0.1)}[name]
+    X = {
+        "plane": [[0.0, 2.0, 0.0]],
+        "tether": [[0.0, 0, 0], [1, 0, 0]],
+        "triangle_collision": [[0.2, 0.2, 0.5], [0, 0, 0], [1, 0, 0], [0, 1, 0]],
+    }[name]
+    ok = {"plane": dict(normal=[0, 1, 0]), "tether": dict(max_length=1.5), "triangle_collision": dict(thickness=0.1)}[
+        name
+    ]
     assert np.asarray(X).shape[-1] == d
     assert c.error(np.asarray(X), **ok) > 0

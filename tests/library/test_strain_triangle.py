@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from stdlib_cases import random_rotation
 
 REST = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # material coordinates (u, v)
@@ -32,11 +31,13 @@ def test_stretch_and_shear_give_the_green_strain(stdlib, d):
     rng = np.random.default_rng(1)
     s, t, gamma = 1.3, 0.8, 0.25
     stretched = REST * [s, t]  # F = diag(s, t): E = diag(s^2 - 1, t^2 - 1)/2
-    np.testing.assert_allclose(c.error(embed(stretched, rng, d), rest_inverse=M),
-                               [(s * s - 1) / 2, (t * t - 1) / 2, 0.0], atol=1e-14)
+    np.testing.assert_allclose(
+        c.error(embed(stretched, rng, d), rest_inverse=M), [(s * s - 1) / 2, (t * t - 1) / 2, 0.0], atol=1e-14
+    )
     sheared = REST @ np.array([[1.0, 0.0], [gamma, 1.0]])  # x += gamma y: F = [[1, g], [0, 1]]
-    np.testing.assert_allclose(c.error(embed(sheared, rng, d), rest_inverse=M),
-                               [0.0, gamma**2 / 2, gamma / 2], atol=1e-14)
+    np.testing.assert_allclose(
+        c.error(embed(sheared, rng, d), rest_inverse=M), [0.0, gamma**2 / 2, gamma / 2], atol=1e-14
+    )
 
 
 def test_any_material_frame(stdlib):

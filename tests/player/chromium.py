@@ -61,16 +61,34 @@ class Browser:
             os.set_inheritable(4, True)
 
         args = [
-            executable, "--headless", "--remote-debugging-pipe", f"--user-data-dir={self.profile}",
-            "--no-first-run", "--no-default-browser-check", "--disable-gpu", "--no-sandbox",
-            "--disable-extensions", "--disable-background-networking", "--disable-sync",
-            "--disable-component-update", "--disable-default-apps", "--mute-audio",
-            "--proxy-server=127.0.0.1:9", "--host-resolver-rules=MAP * ~NOTFOUND",
-            "--hide-scrollbars", "--force-device-scale-factor=1", "about:blank",
+            executable,
+            "--headless",
+            "--remote-debugging-pipe",
+            f"--user-data-dir={self.profile}",
+            "--no-first-run",
+            "--no-default-browser-check",
+            "--disable-gpu",
+            "--no-sandbox",
+            "--disable-extensions",
+            "--disable-background-networking",
+            "--disable-sync",
+            "--disable-component-update",
+            "--disable-default-apps",
+            "--mute-audio",
+            "--proxy-server=127.0.0.1:9",
+            "--host-resolver-rules=MAP * ~NOTFOUND",
+            "--hide-scrollbars",
+            "--force-device-scale-factor=1",
+            "about:blank",
         ]
-        self.proc = subprocess.Popen(args, preexec_fn=wire_fds, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     close_fds=False)  # True would close 3 and 4 after wire_fds;
+        self.proc = subprocess.Popen(
+            args,
+            preexec_fn=wire_fds,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            close_fds=False,
+        )  # True would close 3 and 4 after wire_fds;
         # every other descriptor of ours is close-on-exec already (Python's default)
         os.close(to_child_r)
         os.close(from_child_w)
@@ -153,12 +171,16 @@ class Page:
         self.browser, self.target, self.session = browser, target, session
         self._first_event = len(browser.events)
         send = self.send
-        send("Emulation.setDeviceMetricsOverride", {"width": width, "height": height,
-                                                    "deviceScaleFactor": 1, "mobile": False})
+        send(
+            "Emulation.setDeviceMetricsOverride",
+            {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+        )
         for domain in ("Page", "Runtime", "Log", "Network"):
             send(f"{domain}.enable")
-        send("Network.emulateNetworkConditions", {"offline": True, "latency": 0, "downloadThroughput": -1,
-                                                  "uploadThroughput": -1})
+        send(
+            "Network.emulateNetworkConditions",
+            {"offline": True, "latency": 0, "downloadThroughput": -1, "uploadThroughput": -1},
+        )
         send("Page.navigate", {"url": path.resolve().as_uri()})
         self.wait_for("document.readyState === 'complete'")
 
@@ -166,12 +188,14 @@ class Page:
         return self.browser.send(method, params, self.session)
 
     def events(self, method: str) -> list[dict]:
-        return [e["params"] for e in self.browser.events[self._first_event:]
-                if e.get("sessionId") == self.session and e.get("method") == method]
+        return [
+            e["params"]
+            for e in self.browser.events[self._first_event :]
+            if e.get("sessionId") == self.session and e.get("method") == method
+        ]
 
     def evaluate(self, expression: str) -> Any:
-        result = self.send("Runtime.evaluate", {"expression": expression, "returnByValue": True,
-                                                "awaitPromise": True})
+        result = self.send("Runtime.evaluate", {"expression": expression, "returnByValue": True, "awaitPromise": True})
         if "exceptionDetails" in result:
             raise BrowserError(f"{expression}: {result['exceptionDetails'].get('exception', {}).get('description')}")
         return result["result"].get("value")
@@ -192,10 +216,15 @@ class Page:
 
     def console_errors(self) -> list[str]:
         """Console errors, uncaught exceptions and browser log errors, as text."""
-        out = [" ".join(str(a.get("value", a.get("description", ""))) for a in e["args"])
-               for e in self.events("Runtime.consoleAPICalled") if e["type"] in ("error", "assert")]
-        out += [e["exceptionDetails"].get("exception", {}).get("description", e["exceptionDetails"].get("text", ""))
-                for e in self.events("Runtime.exceptionThrown")]
+        out = [
+            " ".join(str(a.get("value", a.get("description", ""))) for a in e["args"])
+            for e in self.events("Runtime.consoleAPICalled")
+            if e["type"] in ("error", "assert")
+        ]
+        out += [
+            e["exceptionDetails"].get("exception", {}).get("description", e["exceptionDetails"].get("text", ""))
+            for e in self.events("Runtime.exceptionThrown")
+        ]
         out += [e["entry"]["text"] for e in self.events("Log.entryAdded") if e["entry"]["level"] == "error"]
         return out
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import pytest
-
 import chromium
-import constraint_lab as cl
+import pytest
 from trajectories import run_scene
+
+import constraint_lab as cl
 
 
 @pytest.fixture(scope="session")
@@ -31,8 +31,10 @@ def browser():
     names another executable)."""
     exe = chromium.find()
     if exe is None:
-        pytest.skip("no Chromium found (apt-get install chromium, or set CONSTRAINT_LAB_CHROMIUM): "
-                    "the player's browser tests did not run")
+        pytest.skip(
+            "no Chromium found (apt-get install chromium, or set CONSTRAINT_LAB_CHROMIUM): "
+            "the player's browser tests did not run"
+        )
     b = chromium.Browser(exe)
     yield b
     b.close()

@@ -10,11 +10,10 @@ import time
 
 import numpy as np
 import pytest
+from trajectories import run_scene
 
 from constraint_lab.cli.main import main
 from constraint_lab.reports import player
-
-from trajectories import run_scene
 
 P = "document.querySelector('.clp').clPlayer"
 BACKGROUND = np.array([0x15, 0x17, 0x1C])
@@ -23,14 +22,18 @@ BACKGROUND = np.array([0x15, 0x17, 0x1C])
 def _canvas(page, img, frame_selector: str = "") -> np.ndarray:
     """The pixels of the player's canvas (inside the iframe ``frame_selector`` if given)."""
     if frame_selector:
-        js = (f"(() => {{ const f = document.querySelector({frame_selector!r}); const o = f.getBoundingClientRect();"
-              f" const r = f.contentDocument.querySelector('canvas').getBoundingClientRect();"
-              f" return [o.left + r.left, o.top + r.top, r.width, r.height]; }})()")
+        js = (
+            f"(() => {{ const f = document.querySelector({frame_selector!r}); const o = f.getBoundingClientRect();"
+            f" const r = f.contentDocument.querySelector('canvas').getBoundingClientRect();"
+            f" return [o.left + r.left, o.top + r.top, r.width, r.height]; }})()"
+        )
     else:
-        js = "(() => { const r = document.querySelector('canvas').getBoundingClientRect(); " \
-             "return [r.left, r.top, r.width, r.height]; })()"
+        js = (
+            "(() => { const r = document.querySelector('canvas').getBoundingClientRect(); "
+            "return [r.left, r.top, r.width, r.height]; })()"
+        )
     x, y, w, h = (int(round(v)) for v in page.evaluate(js))
-    return np.asarray(img)[y:y + h, x:x + w].astype(int)
+    return np.asarray(img)[y : y + h, x : x + w].astype(int)
 
 
 def _drawn(pixels: np.ndarray) -> float:
@@ -52,13 +55,30 @@ def _open(browser, path):
     return page
 
 
-@pytest.mark.parametrize("scene, fixture, param", [("cloth", "small_cloth", "size=8"),
-                                                   ("softbody", "small_softbody", "cells=2")])
+@pytest.mark.parametrize(
+    "scene, fixture, param", [("cloth", "small_cloth", "size=8"), ("softbody", "small_softbody", "cells=2")]
+)
 def test_loads_offline_draws_and_plays(browser, tmp_path, scene, fixture, param, request):
     """``constraint-lab simulate SCENE --out run.html``, opened with networking off."""
     path = tmp_path / f"{scene}.html"
-    assert main(["--no-entry-points", "--plugins-dir", str(tmp_path), "simulate", scene, "-p", param,
-                 "--frames", "30", "--out", str(path)]) == 0
+    assert (
+        main(
+            [
+                "--no-entry-points",
+                "--plugins-dir",
+                str(tmp_path),
+                "simulate",
+                scene,
+                "-p",
+                param,
+                "--frames",
+                "30",
+                "--out",
+                str(path),
+            ]
+        )
+        == 0
+    )
     traj = request.getfixturevalue(fixture)  # the same run, from Python
     page = _open(browser, path)
     try:
@@ -79,18 +99,23 @@ def test_loads_offline_draws_and_plays(browser, tmp_path, scene, fixture, param,
         doc = player.encode(traj)
         got = player.decode(doc)
         frame = page.evaluate(f"{P}.pause(); {P}.seek(7); {P}.draw(); {P}.frame")
-        js_x = np.array(page.evaluate(f"Array.from({P}.positions.subarray({7 * traj.positions[0].size}, "
-                                      f"{8 * traj.positions[0].size}))"))
+        js_x = np.array(
+            page.evaluate(
+                f"Array.from({P}.positions.subarray({7 * traj.positions[0].size}, {8 * traj.positions[0].size}))"
+            )
+        )
         np.testing.assert_array_equal(js_x, got.positions[frame].reshape(-1))
         js_now = page.evaluate(f"{P}.groups.map(g => g.now)")
         np.testing.assert_allclose(js_now, [float(np.nanmax(v[frame])) for v in got.violation], rtol=1e-12)
 
         # the legend: one entry per group, groups of one constraint numbered in scene order
         names = [g.name for g in traj.groups]
-        expected = [f"{n} #{names[:i + 1].count(n)}" if names.count(n) > 1 else n for i, n in enumerate(names)]
-        shown = page.evaluate("Array.from(document.querySelectorAll('.clp-side label'))"
-                              ".filter(l => l.querySelector('.clp-group-max'))"
-                              ".map(l => l.querySelector('span').firstChild.textContent.trim())")
+        expected = [f"{n} #{names[: i + 1].count(n)}" if names.count(n) > 1 else n for i, n in enumerate(names)]
+        shown = page.evaluate(
+            "Array.from(document.querySelectorAll('.clp-side label'))"
+            ".filter(l => l.querySelector('.clp-group-max'))"
+            ".map(l => l.querySelector('span').firstChild.textContent.trim())"
+        )
         assert shown == expected and len(set(shown)) == len(shown)
 
         assert page.requests() == [path.resolve().as_uri()], "the page requested something besides itself"
@@ -108,12 +133,18 @@ def test_the_camera_orbits_and_zooms(browser, tmp_path, small_softbody):
         time.sleep(0.1)
         before = _canvas(page, page.screenshot())
         x, y = 300, 300
-        page.send("Input.dispatchMouseEvent", {"type": "mousePressed", "x": x, "y": y, "button": "left", "clickCount": 1})
+        page.send(
+            "Input.dispatchMouseEvent", {"type": "mousePressed", "x": x, "y": y, "button": "left", "clickCount": 1}
+        )
         for step in range(1, 6):
-            page.send("Input.dispatchMouseEvent", {"type": "mouseMoved", "x": x + 30 * step, "y": y, "button": "left",
-                                                   "buttons": 1})
-        page.send("Input.dispatchMouseEvent", {"type": "mouseReleased", "x": x + 150, "y": y, "button": "left",
-                                               "clickCount": 1})
+            page.send(
+                "Input.dispatchMouseEvent",
+                {"type": "mouseMoved", "x": x + 30 * step, "y": y, "button": "left", "buttons": 1},
+            )
+        page.send(
+            "Input.dispatchMouseEvent",
+            {"type": "mouseReleased", "x": x + 150, "y": y, "button": "left", "clickCount": 1},
+        )
         dist = page.evaluate(f"{P}.cam.dist")
         page.send("Input.dispatchMouseEvent", {"type": "mouseWheel", "x": x, "y": y, "deltaX": 0, "deltaY": 300})
         page.wait_for(f"{P}.cam.dist > {dist} * 1.2")
@@ -162,20 +193,25 @@ def test_violation_colours_follow_the_stiffness(browser, tmp_path):
 
 
 def test_several_notebook_players_share_a_page(browser, tmp_path, chain2d, small_cloth):
-    cells = "".join(f"<div style='height:420px'>{player.notebook_html(t, height=400)}</div>"
-                    for t in (chain2d, small_cloth))
+    cells = "".join(
+        f"<div style='height:420px'>{player.notebook_html(t, height=400)}</div>" for t in (chain2d, small_cloth)
+    )
     path = tmp_path / "notebook.html"
-    path.write_text(f"<!DOCTYPE html><html><body style='margin:0;background:#fff'>{cells}</body></html>",
-                    encoding="utf-8")
+    path.write_text(
+        f"<!DOCTYPE html><html><body style='margin:0;background:#fff'>{cells}</body></html>", encoding="utf-8"
+    )
     page = browser.open(path, height=860)
     try:
         for i in range(2):
-            page.wait_for(f"document.querySelectorAll('iframe')[{i}].contentDocument.querySelector('.clp')"
-                          f".clPlayer.drawCount > 0")
+            page.wait_for(
+                f"document.querySelectorAll('iframe')[{i}].contentDocument.querySelector('.clp').clPlayer.drawCount > 0"
+            )
         time.sleep(0.2)
         img = page.screenshot()
-        names = page.evaluate("[...document.querySelectorAll('iframe')].map("
-                              "f => f.contentDocument.querySelector('.clp').clPlayer.data.name)")
+        names = page.evaluate(
+            "[...document.querySelectorAll('iframe')].map("
+            "f => f.contentDocument.querySelector('.clp').clPlayer.data.name)"
+        )
         assert names == ["chain", "cloth"]
         for i in range(2):
             assert _drawn(_canvas(page, img, f"div:nth-child({i + 1}) iframe")) > 0.003, f"player {i + 1} is blank"

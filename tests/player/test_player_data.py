@@ -8,11 +8,10 @@ import re
 
 import numpy as np
 import pytest
+from trajectories import STDLIB, replace
 
 import constraint_lab as cl
 from constraint_lab.reports import player
-
-from trajectories import STDLIB, replace
 
 
 def _data(page: str) -> dict:
@@ -37,7 +36,7 @@ def test_violations_round_trip_within_the_code_resolution(small_cloth):
     doc = player.encode(small_cloth)
     got = player.decode(doc)
     vmax = max(np.nanmax(g.violation) for g in small_cloth.groups)
-    floor = vmax * 10.0 ** -player.DECADES
+    floor = vmax * 10.0**-player.DECADES
     for g, v in zip(small_cloth.groups, got.violation):
         truth = np.abs(g.violation)
         above = truth > floor
@@ -68,8 +67,7 @@ def _synthetic_cloth(size: int, frames: int) -> cl.Trajectory:
     rng = np.random.default_rng(0)
     x = traj.positions + rng.normal(0, 0.01, (frames,) + traj.positions.shape[1:])
     groups = [replace(g, violation=10.0 ** rng.uniform(-9, -1, (frames, len(g.indices)))) for g in traj.groups]
-    return replace(traj, times=np.arange(frames) / 60, positions=x, residual=rng.uniform(0, 1, frames),
-                   groups=groups)
+    return replace(traj, times=np.arange(frames) / 60, positions=x, residual=rng.uniform(0, 1, frames), groups=groups)
 
 
 def test_a_60_frame_32x32_cloth_fits_in_3_mb_whole():
@@ -110,8 +108,10 @@ def test_the_script_can_be_inlined_as_it_is():
 
 
 def test_settings_text_cannot_break_the_page(chain2d):
-    traj = replace(chain2d, settings={"note": "</script><script>alert(1)</script> {{JS}}",
-                                      "array": np.arange(3), "nan": float("nan")})
+    traj = replace(
+        chain2d,
+        settings={"note": "</script><script>alert(1)</script> {{JS}}", "array": np.arange(3), "nan": float("nan")},
+    )
     page = player.render(traj)
     assert page.count("</script>") == 2  # the data's and the player's, nothing from the settings
     doc = _data(page)
@@ -126,7 +126,10 @@ def test_two_dimensional_scenes_keep_two_components(chain2d):
 
 def test_color_range_and_scale_are_checked(chain2d):
     assert player.encode(chain2d, color_range=(1e-6, 1e-2), scale="linear")["color"] == {
-        "scale": "linear", "range": [1e-6, 1e-2], "map": player._colormap()}
+        "scale": "linear",
+        "range": [1e-6, 1e-2],
+        "map": player._colormap(),
+    }
     with pytest.raises(ValueError, match="scale must be 'log' or 'linear'"):
         player.encode(chain2d, scale="sqrt")
     with pytest.raises(ValueError, match="color_range"):
@@ -161,8 +164,9 @@ def test_notebook_html_is_the_same_player_in_an_iframe(chain2d):
     inner = html.unescape(m.group(1))
     assert _data(inner) == _data(player.render(chain2d))
     # every cell its own document and id: several players live in one notebook
-    ids = {re.search(r'class="clp" id="([^"]+)"', html.unescape(player.notebook_html(chain2d))).group(1)
-           for _ in range(3)}
+    ids = {
+        re.search(r'class="clp" id="([^"]+)"', html.unescape(player.notebook_html(chain2d))).group(1) for _ in range(3)
+    }
     assert len(ids) == 3
 
 
@@ -174,12 +178,17 @@ def test_the_assets_ship_as_package_data():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    call = next(n for n in ast.walk(ast.parse((root / "setup.py").read_text())) if isinstance(n, ast.Call)
-                and getattr(n.func, "id", "") == "setup")
+    call = next(
+        n
+        for n in ast.walk(ast.parse((root / "setup.py").read_text()))
+        if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup"
+    )
     package_data = ast.literal_eval(next(k.value for k in call.keywords if k.arg == "package_data"))
     patterns = package_data["constraint_lab.reports"]
-    assets = sorted(p.relative_to(root / "constraint_lab" / "reports").as_posix()
-                    for p in (root / "constraint_lab" / "reports" / "player_assets").iterdir())
+    assets = sorted(
+        p.relative_to(root / "constraint_lab" / "reports").as_posix()
+        for p in (root / "constraint_lab" / "reports" / "player_assets").iterdir()
+    )
     assert {"player_assets/player.js", "player_assets/player.css", "player_assets/template.html"} <= set(assets)
     for asset in assets:
         assert any(fnmatch.fnmatch(asset, pat) for pat in patterns), f"{asset} would not ship in the wheel"

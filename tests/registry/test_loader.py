@@ -11,7 +11,6 @@ from plugin_sources import GOOD_PLUGIN as GOOD
 import constraint_lab as cl
 
 
-
 def write(folder: Path, name: str, text: str) -> Path:
     path = folder / f"{name}.py"
     path.write_text(textwrap.dedent(text))
@@ -123,8 +122,7 @@ def test_copy_of_builtin_in_plugins_dir_loads_once(tmp_path, stdlib):
 
 
 def test_missing_paths_are_reported(tmp_path):
-    reg = cl.load(plugins=[tmp_path / "nope.py", "not a module!"], plugins_dir=tmp_path / "none",
-                  entry_points=False)
+    reg = cl.load(plugins=[tmp_path / "nope.py", "not a module!"], plugins_dir=tmp_path / "none", entry_points=False)
     messages = " ".join(p.error for p in reg.errors)
     assert "nope.py: no such file" in messages
     assert "no such directory" in messages

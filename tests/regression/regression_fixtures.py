@@ -39,21 +39,45 @@ SPRING_PLUGIN = textwrap.dedent('''
 def _make_entry(name="spring", dim=2, *, median=1e-11, iterations=3.0, status="ok", symbolic=True):
     """A report entry shaped like the harness's, with round numbers."""
     entry = {
-        "name": name, "plugin": "plugins/spring.py", "arity": 2, "rows": 1, "kind": "equality",
-        "dim": dim, "status": status, "failure": None if status == "ok" else "it raised",
+        "name": name,
+        "plugin": "plugins/spring.py",
+        "arity": 2,
+        "rows": 1,
+        "kind": "equality",
+        "dim": dim,
+        "status": status,
+        "failure": None if status == "ok" else "it raised",
         "symbolic": {"available": symbolic, "reason": None if symbolic else "branch"},
         "reference": "symbolic (mpmath 40 digits)",
         "gradient": {
-            m: {"available": True, "step": 1e-6, "median_error": median * f, "max_error": 4 * median * f,
-                "best_step": 1e-5, "best_error": median * f / 2, "order": order,
-                "evaluations": 9, "seconds_per_gradient": 1.234e-6, "nonfinite": 0,
-                "sweep": [{"step": 0.1, "median_error": 0.01}]}
-            for m, f, order in (("forward", 1e3, 1.0), ("central", 1.0, 2.0), ("complex", 1e-5, 2.0),
-                                ("richardson", 1e-2, 4.0))
+            m: {
+                "available": True,
+                "step": 1e-6,
+                "median_error": median * f,
+                "max_error": 4 * median * f,
+                "best_step": 1e-5,
+                "best_error": median * f / 2,
+                "order": order,
+                "evaluations": 9,
+                "seconds_per_gradient": 1.234e-6,
+                "nonfinite": 0,
+                "sweep": [{"step": 0.1, "median_error": 0.01}],
+            }
+            for m, f, order in (
+                ("forward", 1e3, 1.0),
+                ("central", 1.0, 2.0),
+                ("complex", 1e-5, 2.0),
+                ("richardson", 1e-2, 4.0),
+            )
         },
         "convergence": {
-            m: {"iterations": iterations + (1 if m == "forward" else 0), "converged": 1.0,
-                "order": 2.0, "final_residual": 1e-17, "coupled_rate": 0.5}
+            m: {
+                "iterations": iterations + (1 if m == "forward" else 0),
+                "converged": 1.0,
+                "order": 2.0,
+                "final_residual": 1e-17,
+                "coupled_rate": 0.5,
+            }
             for m in ("forward", "central", "complex", "richardson", "symbolic")
         },
         "warnings": [],
@@ -64,8 +88,11 @@ def _make_entry(name="spring", dim=2, *, median=1e-11, iterations=3.0, status="o
 
 
 def _make_report(*entries, samples=8, seed=0, dims=None):
-    return {"schema_version": 1, "settings": {"samples": samples, "seed": seed, "dims": dims},
-            "constraints": [copy.deepcopy(e) for e in entries] or [_make_entry()]}
+    return {
+        "schema_version": 1,
+        "settings": {"samples": samples, "seed": seed, "dims": dims},
+        "constraints": [copy.deepcopy(e) for e in entries] or [_make_entry()],
+    }
 
 
 @pytest.fixture

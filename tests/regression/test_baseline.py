@@ -6,7 +6,8 @@ import json
 import os
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from constraint_lab.regression import baseline as bl
 
@@ -16,10 +17,21 @@ def test_keeps_deterministic_metrics_under_the_reports_names(make_entry, make_re
     e = b.entry("spring", 2)
     assert e["status"] == "ok" and e["symbolic"] is True
     central = e["gradient"]["central"]
-    assert central == {"median_error": 1e-11, "max_error": 4e-11, "best_error": 5e-12,
-                       "order": 2.0, "evaluations": 9, "nonfinite": 0}
-    assert e["convergence"]["forward"] == {"iterations": 4.0, "converged": 1.0, "order": 2.0,
-                                           "final_residual": 1e-17, "coupled_rate": 0.5}
+    assert central == {
+        "median_error": 1e-11,
+        "max_error": 4e-11,
+        "best_error": 5e-12,
+        "order": 2.0,
+        "evaluations": 9,
+        "nonfinite": 0,
+    }
+    assert e["convergence"]["forward"] == {
+        "iterations": 4.0,
+        "converged": 1.0,
+        "order": 2.0,
+        "final_residual": 1e-17,
+        "coupled_rate": 0.5,
+    }
     text = b.dumps()
     for machine_dependent in ("seconds_per_gradient", "sweep", "best_step", '"step"'):
         assert machine_dependent not in text
@@ -58,10 +70,19 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 @settings(deadline=None, max_examples=100)
 @given(values=st.lists(finite, min_size=3, max_size=3))
 def test_floats_round_trip_bit_for_bit(values):
-    report = {"settings": {"samples": 4, "seed": 0, "dims": None}, "constraints": [
-        {"name": "c", "dim": 2, "status": "ok", "symbolic": {"available": True},
-         "gradient": {"central": dict(zip(("median_error", "max_error", "best_error"), values))},
-         "convergence": {"central": {"iterations": 3.0}}}]}
+    report = {
+        "settings": {"samples": 4, "seed": 0, "dims": None},
+        "constraints": [
+            {
+                "name": "c",
+                "dim": 2,
+                "status": "ok",
+                "symbolic": {"available": True},
+                "gradient": {"central": dict(zip(("median_error", "max_error", "best_error"), values))},
+                "convergence": {"central": {"iterations": 3.0}},
+            }
+        ],
+    }
     b = bl.from_report(report)
     back = bl.loads(b.dumps(), "mem").entry("c", 2)["gradient"]["central"]
     assert [back[k] for k in ("median_error", "max_error", "best_error")] == values
@@ -79,16 +100,19 @@ def test_nonfinite_metrics_become_null(make_entry, make_report):
 
 def test_failed_entries_keep_the_reason(make_entry, make_report):
     b = bl.from_report(make_report(make_entry(status="failed")))
-    assert b.entry("spring", 2) == {"status": "failed", "failure": "it raised", "symbolic": True,
-                                    "reference": "symbolic (mpmath 40 digits)"}
+    assert b.entry("spring", 2) == {
+        "status": "failed",
+        "failure": "it raised",
+        "symbolic": True,
+        "reference": "symbolic (mpmath 40 digits)",
+    }
 
 
 def test_previous_tolerances_and_unselected_entries_carry_over(make_entry, make_report):
     old = bl.from_report(make_report(make_entry("spring"), make_entry("rod")))
     old.tolerances["max_error"] = {"factor": 50.0, "floor": 1e-14}
     old.constraints["rod"]["tolerances"] = {"iterations": {"slack": 3}}
-    new = bl.from_report(make_report(make_entry("spring", median=2e-11)), previous=old,
-                         keep_unselected=True)
+    new = bl.from_report(make_report(make_entry("spring", median=2e-11)), previous=old, keep_unselected=True)
     assert new.tolerances["max_error"]["factor"] == 50.0
     assert new.constraints["rod"]["tolerances"] == {"iterations": {"slack": 3}}
     assert new.entry("spring", 2)["gradient"]["central"]["median_error"] == 2e-11
@@ -113,13 +137,13 @@ def test_atomic_write_leaves_the_old_file_on_failure(tmp_path, monkeypatch, make
 
 # ----------------------------------------------------------------------------- bad files
 
+
 def _valid(make_report) -> dict:
     return json.loads(bl.from_report(make_report()).dumps())
 
 
 def test_missing_directory_and_binary_files(tmp_path):
-    for target, words in ((tmp_path / "nope.json", "does not exist"),
-                          (tmp_path, "is a directory")):
+    for target, words in ((tmp_path / "nope.json", "does not exist"), (tmp_path, "is a directory")):
         with pytest.raises(bl.BaselineError, match=words) as info:
             bl.read(target)
         assert str(target) in str(info.value)
@@ -129,25 +153,35 @@ def test_missing_directory_and_binary_files(tmp_path):
         bl.read(raw)
 
 
-@pytest.mark.parametrize("edit, words", [
-    (lambda d: "{not json", "not valid JSON: .* line 1"),
-    (lambda d: "[1, 2]", "top level is a list"),
-    (lambda d: {**d, "schema": "something else"}, "'schema' is 'something else'"),
-    (lambda d: {**d, "schema_version": 99}, "schema_version 99 is not supported"),
-    (lambda d: {k: v for k, v in d.items() if k != "settings"}, "'settings' is missing"),
-    (lambda d: {**d, "settings": {**d["settings"], "samples": 0}}, "samples must be a positive integer"),
-    (lambda d: {**d, "settings": {**d["settings"], "seed": "x"}}, "seed must be"),
-    (lambda d: {**d, "settings": {**d["settings"], "dims": [0]}}, "dims must be null or a list"),
-    (lambda d: {**d, "constraints": []}, "'constraints' is missing or not an object"),
-    (lambda d: {**d, "constraints": {"spring": {"dims": {"two": {}}}}}, "dimension key 'two'"),
-    (lambda d: {**d, "constraints": {"spring": {"dims": {"2": {"gradient": {"central": {"max_error": "1e-3"}}}}}}},
-     "gradient.central.max_error must be a number or null, got a string"),
-    (lambda d: {**d, "constraints": {"spring": {"dims": {"2": {"status": "meh"}}}}}, "status must be"),
-    (lambda d: {**d, "tolerances": {"wall_time": {"factor": 2}}}, "names no baselined metric"),
-    (lambda d: {**d, "constraints": {"spring": {"dims": {}, "tolerances": {"iterations": {"slack": -1}}}}},
-     "constraint 'spring' tolerances: 'iterations'.slack must be at least 0"),
-    (lambda d: "[" * 100000, "nested too deeply|not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda d: "{not json", "not valid JSON: .* line 1"),
+        (lambda d: "[1, 2]", "top level is a list"),
+        (lambda d: {**d, "schema": "something else"}, "'schema' is 'something else'"),
+        (lambda d: {**d, "schema_version": 99}, "schema_version 99 is not supported"),
+        (lambda d: {k: v for k, v in d.items() if k != "settings"}, "'settings' is missing"),
+        (lambda d: {**d, "settings": {**d["settings"], "samples": 0}}, "samples must be a positive integer"),
+        (lambda d: {**d, "settings": {**d["settings"], "seed": "x"}}, "seed must be"),
+        (lambda d: {**d, "settings": {**d["settings"], "dims": [0]}}, "dims must be null or a list"),
+        (lambda d: {**d, "constraints": []}, "'constraints' is missing or not an object"),
+        (lambda d: {**d, "constraints": {"spring": {"dims": {"two": {}}}}}, "dimension key 'two'"),
+        (
+            lambda d: {
+                **d,
+                "constraints": {"spring": {"dims": {"2": {"gradient": {"central": {"max_error": "1e-3"}}}}}},
+            },
+            "gradient.central.max_error must be a number or null, got a string",
+        ),
+        (lambda d: {**d, "constraints": {"spring": {"dims": {"2": {"status": "meh"}}}}}, "status must be"),
+        (lambda d: {**d, "tolerances": {"wall_time": {"factor": 2}}}, "names no baselined metric"),
+        (
+            lambda d: {**d, "constraints": {"spring": {"dims": {}, "tolerances": {"iterations": {"slack": -1}}}}},
+            "constraint 'spring' tolerances: 'iterations'.slack must be at least 0",
+        ),
+        (lambda d: "[" * 100000, "nested too deeply|not valid JSON"),
+    ],
+)
 def test_corrupt_baselines_are_one_sentence_naming_the_file(tmp_path, make_report, edit, words):
     data = edit(_valid(make_report))
     p = tmp_path / "corrupt.json"

@@ -51,11 +51,15 @@ def _entry(data: dict) -> dict:
 
 # -- settings: the bounds of --samples, --seed and --dims ------------------------------------
 
-@pytest.mark.parametrize("key, good, bad", [
-    ("samples", [1, 2, MAX_SAMPLES], [0, -1, MAX_SAMPLES + 1, True, 2.0, None, "8"]),
-    ("seed", [0, 1, MAX_SEED], [-1, MAX_SEED + 1, False, 0.0, None, "0"]),
-    ("dims", [None, [2], [3], [2, 3], [3, 2]], [[], [1], [4], [2, 2], [2.0], [True], 2, "2", {}]),
-])
+
+@pytest.mark.parametrize(
+    "key, good, bad",
+    [
+        ("samples", [1, 2, MAX_SAMPLES], [0, -1, MAX_SAMPLES + 1, True, 2.0, None, "8"]),
+        ("seed", [0, 1, MAX_SEED], [-1, MAX_SEED + 1, False, 0.0, None, "0"]),
+        ("dims", [None, [2], [3], [2, 3], [3, 2]], [[], [1], [4], [2, 2], [2.0], [True], 2, "2", {}]),
+    ],
+)
 def test_settings_at_and_past_their_bounds(valid, key, good, bad):
     for value in good:
         b = _loads(_with(valid, ("settings", key), value))
@@ -70,6 +74,7 @@ def test_settings_must_be_an_object(valid):
 
 
 # -- integers and floats the parser refuses -----------------------------------------------
+
 
 @pytest.mark.parametrize("digits", [bl.MAX_INT_DIGITS - 1, bl.MAX_INT_DIGITS])
 def test_the_longest_integer_accepted(valid, digits):
@@ -87,9 +92,18 @@ def test_one_digit_more_is_refused(valid):
         _refused(text, f"an integer of {bl.MAX_INT_DIGITS + 1} digits is too large")
 
 
-@pytest.mark.parametrize("literal, ok", [("1.7976931348623157e308", True), ("-1.7976931348623157e308", True),
-                                         ("1e308", True), ("1e309", False), ("-1e309", False),
-                                         ("5e-324", True), ("1e-400", True)])
+@pytest.mark.parametrize(
+    "literal, ok",
+    [
+        ("1.7976931348623157e308", True),
+        ("-1.7976931348623157e308", True),
+        ("1e308", True),
+        ("1e309", False),
+        ("-1e309", False),
+        ("5e-324", True),
+        ("1e-400", True),
+    ],
+)
 def test_floats_up_to_the_largest_finite(valid, literal, ok):
     text = json.dumps(valid).replace('"metadata": {', '"metadata": {"x": ' + literal + ", ", 1)
     if ok:
@@ -133,8 +147,10 @@ def test_a_loaded_baseline_knows_where_it_came_from(valid, tmp_path):
 
 # -- lone surrogates anywhere -------------------------------------------------------------
 
-@pytest.mark.parametrize("inject", ['"\\udc80": 1', '"k": "a\\ud800b"', '"l": [[["\\udfff"]]]'],
-                         ids=["key", "value", "deep list"])
+
+@pytest.mark.parametrize(
+    "inject", ['"\\udc80": 1', '"k": "a\\ud800b"', '"l": [[["\\udfff"]]]'], ids=["key", "value", "deep list"]
+)
 def test_a_lone_surrogate_anywhere_is_refused(valid, inject):
     text = json.dumps(valid).replace('"metadata": {', '"metadata": {' + inject + ", ", 1)
     _refused(text, "holds a lone surrogate, not text")
@@ -142,10 +158,14 @@ def test_a_lone_surrogate_anywhere_is_refused(valid, inject):
 
 # -- top level, metadata, tolerances, constraints -----------------------------------------
 
+
 def test_schema_and_version(valid):
     _refused(_with(valid, ("schema",), None), "'schema' is None, expected 'constraint_lab.baseline'")
     for version in (0, 2, "1", None):
-        _refused(_with(valid, ("schema_version",), version), "is not supported (this constraint_lab reads version 1, an integer)")
+        _refused(
+            _with(valid, ("schema_version",), version),
+            "is not supported (this constraint_lab reads version 1, an integer)",
+        )
     no_version = {k: v for k, v in valid.items() if k != "schema_version"}
     _refused(no_version, "schema_version None is not supported")
 
@@ -173,7 +193,9 @@ def test_constraints_must_be_an_object_of_named_specs(valid):
     _refused({k: v for k, v in valid.items() if k != "constraints"}, "'constraints' is missing or not an object")
     spec = valid["constraints"]["spring"]
     _refused(_with(valid, ("constraints",), {"bad name": spec}), "constraint name ")
-    _refused(_with(valid, ("constraints", "spring"), [spec]), "constraint 'spring' must be an object with a 'dims' object")
+    _refused(
+        _with(valid, ("constraints", "spring"), [spec]), "constraint 'spring' must be an object with a 'dims' object"
+    )
     _refused(_with(valid, ("constraints", "spring"), {"tolerances": {}}), "must be an object with a 'dims' object")
     _refused(_with(valid, ("constraints", "spring", "dims"), []), "must be an object with a 'dims' object")
     _refused(_with(valid, ("constraints", "spring", "tolerances"), {"nope": {}}), "constraint 'spring' tolerances")
@@ -182,9 +204,23 @@ def test_constraints_must_be_an_object_of_named_specs(valid):
     assert b.tolerance("other", "gradient.central.max_error").factor == 10.0
 
 
-@pytest.mark.parametrize("key, ok", [("1", True), ("2", True), ("9", True), ("10", True), ("999", True),
-                                     ("1000", False), ("0", False), ("02", False), ("", False),
-                                     ("2 ", False), ("-2", False), ("+2", False)])
+@pytest.mark.parametrize(
+    "key, ok",
+    [
+        ("1", True),
+        ("2", True),
+        ("9", True),
+        ("10", True),
+        ("999", True),
+        ("1000", False),
+        ("0", False),
+        ("02", False),
+        ("", False),
+        ("2 ", False),
+        ("-2", False),
+        ("+2", False),
+    ],
+)
 def test_dimension_keys(valid, key, ok):
     entry = _entry(valid)
     data = _with(valid, ("constraints", "spring", "dims"), {key: entry})
@@ -196,10 +232,14 @@ def test_dimension_keys(valid, key, ok):
 
 def test_entries_are_sorted_by_name_then_numerically_by_dimension(valid):
     entry = _entry(valid)
-    data = _with(valid, ("constraints",), {
-        "zeta": {"dims": {"3": entry}},
-        "spring": {"dims": {"10": entry, "9": entry, "2": entry}},
-    })
+    data = _with(
+        valid,
+        ("constraints",),
+        {
+            "zeta": {"dims": {"3": entry}},
+            "spring": {"dims": {"10": entry, "9": entry, "2": entry}},
+        },
+    )
     b = _loads(data)
     assert [(n, d) for n, d, _ in b.entries()] == [("spring", 2), ("spring", 9), ("spring", 10), ("zeta", 3)]
     assert b.entry("spring", 4) is None and b.entry("nobody", 2) is None
@@ -207,18 +247,26 @@ def test_entries_are_sorted_by_name_then_numerically_by_dimension(valid):
 
 # -- entries --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("value, kind", [([], "a list"), ("ok", "a string"), (True, "a boolean"),
-                                         (None, "null"), (3, "a number"), (1.5, "a number")])
+
+@pytest.mark.parametrize(
+    "value, kind",
+    [([], "a list"), ("ok", "a string"), (True, "a boolean"), (None, "null"), (3, "a number"), (1.5, "a number")],
+)
 def test_an_entry_that_is_not_an_object_names_its_kind(valid, value, kind):
-    _refused(_with(valid, ("constraints", "spring", "dims", "2"), value),
-             f"constraint 'spring' dim 2 is {kind}, not an object")
+    _refused(
+        _with(valid, ("constraints", "spring", "dims", "2"), value),
+        f"constraint 'spring' dim 2 is {kind}, not an object",
+    )
 
 
-@pytest.mark.parametrize("value, kind", [("x", "a string"), (True, "a boolean"), ([1], "a list"),
-                                         ({"a": 1}, "an object")])
+@pytest.mark.parametrize(
+    "value, kind", [("x", "a string"), (True, "a boolean"), ([1], "a list"), ({"a": 1}, "an object")]
+)
 def test_a_metric_must_be_a_number_or_null(valid, value, kind):
-    _refused(_with(valid, ("constraints", "spring", "dims", "2", "gradient", "central", "order"), value),
-             f"gradient.central.order must be a number or null, got {kind}")
+    _refused(
+        _with(valid, ("constraints", "spring", "dims", "2", "gradient", "central", "order"), value),
+        f"gradient.central.order must be a number or null, got {kind}",
+    )
 
 
 def test_numbers_of_both_kinds_and_null_are_metrics(valid):
@@ -230,27 +278,38 @@ def test_numbers_of_both_kinds_and_null_are_metrics(valid):
 def test_sections_and_methods_must_be_objects(valid):
     _refused(_with(valid, ("constraints", "spring", "dims", "2", "gradient"), []), "'gradient' is not an object")
     _refused(_with(valid, ("constraints", "spring", "dims", "2", "convergence"), 1), "'convergence' is not an object")
-    _refused(_with(valid, ("constraints", "spring", "dims", "2", "gradient", "central"), [1]),
-             "gradient.central is not an object")
-    _refused(_with(valid, ("constraints", "spring", "dims", "2", "gradient", "symbolic"), {"order": 2.0}),
-             "unknown key 'symbolic'")  # no FD method: the exact gradient has no gradient error
+    _refused(
+        _with(valid, ("constraints", "spring", "dims", "2", "gradient", "central"), [1]),
+        "gradient.central is not an object",
+    )
+    _refused(
+        _with(valid, ("constraints", "spring", "dims", "2", "gradient", "symbolic"), {"order": 2.0}),
+        "unknown key 'symbolic'",
+    )  # no FD method: the exact gradient has no gradient error
     ok = _with(valid, ("constraints", "spring", "dims", "2", "convergence", "symbolic"), {"iterations": 3})
     assert _loads(ok)
 
 
 def test_one_compared_metric_per_section_is_enough(valid):
-    entry = {"status": "ok", "gradient": {"central": {"median_error": None, "order": 2.0}},
-             "convergence": {"forward": {"iterations": 0}}}
+    entry = {
+        "status": "ok",
+        "gradient": {"central": {"median_error": None, "order": 2.0}},
+        "convergence": {"forward": {"iterations": 0}},
+    }
     assert _loads(_with(valid, ("constraints", "spring", "dims", "2"), entry))
     for section in ("gradient", "convergence"):
         emptied = copy.deepcopy(entry)
         for metrics in emptied[section].values():
             for k in metrics:
                 metrics[k] = None
-        _refused(_with(valid, ("constraints", "spring", "dims", "2"), emptied),
-                 f"has status \"ok\" but no {section} metric to compare")
-    _refused(_with(valid, ("constraints", "spring", "dims", "2"), {"status": "ok"}),
-             "but no gradient or convergence metric to compare")
+        _refused(
+            _with(valid, ("constraints", "spring", "dims", "2"), emptied),
+            f'has status "ok" but no {section} metric to compare',
+        )
+    _refused(
+        _with(valid, ("constraints", "spring", "dims", "2"), {"status": "ok"}),
+        "but no gradient or convergence metric to compare",
+    )
 
 
 def test_a_failed_entry_needs_no_metric(valid):
@@ -260,15 +319,18 @@ def test_a_failed_entry_needs_no_metric(valid):
     assert _loads(_with(valid, ("constraints", "spring", "dims", "2"), {"status": "failed"}))
 
 
-@pytest.mark.parametrize("key, value, words", [
-    ("status", None, 'status must be "ok" or "failed", got None'),
-    ("status", "OK", "got 'OK'"),
-    ("symbolic", None, "symbolic must be true or false"),
-    ("symbolic", "true", "symbolic must be true or false"),
-    ("reference", ["x"], "reference must be a string or null, got a list"),
-    ("failure", 1, "failure must be a string or null, got a number"),
-    ("failure", {}, "failure must be a string or null, got an object"),
-])
+@pytest.mark.parametrize(
+    "key, value, words",
+    [
+        ("status", None, 'status must be "ok" or "failed", got None'),
+        ("status", "OK", "got 'OK'"),
+        ("symbolic", None, "symbolic must be true or false"),
+        ("symbolic", "true", "symbolic must be true or false"),
+        ("reference", ["x"], "reference must be a string or null, got a list"),
+        ("failure", 1, "failure must be a string or null, got a number"),
+        ("failure", {}, "failure must be a string or null, got an object"),
+    ],
+)
 def test_entry_fields_are_strictly_typed(valid, key, value, words):
     _refused(_with(valid, ("constraints", "spring", "dims", "2", key), value), words)
 
@@ -293,6 +355,7 @@ def test_unknown_keys_list_the_known_ones(valid):
 
 # -- what a baseline keeps from a report ------------------------------------------------------
 
+
 def test_entry_of_keeps_state_and_known_metrics_only(make_entry):
     result = make_entry()
     result["gradient"]["central"]["not_a_metric"] = 1.0
@@ -310,13 +373,18 @@ def test_entry_of_defaults_and_failures(make_entry):
     bare = bl.entry_of({"name": "x", "dim": 2})
     assert bare == {"status": "ok", "symbolic": False, "reference": None}
     failed = bl.entry_of(make_entry(status="failed", symbolic=False))
-    assert failed == {"status": "failed", "symbolic": False, "reference": "symbolic (mpmath 40 digits)",
-                      "failure": "it raised"}
+    assert failed == {
+        "status": "failed",
+        "symbolic": False,
+        "reference": "symbolic (mpmath 40 digits)",
+        "failure": "it raised",
+    }
     assert bl.entry_of({"symbolic": None, "gradient": None, "convergence": {}})["symbolic"] is False
 
 
 def test_entry_of_turns_numpy_scalars_into_python_numbers(make_entry):
     import numpy as np
+
     result = make_entry()
     result["gradient"]["central"]["order"] = np.float64(2.0)
     result["gradient"]["central"]["evaluations"] = np.int64(9)
@@ -379,6 +447,7 @@ def test_to_dict_is_the_file_layout(valid):
 
 # -- files ------------------------------------------------------------------------------------
 
+
 def test_the_size_limit_is_named_in_mebibytes(tmp_path, monkeypatch, valid):
     monkeypatch.setattr(bl, "MAX_BYTES", 3 * 1024 * 1024)
     p = tmp_path / "big.json"
@@ -400,8 +469,9 @@ def test_unreadable_paths_are_one_sentence(tmp_path):
     missing = tmp_path / "nope.json"
     with pytest.raises(bl.BaselineError) as info:
         bl.read(missing)
-    assert str(info.value) == (f"baseline {missing} does not exist (write one with "
-                               f"'constraint-lab baseline {missing}')")
+    assert str(info.value) == (
+        f"baseline {missing} does not exist (write one with 'constraint-lab baseline {missing}')"
+    )
     with pytest.raises(bl.BaselineError) as info:
         bl.read(tmp_path)
     assert str(info.value) == f"baseline {tmp_path} is a directory, not a baseline file"

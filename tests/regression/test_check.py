@@ -21,8 +21,13 @@ def harness_calls(monkeypatch, make_entry):
 
     def fake(constraints, **kw):
         calls.append(dict(kw, names=[c.name for c in constraints]))
-        return {"constraints": [make_entry(c.name, d) for c in constraints
-                                for d in (c.dims if kw["dims"] is None else [d for d in kw["dims"] if d in c.dims])]}
+        return {
+            "constraints": [
+                make_entry(c.name, d)
+                for c in constraints
+                for d in (c.dims if kw["dims"] is None else [d for d in kw["dims"] if d in c.dims])
+            ]
+        }
 
     monkeypatch.setattr(harness, "run_report", fake)
     return calls
@@ -37,15 +42,23 @@ def baseline(make_entry, make_report, names, dims=None, samples=5, seed=7):
     return from_report(make_report(*entries, samples=samples, seed=seed, dims=dims))
 
 
-def test_only_baselined_constraints_are_measured_at_the_baselines_settings(
-        harness_calls, make_entry, make_report):
+def test_only_baselined_constraints_are_measured_at_the_baselines_settings(harness_calls, make_entry, make_report):
     base = baseline(make_entry, make_report, ["spring"], samples=5, seed=7)
     progress, registry = (lambda i, n, name: None), object()
-    result = run_check(base, [constraint("fresh"), constraint("spring")], registry=registry,
-                       progress=progress, jobs=3, timeout=9.0)
+    result = run_check(
+        base, [constraint("fresh"), constraint("spring")], registry=registry, progress=progress, jobs=3, timeout=9.0
+    )
     [call] = harness_calls
-    assert call == {"names": ["spring"], "registry": registry, "dims": None, "samples": 5, "seed": 7,
-                    "progress": progress, "jobs": 3, "timeout": 9.0}
+    assert call == {
+        "names": ["spring"],
+        "registry": registry,
+        "dims": None,
+        "samples": 5,
+        "seed": 7,
+        "progress": progress,
+        "jobs": 3,
+        "timeout": 9.0,
+    }
     assert result.compared == [("spring", 2), ("spring", 3)]
     # a constraint with no baseline entry is not measured: missing in each of its dims
     assert result.missing == [("fresh", 2), ("fresh", 3)]
@@ -78,8 +91,7 @@ def test_only_dims_bounds_the_baselines_dims(harness_calls, make_entry, make_rep
 
 
 def test_nothing_baselined_measures_nothing(harness_calls, make_entry, make_report):
-    result = run_check(baseline(make_entry, make_report, ["spring"]), [constraint("fresh", (2,))],
-                       patterns=["fresh"])
+    result = run_check(baseline(make_entry, make_report, ["spring"]), [constraint("fresh", (2,))], patterns=["fresh"])
     assert harness_calls == []
     assert result.compared == [] and result.missing == [("fresh", 2)] and result.unused == []
 

@@ -32,7 +32,9 @@ def test_worse_within_tolerance_passes_and_big_gains_are_flagged(make_entry, mak
     assert compare(base, make_report(make_entry(median=9e-11, iterations=4.0))).ok()
     better = compare(base, make_report(make_entry(median=1e-13, iterations=1.0)))
     assert better.ok() and {f.metric for f in better.improvements} >= {
-        "gradient.central.median_error", "convergence.central.iterations"}
+        "gradient.central.median_error",
+        "convergence.central.iterations",
+    }
 
 
 def test_iterations_regression(make_entry, make_report):
@@ -84,9 +86,11 @@ def test_missing_and_unused(make_entry, make_report):
     assert result.missing == [("spring", 4), ("fresh", 2)]
     assert result.unused == [("gone", 2), ("spring", 3)]
     assert not result.ok()  # a baselined constraint that is gone fails, like an unused snapshot
-    assert result.verdict() == ("no regressions in 1 constraint; 2 entries missing from the baseline; "
-                                "2 baseline entries with no constraint; check failed: 2 baseline entries "
-                                "with no constraint (re-baseline if it was removed on purpose)")
+    assert result.verdict() == (
+        "no regressions in 1 constraint; 2 entries missing from the baseline; "
+        "2 baseline entries with no constraint; check failed: 2 baseline entries "
+        "with no constraint (re-baseline if it was removed on purpose)"
+    )
     # NAMES (a subset): unused entries are reported and fail only --strict
     subset = compare(base, now, unmeasured=[("fresh", 2)], patterns=["*"])
     assert subset.ok() and not subset.ok(strict=True)
@@ -114,4 +118,5 @@ def test_bools_compare_as_numbers(make_entry, make_report):
     for m in now["convergence"].values():
         m["converged"] = False
     assert {f.metric for f in compare(base, make_report(now)).regressions} == {
-        f"convergence.{m}.converged" for m in ("forward", "central", "complex", "richardson", "symbolic")}
+        f"convergence.{m}.converged" for m in ("forward", "central", "complex", "richardson", "symbolic")
+    }

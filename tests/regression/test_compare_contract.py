@@ -21,7 +21,13 @@ def test_a_lost_exact_gradient_records_true_then_false(make_entry, make_report):
     base = from_report(make_report(make_entry()))
     [f] = compare(base, make_report(make_entry(symbolic=False))).regressions
     assert (f.constraint, f.dim, f.metric, f.baseline, f.now, f.allowed) == (
-        "spring", 2, "symbolic", True, False, "true")
+        "spring",
+        2,
+        "symbolic",
+        True,
+        False,
+        "true",
+    )
     assert f.regressed and not f.improved and f.note == "the exact gradient is no longer available"
 
 
@@ -39,12 +45,12 @@ def test_entries_after_one_with_no_baseline_entry_are_still_compared(make_entry,
     # "aaa" sorts first and has no baseline entry: it is missing, and spring after it is
     # compared (and its regression found) all the same
     base = from_report(make_report(make_entry("spring"), make_entry("zeta")))
-    result = compare(base, make_report(make_entry("aaa"), make_entry("spring", median=1e-7),
-                                       make_entry("zeta")))
+    result = compare(base, make_report(make_entry("aaa"), make_entry("spring", median=1e-7), make_entry("zeta")))
     assert result.missing == [("aaa", 2)]
     assert result.compared == [("spring", 2), ("zeta", 2)]
     assert ("spring", 2, "gradient.central.median_error") in {
-        (f.constraint, f.dim, f.metric) for f in result.regressions}
+        (f.constraint, f.dim, f.metric) for f in result.regressions
+    }
     assert result.unused == []
 
 
@@ -55,8 +61,11 @@ def test_only_baselined_metrics_are_compared_whatever_else_an_entry_holds(make_e
     worse = make_entry(median=1e-7)
     findings = compare_entry("spring", 2, raw, worse, defaults)
     assert {f.metric for f in findings} == {
-        f"{section}.{method}.{name}" for section in tol.SECTIONS
-        for method, metrics in entry_of(raw)[section].items() for name in metrics}
+        f"{section}.{method}.{name}"
+        for section in tol.SECTIONS
+        for method, metrics in entry_of(raw)[section].items()
+        for name in metrics
+    }
     assert "gradient.central.median_error" in {f.metric for f in findings if f.regressed}
     assert "gradient.central.max_error" in {f.metric for f in findings if f.regressed}
 
@@ -73,20 +82,25 @@ def test_an_ignored_metric_is_never_a_gain(make_entry, make_report):
 
 def test_a_metric_with_no_baseline_value_or_no_value_now_is_no_gain():
     path = "gradient.central.order"
-    [f] = compare_entry("c", 2, {"gradient": {"central": {"order": None}}},
-                        {"gradient": {"central": {"order": 4.0}}}, defaults)
+    [f] = compare_entry(
+        "c", 2, {"gradient": {"central": {"order": None}}}, {"gradient": {"central": {"order": 4.0}}}, defaults
+    )
     assert (f.metric, f.regressed, f.improved, f.allowed) == (path, False, False, "-")
     # an optional metric (an order) that is not measurable now: neither regressed nor a gain
-    [f] = compare_entry("c", 2, {"gradient": {"central": {"order": 2.0}}},
-                        {"gradient": {"central": {"order": None}}}, defaults)
+    [f] = compare_entry(
+        "c", 2, {"gradient": {"central": {"order": 2.0}}}, {"gradient": {"central": {"order": None}}}, defaults
+    )
     assert (f.regressed, f.improved) == (False, False)
 
 
-@pytest.mark.parametrize("metric,base,at,beyond", [
-    ("gradient.central.order", 2.0, 2.5, 2.5000000000000004),        # higher is better, slack 0.5
-    ("convergence.central.converged", 0.5, 0.5625, 0.5625000000000001),  # slack 0.05 on 0.5
-    ("convergence.central.iterations", 3.0, 2.0, 1.9999999999999998),    # lower is better, slack 1
-])
+@pytest.mark.parametrize(
+    "metric,base,at,beyond",
+    [
+        ("gradient.central.order", 2.0, 2.5, 2.5000000000000004),  # higher is better, slack 0.5
+        ("convergence.central.converged", 0.5, 0.5625, 0.5625000000000001),  # slack 0.05 on 0.5
+        ("convergence.central.iterations", 3.0, 2.0, 1.9999999999999998),  # lower is better, slack 1
+    ],
+)
 def test_a_gain_of_exactly_the_slack_is_not_an_improvement(metric, base, at, beyond):
     section, method, name = metric.split(".")
     t = defaults(metric)
@@ -94,8 +108,7 @@ def test_a_gain_of_exactly_the_slack_is_not_an_improvement(metric, base, at, bey
         t = tol.resolve(metric, [{"converged": {"slack": 0.0625}}])
 
     def gain(now):
-        [f] = compare_entry("c", 2, {section: {method: {name: base}}},
-                            {section: {method: {name: now}}}, lambda p: t)
+        [f] = compare_entry("c", 2, {section: {method: {name: base}}}, {section: {method: {name: now}}}, lambda p: t)
         assert not f.regressed
         return f.improved
 
@@ -105,14 +118,19 @@ def test_a_gain_of_exactly_the_slack_is_not_an_improvement(metric, base, at, bey
 
 def test_regressed_entries_groups_the_regressions_by_entry(make_entry, make_report):
     base = from_report(make_report(make_entry("spring", 2), make_entry("spring", 3), make_entry("rod", 2)))
-    result = compare(base, make_report(make_entry("spring", 2, iterations=6.0), make_entry("spring", 3),
-                                       make_entry("rod", 2, status="failed")))
+    result = compare(
+        base,
+        make_report(
+            make_entry("spring", 2, iterations=6.0), make_entry("spring", 3), make_entry("rod", 2, status="failed")
+        ),
+    )
     grouped = result.regressed_entries()
     assert set(grouped) == {("spring", 2), ("rod", 2)}
     assert [f.metric for f in grouped[("rod", 2)]] == ["status"]
     assert grouped[("spring", 2)] and all(
         f.constraint == "spring" and f.dim == 2 and f.regressed and f.metric.endswith(".iterations")
-        for f in grouped[("spring", 2)])
+        for f in grouped[("spring", 2)]
+    )
     assert sum(map(len, grouped.values())) == len(result.regressions)
     assert Comparison().regressed_entries() == {}
 
@@ -128,8 +146,10 @@ def test_failure_reasons_are_not_strict_by_default():
 
 def test_the_verdict_counts_in_words():
     assert Comparison().verdict() == "no regressions in 0 constraints"
-    two = Comparison(findings=[Finding("spring", d, "status", "ok", "failed", "ok", True) for d in (2, 3)],
-                     compared=[("spring", 2), ("spring", 3)])
+    two = Comparison(
+        findings=[Finding("spring", d, "status", "ok", "failed", "ok", True) for d in (2, 3)],
+        compared=[("spring", 2), ("spring", 3)],
+    )
     assert two.verdict() == "2 regressions in 1 constraint"
     assert two.failure_reasons() == ["2 regressions"]
 

@@ -12,20 +12,23 @@ def gain(regressed=False, improved=True):
     return Finding("spring", 2, "gradient.central.median_error", 1e-8, 1e-10, "<= 1e-07", regressed, improved)
 
 
-@pytest.mark.parametrize("base,now,changed", [
-    ({"symbolic": True}, {"symbolic": True}, False),
-    ({"symbolic": True}, {"symbolic": False}, True),           # the exact gradient lost
-    ({"symbolic": False}, {"symbolic": True}, True),           # ... or gained
-    ({"symbolic": True, "status": "failed"}, {"symbolic": False}, False),  # a failed entry has no reference
-    ({"symbolic": True}, {"symbolic": False, "status": "failed"}, False),
-    ({"reference_method": "complex"}, {"reference_method": "richardson"}, True),
-    ({"reference_method": "complex"}, {"reference_method": "complex"}, False),
-    # no method on one side: the label decides
-    ({"reference": "exact"}, {"reference_method": "complex", "reference": "complex step"}, True),
-    ({"reference": "exact"}, {"reference": "exact"}, False),
-    ({"reference_method": "complex", "reference": "a"}, {"reference_method": "complex", "reference": "b"}, False),
-    ({}, {"reference_method": "complex"}, False),              # nothing to compare with
-])
+@pytest.mark.parametrize(
+    "base,now,changed",
+    [
+        ({"symbolic": True}, {"symbolic": True}, False),
+        ({"symbolic": True}, {"symbolic": False}, True),  # the exact gradient lost
+        ({"symbolic": False}, {"symbolic": True}, True),  # ... or gained
+        ({"symbolic": True, "status": "failed"}, {"symbolic": False}, False),  # a failed entry has no reference
+        ({"symbolic": True}, {"symbolic": False, "status": "failed"}, False),
+        ({"reference_method": "complex"}, {"reference_method": "richardson"}, True),
+        ({"reference_method": "complex"}, {"reference_method": "complex"}, False),
+        # no method on one side: the label decides
+        ({"reference": "exact"}, {"reference_method": "complex", "reference": "complex step"}, True),
+        ({"reference": "exact"}, {"reference": "exact"}, False),
+        ({"reference_method": "complex", "reference": "a"}, {"reference_method": "complex", "reference": "b"}, False),
+        ({}, {"reference_method": "complex"}, False),  # nothing to compare with
+    ],
+)
 def test_reference_changed(base, now, changed):
     assert _reference_changed(base, now) is changed
 

@@ -20,10 +20,9 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "ci.md"
 def documented() -> dict[tuple[str, str], dict]:
     """``(section, metric) -> {scale, better, default}`` from the "a regression is" table."""
     lines = DOC.read_text().splitlines()
-    start = next(i for i, line in enumerate(lines)
-                 if line.startswith("| metric |") and "a regression is" in line)
+    start = next(i for i, line in enumerate(lines) if line.startswith("| metric |") and "a regression is" in line)
     out = {}
-    for line in lines[start + 2:]:
+    for line in lines[start + 2 :]:
         if not line.startswith("|"):
             break
         names, section, scale, rule, default = [c.strip() for c in line.strip("|").split("|")]
@@ -57,7 +56,7 @@ def test_default_matches_the_documented_one(metric):
     assert metric.better == doc["better"]
     assert dict(metric.default) == doc["default"]
     # what resolve gives with no baseline table at all, and the table a new baseline stores
-    for method in (METHODS.fd if metric.section == "gradient" else tuple(METHODS)):
+    for method in METHODS.fd if metric.section == "gradient" else tuple(METHODS):
         t = tol.resolve(f"{metric.section}.{method}.{metric.name}", [])
         got = {"factor": t.factor, "floor": t.floor} if t.scale == tol.LOG else {"slack": t.slack}
         assert got == doc["default"], method
@@ -108,8 +107,13 @@ def test_exactly_at_the_limit_passes_one_ulp_beyond_fails(metric):
 
 def improved(metric: tol.Metric, base, now) -> bool:
     path = f"{metric.section}.central.{metric.name}"
-    [f] = compare_entry("c", 2, {metric.section: {"central": {metric.name: base}}},
-                        {metric.section: {"central": {metric.name: now}}}, lambda p: tol.resolve(p, []))
+    [f] = compare_entry(
+        "c",
+        2,
+        {metric.section: {"central": {metric.name: base}}},
+        {metric.section: {"central": {metric.name: now}}},
+        lambda p: tol.resolve(p, []),
+    )
     assert f.metric == path and not f.regressed
     return f.improved
 
@@ -120,7 +124,7 @@ def test_an_improvement_is_the_mirror_image_of_a_regression(metric):
     if metric.scale == tol.LOG:
         base = 1e-8
         gain = base / doc["factor"]
-        assert not improved(metric, base, gain)          # exactly a factor better: not beyond it
+        assert not improved(metric, base, gain)  # exactly a factor better: not beyond it
         assert improved(metric, base, below(gain))
         # below the floor nothing is a gain: both numbers are noise
         assert not improved(metric, doc["floor"], 0.0)
@@ -151,8 +155,18 @@ def test_a_missing_value_counts_only_for_the_non_optional_metrics():
 def test_the_defaults_table_names_shared_metrics_by_section():
     # "order" is in both sections: its keys carry the section, every other key is the bare name
     assert set(tol.default_table()) == {
-        "median_error", "max_error", "best_error", "gradient.*.order", "evaluations", "nonfinite",
-        "iterations", "converged", "convergence.*.order", "final_residual", "coupled_rate"}
+        "median_error",
+        "max_error",
+        "best_error",
+        "gradient.*.order",
+        "evaluations",
+        "nonfinite",
+        "iterations",
+        "converged",
+        "convergence.*.order",
+        "final_residual",
+        "coupled_rate",
+    }
 
 
 def test_a_bare_tolerance_has_no_floor_and_no_slack():
@@ -175,7 +189,8 @@ def test_ignore_does_not_skip_checking_the_other_fields():
     with pytest.raises(ValueError, match="'iterations'.slack must be at least 0, got -1"):
         tol.validate_table({"iterations": {"ignore": False, "slack": -1}}, "baseline.json")
     assert tol.validate_table({"max_error": {"ignore": True, "factor": 2}}, "b") == {
-        "max_error": {"ignore": True, "factor": 2}}
+        "max_error": {"ignore": True, "factor": 2}
+    }
 
 
 def test_the_smallest_allowed_factor_and_slack_are_accepted():
@@ -196,16 +211,19 @@ def test_metric_paths_have_exactly_three_parts():
         tol.resolve("gradient.median_error", [])
 
 
-@pytest.mark.parametrize("table,want", [
-    # more components win, whatever order the table lists them in
-    ({"central.max_error": {"factor": 50}, "max_error": {"factor": 20}}, 50),
-    ({"max_error": {"factor": 20}, "central.max_error": {"factor": 50}}, 50),
-    ({"gradient.central.max_error": {"factor": 70}, "max_error": {"factor": 20}}, 70),
-    ({"gradient.central.max_error": {"factor": 70}, "central.max_error": {"factor": 50}}, 70),
-    # the same number of components: fewer wildcards win
-    ({"gradient.central.max_error": {"factor": 70}, "gradient.*.max_error": {"factor": 30}}, 70),
-    ({"gradient.*.max_error": {"factor": 30}, "*.*.max_error": {"factor": 40}}, 30),
-    ({"*.*.max_error": {"factor": 40}, "gradient.*.max_error": {"factor": 30}}, 30),
-])
+@pytest.mark.parametrize(
+    "table,want",
+    [
+        # more components win, whatever order the table lists them in
+        ({"central.max_error": {"factor": 50}, "max_error": {"factor": 20}}, 50),
+        ({"max_error": {"factor": 20}, "central.max_error": {"factor": 50}}, 50),
+        ({"gradient.central.max_error": {"factor": 70}, "max_error": {"factor": 20}}, 70),
+        ({"gradient.central.max_error": {"factor": 70}, "central.max_error": {"factor": 50}}, 70),
+        # the same number of components: fewer wildcards win
+        ({"gradient.central.max_error": {"factor": 70}, "gradient.*.max_error": {"factor": 30}}, 70),
+        ({"gradient.*.max_error": {"factor": 30}, "*.*.max_error": {"factor": 40}}, 30),
+        ({"*.*.max_error": {"factor": 40}, "gradient.*.max_error": {"factor": 30}}, 30),
+    ],
+)
 def test_the_more_specific_key_wins_in_any_order(table, want):
     assert tol.resolve("gradient.central.max_error", [table]).factor == want

@@ -39,14 +39,16 @@ def user_project(pytester, spring_source, monkeypatch):
 
 
 def test_inert_without_the_option(user_project):
-    user_project.makepyfile(test_modules=textwrap.dedent('''
+    user_project.makepyfile(
+        test_modules=textwrap.dedent("""
         import sys
 
         def test_nothing_was_loaded_or_measured():
             for name in ("constraint_lab.harness", "constraint_lab.regression"):
                 assert name not in sys.modules, name
             assert not [m for m in sys.modules if m.startswith("constraint_lab_plugin_")]
-    '''))
+    """)
+    )
     result = user_project.runpytest_subprocess("-p", "no:cacheprovider")
     result.assert_outcomes(passed=2)
     assert "test_constraint" not in result.stdout.str()
@@ -62,9 +64,12 @@ def test_one_test_per_constraint_and_dimension(user_project):
     stdlib = cl.load(plugins_dir=False, entry_points=False)
     expected = sum(len(c.dims) for c in stdlib.values()) + 3  # spring 2D, 3D; branchy 2D
     assert len(ids) == expected
-    assert {"constraint_lab::test_constraint[spring-2]", "constraint_lab::test_constraint[spring-3]",
-            "constraint_lab::test_constraint[branchy-2]",
-            "constraint_lab::test_constraint[distance-3]"} <= set(ids)
+    assert {
+        "constraint_lab::test_constraint[spring-2]",
+        "constraint_lab::test_constraint[spring-3]",
+        "constraint_lab::test_constraint[branchy-2]",
+        "constraint_lab::test_constraint[distance-3]",
+    } <= set(ids)
 
 
 def test_generated_tests_pass(user_project):
@@ -82,8 +87,9 @@ def test_theory_failure_reads_like_the_diff_table(user_project):
     result.assert_outcomes(passed=3, failed=1)
     out = result.stdout.str()
     assert "constraint 'wiggly' (2D) is less accurate than theory allows:" in out
-    result.stdout.fnmatch_lines(["constraint*dim*metric*baseline*now*allowed",
-                                 "wiggly*2*gradient.central.median_error*theory*<= 1e-08"])
+    result.stdout.fnmatch_lines(
+        ["constraint*dim*metric*baseline*now*allowed", "wiggly*2*gradient.central.median_error*theory*<= 1e-08"]
+    )
     assert "Traceback" not in out and "def runtest" not in out and "raise AccuracyFailure" not in out
 
 
@@ -97,8 +103,12 @@ def test_baseline_pass_and_tampered_failure(user_project, spring_baseline):
     bad = user_project.runpytest("--constraint-lab", "--constraint-lab-baseline", "t.json", *ONLY_OURS)
     assert bad.ret == 1
     bad.assert_outcomes(passed=2, failed=1)
-    bad.stdout.fnmatch_lines(["constraint 'spring' (3D) regressed against the baseline t.json:",
-                              "spring*3*gradient.central.median_error*<= 1e-13"])
+    bad.stdout.fnmatch_lines(
+        [
+            "constraint 'spring' (3D) regressed against the baseline t.json:",
+            "spring*3*gradient.central.median_error*<= 1e-13",
+        ]
+    )
     assert "Traceback" not in bad.stdout.str()
     assert (user_project.path / "t.json").read_text() == json.dumps(data)
 
@@ -109,10 +119,13 @@ def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline
     (user_project.path / "b.json").write_text(json.dumps(data))
     result = user_project.runpytest("--constraint-lab-baseline", "b.json", *ONLY_OURS)
     result.assert_outcomes(passed=3)
-    result.stdout.fnmatch_lines(["*constraint_lab baseline*",
-                                 "no entry in b.json (not checked for regressions): branchy (dim 2)",
-                                 "entries in b.json with no constraint: ghost (dim 2) (not failed: -k "
-                                 "selected a subset)"])
+    result.stdout.fnmatch_lines(
+        [
+            "*constraint_lab baseline*",
+            "no entry in b.json (not checked for regressions): branchy (dim 2)",
+            "entries in b.json with no constraint: ghost (dim 2) (not failed: -k selected a subset)",
+        ]
+    )
 
 
 def test_bad_baseline_is_a_usage_error_naming_the_file(user_project, spring_baseline):
@@ -129,8 +142,7 @@ def test_bad_baseline_is_a_usage_error_naming_the_file(user_project, spring_base
 
 def test_broken_plugin_fails_its_own_test_only(user_project):
     (user_project.path / "plugins" / "broken.py").write_text("import constraint_lab as cl\n1 / 0\n")
-    result = user_project.runpytest("--constraint-lab", "--constraint-lab-samples", "8",
-                                    "-k", "spring-2 or broken")
+    result = user_project.runpytest("--constraint-lab", "--constraint-lab-samples", "8", "-k", "spring-2 or broken")
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*broken.py: ZeroDivisionError*"])
 
@@ -138,14 +150,16 @@ def test_broken_plugin_fails_its_own_test_only(user_project):
 def test_extra_plugin_option(user_project):
     user_project.mkdir("elsewhere")
     (user_project.path / "elsewhere" / "wiggly.py").write_text(WIGGLY)
-    result = user_project.runpytest("--constraint-lab", "--constraint-lab-plugin", "elsewhere/wiggly.py",
-                                    "--collect-only", "-q", "-k", "wiggly")
+    result = user_project.runpytest(
+        "--constraint-lab", "--constraint-lab-plugin", "elsewhere/wiggly.py", "--collect-only", "-q", "-k", "wiggly"
+    )
     result.stdout.fnmatch_lines(["constraint_lab::test_constraint[[]wiggly-2[]]"])
 
 
 def test_fixture_for_users_own_tests(user_project, spring_baseline):
     (user_project.path / "b.json").write_bytes(spring_baseline)
-    user_project.makepyfile(test_mine=textwrap.dedent('''
+    user_project.makepyfile(
+        test_mine=textwrap.dedent("""
         import pytest
 
         @pytest.mark.constraint_lab_settings(samples=6, seed=2)
@@ -162,6 +176,7 @@ def test_fixture_for_users_own_tests(user_project, spring_baseline):
             result = constraint_lab.check("b.json", ["spring", "branchy"])
             assert result.ok(strict=True), constraint_lab.explain(result)
             assert result.compared == [("branchy", 2), ("spring", 2), ("spring", 3)]
-    '''))
+    """)
+    )
     result = user_project.runpytest("test_mine.py")
     result.assert_outcomes(passed=2)

@@ -32,7 +32,8 @@ def test_verbose_shows_every_comparison(make_entry, make_report):
     result = _regressed(make_entry, make_report)
     out = render.text(result, verbose=True)
     assert sum(1 for line in out.splitlines() if line.startswith("rod ")) == len(
-        [f for f in result.findings if f.constraint == "rod"])
+        [f for f in result.findings if f.constraint == "rod"]
+    )
 
 
 def test_failure_note_is_printed_under_the_table(make_entry, make_report):

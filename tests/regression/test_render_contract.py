@@ -20,11 +20,11 @@ def _bad(name="spring", dim=2, metric=METRIC, now=3e-9, note=""):
 
 
 def _good(name="rod", dim=2, metric=METRIC, improved=False):
-    return Finding(name, dim, metric, 1e-10, 1e-10 if not improved else 1e-14, "<= 1e-09", False,
-                   improved=improved)
+    return Finding(name, dim, metric, 1e-10, 1e-10 if not improved else 1e-14, "<= 1e-09", False, improved=improved)
 
 
 # -- findings_table, entry_list -------------------------------------------------------------
+
 
 def test_findings_table_has_a_note_line_per_finding_with_a_note_in_order():
     out = render.findings_table([_bad("a", note="first"), _bad("b"), _bad("c", 3, note="third")])
@@ -48,11 +48,11 @@ def test_a_note_with_escape_sequences_is_shown_escaped():
 
 def test_entry_list():
     assert render.entry_list([]) == ""
-    assert render.entry_list([("spring", 2), ("branchy", None), ("rod", 3)]) == \
-        "spring (dim 2), branchy, rod (dim 3)"
+    assert render.entry_list([("spring", 2), ("branchy", None), ("rod", 3)]) == "spring (dim 2), branchy, rod (dim 3)"
 
 
 # -- text -------------------------------------------------------------------------------------
+
 
 def test_text_of_a_clean_check_is_the_verdict_alone():
     result = Comparison(findings=[_good()], compared=[("rod", 2)])
@@ -76,8 +76,9 @@ def test_text_verbose_with_no_regressions_shows_the_table():
 def test_text_missing_names_the_baseline_path_or_PATH():
     result = Comparison(compared=[("rod", 2)], missing=[("new", 2), ("newer", None)])
     line = render.text(result).splitlines()[0]
-    assert line == ("missing from the baseline: new (dim 2), newer (add them with "
-                    "'constraint-lab baseline PATH NAMES')")
+    assert line == (
+        "missing from the baseline: new (dim 2), newer (add them with 'constraint-lab baseline PATH NAMES')"
+    )
     result.baseline_path = "tests/accuracy.json"
     assert "'constraint-lab baseline tests/accuracy.json NAMES'" in render.text(result)
 
@@ -85,8 +86,9 @@ def test_text_missing_names_the_baseline_path_or_PATH():
 def test_text_unused_entries_are_listed():
     result = Comparison(compared=[("rod", 2)], unused=[("old_spring", 2)])
     lines = render.text(result).splitlines()
-    assert lines[0].startswith("baseline entries with no constraint: old_spring (dim 2) (the "
-                               "constraint was removed or renamed")
+    assert lines[0].startswith(
+        "baseline entries with no constraint: old_spring (dim 2) (the constraint was removed or renamed"
+    )
     assert lines[-1].startswith("no regressions in 1 constraint; ")
     assert "check failed" in lines[-1]
 
@@ -94,11 +96,16 @@ def test_text_unused_entries_are_listed():
 def test_text_names_the_entries_whose_reference_changed():
     result = Comparison(compared=[("rod", 2)], reference_changed=[("rod", 2, "symbolic", None)])
     lines = render.text(result).splitlines()
-    assert lines[0] == ("rod (dim 2) was baselined against the reference symbolic and is now "
-                        "measured against —: its errors are not comparable")
+    assert lines[0] == (
+        "rod (dim 2) was baselined against the reference symbolic and is now "
+        "measured against —: its errors are not comparable"
+    )
     result.reference_changed = [("rod", 3, None, "extrapolated")]
-    assert render.text(result).splitlines()[0].startswith(
-        "rod (dim 3) was baselined against the reference — and is now measured against extrapolated")
+    assert (
+        render.text(result)
+        .splitlines()[0]
+        .startswith("rod (dim 3) was baselined against the reference — and is now measured against extrapolated")
+    )
 
 
 @pytest.mark.parametrize("n, phrase", [(1, "1 metric is better"), (2, "2 metrics are better")])
@@ -106,15 +113,18 @@ def test_text_advises_rebaselining_an_improvement_counted(n, phrase):
     findings = [_good(metric=f"m{i}", improved=True) for i in range(n)]
     result = Comparison(findings=findings, compared=[("rod", 2)])
     lines = render.text(result).splitlines()
-    assert lines == [f"{phrase} than the baseline by more than the tolerance; re-baseline to "
-                     "lock the gain in", "no regressions in 1 constraint"]
+    assert lines == [
+        f"{phrase} than the baseline by more than the tolerance; re-baseline to lock the gain in",
+        "no regressions in 1 constraint",
+    ]
     assert "re-baseline" not in render.text(result, verbose=True)
 
 
 def test_text_does_not_advise_rebaselining_when_the_reference_changed_or_something_regressed():
     gain = _good(improved=True)
-    changed = Comparison(findings=[gain], compared=[("rod", 2)],
-                         reference_changed=[("rod", 2, "symbolic", "extrapolated")])
+    changed = Comparison(
+        findings=[gain], compared=[("rod", 2)], reference_changed=[("rod", 2, "symbolic", "extrapolated")]
+    )
     assert "re-baseline to lock" not in render.text(changed)
     regressed = Comparison(findings=[gain, _bad()], compared=[("rod", 2), ("spring", 2)])
     assert "re-baseline to lock" not in render.text(regressed)
@@ -141,10 +151,12 @@ def test_text_options_are_keyword_only():
 
 # -- markdown ---------------------------------------------------------------------------------
 
+
 def test_markdown_of_a_clean_check():
     result = Comparison(findings=[_good()], compared=[("rod", 2)])
-    assert render.markdown(result) == ("## constraint_lab check\n\n:white_check_mark: "
-                                       "no regressions in 1 constraint\n\n")
+    assert render.markdown(result) == (
+        "## constraint_lab check\n\n:white_check_mark: no regressions in 1 constraint\n\n"
+    )
 
 
 def test_markdown_icon_and_verdict_follow_strict():
@@ -157,8 +169,11 @@ def test_markdown_icon_and_verdict_follow_strict():
 
 
 def test_markdown_table_notes_and_unused():
-    result = Comparison(findings=[_bad(note="it *raised*"), _bad("rod"), _good("ok")],
-                        compared=[("spring", 2), ("rod", 2), ("ok", 2)], unused=[("old", 3)])
+    result = Comparison(
+        findings=[_bad(note="it *raised*"), _bad("rod"), _good("ok")],
+        compared=[("spring", 2), ("rod", 2), ("ok", 2)],
+        unused=[("old", 3)],
+    )
     md = render.markdown(result)
     assert md.splitlines()[2].startswith(":x: 2 regressions in 3 constraints")
     assert f"| spring | 2 | `{METRIC}` | 1e-10 | 3e-09 | <= 1e-09 |" in md
@@ -177,6 +192,7 @@ def test_markdown_strict_is_keyword_only():
 
 # -- junit ------------------------------------------------------------------------------------
 
+
 def _suite(xml):
     assert xml.startswith("<?xml") and xml.endswith("\n")
     root = ET.fromstring(xml)
@@ -193,8 +209,12 @@ def test_junit_failure_lists_every_regressed_metric_of_the_entry():
     result = Comparison(findings=bad + [_good()], compared=[("spring", 2), ("rod", 2)])
     suite = _suite(render.junit(result))
     assert suite.get("name") == "constraint_lab.check"
-    assert (suite.get("tests"), suite.get("failures"), suite.get("errors"), suite.get("skipped")) == \
-        ("2", "1", "0", "0")
+    assert (suite.get("tests"), suite.get("failures"), suite.get("errors"), suite.get("skipped")) == (
+        "2",
+        "1",
+        "0",
+        "0",
+    )
     cases = _cases(suite)
     assert {c.get("classname") for c in cases.values()} == {"constraint_lab.check"}
     failure = cases["test_constraint[spring-2]"].find("failure")

@@ -24,7 +24,8 @@ def test_standard_library_holds_its_baseline(stdlib):
     result = run_check(baseline, list(stdlib.values()), registry=stdlib)
     assert result.ok(strict=True), (
         f"\n{render.text(result)}\nIf this change is meant, regenerate the baseline from the "
-        f"repository root: {REGENERATE}")
+        f"repository root: {REGENERATE}"
+    )
     # every shipped constraint in every declared dimension is held to it
     assert sorted(result.compared) == sorted((c.name, d) for c in stdlib.values() for d in c.dims)
 

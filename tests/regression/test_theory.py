@@ -82,8 +82,10 @@ def test_every_method_after_a_skipped_or_unknown_one_is_still_judged(make_entry)
     # the methods are judged in sorted order (central, complex, forward, richardson): one that
     # is unknown, cannot run or is not analytic here is reported or skipped, and each method
     # after it is still held to its limit
-    for skipped in ({"available": False, "median_error": None},   # cannot run here
-                    {"available": True, "median_error": 0.3}):    # complex step, not analytic
+    for skipped in (
+        {"available": False, "median_error": None},  # cannot run here
+        {"available": True, "median_error": 0.3},
+    ):  # complex step, not analytic
         e = make_entry(median=1e-11)
         e["gradient"]["complex"] = skipped
         e["gradient"]["forward"]["median_error"] = 2e-5
@@ -102,7 +104,8 @@ def test_a_method_that_does_not_say_whether_it_ran_is_judged(make_entry):
     e["gradient"]["central"]["median_error"] = 2e-8
     assert regressed(e) == {"gradient.central.median_error"}
     assert {f.metric for f in theory_findings(e) if f.metric.startswith("gradient")} == {
-        f"gradient.{m}.median_error" for m in ("central", "complex", "forward", "richardson")}
+        f"gradient.{m}.median_error" for m in ("central", "complex", "forward", "richardson")
+    }
 
 
 def test_exactly_at_the_limit_passes(make_entry):
@@ -110,7 +113,7 @@ def test_exactly_at_the_limit_passes(make_entry):
         e = make_entry(median=1e-11)
         e["gradient"][method]["median_error"] = METHODS[method].error_limit
         assert not regressed(e), method
-        e["gradient"][method]["median_error"] = METHODS[method].error_limit * (1 + 2 ** -52)
+        e["gradient"][method]["median_error"] = METHODS[method].error_limit * (1 + 2**-52)
         assert regressed(e) == {f"gradient.{method}.median_error"}, method
 
 
@@ -130,8 +133,13 @@ def test_without_the_exact_gradient_no_limit_is_finer_than_the_reference_candida
     floor = max(METHODS[m].error_limit for m in REFERENCE_CANDIDATES)
     assert floor == METHODS["extrapolated"].error_limit == 1e-11
     for exact in (True, False):
-        e = {"name": "c", "dim": 2, "status": "ok", "symbolic": {"available": exact},
-             "gradient": {"central": {"median_error": 1e-9}, "complex": {"median_error": 5e-12}}}
+        e = {
+            "name": "c",
+            "dim": 2,
+            "status": "ok",
+            "symbolic": {"available": exact},
+            "gradient": {"central": {"median_error": 1e-9}, "complex": {"median_error": 5e-12}},
+        }
         allowed = {f.metric: f.allowed for f in theory_findings(e)}
         assert allowed["gradient.complex.median_error"] == ("<= 1e-12" if exact else "<= 1e-11")
         assert allowed["gradient.central.median_error"] == "<= 1e-08"
@@ -144,5 +152,6 @@ def test_every_fd_method_iterations_are_judged_and_the_exact_one_is_not(make_ent
     e["convergence"]["upwind"] = {"iterations": 3.0 + ITERATION_SLACK + 1}
     findings = [f for f in theory_findings(e) if f.metric.startswith("convergence")]
     assert {f.metric for f in findings} == {
-        f"convergence.{m}.iterations" for m in ("forward", "central", "complex", "richardson", "upwind")}
+        f"convergence.{m}.iterations" for m in ("forward", "central", "complex", "richardson", "upwind")
+    }
     assert regressed(e) == {"convergence.upwind.iterations"}

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from constraint_lab.regression import tolerances as tol
 
@@ -65,8 +66,12 @@ def test_none_and_nan():
 
 
 def test_timings_and_locations_are_not_baselined():
-    for path in ("gradient.central.seconds_per_gradient", "gradient.central.best_step",
-                 "gradient.central.step", "gradient.central.sweep"):
+    for path in (
+        "gradient.central.seconds_per_gradient",
+        "gradient.central.best_step",
+        "gradient.central.step",
+        "gradient.central.sweep",
+    ):
         assert tol.metric_of(path) is None
         with pytest.raises(KeyError):
             t(path)
@@ -98,18 +103,21 @@ def test_default_table_is_valid_and_names_every_metric():
         assert tol.resolve(path, [table]) == tol.Tolerance(m.scale, m.better, optional=m.optional, **m.default)
 
 
-@pytest.mark.parametrize("table, words", [
-    ([], "must be an object"),
-    ({"seconds_per_gradient": {"factor": 2}}, "names no baselined metric"),
-    ({"max_error": 10}, "must be an object"),
-    ({"iterations": {"factor": 2}}, "'factor', which applies to none"),
-    ({"max_error": {"slack": 2}}, "'slack', which applies to none"),
-    ({"max_error": {"factor": 0.5}}, "at least 1"),
-    ({"max_error": {"floor": -1}}, "at least 0"),
-    ({"max_error": {"factor": "10"}}, "finite number"),
-    ({"max_error": {"factor": True}}, "finite number"),
-    ({"max_error": {"ignore": "yes"}}, "true or false"),
-])
+@pytest.mark.parametrize(
+    "table, words",
+    [
+        ([], "must be an object"),
+        ({"seconds_per_gradient": {"factor": 2}}, "names no baselined metric"),
+        ({"max_error": 10}, "must be an object"),
+        ({"iterations": {"factor": 2}}, "'factor', which applies to none"),
+        ({"max_error": {"slack": 2}}, "'slack', which applies to none"),
+        ({"max_error": {"factor": 0.5}}, "at least 1"),
+        ({"max_error": {"floor": -1}}, "at least 0"),
+        ({"max_error": {"factor": "10"}}, "finite number"),
+        ({"max_error": {"factor": True}}, "finite number"),
+        ({"max_error": {"ignore": "yes"}}, "true or false"),
+    ],
+)
 def test_bad_tables_are_one_sentence(table, words):
     with pytest.raises(ValueError, match=words) as info:
         tol.validate_table(table, "tolerances")
@@ -132,4 +140,5 @@ def test_everything_below_ten_floors_is_noise(base, now):
 
 def test_format_number():
     from constraint_lab.reports.formatting import format_number as f
+
     assert (f(3.0), f(3.5), f(12), f(1e-300), f(None), f(False)) == ("3", "3.5", "12", "1e-300", "none", "false")

@@ -50,8 +50,7 @@ def bad_input_folder(d: Path) -> Path:
     old = os.getcwd()
     os.chdir(d)
     try:
-        assert main(["--no-entry-points", "baseline", "good.json", "distance", "--dim", "2",
-                     "--samples", "2"]) == 0
+        assert main(["--no-entry-points", "baseline", "good.json", "distance", "--dim", "2", "--samples", "2"]) == 0
     finally:
         os.chdir(old)
     (d / "corrupt.json").write_text('{"schema_version": 1, "entries": [')
@@ -66,6 +65,7 @@ def bad_input_folder(d: Path) -> Path:
 def read_fifo(path: Path, into: list) -> threading.Thread:
     """A daemon thread that opens the FIFO ``path`` for reading (so a writer can open it) and
     appends everything it reads to ``into``; join it after the write."""
+
     def read():
         with open(path, "rb") as f:
             into.append(f.read())

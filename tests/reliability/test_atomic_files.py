@@ -77,11 +77,14 @@ def test_success_uses_the_usual_file_mode(tmp_path):
     assert (tmp_path / "out.bin").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
-@pytest.mark.parametrize("where, error, words", [
-    ("missing/out.json", FileNotFoundError, "the folder"),
-    ("afile/out.json", NotADirectoryError, "is not a folder"),
-    ("adir", IsADirectoryError, "is a folder"),
-])
+@pytest.mark.parametrize(
+    "where, error, words",
+    [
+        ("missing/out.json", FileNotFoundError, "the folder"),
+        ("afile/out.json", NotADirectoryError, "is not a folder"),
+        ("adir", IsADirectoryError, "is a folder"),
+    ],
+)
 def test_bad_destinations(tmp_path, where, error, words):
     (tmp_path / "afile").write_text("x")
     (tmp_path / "adir").mkdir()
@@ -91,18 +94,24 @@ def test_bad_destinations(tmp_path, where, error, words):
     assert sorted(listing(tmp_path)) == ["adir", "afile"]
 
 
-@pytest.mark.parametrize("where, fragment", [
-    ("missing/out.json", "the folder"),
-    ("afile/out.json", "is not a folder"),
-    ("adir", "is a folder"),
-])
+@pytest.mark.parametrize(
+    "where, fragment",
+    [
+        ("missing/out.json", "the folder"),
+        ("afile/out.json", "is not a folder"),
+        ("adir", "is a folder"),
+    ],
+)
 def test_context_writers_exit_2_in_one_sentence(tmp_path, where, fragment):
     (tmp_path / "afile").write_text("x")
     (tmp_path / "adir").mkdir()
     ctx = Context(argparse.Namespace())
     dest = str(tmp_path / where)
-    for write in (lambda: ctx.write_file(dest, "text"), lambda: ctx.emit_json({"a": 1}, dest),
-                  lambda: _through_output_path(ctx, dest)):
+    for write in (
+        lambda: ctx.write_file(dest, "text"),
+        lambda: ctx.emit_json({"a": 1}, dest),
+        lambda: _through_output_path(ctx, dest),
+    ):
         with pytest.raises(CLIError) as info:
             write()
         assert info.value.code == ExitCode.USAGE
@@ -117,8 +126,7 @@ def _through_output_path(ctx, dest):
 
 
 def test_dumps_json_never_writes_nan():
-    text = dumps_json({"a": math.nan, "b": [np.float64(np.inf), np.float32(1.5)], "c": np.int64(3),
-                       "z": 0.1 + 0.2})
+    text = dumps_json({"a": math.nan, "b": [np.float64(np.inf), np.float32(1.5)], "c": np.int64(3), "z": 0.1 + 0.2})
     data = json.loads(text)
     assert data == {"a": None, "b": [None, 1.5], "c": 3, "z": 0.1 + 0.2}  # floats round-trip
     assert "NaN" not in text and "Infinity" not in text
@@ -151,9 +159,13 @@ def test_real_process_interrupted_mid_write(tmp_path, sig):
     at most a hidden temporary beside the target remains -- never a half-written target."""
     target = tmp_path / "out.txt"
     target.write_text("old")
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITER, str(target)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=interruptible)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_WRITER, str(target)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=interruptible,
+    )
     try:
         assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(sig)
@@ -199,10 +211,30 @@ def test_ctrl_c_during_a_slow_report_writes_nothing(tmp_path, sig):
     (tmp_path / "slow.py").write_text(SLOW_PLUGIN)
     (tmp_path / "old.json").write_text('{"kept": true}')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugin", "slow.py", "report",
-         "slow_distance", "--samples", "50", "--json", "old.json", "--html", "new.html",
-         "--junit", "new.xml"],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=interruptible)
+        [
+            sys.executable,
+            "-m",
+            "constraint_lab",
+            "--no-entry-points",
+            "--plugin",
+            "slow.py",
+            "report",
+            "slow_distance",
+            "--samples",
+            "50",
+            "--json",
+            "old.json",
+            "--html",
+            "new.html",
+            "--junit",
+            "new.xml",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=interruptible,
+    )
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (tmp_path / "measuring").exists():

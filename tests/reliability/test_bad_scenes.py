@@ -16,37 +16,43 @@ def scene():
     return cl.Scene(X3.copy())
 
 
-@pytest.mark.parametrize("positions, inv_mass, fragment", [
-    (np.array([[0.0, np.nan, 0.0]]), None, "positions contain NaN or inf (first at particle 0)"),
-    (np.array([[0.0, 0, 0], [np.inf, 0, 0]]), None, "positions contain NaN or inf (first at particle 1)"),
-    (np.zeros(3), None, "positions must be shaped (n, d)"),
-    (np.zeros((2, 2, 2)), None, "positions must be shaped (n, d)"),
-    ([["a", "b"]], None, "positions must be numeric"),
-    (None, None, "positions must be"),
-    (X3, -1.0, "inv_mass must be >= 0"),
-    (X3, [1.0, 1.0, -0.5, 1.0], "got -0.5 at particle 2"),
-    (X3, [1.0, np.nan, 1.0, 1.0], "inv_mass contain NaN or inf"),
-    (X3, np.inf, "inv_mass contain NaN or inf"),
-    (X3, [1.0, 1.0], "inv_mass must be a scalar or shaped (4,)"),
-    (X3, "heavy", "inv_mass must be numeric"),
-])
+@pytest.mark.parametrize(
+    "positions, inv_mass, fragment",
+    [
+        (np.array([[0.0, np.nan, 0.0]]), None, "positions contain NaN or inf (first at particle 0)"),
+        (np.array([[0.0, 0, 0], [np.inf, 0, 0]]), None, "positions contain NaN or inf (first at particle 1)"),
+        (np.zeros(3), None, "positions must be shaped (n, d)"),
+        (np.zeros((2, 2, 2)), None, "positions must be shaped (n, d)"),
+        ([["a", "b"]], None, "positions must be numeric"),
+        (None, None, "positions must be"),
+        (X3, -1.0, "inv_mass must be >= 0"),
+        (X3, [1.0, 1.0, -0.5, 1.0], "got -0.5 at particle 2"),
+        (X3, [1.0, np.nan, 1.0, 1.0], "inv_mass contain NaN or inf"),
+        (X3, np.inf, "inv_mass contain NaN or inf"),
+        (X3, [1.0, 1.0], "inv_mass must be a scalar or shaped (4,)"),
+        (X3, "heavy", "inv_mass must be numeric"),
+    ],
+)
 def test_bad_particles(positions, inv_mass, fragment):
     with pytest.raises(ValueError) as info:
         cl.Scene(positions, inv_mass=inv_mass)
     assert fragment in str(info.value)
 
 
-@pytest.mark.parametrize("name, indices, fragment", [
-    ("distance", [[0, 4]], "index 4 is out of range for a scene of 4 particle(s)"),
-    ("distance", [[-1, 2]], "index -1 is out of range"),
-    ("distance", [[0, 1, 2]], "takes 2 particle(s) per instance: indices must be shaped (k, 2)"),
-    ("angle", [[0, 1]], "takes 3 particle(s) per instance"),
-    ("distance", [[[0, 1]]], "indices must be shaped (k, 2)"),
-    ("distance", [[0.5, 1.0]], "indices must be integers"),
-    ("distance", [["a", "b"]], "indices must be integers"),
-    ("distance", [[1, 1]], "instance 0 uses one particle twice ([1, 1])"),
-    ("volume", [[0, 1, 2, 0]], "uses one particle twice"),
-])
+@pytest.mark.parametrize(
+    "name, indices, fragment",
+    [
+        ("distance", [[0, 4]], "index 4 is out of range for a scene of 4 particle(s)"),
+        ("distance", [[-1, 2]], "index -1 is out of range"),
+        ("distance", [[0, 1, 2]], "takes 2 particle(s) per instance: indices must be shaped (k, 2)"),
+        ("angle", [[0, 1]], "takes 3 particle(s) per instance"),
+        ("distance", [[[0, 1]]], "indices must be shaped (k, 2)"),
+        ("distance", [[0.5, 1.0]], "indices must be integers"),
+        ("distance", [["a", "b"]], "indices must be integers"),
+        ("distance", [[1, 1]], "instance 0 uses one particle twice ([1, 1])"),
+        ("volume", [[0, 1, 2, 0]], "uses one particle twice"),
+    ],
+)
 def test_bad_indices(scene, stdlib, name, indices, fragment):
     with pytest.raises(ValueError) as info:
         scene.add(stdlib[name], indices)
@@ -54,15 +60,18 @@ def test_bad_indices(scene, stdlib, name, indices, fragment):
     assert not scene.groups  # nothing half-added
 
 
-@pytest.mark.parametrize("kw, fragment", [
-    (dict(rest_length=1.0), "has no param 'rest_length' (its params: rest)"),
-    (dict(rest=np.nan), "NaN"),
-    (dict(rest=[1.0, 2.0, 3.0]), "must be a scalar or shaped (2,)"),
-    (dict(rest="long"), "must be numeric"),
-    (dict(compliance=-1e-3), "compliance must be finite and >= 0"),
-    (dict(compliance=np.nan), "compliance"),
-    (dict(compliance=[0.0, 0.0, 0.0]), "compliance must be a scalar or shaped (2,)"),
-])
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [
+        (dict(rest_length=1.0), "has no param 'rest_length' (its params: rest)"),
+        (dict(rest=np.nan), "NaN"),
+        (dict(rest=[1.0, 2.0, 3.0]), "must be a scalar or shaped (2,)"),
+        (dict(rest="long"), "must be numeric"),
+        (dict(compliance=-1e-3), "compliance must be finite and >= 0"),
+        (dict(compliance=np.nan), "compliance"),
+        (dict(compliance=[0.0, 0.0, 0.0]), "compliance must be a scalar or shaped (2,)"),
+    ],
+)
 def test_bad_params_and_compliance(scene, stdlib, kw, fragment):
     with pytest.raises(ValueError) as info:
         scene.add(stdlib["distance"], [[0, 1], [1, 2]], **kw)
@@ -93,20 +102,23 @@ def test_coincident_rest_pose_that_cannot_be_solved(stdlib):
         s.add(stdlib["angle"], [[0, 1, 2]])
 
 
-@pytest.mark.parametrize("kw, fragment", [
-    (dict(scheme="red-black"), "unknown scheme 'red-black'"),
-    (dict(gradient="backward"), "unknown gradient method 'backward'"),
-    (dict(iterations=-1), "iterations must be an integer >= 0"),
-    (dict(iterations=2.5), "iterations must be an integer"),
-    (dict(substeps=0), "substeps must be an integer >= 1"),
-    (dict(gravity=[0.0, -9.81]), "gravity must be a finite vector of length 3"),
-    (dict(gravity=[0.0, np.nan, 0.0]), "gravity must be a finite vector"),
-    (dict(damping=-1.0), "damping must be finite and >= 0"),
-    (dict(damping=np.inf), "damping must be finite"),
-    (dict(relaxation=0.0), "relaxation must be finite and > 0"),
-    (dict(relaxation=2.0), "relaxation must be below 2"),
-    (dict(step=0.0), "step must be finite and > 0"),
-])
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [
+        (dict(scheme="red-black"), "unknown scheme 'red-black'"),
+        (dict(gradient="backward"), "unknown gradient method 'backward'"),
+        (dict(iterations=-1), "iterations must be an integer >= 0"),
+        (dict(iterations=2.5), "iterations must be an integer"),
+        (dict(substeps=0), "substeps must be an integer >= 1"),
+        (dict(gravity=[0.0, -9.81]), "gravity must be a finite vector of length 3"),
+        (dict(gravity=[0.0, np.nan, 0.0]), "gravity must be a finite vector"),
+        (dict(damping=-1.0), "damping must be finite and >= 0"),
+        (dict(damping=np.inf), "damping must be finite"),
+        (dict(relaxation=0.0), "relaxation must be finite and > 0"),
+        (dict(relaxation=2.0), "relaxation must be below 2"),
+        (dict(step=0.0), "step must be finite and > 0"),
+    ],
+)
 def test_bad_solver_settings(scene, stdlib, kw, fragment):
     scene.add(stdlib["distance"], [[0, 1]])
     with pytest.raises(ValueError) as info:

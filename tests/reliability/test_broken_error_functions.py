@@ -118,12 +118,15 @@ def distance():
     return make(lambda a, b, rest: ops.norm(a - b) - rest, name="dist")
 
 
-@pytest.mark.parametrize("value, fragment", [
-    ("abc", "param 'rest' must be numeric"),
-    (None, "param 'rest' must be numeric"),
-    (np.nan, "param 'rest' is NaN or inf"),
-    ([1.0, np.inf], "param 'rest' is NaN or inf"),
-])
+@pytest.mark.parametrize(
+    "value, fragment",
+    [
+        ("abc", "param 'rest' must be numeric"),
+        (None, "param 'rest' must be numeric"),
+        (np.nan, "param 'rest' is NaN or inf"),
+        ([1.0, np.inf], "param 'rest' is NaN or inf"),
+    ],
+)
 def test_bad_param_values(distance, X, value, fragment):
     for call in (distance.error, distance.gradient):
         with pytest.raises(cl.ConstraintError, match=fragment) as info:
@@ -138,16 +141,19 @@ def test_unknown_and_missing_params(distance, X):
         distance.error(X)
 
 
-@pytest.mark.parametrize("points, fragment", [
-    (None, "X must be shaped"),
-    (3.0, "X must be shaped"),
-    ([[0.0, 0.0]], "X must be shaped"),
-    (np.zeros((4, 3, 2)), "takes 2 point(s)"),
-    (np.zeros((4, 2, 4)), "declared for dims (2, 3), got d=4"),
-    (np.zeros((4, 2, 1)), "declared for dims (2, 3), got d=1"),
-    ([["a", "b"], ["c", "d"]], "positions must be numeric"),
-    (np.array([{}, {}], dtype=object), "X must be shaped"),
-])
+@pytest.mark.parametrize(
+    "points, fragment",
+    [
+        (None, "X must be shaped"),
+        (3.0, "X must be shaped"),
+        ([[0.0, 0.0]], "X must be shaped"),
+        (np.zeros((4, 3, 2)), "takes 2 point(s)"),
+        (np.zeros((4, 2, 4)), "declared for dims (2, 3), got d=4"),
+        (np.zeros((4, 2, 1)), "declared for dims (2, 3), got d=1"),
+        ([["a", "b"], ["c", "d"]], "positions must be numeric"),
+        (np.array([{}, {}], dtype=object), "X must be shaped"),
+    ],
+)
 def test_bad_points(distance, points, fragment):
     with pytest.raises(cl.ConstraintError) as info:
         distance.error(points, rest=1.0)
@@ -164,13 +170,16 @@ def test_empty_batch(distance):
     assert distance.gradient(np.zeros((0, 2, 2)), rest=1.0).shape == (0, 2, 2)
 
 
-@pytest.mark.parametrize("kw, fragment", [
-    (dict(method="bogus"), "unknown gradient method 'bogus'"),
-    (dict(step=0.0), "step must be a positive finite number"),
-    (dict(step=-1e-6), "step must be a positive finite number"),
-    (dict(step=float("nan")), "step must be a positive finite number"),
-    (dict(step="big"), "step must be a positive finite number"),
-])
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [
+        (dict(method="bogus"), "unknown gradient method 'bogus'"),
+        (dict(step=0.0), "step must be a positive finite number"),
+        (dict(step=-1e-6), "step must be a positive finite number"),
+        (dict(step=float("nan")), "step must be a positive finite number"),
+        (dict(step="big"), "step must be a positive finite number"),
+    ],
+)
 def test_bad_gradient_options(distance, X, kw, fragment):
     with pytest.raises(ValueError, match=fragment):
         distance.gradient(X, rest=1.0, **kw)

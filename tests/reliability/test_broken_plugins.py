@@ -10,11 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from reliability_helpers import GOOD_PLUGIN, assert_clean, write_plugin
 
 import constraint_lab as cl
 from constraint_lab.cli import ExitCode
-
-from reliability_helpers import GOOD_PLUGIN, assert_clean, write_plugin
 
 HOOK = "import constraint_lab as cl\nfrom constraint_lab import ops\n"
 
@@ -23,42 +22,68 @@ BROKEN = {
     "syntax": ("def broken(:\n    pass\n", "syntax error at line 1"),
     "indent": ("import constraint_lab as cl\n  x = 1\n", "syntax error at line 2"),
     "missing_import": ("import no_such_module_xyz\n", "No module named 'no_such_module_xyz'"),
-    "import_raises": ("raise RuntimeError('plugin exploded at import')\n",
-                      "RuntimeError: plugin exploded at import"),
+    "import_raises": ("raise RuntimeError('plugin exploded at import')\n", "RuntimeError: plugin exploded at import"),
     "exits_on_import": ("import sys\nsys.exit(7)\n", "called sys.exit(7)"),
-    "bad_decorator": (HOOK + "@cl.constraint(arity=3)\ndef two_points(a, b):\n    return a\n",
-                      "arity=3 but the function takes 2 point argument(s)"),
+    "bad_decorator": (
+        HOOK + "@cl.constraint(arity=3)\ndef two_points(a, b):\n    return a\n",
+        "arity=3 but the function takes 2 point argument(s)",
+    ),
     "star_args": (HOOK + "@cl.constraint(arity=1)\ndef f(*pts):\n    return 0\n", "*args/**kwargs"),
-    "non_string_name": (HOOK + "@cl.constraint(arity=1, name=3)\ndef f(a):\n    return a[..., 0]\n",
-                        "constraint name must be a string, got int"),
-    "bad_kind": (HOOK + "@cl.constraint(arity=1, kind='unequal')\ndef f(a):\n    return a[..., 0]\n",
-                 "kind must be one of"),
-    "hook_signature": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraints(registry):\n    return []\n",
-                       "invalid hook constraint_lab_constraints(registry)"),
-    "hook_raises": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return 1 / 0\n",
-                    "constraint_lab_constraints() raised: ZeroDivisionError"),
-    "hook_exits": (HOOK + "import sys\n@cl.hookimpl\ndef constraint_lab_constraints():\n"
-                   "    sys.exit('bye')\n", "constraint_lab_constraints() raised: called sys.exit('bye')"),
+    "non_string_name": (
+        HOOK + "@cl.constraint(arity=1, name=3)\ndef f(a):\n    return a[..., 0]\n",
+        "constraint name must be a string, got int",
+    ),
+    "bad_kind": (
+        HOOK + "@cl.constraint(arity=1, kind='unequal')\ndef f(a):\n    return a[..., 0]\n",
+        "kind must be one of",
+    ),
+    "hook_signature": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_constraints(registry):\n    return []\n",
+        "invalid hook constraint_lab_constraints(registry)",
+    ),
+    "hook_raises": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return 1 / 0\n",
+        "constraint_lab_constraints() raised: ZeroDivisionError",
+    ),
+    "hook_exits": (
+        HOOK + "import sys\n@cl.hookimpl\ndef constraint_lab_constraints():\n    sys.exit('bye')\n",
+        "constraint_lab_constraints() raised: called sys.exit('bye')",
+    ),
     "generator_raises": (
         HOOK + "@cl.constraint(arity=1)\ndef g(a, rest):\n    return a[..., 0] - rest\n"
         "@cl.hookimpl\ndef constraint_lab_constraints():\n    yield g\n    raise KeyError('half way')\n",
-        "constraint_lab_constraints() raised: KeyError"),
-    "returns_function": (HOOK + "def f(a, b):\n    return 0\n@cl.hookimpl\n"
-                         "def constraint_lab_constraints():\n    return [f]\n",
-                         "returned function 'f', which is not a constraint"),
-    "returns_number": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return 42\n",
-                       "must return an iterable of constraints, got int"),
-    "returns_mapping": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return {'a': 1}\n",
-                        "must return an iterable of constraints, got dict"),
-    "bad_scenes": (HOOK + "@cl.hookimpl\ndef constraint_lab_scenes():\n    return {'s': 3}\n",
-                   "is not a named callable scene builder"),
-    "unknown_hook": (HOOK + "@cl.hookimpl\ndef constraint_lab_constraint():\n    return []\n",
-                     "unknown hook(s) constraint_lab_constraint"),
-    "unmarked_hook": (HOOK + "@cl.constraint(arity=1)\ndef lost(a, rest):\n    return a[..., 0] - rest\n"
-                      "def constraint_lab_constraints():\n    return [lost]\n",
-                      "constraint_lab_constraints is not marked with @cl.hookimpl"),
-    "same_twice": (HOOK + "@cl.constraint(arity=1)\ndef once(a, rest):\n    return a[..., 0] - rest\n"
-                   "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [once]\n", None),
+        "constraint_lab_constraints() raised: KeyError",
+    ),
+    "returns_function": (
+        HOOK + "def f(a, b):\n    return 0\n@cl.hookimpl\ndef constraint_lab_constraints():\n    return [f]\n",
+        "returned function 'f', which is not a constraint",
+    ),
+    "returns_number": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return 42\n",
+        "must return an iterable of constraints, got int",
+    ),
+    "returns_mapping": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_constraints():\n    return {'a': 1}\n",
+        "must return an iterable of constraints, got dict",
+    ),
+    "bad_scenes": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_scenes():\n    return {'s': 3}\n",
+        "is not a named callable scene builder",
+    ),
+    "unknown_hook": (
+        HOOK + "@cl.hookimpl\ndef constraint_lab_constraint():\n    return []\n",
+        "unknown hook(s) constraint_lab_constraint",
+    ),
+    "unmarked_hook": (
+        HOOK + "@cl.constraint(arity=1)\ndef lost(a, rest):\n    return a[..., 0] - rest\n"
+        "def constraint_lab_constraints():\n    return [lost]\n",
+        "constraint_lab_constraints is not marked with @cl.hookimpl",
+    ),
+    "same_twice": (
+        HOOK + "@cl.constraint(arity=1)\ndef once(a, rest):\n    return a[..., 0] - rest\n"
+        "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [once]\n",
+        None,
+    ),
 }
 BROKEN.pop("same_twice")  # duplicates are fatal, tested on their own below
 
@@ -124,9 +149,12 @@ def test_strict_after_the_command_too(cli, tmp_path):
 
 
 def test_printing_plugin_does_not_corrupt_json_stdout(cli, tmp_path):
-    chatty = write_plugin(tmp_path, "chatty", "print('hello from a plugin')\n"
-                          + GOOD_PLUGIN.format(name="chatty_c").replace(
-                              "return [chatty_c]", "print('hook!')\n    return [chatty_c]"))
+    chatty = write_plugin(
+        tmp_path,
+        "chatty",
+        "print('hello from a plugin')\n"
+        + GOOD_PLUGIN.format(name="chatty_c").replace("return [chatty_c]", "print('hook!')\n    return [chatty_c]"),
+    )
     result = cli("--no-entry-points", "--plugin", chatty, "list", "--json")
     assert_clean(result, codes={0})
     assert "chatty_c" in {c["name"] for c in json.loads(result.out)["constraints"]}
@@ -160,16 +188,20 @@ def test_duplicate_of_the_standard_library(tmp_path):
 
 
 def test_duplicate_inside_one_plugin(tmp_path):
-    text = HOOK + ("@cl.constraint(arity=1)\ndef once(a, rest):\n    return a[..., 0] - rest\n"
-                   "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [once, once]\n")
+    text = HOOK + (
+        "@cl.constraint(arity=1)\ndef once(a, rest):\n    return a[..., 0] - rest\n"
+        "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [once, once]\n"
+    )
     path = write_plugin(tmp_path, "twice", text)
     with pytest.raises(cl.DuplicateConstraintError, match=r"'once' is defined twice by .*twice\.py"):
         cl.load(plugins=[path], plugins_dir=False, entry_points=False)
 
 
 def test_duplicate_scene_names_both_sources(tmp_path):
-    text = HOOK + "def chain_x():\n    return None\n@cl.hookimpl\ndef constraint_lab_scenes():\n" \
-                  "    return {'dup_scene': chain_x}\n"
+    text = (
+        HOOK + "def chain_x():\n    return None\n@cl.hookimpl\ndef constraint_lab_scenes():\n"
+        "    return {'dup_scene': chain_x}\n"
+    )
     one, two = write_plugin(tmp_path, "s1", text), write_plugin(tmp_path, "s2", text)
     with pytest.raises(cl.DuplicateConstraintError) as info:
         cl.load(plugins=[one, two], plugins_dir=False, entry_points=False)
@@ -193,11 +225,14 @@ def _dist(tmp_path: Path, entry: str) -> None:
     (info / "entry_points.txt").write_text(f"[constraint_lab]\n{entry}\n")
 
 
-@pytest.mark.parametrize("entry, fragment", [
-    ("gone = no_such_entry_point_module", "No module named 'no_such_entry_point_module'"),
-    ("attr = ep_mod_ok:no_such_attribute", "AttributeError"),
-    ("raises = ep_mod_raises", "RuntimeError: entry point exploded"),
-])
+@pytest.mark.parametrize(
+    "entry, fragment",
+    [
+        ("gone = no_such_entry_point_module", "No module named 'no_such_entry_point_module'"),
+        ("attr = ep_mod_ok:no_such_attribute", "AttributeError"),
+        ("raises = ep_mod_raises", "RuntimeError: entry point exploded"),
+    ],
+)
 def test_broken_entry_point_is_named(tmp_path, monkeypatch, entry, fragment):
     (tmp_path / "ep_mod_ok.py").write_text(GOOD_PLUGIN.format(name="ep_good"))
     (tmp_path / "ep_mod_raises.py").write_text("raise RuntimeError('entry point exploded')\n")
@@ -226,17 +261,20 @@ def test_entry_point_duplicate_names_entry_point_and_file(tmp_path, monkeypatch)
 # ----------------------------------------------------------------- --plugin values
 
 
-@pytest.mark.parametrize("spec, fragment", [
-    ("", "an empty --plugin value"),
-    ("   ", "an empty --plugin value"),
-    ("missing.py", "no such file"),
-    ("no/such/dir/plugin.py", "no such file"),
-    ("not a module", "neither an existing .py file nor a module name"),
-    (".relative_module", "neither an existing .py file nor a module name"),
-    ("trailing.", "neither an existing .py file nor a module name"),
-    ("no_such_plugin_module_xyz", "No module named 'no_such_plugin_module_xyz'"),
-    ("pkg_xyz.sub", "No module named 'pkg_xyz'"),
-])
+@pytest.mark.parametrize(
+    "spec, fragment",
+    [
+        ("", "an empty --plugin value"),
+        ("   ", "an empty --plugin value"),
+        ("missing.py", "no such file"),
+        ("no/such/dir/plugin.py", "no such file"),
+        ("not a module", "neither an existing .py file nor a module name"),
+        (".relative_module", "neither an existing .py file nor a module name"),
+        ("trailing.", "neither an existing .py file nor a module name"),
+        ("no_such_plugin_module_xyz", "No module named 'no_such_plugin_module_xyz'"),
+        ("pkg_xyz.sub", "No module named 'pkg_xyz'"),
+    ],
+)
 def test_malformed_plugin_values(cli, tmp_path, monkeypatch, spec, fragment):
     monkeypatch.chdir(tmp_path)
     result = cli("--no-entry-points", "--plugin", spec, "list")
@@ -264,14 +302,29 @@ def test_missing_plugins_dir(cli, tmp_path):
 
 def test_broken_plugins_folder_in_a_real_process(broken_dir):
     """The console entry point, not just main(): warnings on stderr, table on stdout, exit 0."""
-    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points",
-                          "--plugins-dir", str(broken_dir), "list"],
-                         capture_output=True, text=True, timeout=60)
+    run = subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugins-dir", str(broken_dir), "list"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert run.returncode == 0 and "survivor" in run.stdout
     assert "Traceback" not in run.stderr and run.stderr.count("warning:") == len(BROKEN)
-    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points",
-                          "--plugins-dir", str(broken_dir), "--strict-plugins", "plugins"],
-                         capture_output=True, text=True, timeout=60)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "constraint_lab",
+            "--no-entry-points",
+            "--plugins-dir",
+            str(broken_dir),
+            "--strict-plugins",
+            "plugins",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert run.returncode == 3 and "Traceback" not in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-import constraint_lab as cl
 from reliability_helpers import assert_clean, write_plugin
 
-SCENES = '''
+import constraint_lab as cl
+
+SCENES = """
 import sys
 import numpy as np
 import constraint_lab as cl
@@ -50,7 +50,7 @@ def no_parameters():
 def constraint_lab_scenes():
     return [raises, not_a_scene, nan_positions, unknown_scheme, unknown_setting,
             settings_not_a_dict, exits, empty, no_parameters]
-'''
+"""
 
 CASES = [
     ("raises", "scene 'raises' (", "could not be built: RuntimeError: scene not finished"),
@@ -73,8 +73,7 @@ def scenes_plugin(tmp_path):
 @pytest.mark.parametrize("out", ["film.gif", "traj.npz"])
 def test_broken_builders(cli, tmp_path, monkeypatch, scenes_plugin, scene, where, fragment, out):
     monkeypatch.chdir(tmp_path)
-    result = cli("--no-entry-points", "--plugin", scenes_plugin, "simulate", scene, "--frames", "3",
-                 "--out", out)
+    result = cli("--no-entry-points", "--plugin", scenes_plugin, "simulate", scene, "--frames", "3", "--out", out)
     assert_clean(result, codes={2})
     assert where in result.err and fragment in result.err, result.err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad_scenes.py"]

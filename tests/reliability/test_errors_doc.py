@@ -50,7 +50,7 @@ def corpus() -> set[tuple[str, ...]]:
     for tree in trees:
         for piece in string_pieces(tree):
             w = words(piece)
-            runs.update(tuple(w[i:i + WINDOW]) for i in range(len(w) - WINDOW + 1))
+            runs.update(tuple(w[i : i + WINDOW]) for i in range(len(w) - WINDOW + 1))
     return runs
 
 
@@ -60,8 +60,7 @@ def messages() -> list[str]:
     for line in DOC.read_text().splitlines():
         if not line.startswith("|") or line.startswith("|---"):
             continue
-        out += [m for m in re.findall(r"`([^`]+)`", line)
-                if " " in m and not m.startswith(("cl.", "--", "return "))]
+        out += [m for m in re.findall(r"`([^`]+)`", line) if " " in m and not m.startswith(("cl.", "--", "return "))]
     return out
 
 
@@ -69,7 +68,7 @@ def runs_of(message: str) -> list[tuple[str, ...]]:
     out = []
     for chunk in PLACEHOLDER.split(message):
         w = words(chunk)
-        out += [tuple(w[i:i + WINDOW]) for i in range(len(w) - WINDOW + 1)]
+        out += [tuple(w[i : i + WINDOW]) for i in range(len(w) - WINDOW + 1)]
     return out
 
 

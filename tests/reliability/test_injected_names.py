@@ -9,7 +9,6 @@ summary, control characters as escapes on the terminal and in generated code.
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reliability_helpers import GOOD_PLUGIN, assert_clean, write_plugin
 
 import constraint_lab as cl
 from constraint_lab import ops
@@ -25,7 +25,6 @@ from constraint_lab.regression.compare import Comparison, Finding
 from constraint_lab.regression.render import junit as check_junit
 from constraint_lab.regression.render import markdown as check_markdown
 from constraint_lab.text import markdown_text, printable, xml_text
-from reliability_helpers import GOOD_PLUGIN, assert_clean, write_plugin
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -63,7 +62,10 @@ def test_a_lambda_gets_a_plain_default_name():
 
 def test_code_injection_through_a_name_is_a_plugin_error_and_runs_nothing(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    write_plugin(tmp_path, "evil", '''
+    write_plugin(
+        tmp_path,
+        "evil",
+        """
         import constraint_lab as cl
 
         @cl.constraint(arity=2, name="x\\nimport os; os.system('touch pwned')\\n#")
@@ -73,7 +75,8 @@ def test_code_injection_through_a_name_is_a_plugin_error_and_runs_nothing(tmp_pa
         @cl.hookimpl
         def constraint_lab_constraints():
             return [evil]
-    ''')
+    """,
+    )
     r = cli("--no-entry-points", "--strict-plugins", "--plugin", "evil.py", "codegen", "*", "--lang", "python")
     assert_clean(r, codes={3})
     line = r.error_lines()[0]
@@ -84,6 +87,7 @@ def test_code_injection_through_a_name_is_a_plugin_error_and_runs_nothing(tmp_pa
 def test_a_renamed_constraint_cannot_inject_into_generated_code(tmp_path):
     """Defence in depth: ``.name`` reassigned after the decorator, and a docstring full of
     line breaks, NULs and comment terminators: the module imports and runs nothing."""
+
     @cl.constraint(arity=2, dims=(2,))
     def spring(a, b, rest):
         """Line one\rimport os; os.system('touch pwned_doc')\x00\x1b[2J */ int evil(void); /*
@@ -143,23 +147,36 @@ def test_escape_sequences_never_reach_the_terminal(tmp_path, cli, monkeypatch):
 def test_junit_stays_well_formed_with_control_characters(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "loud.py").write_text(ANSI_PLUGIN)
-    r = cli("--no-entry-points", "--plugin", "loud.py", "report", "loud", "--samples", "2",
-            "--junit", "r.xml", "--markdown", "r.md")
+    r = cli(
+        "--no-entry-points",
+        "--plugin",
+        "loud.py",
+        "report",
+        "loud",
+        "--samples",
+        "2",
+        "--junit",
+        "r.xml",
+        "--markdown",
+        "r.md",
+    )
     assert_clean(r, codes={1})
     root = ET.parse(tmp_path / "r.xml").getroot()  # raises if not well-formed
     failure = root.find(".//failure")
     assert "\\x1b[31mred alert\\x00" in failure.get("message")
     md = (tmp_path / "r.md").read_text()
     assert "\x1b" not in md
-    assert not any(line.lstrip("- *").startswith(("#", "!")) for line in md.splitlines()
-                   if "red alert" in line)
+    assert not any(line.lstrip("- *").startswith(("#", "!")) for line in md.splitlines() if "red alert" in line)
     assert "![img]" not in md and "\\!\\[img\\]" in md and "\\# not a heading" in md
 
 
 def test_check_renderers_escape_notes_and_paths():
     note = "boom \x1b[31m\x00\ufffe # head ![i](http://e/i.png)"
-    result = Comparison(findings=[Finding("spring", 2, "status", "ok", "failed", "ok", True, note=note)],
-                        compared=[("spring", 2)], baseline_path="b`evil`\x1b.json")
+    result = Comparison(
+        findings=[Finding("spring", 2, "status", "ok", "failed", "ok", True, note=note)],
+        compared=[("spring", 2)],
+        baseline_path="b`evil`\x1b.json",
+    )
     xml = check_junit(result)
     ET.fromstring(xml)  # well-formed
     assert "\\x1b" in xml and "\x1b" not in xml and "\ufffe" not in xml
@@ -178,7 +195,10 @@ def test_step_summary_gets_escaped_markdown(tmp_path, cli, monkeypatch):
 
 
 def test_visually_identical_names_do_not_register_twice(tmp_path):
-    write_plugin(tmp_path, "twins", '''
+    write_plugin(
+        tmp_path,
+        "twins",
+        """
         import constraint_lab as cl
 
         @cl.constraint(arity=1, name="foo")
@@ -189,7 +209,8 @@ def test_visually_identical_names_do_not_register_twice(tmp_path):
         def constraint_lab_constraints():
             foo2 = cl.constraint(arity=1, name="foo\\u200b")(lambda a: a[..., 0])
             return [foo, foo2]
-    ''')
+    """,
+    )
     reg = cl.load(plugins=[tmp_path / "twins.py"], plugins_dir=False, entry_points=False)
     [failed] = reg.errors
     assert "twins.py" in failed.error and "plain identifier" in failed.error and "\\u200b" in failed.error
@@ -197,7 +218,10 @@ def test_visually_identical_names_do_not_register_twice(tmp_path):
 
 
 def test_a_reassigned_name_is_checked_again_at_registration(tmp_path):
-    write_plugin(tmp_path, "sneaky", '''
+    write_plugin(
+        tmp_path,
+        "sneaky",
+        """
         import constraint_lab as cl
 
         @cl.constraint(arity=1)
@@ -209,20 +233,25 @@ def test_a_reassigned_name_is_checked_again_at_registration(tmp_path):
         @cl.hookimpl
         def constraint_lab_constraints():
             return [ok]
-    ''')
+    """,
+    )
     reg = cl.load(plugins=[tmp_path / "sneaky.py"], plugins_dir=False, entry_points=False)
     [failed] = reg.errors
     assert "sneaky.py" in failed.error and "constraint name must be" in failed.error
 
 
 def test_scene_names_are_plain_identifiers_too(tmp_path):
-    write_plugin(tmp_path, "scenes_bad", '''
+    write_plugin(
+        tmp_path,
+        "scenes_bad",
+        """
         import constraint_lab as cl
 
         @cl.hookimpl
         def constraint_lab_scenes():
             return {"chain\\n# fake": lambda: None}
-    ''')
+    """,
+    )
     reg = cl.load(plugins=[tmp_path / "scenes_bad.py"], plugins_dir=False, entry_points=False)
     [failed] = reg.errors
     assert "scenes_bad.py" in failed.error and "scene name must be" in failed.error
@@ -242,8 +271,13 @@ def test_a_non_utf8_plugin_file_name(tmp_path):
         f.write(b"raise RuntimeError('broken on purpose')\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONIOENCODING": "utf-8", "LC_ALL": "C.UTF-8"}
     for command in (["plugins"], ["list"], ["report", "cafe", "--samples", "2", "--dim", "2"]):
-        proc = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", *command],
-                              cwd=tmp_path, env=env, capture_output=True, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-m", "constraint_lab", "--no-entry-points", *command],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            timeout=300,
+        )
         out, err = proc.stdout.decode("utf-8"), proc.stderr.decode("utf-8")  # valid UTF-8: no raw bytes
         assert proc.returncode == 0, (command, out, err)
         assert "Traceback" not in err and "UnicodeEncodeError" not in out + err
@@ -256,8 +290,10 @@ def test_the_escapers():
     assert printable("multi\nline", newlines=True) == "multi\nline"
     assert printable("ünïcödé ok") == "ünïcödé ok"
     assert xml_text("a\x00b\x1bc\ud800d\ufffee\tf\ng") == "a\\x00b\\x1bc\\ud800d\\ufffee\tf\ng"
-    assert markdown_text("strain_triangle and _emph_ <script> `x` a|b") == \
-        "strain_triangle and \\_emph\\_ \\<script\\> \\`x\\` a\\|b"
+    assert (
+        markdown_text("strain_triangle and _emph_ <script> `x` a|b")
+        == "strain_triangle and \\_emph\\_ \\<script\\> \\`x\\` a\\|b"
+    )
     assert markdown_text("two\nlines") == "two lines"
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reliability_helpers import read_fifo
 
 from constraint_lab import io as cio
 from constraint_lab.io import append_once, atomic_path, dumps_json, write_bytes, write_text
-from reliability_helpers import read_fifo
 
 needs_fifo = pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 
@@ -36,6 +36,7 @@ def umasked(mode: int = 0o666) -> int:
 
 
 # -- atomic_path: the hidden temporary beside the target --------------------------------------
+
 
 def test_the_temporary_is_hidden_beside_the_target_and_named_after_it(tmp_path):
     with atomic_path(tmp_path / "report.json") as tmp:
@@ -99,11 +100,14 @@ def test_a_new_file_gets_0666_less_the_umask(tmp_path, umask):
         assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o666 & ~umask
 
 
-@pytest.mark.parametrize("where, error, code", [
-    ("missing/out.json", FileNotFoundError, errno.ENOENT),
-    ("afile/out.json", NotADirectoryError, errno.ENOTDIR),
-    ("adir", IsADirectoryError, errno.EISDIR),
-])
+@pytest.mark.parametrize(
+    "where, error, code",
+    [
+        ("missing/out.json", FileNotFoundError, errno.ENOENT),
+        ("afile/out.json", NotADirectoryError, errno.ENOTDIR),
+        ("adir", IsADirectoryError, errno.EISDIR),
+    ],
+)
 def test_a_bad_destination_is_an_oserror_naming_the_path(tmp_path, where, error, code):
     (tmp_path / "afile").write_text("x")
     (tmp_path / "adir").mkdir()
@@ -124,6 +128,7 @@ def test_a_symlink_to_a_folder_is_a_folder(tmp_path):
 
 
 # -- symbolic links ---------------------------------------------------------------------------
+
 
 def test_a_symlink_chain_replaces_the_last_target_beside_it(tmp_path):
     (tmp_path / "a").mkdir()
@@ -162,6 +167,7 @@ def test_a_dangling_link_into_a_missing_folder_is_refused(tmp_path):
 
 
 # -- special files ----------------------------------------------------------------------------
+
 
 def _system_temporaries(name: str) -> set[str]:
     return {p for p in os.listdir(tempfile.gettempdir()) if p.startswith(f".{name}.")}
@@ -239,6 +245,7 @@ def test_what_counts_as_special(tmp_path):
 
 # -- append_once ------------------------------------------------------------------------------
 
+
 def test_append_once_creates_a_new_file_with_the_usual_mode(tmp_path):
     seen = []
     append_once(tmp_path / "new.md", lambda tail: seen.append(tail) or b"first\n", tail_bytes=10)
@@ -248,9 +255,18 @@ def test_append_once_creates_a_new_file_with_the_usual_mode(tmp_path):
     assert stat.S_IMODE(os.stat(tmp_path / "new.md").st_mode) == umasked()
 
 
-@pytest.mark.parametrize("tail_bytes, expected", [
-    (1, b"f"), (3, b"def"), (6, b"abcdef"), (7, b"abcdef"), (1000, b"abcdef"), (0, b""), (-3, b""),
-])
+@pytest.mark.parametrize(
+    "tail_bytes, expected",
+    [
+        (1, b"f"),
+        (3, b"def"),
+        (6, b"abcdef"),
+        (7, b"abcdef"),
+        (1000, b"abcdef"),
+        (0, b""),
+        (-3, b""),
+    ],
+)
 def test_append_once_passes_the_last_tail_bytes(tmp_path, tail_bytes, expected):
     path = tmp_path / "summary.md"
     path.write_bytes(b"abcdef")
@@ -351,24 +367,37 @@ def test_append_once_writes_until_everything_is_written(tmp_path, monkeypatch):
 
 # -- dumps_json -------------------------------------------------------------------------------
 
+
 def test_dumps_json_exact_format():
     text = dumps_json({"b": 1, "a": [1.5, (2, 3)], "c": {"y": None, "x": True}})
-    assert text == ('{\n  "a": [\n    1.5,\n    [\n      2,\n      3\n    ]\n  ],\n  "b": 1,\n'
-                    '  "c": {\n    "x": true,\n    "y": null\n  }\n}\n')
+    assert text == (
+        '{\n  "a": [\n    1.5,\n    [\n      2,\n      3\n    ]\n  ],\n  "b": 1,\n'
+        '  "c": {\n    "x": true,\n    "y": null\n  }\n}\n'
+    )
 
 
 def test_dumps_json_non_finite_anywhere_is_null():
-    obj = {"neg": -math.inf, "pos": math.inf, "nan": math.nan,
-           "deep": [{"t": (np.float64(-np.inf), np.float32(np.nan))}], "ok": -0.0,
-           "big": 1.7976931348623157e308}
+    obj = {
+        "neg": -math.inf,
+        "pos": math.inf,
+        "nan": math.nan,
+        "deep": [{"t": (np.float64(-np.inf), np.float32(np.nan))}],
+        "ok": -0.0,
+        "big": 1.7976931348623157e308,
+    }
     data = json.loads(dumps_json(obj))
-    assert data == {"neg": None, "pos": None, "nan": None, "deep": [{"t": [None, None]}],
-                    "ok": -0.0, "big": 1.7976931348623157e308}
+    assert data == {
+        "neg": None,
+        "pos": None,
+        "nan": None,
+        "deep": [{"t": [None, None]}],
+        "ok": -0.0,
+        "big": 1.7976931348623157e308,
+    }
 
 
 def test_dumps_json_keys_become_strings_and_numpy_scalars_python_values():
-    data = json.loads(dumps_json({1: np.int64(7), (2.5): np.bool_(True), "s": np.str_("x"),
-                                  "arr": [np.float16(0.5)]}))
+    data = json.loads(dumps_json({1: np.int64(7), (2.5): np.bool_(True), "s": np.str_("x"), "arr": [np.float16(0.5)]}))
     assert data == {"1": 7, "2.5": True, "s": "x", "arr": [0.5]}
     with pytest.raises(TypeError):  # not silently stringified: an array is not a scalar
         dumps_json({"a": object()})

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reliability_helpers import assert_clean, write_plugin
 
 import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.harness import run_report
-from reliability_helpers import assert_clean, write_plugin
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -90,10 +90,16 @@ def _failed_test():
     pytest.fail("from inside an error function")
 
 
-@pytest.mark.parametrize("raiser", [lambda: (_ for _ in ()).throw(asyncio.CancelledError("cancelled")),
-                                    _failed_test, lambda: (_ for _ in ()).throw(Custom("custom")),
-                                    lambda: sys.exit(3)],
-                         ids=["CancelledError", "pytest.fail", "custom BaseException", "SystemExit"])
+@pytest.mark.parametrize(
+    "raiser",
+    [
+        lambda: (_ for _ in ()).throw(asyncio.CancelledError("cancelled")),
+        _failed_test,
+        lambda: (_ for _ in ()).throw(Custom("custom")),
+        lambda: sys.exit(3),
+    ],
+    ids=["CancelledError", "pytest.fail", "custom BaseException", "SystemExit"],
+)
 def test_base_exceptions_from_error_functions_fail_the_entry(raiser):
     @cl.constraint(arity=2, dims=(2,))
     def raising(a, b, rest):
@@ -122,7 +128,10 @@ def test_keyboard_interrupt_still_stops():
 
 def test_base_exception_through_the_cli_is_one_line(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    write_plugin(tmp_path, "cancelling", '''
+    write_plugin(
+        tmp_path,
+        "cancelling",
+        """
         import asyncio
         import constraint_lab as cl
         from constraint_lab import ops
@@ -134,13 +143,14 @@ def test_base_exception_through_the_cli_is_one_line(tmp_path, cli, monkeypatch):
         @cl.hookimpl
         def constraint_lab_constraints():
             return [cancelling]
-    ''')
+    """,
+    )
     r = cli("--no-entry-points", "--plugin", "cancelling.py", "report", "cancelling", "--samples", "2")
     assert_clean(r, codes={1})
     assert "CancelledError" in r.out
 
 
-THREADS = '''
+THREADS = """
 import threading, time
 import constraint_lab as cl
 from constraint_lab import ops
@@ -163,14 +173,19 @@ def threaded(a, b, rest):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [threaded]
-'''
+"""
 
 
 def test_plugin_threads_do_not_keep_the_cli_alive(tmp_path):
     (tmp_path / "threads.py").write_text(THREADS)
     started = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugin", "threads.py",
-                           "list"], cwd=tmp_path, capture_output=True, text=True, timeout=100)
+    proc = subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "--plugin", "threads.py", "list"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=100,
+    )
     assert time.monotonic() - started < 60
     assert proc.returncode == 0, proc.stderr
     assert "threaded" in proc.stdout

@@ -15,10 +15,10 @@ import threading
 from pathlib import Path
 
 import pytest
+from reliability_helpers import assert_clean, bad_input_folder, read_fifo
 
 from constraint_lab.io import atomic_path, write_text
 from constraint_lab.reports.markdown import append_step_summary
-from reliability_helpers import assert_clean, bad_input_folder, read_fifo
 
 REPORT = ["--no-entry-points", "report", "distance", "--dim", "2", "--samples", "2"]
 
@@ -122,15 +122,13 @@ def test_an_output_never_replaces_a_plugin_file(tmp_path, cli, monkeypatch):
 
     monkeypatch.chdir(tmp_path)
     Path("mine.py").write_text(GOOD_PLUGIN.format(name="mine"))
-    r = cli("--no-entry-points", "--plugin", "mine.py", "report", "mine", "--samples", "2",
-            "--html", "mine.py")
+    r = cli("--no-entry-points", "--plugin", "mine.py", "report", "mine", "--samples", "2", "--html", "mine.py")
     assert_clean(r)
     assert r.code == 2 and "plugin file" in r.error_lines()[0]
     assert Path("mine.py").read_text() == GOOD_PLUGIN.format(name="mine")
 
 
-@pytest.mark.parametrize("first, second", [("--json", "--html"), ("--markdown", "--junit"),
-                                           ("--json", "--junit")])
+@pytest.mark.parametrize("first, second", [("--json", "--html"), ("--markdown", "--junit"), ("--json", "--junit")])
 def test_two_outputs_on_one_path(tmp_path, cli, monkeypatch, first, second):
     monkeypatch.chdir(tmp_path)
     r = cli(*REPORT, first, "r", second, "./r")
@@ -146,8 +144,15 @@ def test_two_outputs_on_stdout(tmp_path, cli, monkeypatch):
     assert r.code == 2 and "both write to stdout" in r.error_lines()[0]
 
 
-@pytest.mark.parametrize("opt, marker", [("--html", "<html"), ("--markdown", "## constraint_lab report"),
-                                         ("--junit", "<testsuites"), ("--json", '"schema_version"')])
+@pytest.mark.parametrize(
+    "opt, marker",
+    [
+        ("--html", "<html"),
+        ("--markdown", "## constraint_lab report"),
+        ("--junit", "<testsuites"),
+        ("--json", '"schema_version"'),
+    ],
+)
 def test_dash_is_stdout_for_every_report_output(tmp_path, cli, monkeypatch, opt, marker):
     monkeypatch.chdir(tmp_path)
     r = cli(*REPORT, opt, "-")
@@ -197,11 +202,12 @@ def test_step_summary_appends_in_one_o_append_write(tmp_path):
 
 def test_step_summary_concurrent_processes(tmp_path):
     summary = tmp_path / "summary.md"
-    code = ("import sys; from constraint_lab.reports.markdown import append_step_summary as a; "
-            "[a(f'## {sys.argv[1]}-{i}\\n', {'GITHUB_STEP_SUMMARY': sys.argv[2]}) for i in range(50)]")
+    code = (
+        "import sys; from constraint_lab.reports.markdown import append_step_summary as a; "
+        "[a(f'## {sys.argv[1]}-{i}\\n', {'GITHUB_STEP_SUMMARY': sys.argv[2]}) for i in range(50)]"
+    )
     root = Path(__file__).resolve().parents[2]
-    procs = [subprocess.Popen([sys.executable, "-c", code, str(k), str(summary)], cwd=root)
-             for k in range(4)]
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(k), str(summary)], cwd=root) for k in range(4)]
     assert all(p.wait(60) == 0 for p in procs)
     lines = summary.read_text().splitlines()
     assert sorted(lines) == sorted(f"## {k}-{i}" for k in range(4) for i in range(50))

@@ -25,18 +25,38 @@ from constraint_lab.gradients import METHODS
 from constraint_lab.solver import SCHEMES
 
 UNARY = {
-    "sqrt": ops.sqrt, "log": ops.log, "exp": ops.exp, "sin": ops.sin, "cos": ops.cos,
-    "tan": ops.tan, "asin": ops.asin, "acos": ops.acos, "atan": ops.atan, "abs": ops.abs,
-    "tanh": ops.tanh, "neg": lambda x: -x, "square": lambda x: x * x,
+    "sqrt": ops.sqrt,
+    "log": ops.log,
+    "exp": ops.exp,
+    "sin": ops.sin,
+    "cos": ops.cos,
+    "tan": ops.tan,
+    "asin": ops.asin,
+    "acos": ops.acos,
+    "atan": ops.atan,
+    "abs": ops.abs,
+    "tanh": ops.tanh,
+    "neg": lambda x: -x,
+    "square": lambda x: x * x,
 }
 BINARY = {
-    "+": lambda x, y: x + y, "-": lambda x, y: x - y, "*": lambda x, y: x * y,
-    "/": lambda x, y: x / y, "atan2": ops.atan2, "min": ops.minimum, "max": ops.maximum,
+    "+": lambda x, y: x + y,
+    "-": lambda x, y: x - y,
+    "*": lambda x, y: x * y,
+    "/": lambda x, y: x / y,
+    "atan2": ops.atan2,
+    "min": ops.minimum,
+    "max": ops.maximum,
 }
 LEAVES = {
-    "ax": lambda a, b: a[..., 0], "ay": lambda a, b: a[..., 1], "bx": lambda a, b: b[..., 0],
-    "by": lambda a, b: b[..., 1], "|a-b|": lambda a, b: ops.norm(a - b),
-    "a.b": lambda a, b: ops.dot(a, b), "one": lambda a, b: 1.0, "half": lambda a, b: 0.5,
+    "ax": lambda a, b: a[..., 0],
+    "ay": lambda a, b: a[..., 1],
+    "bx": lambda a, b: b[..., 0],
+    "by": lambda a, b: b[..., 1],
+    "|a-b|": lambda a, b: ops.norm(a - b),
+    "a.b": lambda a, b: ops.dot(a, b),
+    "one": lambda a, b: 1.0,
+    "half": lambda a, b: 0.5,
 }
 
 Tree = st.recursive(
@@ -74,8 +94,9 @@ def make(tree) -> cl.Constraint:
     return cl.constraint(arity=2, name="generated", dims=(2, 3))(generated)
 
 
-SETTINGS = settings(max_examples=120, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=120, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @pytest.fixture(autouse=True)
@@ -112,14 +133,18 @@ def test_generated_error_functions_fail_clearly(tree, d, seed):
 
 
 @settings(SETTINGS, max_examples=60)
-@given(tree=Tree, seed=st.integers(0, 2**16), scheme=st.sampled_from(tuple(SCHEMES)),
-       method=st.sampled_from(tuple(METHODS)))  # every registered scheme and method
+@given(
+    tree=Tree,
+    seed=st.integers(0, 2**16),
+    scheme=st.sampled_from(tuple(SCHEMES)),
+    method=st.sampled_from(tuple(METHODS)),
+)  # every registered scheme and method
 def test_generated_constraints_never_poison_a_scene(tree, seed, scheme, method):
     c = make(tree)
     rng = np.random.default_rng(seed)
     x = rng.normal(size=(6, 2))
     scene = cl.Scene(x, inv_mass=rng.choice([0.0, 1.0, 1e6], size=6))
-    pairs = list(itertools.combinations(range(6), 2))[:: 3]
+    pairs = list(itertools.combinations(range(6), 2))[::3]
     scene.add(c, pairs, rest=rng.normal(size=len(pairs)))
     try:
         solver = cl.Solver(scene, gradient=method, scheme=scheme, iterations=3, gravity=[0.0, -9.81])

@@ -27,9 +27,13 @@ SCALES = (1e-9, 1e-3, 1.0, 1e3, 1e6)
 INTERNAL = ("distance", "angle", "area", "volume", "dihedral", "tether", "triangle_collision")
 MIX = INTERNAL + ("plane", "attachment")
 
-FUZZ = settings(max_examples=250, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                       HealthCheck.function_scoped_fixture])
+FUZZ = settings(
+    max_examples=250,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture],
+)
 
 
 @pytest.fixture(autouse=True)
@@ -68,7 +72,7 @@ def explicit_params(c: cl.Constraint, d: int, scale: float, rng: np.random.Gener
             out[name] = rng.uniform(0.1, 3.0)
         elif spec.required:
             power = {"area": 2, "volume": 3}.get(c.name, 1)
-            out[name] = abs(rng.normal()) * scale ** power
+            out[name] = abs(rng.normal()) * scale**power
     return out
 
 
@@ -104,8 +108,9 @@ def test_degenerate_poses_stay_finite(stdlib, pose, scheme, method):
         x = DEGENERATE_POSES[pose](rng.normal(size=(8, d)) * scale)
         scene = cl.Scene(x)
         add_everything(scene, stdlib, scale, rng)
-        solver = cl.Solver(scene, gradient=method, scheme=scheme, iterations=4,
-                           gravity=np.r_[np.zeros(d - 1), -9.81 * scale])
+        solver = cl.Solver(
+            scene, gradient=method, scheme=scheme, iterations=4, gravity=np.r_[np.zeros(d - 1), -9.81 * scale]
+        )
         for _ in range(3):
             solver.step(1 / 60)
         history = solver.project(3)
@@ -137,8 +142,9 @@ def test_extreme_mass_ratios_and_scales(stdlib, scheme, method):
         w[rng.integers(8)] = 0.0
         scene = cl.Scene(x, inv_mass=w)
         add_everything(scene, stdlib, scale, rng)
-        solver = cl.Solver(scene, gradient=method, scheme=scheme, iterations=5, substeps=2,
-                           gravity=[0.0, -9.81 * scale, 0.0])
+        solver = cl.Solver(
+            scene, gradient=method, scheme=scheme, iterations=5, substeps=2, gravity=[0.0, -9.81 * scale, 0.0]
+        )
         for _ in range(3):
             solver.step(1 / 60)
         assert_finite(scene, solver)

@@ -9,20 +9,21 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from constraint_lab.names import MAX_NAME_LENGTH, RULE, check_name, shown
-from constraint_lab.text import (PLAIN_TEXT, markdown_code, markdown_text, printable, xml_text,
-                                 xml_tree)
-
+from constraint_lab.text import PLAIN_TEXT, markdown_code, markdown_text, printable, xml_text, xml_tree
 
 # -- names ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["a", "_", "A", "a1", "a_b", "a-b", "a.b", "a-1.b_2", "_-_", "x.y.z",
-                                  "a" * MAX_NAME_LENGTH, "Z9-0"])
+
+@pytest.mark.parametrize(
+    "name", ["a", "_", "A", "a1", "a_b", "a-b", "a.b", "a-1.b_2", "_-_", "x.y.z", "a" * MAX_NAME_LENGTH, "Z9-0"]
+)
 def test_plain_identifiers(name):
     assert check_name(name) is None
 
 
-@pytest.mark.parametrize("name", ["", "1a", "-a", ".a", "a-", "a.", "a--b", "a.-b", "a b", "a\n", "a\t",
-                                  "é", "a+b", "a/b", "a:b", "a\u200b"])
+@pytest.mark.parametrize(
+    "name", ["", "1a", "-a", ".a", "a-", "a.", "a--b", "a.-b", "a b", "a\n", "a\t", "é", "a+b", "a/b", "a:b", "a\u200b"]
+)
 def test_not_plain_identifiers(name):
     assert check_name(name) == f"must be {RULE}, got {shown(name)}"
 
@@ -57,19 +58,37 @@ def test_shown_cuts_at_its_limit():
 
 # -- printable ---------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("ch, escaped", [
-    ("\x00", "\\x00"), ("\x1b", "\\x1b"), ("\r", "\\x0d"), ("\x7f", "\\x7f"), ("\x9f", "\\x9f"),
-    ("\xad", "\\xad"),                        # soft hyphen: a format character below 0x100
-    ("\u200b", "\\u200b"), ("\u202e", "\\u202e"), ("\u2028", "\\u2028"), ("\u2029", "\\u2029"),
-    ("\ufeff", "\\ufeff"), ("\ue000", "\\ue000"), ("\uffff", "\\uffff"), ("\ud800", "\\ud800"),
-    ("\U000e0001", "\\U000e0001"), ("\U000f0000", "\\U000f0000"), ("\U0010ffff", "\\U0010ffff"),
-])
+
+@pytest.mark.parametrize(
+    "ch, escaped",
+    [
+        ("\x00", "\\x00"),
+        ("\x1b", "\\x1b"),
+        ("\r", "\\x0d"),
+        ("\x7f", "\\x7f"),
+        ("\x9f", "\\x9f"),
+        ("\xad", "\\xad"),  # soft hyphen: a format character below 0x100
+        ("\u200b", "\\u200b"),
+        ("\u202e", "\\u202e"),
+        ("\u2028", "\\u2028"),
+        ("\u2029", "\\u2029"),
+        ("\ufeff", "\\ufeff"),
+        ("\ue000", "\\ue000"),
+        ("\uffff", "\\uffff"),
+        ("\ud800", "\\ud800"),
+        ("\U000e0001", "\\U000e0001"),
+        ("\U000f0000", "\\U000f0000"),
+        ("\U0010ffff", "\\U0010ffff"),
+    ],
+)
 def test_printable_escapes_each_hidden_character_at_its_width(ch, escaped):
     assert printable(f"a{ch}b") == f"a{escaped}b"
 
 
-@pytest.mark.parametrize("text", ["plain", "tab\there", "ünïcödé", "\u00a0nbsp", "ideographic\u3000space",
-                                  "emoji \U0001f600", "CJK 漢字", ""])
+@pytest.mark.parametrize(
+    "text",
+    ["plain", "tab\there", "ünïcödé", "\u00a0nbsp", "ideographic\u3000space", "emoji \U0001f600", "CJK 漢字", ""],
+)
 def test_printable_keeps_visible_text_and_spaces(text):
     assert printable(text) == text
 
@@ -83,16 +102,30 @@ def test_printable_newlines_and_non_strings():
 
 # -- XML 1.0 ----------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("code", [0x9, 0xA, 0xD, 0x20, 0x7E, 0xA0, 0xD7FF, 0xE000, 0xFFFD, 0x10000, 0x10FFFF])
 def test_xml_keeps_what_xml_allows(code):
     assert xml_text(f"a{chr(code)}b") == f"a{chr(code)}b"
 
 
-@pytest.mark.parametrize("code, escaped", [
-    (0x0, "\\x00"), (0x8, "\\x08"), (0xB, "\\x0b"), (0xC, "\\x0c"), (0xE, "\\x0e"), (0x1F, "\\x1f"),
-    (0x7F, "\\x7f"), (0x80, "\\x80"), (0x9F, "\\x9f"), (0xD800, "\\ud800"), (0xDFFF, "\\udfff"),
-    (0xFFFE, "\\ufffe"), (0xFFFF, "\\uffff"),
-])
+@pytest.mark.parametrize(
+    "code, escaped",
+    [
+        (0x0, "\\x00"),
+        (0x8, "\\x08"),
+        (0xB, "\\x0b"),
+        (0xC, "\\x0c"),
+        (0xE, "\\x0e"),
+        (0x1F, "\\x1f"),
+        (0x7F, "\\x7f"),
+        (0x80, "\\x80"),
+        (0x9F, "\\x9f"),
+        (0xD800, "\\ud800"),
+        (0xDFFF, "\\udfff"),
+        (0xFFFE, "\\ufffe"),
+        (0xFFFF, "\\uffff"),
+    ],
+)
 def test_xml_escapes_what_xml_forbids(code, escaped):
     assert xml_text(f"a{chr(code)}b") == f"a{escaped}b"
     assert xml_text(f"{chr(code)}") == escaped
@@ -117,6 +150,7 @@ def test_xml_tree_escapes_text_tails_and_attributes_in_place():
 
 # -- Markdown -----------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("ch", list("\\`*[]<>|!#~"))
 def test_markdown_escapes_each_special_character(ch):
     assert markdown_text(f"a{ch}b") == f"a\\{ch}b"
@@ -126,11 +160,22 @@ def test_markdown_ampersand_is_an_entity():
     assert markdown_text("a & b &amp;") == "a &amp; b &amp;amp;"
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("strain_triangle", "strain_triangle"), ("a_1", "a_1"), ("1_a", "1_a"),
-    ("_a", "\\_a"), ("a_", "a\\_"), ("_", "\\_"), ("__init__", "\\_\\_init\\_\\_"),
-    ("a _b", "a \\_b"), ("a_ b", "a\\_ b"), ("a__b", "a\\_\\_b"), ("é_a", "é\\_a"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("strain_triangle", "strain_triangle"),
+        ("a_1", "a_1"),
+        ("1_a", "1_a"),
+        ("_a", "\\_a"),
+        ("a_", "a\\_"),
+        ("_", "\\_"),
+        ("__init__", "\\_\\_init\\_\\_"),
+        ("a _b", "a \\_b"),
+        ("a_ b", "a\\_ b"),
+        ("a__b", "a\\_\\_b"),
+        ("é_a", "é\\_a"),
+    ],
+)
 def test_markdown_underscore_only_at_a_word_s_edge(text, expected):
     assert markdown_text(text) == expected
 

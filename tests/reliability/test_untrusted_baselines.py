@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
+from reliability_helpers import Result, assert_clean, bad_input_folder
 
 import constraint_lab.regression.baseline as bl
-from reliability_helpers import Result, assert_clean, bad_input_folder
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +31,7 @@ def _data(edit: Callable[[dict], None]) -> Callable[[str], str]:
         data = json.loads(text)
         edit(data)
         return json.dumps(data)
+
     return apply
 
 
@@ -44,10 +45,12 @@ def _set_entry(value) -> Callable[[str], str]:
 
 def _metric(raw: str) -> Callable[[str], str]:
     """Replace central's median_error by ``raw`` JSON text (NaN, 1e999, 5000 digits ...)."""
+
     def apply(text: str) -> str:
         out, n = re.subn(r'("median_error": )[^,\n}]+', lambda m: m.group(1) + raw, text, count=1)
         assert n == 1
         return out
+
     return apply
 
 
@@ -55,6 +58,7 @@ def _rename(old: str, new: str, count: int = 1) -> Callable[[str], str]:
     def apply(text: str) -> str:
         assert old in text
         return text.replace(old, new, count)
+
     return apply
 
 
@@ -72,13 +76,16 @@ CATALOGUE: dict[str, tuple[Callable[[str], str], str]] = {
     "entry is {}": (_set_entry({}), "status must be"),
     "entry is status ok": (_set_entry({"status": "ok"}), "no gradient or convergence metric"),
     "empty gradient section": (_data(lambda d: _entry(d).__setitem__("gradient", {})), "no gradient metric"),
-    "empty convergence section": (_data(lambda d: _entry(d).__setitem__("convergence", {})),
-                                  "no convergence metric"),
-    "empty method": (_data(lambda d: _entry(d)["gradient"].__setitem__("central", {})),
-                     "gradient.central is empty"),
-    "all metrics null": (_data(lambda d: _entry(d).__setitem__(
-        "convergence", {m: {k: None for k in v} for m, v in _entry(d)["convergence"].items()})),
-        "no convergence metric"),
+    "empty convergence section": (_data(lambda d: _entry(d).__setitem__("convergence", {})), "no convergence metric"),
+    "empty method": (_data(lambda d: _entry(d)["gradient"].__setitem__("central", {})), "gradient.central is empty"),
+    "all metrics null": (
+        _data(
+            lambda d: _entry(d).__setitem__(
+                "convergence", {m: {k: None for k in v} for m, v in _entry(d)["convergence"].items()}
+            )
+        ),
+        "no convergence metric",
+    ),
     # values that are not JSON or not numbers
     "raw NaN": (_metric("NaN"), "NaN is not valid JSON"),
     "raw Infinity": (_metric("-Infinity"), "-Infinity is not valid JSON"),
@@ -92,10 +99,14 @@ CATALOGUE: dict[str, tuple[Callable[[str], str], str]] = {
     "unknown entry key": (_data(lambda d: _entry(d).__setitem__("statu", "ok")), "unknown key 'statu'"),
     "unknown top-level key": (_data(lambda d: d.__setitem__("constraint", {})), "unknown key 'constraint'"),
     "unknown settings key": (_data(lambda d: d["settings"].__setitem__("sample", 5)), "unknown key 'sample'"),
-    "unknown constraint key": (_data(lambda d: d["constraints"]["distance"].__setitem__("dim", {})),
-                               "unknown key 'dim'"),
-    "duplicate constraints key": (lambda t: t.rstrip().rstrip("}") + ', "constraints": {}}',
-                                  "'constraints' appears twice"),
+    "unknown constraint key": (
+        _data(lambda d: d["constraints"]["distance"].__setitem__("dim", {})),
+        "unknown key 'dim'",
+    ),
+    "duplicate constraints key": (
+        lambda t: t.rstrip().rstrip("}") + ', "constraints": {}}',
+        "'constraints' appears twice",
+    ),
     # settings out of the CLI's ranges
     "samples 1e6": (_data(lambda d: d["settings"].__setitem__("samples", 10**6)), "up to 10000"),
     "samples 2**70": (_data(lambda d: d["settings"].__setitem__("samples", 2**70)), "digits is too large"),
@@ -202,8 +213,10 @@ def test_partial_rebaseline_of_a_deeply_nested_file(cli, good, tmp_path, monkeyp
     Path("b.json").write_text(nested)
     r = cli("--no-entry-points", "baseline", "b.json", "distance", "--dim", "2", "--samples", "2")
     assert_clean(r, codes={2})
-    assert r.err.endswith("; re-baselining only distance would lose its other entries: restore the file, "
-                          "or re-baseline all of it (give no NAMES)\n"), r.err
+    assert r.err.endswith(
+        "; re-baselining only distance would lose its other entries: restore the file, "
+        "or re-baseline all of it (give no NAMES)\n"
+    ), r.err
     assert Path("b.json").read_text() == nested
     r = cli("--no-entry-points", "baseline", "b.json", "--dim", "2", "--samples", "2")
     assert_clean(r, codes={0})

@@ -122,4 +122,6 @@ def test_json_round_trips_and_has_the_contract_keys(doc):
     del broken["constraints"][0]["gradient"]["central"]["order"]
     del broken["constraints"][0]["warnings"]
     assert json_report.check_document(broken) == [
-        "distance 2D: missing warnings", "distance 2D: missing gradient.central.order"]
+        "distance 2D: missing warnings",
+        "distance 2D: missing gradient.central.order",
+    ]

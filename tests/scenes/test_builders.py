@@ -71,7 +71,7 @@ def test_cloth_with_strain_triangles(stdlib):
 def test_softbody_lands_on_the_floor_and_keeps_its_volume(stdlib):
     scene, settings, hints = stdlib.scenes["softbody"](cells=2, registry=stdlib)
     edges, volumes, floor = scene.groups
-    (point, normal), = hints.planes  # the floor drawn is the floor the plane constraints hold
+    ((point, normal),) = hints.planes  # the floor drawn is the floor the plane constraints hold
     np.testing.assert_array_equal(normal, floor.params["normal"][0])
     assert point @ normal == floor.params["offset"][0] == 0.0
     assert len(volumes) == 6 * 2**3 and np.all(volumes.params["rest"] > 0)  # positively oriented
@@ -88,13 +88,16 @@ def test_softbody_lands_on_the_floor_and_keeps_its_volume(stdlib):
     assert now == pytest.approx(total, rel=0.05)
 
 
-@pytest.mark.parametrize("name,kwargs,match", [
-    ("chain", {"n": 1}, "n must be an integer >= 2"),
-    ("chain", {"length": -1.0}, "length must be a positive number"),
-    ("chain", {"dim": 4}, "dim must be 2 or 3"),
-    ("cloth", {"stretch": "rubber"}, "stretch must be 'distance' or 'strain'"),
-    ("softbody", {"substeps": 0}, "substeps must be an integer >= 1"),
-])
+@pytest.mark.parametrize(
+    "name,kwargs,match",
+    [
+        ("chain", {"n": 1}, "n must be an integer >= 2"),
+        ("chain", {"length": -1.0}, "length must be a positive number"),
+        ("chain", {"dim": 4}, "dim must be 2 or 3"),
+        ("cloth", {"stretch": "rubber"}, "stretch must be 'distance' or 'strain'"),
+        ("softbody", {"substeps": 0}, "substeps must be an integer >= 1"),
+    ],
+)
 def test_bad_parameters_say_what_is_wrong(stdlib, name, kwargs, match):
     with pytest.raises(ValueError, match=match):
         stdlib.scenes[name](registry=stdlib, **kwargs)

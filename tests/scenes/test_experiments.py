@@ -76,8 +76,9 @@ def test_chain_top_constraint_carries_the_weight(stdlib, scheme, steps):
 def _cloth_stretch(stdlib, compliance, iterations):
     """Mean strain of the stretch constraints of a small cloth hanging from two corners,
     damped to its steady state."""
-    scene, settings = stdlib.scenes["cloth"](size=5, hanging=True, bending_compliance=None,
-                                             compliance=compliance, registry=stdlib)
+    scene, settings = stdlib.scenes["cloth"](
+        size=5, hanging=True, bending_compliance=None, compliance=compliance, registry=stdlib
+    )
     settings.update(substeps=1, iterations=iterations, damping=8.0)
     solver = cl.Solver(scene, **settings)
     for _ in range(30):
@@ -101,6 +102,7 @@ def test_xpbd_cloth_stiffness_does_not_depend_on_iterations(stdlib):
 def test_substeps_beat_iterations_on_the_chain(stdlib):
     """Same budget of 20 projections per frame: 20 substeps of 1 iteration keep the chain
     far less stretched and lose far less energy than 1 substep of 20 iterations."""
+
     def run(substeps, iterations):
         scene, settings = stdlib.scenes["chain"](registry=stdlib)  # released horizontally
         settings.update(substeps=substeps, iterations=iterations)

@@ -88,25 +88,42 @@ def test_solver_settings_override_the_builder(stdlib):
     assert json.loads(json.dumps(traj.settings)) == traj.settings  # JSON-able as it is
 
 
-@pytest.mark.parametrize("call, message", [
-    (lambda reg: cl.simulate("rope", registry=reg), "unknown scene 'rope' (registered scenes: chain"),
-    (lambda reg: cl.simulate("chain", registry=reg, params={"colour": 1}), "scene 'chain' has no parameter 'colour'"),
-    (lambda reg: cl.simulate("chain", registry=reg, params={"n": 1}), "could not be built: ValueError: n must be"),
-    (lambda reg: cl.simulate("chain", registry=reg, scheme="sor"), "scene 'chain': bad solver settings: unknown scheme"),
-    (lambda reg: cl.simulate("chain", registry=reg, backend="abacus"), "scene 'chain': bad solver settings"),
-    (lambda reg: cl.simulate("chain", frames=0, registry=reg), "frames must be an integer >= 1, got 0"),
-    (lambda reg: cl.simulate("chain", frames=True, registry=reg), "frames must be an integer >= 1, got True"),
-    (lambda reg: cl.simulate("chain", dt=float("nan"), registry=reg), "dt must be a positive number"),
-    (lambda reg: cl.simulate("chain", dt=1j, registry=reg), "dt must be a positive number"),
-    (lambda reg: cl.simulate("chain", dt="0.01", registry=reg), "dt must be a positive number"),
-    (lambda reg: cl.simulate("chain", dt=1e-300, frames=2, registry=reg), "scene 'chain': solver dt must give substeps"),
-    (lambda reg: cl.simulate(42), "simulate needs a cl.Scene or a scene name, got int"),
-    (lambda reg: cl.simulate(_falling(), params={"n": 2}), "params are for scene builders"),
-    (lambda reg: cl.simulate(_falling(), hints={"planes": []}), "hints must be cl.DrawingHints, got dict"),
-    (lambda reg: cl.simulate(_falling(), hints=cl.DrawingHints(planes=[((0, 0, 0), (0, 1, 0))])),
-     "plane 0 is 3D in a 2D scene"),
-    (lambda reg: cl.simulate(_falling(), hints=cl.DrawingHints(edges=[[0, 1]])), "edges name particles outside 0..0"),
-])
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda reg: cl.simulate("rope", registry=reg), "unknown scene 'rope' (registered scenes: chain"),
+        (
+            lambda reg: cl.simulate("chain", registry=reg, params={"colour": 1}),
+            "scene 'chain' has no parameter 'colour'",
+        ),
+        (lambda reg: cl.simulate("chain", registry=reg, params={"n": 1}), "could not be built: ValueError: n must be"),
+        (
+            lambda reg: cl.simulate("chain", registry=reg, scheme="sor"),
+            "scene 'chain': bad solver settings: unknown scheme",
+        ),
+        (lambda reg: cl.simulate("chain", registry=reg, backend="abacus"), "scene 'chain': bad solver settings"),
+        (lambda reg: cl.simulate("chain", frames=0, registry=reg), "frames must be an integer >= 1, got 0"),
+        (lambda reg: cl.simulate("chain", frames=True, registry=reg), "frames must be an integer >= 1, got True"),
+        (lambda reg: cl.simulate("chain", dt=float("nan"), registry=reg), "dt must be a positive number"),
+        (lambda reg: cl.simulate("chain", dt=1j, registry=reg), "dt must be a positive number"),
+        (lambda reg: cl.simulate("chain", dt="0.01", registry=reg), "dt must be a positive number"),
+        (
+            lambda reg: cl.simulate("chain", dt=1e-300, frames=2, registry=reg),
+            "scene 'chain': solver dt must give substeps",
+        ),
+        (lambda reg: cl.simulate(42), "simulate needs a cl.Scene or a scene name, got int"),
+        (lambda reg: cl.simulate(_falling(), params={"n": 2}), "params are for scene builders"),
+        (lambda reg: cl.simulate(_falling(), hints={"planes": []}), "hints must be cl.DrawingHints, got dict"),
+        (
+            lambda reg: cl.simulate(_falling(), hints=cl.DrawingHints(planes=[((0, 0, 0), (0, 1, 0))])),
+            "plane 0 is 3D in a 2D scene",
+        ),
+        (
+            lambda reg: cl.simulate(_falling(), hints=cl.DrawingHints(edges=[[0, 1]])),
+            "edges name particles outside 0..0",
+        ),
+    ],
+)
 def test_bad_input_is_a_scene_error(stdlib, call, message):
     with pytest.raises(cl.SceneError) as info:
         call(stdlib)
@@ -114,14 +131,17 @@ def test_bad_input_is_a_scene_error(stdlib, call, message):
     assert isinstance(info.value, ValueError)  # still a ValueError for callers that catch that
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"planes": [((0, 0), (0, 0))]}, "normal non-zero"),
-    ({"planes": [((0, 0), (0, 1, 0))]}, "vectors of one length 2 or 3"),
-    ({"planes": [(0, 1, 2)]}, "must be a (point, normal) pair"),
-    ({"planes": 5}, "must be a list of (point, normal) pairs"),
-    ({"edges": [[0.5, 1.0]]}, "integer particle pairs shaped (m, 2)"),
-    ({"edges": [0, 1, 2]}, "integer particle pairs shaped (m, 2)"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"planes": [((0, 0), (0, 0))]}, "normal non-zero"),
+        ({"planes": [((0, 0), (0, 1, 0))]}, "vectors of one length 2 or 3"),
+        ({"planes": [(0, 1, 2)]}, "must be a (point, normal) pair"),
+        ({"planes": 5}, "must be a list of (point, normal) pairs"),
+        ({"edges": [[0.5, 1.0]]}, "integer particle pairs shaped (m, 2)"),
+        ({"edges": [0, 1, 2]}, "integer particle pairs shaped (m, 2)"),
+    ],
+)
 def test_bad_drawing_hints_say_what_is_wrong(kwargs, message):
     with pytest.raises(cl.SceneError, match=None) as info:
         cl.DrawingHints(**kwargs)
@@ -155,12 +175,15 @@ def hinted(tmp_path):
 
 def test_a_builder_returns_drawing_hints(hinted):
     traj = cl.simulate("ledge", frames=2, registry=hinted)
-    (point, normal), = traj.hints.planes
+    ((point, normal),) = traj.hints.planes
     np.testing.assert_array_equal(point, [0.0, -1.0])
     np.testing.assert_array_equal(normal, [0.0, 1.0])  # unit length
     np.testing.assert_array_equal(traj.hints.edges, [[0, 1]])
-    with pytest.raises(cl.SceneError, match=r"scene 'wrong_hints' \(.*hinted.py\): the builder's third item "
-                                            "must be cl.DrawingHints or None, got str"):
+    with pytest.raises(
+        cl.SceneError,
+        match=r"scene 'wrong_hints' \(.*hinted.py\): the builder's third item "
+        "must be cl.DrawingHints or None, got str",
+    ):
         cl.simulate("wrong_hints", registry=hinted)
 
 

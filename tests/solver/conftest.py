@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import distance
 
 import constraint_lab as cl
-
-from solver_cases import distance
 
 
 @pytest.fixture

@@ -53,6 +53,7 @@ def check_a_box_row_that_pushed_lets_go(stdlib, **solver_settings) -> None:
     From then on the row is inactive: the point rests on the target and the box carries no
     force.  Without the clamp the box would keep pulling the point to its wall; with a wrong
     active set (C < 0 only) the push would never be released."""
+
     def pulled(iterations):
         scene = cl.Scene([[-0.5, 1.0, 1.0]], inv_mass=[1.0])
         scene.add(stdlib["box"], [[0]], lower=[0.0, 0.0, 0.0], upper=[2.0, 2.0, 2.0])

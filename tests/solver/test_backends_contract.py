@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from solver_cases import distance
 
 import constraint_lab as cl
 from constraint_lab.solver import NumpyBackend
-from solver_cases import distance
 
 
 def free_particle(v0=(1.0, 0.0), pinned: bool = False) -> cl.Scene:

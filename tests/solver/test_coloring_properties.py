@@ -14,7 +14,7 @@ from constraint_lab.solver.coloring import color_classes, greedy_colors
 def _greedy(indices, order):
     colors = [0] * len(indices)
     for j in order:
-        taken = {colors[i] for i in order[:order.index(j)] if set(indices[i]) & set(indices[j])}
+        taken = {colors[i] for i in order[: order.index(j)] if set(indices[i]) & set(indices[j])}
         colors[j] = min(set(range(len(taken) + 1)) - taken)
     return colors
 

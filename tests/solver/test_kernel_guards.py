@@ -17,26 +17,29 @@ def scalar_case(C_bad, g_bad, w_bad):
     """Two instances of a 2-point, 1-D constraint: instance 0 crafted to trip a guard,
     instance 1 ordinary (C = 1, gradient (1, -1), unit masses: dlam = -1/2, dx = (-1/2, 1/2))."""
     C = np.array([[C_bad], [1.0]])
-    G = np.array([[[[g_bad[0]], [g_bad[1]]]], [[[1.0], [-1.0]]]])   # (k, rows, arity, d)
-    wT = np.array([[w_bad[0], 1.0], [w_bad[1], 1.0]])               # (arity * d, k)
+    G = np.array([[[[g_bad[0]], [g_bad[1]]]], [[[1.0], [-1.0]]]])  # (k, rows, arity, d)
+    wT = np.array([[w_bad[0], 1.0], [w_bad[1], 1.0]])  # (arity * d, k)
     return C, G, wT
 
 
-@pytest.mark.parametrize("C_bad,g_bad,w_bad,why", [
-    (np.nan, (1.0, -1.0), (1.0, 1.0), "NaN value"),
-    (np.inf, (1.0, -1.0), (1.0, 1.0), "infinite value"),
-    (1.0, (np.nan, 1.0), (1.0, 1.0), "NaN gradient"),
-    (1.0, (0.0, 0.0), (1.0, 1.0), "zero gradient (coincident points)"),
-    (1.0, (1.0, -1.0), (0.0, 0.0), "all particles pinned"),
-    (1.0, (1e-160, 0.0), (1.0, 1.0), "gradient norm below DEGENERATE: C/|g| would overflow"),
-    # |g|^2 = 9e-302 is below DEGENERATE though dlam = -1e-10 / 9e-302 ~ -1e291 is finite:
-    # only the DEGENERATE test stops a jump of |dx| = 3e-151 * 1e291 ~ 3e140
-    (1e-10, (3e-151, 0.0), (1.0, 1.0), "a step only the DEGENERATE threshold stops"),
-    (1e300, (1e-10, 0.0), (1.0, 1.0), "dlam overflows"),
-    # dlam = -C / (w_b g_b^2) = -1e250 is finite, but the light particle's dx = w_a g_a dlam =
-    # 1e100 * -1e250 is not: the last guard, after the multiplication
-    (HUGE, (1e-200, 1.0), (1e300, 1.0), "the correction overflows"),
-])
+@pytest.mark.parametrize(
+    "C_bad,g_bad,w_bad,why",
+    [
+        (np.nan, (1.0, -1.0), (1.0, 1.0), "NaN value"),
+        (np.inf, (1.0, -1.0), (1.0, 1.0), "infinite value"),
+        (1.0, (np.nan, 1.0), (1.0, 1.0), "NaN gradient"),
+        (1.0, (0.0, 0.0), (1.0, 1.0), "zero gradient (coincident points)"),
+        (1.0, (1.0, -1.0), (0.0, 0.0), "all particles pinned"),
+        (1.0, (1e-160, 0.0), (1.0, 1.0), "gradient norm below DEGENERATE: C/|g| would overflow"),
+        # |g|^2 = 9e-302 is below DEGENERATE though dlam = -1e-10 / 9e-302 ~ -1e291 is finite:
+        # only the DEGENERATE test stops a jump of |dx| = 3e-151 * 1e291 ~ 3e140
+        (1e-10, (3e-151, 0.0), (1.0, 1.0), "a step only the DEGENERATE threshold stops"),
+        (1e300, (1e-10, 0.0), (1.0, 1.0), "dlam overflows"),
+        # dlam = -C / (w_b g_b^2) = -1e250 is finite, but the light particle's dx = w_a g_a dlam =
+        # 1e100 * -1e250 is not: the last guard, after the multiplication
+        (HUGE, (1e-200, 1.0), (1e300, 1.0), "the correction overflows"),
+    ],
+)
 @pytest.mark.parametrize("inequality", [False, True])
 def test_scalar_guards_skip_only_the_bad_instance(C_bad, g_bad, w_bad, why, inequality):
     C, G, wT = scalar_case(-abs(C_bad) if inequality else C_bad, g_bad, w_bad)
@@ -50,17 +53,20 @@ def test_scalar_guards_skip_only_the_bad_instance(C_bad, g_bad, w_bad, why, ineq
     assert lam[1, 0] == pytest.approx(-0.5 * s)
 
 
-@pytest.mark.parametrize("C_bad,g_bad,w_bad,why", [
-    ((np.nan, 1.0), 1.0, 1.0, "NaN value"),
-    ((1.0, np.inf), 1.0, 1.0, "infinite value"),
-    ((1.0, 1.0), 0.0, 1.0, "zero Jacobian"),
-    ((1.0, 1.0), 1.0, 0.0, "pinned"),
-    # rows as good as parallel: the 2x2 system is singular to working precision
-    ("parallel", 1.0, 1.0, "singular block system"),
-    # A = w g^2 I = I is well conditioned and dlam = -1e300 finite, but dx = w g dlam =
-    # 1e10 * -1e300 overflows
-    ((1e300, 1e300), 1e-10, 1e20, "the correction overflows"),
-])
+@pytest.mark.parametrize(
+    "C_bad,g_bad,w_bad,why",
+    [
+        ((np.nan, 1.0), 1.0, 1.0, "NaN value"),
+        ((1.0, np.inf), 1.0, 1.0, "infinite value"),
+        ((1.0, 1.0), 0.0, 1.0, "zero Jacobian"),
+        ((1.0, 1.0), 1.0, 0.0, "pinned"),
+        # rows as good as parallel: the 2x2 system is singular to working precision
+        ("parallel", 1.0, 1.0, "singular block system"),
+        # A = w g^2 I = I is well conditioned and dlam = -1e300 finite, but dx = w g dlam =
+        # 1e10 * -1e300 overflows
+        ((1e300, 1e300), 1e-10, 1e20, "the correction overflows"),
+    ],
+)
 def test_vector_guards_skip_only_the_bad_instance(C_bad, g_bad, w_bad, why):
     # one point in 2-D, rows = 2: instance 0 crafted, instance 1 an attachment-like identity
     # Jacobian with C = (1, 2), unit mass: dx = -C, dlam = -C
@@ -191,10 +197,13 @@ def test_small_but_regular_gradients_are_projected():
     np.testing.assert_allclose(lamv[0], [-1.0, -2.0], rtol=1e-12)
 
 
-@pytest.mark.parametrize("g_bad,w_bad,why", [
-    ((0.0, 0.0), (1.0, 1.0), "zero gradient"),
-    ((1.0, -1.0), (0.0, 0.0), "all particles pinned"),
-])
+@pytest.mark.parametrize(
+    "g_bad,w_bad,why",
+    [
+        ((0.0, 0.0), (1.0, 1.0), "zero gradient"),
+        ((1.0, -1.0), (0.0, 0.0), "all particles pinned"),
+    ],
+)
 def test_a_skipped_inequality_keeps_the_push_it_had(g_bad, w_bad, why):
     # a satisfied inequality (C = 1) that pushed in an earlier iteration (lam = 0.5): when it
     # is skipped its multiplier is left alone, not released to 0 (-C / 0 = -inf, which the

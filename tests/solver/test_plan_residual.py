@@ -25,7 +25,7 @@ def chain_scene(n, worst_at, rest):
         rests = rests.copy()
         rests[worst_at] = 0.25  # the worst instance by its param: C = 0.75
     else:
-        scene.positions[worst_at + 1:, 0] += 0.75  # the worst by its pose
+        scene.positions[worst_at + 1 :, 0] += 0.75  # the worst by its pose
     scene.add(spring, np.stack([np.arange(n), np.arange(1, n + 1)], axis=1), rest=rests)
     return scene
 

@@ -4,11 +4,12 @@ gradient) never put a NaN or inf into positions, velocities or multipliers."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from solver_cases import angle, area, distance, half_space, offset, tether
 
 import constraint_lab as cl
 from constraint_lab import gradients
-from solver_cases import angle, area, distance, half_space, offset, tether
 
 METHODS = tuple(gradients.METHODS)  # every gradient method, a new one included
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
@@ -54,8 +55,15 @@ def scenes(draw):
 def test_random_scenes_stay_finite(scene, method, scheme, gravity):
     pinned = scene.inv_mass == 0
     x_pinned = scene.positions[pinned].copy()
-    solver = cl.Solver(scene, gradient=method, scheme=scheme, iterations=3, substeps=2,
-                       gravity=[0.0] * (scene.dim - 1) + [-9.81] if gravity else None, damping=0.5)
+    solver = cl.Solver(
+        scene,
+        gradient=method,
+        scheme=scheme,
+        iterations=3,
+        substeps=2,
+        gravity=[0.0] * (scene.dim - 1) + [-9.81] if gravity else None,
+        damping=0.5,
+    )
     history = solver.project(iterations=3)
     for _ in range(3):
         solver.step(1 / 60)

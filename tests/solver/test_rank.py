@@ -53,9 +53,9 @@ def test_an_eigenvalue_below_rtol_times_the_largest_counts_as_zero():
 
 def test_an_eigenvalue_exactly_at_rtol_times_the_largest_counts_as_zero():
     # the docstring: "at or below"; powers of two make the eigenvalues exact
-    G = gradient([[1.0, 0.0]], [[0.0, 2.0 ** -20]])  # J J^T = diag(1, 2^-40)
-    assert block_ranks(G, rtol=2.0 ** -40)[0].tolist() == [1]
-    assert block_ranks(G, rtol=2.0 ** -41)[0].tolist() == [2]
+    G = gradient([[1.0, 0.0]], [[0.0, 2.0**-20]])  # J J^T = diag(1, 2^-40)
+    assert block_ranks(G, rtol=2.0**-40)[0].tolist() == [1]
+    assert block_ranks(G, rtol=2.0**-41)[0].tolist() == [2]
 
 
 def test_a_zero_or_non_finite_matrix_is_not_measurable_and_leaves_the_others_alone():
@@ -79,15 +79,18 @@ def test_the_message_counts_the_rank_deficient_measurable_instances_and_names_th
     rank = np.array([3, 1, 2, 0, 2])
     measurable = np.array([True, True, True, False, True])  # the rank-0 one is not measured
     message = rank_message("wedge", 3, rank, measurable, where="(3D) somewhere")
-    assert message.startswith("constraint 'wedge' (3D) somewhere: its 3 rows have rank 1 at 3 of 4 "
-                              "configurations (J W J^T is singular)")
+    assert message.startswith(
+        "constraint 'wedge' (3D) somewhere: its 3 rows have rank 1 at 3 of 4 configurations (J W J^T is singular)"
+    )
     assert "fewer rows" in message and "scalar form" in message and "pin fewer" in message
     assert rank_message("wedge", 3, rank, measurable, where="x", noun="instances").startswith(
-        "constraint 'wedge' x: its 3 rows have rank 1 at 3 of 4 instances")
+        "constraint 'wedge' x: its 3 rows have rank 1 at 3 of 4 instances"
+    )
     assert rank_message("wedge", 2, np.array([2, 2]), np.array([True, True]), where="x") is None
     assert rank_message("wedge", 2, np.array([1, 2]), np.array([False, True]), where="x") is None
-    assert rank_message("wedge", 2, np.array([1, 1]), np.array([True, True]),
-                        where="x").startswith("constraint 'wedge' x: its 2 rows have rank 1 at 2 of 2 ")
+    assert rank_message("wedge", 2, np.array([1, 1]), np.array([True, True]), where="x").startswith(
+        "constraint 'wedge' x: its 2 rows have rank 1 at 2 of 2 "
+    )
 
 
 def test_the_solver_check_warns_for_a_singular_block_and_not_for_a_regular_one():
@@ -99,8 +102,8 @@ def test_the_solver_check_warns_for_a_singular_block_and_not_for_a_regular_one()
         warn_if_rank_deficient("pair", G, w)
     assert len(caught) == 1
     assert str(caught[0].message).startswith(
-        "constraint 'pair' (a block of 3 instance(s) in the solver): its 2 rows have rank 1 at 1 of 3 "
-        "instances")
+        "constraint 'pair' (a block of 3 instance(s) in the solver): its 2 rows have rank 1 at 1 of 3 instances"
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warn_if_rank_deficient("pair", G, np.ones((3, 2)))

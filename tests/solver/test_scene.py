@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import angle, area, distance, half_space, offset, tether
 
 import constraint_lab as cl
-from solver_cases import angle, area, distance, half_space, offset, tether
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
@@ -23,23 +23,29 @@ def test_defaults_and_own_arrays():
     np.testing.assert_array_equal(scene.inv_mass, np.full(4, 2.0))
 
 
-@pytest.mark.parametrize("positions, match", [
-    (np.array([[0.0, np.nan]]), "NaN or inf"),
-    (np.array([[0.0, np.inf], [1.0, 1.0]]), "NaN or inf"),
-    (np.zeros(3), r"shaped \(n, d\)"),
-    ([["a", "b"]], "numeric"),
-])
+@pytest.mark.parametrize(
+    "positions, match",
+    [
+        (np.array([[0.0, np.nan]]), "NaN or inf"),
+        (np.array([[0.0, np.inf], [1.0, 1.0]]), "NaN or inf"),
+        (np.zeros(3), r"shaped \(n, d\)"),
+        ([["a", "b"]], "numeric"),
+    ],
+)
 def test_bad_positions(positions, match):
     with pytest.raises(ValueError, match=match):
         cl.Scene(positions)
 
 
-@pytest.mark.parametrize("inv_mass, match", [
-    ([1.0, -1.0, 1.0, 1.0], ">= 0"),
-    ([1.0, np.nan, 1.0, 1.0], "NaN or inf"),
-    ([1.0, 1.0], r"shaped \(4,\)"),
-    (-1.0, ">= 0"),
-])
+@pytest.mark.parametrize(
+    "inv_mass, match",
+    [
+        ([1.0, -1.0, 1.0, 1.0], ">= 0"),
+        ([1.0, np.nan, 1.0, 1.0], "NaN or inf"),
+        ([1.0, 1.0], r"shaped \(4,\)"),
+        (-1.0, ">= 0"),
+    ],
+)
 def test_bad_masses(inv_mass, match):
     with pytest.raises(ValueError, match=match):
         cl.Scene(SQUARE, inv_mass=inv_mass)
@@ -57,14 +63,17 @@ def test_bad_assignments_leave_state_untouched():
     np.testing.assert_array_equal(scene.inv_mass, np.ones(4))
 
 
-@pytest.mark.parametrize("indices, match", [
-    ([[0, 4]], "index 4 is out of range for a scene of 4"),
-    ([[-1, 2]], "index -1 is out of range"),
-    ([[0, 1, 2]], r"takes 2 particle\(s\) per instance"),
-    ([[0.5, 1.0]], "must be integers"),
-    ([["0", "1"]], "must be integers"),
-    ([[1, 1]], "uses one particle twice"),
-])
+@pytest.mark.parametrize(
+    "indices, match",
+    [
+        ([[0, 4]], "index 4 is out of range for a scene of 4"),
+        ([[-1, 2]], "index -1 is out of range"),
+        ([[0, 1, 2]], r"takes 2 particle\(s\) per instance"),
+        ([[0.5, 1.0]], "must be integers"),
+        ([["0", "1"]], "must be integers"),
+        ([[1, 1]], "uses one particle twice"),
+    ],
+)
 def test_bad_indices(indices, match):
     scene = cl.Scene(SQUARE)
     with pytest.raises(ValueError, match=match):

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import angle, distance, half_space, tether
 
 import constraint_lab as cl
 from constraint_lab.solver.scene import instance_violations, largest_violation, violation_of
-from solver_cases import angle, distance, half_space, tether
-
-
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
@@ -57,19 +55,25 @@ def test_indices_of_a_non_integer_dtype_are_refused(dtype):
         scene.add(distance, raw)
 
 
-@pytest.mark.parametrize("constraint, indices, shape", [
-    (half_space, 2, "()"),  # one scalar index, arity 1
-    (distance, 2, "()"),
-    (distance, [0, 1, 2], r"\(3,\)"),  # neither one instance nor k of arity 1
-    (distance, [0], r"\(1,\)"),
-    (distance, np.zeros((2, 2, 2), dtype=int), r"\(2, 2, 2\)"),
-    (distance, np.zeros((1, 1, 2), dtype=int), r"\(1, 1, 2\)"),
-])
+@pytest.mark.parametrize(
+    "constraint, indices, shape",
+    [
+        (half_space, 2, "()"),  # one scalar index, arity 1
+        (distance, 2, "()"),
+        (distance, [0, 1, 2], r"\(3,\)"),  # neither one instance nor k of arity 1
+        (distance, [0], r"\(1,\)"),
+        (distance, np.zeros((2, 2, 2), dtype=int), r"\(2, 2, 2\)"),
+        (distance, np.zeros((1, 1, 2), dtype=int), r"\(1, 1, 2\)"),
+    ],
+)
 def test_indices_of_the_wrong_shape_are_a_scene_error(constraint, indices, shape):
     scene = cl.Scene(SQUARE)
     arity = constraint.arity
-    with pytest.raises(cl.SceneError, match=rf"takes {arity} particle\(s\) per instance: indices must be "
-                                            rf"shaped \(k, {arity}\), got {shape}"):
+    with pytest.raises(
+        cl.SceneError,
+        match=rf"takes {arity} particle\(s\) per instance: indices must be "
+        rf"shaped \(k, {arity}\), got {shape}",
+    ):
         scene.add(constraint, indices, **({"normal": [0.0, 1.0]} if arity == 1 else {}))
     assert scene.groups == []
 
@@ -159,6 +163,8 @@ def test_assigned_positions_and_velocities_keep_the_scene_shape():
     scene = cl.Scene(SQUARE)
     for shape in ((5, 2), (4, 3), (3, 2)):
         for name in ("positions", "velocities"):
-            with pytest.raises(cl.SceneError, match=rf"scene {name} must have shape \(4, 2\), got \({shape[0]}, {shape[1]}\)"):
+            with pytest.raises(
+                cl.SceneError, match=rf"scene {name} must have shape \(4, 2\), got \({shape[0]}, {shape[1]}\)"
+            ):
                 setattr(scene, name, np.zeros(shape))
     np.testing.assert_array_equal(scene.positions, SQUARE)

@@ -6,13 +6,14 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from solver_cases import angle, area, distance
 
 import constraint_lab as cl
 from constraint_lab import gradients
 from constraint_lab.solver import SCHEMES, NumpyKernel
 from constraint_lab.solver.coloring import color_classes, greedy_colors
-from solver_cases import angle, area, distance
 
 stdlib_plane = cl.load(plugins_dir=False, entry_points=False)["plane"]
 
@@ -70,8 +71,7 @@ def test_serial_blocks_are_runs_of_consecutive_instances_that_share_no_particle(
     scene.add(distance, [[0, 1], [2, 3], [3, 4], [5, 6], [1, 7]], rest=1.0)
     scene.add(distance, [[6, 7]], rest=1.0)  # another group: a batch of its own, in add order
     plan = cl.Solver(scene, scheme="gauss-seidel").plan
-    assert [b.particles.tolist() for b in plan.blocks] == [[[0, 1], [2, 3]], [[3, 4], [5, 6], [1, 7]],
-                                                          [[6, 7]]]
+    assert [b.particles.tolist() for b in plan.blocks] == [[[0, 1], [2, 3]], [[3, 4], [5, 6], [1, 7]], [[6, 7]]]
 
 
 def _one_instance_per_block(self, batch):
@@ -95,13 +95,21 @@ def test_serial_runs_project_as_one_instance_after_the_other(monkeypatch, method
         scene.add(distance, [[i, i + 1] for i in range(n - 1)], rest=0.5, compliance=1e-6)
         scene.add(distance, [[i, i + 2] for i in range(0, n - 2, 2)], rest=1.0)
         scene.add(stdlib_plane, [[i] for i in range(n)], normal=[0.0, 1.0], offset=0.9)
-        solver = cl.Solver(scene, scheme="gauss-seidel", gradient=method, iterations=6, substeps=2,
-                           gravity=[0.0, -9.81])
+        solver = cl.Solver(
+            scene, scheme="gauss-seidel", gradient=method, iterations=6, substeps=2, gravity=[0.0, -9.81]
+        )
         blocks = len(solver.plan.blocks)
         for _ in range(5):
             solver.step(1 / 60)
-        runs.append((scene.positions.copy(), scene.velocities.copy(), solver.project(3),
-                     [lam.copy() for lam in solver.lambdas], blocks))
+        runs.append(
+            (
+                scene.positions.copy(),
+                scene.velocities.copy(),
+                solver.project(3),
+                [lam.copy() for lam in solver.lambdas],
+                blocks,
+            )
+        )
     (xa, va, ha, la, merged), (xb, vb, hb, lb, single) = runs
     # links share a particle with the one before (a block each); the floor is one block
     assert (merged, single) == (n - 1 + (n - 2) // 2 + 1, n - 1 + (n - 2) // 2 + n)
@@ -156,12 +164,14 @@ def test_greedy_coloring_never_puts_two_instances_of_one_particle_in_a_color(n, 
 def test_grid_cloth_gets_the_optimal_eight_colors():
     N = 12
     idx = np.arange(N * N).reshape(N, N)
-    edges = np.concatenate([
-        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
-        np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
-        np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], 1),
-        np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], 1),
-    ])
+    edges = np.concatenate(
+        [
+            np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+            np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1),
+            np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], 1),
+            np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], 1),
+        ]
+    )
     assert greedy_colors(edges).max() + 1 == 8
     shuffled = edges[np.random.default_rng(0).permutation(len(edges))]
     assert greedy_colors(shuffled).max() + 1 == 8  # particle order rescues a shuffled mesh
@@ -220,19 +230,22 @@ def test_sweeps_do_not_grow_memory():
     assert many[1] <= few[1] * 1.1 + 65536
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"scheme": "sor"}, "unknown scheme 'sor'"),
-    ({"gradient": "backward"}, "unknown gradient method 'backward'"),
-    ({"iterations": -1}, "iterations must be an integer >= 0"),
-    ({"iterations": 2.5}, "iterations must be an integer"),
-    ({"substeps": 0}, "substeps must be an integer >= 1"),
-    ({"gravity": [0.0, -9.8, 0.0]}, "gravity must be a finite vector of length 2"),
-    ({"gravity": [0.0, np.nan]}, "gravity must be a finite vector"),
-    ({"damping": -1.0}, "damping must be finite and >= 0"),
-    ({"relaxation": 0.0}, "relaxation must be finite and > 0"),
-    ({"relaxation": 2.0}, "relaxation must be below 2"),
-    ({"step": -1e-6}, "step must be finite and > 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"scheme": "sor"}, "unknown scheme 'sor'"),
+        ({"gradient": "backward"}, "unknown gradient method 'backward'"),
+        ({"iterations": -1}, "iterations must be an integer >= 0"),
+        ({"iterations": 2.5}, "iterations must be an integer"),
+        ({"substeps": 0}, "substeps must be an integer >= 1"),
+        ({"gravity": [0.0, -9.8, 0.0]}, "gravity must be a finite vector of length 2"),
+        ({"gravity": [0.0, np.nan]}, "gravity must be a finite vector"),
+        ({"damping": -1.0}, "damping must be finite and >= 0"),
+        ({"relaxation": 0.0}, "relaxation must be finite and > 0"),
+        ({"relaxation": 2.0}, "relaxation must be below 2"),
+        ({"step": -1e-6}, "step must be finite and > 0"),
+    ],
+)
 def test_bad_solver_settings(kwargs, match, chain):
     with pytest.raises(ValueError, match=match):
         cl.Solver(chain(n=2), **kwargs)
@@ -319,7 +332,7 @@ def test_the_residual_of_a_batch_longer_than_one_chunk_counts_every_chunk():
 
     k = RESIDUAL_CHUNK + 1000
     x = np.zeros((2 * k, 2))
-    x[1::2, 0] = 1.0                      # every pair 1 apart: satisfied at rest 1
+    x[1::2, 0] = 1.0  # every pair 1 apart: satisfied at rest 1
     x[2 * (RESIDUAL_CHUNK + 500) + 1, 0] = 3.0  # one pair 3 apart: violated by 2
     scene = cl.Scene(x, inv_mass=np.zeros(2 * k))
     scene.add(distance, np.arange(2 * k).reshape(k, 2), rest=1.0)

@@ -7,12 +7,12 @@ import sys
 
 import numpy as np
 import pytest
+from solver_cases import distance
 
 import constraint_lab as cl
 from constraint_lab.solver import BACKENDS, SCHEMES, NumpyBackend, Scheme
 from constraint_lab.solver.backends import backend_class
 from constraint_lab.solver.schemes import Colored, Jacobi
-from solver_cases import distance
 
 
 class ReverseColored(Scheme):
@@ -103,8 +103,11 @@ def test_a_backend_is_loaded_by_dotted_path_only_when_asked(monkeypatch, tmp_pat
 
 def test_a_backend_whose_dependency_is_missing_is_a_clear_error(monkeypatch, chain):
     monkeypatch.setitem(BACKENDS, "nothing", "no_such_module_for_constraint_lab:Backend")
-    with pytest.raises(cl.SceneError, match=r"solver backend 'nothing' could not be loaded .*"
-                                            r"pip install 'constraint-lab\[nothing\]'"):
+    with pytest.raises(
+        cl.SceneError,
+        match=r"solver backend 'nothing' could not be loaded .*"
+        r"pip install 'constraint-lab\[nothing\]'",
+    ):
         backend_class("nothing")
 
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import distance
 
 import constraint_lab as cl
-from solver_cases import distance
 
 
 def pair(length=1.5, compliance=0.0):
@@ -26,16 +26,22 @@ def test_substeps_of_exactly_the_limits_are_allowed(dt):
     solver.step(2 * dt)  # two substeps of dt
 
 
-@pytest.mark.parametrize("call", [
-    lambda s: s.project(iterations=1, dt=1e-101),
-    lambda s: s.project(iterations=1, dt=1.01e100),
-    lambda s: s.step(1.01e100),
-    lambda s: s.step(1e-101),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda s: s.project(iterations=1, dt=1e-101),
+        lambda s: s.project(iterations=1, dt=1.01e100),
+        lambda s: s.step(1.01e100),
+        lambda s: s.step(1e-101),
+    ],
+)
 def test_substeps_beyond_the_limits_are_refused(call):
     scene = pair()
-    with pytest.raises(cl.SceneError, match=r"solver dt must give substeps between 1e-100 and 1e\+100 "
-                                            r"seconds, got dt=.* with 1 substep\(s\)"):
+    with pytest.raises(
+        cl.SceneError,
+        match=r"solver dt must give substeps between 1e-100 and 1e\+100 "
+        r"seconds, got dt=.* with 1 substep\(s\)",
+    ):
         call(cl.Solver(scene))
     np.testing.assert_array_equal(scene.positions, [[0.0, 0.0], [1.5, 0.0]])
 
@@ -56,7 +62,7 @@ def test_project_scales_the_compliance_by_one_over_dt_squared(dt):
     alpha = 0.5
     scene = pair(compliance=alpha)
     history = cl.Solver(scene, gradient="symbolic").project(iterations=1, dt=dt)
-    at = alpha / dt ** 2
+    at = alpha / dt**2
     assert history[0] == pytest.approx(0.5 * at / (1.0 + at), rel=1e-12)
     assert scene.positions[1, 0] == pytest.approx(1.0 + 0.5 * at / (1.0 + at), rel=1e-12)
 
@@ -101,9 +107,11 @@ def test_a_step_whose_velocities_alone_overflow_is_refused_and_undone():
     solver = cl.Solver(scene, iterations=1, gradient="symbolic")
     with pytest.raises(ValueError) as info:
         solver.step(1e-100)
-    assert str(info.value) == ("solver step overflowed: the velocities (the corrections divided by h = "
-                               "1e-100 s) left floating-point range; the scene was restored; use a "
-                               "larger dt or fewer substeps")
+    assert str(info.value) == (
+        "solver step overflowed: the velocities (the corrections divided by h = "
+        "1e-100 s) left floating-point range; the scene was restored; use a "
+        "larger dt or fewer substeps"
+    )
     np.testing.assert_array_equal(scene.positions, x)
     np.testing.assert_array_equal(scene.velocities, 0.0)
 
@@ -113,8 +121,11 @@ def test_a_step_that_overflows_is_refused_and_undone():
     scene = cl.Scene([[0.0, 0.0], [1e308, 0.0]], inv_mass=[0.0, 1.0])
     scene.velocities = [[0.0, 0.0], [1e308, 0.0]]
     solver = cl.Solver(scene, iterations=1)
-    with pytest.raises(ValueError, match=r"solver step overflowed: the prediction left floating-point "
-                                         r"range \(gravity up to 0 with h = 1 s\); the scene was restored"):
+    with pytest.raises(
+        ValueError,
+        match=r"solver step overflowed: the prediction left floating-point "
+        r"range \(gravity up to 0 with h = 1 s\); the scene was restored",
+    ):
         solver.step(1.0)
     np.testing.assert_array_equal(scene.positions, [[0.0, 0.0], [1e308, 0.0]])
     np.testing.assert_array_equal(scene.velocities, [[0.0, 0.0], [1e308, 0.0]])

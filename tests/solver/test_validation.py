@@ -7,10 +7,10 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from solver_cases import distance
 
 import constraint_lab as cl
 from constraint_lab.validation import integer, is_integer, number, real_array
-from solver_cases import distance
 
 X = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
 
@@ -21,25 +21,31 @@ def chain_scene(positions=X):
     return scene
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda s: cl.Solver(s).step("0.01"), "solver dt must be a number, got '0.01'"),
-    (lambda s: cl.Solver(s).step(True), "solver dt must be a number, got True"),
-    (lambda s: cl.Solver(s).project(dt=1j), "solver dt must be a number"),
-    (lambda s: cl.Solver(s, damping="1"), "solver damping must be a number"),
-    (lambda s: cl.Solver(s, step=False), "solver step must be a number"),
-    (lambda s: cl.Solver(s, relaxation="1.5", scheme="jacobi"), "solver relaxation must be a number"),
-    (lambda s: cl.Solver(s, iterations=True), "solver iterations must be an integer >= 0, got True"),
-    (lambda s: cl.Solver(s, substeps=np.bool_(True)), "solver substeps must be an integer"),
-    (lambda s: cl.Solver(s, gravity=["0", "-9.8"]), "solver gravity must be numeric"),
-    (lambda s: cl.Solver(s, gravity=[False, True]), "solver gravity must be numeric"),
-    (lambda s: cl.Scene(X, inv_mass="1"), "scene inv_mass must be numeric, got str"),
-    (lambda s: cl.Scene(X, inv_mass=True), "scene inv_mass must be numeric, got bool"),
-    (lambda s: cl.Scene(np.array(X) + 0j), "scene positions must be real numbers, got complex values"),
-    (lambda s: cl.Scene([["0", "1"]]), "scene positions must be numeric"),
-    (lambda s: s.add(distance, [[0, 2]], compliance="0"), "constraint 'distance': compliance must be numeric, got '0'"),
-    (lambda s: s.add(distance, [[0, 2]], compliance=[True]), "compliance must be numeric"),
-    (lambda s: setattr(s, "velocities", np.zeros((3, 2), dtype=complex)), "velocities must be real numbers"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda s: cl.Solver(s).step("0.01"), "solver dt must be a number, got '0.01'"),
+        (lambda s: cl.Solver(s).step(True), "solver dt must be a number, got True"),
+        (lambda s: cl.Solver(s).project(dt=1j), "solver dt must be a number"),
+        (lambda s: cl.Solver(s, damping="1"), "solver damping must be a number"),
+        (lambda s: cl.Solver(s, step=False), "solver step must be a number"),
+        (lambda s: cl.Solver(s, relaxation="1.5", scheme="jacobi"), "solver relaxation must be a number"),
+        (lambda s: cl.Solver(s, iterations=True), "solver iterations must be an integer >= 0, got True"),
+        (lambda s: cl.Solver(s, substeps=np.bool_(True)), "solver substeps must be an integer"),
+        (lambda s: cl.Solver(s, gravity=["0", "-9.8"]), "solver gravity must be numeric"),
+        (lambda s: cl.Solver(s, gravity=[False, True]), "solver gravity must be numeric"),
+        (lambda s: cl.Scene(X, inv_mass="1"), "scene inv_mass must be numeric, got str"),
+        (lambda s: cl.Scene(X, inv_mass=True), "scene inv_mass must be numeric, got bool"),
+        (lambda s: cl.Scene(np.array(X) + 0j), "scene positions must be real numbers, got complex values"),
+        (lambda s: cl.Scene([["0", "1"]]), "scene positions must be numeric"),
+        (
+            lambda s: s.add(distance, [[0, 2]], compliance="0"),
+            "constraint 'distance': compliance must be numeric, got '0'",
+        ),
+        (lambda s: s.add(distance, [[0, 2]], compliance=[True]), "compliance must be numeric"),
+        (lambda s: setattr(s, "velocities", np.zeros((3, 2), dtype=complex)), "velocities must be real numbers"),
+    ],
+)
 def test_strings_bools_and_complex_values_are_not_numbers(call, match):
     scene = chain_scene()
     with pytest.raises(cl.SceneError, match=match):

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import check_a_box_row_that_pushed_lets_go
 
 import constraint_lab as cl
-from solver_cases import check_a_box_row_that_pushed_lets_go
 
 BOX = {"lower": [0.0, 0.0, 0.0], "upper": [2.0, 2.0, 2.0]}
 
@@ -32,8 +32,8 @@ def test_one_step_moves_only_the_axes_outside(stdlib, scheme, gradient):
     # the upper wall
     scene, solver = one_box(stdlib, [-0.5, 1.0, 2.2], w=0.5, scheme=scheme, gradient=gradient)
     solver.project(iterations=1)
-    c_x, g_x = -0.5 * 2.5 / 2, 1.5      # -0.625
-    c_z, g_z = 2.2 * -0.2 / 2, -1.2     # -0.22
+    c_x, g_x = -0.5 * 2.5 / 2, 1.5  # -0.625
+    c_z, g_z = 2.2 * -0.2 / 2, -1.2  # -0.22
     want = [-0.5 - c_x / g_x, 1.0, 2.2 - c_z / g_z]
     np.testing.assert_allclose(scene.positions[0], want, rtol=1e-9)
     assert scene.positions[0, 1] == 1.0  # the satisfied row is left exactly where it is

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import check_a_box_row_that_pushed_lets_go
 
 import constraint_lab as cl
 from constraint_lab import ops
 from constraint_lab.harness.sampling import draw_samples
 from constraint_lab.solver import SCHEMES
-from solver_cases import check_a_box_row_that_pushed_lets_go
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
@@ -35,8 +35,9 @@ corrections (docs/backends.md).  Central, Richardson, extrapolated and the exact
 meet 1e-9."""
 INSTANCES = 6
 
-_skip_without_cuda = pytest.mark.skipif(not any(d.is_cuda for d in wp.get_devices()),
-                                        reason="no CUDA device (the same kernels run on the CPU device)")
+_skip_without_cuda = pytest.mark.skipif(
+    not any(d.is_cuda for d in wp.get_devices()), reason="no CUDA device (the same kernels run on the CPU device)"
+)
 
 
 def needs_cuda(test):
@@ -70,7 +71,7 @@ def build_scene(c: cl.Constraint, d: int, seed: int = 3, instances: int = INSTAN
     params = {k: np.asarray(v) for k, v in s.params.items()}
     scene.add(c, own, compliance=np.where(np.arange(instances) % 2, 1e-3, 0.0), **params)
     if a > 1:
-        links = np.concatenate([own[:-1, :a - 1], own[1:, :1]], axis=1)  # share particles
+        links = np.concatenate([own[:-1, : a - 1], own[1:, :1]], axis=1)  # share particles
         given = {k: params[k][: instances - 1] for k in s.given if np.ndim(params[k])}
         scene.add(c, links, compliance=1e-4, **given)
     scene.positions[...] = s.X.reshape(-1, d)
@@ -88,8 +89,11 @@ def compiled(request):
     on a machine, then Warp's cache), so the parametrized tests below only launch.  A ``-k``
     selection compiles only its own cases (the mutation subset of ``warp_backend.py``: each
     mutant of the generated source recompiles what it warms)."""
-    used = {id(item.callspec.params["case"]) for item in request.session.items
-            if "case" in getattr(getattr(item, "callspec", None), "params", {})}
+    used = {
+        id(item.callspec.params["case"])
+        for item in request.session.items
+        if "case" in getattr(getattr(item, "callspec", None), "params", {})
+    }
     for case in CASES:
         if id(case) in used:
             cl.Solver(build_scene(*case), backend="warp", device="cpu")
@@ -142,7 +146,6 @@ def test_steps_match_numpy(compiled, scheme):
     assert b.positions[0].tolist() == a.positions[0].tolist()  # the pin
 
 
-
 @pytest.mark.parametrize("scheme", list(SCHEMES))
 def test_the_seam_call_by_call_matches_numpy(compiled, scheme):
     """The backend seam one call at a time, as a caller that drives it sweep by sweep does:
@@ -173,7 +176,6 @@ def test_the_seam_call_by_call_matches_numpy(compiled, scheme):
             np.testing.assert_allclose(lb, la, rtol=1e-6, atol=1e-12)
 
 
-
 @cl.constraint(arity=2)
 def unit_link(a, b):
     """A user's constraint with no params (the standard library's all have some)."""
@@ -197,7 +199,6 @@ def test_a_constraint_without_params_matches_numpy(compiled, scheme):
     assert b.residual() < 0.1 * start  # it projected
 
 
-
 def test_serial_runs_are_walked_by_one_thread_in_their_order(compiled):
     """Gauss-Seidel's blocks are runs of instances that share no particle, of every length
     here: Warp walks such a batch in one thread (one launch, the exact order) -- and a batch
@@ -208,8 +209,7 @@ def test_serial_runs_are_walked_by_one_thread_in_their_order(compiled):
     scenes = []
     for _ in range(2):
         scene = cl.Scene(x.copy(), inv_mass=np.r_[0.0, np.ones(7)])
-        scene.add(stdlib["distance"], [[0, 1], [2, 3], [3, 4], [5, 6], [1, 7], [6, 7]], rest=1.0,
-                  compliance=1e-5)
+        scene.add(stdlib["distance"], [[0, 1], [2, 3], [3, 4], [5, 6], [1, 7], [6, 7]], rest=1.0, compliance=1e-5)
         scene.add(stdlib["distance"], [[0, 2], [4, 6], [1, 3], [5, 7]], rest=1.5)  # one run
         scenes.append(scene)
     a, b = scenes
@@ -239,7 +239,6 @@ def test_damping_that_underflows_the_decay_to_zero_matches_numpy(compiled):
     assert np.max(np.abs(a.positions - b.positions)) <= TOLERANCE * size_of(a)
 
 
-
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "colored"])
 def test_a_box_row_that_pushed_lets_go_on_warp(compiled, scheme):
     """The hand-computed case of ``solver_cases`` on Warp: the box's x row
@@ -247,9 +246,9 @@ def test_a_box_row_that_pushed_lets_go_on_warp(compiled, scheme):
     and in the next sweep the clamp takes the push back exactly (lam_x = 0).  Without the
     ``lam >= 0`` clamp of the vector kernel the box would keep pulling the point to its wall
     (the random scenes never make a clamp bind within 15 sweeps)."""
-    check_a_box_row_that_pushed_lets_go(cl.load(plugins_dir=False, entry_points=False),
-                                        scheme=scheme, backend="warp", device="cpu")
-
+    check_a_box_row_that_pushed_lets_go(
+        cl.load(plugins_dir=False, entry_points=False), scheme=scheme, backend="warp", device="cpu"
+    )
 
 
 @cl.constraint(arity=2)
@@ -270,7 +269,6 @@ def test_loading_a_module_prints_nothing(compiled, capfd):
     assert abs(scene.residual()) < 1e-9
 
 
-
 @pytest.mark.parametrize("scheme", list(SCHEMES))
 def test_the_scalar_clamp_binds_only_for_inequalities_on_warp(compiled, scheme):
     """The scalar kernel's ``lam >= 0`` clamp, where it binds: a tether that pulled a point
@@ -280,8 +278,9 @@ def test_the_scalar_clamp_binds_only_for_inequalities_on_warp(compiled, scheme):
     stdlib = cl.load(plugins_dir=False, entry_points=False)
 
     def scene():
-        s = cl.Scene([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [5.0, 0.0, 0.0], [6.5, 0.0, 0.0]],
-                     inv_mass=[0.0, 1.0, 1.0, 1.0])
+        s = cl.Scene(
+            [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [5.0, 0.0, 0.0], [6.5, 0.0, 0.0]], inv_mass=[0.0, 1.0, 1.0, 1.0]
+        )
         s.add(stdlib["tether"], [[0, 1]], max_length=1.5)
         s.add(stdlib["attachment"], [[1]], target=[[1.0, 0.0, 0.0]])
         s.add(stdlib["distance"], [[2, 3]], rest=1.0)
@@ -309,8 +308,9 @@ def test_hanging_spring_settles_at_m_g_alpha_on_warp(compiled):
     alpha, mass, dt, substeps = 1e-3, 2.0, 1 / 60, 2
     scene = cl.Scene([[0.0, 0.0], [0.0, -1.0]], inv_mass=[0.0, 1.0 / mass])
     scene.add(distance, [[0, 1]], compliance=alpha)
-    solver = cl.Solver(scene, iterations=20, substeps=substeps, gravity=[0.0, -G], damping=2.0,
-                       backend="warp", device="cpu")
+    solver = cl.Solver(
+        scene, iterations=20, substeps=substeps, gravity=[0.0, -G], damping=2.0, backend="warp", device="cpu"
+    )
     for _ in range(600):
         solver.step(dt)
     extension = -scene.positions[1, 1] - 1.0
@@ -330,9 +330,12 @@ def test_untraceable_is_refused_when_the_solver_is_built():
     scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
     scene.add(hypot_link, [[0, 1]], rest=0.5)
     before = scene.positions.copy()
-    with pytest.raises(cl.NotTraceable, match=r"constraint 'hypot_link' cannot be traced.*numpy "
-                                              r"or math call that rejects symbols.*numpy backend "
-                                              r"\(backend='numpy'\) runs this constraint"):
+    with pytest.raises(
+        cl.NotTraceable,
+        match=r"constraint 'hypot_link' cannot be traced.*numpy "
+        r"or math call that rejects symbols.*numpy backend "
+        r"\(backend='numpy'\) runs this constraint",
+    ):
         cl.Solver(scene, backend="warp", device="cpu")
     assert np.array_equal(scene.positions, before)
     cl.Solver(scene).project(3)  # numpy runs it
@@ -341,9 +344,12 @@ def test_untraceable_is_refused_when_the_solver_is_built():
 def test_complex_step_is_a_clear_error():
     scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
     scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]])
-    with pytest.raises(ValueError, match=r"gradient 'complex' is not available on the warp "
-                                         r"backend \(Warp has no complex type; choose from forward, "
-                                         r"central, richardson.*symbolic, or use backend='numpy'\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"gradient 'complex' is not available on the warp "
+        r"backend \(Warp has no complex type; choose from forward, "
+        r"central, richardson.*symbolic, or use backend='numpy'\)",
+    ):
         cl.Solver(scene, gradient="complex", backend="warp", device="cpu")
 
 
@@ -373,14 +379,19 @@ def test_kernels_take_1d_arrays_and_no_runtime_isfinite(compiled, case):
     assert "wp.isfinite(" not in Path(module.__file__).read_text()
 
 
-@pytest.mark.parametrize("configured, ours", [
-    ("-march=native -mllvm=-slp-recursion-max-depth=4 -mllvm=-undef-reg-clearance=4294967295",
-     "-march=native -mllvm=-slp-recursion-max-depth=12 -mllvm=-undef-reg-clearance=4294967295"),
-    ("-march=native", None),  # a user's own flags: inherited as they are
-    ("-march=native -mllvm=-slp-recursion-max-depth=8", None),
-    ("", None),  # the generic CPU target
-    (None, None),
-])
+@pytest.mark.parametrize(
+    "configured, ours",
+    [
+        (
+            "-march=native -mllvm=-slp-recursion-max-depth=4 -mllvm=-undef-reg-clearance=4294967295",
+            "-march=native -mllvm=-slp-recursion-max-depth=12 -mllvm=-undef-reg-clearance=4294967295",
+        ),
+        ("-march=native", None),  # a user's own flags: inherited as they are
+        ("-march=native -mllvm=-slp-recursion-max-depth=8", None),
+        ("", None),  # the generic CPU target
+        (None, None),
+    ],
+)
 def test_generated_modules_lift_only_warps_slp_depth_cap(configured, ours):
     from constraint_lab.solver.warp_backend import cpu_compiler_flags
 
@@ -437,8 +448,16 @@ def test_sweeps_and_steps_allocate_nothing_on_warp(scheme, threads, monkeypatch)
 
     monkeypatch.setenv(THREADS_ENV, threads)
     scene = _grid_scene(12)
-    solver = cl.Solver(scene, backend="warp", device="cpu", scheme=scheme, substeps=2, iterations=3,
-                       gravity=(0.0, 0.0, -9.8), damping=0.1)
+    solver = cl.Solver(
+        scene,
+        backend="warp",
+        device="cpu",
+        scheme=scheme,
+        substeps=2,
+        iterations=3,
+        gravity=(0.0, 0.0, -9.8),
+        damping=0.1,
+    )
     assert solver.backend.parties == int(threads)
     created = []
     original = wp.array.__init__
@@ -462,9 +481,10 @@ def test_sweeps_and_steps_allocate_nothing_on_warp(scheme, threads, monkeypatch)
     for _ in range(1000):  # and long enough for numpy's and ctypes' own bounded caches to fill
         solver.step(1 / 60)
     monkeypatch.setattr(wp.array, "__init__", counting)
-    for call, few_call, many_call in [("project", lambda: solver.project(400), lambda: solver.project(4000)),
-                                      ("step", lambda: [solver.step(1 / 60) for _ in range(100)],
-                                       lambda: [solver.step(1 / 60) for _ in range(1000)])]:
+    for call, few_call, many_call in [
+        ("project", lambda: solver.project(400), lambda: solver.project(4000)),
+        ("step", lambda: [solver.step(1 / 60) for _ in range(100)], lambda: [solver.step(1 / 60) for _ in range(1000)]),
+    ]:
         few, many = measured(few_call), measured(many_call)
         assert few[0] == many[0] == 0, (call, scheme, threads, few, many)
         # 3,600 more sweeps or 900 more steps: under 7 bytes a sweep, 28 a step.  Not 0: what
@@ -522,15 +542,26 @@ def test_simulate_says_building_the_solver_compiles_on_warp(compiled):
     calls = {}
     for backend in ("numpy", "warp"):
         seen = calls[backend] = []
-        cl.simulate("chain", 3, backend=backend, registry=registry,
-                    progress=lambda done, total, label: seen.append((done, total, label)))
+        cl.simulate(
+            "chain",
+            3,
+            backend=backend,
+            registry=registry,
+            progress=lambda done, total, label: seen.append((done, total, label)),
+        )
     assert calls["numpy"] == [(1, 2, "frames"), (2, 2, "frames"), (3, 3, "")]
     building = (0, 2, "building the warp solver (its kernels compile the first time on a machine)")
     assert calls["warp"] == [building, *calls["numpy"]]
     seen = []
     with pytest.raises(cl.SceneError, match="complex"):
-        cl.simulate("chain", 3, backend="warp", gradient="complex", registry=registry,
-                    progress=lambda done, total, label: seen.append((done, total, label)))
+        cl.simulate(
+            "chain",
+            3,
+            backend="warp",
+            gradient="complex",
+            registry=registry,
+            progress=lambda done, total, label: seen.append((done, total, label)),
+        )
     assert seen == [building, (1, 1, "")]
 
 
@@ -543,8 +574,9 @@ def test_harness_coupled_rates_on_warp(compiled):
     on_numpy = convergence.coupled_rates(c, s, ["central", "complex"], 5)
     on_warp = convergence.coupled_rates(c, s, ["central", "complex"], 5, backend="warp", device="cpu")
     assert set(on_warp) == {"central"}
-    np.testing.assert_allclose(on_warp["central"]["coupled_history"], on_numpy["central"]["coupled_history"],
-                               rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(
+        on_warp["central"]["coupled_history"], on_numpy["central"]["coupled_history"], rtol=1e-6, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("method", WARP_METHODS)
@@ -576,8 +608,11 @@ def test_missing_warp_is_a_clear_error(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "warp", None)  # `import warp` now raises ImportError
     scene = cl.Scene([[0.0, 0.0], [1.0, 0.0]])
-    with pytest.raises(ValueError, match=r"solver backend 'warp' needs NVIDIA Warp, which is not "
-                                         r"importable .*pip install 'constraint-lab\[warp\]'"):
+    with pytest.raises(
+        ValueError,
+        match=r"solver backend 'warp' needs NVIDIA Warp, which is not "
+        r"importable .*pip install 'constraint-lab\[warp\]'",
+    ):
         cl.Solver(scene, backend="warp")
 
 
@@ -590,9 +625,9 @@ def test_every_real_method_of_the_table_runs_on_warp():
     assert set(WARP_METHODS) == set(METHODS) - {"complex"}
 
 
-
-def _in_kernel(module, call: str, X: np.ndarray, prm: np.ndarray, rel: float = 0.0,
-               gradient: bool = False) -> np.ndarray:
+def _in_kernel(
+    module, call: str, X: np.ndarray, prm: np.ndarray, rel: float = 0.0, gradient: bool = False
+) -> np.ndarray:
     """``out[i] = m.<call>`` per configuration: a ``@wp.func`` of a generated module ``m``
     called from a kernel of the test's own, ``x``/``p`` one configuration and its params (one
     row per instance, in declared order, as ``_Batch`` packs them), ``rel`` a scalar."""
@@ -600,21 +635,35 @@ def _in_kernel(module, call: str, X: np.ndarray, prm: np.ndarray, rel: float = 0
 
     n = X.shape[0]
     out_type = "m.cl_grad" if gradient else "wp.float64"
-    helper = load_source("\n".join([
-        "import warp as wp",
-        f"import {module.__name__} as m",
-        "",
-        "",
-        "@wp.kernel",
-        "def probe(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
-        f"          out: wp.array(dtype={out_type})):",
-        "    i = wp.tid()",
-        f"    out[i] = m.{call}",
-        ""]), "test_probe")
+    helper = load_source(
+        "\n".join(
+            [
+                "import warp as wp",
+                f"import {module.__name__} as m",
+                "",
+                "",
+                "@wp.kernel",
+                "def probe(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
+                f"          out: wp.array(dtype={out_type})):",
+                "    i = wp.tid()",
+                f"    out[i] = m.{call}",
+                "",
+            ]
+        ),
+        "test_probe",
+    )
     out = wp.zeros(n, dtype=module.cl_grad if gradient else wp.float64, device="cpu")
-    wp.launch(helper.probe, dim=n, device="cpu",
-              inputs=[wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
-                      wp.array(prm, dtype=module.cl_p, device="cpu"), rel, out])
+    wp.launch(
+        helper.probe,
+        dim=n,
+        device="cpu",
+        inputs=[
+            wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
+            wp.array(prm, dtype=module.cl_p, device="cpu"),
+            rel,
+            out,
+        ],
+    )
     return out.numpy().reshape(n, -1)
 
 
@@ -641,15 +690,87 @@ def test_the_kernel_takes_numpys_length_scale_to_the_bit(name, d):
 
 
 ROUNDING_DECIDES = [  # a, b (3D), rest: found by replaying numpy's choice with each input changed
-    (-473.43372742950845, -566.0997604013531, -726.6343579649696, -348.376545839657, -89.51183615298653, 158.68794348972094, -6296.389535200857),
-    (-470.8187413206689, -561.5450640469322, -711.5851108044301, -357.2200350022471, -95.3471941301559, 163.0793923666999, 8883.251945363614),
-    (-470.426903206159, -559.9575155655739, -713.453222674677, -356.81932060046, -92.60188651479936, 164.7106802206315, -5174.7576276210575),
-    (143.12400204899666, -18.196382601597502, 168.58848739186692, 83.69280904123424, -91.255120547942, 28.62965683177667, 168.69534714018383),
-    (2.2442735690358866, 1.329841399025648, -3.701467248429468, 2.2058866300026456, 1.3632013774371092, 1.5567935404320226, 5.25635312004875),
-    (-28849.202631683238, -8833.495506961577, 1099.4301688194998, -12165.468718706612, -43275.43732764858, -21791.966165224665, 480531.5480908112),
-    (11004085.629324056, -13065810.059631648, -21465486.934051704, 11315153.569286602, -11063318.647031121, 16751331.146770494, -94012523.71269181),
-    (11004085.718456795, -13065809.782632409, -21465486.872914832, 11315153.356424088, -11063318.724055154, 16751331.079849316, 175942931.00771654),
-    (-1.4939903216713717, 12.438512719934753, -2.213827784805545, -6.13674271904029, 9.935398164979212, -0.3491026596923825, 5.95579167644888),
+    (
+        -473.43372742950845,
+        -566.0997604013531,
+        -726.6343579649696,
+        -348.376545839657,
+        -89.51183615298653,
+        158.68794348972094,
+        -6296.389535200857,
+    ),
+    (
+        -470.8187413206689,
+        -561.5450640469322,
+        -711.5851108044301,
+        -357.2200350022471,
+        -95.3471941301559,
+        163.0793923666999,
+        8883.251945363614,
+    ),
+    (
+        -470.426903206159,
+        -559.9575155655739,
+        -713.453222674677,
+        -356.81932060046,
+        -92.60188651479936,
+        164.7106802206315,
+        -5174.7576276210575,
+    ),
+    (
+        143.12400204899666,
+        -18.196382601597502,
+        168.58848739186692,
+        83.69280904123424,
+        -91.255120547942,
+        28.62965683177667,
+        168.69534714018383,
+    ),
+    (
+        2.2442735690358866,
+        1.329841399025648,
+        -3.701467248429468,
+        2.2058866300026456,
+        1.3632013774371092,
+        1.5567935404320226,
+        5.25635312004875,
+    ),
+    (
+        -28849.202631683238,
+        -8833.495506961577,
+        1099.4301688194998,
+        -12165.468718706612,
+        -43275.43732764858,
+        -21791.966165224665,
+        480531.5480908112,
+    ),
+    (
+        11004085.629324056,
+        -13065810.059631648,
+        -21465486.934051704,
+        11315153.569286602,
+        -11063318.647031121,
+        16751331.146770494,
+        -94012523.71269181,
+    ),
+    (
+        11004085.718456795,
+        -13065809.782632409,
+        -21465486.872914832,
+        11315153.356424088,
+        -11063318.724055154,
+        16751331.079849316,
+        175942931.00771654,
+    ),
+    (
+        -1.4939903216713717,
+        12.438512719934753,
+        -2.213827784805545,
+        -6.13674271904029,
+        9.935398164979212,
+        -0.3491026596923825,
+        5.95579167644888,
+    ),
 ]
 NEAR_OVERFLOW = (0.0, 0.0, 0.0, 0.95 * 1.27e154, 0.3 * 1.27e154, 0.05 * 1.27e154, 0.9 * 1.27e154)
 """|b - a|^2 overflows one largest step away (+-h) but not at h/2 .. h/16: every value's scale
@@ -673,8 +794,14 @@ def test_extrapolated_picks_numpys_entry_where_the_rounding_term_decides(compile
     X, rest = rows[:, :6].reshape(-1, 2, 3), rows[:, 6:]
     with np.errstate(over="ignore", invalid="ignore"):
         _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
-    got = _in_kernel(constraint_module(c, 3), "fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)", X,
-                     rest, METHODS["extrapolated"].default_step, gradient=True)
+    got = _in_kernel(
+        constraint_module(c, 3),
+        "fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
+        X,
+        rest,
+        METHODS["extrapolated"].default_step,
+        gradient=True,
+    )
     assert np.all(np.isfinite(expected))
     assert np.array_equal(got, expected.reshape(len(rows), -1))
 
@@ -701,7 +828,13 @@ def test_fd_gradients_in_the_kernel_are_numpys_to_the_bit(compiled, method, d):
     at_rest = np.linalg.norm(s.X[:, 0] - s.X[:, 1], axis=-1)[:, None]
     for offset, rest in [(0.0, prm), (1e4, prm), (1e6, prm), (0.0, at_rest)]:
         X = s.X + offset
-        got = _in_kernel(module, f"fd_{method}(x[i], p[i], m.cl_value(x[i], p[i]), rel)", X, rest,
-                         METHODS[method].default_step, gradient=True)
+        got = _in_kernel(
+            module,
+            f"fd_{method}(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
+            X,
+            rest,
+            METHODS[method].default_step,
+            gradient=True,
+        )
         _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method=method, with_value=False)
         assert np.array_equal(got, expected.reshape(n, -1)), offset

@@ -75,9 +75,12 @@ def test_a_folder_it_cannot_write_is_one_sentence(monkeypatch, tmp_path):
     blocker.write_text("")
     folder = blocker / "warp"  # under a regular file: mkdir fails, even as root
     monkeypatch.setenv("CONSTRAINT_LAB_WARP_CACHE", str(folder))
-    with pytest.raises(SceneError, match=rf"^the warp backend cannot write its generated kernels to "
-                                         rf"{folder} \(.*\); set CONSTRAINT_LAB_WARP_CACHE to a "
-                                         rf"writable folder$"):
+    with pytest.raises(
+        SceneError,
+        match=rf"^the warp backend cannot write its generated kernels to "
+        rf"{folder} \(.*\); set CONSTRAINT_LAB_WARP_CACHE to a "
+        rf"writable folder$",
+    ):
         load_source(_unique_source(tmp_path), "blocked")
 
 
@@ -94,8 +97,10 @@ def test_the_backend_takes_its_settings_by_keyword_only():
 
     from constraint_lab.solver.warp_backend import WarpBackend
 
-    for func, positional in [(WarpBackend.__init__, ["self", "plan"]),
-                             (WarpBackend.step, ["self", "x", "v", "inv_mass"])]:
+    for func, positional in [
+        (WarpBackend.__init__, ["self", "plan"]),
+        (WarpBackend.step, ["self", "x", "v", "inv_mass"]),
+    ]:
         params = inspect.signature(func).parameters.values()
         assert [p.name for p in params if p.kind is p.POSITIONAL_OR_KEYWORD] == positional
         assert all(p.kind is p.KEYWORD_ONLY for p in params if p.name not in positional), func
@@ -115,17 +120,31 @@ def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(n
     def combine(f0, fv, taken, h):
         return f0, quotients.quotient(f0, fv[0], -taken[0])
 
-    METHODS.register(Method(name, f"{name} differences", color="#8c564b", marker="v", base=True,
-                            offsets=(-1.0,), weights=(-1.0,), base_weight=1.0,
-                            default_step=EPS ** 0.5, order=1, error_limit=1e-5, combine=combine))
+    METHODS.register(
+        Method(
+            name,
+            f"{name} differences",
+            color="#8c564b",
+            marker="v",
+            base=True,
+            offsets=(-1.0,),
+            weights=(-1.0,),
+            base_weight=1.0,
+            default_step=EPS**0.5,
+            order=1,
+            error_limit=1e-5,
+            combine=combine,
+        )
+    )
     try:
         scene = cl.Scene(np.array([[0.0, 0.0], [1.5, 0.0]]))
         scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]], rest=1.0)
         available = ", ".join(WarpBackend.GRADIENTS)
         with pytest.raises(ValueError) as info:
             cl.Solver(scene, gradient=name, backend="warp", device="cpu")
-        assert str(info.value) == (f"gradient {name!r} is not available on the warp backend "
-                                   f"(choose from {available}, or use backend='numpy')")
+        assert str(info.value) == (
+            f"gradient {name!r} is not available on the warp backend (choose from {available}, or use backend='numpy')"
+        )
         cl.Solver(scene, gradient=name).project(3)  # numpy runs it
     finally:
         METHODS.unregister(name)
@@ -133,8 +152,10 @@ def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(n
 
 # ----------------------------------------------------------------- Warp's native stderr
 
-_CHECK_DEVICE = ("import sys; from constraint_lab.solver.warp_backend import WarpBackend; "
-                 "print(WarpBackend.check_device(sys.argv[1] if len(sys.argv) > 1 else None))")
+_CHECK_DEVICE = (
+    "import sys; from constraint_lab.solver.warp_backend import WarpBackend; "
+    "print(WarpBackend.check_device(sys.argv[1] if len(sys.argv) > 1 else None))"
+)
 
 
 def _fresh_process(*argv: str) -> subprocess.CompletedProcess:
@@ -153,8 +174,7 @@ def test_picking_the_default_device_writes_nothing_to_stderr():
 def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
     wp = warp_backend.warp_module()
     with warp_backend._native_stderr(wp) as held:
-        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver.\n"
-                    b"a line of someone else's\n")
+        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver.\na line of someone else's\n")
     err = capfd.readouterr().err
     assert held.no_cuda == (wp.get_cuda_device_count() == 0)
     assert "a line of someone else's\n" in err
@@ -164,17 +184,38 @@ def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
 def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
     if warp_backend.warp_module().get_cuda_device_count():
         pytest.skip("this machine has a CUDA device")
-    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain",
-                          "--frames", "1", "--backend", "warp", "--device", "cuda", "--out", str(tmp_path / "x.npz")],
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "constraint_lab",
+            "--no-entry-points",
+            "simulate",
+            "chain",
+            "--frames",
+            "1",
+            "--backend",
+            "warp",
+            "--device",
+            "cuda",
+            "--out",
+            str(tmp_path / "x.npz"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 2
     assert run.stderr.splitlines() == [
         "constraint-lab: error: scene 'chain': bad solver settings: solver device 'cuda' is not a Warp "
-        "device here (available: cpu; Warp found no CUDA device or driver on this machine)"]
+        "device here (available: cpu; Warp found no CUDA device or driver on this machine)"
+    ]
     assert not (tmp_path / "x.npz").exists()
 
 
-@pytest.mark.parametrize("command", [["simulate", "chain", "--frames", "1"], ["report", "distance", "--dim", "3", "-q"]])
+@pytest.mark.parametrize(
+    "command", [["simulate", "chain", "--frames", "1"], ["report", "distance", "--dim", "3", "-q"]]
+)
 def test_a_kernel_cache_warp_cannot_make_is_one_line_from_the_cli(tmp_path, command):
     """``WARP_CACHE_PATH`` (or a read-only home) where no folder can be made: Warp's own
     initialisation raises; the user gets one sentence naming the folder and the variable, the
@@ -182,17 +223,30 @@ def test_a_kernel_cache_warp_cannot_make_is_one_line_from_the_cli(tmp_path, comm
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     out = tmp_path / "x.npz"
-    run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", *command, "--backend", "warp",
-                          *(["--out", str(out)] if command[0] == "simulate" else [])],
-                         capture_output=True, text=True, timeout=120,
-                         env=dict(os.environ, WARP_CACHE_PATH=str(blocker / "warp")))
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "constraint_lab",
+            "--no-entry-points",
+            *command,
+            "--backend",
+            "warp",
+            *(["--out", str(out)] if command[0] == "simulate" else []),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, WARP_CACHE_PATH=str(blocker / "warp")),
+    )
     assert run.returncode == 2, run.stderr
     lines = run.stderr.splitlines()
     assert len(lines) == 1, run.stderr
     assert lines[0].startswith("constraint-lab: error: ")
-    assert (f"the warp backend cannot start Warp: Warp's kernel cache {blocker / 'warp'}{os.sep}"
-            in lines[0]), lines[0]
-    assert lines[0].endswith(" cannot be made (Not a directory); set WARP_CACHE_PATH to a writable folder and run again")
+    assert f"the warp backend cannot start Warp: Warp's kernel cache {blocker / 'warp'}{os.sep}" in lines[0], lines[0]
+    assert lines[0].endswith(
+        " cannot be made (Not a directory); set WARP_CACHE_PATH to a writable folder and run again"
+    )
     assert not out.exists()
 
 
@@ -220,27 +274,35 @@ def test_a_kernel_cache_warp_cannot_write_is_one_sentence_when_the_solver_is_bui
     solver's first launches fail, and the user gets one sentence naming the folder."""
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    run = subprocess.run([sys.executable, "-c", _CACHE_UNDER_A_FILE, str(blocker / "warp")],
-                         capture_output=True, text=True, timeout=300,
-                         env=dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "good"),
-                                  CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl")))
+    run = subprocess.run(
+        [sys.executable, "-c", _CACHE_UNDER_A_FILE, str(blocker / "warp")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "good"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl")),
+    )
     assert run.returncode == 0, run.stderr
-    assert run.stdout.strip() == (f"the warp backend cannot compile its kernels: Warp's kernel cache "
-                                  f"{blocker / 'warp'} cannot be written (Not a directory); set "
-                                  "WARP_CACHE_PATH to a writable folder and run again")
+    assert run.stdout.strip() == (
+        f"the warp backend cannot compile its kernels: Warp's kernel cache "
+        f"{blocker / 'warp'} cannot be written (Not a directory); set "
+        "WARP_CACHE_PATH to a writable folder and run again"
+    )
 
 
 def test_a_file_outside_the_cache_that_cannot_be_written_is_named(monkeypatch):
     """Warp's precompiled headers live in a temporary folder: no space there is not the
     kernel cache's fault, and the sentence names the file instead."""
+
     def full(self):
         raise OSError(28, "No space left on device", "/tmp/wp_pch_x/builtin.h.pch")
 
     monkeypatch.setattr(warp_backend.WarpBackend, "_record", full)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
-    assert str(err.value) == ("the warp backend cannot compile its kernels: /tmp/wp_pch_x/builtin.h.pch cannot be "
-                              "written (No space left on device)")
+    assert str(err.value) == (
+        "the warp backend cannot compile its kernels: /tmp/wp_pch_x/builtin.h.pch cannot be "
+        "written (No space left on device)"
+    )
 
 
 def _two_points() -> cl.Scene:
@@ -257,10 +319,28 @@ def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
     env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
 
     def simulate(name: str) -> tuple[np.ndarray, str]:
-        run = subprocess.run([sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain",
-                              "--frames", "2", "--backend", "warp", "--device", "cpu",
-                              "--out", str(tmp_path / f"{name}.npz")], capture_output=True, text=True,
-                             timeout=300, env=env)
+        run = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "constraint_lab",
+                "--no-entry-points",
+                "simulate",
+                "chain",
+                "--frames",
+                "2",
+                "--backend",
+                "warp",
+                "--device",
+                "cpu",
+                "--out",
+                str(tmp_path / f"{name}.npz"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
         assert run.returncode == 0, run.stderr
         with np.load(tmp_path / f"{name}.npz") as out:
             return out["positions"], run.stderr
@@ -286,16 +366,19 @@ def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_p
     def damaged(self):
         calls.append(folder.is_dir())
         folder.mkdir(exist_ok=True)  # as if compiled again, and again unloadable
-        raise Exception("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, "
-                        "module_hash=abcdef0)")
+        raise Exception(
+            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)"
+        )
 
     folder.mkdir()
     monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
     assert calls == [True, False]  # removed once, then compiled again: still damaged
-    assert str(err.value).startswith(f"the warp backend cannot load its compiled kernels: {folder.resolve()} in "
-                                     "Warp's kernel cache is damaged and compiling it again did not mend it (")
+    assert str(err.value).startswith(
+        f"the warp backend cannot load its compiled kernels: {folder.resolve()} in "
+        "Warp's kernel cache is damaged and compiling it again did not mend it ("
+    )
     assert str(err.value).endswith("delete that folder or set WARP_CACHE_PATH to another one")
 
 
@@ -306,8 +389,9 @@ def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
     folder.mkdir()
 
     def damaged(self):
-        raise Exception("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, "
-                        "module_hash=abcdef0)")
+        raise Exception(
+            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)"
+        )
 
     def read_only(path, onerror):
         onerror(os.rmdir, str(path), (OSError, OSError(30, "Read-only file system"), None))
@@ -316,25 +400,43 @@ def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(warp_backend.shutil, "rmtree", read_only)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
-    assert str(err.value) == (f"the warp backend cannot load its compiled kernels: {folder.resolve()} in Warp's "
-                              f"kernel cache is damaged and cannot be removed ({folder.resolve()}: [Errno 30] "
-                              "Read-only file system); delete that folder or set WARP_CACHE_PATH to a writable one")
+    assert str(err.value) == (
+        f"the warp backend cannot load its compiled kernels: {folder.resolve()} in Warp's "
+        f"kernel cache is damaged and cannot be removed ({folder.resolve()}: [Errno 30] "
+        "Read-only file system); delete that folder or set WARP_CACHE_PATH to a writable one"
+    )
 
 
-@pytest.mark.parametrize("message, folder, found", [
-    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
-     "wp_cl_warp_x_2d_0123_abcdef0", True),
-    # another process's build folder beside it is not the module's folder
-    ("Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
-     "wp_cl_warp_x_2d_0123_abcdef0_p4242_t139", False),
-    ("Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)",
-     "wp_cl_warp_x_2d_0123_abcdef0", False),
-    ("Module metadata file /c/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache",  # Warp recompiles
-     "wp_cl_warp_x_2d_0123_abcdef0", False),
-    ("some other failure", "wp_cl_warp_x_2d_0123_abcdef0", False),
-])
-def test_only_a_module_folder_of_warps_cache_is_taken_for_a_damaged_entry(tmp_path, monkeypatch, message, folder,
-                                                                         found):
+@pytest.mark.parametrize(
+    "message, folder, found",
+    [
+        (
+            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
+            "wp_cl_warp_x_2d_0123_abcdef0",
+            True,
+        ),
+        # another process's build folder beside it is not the module's folder
+        (
+            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
+            "wp_cl_warp_x_2d_0123_abcdef0_p4242_t139",
+            False,
+        ),
+        (
+            "Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)",
+            "wp_cl_warp_x_2d_0123_abcdef0",
+            False,
+        ),
+        (
+            "Module metadata file /c/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache",  # Warp recompiles
+            "wp_cl_warp_x_2d_0123_abcdef0",
+            False,
+        ),
+        ("some other failure", "wp_cl_warp_x_2d_0123_abcdef0", False),
+    ],
+)
+def test_only_a_module_folder_of_warps_cache_is_taken_for_a_damaged_entry(
+    tmp_path, monkeypatch, message, folder, found
+):
     wp = warp_backend.warp_module()
     (tmp_path / folder).mkdir()
     monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))

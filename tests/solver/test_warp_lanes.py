@@ -22,9 +22,10 @@ from constraint_lab.solver import SCHEMES
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")
+from test_warp_backend import CASES, WARP_METHODS, build_scene  # noqa: E402
+
 from constraint_lab.solver import warp_backend, warp_lanes  # noqa: E402  (needs warp)
 from constraint_lab.solver.cpu_team import THREADS_ENV  # noqa: E402
-from test_warp_backend import CASES, WARP_METHODS, build_scene  # noqa: E402
 
 LANE_CASES = [(c, d) for c, d in CASES if c.rows_for(d) == 1]
 BLOCK_CASES = [(c, d) for c, d in CASES if c.rows_for(d) > 1]
@@ -47,8 +48,13 @@ def run(scene_of, monkeypatch, lanes: bool, threads: int, **settings):
     lambdas = [lam.copy() for lam in solver.backend.lambdas()]
     after_project = scene.positions.copy()
     solver.step(1e-2)
-    return {"history": np.array(history), "lambdas": lambdas, "project": after_project,
-            "step": scene.positions.copy(), "velocities": scene.velocities.copy()}
+    return {
+        "history": np.array(history),
+        "lambdas": lambdas,
+        "project": after_project,
+        "step": scene.positions.copy(),
+        "velocities": scene.velocities.copy(),
+    }
 
 
 def assert_same_bits(a: dict, b: dict) -> None:
@@ -109,11 +115,11 @@ def _edge_scene():
     rng = np.random.default_rng(11)
     n = 3 * warp_lanes.LANES + 5
     x = rng.normal(size=(4 * n, 3))
-    x[1:2 * n:7] = x[0:2 * n:7][: len(x[1:2 * n:7])]  # coincident pairs
+    x[1 : 2 * n : 7] = x[0 : 2 * n : 7][: len(x[1 : 2 * n : 7])]  # coincident pairs
     x[20, 0] = 1e300
     inv_mass = rng.uniform(0.5, 2.0, 4 * n)
     inv_mass[[4, 5]] = 0.0  # a pinned instance
-    inv_mass[2 * n:3 * n] = 1e200  # faint's light points
+    inv_mass[2 * n : 3 * n] = 1e200  # faint's light points
     scene = cl.Scene(x, inv_mass=inv_mass)
     pairs = np.arange(2 * n).reshape(n, 2)
     rest = rng.uniform(0.5, 1.5, n)
@@ -137,11 +143,27 @@ def every_function(a, b, k):
     d = a - b
     r = ops.norm(d)
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    return (ops.sin(r) + ops.cos(y) * ops.exp(-r) + ops.asin(0.5 * ops.tanh(x)) + ops.acos(0.5 * ops.tanh(y))
-            + ops.atan(z) + ops.atan2(y, x) + ops.sinh(0.1 * r) + ops.cosh(0.1 * z) + ops.tan(0.1 * r)
-            + ops.log(1.0 + r * r) + ops.sqrt(1.0 + r) + ops.abs(x) + ops.minimum(y, z) + ops.maximum(x, 0.1)
-            + ops.where(x > 0.0, r, -r) + ops.where((y > 0.0) & (z < 0.5), y, 0.5 * z) + (1.0 + r * r) ** 1.5
-            + (2.0 + x * y) ** (1.0 / 3.0) - k)
+    return (
+        ops.sin(r)
+        + ops.cos(y) * ops.exp(-r)
+        + ops.asin(0.5 * ops.tanh(x))
+        + ops.acos(0.5 * ops.tanh(y))
+        + ops.atan(z)
+        + ops.atan2(y, x)
+        + ops.sinh(0.1 * r)
+        + ops.cosh(0.1 * z)
+        + ops.tan(0.1 * r)
+        + ops.log(1.0 + r * r)
+        + ops.sqrt(1.0 + r)
+        + ops.abs(x)
+        + ops.minimum(y, z)
+        + ops.maximum(x, 0.1)
+        + ops.where(x > 0.0, r, -r)
+        + ops.where((y > 0.0) & (z < 0.5), y, 0.5 * z)
+        + (1.0 + r * r) ** 1.5
+        + (2.0 + x * y) ** (1.0 / 3.0)
+        - k
+    )
 
 
 def _every_function_scene():

@@ -5,23 +5,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from solver_cases import angle, area, distance, half_space, offset, tether
 
 import constraint_lab as cl
-from constraint_lab.gradients import METHODS
 from constraint_lab import ops
-from solver_cases import angle, area, distance, half_space, offset, tether
+from constraint_lab.gradients import METHODS
 
 SCHEMES = tuple(cl.solver.SCHEMES)  # every registered scheme, a new one included
 G = 9.81
 
 
-def hang(constraint=distance, scheme="colored", alpha=1e-3, mass=2.0, dt=1 / 60, substeps=2,
-         seconds=3.0, gradient="central"):
+def hang(
+    constraint=distance, scheme="colored", alpha=1e-3, mass=2.0, dt=1 / 60, substeps=2, seconds=3.0, gradient="central"
+):
     """A particle of mass ``mass`` hanging 1 below a pinned anchor on a compliant link."""
     scene = cl.Scene([[0.0, 0.0], [0.0, -1.0]], inv_mass=[0.0, 1.0 / mass])
     scene.add(constraint, [[0, 1]], compliance=alpha)
-    solver = cl.Solver(scene, gradient=gradient, scheme=scheme, iterations=2, substeps=substeps,
-                       gravity=[0.0, -G], damping=8.0)
+    solver = cl.Solver(
+        scene, gradient=gradient, scheme=scheme, iterations=2, substeps=substeps, gravity=[0.0, -G], damping=8.0
+    )
     for _ in range(round(seconds / dt)):
         solver.step(dt)
     return scene, solver, dt / substeps
@@ -40,8 +42,10 @@ def test_hanging_spring_settles_at_m_g_alpha(scheme):
 
 
 def test_spring_extension_does_not_depend_on_the_time_step():
-    ext = [-hang(alpha=5e-3, dt=dt, substeps=s)[0].positions[1, 1] - 1.0
-           for dt, s in ((1 / 30, 1), (1 / 60, 4), (1 / 120, 1))]
+    ext = [
+        -hang(alpha=5e-3, dt=dt, substeps=s)[0].positions[1, 1] - 1.0
+        for dt, s in ((1 / 30, 1), (1 / 60, 4), (1 / 120, 1))
+    ]
     np.testing.assert_allclose(ext, 2.0 * G * 5e-3, rtol=1e-3)
 
 
@@ -104,8 +108,8 @@ def test_internal_constraints_conserve_linear_momentum(scheme):
 def test_violated_inequalities_end_satisfied_satisfied_ones_stay_put():
     x = np.array([[0.0, 0.0], [3.0, 0.0], [10.0, 0.0], [11.0, 0.5], [5.0, -0.3], [6.0, 2.0]])
     scene = cl.Scene(x)
-    slack = scene.add(tether, [[2, 3]], max_length=2.0)      # |2-3| = 1.1: satisfied
-    taut = scene.add(tether, [[0, 1]], max_length=2.0)       # 3 > 2: violated
+    slack = scene.add(tether, [[2, 3]], max_length=2.0)  # |2-3| = 1.1: satisfied
+    taut = scene.add(tether, [[0, 1]], max_length=2.0)  # 3 > 2: violated
     floor = scene.add(half_space, [[4], [5]], normal=[0.0, 1.0])  # 4 below y = 0, 5 above
     solver = cl.Solver(scene, iterations=3)
     solver.project()
@@ -174,7 +178,7 @@ def test_coincident_points_are_skipped_never_nan(gradient):
     x = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [3.0, 0.0], [3.5, 0.0]])
     scene = cl.Scene(x)
     scene.add(distance, [[0, 1], [2, 3], [4, 5]], rest=1.0)  # two coincident pairs
-    scene.add(angle, [[0, 1, 2]], rest=0.5)                   # undefined angle: C is NaN
+    scene.add(angle, [[0, 1, 2]], rest=0.5)  # undefined angle: C is NaN
     solver = cl.Solver(scene, gradient=gradient)
     solver.project(iterations=3)
     solver.step(0.01)

@@ -14,16 +14,13 @@ from pathlib import Path
 
 import pytest
 
-
 REPO = Path(__file__).resolve().parents[2]
-
 
 
 def _plugin_registered() -> bool:
     """Is the pytest11 entry point installed (pip install -e .)?  Else the subprocess loads
     the plugin with -p, as an installed copy would load it by itself."""
-    return any(ep.value == "constraint_lab.pytest_plugin"
-               for ep in importlib.metadata.entry_points(group="pytest11"))
+    return any(ep.value == "constraint_lab.pytest_plugin" for ep in importlib.metadata.entry_points(group="pytest11"))
 
 
 @dataclass
@@ -60,8 +57,14 @@ class Project:
         env.pop("GITHUB_STEP_SUMMARY", None)
         env.pop("PYTEST_ADDOPTS", None)
         extra = [] if _plugin_registered() else ["-p", "constraint_lab.pytest_plugin"]
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *extra, *args],
-                              cwd=self.root / cwd, env=env, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(
+            [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *extra, *args],
+            cwd=self.root / cwd,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
         return Result(proc.returncode, proc.stdout, proc.stderr)
 
 

@@ -6,10 +6,9 @@ import io
 import json
 
 import pytest
-
 from trap_sources import SPRING
 
-SLOW = '''
+SLOW = """
 import time
 import constraint_lab as cl
 from constraint_lab import ops
@@ -24,13 +23,14 @@ def slow(a, b, rest):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [slow]
-'''
+"""
 
 
 def _without_timings(obj):
     if isinstance(obj, dict):
-        return {k: _without_timings(v) for k, v in obj.items()
-                if not k.startswith("seconds") and k != "history_seconds"}
+        return {
+            k: _without_timings(v) for k, v in obj.items() if not k.startswith("seconds") and k != "history_seconds"
+        }
     if isinstance(obj, list):
         return [_without_timings(v) for v in obj]
     return obj
@@ -41,8 +41,7 @@ def test_a_slow_error_function_fails_its_entry_at_the_timeout(project):
     project.write("plugins/slow.py", SLOW)
     r = project.cli("report", "slow", "spring", "--dim", "2", "--samples", "4", "--timeout", "4")
     assert r.code == 1
-    assert ("constraint 'slow' (2D): measuring took longer than the --timeout of 4 s and was stopped"
-            in r.out)
+    assert "constraint 'slow' (2D): measuring took longer than the --timeout of 4 s and was stopped" in r.out
     assert "spring      2" in r.out or "spring  " in r.out  # the next entry was still measured
     # stderr is not a terminal here: one line per finished entry
     assert "constraint-lab: [1/2] slow 2D FAILED in" in r.err

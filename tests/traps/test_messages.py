@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from trap_sources import SPRING
 
 import constraint_lab as cl
 from constraint_lab import ops
-from trap_sources import SPRING
 
 BENDING = '''
 import numpy as np
@@ -29,7 +29,7 @@ def constraint_lab_constraints():
     return [bending]
 '''
 
-BRANCHY = '''
+BRANCHY = """
 import constraint_lab as cl
 from constraint_lab import ops
 
@@ -45,7 +45,7 @@ def inside(p, center, radius):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [inside]
-'''
+"""
 
 
 def test_batch_indexing_idioms_trace_exactly(project):
@@ -109,8 +109,10 @@ def test_a_python_if_says_use_ops_where_in_report_and_pytest(project, stdlib_ids
 def test_wrong_arity_is_caught_at_decoration_naming_arity_and_argument(project):
     project.write("plugins/spring.py", SPRING.replace("arity=2", "arity=3"))
     r = project.cli("plugins")
-    assert ("constraint 'spring': arity=3 makes 'rest' a point (an array shaped (..., d)), but the "
-            "function uses it as a param (it works with arity=2); write @cl.constraint(arity=2)") in r.out
+    assert (
+        "constraint 'spring': arity=3 makes 'rest' a point (an array shaped (..., d)), but the "
+        "function uses it as a param (it works with arity=2); write @cl.constraint(arity=2)"
+    ) in r.out
     project.write("plugins/spring.py", SPRING.replace("arity=2", "arity=1"))
     r = project.cli("report", "spring", "--strict-plugins")
     assert r.code == 3
@@ -121,16 +123,17 @@ def test_bare_decorator_shows_the_call_form(project):
     project.write("plugins/spring.py", SPRING.replace("@cl.constraint(arity=2)", "@cl.constraint"))
     r = project.cli("list", "--strict-plugins")
     assert r.code == 3
-    assert ("@cl.constraint needs its arity: write @cl.constraint(arity=2) (its 2 point(s): a, b) "
-            "above def spring(a, b, rest)") in r.err
+    assert (
+        "@cl.constraint needs its arity: write @cl.constraint(arity=2) (its 2 point(s): a, b) "
+        "above def spring(a, b, rest)"
+    ) in r.err
 
 
 def test_forgotten_hook_is_warned_and_named_when_nothing_matches(project):
     project.write("plugins/corner.py", SPRING.split("@cl.hookimpl")[0].replace("spring", "corner"))
     r = project.cli("report", "corner")
     assert r.code == 5
-    assert ("plugin plugins/corner.py defines constraint(s) corner but has no constraint_lab_constraints "
-            "hook") in r.err
+    assert ("plugin plugins/corner.py defines constraint(s) corner but has no constraint_lab_constraints hook") in r.err
     assert "no constraint matches 'corner'" in r.err
     assert "plugins/corner.py defines corner but has no constraint_lab_constraints hook" in r.err
     r = project.cli("plugins")
@@ -148,8 +151,10 @@ def test_from_a_subfolder_the_projects_plugins_are_found_and_named(project):
     (project.root / "plugins" / "corner.py").unlink()
     r = project.cli("report", "corner", cwd="tests")
     assert r.code == 5
-    assert (f"no plugins folder found: searched {project.root / 'tests'} and the folders above it up "
-            f"to {project.root} for plugins/*.py (give --plugins-dir DIR)") in r.err
+    assert (
+        f"no plugins folder found: searched {project.root / 'tests'} and the folders above it up "
+        f"to {project.root} for plugins/*.py (give --plugins-dir DIR)"
+    ) in r.err
 
 
 def test_list_shows_each_constraints_plugin(project):
@@ -163,8 +168,10 @@ def test_list_shows_each_constraints_plugin(project):
 
 
 def test_codegen_header_tells_a_point_named_p_from_the_params_array(project):
-    project.write("plugins/pin.py", SPRING.replace("spring", "pin").replace("(a, b, rest)", "(p, q, rest)")
-                  .replace("a - b", "p - q"))
+    project.write(
+        "plugins/pin.py",
+        SPRING.replace("spring", "pin").replace("(a, b, rest)", "(p, q, rest)").replace("a - b", "p - q"),
+    )
     r = project.cli("codegen", "pin", "--dim", "2")
     assert r.code == 0, r.err
     assert "point p = x[0..1], point q = x[2..3]" in r.out

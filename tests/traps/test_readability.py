@@ -39,8 +39,7 @@ def test_clean_standard_library_run_has_no_singularity_warnings(project):
 def test_a_problem_near_a_singular_pose_is_still_a_warning():
     from constraint_lab.harness.diagnostics import probe_warnings
 
-    probe = {"samples": 8, "nonfinite": {}, "gradient": {"central": {"median_error": 0.5}},
-             "formula_singular": False}
+    probe = {"samples": 8, "nonfinite": {}, "gradient": {"central": {"median_error": 0.5}}, "formula_singular": False}
     [warning] = probe_warnings({"coincident": probe})
     assert "although the exact gradient is defined at the singular pose itself" in warning
     assert probe_warnings({"coincident": dict(probe, formula_singular=True)}) == []
@@ -50,18 +49,30 @@ def test_rank_deficient_vector_constraint_is_warned(project):
     project.write("plugins/line.py", POINT_ON_LINE)
     r = project.cli("report", "point_on_line", "--samples", "8", "--quiet")
     assert r.code == 0
-    assert ("constraint 'point_on_line' (3D) where it is satisfied: its 3 rows have rank 2 at 8 of 8 "
-            "configurations (J W J^T is singular)") in r.out
+    assert (
+        "constraint 'point_on_line' (3D) where it is satisfied: its 3 rows have rank 2 at 8 of 8 "
+        "configurations (J W J^T is singular)"
+    ) in r.out
     assert "fewer rows" in r.out and "scalar form" in r.out
-
-
 
 
 def test_columns_are_explained_where_they_are_shown(project, tmp_path):
     project.write("plugins/crashy.py", CRASHES)
     html, md = tmp_path / "r.html", tmp_path / "r.md"
-    r = project.cli("report", "distance", "crashy", "--dim", "2", "--samples", "4", "--quiet",
-                    "--html", str(html), "--markdown", str(md))
+    r = project.cli(
+        "report",
+        "distance",
+        "crashy",
+        "--dim",
+        "2",
+        "--samples",
+        "4",
+        "--quiet",
+        "--html",
+        str(html),
+        "--markdown",
+        str(md),
+    )
     assert r.code == 1
     # terminal: a legend under the table
     assert "  best step: the relative step (h / configuration size) with the smallest central error" in r.out
@@ -97,8 +108,10 @@ def test_the_solver_warns_once_per_block_about_a_singular_block_system():
     PROJECT_LINE = sys._getframe().f_lineno - 2  # the first project call
     ours = [w for w in caught if issubclass(w.category, RankDeficientWarning)]
     assert len(ours) == 1
-    assert ("constraint 'point_on_line' (a block of 1 instance(s) in the solver): its 3 rows have rank 2 "
-            "at 1 of 1 instances") in str(ours[0].message)
+    assert (
+        "constraint 'point_on_line' (a block of 1 instance(s) in the solver): its 3 rows have rank 2 "
+        "at 1 of 1 instances"
+    ) in str(ours[0].message)
     np.testing.assert_array_equal(scene.positions[0], [0.3, 0.5, 0.1])  # what the warning is about
     # it points at the user's own line (the project call), not into the solver
     assert (ours[0].filename, ours[0].lineno) == (__file__, PROJECT_LINE)

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import json
-
 from trap_sources import CRASHES, SPRING
 
 GONE = SPRING.replace("spring", "rod")
 
 
-
 def test_baseline_outside_the_project_keeps_the_users_plugins_and_a_gone_constraint_fails(
-        project, tmp_path, stdlib_ids):
+    project, tmp_path, stdlib_ids
+):
     """pytest --constraint-lab-baseline /elsewhere/b.json (a separate argument): the rootdir
     moves to a common ancestor, the user's plugins must still be tested, the header says
     which folder was used, and a baselined constraint whose plugin was deleted fails."""
@@ -23,8 +21,7 @@ def test_baseline_outside_the_project_keeps_the_users_plugins_and_a_gone_constra
     assert made.code == 0, made.err
     (project.root / "plugins" / "rod.py").unlink()
 
-    r = project.pytest("--constraint-lab", "--constraint-lab-baseline", str(elsewhere / "b.json"),
-                       "-v", *stdlib_ids)
+    r = project.pytest("--constraint-lab", "--constraint-lab-baseline", str(elsewhere / "b.json"), "-v", *stdlib_ids)
     assert f"plugins folder {project.root / 'plugins'}" in r.out
     assert "test_constraint[spring-2] PASSED" in r.out
     assert "test_baseline_entry[rod-2] FAILED" in r.out
@@ -32,8 +29,9 @@ def test_baseline_outside_the_project_keeps_the_users_plugins_and_a_gone_constra
     assert r.code == 1
 
     # -k selecting a subset: the gone entry is outside it, reported, and not failed
-    r = project.pytest("--constraint-lab", "--constraint-lab-baseline", str(elsewhere / "b.json"),
-                       "-k", "spring", "-rs")
+    r = project.pytest(
+        "--constraint-lab", "--constraint-lab-baseline", str(elsewhere / "b.json"), "-k", "spring", "-rs"
+    )
     assert "entries in" in r.out and "rod (dim 2)" in r.out and "-k selected a subset" in r.out
     assert r.code == 0, r.out
 
@@ -49,8 +47,10 @@ def test_check_fails_on_a_gone_constraint_unless_names_selected_a_subset(project
     assert "baseline entries with no constraint: rod (dim 2)" in r.out
     verdict = r.out.strip().splitlines()[-1]
     assert verdict.startswith("no regressions in 1 constraint; ")
-    assert verdict.endswith("1 baseline entry with no constraint; check failed: 1 baseline entry with "
-                            "no constraint (re-baseline if it was removed on purpose)")
+    assert verdict.endswith(
+        "1 baseline entry with no constraint; check failed: 1 baseline entry with "
+        "no constraint (re-baseline if it was removed on purpose)"
+    )
 
     r = project.cli("check", "--baseline", "b.json", "spring")  # NAMES: a subset
     assert r.code == 0 and r.out.strip().endswith("no regressions in 1 constraint"), r.out
@@ -73,8 +73,12 @@ def test_no_rebaseline_advice_when_the_exact_gradient_was_lost(project):
     project.write("plugins/spring.py", SPRING)
     assert project.cli("baseline", "b.json", "spring", "--samples", "4", "--dim", "2").code == 0
     # the user rewrites the norm with numpy: not traceable any more, Richardson is the reference
-    project.write("plugins/spring.py", SPRING.replace("ops.norm(a - b)", "np.linalg.norm(a - b, axis=-1)")
-                  .replace("import constraint_lab as cl", "import numpy as np\nimport constraint_lab as cl"))
+    project.write(
+        "plugins/spring.py",
+        SPRING.replace("ops.norm(a - b)", "np.linalg.norm(a - b, axis=-1)").replace(
+            "import constraint_lab as cl", "import numpy as np\nimport constraint_lab as cl"
+        ),
+    )
     r = project.cli("check", "--baseline", "b.json")
     assert r.code == 1
     assert "the exact gradient is no longer available" in r.out
@@ -86,6 +90,5 @@ def test_pytest_says_a_crashed_constraint_crashed(project, stdlib_ids):
     project.write("plugins/crashy.py", CRASHES)
     r = project.pytest("--constraint-lab", "--constraint-lab-samples", "4", *stdlib_ids)
     assert r.code == 1
-    assert ("constraint 'crashy' (2D) could not be measured: the error function raised "
-            "RuntimeError: my bug") in r.out
+    assert ("constraint 'crashy' (2D) could not be measured: the error function raised RuntimeError: my bug") in r.out
     assert "less accurate than theory" not in r.out and "baseline" not in r.out.split("FAILURES")[-1]

@@ -17,7 +17,7 @@ def constraint_lab_constraints():
 '''
 
 
-CRASHES = '''
+CRASHES = """
 import constraint_lab as cl
 from constraint_lab import ops
 
@@ -30,4 +30,4 @@ def crashy(a, b, rest):
 @cl.hookimpl
 def constraint_lab_constraints():
     return [crashy]
-'''
+"""

@@ -12,8 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from ...regression import baseline as bl
-from ..arguments import (DEFAULT_SAMPLES, DEFAULT_SEED, add_run_arguments, add_sampling_arguments,
-                         chosen_dims, run_options)
+from ..arguments import (
+    DEFAULT_SAMPLES,
+    DEFAULT_SEED,
+    add_run_arguments,
+    add_sampling_arguments,
+    chosen_dims,
+    run_options,
+)
 from ..context import STDOUT
 from ..exitcodes import CLIError, ExitCode
 
@@ -22,8 +28,9 @@ HELP = "measure constraints and write a baseline file for 'check'"
 
 def add_arguments(parser) -> None:
     parser.add_argument("path", metavar="PATH", help="baseline file to write (JSON; '-': stdout)")
-    parser.add_argument("names", nargs="*", metavar="NAMES",
-                        help="constraint names or shell globs (default: all registered)")
+    parser.add_argument(
+        "names", nargs="*", metavar="NAMES", help="constraint names or shell globs (default: all registered)"
+    )
     add_sampling_arguments(parser, defaults=False)  # None when not given: NAMES keep the file's settings
     add_run_arguments(parser)
 
@@ -37,9 +44,13 @@ def _previous(path: str, names: list[str], ctx) -> bl.Baseline | None:
         if names:
             # a merge conflict in the file, then "baseline PATH my_new_constraint": replacing it
             # would drop every other entry, and `check` would stop guarding those constraints
-            raise CLIError(ExitCode.USAGE, (
-                f"{exc}; re-baselining only {', '.join(names)} would lose its other entries: "
-                "restore the file, or re-baseline all of it (give no NAMES)")) from None
+            raise CLIError(
+                ExitCode.USAGE,
+                (
+                    f"{exc}; re-baselining only {', '.join(names)} would lose its other entries: "
+                    "restore the file, or re-baseline all of it (give no NAMES)"
+                ),
+            ) from None
         ctx.warn(f"{exc}; writing a new one in its place")
         return None
 
@@ -53,33 +64,48 @@ def run(args, ctx) -> int:
         kept = previous.settings
         changed = [k for k, v in given.items() if v is not None and v != kept[k]]
         if changed:
-            raise CLIError(ExitCode.USAGE, (
-                f"{args.path} was measured with {_describe(kept)}; to change "
-                f"{', '.join(changed)} re-baseline all of it (give no NAMES)"))
+            raise CLIError(
+                ExitCode.USAGE,
+                (
+                    f"{args.path} was measured with {_describe(kept)}; to change "
+                    f"{', '.join(changed)} re-baseline all of it (give no NAMES)"
+                ),
+            )
         settings = dict(kept)
     else:
-        settings = {"samples": DEFAULT_SAMPLES if args.samples is None else args.samples,
-                    "seed": DEFAULT_SEED if args.seed is None else args.seed,
-                    "dims": given["dims"]}
+        settings = {
+            "samples": DEFAULT_SAMPLES if args.samples is None else args.samples,
+            "seed": DEFAULT_SEED if args.seed is None else args.seed,
+            "dims": given["dims"],
+        }
     chosen = ctx.select(args.names, settings["dims"])
     from ...harness import run_report
 
-    report = run_report(chosen, registry=ctx.registry(), dims=settings["dims"],
-                        samples=settings["samples"], seed=settings["seed"], **run_options(args, ctx.stderr))
+    report = run_report(
+        chosen,
+        registry=ctx.registry(),
+        dims=settings["dims"],
+        samples=settings["samples"],
+        seed=settings["seed"],
+        **run_options(args, ctx.stderr),
+    )
     result = bl.from_report(report, previous=previous, keep_unselected=partial)
     for r in report.get("constraints", []):
         if r.get("status") != "ok":
-            ctx.warn(f"constraint '{r['name']}' (dim {r['dim']}) failed: {r.get('failure')}; "
-                     "baselined as failed")
+            ctx.warn(f"constraint '{r['name']}' (dim {r['dim']}) failed: {r.get('failure')}; baselined as failed")
     ctx.write_file(args.path, result.dumps())
     n_entries = sum(1 for _ in result.entries())
     told = ctx.stderr if args.path == STDOUT else ctx.stdout  # stdout holds only the baseline
-    told.write(f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
-               f"constraints ({_describe(result.settings)})\n")
+    told.write(
+        f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
+        f"constraints ({_describe(result.settings)})\n"
+    )
     return ExitCode.OK
 
 
 def _describe(settings: dict) -> str:
     dims = settings.get("dims")
-    return (f"samples={settings['samples']}, seed={settings['seed']}, dims="
-            f"{'declared' if dims is None else '/'.join(map(str, dims))}")
+    return (
+        f"samples={settings['samples']}, seed={settings['seed']}, dims="
+        f"{'declared' if dims is None else '/'.join(map(str, dims))}"
+    )

@@ -15,23 +15,32 @@ HELP = "print the exact C and gradient of a constraint as C99, numpy or Warp sou
 
 def add_arguments(parser) -> None:
     parser.add_argument("name", metavar="NAME", help="the constraint (a glob must match one)")
-    parser.add_argument("--lang", choices=list(LANGUAGES), default="c",
-                        help="c: a C99 function; python: a numpy module; warp: NVIDIA Warp @wp.funcs "
-                             "and a numpy-in/out function (default: c)")
-    parser.add_argument("--dim", type=int, metavar="D",
-                        help="point dimension (default: the constraint's last declared dim)")
+    parser.add_argument(
+        "--lang",
+        choices=list(LANGUAGES),
+        default="c",
+        help="c: a C99 function; python: a numpy module; warp: NVIDIA Warp @wp.funcs "
+        "and a numpy-in/out function (default: c)",
+    )
+    parser.add_argument(
+        "--dim", type=int, metavar="D", help="point dimension (default: the constraint's last declared dim)"
+    )
     parser.add_argument("--out", metavar="FILE|-", help="write here (atomically) instead of stdout ('-': stdout)")
-    parser.add_argument("--function", metavar="IDENT",
-                        help="name of the generated function (default: the constraint's name "
-                             "made a valid identifier)")
+    parser.add_argument(
+        "--function",
+        metavar="IDENT",
+        help="name of the generated function (default: the constraint's name made a valid identifier)",
+    )
 
 
 def run(args, ctx) -> int:
     ctx.check_outputs({"--out": args.out})
     chosen = ctx.select([args.name])
     if len(chosen) > 1:
-        raise CLIError(ExitCode.USAGE, f"'{args.name}' matches {len(chosen)} constraints "
-                                       f"({', '.join(c.name for c in chosen)}); codegen takes one")
+        raise CLIError(
+            ExitCode.USAGE,
+            f"'{args.name}' matches {len(chosen)} constraints ({', '.join(c.name for c in chosen)}); codegen takes one",
+        )
     c = chosen[0]
     try:
         source = generate(c, args.lang, args.dim, function=args.function)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..exitcodes import ExitCode
 from ...reports.formatting import render_table
+from ..exitcodes import ExitCode
 
 HELP = "list the registered constraints and scenes"
 
@@ -22,21 +22,39 @@ def run(args, ctx) -> int:
         info["plugin"] = reg.plugin_of(c.name).source
         constraints.append(info)
     scenes = [
-        {"name": name, "plugin": reg.scene_plugin_of(name).source,
-         "doc": ((getattr(b, "__doc__", None) or "").strip().splitlines() or [""])[0]}
+        {
+            "name": name,
+            "plugin": reg.scene_plugin_of(name).source,
+            "doc": ((getattr(b, "__doc__", None) or "").strip().splitlines() or [""])[0],
+        }
         for name, b in reg.scenes.items()
     ]
     if args.json:
         ctx.emit_json({"constraints": constraints, "scenes": scenes}, "-")
         return ExitCode.OK
-    rows = [[c["name"], c["arity"], c["rows"], c["kind"], ", ".join(c["params"]) or "-",
-             "/".join(map(str, c["dims"])), _where(c["plugin"]), c["doc"]] for c in constraints]
-    ctx.stdout.write(render_table(["constraint", "arity", "rows", "kind", "params", "dims", "plugin",
-                                   "description"], rows))
+    rows = [
+        [
+            c["name"],
+            c["arity"],
+            c["rows"],
+            c["kind"],
+            ", ".join(c["params"]) or "-",
+            "/".join(map(str, c["dims"])),
+            _where(c["plugin"]),
+            c["doc"],
+        ]
+        for c in constraints
+    ]
+    ctx.stdout.write(
+        render_table(["constraint", "arity", "rows", "kind", "params", "dims", "plugin", "description"], rows)
+    )
     if scenes:
         ctx.stdout.write("\n")
-        ctx.stdout.write(render_table(["scene", "plugin", "description"],
-                                      [[s["name"], _where(s["plugin"]), s["doc"]] for s in scenes]))
+        ctx.stdout.write(
+            render_table(
+                ["scene", "plugin", "description"], [[s["name"], _where(s["plugin"]), s["doc"]] for s in scenes]
+            )
+        )
     return ExitCode.OK
 
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from ...reports.formatting import render_table
 from ...text import printable
 from ..exitcodes import ExitCode
-from ...reports.formatting import render_table
 
 HELP = "list the plugins found, their sources and what each registered"
 
@@ -20,8 +20,13 @@ def run(args, ctx) -> int:
         ctx.emit_json({"plugins": infos}, "-")
     else:
         rows = [
-            [p["name"], p["kind"], ("ok" if not p["warnings"] else "WARNING") if p["ok"] else "FAILED",
-             ", ".join(p["constraints"] + [f"scene {s}" for s in p["scenes"]]) or "-", p["source"]]
+            [
+                p["name"],
+                p["kind"],
+                ("ok" if not p["warnings"] else "WARNING") if p["ok"] else "FAILED",
+                ", ".join(p["constraints"] + [f"scene {s}" for s in p["scenes"]]) or "-",
+                p["source"],
+            ]
             for p in infos
         ]
         ctx.stdout.write(render_table(["plugin", "kind", "status", "provides", "source"], rows))

@@ -9,16 +9,19 @@ the wrong shape), 2 for bad arguments, 5 when no constraint matches.
 from __future__ import annotations
 
 from ...reports import FORMATS
-from ..arguments import (add_backend_arguments, add_run_arguments, add_sampling_arguments, chosen_dims,
-                         run_options)
+from ..arguments import add_backend_arguments, add_run_arguments, add_sampling_arguments, chosen_dims, run_options
 from ..exitcodes import ExitCode
 
 HELP = "compare finite-difference gradients with exact ones: error, step sweep, convergence"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("names", nargs="*", metavar="NAMES",
-                        help="constraint names or shell globs (default: every registered constraint)")
+    parser.add_argument(
+        "names",
+        nargs="*",
+        metavar="NAMES",
+        help="constraint names or shell globs (default: every registered constraint)",
+    )
     add_sampling_arguments(parser)
     add_run_arguments(parser)
     add_backend_arguments(parser, what="the coupled-system convergence run (the real solver)")
@@ -37,9 +40,16 @@ def run(args, ctx) -> int:
     to_stdout = ctx.check_outputs({f"--{f.name}": dest for f, dest in formats})
     dims = chosen_dims(args)
     constraints = ctx.select(args.names, dims)
-    doc = run_report(constraints, registry=ctx.registry(), dims=dims, samples=args.samples,
-                     seed=args.seed, backend=args.backend, device=args.device,
-                     **run_options(args, ctx.stderr))
+    doc = run_report(
+        constraints,
+        registry=ctx.registry(),
+        dims=dims,
+        samples=args.samples,
+        seed=args.seed,
+        backend=args.backend,
+        device=args.device,
+        **run_options(args, ctx.stderr),
+    )
 
     for f, dest in formats:
         ctx.write_file(dest, f.render(doc))  # '-' is stdout

@@ -33,8 +33,9 @@ from ...solver import SCHEMES
 from ..arguments import add_backend_arguments
 from ..exitcodes import CLIError, ExitCode
 
-HELP = ("run a scene; save its trajectory (.npz), an animation (.gif), a filmstrip (.png) "
-        "or an interactive player (.html)")
+HELP = (
+    "run a scene; save its trajectory (.npz), an animation (.gif), a filmstrip (.png) or an interactive player (.html)"
+)
 
 SOLVER_FLAGS = ("substeps", "iterations", "gradient", "scheme")
 
@@ -62,18 +63,31 @@ _positive_float.__name__ = "positive number"
 
 def add_arguments(parser) -> None:
     parser.add_argument("scene", help="scene name (see 'constraint-lab list')")
-    parser.add_argument("--frames", type=_count(1), default=60, metavar="N",
-                        help="frames to record, the initial pose included (default 60)")
-    parser.add_argument("--dt", type=_positive_float, default=1.0 / 60.0, metavar="SECONDS",
-                        help="time step per frame (default 1/60)")
+    parser.add_argument(
+        "--frames",
+        type=_count(1),
+        default=60,
+        metavar="N",
+        help="frames to record, the initial pose included (default 60)",
+    )
+    parser.add_argument(
+        "--dt", type=_positive_float, default=1.0 / 60.0, metavar="SECONDS", help="time step per frame (default 1/60)"
+    )
     parser.add_argument("--substeps", type=_count(1), metavar="N", help="substeps per step (default: the scene's)")
-    parser.add_argument("--iterations", type=_count(1), metavar="N",
-                        help="solver iterations per substep (default: the scene's)")
+    parser.add_argument(
+        "--iterations", type=_count(1), metavar="N", help="solver iterations per substep (default: the scene's)"
+    )
     parser.add_argument("--gradient", choices=METHODS, help="gradient method (default: central)")
     parser.add_argument("--scheme", choices=SCHEMES, help="iteration scheme (default: colored)")
     add_backend_arguments(parser, what="the solver")
-    parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
-                        help="a scene parameter, e.g. size=8 or stretch=strain (repeatable)")
+    parser.add_argument(
+        "--param",
+        "-p",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a scene parameter, e.g. size=8 or stretch=strain (repeatable)",
+    )
     parser.add_argument("--out", metavar="PATH", help=f"write PATH{', PATH'.join(WRITERS)}")
 
 
@@ -97,8 +111,11 @@ def run(args, ctx) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
         if args.out == "-":
-            raise CLIError(ExitCode.USAGE, f"--out -: simulate picks the format from the file extension "
-                                           f"({', '.join(WRITERS)}), so it cannot write to stdout; give a file name")
+            raise CLIError(
+                ExitCode.USAGE,
+                f"--out -: simulate picks the format from the file extension "
+                f"({', '.join(WRITERS)}), so it cannot write to stdout; give a file name",
+            )
         if out.suffix.lower() not in WRITERS:
             raise CLIError(ExitCode.USAGE, f"--out {args.out}: the extension must be one of {', '.join(WRITERS)}")
         ctx.check_outputs({"--out": args.out})  # before simulating, which takes a while
@@ -107,8 +124,17 @@ def run(args, ctx) -> int:
     progress = ProgressBar(ctx.stderr)
     started = time.perf_counter()
     # SceneError (a ConstraintLabError) is one exit-2 sentence naming the scene, via main()
-    traj = simulate(args.scene, args.frames, args.dt, registry=ctx.registry(), params=params,
-                    progress=progress, backend=args.backend, device=args.device, **flags)
+    traj = simulate(
+        args.scene,
+        args.frames,
+        args.dt,
+        registry=ctx.registry(),
+        params=params,
+        progress=progress,
+        backend=args.backend,
+        device=args.device,
+        **flags,
+    )
     seconds = time.perf_counter() - started
     if out is not None:
         with ctx.writing(args.out):
@@ -117,13 +143,17 @@ def run(args, ctx) -> int:
     ran_on = ""
     if args.backend != "numpy":
         threads = traj.settings.get("threads", 1)
-        ran_on = (f", {args.backend} backend" + (f" on {args.device}" if args.device else "")
-                  + (f" ({threads} threads)" if threads > 1 else ""))
+        ran_on = (
+            f", {args.backend} backend"
+            + (f" on {args.device}" if args.device else "")
+            + (f" ({threads} threads)" if threads > 1 else "")
+        )
     groups = ", ".join(f"{g.name} x{len(g.indices)}" for g in traj.groups) or "no constraints"
     ctx.stdout.write(
         f"{args.scene}: {traj.positions.shape[1]} particles in {traj.dim}D ({groups}); {args.frames} frames of "
         f"{args.dt:.4g} s, {used['substeps']} substeps x {used['iterations']} iterations, "
         f"{used['gradient']} gradient, {used['scheme']}{ran_on}"
         f"; final residual {traj.residual[-1]:.3g}; "
-        f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n")
+        f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n"
+    )
     return ExitCode.OK
