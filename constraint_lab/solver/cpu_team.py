@@ -31,11 +31,21 @@ import functools
 import os
 import queue
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from ..errors import SceneError
 
-__all__ = ["BARRIER_SOURCE", "MAX_THREADS", "MIN_SHARE", "MIN_SHARE_WHOLE_CALL", "THREADS_ENV", "TEAM", "Team", "thread_count", "yield_address"]
+__all__ = [
+    "BARRIER_SOURCE",
+    "MAX_THREADS",
+    "MIN_SHARE",
+    "MIN_SHARE_WHOLE_CALL",
+    "THREADS_ENV",
+    "TEAM",
+    "Team",
+    "thread_count",
+    "yield_address",
+]
 
 THREADS_ENV = "CONSTRAINT_LAB_WARP_THREADS"
 
@@ -143,8 +153,7 @@ def thread_count(average_block: float, whole_calls: bool = False) -> int:
         except ValueError:
             value = 0
         if not 1 <= value <= MAX_THREADS:
-            raise SceneError(f"{THREADS_ENV} must be a whole number of threads from 1 to {MAX_THREADS}, "
-                             f"got {text!r}")
+            raise SceneError(f"{THREADS_ENV} must be a whole number of threads from 1 to {MAX_THREADS}, got {text!r}")
         return value
     share = MIN_SHARE_WHOLE_CALL if whole_calls else MIN_SHARE
     return max(1, min(usable_cpus(), int(average_block // share)))
@@ -172,8 +181,9 @@ class Team:
     def _grow(self, workers: int) -> None:
         while len(self._inboxes) < workers:
             inbox: queue.SimpleQueue = queue.SimpleQueue()
-            threading.Thread(target=self._serve, args=(inbox,), daemon=True,
-                             name=f"constraint_lab-warp-cpu-{len(self._inboxes) + 1}").start()
+            threading.Thread(
+                target=self._serve, args=(inbox,), daemon=True, name=f"constraint_lab-warp-cpu-{len(self._inboxes) + 1}"
+            ).start()
             self._inboxes.append(inbox)
 
     @staticmethod
@@ -191,7 +201,11 @@ class Team:
         with self._lock:
             self._grow(parties - 1)
             errors: list[BaseException] = []
-            done: queue.SimpleQueue = queue.SimpleQueue()
+            # Who has finished is state, not messages: a Ctrl-C may land between a wait
+            # returning and its bookkeeping, and a count of messages taken would then lose one
+            # and wait for ever (it did, once in a few background suites).
+            finished: list[int] = []
+            all_finished = threading.Event()
 
             def work(me: int) -> None:
                 try:
@@ -200,7 +214,9 @@ class Team:
                     errors.append(exc)
                     abort()
                 finally:
-                    done.put(me)
+                    finished.append(me)
+                    if len(finished) == parties - 1:
+                        all_finished.set()
 
             for me in range(1, parties):
                 self._inboxes[me - 1].put(functools.partial(work, me))
@@ -209,11 +225,9 @@ class Team:
             except BaseException as exc:
                 errors.insert(0, exc)
                 abort()
-            pending = parties - 1
-            while pending:  # every worker must be out of its kernels before the next run
+            while not all_finished.is_set():  # every worker must be out of its kernels before the next run
                 try:
-                    done.get()
-                    pending -= 1
+                    all_finished.wait()
                 except BaseException as exc:  # Ctrl-C while waiting: stop the others, still wait
                     errors.insert(0, exc)
                     abort()

@@ -13,6 +13,7 @@ import contextlib
 import multiprocessing
 import signal
 import threading
+import types
 
 import numpy as np
 import pytest
@@ -20,8 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import constraint_lab as cl
-from constraint_lab.solver import SCHEMES
-from constraint_lab.solver import cpu_team
+from constraint_lab.solver import SCHEMES, cpu_team
 from constraint_lab.solver.cpu_team import MIN_SHARE, MIN_SHARE_WHOLE_CALL, THREADS_ENV, Team, thread_count
 from constraint_lab.solver.warp_backend import WarpBackend
 
@@ -41,8 +41,7 @@ def two_batches(scene: cl.Scene) -> cl.Scene:
     """``scene`` plus a second constraint type: a plan of two batches (on a team, one launch
     per call through the plan's program module; on one thread, each walk per sweep)."""
     n = scene.n
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]],
-              max_length=0.5)
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [2, n - 2]], max_length=0.5)
     return scene
 
 
@@ -74,8 +73,9 @@ def test_threads_step_the_same_bits_as_one_thread(monkeypatch, scheme):
     runs = []
     for threads in (1, THREADS):
         scene = two_batches(build_scene(stdlib["distance"], 3))
-        solver = solver_with(monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3,
-                             gravity=[0.0, -9.81, 0.0], damping=0.3)
+        solver = solver_with(
+            monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3, gravity=[0.0, -9.81, 0.0], damping=0.3
+        )
         runs.append(stepped(solver, scene, [1 / 60] * 3))
     (x1, v1, r1, l1), (x3, v3, r3, l3) = runs
     assert np.array_equal(x1, x3) and np.array_equal(v1, v3)
@@ -175,8 +175,9 @@ def test_a_whole_step_gives_the_bits_of_a_launch_per_sweep(monkeypatch, scheme, 
     for whole, per_launch in ((True, None), (True, 2), (False, None)):
         monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
         scene = build_scene(distance, 3)  # one pin, compliant and rigid instances
-        solver = solver_with(monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3,
-                             gravity=[0.0, -9.81, 0.0], damping=0.3)
+        solver = solver_with(
+            monkeypatch, threads, scene, scheme=scheme, iterations=4, substeps=3, gravity=[0.0, -9.81, 0.0], damping=0.3
+        )
         if per_launch:  # a long step: launches of 2 substeps, then 1 (the first clears no lambda)
             solver.backend.SWEEP_WORK_PER_LAUNCH = per_launch * 4 * solver.backend.coordinates
         launches = count_launches(monkeypatch, solver.backend)
@@ -195,8 +196,9 @@ def a_serial_batch(scene: cl.Scene) -> cl.Scene:
     """``scene`` plus tethers that all share particle 1: colors of one instance each, a batch
     walked serially on thread 0 while the others wait (colored), beside the distance batch."""
     n = scene.n
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [1, n - 2], [1, n - 3]],
-              max_length=0.5)
+    scene.add(
+        cl.load(plugins_dir=False, entry_points=False)["tether"], [[1, n - 1], [1, n - 2], [1, n - 3]], max_length=0.5
+    )
     return scene
 
 
@@ -205,8 +207,12 @@ def three_types(scene: cl.Scene) -> cl.Scene:
     inequality that pushes the lower half up)."""
     scene = two_batches(scene)
     y = scene.positions[:, 1]
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["plane"], np.arange(scene.n)[:, None],
-              normal=[0.0, 1.0, 0.0], offset=float(np.median(y)))
+    scene.add(
+        cl.load(plugins_dir=False, entry_points=False)["plane"],
+        np.arange(scene.n)[:, None],
+        normal=[0.0, 1.0, 0.0],
+        offset=float(np.median(y)),
+    )
     return scene
 
 
@@ -223,8 +229,17 @@ def test_a_plans_program_gives_the_bits_of_the_per_sweep_launches(monkeypatch, b
     for whole in (True, False):
         monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", whole)
         scene = build(build_scene(distance, 3))
-        solver = solver_with(monkeypatch, threads, scene, gradient=method, scheme=scheme, iterations=3,
-                             substeps=2, gravity=[0.0, -9.81, 0.0], damping=0.2)
+        solver = solver_with(
+            monkeypatch,
+            threads,
+            scene,
+            gradient=method,
+            scheme=scheme,
+            iterations=3,
+            substeps=2,
+            gravity=[0.0, -9.81, 0.0],
+            damping=0.2,
+        )
         backend = solver.backend
         assert len(backend.batches) == (3 if build is three_types else 2)
         assert any(db.serial for db in backend.batches) == (build is a_serial_batch and scheme == "colored")
@@ -283,7 +298,9 @@ def test_a_failing_thread_releases_the_others(monkeypatch, failing, mode):
     scene is restored, and the next projection is whole.  One batch, or two through the plan's
     program: the call's one launch fails; two launched per sweep: the third (a later sweep's)."""
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
-    build = (lambda: build_scene(distance, 3)) if mode == "one batch" else (lambda: two_batches(build_scene(distance, 3)))
+    build = (
+        (lambda: build_scene(distance, 3)) if mode == "one batch" else (lambda: two_batches(build_scene(distance, 3)))
+    )
     monkeypatch.setattr(WarpBackend, "WHOLE_CALLS", mode != "per sweep")
     scene = build()
     start = scene.positions.copy()
@@ -402,8 +419,11 @@ def test_a_bad_thread_count_is_one_sentence_naming_the_variable(monkeypatch, val
     distance = cl.load(plugins_dir=False, entry_points=False)["distance"]
     monkeypatch.setenv(THREADS_ENV, value)
     before = threading.active_count()
-    with pytest.raises(cl.SceneError, match=rf"^CONSTRAINT_LAB_WARP_THREADS must be a whole number "
-                                            rf"of threads from 1 to 1024, got '{value}'$"):
+    with pytest.raises(
+        cl.SceneError,
+        match=rf"^CONSTRAINT_LAB_WARP_THREADS must be a whole number "
+        rf"of threads from 1 to 1024, got '{value}'$",
+    ):
         cl.Solver(build_scene(distance, 3), backend="warp", device="cpu")
     assert threading.active_count() == before  # refused before any thread starts
 
@@ -426,8 +446,13 @@ def test_shares_cover_every_block_once():
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 2**32 - 1), threads=st.integers(2, 5), n=st.integers(2, 40),
-       edges=st.integers(1, 120), scheme=st.sampled_from(["colored", "gauss-seidel"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    threads=st.integers(2, 5),
+    n=st.integers(2, 40),
+    edges=st.integers(1, 120),
+    scheme=st.sampled_from(["colored", "gauss-seidel"]),
+)
 def test_random_graphs_step_the_same_bits_on_any_team(monkeypatch, seed, threads, n, edges, scheme):
     """Random graphs of distance constraints (colors of every size, particles in many
     colors, pins, repeated edges) stepped on 1 and on 2-5 threads: the same bits."""
@@ -445,8 +470,7 @@ def test_random_graphs_step_the_same_bits_on_any_team(monkeypatch, seed, threads
     for t in (1, threads):
         scene = cl.Scene(x.copy(), inv_mass=inv_mass)
         scene.add(distance, pairs, rest=rest, compliance=compliance)
-        solver = solver_with(monkeypatch, t, scene, scheme=scheme, iterations=3, substeps=2,
-                             gravity=[0.0, -9.81, 0.0])
+        solver = solver_with(monkeypatch, t, scene, scheme=scheme, iterations=3, substeps=2, gravity=[0.0, -9.81, 0.0])
         solver.step(1 / 60)
         history = solver.project(4)
         runs.append((scene.positions.copy(), scene.velocities.copy(), history))
@@ -514,6 +538,42 @@ def test_ctrl_c_while_the_caller_waits_stops_the_others_and_still_waits_for_them
     assert released.is_set() and finished == [1] and len(aborts) == 3
 
 
+def test_ctrl_c_landing_just_as_the_wait_returns_loses_no_worker(monkeypatch):
+    """A Ctrl-C may arrive at any bytecode of the caller, also right after its wait for the
+    workers returned and before it noted that: the run must still see that every worker is
+    out (it counted messages once, lost one there and waited for ever)."""
+    from constraint_lab.solver import cpu_team
+
+    class LateInterrupt(threading.Event):
+        raised = False
+
+        def wait(self, timeout=None):
+            got = super().wait(timeout)
+            if not LateInterrupt.raised:
+                LateInterrupt.raised = True
+                raise KeyboardInterrupt  # the signal handler ran just as the wait returned
+            return got
+
+    # the team's module alone sees the late interrupt (Thread.start waits on an Event too)
+    own = types.SimpleNamespace(**{name: getattr(threading, name) for name in dir(threading)})
+    own.Event = LateInterrupt
+    monkeypatch.setattr(cpu_team, "threading", own)
+    team, result = Team(), []
+    runner = threading.Thread(target=lambda: result.append(_run_catching(team)), daemon=True)
+    runner.start()
+    runner.join(30)
+    assert not runner.is_alive(), "the run never returned"
+    assert LateInterrupt.raised and result == ["KeyboardInterrupt"]
+
+
+def _run_catching(team) -> str:
+    try:
+        team.run(3, lambda me: None, lambda: None)
+    except KeyboardInterrupt:
+        return "KeyboardInterrupt"
+    return "returned"
+
+
 @pytest.mark.parametrize("whole", [True, False])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_ctrl_c_stops_a_long_call_between_its_launches(monkeypatch, threads, whole):
@@ -540,15 +600,18 @@ def test_ctrl_c_stops_a_long_call_between_its_launches(monkeypatch, threads, who
     assert np.array_equal(scene.positions, reference.positions)
 
 
-@pytest.mark.parametrize("pairs, scheme, tethers, expected", [
-    (3000, "colored", False, 4),    # one color of 18,000 coordinates: as many threads as CPUs
-    (200, "colored", False, 2),     # 1,200 coordinates, one launch per call: two
-    (150, "colored", False, 1),     # 900: one
-    (3000, "jacobi", False, 4),     # Jacobi too: each instance's corrections summed by coordinate
-    (3000, "gauss-seidel", False, 4),  # disjoint pairs: one run, one block, split like a color
-    (400, "colored", True, 4),      # two constraint types: 2,400 per block, the plan's program, four
-    (400, "gauss-seidel", True, 2),  # the same as Gauss-Seidel's two runs, launched per sweep: two
-])
+@pytest.mark.parametrize(
+    "pairs, scheme, tethers, expected",
+    [
+        (3000, "colored", False, 4),  # one color of 18,000 coordinates: as many threads as CPUs
+        (200, "colored", False, 2),  # 1,200 coordinates, one launch per call: two
+        (150, "colored", False, 1),  # 900: one
+        (3000, "jacobi", False, 4),  # Jacobi too: each instance's corrections summed by coordinate
+        (3000, "gauss-seidel", False, 4),  # disjoint pairs: one run, one block, split like a color
+        (400, "colored", True, 4),  # two constraint types: 2,400 per block, the plan's program, four
+        (400, "gauss-seidel", True, 2),  # the same as Gauss-Seidel's two runs, launched per sweep: two
+    ],
+)
 def test_the_backend_counts_the_coordinates_of_an_average_block(monkeypatch, pairs, scheme, tethers, expected):
     """The automatic count (no variable): blocks weighed by coordinates, instances x arity x d
     (a 3D distance constraint has 6), against ``MIN_SHARE_WHOLE_CALL`` (one launch per call) or
@@ -694,8 +757,9 @@ def test_the_cuda_plan_run_on_the_cpu_device_gives_the_teams_bits(monkeypatch, s
         if cuda_plan:
             monkeypatch.setattr(WarpBackend, "_walks_on_host", staticmethod(lambda device: False))
         scene = two_batches(build_scene(stdlib["distance"], 3))
-        solver = solver_with(monkeypatch, THREADS, scene, scheme=scheme, iterations=3, substeps=2,
-                             gravity=[0.0, -9.81, 0.0], damping=0.2)
+        solver = solver_with(
+            monkeypatch, THREADS, scene, scheme=scheme, iterations=3, substeps=2, gravity=[0.0, -9.81, 0.0], damping=0.2
+        )
         assert solver.backend.parties == (1 if cuda_plan else THREADS)
         for _ in range(3):
             solver.step(1 / 60)
@@ -703,8 +767,15 @@ def test_the_cuda_plan_run_on_the_cpu_device_gives_the_teams_bits(monkeypatch, s
         seam = solver.backend
         seam.refresh(scene.inv_mass, 900.0)
         seam.sweep(scene.positions)
-        runs.append((scene.positions.copy(), scene.velocities.copy(), history,
-                     seam.residual(scene.positions), [lam.copy() for lam in solver.lambdas]))
+        runs.append(
+            (
+                scene.positions.copy(),
+                scene.velocities.copy(),
+                history,
+                seam.residual(scene.positions),
+                [lam.copy() for lam in solver.lambdas],
+            )
+        )
     (x1, v1, h1, r1, l1), (x2, v2, h2, r2, l2) = runs
     assert np.array_equal(x1, x2) and np.array_equal(v1, v2)
     assert h1 == h2 and r1 == r2 > 0
