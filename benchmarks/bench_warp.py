@@ -59,7 +59,7 @@ from bench_solver import cloth  # noqa: E402  (the same scene)
 wp.config.log_level = wp.LOG_WARNING
 # Warp initialized the way the backend does it: on a machine without CUDA its native
 # "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver" line is held back
-from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402
+from constraint_lab.solver.warp import WarpBackend  # noqa: E402
 
 WarpBackend.check_device("cpu")
 

@@ -82,6 +82,10 @@ class Method:
     for every offset ``o`` that is itself a power of two, so the steps keep their exact
     ratios wherever the configuration is (extrapolation over several steps needs that)."""
     combine: Combine | None = field(default=None, compare=False)
+    device_combine: Callable[..., Any] | None = field(default=None, compare=False)
+    """The combine for one coordinate and row on a device: a factory ``(wp, F, quotient,
+    eps) -> @wp.func combine(f0, v, t)`` the Warp backend compiles (see the end of
+    :mod:`.quotients`); ``None``: the method runs on the numpy backend only."""
 
     def __post_init__(self) -> None:
         if self.exact:
@@ -209,6 +213,7 @@ METHODS = MethodTable(
             order=1,
             error_limit=1e-5,
             combine=quotients.forward,
+            device_combine=quotients.forward_on_device,
         ),
         Method(
             "central",
@@ -221,6 +226,7 @@ METHODS = MethodTable(
             order=2,
             error_limit=1e-8,
             combine=quotients.central,
+            device_combine=quotients.central_on_device,
         ),
         Method(
             "complex",
@@ -247,6 +253,7 @@ METHODS = MethodTable(
             order=4,
             error_limit=1e-10,
             combine=quotients.richardson,
+            device_combine=quotients.richardson_on_device,
         ),
         Method(
             "extrapolated",
@@ -261,6 +268,7 @@ METHODS = MethodTable(
             adaptive_order=True,
             binary_step=True,
             combine=quotients.extrapolated,
+            device_combine=quotients.extrapolated_on_device,
         ),
         Method(
             "symbolic", "symbolic", color="black", marker="", linestyle="--", plot_label="exact (symbolic)", exact=True

@@ -12,10 +12,13 @@ for), then, for each stencil offset ``o`` of the method (:mod:`.methods`) and ea
 * ``h`` -- ``(*batch,)``, the absolute step;
 
 and returns ``(value or None, D)`` with ``D`` the ``(k, *batch, rows)`` difference quotients.
-A new method is one function here plus one entry in :data:`.methods.METHODS`.
+A new method is one function here plus one entry in :data:`.methods.METHODS` -- and, to run
+on the Warp backend too, its device form (the section at the end of this module).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -112,3 +115,74 @@ def extrapolated(f0, fv, taken, h):
                 np.copyto(best_err, err, where=better)
             prev = cur
     return f0, best
+
+
+# --------------------------------------------------------------------------- on a device
+#
+# The same combines for ONE coordinate and row, in NVIDIA Warp's kernel language, for the
+# Warp backend (solver/warp/device.py).  Each is a factory: the backend calls it with Warp
+# itself (this layer never imports it), its float type ``F``, its device ``quotient`` and
+# the float type's epsilon, and compiles the ``@wp.func`` it returns into its kernels (the
+# CPU's SIMD lanes are translated from the same source).  ``v[k]`` is C at ``x + offsets[k]
+# h`` for the coordinate, ``t[k]`` the step actually taken, ``f0`` C at ``x``.  The numpy
+# forms above are the reference: tests/solver/warp/test_device.py holds each device form to
+# its numpy form bit for bit.  A method without one runs on numpy only (complex step: Warp
+# has no complex type).
+
+
+def forward_on_device(wp, F, quotient, eps):
+    @wp.func
+    def forward_combine(f0: Any, v: Any, t: Any):
+        return quotient(v[0], f0, t[0])
+
+    return forward_combine
+
+
+def central_on_device(wp, F, quotient, eps):
+    @wp.func
+    def central_combine(f0: Any, v: Any, t: Any):
+        return quotient(v[0], v[1], t[0] - t[1])
+
+    return central_combine
+
+
+def richardson_on_device(wp, F, quotient, eps):
+    @wp.func
+    def richardson_combine(f0: Any, v: Any, t: Any):
+        full = quotient(v[0], v[1], t[0] - t[1])
+        half = quotient(v[2], v[3], t[2] - t[3])
+        return (F(4.0) * half - full) / F(3.0)
+
+    return richardson_combine
+
+
+def extrapolated_on_device(wp, F, quotient, eps):
+    """:func:`extrapolated` for one coordinate: the Neville table kept in place (entry
+    ``i - 1`` of a level overwrites the one it no longer needs), entries compared in numpy's
+    order (a strict ``<``: ties keep the earlier entry, a NaN estimate never wins)."""
+    M = EXTRAPOLATION_STEPS
+    ROUNDING = ROUNDING_ULPS * eps
+    Table = wp.types.vector(length=M, dtype=F)
+
+    @wp.func
+    def extrapolated_combine(f0: Any, v: Any, t: Any):
+        D = Table()
+        for i in range(M):
+            D[i] = quotient(v[2 * i], v[2 * i + 1], t[2 * i] - t[2 * i + 1])
+        scale = wp.abs(v[0])  # ~|f| over every perturbed value, what the values are rounded against
+        for k in range(1, 2 * M):
+            scale = wp.max(scale, wp.abs(v[k]))
+        best = D[M - 1]
+        best_err = F(wp.inf)
+        for level in range(1, M):
+            for i in range(1, wp.static(M - level + 1)):
+                T = (F(wp.static(4.0**level)) * D[i] - D[i - 1]) / F(wp.static(4.0**level - 1.0))
+                step = t[wp.static(2 * (i - 1 + level))] - t[wp.static(2 * (i - 1 + level) + 1)]
+                err = wp.max(wp.abs(T - D[i]), wp.abs(T - D[i - 1])) + F(ROUNDING) * scale / wp.abs(step)
+                better = err < best_err
+                best = wp.where(better, T, best)
+                best_err = wp.where(better, err, best_err)
+                D[i - 1] = T
+        return best
+
+    return extrapolated_combine

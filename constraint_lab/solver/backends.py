@@ -174,7 +174,7 @@ class NumpyBackend(Backend):
 
 BACKENDS: dict[str, type[Backend] | str] = {
     "numpy": NumpyBackend,
-    "warp": "constraint_lab.solver.warp_backend:WarpBackend",  # NVIDIA Warp, the [warp] extra
+    "warp": "constraint_lab.solver.warp:WarpBackend",  # NVIDIA Warp, the [warp] extra
 }
 """``name`` -> backend class, or ``"package.module:Class"`` imported on first use."""
 

@@ -5,7 +5,7 @@ Warp's CPU device runs a launch on the thread that calls it, one instance after 
 sweep is independent work within a color, so :class:`~.warp_backend.WarpBackend` splits every
 block into contiguous shares, one per thread, and each thread launches the same sequence of
 kernels on its own share.  The threads never wait for each other in Python: every kernel ends
-in the in-kernel barrier of :data:`BARRIER_SOURCE` (a color must be complete before the next
+in the in-kernel barrier (:mod:`constraint_lab.solver.warp.team`; a color must be complete before the next
 one reads its particles), so the only Python-level hand-off is at the start and end of a whole
 ``project`` or ``step`` call (:meth:`Team.run`).  Box2D v3 synchronizes its solver stages the
 same way: worker threads spin briefly on an atomic counter, then yield their core.
@@ -36,7 +36,6 @@ from collections.abc import Callable
 from ..errors import SceneError
 
 __all__ = [
-    "BARRIER_SOURCE",
     "MAX_THREADS",
     "MIN_SHARE",
     "MIN_SHARE_WHOLE_CALL",
@@ -72,49 +71,6 @@ threads from 192 per color).  On 3D cloths, ``project(20)``, one thread ->
 two, the slower of two sittings (docs/performance.md): 16x16 (116 instances per color)
 central 0.70 -> 0.60 ms, symbolic 0.33 -> 0.41; 24x24 (270) central 1.57 -> 1.08, symbolic
 0.72 -> 0.63."""
-
-BARRIER_SOURCE = '''
-
-# The CPU threads' meeting point (constraint_lab.solver.cpu_team): sync = [arrived,
-# generation, abort].  The last thread to arrive starts the next generation; the others spin
-# on it briefly and then yield their core (yield_fn: the address of the C library's
-# sched_yield, 0 for none).  A thread whose launch failed sets abort, which releases the
-# others, so a failure never leaves them waiting.  With one party it does nothing (every
-# CUDA launch: the snippet is host code).
-_BARRIER = """
-#if !defined(__CUDA_ARCH__)
-    if (parties > 1) {
-        wp::int32* s = (wp::int32*)sync.data;
-        if (__atomic_load_n(s + 2, __ATOMIC_ACQUIRE) == 0) {
-            wp::int32 gen = __atomic_load_n(s + 1, __ATOMIC_ACQUIRE);
-            if (__atomic_add_fetch(s, 1, __ATOMIC_ACQ_REL) == parties) {
-                __atomic_store_n(s, 0, __ATOMIC_RELAXED);
-                __atomic_store_n(s + 1, gen + 1, __ATOMIC_RELEASE);
-            } else {
-                typedef wp::int32 (*yield_t)(void);
-                wp::int32 spins = 0;
-                while (__atomic_load_n(s + 1, __ATOMIC_ACQUIRE) == gen
-                       && __atomic_load_n(s + 2, __ATOMIC_ACQUIRE) == 0) {
-#if defined(__x86_64__) || defined(__i386__)
-                    __builtin_ia32_pause();
-#endif
-                    if (++spins == 256) {
-                        spins = 0;
-                        if (yield_fn) ((yield_t)yield_fn)();
-                    }
-                }
-            }
-        }
-    }
-#endif
-"""
-
-
-@wp.func_native(_BARRIER)
-def barrier(sync: wp.array(dtype=wp.int32), parties: int, yield_fn: wp.uint64): ...
-'''
-"""Warp source of ``barrier(sync, parties, yield_fn)``, pasted into every generated module
-whose kernels a team runs (a native function belongs to the module that defines it)."""
 
 
 @functools.lru_cache(maxsize=1)

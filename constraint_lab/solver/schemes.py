@@ -160,6 +160,10 @@ class Scheme:
     """``False``: blocks are projected one after the other, each seeing the corrections of
     the blocks before it.  ``True``: every block starts from the positions of the start of the
     sweep and the corrections (scaled by ``Block.scale``) are summed, then applied at once."""
+    scaled: ClassVar[bool] = False
+    """``True``: :meth:`refresh` sets per-instance factors (``Block.scale``) the kernel
+    multiplies each multiplier update by (Jacobi's relaxation); a device backend then copies
+    them and its kernels read them.  ``False``: every factor is 1 and nothing is read."""
 
     @classmethod
     def from_settings(cls, **settings: Any) -> "Scheme":
@@ -246,6 +250,7 @@ class Jacobi(Scheme):
 
     name = "jacobi"
     simultaneous = True
+    scaled = True
 
     def __init__(self, relaxation: float = 1.5):
         self.relaxation = check_relaxation(relaxation)

@@ -19,7 +19,7 @@ from constraint_lab.harness import run_report
 pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
 # the Warp modules (once each) instead of every worker compiling all of them at once
-from constraint_lab.solver.warp_backend import WarpBackend  # noqa: E402  (needs warp)
+from constraint_lab.solver.warp import WarpBackend  # noqa: E402  (needs warp)
 
 
 @pytest.fixture(scope="module")

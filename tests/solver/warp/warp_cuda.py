@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from constraint_lab.solver.warp_backend import WarpBackend
+from constraint_lab.solver.warp import WarpBackend
 
 FORWARD_SUFFIX = "_cuda_kernel_forward"
 
@@ -24,7 +24,8 @@ def nvrtc_arch() -> int | None:
 
 
 def cuda_kernel_names(module_name: str, arch: int) -> set[str]:
-    """The kernels of the imported Warp module ``module_name`` compiled to PTX for ``arch``
+    """The kernels of the Warp module ``module_name`` (a kernel's own, ``kernel.module.name``,
+    or an imported Python module's) compiled to PTX for ``arch``
     (each forward PTX entry point ``<kernel>_<hash>_cuda_kernel_forward`` by its kernel's name).  Into
     Warp's kernel cache, as a GPU user's first run would: compiled once per machine."""
     paths = wp.compile_aot_module(module_name, arch=arch, use_ptx=True)

@@ -4,11 +4,13 @@ Every standard constraint, every scheme, every gradient method both backends hav
 scene projected 15 sweeps on each must end within ``1e-9`` of the scene's size; time steps
 (gravity, damping, substeps, pins) likewise.  Plus the XPBD hanging spring on Warp, the refusals
 (an untraceable constraint, complex step, an unknown device) and the CUDA device when there is
-one.  Warp compiles one module per (constraint, dimension), once per machine (Warp's kernel
-cache); the solvers are shared by the tests of a module, so the whole file costs a few compiles.
+one.  Warp compiles each kernel once per machine (Warp's kernel cache); the solvers are shared
+by the tests of a module, so the whole file costs a few compiles.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,72 +24,27 @@ from constraint_lab.solver import SCHEMES
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one worker compiles
 # the Warp modules (once each) instead of every worker compiling all of them at once
-from constraint_lab.solver.warp_backend import FD_KERNELS, WarpBackend  # noqa: E402  (needs warp)
-
-WARP_METHODS = list(WarpBackend.GRADIENTS)  # every method of the table the backend has
-SWEEPS = 15
-TOLERANCE = 1e-9  # max position difference after SWEEPS sweeps, relative to the scene's size
-FORWARD_TOLERANCE = 3 * np.finfo(float).eps ** 0.5
-"""Forward differences carry the O(sqrt(eps)) rounding noise of the value itself: the two
-backends evaluate C with differently rounded formulas (the user's numpy code, the traced
-expression), so their forward gradients differ by ~sqrt(eps) relative, and so do the
-corrections (docs/backends.md).  Central, Richardson, extrapolated and the exact gradient
-meet 1e-9."""
-INSTANCES = 6
-
-_skip_without_cuda = pytest.mark.skipif(
-    not any(d.is_cuda for d in wp.get_devices()), reason="no CUDA device (the same kernels run on the CPU device)"
+from warp_cases import (  # noqa: E402  (needs warp)
+    CASES,
+    FORWARD_TOLERANCE,
+    STDLIB,
+    SWEEPS,
+    TOLERANCE,
+    WARP_METHODS,
+    build_scene,
+    case_id,
+    needs_cuda,
+    size_of,
 )
 
-
-def needs_cuda(test):
-    """Marked ``cuda`` (select with ``-m cuda``) and skipped without a CUDA device."""
-    return pytest.mark.cuda(_skip_without_cuda(test))
-
-
-def _cases():
-    stdlib = cl.load(plugins_dir=False, entry_points=False)
-    # every standard constraint in its last declared dim, distance in 2D too, and box in 2D (two
-    # rows: the smallest dense block solve): one module (one compile) per case
-    return [(c, c.dims[-1]) for c in stdlib.values()] + [(stdlib["distance"], 2), (stdlib["box"], 2)]
-
-
-CASES = _cases()
-
-
-def build_scene(c: cl.Constraint, d: int, seed: int = 3, instances: int = INSTANCES) -> cl.Scene:
-    """``instances`` sampled configurations of ``c`` on their own particles (the sampler's
-    params), plus as many instances linking neighbouring configurations (sharing particles, so
-    the colored scheme has more than one color and Jacobi more than one instance per
-    particle), at the harness's perturbed poses; random masses, one pin."""
-    s = draw_samples(c, d, instances, seed)
-    a = c.arity
-    rest = s.rest.reshape(-1, d)
-    rng = np.random.default_rng(seed)
-    inv_mass = rng.uniform(0.5, 2.0, len(rest))
-    inv_mass[0] = 0.0
-    scene = cl.Scene(rest, inv_mass=inv_mass)
-    own = np.arange(instances * a).reshape(instances, a)
-    params = {k: np.asarray(v) for k, v in s.params.items()}
-    scene.add(c, own, compliance=np.where(np.arange(instances) % 2, 1e-3, 0.0), **params)
-    if a > 1:
-        links = np.concatenate([own[:-1, : a - 1], own[1:, :1]], axis=1)  # share particles
-        given = {k: params[k][: instances - 1] for k in s.given if np.ndim(params[k])}
-        scene.add(c, links, compliance=1e-4, **given)
-    scene.positions[...] = s.X.reshape(-1, d)
-    return scene
-
-
-def size_of(scene: cl.Scene) -> float:
-    x = scene.positions
-    return float(np.max(np.ptp(x, axis=0))) or 1.0
+from constraint_lab.solver.warp import WarpBackend  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def compiled(request):
     """Warm the module of every case the selected tests use, once (a compile on the first run
     on a machine, then Warp's cache), so the parametrized tests below only launch.  A ``-k``
-    selection compiles only its own cases (the mutation subset of ``warp_backend.py``: each
+    selection compiles only its own cases (the mutation subsets of the Warp wing: each
     mutant of the generated source recompiles what it warms)."""
     used = {
         id(item.callspec.params["case"])
@@ -102,7 +59,7 @@ def compiled(request):
 
 @pytest.mark.parametrize("method", WARP_METHODS)
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
+@pytest.mark.parametrize("case", CASES, ids=case_id)
 def test_projection_matches_numpy(compiled, case, scheme, method):
     c, d = case
     a, b = build_scene(c, d), build_scene(c, d)
@@ -359,64 +316,6 @@ def test_unknown_device_is_a_clear_error():
         cl.Solver(scene, backend="warp", device="cuda:7")
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda case: f"{case[0].name}-{case[1]}d")
-def test_kernels_take_1d_arrays_and_no_runtime_isfinite(compiled, case):
-    """The two properties the CPU speed rests on (docs/performance.md, Warp section): every
-    array argument of every generated kernel is 1D (a single 2D one sends Warp's CPU code
-    generator down its general strided path), and no kernel calls ``wp.isfinite`` (an
-    opaque call into Warp's runtime on the CPU device)."""
-    from pathlib import Path
-
-    from constraint_lab.solver.warp_backend import constraint_module
-
-    c, d = case
-    module = constraint_module(c, d)
-    kernels = [v for v in vars(module).values() if isinstance(v, wp.Kernel)]
-    assert {k.key.split(".")[-1] for k in kernels} >= {"violation", "block_central", "walk_symbolic"}
-    for kernel in kernels:
-        arrays = [a for a in kernel.adj.args if isinstance(a.type, wp.array)]
-        assert arrays and all(a.type.ndim == 1 for a in arrays), (kernel.key, [(a.label, a.type.ndim) for a in arrays])
-    assert "wp.isfinite(" not in Path(module.__file__).read_text()
-
-
-@pytest.mark.parametrize(
-    "configured, ours",
-    [
-        (
-            "-march=native -mllvm=-slp-recursion-max-depth=4 -mllvm=-undef-reg-clearance=4294967295",
-            "-march=native -mllvm=-slp-recursion-max-depth=12 -mllvm=-undef-reg-clearance=4294967295",
-        ),
-        ("-march=native", None),  # a user's own flags: inherited as they are
-        ("-march=native -mllvm=-slp-recursion-max-depth=8", None),
-        ("", None),  # the generic CPU target
-        (None, None),
-    ],
-)
-def test_generated_modules_lift_only_warps_slp_depth_cap(configured, ours):
-    from constraint_lab.solver.warp_backend import cpu_compiler_flags
-
-    assert cpu_compiler_flags(configured) == ours
-
-
-def test_every_generated_module_is_compiled_with_our_cpu_flags(compiled, monkeypatch):
-    """Constraint modules, the steps module and program modules all go through
-    ``load_source``: each carries the flags of ``cpu_compiler_flags`` (Warp's default with the
-    SLP depth lifted), and a user's own ``wp.config.cpu_compiler_flags`` is left to apply."""
-    from constraint_lab.solver import warp_backend as wb
-
-    configured = wp.config.cpu_compiler_flags  # what this session's modules are built with
-    c, d = CASES[0]
-    built = wb.constraint_module(c, d)
-    assert wp.get_module(built.__name__).options.get("cpu_compiler_flags") == wb.cpu_compiler_flags(configured)
-    default = "-march=native -mllvm=-slp-recursion-max-depth=4"
-    monkeypatch.setattr(wp.config, "cpu_compiler_flags", default)
-    module = wb.load_source("import warp as wp\n\nX = 1\n", "test_flags_default")
-    assert wp.get_module(module.__name__).options["cpu_compiler_flags"] == wb.cpu_compiler_flags(default)
-    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native")
-    module = wb.load_source("import warp as wp\n\nX = 2\n", "test_flags_own")
-    assert wp.get_module(module.__name__).options.get("cpu_compiler_flags") is None
-
-
 def _grid_scene(n: int) -> cl.Scene:
     """An n x n 3D cloth of structural distance constraints, perturbed, one corner pinned."""
     g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
@@ -625,216 +524,47 @@ def test_every_real_method_of_the_table_runs_on_warp():
     assert set(WARP_METHODS) == set(METHODS) - {"complex"}
 
 
-def _in_kernel(
-    module, call: str, X: np.ndarray, prm: np.ndarray, rel: float = 0.0, gradient: bool = False
-) -> np.ndarray:
-    """``out[i] = m.<call>`` per configuration: a ``@wp.func`` of a generated module ``m``
-    called from a kernel of the test's own, ``x``/``p`` one configuration and its params (one
-    row per instance, in declared order, as ``_Batch`` packs them), ``rel`` a scalar."""
-    from constraint_lab.solver.warp_backend import load_source
+def test_a_method_registered_with_its_device_combine_runs_on_warp():
+    """A new FD method is its table entry and its combine function, numpy's and the
+    device's (both in ``gradients/quotients.py``'s style): nothing in the Warp wing names it,
+    yet the backend runs it and agrees with numpy."""
+    from constraint_lab.gradients import METHODS, Method, quotients
+    from constraint_lab.gradients.steps import EPS
 
-    n = X.shape[0]
-    out_type = "m.cl_grad" if gradient else "wp.float64"
-    helper = load_source(
-        "\n".join(
-            [
-                "import warp as wp",
-                f"import {module.__name__} as m",
-                "",
-                "",
-                "@wp.kernel",
-                "def probe(x: wp.array(dtype=m.cl_x), p: wp.array(dtype=m.cl_p), rel: wp.float64,",
-                f"          out: wp.array(dtype={out_type})):",
-                "    i = wp.tid()",
-                f"    out[i] = m.{call}",
-                "",
-            ]
-        ),
-        "test_probe",
-    )
-    out = wp.zeros(n, dtype=module.cl_grad if gradient else wp.float64, device="cpu")
-    wp.launch(
-        helper.probe,
-        dim=n,
-        device="cpu",
-        inputs=[
-            wp.array(X.reshape(n, -1), dtype=module.cl_x, device="cpu"),
-            wp.array(prm, dtype=module.cl_p, device="cpu"),
-            rel,
-            out,
-        ],
-    )
-    return out.numpy().reshape(n, -1)
+    def backward(f0, fv, taken, h):
+        return f0, quotients.quotient(f0, fv[0], -taken[0])
 
+    def backward_on_device(wp, F, quotient, eps):
+        @wp.func
+        def backward_combine(f0: Any, v: Any, t: Any):
+            return quotient(f0, v[0], -t[0])
 
-@pytest.mark.parametrize("name, d", [("distance", 2), ("distance", 3), ("angle", 3), ("area", 3)])
-def test_the_kernel_takes_numpys_length_scale_to_the_bit(name, d):
-    """The step of every method is relative to ``length_scale``, which the module writes out
-    operation for operation as ``gradients.steps.length_scale_of_points``: the two-point half
-    distance, the RMS spread about the centroid relative to the first point for three or
-    more, 1 for coincident points -- the same doubles, near the origin and 1e6 from it."""
-    from constraint_lab.gradients.steps import length_scale
-    from constraint_lab.solver.warp_backend import constraint_module
+        return backward_combine
 
-    c = cl.load(plugins_dir=False, entry_points=False)[name]
-    s = draw_samples(c, d, 32, 7)
-    X = s.X.copy()
-    X[0] = X[0, :1]  # coincident points: the fallback scale 1
-    if c.arity > 2:
-        X[1, -1] = X[1, 0]  # two of three coincide: a spread of its own
-    for offset in (0.0, 1e6):
-        got = _in_kernel(constraint_module(c, d), "length_scale(x[i])", X + offset, np.zeros((len(X), 1)))
-        expected = length_scale(X + offset)
-        assert expected[0] == 1.0 and np.all(expected[1:] != 1.0)
-        assert np.array_equal(got[:, 0], expected), offset
-
-
-ROUNDING_DECIDES = [  # a, b (3D), rest: found by replaying numpy's choice with each input changed
-    (
-        -473.43372742950845,
-        -566.0997604013531,
-        -726.6343579649696,
-        -348.376545839657,
-        -89.51183615298653,
-        158.68794348972094,
-        -6296.389535200857,
-    ),
-    (
-        -470.8187413206689,
-        -561.5450640469322,
-        -711.5851108044301,
-        -357.2200350022471,
-        -95.3471941301559,
-        163.0793923666999,
-        8883.251945363614,
-    ),
-    (
-        -470.426903206159,
-        -559.9575155655739,
-        -713.453222674677,
-        -356.81932060046,
-        -92.60188651479936,
-        164.7106802206315,
-        -5174.7576276210575,
-    ),
-    (
-        143.12400204899666,
-        -18.196382601597502,
-        168.58848739186692,
-        83.69280904123424,
-        -91.255120547942,
-        28.62965683177667,
-        168.69534714018383,
-    ),
-    (
-        2.2442735690358866,
-        1.329841399025648,
-        -3.701467248429468,
-        2.2058866300026456,
-        1.3632013774371092,
-        1.5567935404320226,
-        5.25635312004875,
-    ),
-    (
-        -28849.202631683238,
-        -8833.495506961577,
-        1099.4301688194998,
-        -12165.468718706612,
-        -43275.43732764858,
-        -21791.966165224665,
-        480531.5480908112,
-    ),
-    (
-        11004085.629324056,
-        -13065810.059631648,
-        -21465486.934051704,
-        11315153.569286602,
-        -11063318.647031121,
-        16751331.146770494,
-        -94012523.71269181,
-    ),
-    (
-        11004085.718456795,
-        -13065809.782632409,
-        -21465486.872914832,
-        11315153.356424088,
-        -11063318.724055154,
-        16751331.079849316,
-        175942931.00771654,
-    ),
-    (
-        -1.4939903216713717,
-        12.438512719934753,
-        -2.213827784805545,
-        -6.13674271904029,
-        9.935398164979212,
-        -0.3491026596923825,
-        5.95579167644888,
-    ),
-]
-NEAR_OVERFLOW = (0.0, 0.0, 0.0, 0.95 * 1.27e154, 0.3 * 1.27e154, 0.05 * 1.27e154, 0.9 * 1.27e154)
-"""|b - a|^2 overflows one largest step away (+-h) but not at h/2 .. h/16: every value's scale
-is inf, no estimate is finite, and numpy keeps its first pick, the finest central quotient."""
-
-
-def test_extrapolated_picks_numpys_entry_where_the_rounding_term_decides(compiled):
-    """Where extrapolated's choice of Neville entry turns on its rounding term (``10 ulp * s /
-    t``: ``s`` the largest perturbed value, ``t`` the entry's finest step) or on the first pick,
-    the kernel and numpy pick the same entry.  Random poses almost never sit that close to a
-    tie; these were found by replaying numpy's choice with ``s`` over one value fewer
-    (``v0``, ``v1``), ``t`` one level off either way, and the first pick one level coarser:
-    each change alters the gradient of at least one of them (three, nine, seven, and the
-    near-overflow pose)."""
-    from constraint_lab.gradients import METHODS
-    from constraint_lab.gradients.finite import value_and_gradient
-    from constraint_lab.solver.warp_backend import constraint_module
-
-    c = cl.load(plugins_dir=False, entry_points=False)["distance"]
-    rows = np.array(ROUNDING_DECIDES + [NEAR_OVERFLOW])
-    X, rest = rows[:, :6].reshape(-1, 2, 3), rows[:, 6:]
-    with np.errstate(over="ignore", invalid="ignore"):
-        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
-    got = _in_kernel(
-        constraint_module(c, 3),
-        "fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
-        X,
-        rest,
-        METHODS["extrapolated"].default_step,
-        gradient=True,
-    )
-    assert np.all(np.isfinite(expected))
-    assert np.array_equal(got, expected.reshape(len(rows), -1))
-
-
-@pytest.mark.parametrize("d", [2, 3])
-@pytest.mark.parametrize("method", list(FD_KERNELS))
-def test_fd_gradients_in_the_kernel_are_numpys_to_the_bit(compiled, method, d):
-    """The kernel's ``fd_<method>`` against ``value_and_gradient(method=...)`` on the same
-    poses at 0, 1e4 and 1e6 from the origin, and at rest (``C ~ 0``: the perturbed values are
-    then ~|grad| h, far from ``|C|``).  Distance's traced ``C`` rounds like the numpy one, so
-    with the same step (the same length scale; for extrapolated rounded to a power of two),
-    the same quotients and, for extrapolated, the same level choice the gradients are equal.
-    Position comparisons after 15 sweeps cannot see a different step: without extrapolated's
-    power-of-two rounding its gradients differ by only ~3e-14."""
-    from constraint_lab.gradients import METHODS
-    from constraint_lab.gradients.finite import value_and_gradient
-    from constraint_lab.solver.warp_backend import constraint_module
-
-    c = cl.load(plugins_dir=False, entry_points=False)["distance"]
-    module = constraint_module(c, d)
-    s = draw_samples(c, d, 64, 5)
-    n = s.X.shape[0]
-    prm = np.asarray(s.params["rest"], dtype=float).reshape(n, 1)
-    at_rest = np.linalg.norm(s.X[:, 0] - s.X[:, 1], axis=-1)[:, None]
-    for offset, rest in [(0.0, prm), (1e4, prm), (1e6, prm), (0.0, at_rest)]:
-        X = s.X + offset
-        got = _in_kernel(
-            module,
-            f"fd_{method}(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
-            X,
-            rest,
-            METHODS[method].default_step,
-            gradient=True,
+    METHODS.register(
+        Method(
+            "backward",
+            "backward differences",
+            color="#8c564b",
+            marker="v",
+            base=True,
+            offsets=(-1.0,),
+            weights=(-1.0,),
+            base_weight=1.0,
+            default_step=EPS**0.5,
+            order=1,
+            error_limit=1e-5,
+            combine=backward,
+            device_combine=backward_on_device,
         )
-        _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method=method, with_value=False)
-        assert np.array_equal(got, expected.reshape(n, -1)), offset
+    )
+    try:
+        assert "backward" in WarpBackend.GRADIENTS
+        c = STDLIB["distance"]
+        a, b = build_scene(c, 3), build_scene(c, 3)
+        cl.Solver(a, gradient="backward").project(SWEEPS)
+        cl.Solver(b, gradient="backward", backend="warp", device="cpu").project(SWEEPS)
+        assert np.max(np.abs(a.positions - b.positions)) <= FORWARD_TOLERANCE * size_of(a)
+        assert not np.array_equal(b.positions, build_scene(c, 3).positions)
+    finally:
+        METHODS.unregister("backward")

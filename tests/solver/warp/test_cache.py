@@ -1,4 +1,4 @@
-"""Where the Warp backend writes its generated modules, as its docstrings say.
+"""Where the Warp backend keeps its code on disk, and what it does when that fails.
 
 ``source_folder``: ``$CONSTRAINT_LAB_WARP_CACHE``, else ``$XDG_CACHE_HOME/constraint_lab/warp``,
 else ``~/.cache/constraint_lab/warp``.  ``load_source``: the source written once, atomically, to a
@@ -23,8 +23,8 @@ import constraint_lab as cl
 
 pytest.importorskip("warp")
 from constraint_lab.errors import SceneError  # noqa: E402
-from constraint_lab.solver import warp_backend  # noqa: E402  (needs warp)
-from constraint_lab.solver.warp_backend import load_source, source_folder  # noqa: E402
+from constraint_lab.solver.warp import WarpBackend, cache, runtime  # noqa: E402  (needs warp)
+from constraint_lab.solver.warp.cache import load_source, source_folder  # noqa: E402
 
 
 def test_source_folder_follows_the_variables_in_order(monkeypatch, tmp_path):
@@ -86,7 +86,7 @@ def test_a_folder_it_cannot_write_is_one_sentence(monkeypatch, tmp_path):
 
 def test_stems_are_identifiers():
     """A constraint's name becomes part of a module name: ASCII letters, digits and ``_`` only."""
-    stem = warp_backend._stem("größe-ä b.c/~{x" + "x" * 60)
+    stem = cache.stem_of("größe-ä b.c/~{x" + "x" * 60)
     assert stem.isidentifier() and stem.isascii() and stem.startswith("gr__e___b_c___x")
 
 
@@ -94,8 +94,6 @@ def test_the_backend_takes_its_settings_by_keyword_only():
     """As every backend (``cls(plan, gradient=..., step=..., device=...)``, ``step(x, v,
     inv_mass, h=..., ...)``): keyword-only settings let the signatures grow."""
     import inspect
-
-    from constraint_lab.solver.warp_backend import WarpBackend
 
     for func, positional in [
         (WarpBackend.__init__, ["self", "plan"]),
@@ -115,7 +113,6 @@ def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(n
     import constraint_lab as cl
     from constraint_lab.gradients import METHODS, Method, quotients
     from constraint_lab.gradients.steps import EPS
-    from constraint_lab.solver.warp_backend import WarpBackend
 
     def combine(f0, fv, taken, h):
         return f0, quotients.quotient(f0, fv[0], -taken[0])
@@ -153,7 +150,7 @@ def test_a_method_without_a_warp_combine_is_refused_without_the_complex_clause(n
 # ----------------------------------------------------------------- Warp's native stderr
 
 _CHECK_DEVICE = (
-    "import sys; from constraint_lab.solver.warp_backend import WarpBackend; "
+    "import sys; from constraint_lab.solver.warp import WarpBackend; "
     "print(WarpBackend.check_device(sys.argv[1] if len(sys.argv) > 1 else None))"
 )
 
@@ -172,8 +169,8 @@ def test_picking_the_default_device_writes_nothing_to_stderr():
 
 
 def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
-    wp = warp_backend.warp_module()
-    with warp_backend._native_stderr(wp) as held:
+    wp = runtime.warp_module()
+    with runtime.native_stderr(wp) as held:
         os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver.\na line of someone else's\n")
     err = capfd.readouterr().err
     assert held.no_cuda == (wp.get_cuda_device_count() == 0)
@@ -182,7 +179,7 @@ def test_native_lines_other_than_warps_cuda_lines_are_passed_on(capfd):
 
 
 def test_asking_for_cuda_without_a_device_is_one_line_from_the_cli(tmp_path):
-    if warp_backend.warp_module().get_cuda_device_count():
+    if runtime.warp_module().get_cuda_device_count():
         pytest.skip("this machine has a CUDA device")
     run = subprocess.run(
         [
@@ -255,7 +252,7 @@ import sys
 import numpy as np
 import warp as wp
 import constraint_lab as cl
-from constraint_lab.solver.warp_backend import WarpBackend
+from constraint_lab.solver.warp import WarpBackend
 
 WarpBackend.check_device("cpu")  # Warp starts with a good cache, then it cannot be written
 wp.config.kernel_cache_dir = sys.argv[1]
@@ -296,7 +293,7 @@ def test_a_file_outside_the_cache_that_cannot_be_written_is_named(monkeypatch):
     def full(self):
         raise OSError(28, "No space left on device", "/tmp/wp_pch_x/builtin.h.pch")
 
-    monkeypatch.setattr(warp_backend.WarpBackend, "_record", full)
+    monkeypatch.setattr(WarpBackend, "_record", full)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
     assert str(err.value) == (
@@ -347,7 +344,7 @@ def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
 
     first, quiet = simulate("first")
     assert quiet == ""
-    module = [p for p in (tmp_path / "warp").rglob("wp_cl_warp_distance_2d_*") if p.is_dir()]
+    module = [p for p in (tmp_path / "warp").rglob("wp_cl_program_distance_2d_*") if p.is_dir()]
     assert len(module) == 1
     (obj,) = module[0].glob("*.o")
     obj.write_bytes(b"")
@@ -358,7 +355,7 @@ def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
 
 
 def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_path, monkeypatch):
-    wp = warp_backend.warp_module()
+    wp = runtime.warp_module()
     monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
     folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
     calls = []
@@ -371,7 +368,7 @@ def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_p
         )
 
     folder.mkdir()
-    monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
+    monkeypatch.setattr(WarpBackend, "_record", damaged)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
     assert calls == [True, False]  # removed once, then compiled again: still damaged
@@ -383,7 +380,7 @@ def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_p
 
 
 def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
-    wp = warp_backend.warp_module()
+    wp = runtime.warp_module()
     monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
     folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
     folder.mkdir()
@@ -396,8 +393,8 @@ def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
     def read_only(path, onerror):
         onerror(os.rmdir, str(path), (OSError, OSError(30, "Read-only file system"), None))
 
-    monkeypatch.setattr(warp_backend.WarpBackend, "_record", damaged)
-    monkeypatch.setattr(warp_backend.shutil, "rmtree", read_only)
+    monkeypatch.setattr(WarpBackend, "_record", damaged)
+    monkeypatch.setattr(cache.shutil, "rmtree", read_only)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
     assert str(err.value) == (
@@ -437,27 +434,27 @@ def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
 def test_only_a_module_folder_of_warps_cache_is_taken_for_a_damaged_entry(
     tmp_path, monkeypatch, message, folder, found
 ):
-    wp = warp_backend.warp_module()
+    wp = runtime.warp_module()
     (tmp_path / folder).mkdir()
     monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
     expected = (tmp_path / folder).resolve() if found else None
-    assert warp_backend._damaged_cache_entry(wp, Exception(message)) == expected
+    assert cache.damaged_cache_entry(wp, Exception(message)) == expected
 
 
 def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
     """pythonw or a service: ``sys.stderr`` is None; picking a device must still work."""
-    wp = warp_backend.warp_module()
+    wp = runtime.warp_module()
     monkeypatch.setattr(sys, "stderr", None)
-    with warp_backend._native_stderr(wp) as held:
+    with runtime.native_stderr(wp) as held:
         wp.init()
     assert held.no_cuda is False  # nothing was looked at
 
 
 def test_only_a_cuda_device_that_is_missing_mentions_cuda():
-    wp = warp_backend.warp_module()
+    wp = runtime.warp_module()
     available = ", ".join(str(x) for x in wp.get_devices())
     with pytest.raises(SceneError) as info:
-        warp_backend.WarpBackend.check_device("tpu")
+        WarpBackend.check_device("tpu")
     assert str(info.value) == f"solver device 'tpu' is not a Warp device here (available: {available})"
 
 
@@ -472,7 +469,7 @@ def test_threads_picking_devices_at_once_leave_stderr_where_it_was():
     def pick():
         try:
             for _ in range(50):
-                warp_backend.WarpBackend.check_device("cpu")
+                WarpBackend.check_device("cpu")
         except Exception as exc:  # pragma: no cover - reported below
             errors.append(exc)
 
@@ -483,3 +480,41 @@ def test_threads_picking_devices_at_once_leave_stderr_where_it_was():
         t.join()
     after = os.fstat(2)
     assert not errors and (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+
+
+@pytest.mark.parametrize(
+    "configured, ours",
+    [
+        (
+            "-march=native -mllvm=-slp-recursion-max-depth=4 -mllvm=-undef-reg-clearance=4294967295",
+            "-march=native -mllvm=-slp-recursion-max-depth=12 -mllvm=-undef-reg-clearance=4294967295",
+        ),
+        ("-march=native", None),  # a user's own flags: inherited as they are
+        ("-march=native -mllvm=-slp-recursion-max-depth=8", None),
+        ("", None),  # the generic CPU target
+        (None, None),
+    ],
+)
+def test_our_kernels_lift_only_warps_slp_depth_cap(configured, ours):
+    assert cache.cpu_compiler_flags(configured) == ours
+
+
+def test_every_kernel_is_compiled_with_our_module_options(monkeypatch):
+    """Every kernel of the backend is a module of its own, with the options of
+    ``module_options``: no adjoints, loops unrolled, and the CPU flags of
+    ``cpu_compiler_flags`` (Warp's default with the SLP depth lifted; a user's own
+    ``wp.config.cpu_compiler_flags`` left to apply)."""
+    wp = runtime.warp_module()
+    scene = _two_points()
+    solver = cl.Solver(scene, backend="warp", device="cpu")
+    kernels = [cmd.kernel for cmds in solver.backend._cmds for role in cmds.values() for cmd in role]
+    assert kernels
+    expected = cache.cpu_compiler_flags(wp.config.cpu_compiler_flags)
+    for kernel in kernels:
+        options = kernel.module.options
+        assert options["enable_backward"] is False and options["max_unroll"] == 256
+        assert options.get("cpu_compiler_flags") == expected, kernel.key
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native -mllvm=-slp-recursion-max-depth=4")
+    assert cache.module_options()["cpu_compiler_flags"] == "-march=native -mllvm=-slp-recursion-max-depth=12"
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native")
+    assert "cpu_compiler_flags" not in cache.module_options()

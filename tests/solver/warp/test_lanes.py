@@ -1,7 +1,8 @@
 """The SIMD lanes of the Warp backend's CPU walk give the scalar kernel's bits (the A/B check).
 
-``solver/warp_lanes.py`` projects eight instances of a span at a time in the lanes of clang
-vectors; the scalar Warp code takes the rest of a span and every multi-row constraint.  Each
+``solver/warp/lanes.py`` projects eight instances of a span at a time in the lanes of clang
+vectors, in code translated from the scalar kernel's own Warp source (``solver/warp/translate.py``);
+the scalar Warp code takes the rest of a span and every multi-row constraint.  Each
 lane must round exactly like the scalar kernel: with ``CONSTRAINT_LAB_WARP_LANES=0`` (the
 scalar code alone) every position, multiplier and residual of a projection and of a time step
 is the same to the bit, for every standard constraint the lanes can say, every scheme, every
@@ -13,6 +14,8 @@ plus a tail in every span (the backend tests' scenes are smaller than one group)
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -22,19 +25,18 @@ from constraint_lab.solver import SCHEMES
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")
-from test_warp_backend import CASES, WARP_METHODS, build_scene  # noqa: E402
+from warp_cases import CASES, STDLIB, WARP_METHODS, build_scene, case_id  # noqa: E402  (needs warp)
 
-from constraint_lab.solver import warp_backend, warp_lanes  # noqa: E402  (needs warp)
 from constraint_lab.solver.cpu_team import THREADS_ENV  # noqa: E402
+from constraint_lab.solver.warp import lanes as warp_lanes  # noqa: E402
+from constraint_lab.solver.warp import translate  # noqa: E402
+from constraint_lab.solver.warp.kinds import kind_of  # noqa: E402
+from constraint_lab.solver.warp.programs import span_walk  # noqa: E402
 
 LANE_CASES = [(c, d) for c, d in CASES if c.rows_for(d) == 1]
 BLOCK_CASES = [(c, d) for c, d in CASES if c.rows_for(d) > 1]
 INSTANCES = 2 * warp_lanes.LANES + 3  # a colored block of 19: two groups and a tail (one thread)
 SWEEPS = 6
-
-
-def _ids(case):
-    return f"{case[0].name}-{case[1]}d"
 
 
 def run(scene_of, monkeypatch, lanes: bool, threads: int, **settings):
@@ -67,7 +69,7 @@ def assert_same_bits(a: dict, b: dict) -> None:
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("method", WARP_METHODS)
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("case", LANE_CASES, ids=_ids)
+@pytest.mark.parametrize("case", LANE_CASES, ids=case_id)
 def test_lanes_give_the_scalar_bits(monkeypatch, case, scheme, method, threads):
     c, d = case
     scene_of = lambda: build_scene(c, d, instances=INSTANCES)  # noqa: E731
@@ -77,23 +79,23 @@ def test_lanes_give_the_scalar_bits(monkeypatch, case, scheme, method, threads):
     assert not np.array_equal(lanes["project"], scene_of().positions)  # it projected something
 
 
-@pytest.mark.parametrize("case", LANE_CASES, ids=_ids)
+@pytest.mark.parametrize("case", LANE_CASES, ids=case_id)
 def test_every_one_row_constraint_has_lanes(case):
-    """Each method's projection and the residual run in lanes (the switch is real: without it
-    the module holds none), and the generated module compiles (``LANE_CASES`` above run it)."""
-    c, d = case
-    with_lanes = warp_backend.module_source(c, d, lanes=True)
+    """Each method's projection and the residual run in lanes (the walks call them; without
+    the switch they do not), and they compile (``LANE_CASES`` above run them)."""
+    kind = kind_of(*case)
     for method in WARP_METHODS:
-        assert f"def lanes_{method}(" in with_lanes
-        assert f"first = lanes_{method}(" in with_lanes
-    assert "for i in range(violation_lanes(" in with_lanes
-    assert "def lanes_" not in warp_backend.module_source(c, d, lanes=False)
+        assert warp_lanes.lane_projection(kind, method) is not None, method
+        assert span_walk(kind, method, True).func.__name__ == "walk_in_lanes"
+        assert span_walk(kind, method, False).func.__name__ == "walk"
+    assert warp_lanes.lane_violation(kind) is not None
 
 
-@pytest.mark.parametrize("case", BLOCK_CASES, ids=_ids)
+@pytest.mark.parametrize("case", BLOCK_CASES, ids=case_id)
 def test_vector_valued_rows_stay_scalar(case):
     """A block solve per instance (rows > 1) has no lanes: the scalar kernel projects it."""
-    assert "def lanes_" not in warp_backend.module_source(*case, lanes=True)
+    kind = kind_of(*case)
+    assert warp_lanes.lane_projection(kind, "central") is None and warp_lanes.lane_violation(kind) is None
 
 
 @cl.constraint(arity=1)
@@ -111,7 +113,7 @@ def _edge_scene():
     perturbed values differ only by rounding: no slope), compliant and rigid; tethers
     (inequality) on the same points, some slack (clamped to no push) and some taut; and
     ``faint`` instances whose exact correction overflows (skipped), on points of their own."""
-    stdlib = cl.load(plugins_dir=False, entry_points=False)
+    stdlib = STDLIB
     rng = np.random.default_rng(11)
     n = 3 * warp_lanes.LANES + 5
     x = rng.normal(size=(4 * n, 3))
@@ -175,8 +177,8 @@ def _every_function_scene():
 
 
 def test_every_function_of_the_printer_has_a_lane_form():
-    source = warp_backend.module_source(every_function, 3, lanes=True)
-    assert "def lanes_central(" in source and "L_atan2" in source and "L_where" in source
+    snippet = warp_lanes.lane_projection(kind_of(every_function, 3), "central").native_snippet
+    assert "L_atan2(" in snippet and "L_where(" in snippet and "L_sqrt(" in snippet
 
 
 @pytest.mark.parametrize("method", WARP_METHODS)
@@ -196,9 +198,9 @@ def soft(a, b, rest):
 def test_a_trace_the_lanes_cannot_say_runs_on_the_scalar_kernel(monkeypatch):
     """A function without a lane form (here exp, taken away) leaves the constraint to its
     scalar kernel, quietly: the module has no lanes, and the solver projects as before."""
-    monkeypatch.setattr(warp_lanes, "_LANEWISE", warp_lanes._LANEWISE - {"exp"})
-    source = warp_backend.module_source(soft, 3, lanes=True)
-    assert "def lanes_" not in source and "def violation_lanes" not in source
+    monkeypatch.setattr(translate, "_LANEWISE", translate._LANEWISE - {"exp"})
+    kind = kind_of(soft, 3)
+    assert warp_lanes.lane_projection(kind, "central") is None and warp_lanes.lane_violation(kind) is None
     rng = np.random.default_rng(2)
     scene = cl.Scene(rng.normal(size=(40, 3)))
     scene.add(soft, np.arange(40).reshape(20, 2), rest=np.full(20, 3.0))
@@ -220,8 +222,15 @@ def _grid(order: str):
     jj, ii = np.meshgrid(np.arange(n), np.arange(n))
     x = np.stack([jj.ravel(), ii.ravel(), np.zeros(n * n)], 1)
     scene = cl.Scene(x + np.random.default_rng(1).normal(scale=0.05, size=x.shape))
-    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], edges, rest=np.ones(len(edges)))
+    scene.add(marked_distance, edges, rest=np.ones(len(edges)))
     return scene
+
+
+@cl.constraint(arity=2)
+def marked_distance(a, b, rest):
+    """The standard distance, a constraint of its own: its kernels are built for this test's
+    marked lanes alone (the others' are cached)."""
+    return ops.norm(a - b) - rest
 
 
 MARK = -12345.0
@@ -236,12 +245,14 @@ def test_the_lanes_do_run(monkeypatch, scheme, order):
     may share particles: none writes a position during the sweep); serial Gauss-Seidel only
     where neighbours in its runs share no particle (added row by row, each edge shares one
     with the one before: the scalar code takes them)."""
-    projection = warp_lanes.LaneProgram.projection
+    snippet = warp_lanes._snippet
+    store = re.compile(r"(\(\(double\*\)b\.lam\.data\)\[.*?\]) = [^;]*;")
 
-    def marked(self, *args, **kwargs):
-        return projection(self, *args, **kwargs).replace("LA[i + l] = lam_new[l];", f"LA[i + l] = {MARK!r};")
+    def marked(translation, section, *args):
+        text = snippet(translation, section, *args)
+        return store.sub(rf"\1 = {MARK!r};", text) if section == "projection" else text
 
-    monkeypatch.setattr(warp_lanes.LaneProgram, "projection", marked)
+    monkeypatch.setattr(warp_lanes, "_snippet", marked)
     monkeypatch.setenv(THREADS_ENV, "1")
     solver = cl.Solver(_grid(order), backend="warp", device="cpu", scheme=scheme)
     solver.project(1)
