@@ -15,11 +15,9 @@ array(0.)
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
-
 from . import ops, sampling
 from .authoring.constraint import Constraint, Matrix, ParamSpec, Scalar, Vector, constraint
+from .binding import bind_delegates as _bind_delegates
 from .errors import (
     ComplexStepWarning,
     ConstraintError,
@@ -32,11 +30,10 @@ from .errors import (
 from .registry import PluginInfo, Registry, hookimpl, hookspec, load
 from .simulation import DrawingHints, TrackedGroup, Trajectory, simulate
 from .solver import Scene, Solver
+from .version import __version__
 
-try:
-    __version__ = _version("constraint-lab")
-except PackageNotFoundError:  # running from a source checkout
-    __version__ = "0.0.0+source"
+_bind_delegates()  # Constraint.gradient, .symbolic, .nonanalytic, .codegen: constraint_lab/binding.py
+
 
 __all__ = [
     "ComplexStepWarning",

@@ -208,7 +208,7 @@ class _State:
 
     def header(self) -> str:
         """The run-header line: which plugins folder the generated tests use."""
-        from .registry.loader import describe_search
+        from .registry.registry import describe_search
 
         reg = self.registry
         if reg.plugins_dir is not None:

@@ -32,6 +32,7 @@ from .errors import PASS_THROUGH, ConstraintLabError, SceneError
 from .io import atomic_path, dumps_json
 from .solver import Scene, Solver
 from .validation import integer, number
+from .version import __version__
 
 if TYPE_CHECKING:
     from .registry import Registry
@@ -398,8 +399,6 @@ def simulate(
     solver that refuses to step (a dt out of range, a scene gone NaN) -- raises
     :class:`~constraint_lab.SceneError` naming the scene.
     """
-    from . import __version__
-
     frames, dt = _check_run(frames, dt)
     if isinstance(scene, str):
         name = scene

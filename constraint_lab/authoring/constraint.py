@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import PASS_THROUGH, ConstraintError
 from ..names import check_name
 from ..validation import is_integer
+from .delegates import CODEGEN, GRADIENT, NONANALYTIC, SYMBOLIC
 
 KINDS = ("equality", "inequality")
 
@@ -397,16 +398,12 @@ class Constraint:
         *relative* step (multiplied by the configuration's length scale, see
         ``docs/gradients.md``).
         """
-        from ..gradients import DEFAULT_METHOD
-        from ..gradients import gradient as _gradient
-
-        method = DEFAULT_METHOD if method is None else method
         X = self.check_points(X)
         params = self.resolve_params(params)
         # C itself first: where it is NaN, inf or complex the gradient means nothing, though
         # complex step would still return finite numbers there.
         self.evaluate(X, params)
-        grad = _gradient(self, X, params, method=method, step=step)
+        method, grad = GRADIENT(self, X, params, method, step)
         if not np.all(np.isfinite(grad)):
             bad = ~np.isfinite(grad).reshape(grad.shape[: X.ndim - 2] + (-1,)).all(axis=-1)
             raise ConstraintError(
@@ -422,27 +419,25 @@ class Constraint:
         Raises :class:`constraint_lab.NotTraceable` with the reason when the function cannot
         be traced with sympy.
         """
-        from ..gradients.symbolic import traced
-
-        return traced(self, d)
+        return SYMBOLIC(self, d)
 
     @property
     def nonanalytic(self) -> frozenset[str]:
         """Piecewise-analytic ops (``abs``, ``minimum``, ...) seen under complex step (the
         finite differences record them; see ``docs/gradients.md``)."""
-        from ..gradients.finite import nonanalytic_ops
-
-        return nonanalytic_ops(self)
+        return NONANALYTIC(self)
 
     def codegen(self, lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
-        """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99) or ``"python"`` (numpy).
+        """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99), ``"python"``
+        (numpy) or ``"warp"`` (NVIDIA Warp), the choices of
+        :data:`constraint_lab.codegen.LANGUAGES`.
 
-        ``dim`` defaults to the last declared dim.  Raises :class:`constraint_lab.NotTraceable`
-        when the function cannot be traced.  See :mod:`constraint_lab.codegen`.
+        ``dim`` defaults to the last declared dim; ``function`` names the generated function
+        (default: the constraint's name made an identifier).  Raises
+        :class:`constraint_lab.NotTraceable` when the function cannot be traced.  The same as
+        :func:`constraint_lab.codegen.generate`.
         """
-        from ..codegen import generate
-
-        return generate(self, lang, dim, function=function)
+        return CODEGEN(self, lang, dim, function=function)
 
     def solve_params(self, X: Any, **given) -> dict[str, np.ndarray]:
         """All params, with the missing ones solved so that ``C = 0`` at pose ``X``."""

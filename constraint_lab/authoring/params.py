@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConstraintError
+from ..scale import length_scale
 
 if TYPE_CHECKING:
     from .constraint import Constraint
@@ -55,8 +56,6 @@ def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> di
 
     # Start at 0 (exact for affine params); where C is not finite there (log(rest), 1/rest),
     # start at the pose's own length scale, then at 1.
-    from ..gradients.steps import length_scale
-
     starts = np.stack(
         [np.zeros(batch + (n,)), np.broadcast_to(length_scale(X)[..., None], batch + (n,)), np.ones(batch + (n,))]
     )

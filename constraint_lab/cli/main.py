@@ -20,6 +20,7 @@ from typing import NoReturn
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
 from ..text import printable
+from ..version import __version__
 from .context import Context
 from .exitcodes import CLIError, ExitCode
 
@@ -76,8 +77,6 @@ def _global_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
-
     parser = _Parser(
         prog="constraint-lab",
         description="Prototype PBD constraints from their error function and "

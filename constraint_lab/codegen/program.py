@@ -1,8 +1,10 @@
 """A traced constraint made ready to print: inputs, shared temporaries, outputs and names.
 
-Both printers (C99 and numpy) emit the same straight-line program, built here once:
+Every printer (C99, numpy and Warp: :data:`constraint_lab.codegen.LANGUAGES`) emits the same
+straight-line program, built here once per constraint and dimension:
 
-1. ``C`` and its Jacobian come from :meth:`Constraint.symbolic` (the tracer);
+1. ``C`` and its Jacobian come from the tracer (:func:`constraint_lab.gradients.symbolic.traced`,
+   what ``c.symbolic(d)`` returns);
 2. :func:`sympy.cse` factors the common subexpressions of all ``rows + rows*arity*d`` outputs
    -- a constraint's gradient repeats its normals and lengths many times over; the outputs
    are written in the coordinate differences ``b - a`` of the trace, which become the first
@@ -30,9 +32,10 @@ import numpy as np
 import sympy
 
 from ..errors import ConstraintError, NotTraceable
-from ..gradients.symbolic import AXES
+from ..gradients.symbolic import AXES, traced
 from ..text import printable
 from ..validation import is_integer
+from ..version import __version__
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -122,7 +125,7 @@ class Kernel:
 def program(c: "Constraint", d: int) -> Program:
     """Trace ``c`` in ``d`` dimensions and factor it (raises :class:`NotTraceable`: the tracer
     turns sympy's own failures, past tracing, into one too)."""
-    s = c.symbolic(d)
+    s = traced(c, d)
     inputs = [Input(sym, "x", k) for k, sym in enumerate(s.coordinates)]
     inputs += [Input(sym, "p", k) for k, sym in enumerate(s.param_args)]
     # Factored in coordinate differences (see gradients/symbolic.py): the program first takes
@@ -247,8 +250,6 @@ def header_lines(k: Kernel, span) -> list[str]:
 
     ``span(array, start, stop)`` writes a slice in the language's notation.
     """
-    from .. import __version__
-
     c, d = k.constraint, k.d
     n, rows = k.n_coordinates, c.rows_for(k.d)
     lines = [

@@ -4,7 +4,7 @@ The default relative step of each method is in its entry of :data:`.methods.METH
 (with the truncation/rounding balance that gives it).
 
 The step is *relative*: it is multiplied by the configuration's own length scale
-(:func:`length_scale`, the RMS distance of the points from their centroid), so a
+(:func:`~constraint_lab.scale.length_scale`, the RMS distance of the points from their centroid), so a
 configuration a million units from the origin is differentiated exactly as well as one at the
 origin, and one in millimetres as well as one in kilometres.
 """
@@ -13,51 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..ops import dot
+from ..scale import length_scale, length_scale_of_points
 
 EPS = float(np.finfo(np.float64).eps)
-
-
-def length_scale(X: np.ndarray) -> np.ndarray:
-    """RMS distance of each configuration's points from their centroid, shape ``X.shape[:-2]``.
-
-    A single point (or coincident points) has no size of its own; its scale is 1.
-    """
-    return length_scale_of_points(np.moveaxis(X, -2, 0))
-
-
-def length_scale_of_points(points) -> np.ndarray:
-    """:func:`length_scale` from the points stacked first, ``(arity, ..., d)`` (the layout the
-    finite differences work in).
-
-    The solver calls this for every color of every sweep on a few thousand instances, where
-    numpy's per-call cost is what counts: components are summed explicitly (``ops.dot``),
-    and two points -- distance-like constraints, the most common -- take the closed form
-    ``|a - b| / 2``.
-    """
-    P = np.asarray(points)
-    if np.iscomplexobj(P):
-        P = P.real
-    if P.shape[0] == 2:
-        diff = P[0] - P[1]
-        scale = np.sqrt(dot(diff, diff))
-        scale *= 0.5
-    else:
-        # relative to the first point: differences of nearby coordinates are exact, so
-        # coincident points have exactly zero spread (a rounded centroid of three equal
-        # numbers is not always that number, and the ulp-sized "scale" left over made a step
-        # below the coordinates' resolution) and far from the origin nothing is lost
-        rel = P - P[0]
-        mean = rel.mean(axis=0)
-        sq = 0.0
-        for p in rel:
-            centred = p - mean
-            sq = sq + dot(centred, centred)
-        scale = np.sqrt(np.asarray(sq, dtype=float) / P.shape[0])
-    good = (scale > 0) & (scale < np.inf)  # not single or coincident points, not NaN input
-    if not good.all():
-        scale = np.where(good, scale, 1.0)
-    return scale
 
 
 def relative_step(default: float, step: float | None = None) -> float:
@@ -69,3 +27,6 @@ def relative_step(default: float, step: float | None = None) -> float:
     if not np.isfinite(rel) or rel <= 0:
         raise ValueError(f"step must be a positive finite number, got {step!r}")
     return rel
+
+
+__all__ = ["EPS", "length_scale", "length_scale_of_points", "relative_step"]

@@ -7,7 +7,8 @@ JUnit XML.  Its schema -- every key of the document and which are the contract -
 :mod:`.schema`.
 """
 
-from .run import report_entry, run_report
+from .document import run_report
+from .run import report_entry
 from .schema import SCHEMA_VERSION, Document, Entry
 
 __all__ = ["SCHEMA_VERSION", "Document", "Entry", "report_entry", "run_report"]

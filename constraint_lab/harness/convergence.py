@@ -33,6 +33,8 @@ from ..errors import ComplexStepWarning
 from ..gradients.steps import length_scale
 from ..solver.backends import backend_class
 from ..solver.kernel import xpbd_update
+from ..solver.scene import Scene
+from ..solver.solver import Solver
 from .gradient_error import quiet_value_and_gradient
 from .metrics import convergence_order, linear_rate
 from .sampling import PERTURBATION, Samples, rng_for, take_params
@@ -170,8 +172,6 @@ def coupled_rates(
     and ``device`` choose what runs it (``cl.Solver``'s); a method the backend does not
     have (complex step on ``warp``) is left out of the result.
     """
-    import constraint_lab as cl
-
     rest, indices, given = coupled_layout(c, samples, seed)
     rng = rng_for(seed, c.name, rest.shape[1], stream=11)
     L = float(length_scale(samples.rest[: len(indices)]).mean())
@@ -181,10 +181,10 @@ def coupled_rates(
         available = getattr(backend_class(backend), "GRADIENTS", None)
         methods = [m for m in methods if available is None or m in available]
     for method in methods:
-        scene = cl.Scene(rest.copy(), inv_mass=np.ones(len(rest)))
+        scene = Scene(rest.copy(), inv_mass=np.ones(len(rest)))
         scene.add(c, indices, **given)
         scene.positions[...] = rest + noise
-        solver = cl.Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
+        solver = Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]

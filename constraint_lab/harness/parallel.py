@@ -18,6 +18,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import TYPE_CHECKING, Any
 
 from ..solver.cpu_team import THREADS_ENV, usable_cpus
+from . import run
 from .limits import EntryTimeout, time_limit
 
 if TYPE_CHECKING:
@@ -31,10 +32,8 @@ _SETTINGS: dict[str, Any] = {}
 
 def timeout_entry(c: "Constraint", d: int, plugin: str | None, seconds: float) -> dict[str, Any]:
     """The failed entry of a constraint whose measurement outlasted ``--timeout``."""
-    from .run import _fail, _skeleton
-
-    entry = _skeleton(c, d, plugin)
-    _fail(
+    entry = run.skeleton(c, d, plugin)
+    run.fail(
         entry,
         c,
         d,
@@ -58,11 +57,9 @@ def measure_one(
     device: str | None = None,
 ) -> dict[str, Any]:
     """One entry, within ``timeout`` seconds when given."""
-    from .run import report_entry
-
     try:
         with time_limit(timeout):
-            return report_entry(c, d, samples=samples, seed=seed, plugin=plugin, backend=backend, device=device)
+            return run.report_entry(c, d, samples=samples, seed=seed, plugin=plugin, backend=backend, device=device)
     except EntryTimeout:
         return timeout_entry(c, d, plugin, timeout)  # type: ignore[arg-type]
 

@@ -1,16 +1,16 @@
-"""``run_report``: measure every constraint in every dimension; the JSON document.
+"""``report_entry``: one constraint measured in one dimension (the JSON ``constraints[]``
+object), and the settings every measurement is bounded by.
 
-One entry per constraint and dimension, measured independently (its own random stream), so
-one broken constraint is a ``"status": "failed"`` entry with the reason and the others are
-still reported.  The document is plain Python data of the schema in :mod:`.schema`;
-``constraint_lab.io.dumps_json`` writes it.
+An entry is measured independently (its own random stream), so one broken constraint is a
+``"status": "failed"`` entry with the reason and the others are still reported.
+:mod:`.parallel` measures many entries (serially or in processes) and :mod:`.document`
+assembles them into the report; both sit above this module, which imports neither.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -21,35 +21,14 @@ from ..gradients import EXACT_METHOD, METHODS
 from ..validation import is_integer
 from . import convergence as conv
 from . import diagnostics, sampling
-from .gradient_error import SWEEP_STEPS, fd_gradient, method_error, seconds_per_gradient, unavailable
+from .gradient_error import fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
-from .parallel import measure_entries
-from .reference import DPS, compute_reference
-from .schema import SCHEMA_VERSION, Document, Entry, Probe, Settings, SymbolicInfo, failed_convergence
+from .reference import compute_reference
+from .schema import Entry, Probe, SymbolicInfo, failed_convergence
 from .solver_cost import solver_cost
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
-    from ..registry import Registry
-
-Progress = Callable[[int, int, str], None]
-
-
-def harness_settings() -> dict[str, Any]:
-    """The fixed budgets of the harness (the top-level ``harness`` object of the JSON)."""
-    return {
-        "dps": DPS,
-        "default_steps": {m: METHODS[m].default_step for m in METHODS.fd},
-        "sweep_steps": list(SWEEP_STEPS),
-        "perturbation": sampling.PERTURBATION,
-        "degenerate_offset": sampling.DEGENERATE_OFFSET,
-        "degenerate_samples": sampling.DEGENERATE_SAMPLES,
-        "tolerance": conv.TOLERANCE,
-        "max_iterations": conv.MAX_ITERATIONS,
-        "coupled_instances": conv.COUPLED_INSTANCES,
-        "coupled_sweeps": conv.COUPLED_SWEEPS,
-    }
-
 
 MAX_SAMPLES = 10000
 """Most random configurations per constraint and dimension (the cost of one entry grows
@@ -68,93 +47,8 @@ def check_settings(samples: Any, seed: Any, dims: Any) -> None:
         raise ValueError(f"dims must be drawn from 2 and 3, got {list(dims)!r}")
 
 
-def run_report(
-    constraints: Iterable["Constraint"] | Mapping[str, "Constraint"],
-    *,
-    registry: "Registry | None" = None,
-    dims: Iterable[int] | None = None,
-    samples: int = 64,
-    seed: int = 0,
-    progress: Progress | None = None,
-    jobs: int = 1,
-    timeout: float | None = None,
-    backend: str = "numpy",
-    device: str | None = None,
-) -> Document:
-    """The comparison report of ``constraints`` as the JSON document (plain Python data).
-
-    ``dims`` restricts the dimensions (default: each constraint's declared ones; a constraint
-    not declared for any of them is left out).  ``registry`` supplies each constraint's plugin
-    source.  ``progress(done, total, label)`` is called before each entry, after each (with
-    its outcome) and once at the end.  ``jobs`` > 1 measures the entries in that many
-    processes, ``timeout`` fails an entry that takes longer than that many seconds
-    (:mod:`~constraint_lab.harness.parallel`).  The same ``seed`` gives the same numbers (the
-    ``seconds*`` fields aside), serial or parallel.  ``backend``/``device`` choose what runs
-    the coupled-system convergence run (``cl.Solver``'s: ``"warp"`` runs it as compiled
-    kernels; a constraint or method that backend cannot run is measured on numpy, with a
-    warning); every other measurement is the backend-independent harness.
-
-    >>> import constraint_lab as cl
-    >>> reg = cl.load(plugins_dir=False, entry_points=False)
-    >>> doc = run_report([reg["distance"]], registry=reg, dims=[2], samples=8)
-    >>> e = doc["constraints"][0]
-    >>> e["name"], e["dim"], e["status"], e["reference"]
-    ('distance', 2, 'ok', 'symbolic (mpmath 40 digits)')
-    >>> 1e-14 < e["gradient"]["central"]["median_error"] < 1e-8
-    True
-    """
-    from .. import __version__
-
-    if isinstance(constraints, Mapping):
-        if registry is None and hasattr(constraints, "plugin_of"):
-            registry = constraints  # type: ignore[assignment]
-        constraints = list(constraints.values())
-    constraints = list(constraints)
-    dims = None if dims is None else [int(d) for d in dims]
-    check_settings(samples, seed, dims)
-    device = check_backend(backend, device)
-    if timeout is not None and not (float(timeout) > 0):
-        raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
-    work = [(c, d, _plugin(c, registry)) for c in constraints for d in c.dims if dims is None or d in dims]
-    t0 = time.perf_counter()
-    entries = measure_entries(
-        work,
-        samples=int(samples),
-        seed=int(seed),
-        jobs=jobs,
-        timeout=None if timeout is None else float(timeout),
-        progress=progress,
-        backend=backend,
-        device=device,
-    )
-    if progress is not None:
-        progress(len(work), len(work), "")
-    return Document(
-        schema_version=SCHEMA_VERSION,
-        constraint_lab=__version__,
-        settings=Settings(samples=int(samples), seed=int(seed), dims=dims, backend=backend, device=device),
-        harness=harness_settings(),
-        seconds=time.perf_counter() - t0,
-        constraints=entries,
-    )
-
-
-def check_backend(backend: Any, device: Any) -> Any:
-    """``device`` checked for ``backend`` (``cl.Solver``'s rules, before anything is
-    measured); :class:`~constraint_lab.SceneError` (a ``ValueError``, one sentence) for an
-    unknown backend, one that cannot be loaded, or a device it does not have."""
-    from ..solver.backends import backend_class
-
-    return backend_class(backend).check_device(device)
-
-
-def _plugin(c: "Constraint", registry) -> str | None:
-    if registry is not None and c.name in registry and registry[c.name] is c:
-        return registry.plugin_of(c.name).source
-    return getattr(c.fn, "__module__", None)
-
-
-def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
+def skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
+    """An entry of ``c`` in ``d`` dimensions with every key present and nothing measured."""
     return Entry(
         name=c.name,
         plugin=plugin,
@@ -189,22 +83,22 @@ def report_entry(
     device: str | None = None,
 ) -> Entry:
     """One constraint in one dimension (the JSON ``constraints[]`` object); ``backend`` and
-    ``device`` run its coupled system (:func:`run_report`)."""
+    ``device`` run its coupled system (:func:`~.document.run_report`)."""
     t0 = time.perf_counter()
-    entry = _skeleton(c, d, plugin)
+    entry = skeleton(c, d, plugin)
     try:
         _measure(entry, c, d, samples, seed, backend, device)
     except ConstraintLabError as exc:
-        _fail(entry, c, d, str(exc))
+        fail(entry, c, d, str(exc))
     except PASS_THROUGH:
         raise
     except BaseException as exc:  # the user's code misbehaved in a way we did not foresee
-        _fail(entry, c, d, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
+        fail(entry, c, d, f"constraint '{c.name}' ({d}D): measuring failed with {type(exc).__name__}: {exc}")
     entry["seconds"] = time.perf_counter() - t0
     return entry
 
 
-def _fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
+def fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
     entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
     entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}

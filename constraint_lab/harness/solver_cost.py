@@ -23,6 +23,9 @@ import numpy as np
 
 from ..errors import ComplexStepWarning
 from ..gradients.steps import length_scale
+from ..solver.backends import backend_class
+from ..solver.scene import Scene
+from ..solver.solver import Solver
 from .convergence import COUPLED_INSTANCES, coupled_layout
 from .gradient_error import seconds_per_gradient
 from .sampling import PERTURBATION, Samples, rng_for
@@ -62,10 +65,6 @@ def solver_cost(
     """``{method: seconds per constraint-iteration}`` of ``cl.Solver`` on ``backend`` for each
     of ``methods`` (those the backend has; :class:`~constraint_lab.NotTraceable` when it
     cannot compile ``c``)."""
-    import constraint_lab as cl
-
-    from ..solver.backends import backend_class
-
     available = getattr(backend_class(backend), "GRADIENTS", None)
     rest, indices, given = tiled_layout(c, samples, seed)
     rng = rng_for(seed, c.name, rest.shape[1], stream=12)
@@ -75,9 +74,9 @@ def solver_cost(
     for method in methods:
         if available is not None and method not in available:
             continue
-        scene = cl.Scene(rest.copy(), inv_mass=np.ones(len(rest)))
+        scene = Scene(rest.copy(), inv_mass=np.ones(len(rest)))
         scene.add(c, indices, **given)
-        solver = cl.Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
+        solver = Solver(scene, gradient=method, scheme="colored", backend=backend, device=device)
 
         def project(scene=scene, solver=solver) -> None:
             scene.positions[...] = start

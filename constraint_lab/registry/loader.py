@@ -85,13 +85,6 @@ def find_plugins_dir(start: str | os.PathLike | None = None) -> tuple[Path | Non
     return None, searched
 
 
-def describe_search(searched: list[Path]) -> str:
-    """``/p/tests and the folders above it up to /p`` (or the one folder)."""
-    if len(searched) <= 1:
-        return str(searched[0]) if searched else "."
-    return f"{searched[0]} and the folders above it up to {searched[-1]}"
-
-
 def builtin_library_dir() -> Path | None:
     """Where the standard library's plugin files are (installed or in a source checkout)."""
     try:
@@ -277,11 +270,11 @@ class _Loader:
         if not constraints and not scenes and not self._impls("constraint_lab_constraints", plugin):
             self._orphans(plugin, info)  # registers nothing at all: a forgotten hook
         for c in constraints:
-            earlier = self.registry._add_constraint(c, info)
+            earlier = self.registry.add_constraint(c, info)
             if earlier is not None:
                 self.duplicates.append(_twice("constraint", c.name, earlier, info))
         for name, builder in scenes:
-            earlier = self.registry._add_scene(name, builder, info)
+            earlier = self.registry.add_scene(name, builder, info)
             if earlier is not None:
                 self.duplicates.append(_twice("scene", name, earlier, info))
 

@@ -11,6 +11,13 @@ from typing import Any
 from ..authoring.constraint import Constraint
 
 
+def describe_search(searched: list[Path]) -> str:
+    """``/p/tests and the folders above it up to /p`` (or the one folder)."""
+    if len(searched) <= 1:
+        return str(searched[0]) if searched else "."
+    return f"{searched[0]} and the folders above it up to {searched[-1]}"
+
+
 @dataclass
 class PluginInfo:
     """One plugin that discovery found, loaded or not.
@@ -50,8 +57,11 @@ class PluginInfo:
 
 
 class Registry(Mapping):
-    """Read-only mapping ``name -> Constraint``; ``.plugins`` lists every plugin found,
+    """Mapping ``name -> Constraint``; ``.plugins`` lists every plugin found,
     ``.scenes`` maps scene names to builders, ``.errors`` holds plugin failures.
+
+    As a mapping it is read-only; discovery (:func:`~constraint_lab.load`) fills it through
+    :meth:`add_constraint` and :meth:`add_scene`.
 
     >>> import constraint_lab as cl
     >>> reg = cl.load(plugins_dir=False, entry_points=False)
@@ -101,8 +111,6 @@ class Registry(Mapping):
 
     def plugins_dir_note(self) -> str:
         """Where the plugins folder came from, for a "no constraint matches" message."""
-        from .loader import describe_search
-
         if self.plugins_dir is not None:
             return f"plugins folder: {self.plugins_dir}"
         if self.plugins_dir_searched:
@@ -149,9 +157,10 @@ class Registry(Mapping):
         order = list(self._constraints)
         return sorted(chosen.values(), key=lambda c: order.index(c.name)), unmatched
 
-    # used by the loader
-    def _add_constraint(self, c: Constraint, plugin: PluginInfo) -> PluginInfo | None:
-        """Register ``c``; returns the earlier owner instead when the name is taken."""
+    # how discovery (registry/loader.py) fills the registry; to everyone else it is read-only
+    def add_constraint(self, c: Constraint, plugin: PluginInfo) -> PluginInfo | None:
+        """Register ``c`` as ``plugin``'s; returns the earlier owner instead when the name is
+        taken (the loader turns that into a ``DuplicateConstraintError`` naming both)."""
         if c.name in self._constraints:
             return self._owner[c.name]
         self._constraints[c.name] = c
@@ -159,7 +168,9 @@ class Registry(Mapping):
         plugin.constraints.append(c.name)
         return None
 
-    def _add_scene(self, name: str, builder: Callable, plugin: PluginInfo) -> PluginInfo | None:
+    def add_scene(self, name: str, builder: Callable, plugin: PluginInfo) -> PluginInfo | None:
+        """Register scene ``name`` as ``plugin``'s; returns the earlier owner instead when the
+        name is taken."""
         if name in self.scenes:
             return self._scene_owner[name]
         self.scenes[name] = builder

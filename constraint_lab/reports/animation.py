@@ -1,6 +1,9 @@
 """Pictures of a simulation: the GIF animation and the PNG filmstrip of a
-:class:`~constraint_lab.simulation.Trajectory` (matplotlib's object API and Agg: no pyplot
+:class:`~constraint_lab.Trajectory` (matplotlib's object API and Agg: no pyplot
 state, no global backend switch, safe from any program).
+
+``simulation`` sits above ``reports`` and calls these writers; what they read of a trajectory
+is the :class:`Film` protocol, so this module needs nothing from the layer above.
 
 What is drawn comes from the trajectory, never from constraint names: its
 :class:`~constraint_lab.simulation.DrawingHints` give the particle pairs drawn as lines
@@ -14,16 +17,25 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..text import PLAIN_TEXT, printable
 
-if TYPE_CHECKING:  # the trajectory is the layer below; only its type is needed here
-    from ..simulation import Trajectory
-
 Progress = Callable[[int, int, str], None]
+
+
+class Film(Protocol):
+    """What the pictures read of a trajectory (a :class:`~constraint_lab.Trajectory` is one)."""
+
+    name: str
+    times: np.ndarray  # (F,)
+    positions: np.ndarray  # (F, n, d)
+    inv_mass: np.ndarray  # (n,)
+    hints: Any  # resolved drawing hints: .edges (m, 2), .planes [(point (d,), normal (d,)), ...]
+    settings: dict  # .solver.substeps and .iterations for the title, .dt for the frame delay
+
 
 FILMSTRIP_PANELS = 6
 VIEW_AZIMUTH, VIEW_ELEVATION = math.radians(30.0), math.radians(20.0)  # how 3D scenes are seen
@@ -65,7 +77,7 @@ def plane_outline(point: np.ndarray, normal: np.ndarray, lo: np.ndarray, hi: np.
 class Painter:
     """Draws frames of a trajectory on one matplotlib figure of ``panels`` side-by-side axes."""
 
-    def __init__(self, traj: Trajectory, panels: int = 1):
+    def __init__(self, traj: Film, panels: int = 1):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
@@ -126,7 +138,7 @@ class Painter:
         return Image.fromarray(np.asarray(self.canvas.buffer_rgba())[..., :3])
 
 
-def title(traj: Trajectory) -> str:
+def title(traj: Film) -> str:
     """``NAME  (S substeps x I it.)`` from the trajectory's solver settings."""
     solver = traj.settings.get("solver", {})
     return f"{traj.name}  ({solver.get('substeps', '?')} substeps x {solver.get('iterations', '?')} it.)"
@@ -138,7 +150,7 @@ def gif_delay_ms(dt: float) -> int:
     return max(GIF_MIN_DELAY_MS, int(round(1000.0 * dt / 10.0)) * 10)
 
 
-def write_gif(traj: Trajectory, path: str | Path, progress: Progress | None = None) -> None:
+def write_gif(traj: Film, path: str | Path, progress: Progress | None = None) -> None:
     """Write the looping animation, one GIF frame per trajectory frame, to ``path`` (not
     atomic by itself: :meth:`Trajectory.to_gif` passes a temporary path)."""
     painter = Painter(traj)
@@ -153,7 +165,7 @@ def write_gif(traj: Trajectory, path: str | Path, progress: Progress | None = No
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=gif_delay_ms(dt), loop=0)
 
 
-def write_png(traj: Trajectory, path: str | Path, panels: int = FILMSTRIP_PANELS) -> None:
+def write_png(traj: Film, path: str | Path, panels: int = FILMSTRIP_PANELS) -> None:
     """Write a filmstrip of up to ``panels`` frames, evenly spaced from the first to the last,
     to ``path`` (not atomic by itself: :meth:`Trajectory.to_png` passes a temporary path)."""
     panels = min(panels, len(traj.times))

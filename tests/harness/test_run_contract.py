@@ -1,4 +1,4 @@
-"""harness/run.py against its docstrings: the settings it refuses (one sentence each), the
+"""harness/run.py and harness/document.py against their docstrings: the settings it refuses (one sentence each), the
 document ``run_report`` builds around ``measure_entries``, one entry's skeleton and its
 failure shape, the phases, the order of an entry's warnings, the rank check at C = 0, the
 coupled run and the solver cost on another backend (what falls back to numpy, what is a
@@ -20,6 +20,7 @@ from constraint_lab import ops
 from constraint_lab.errors import ConstraintError, NotTraceable, SceneError, StopMeasuring
 from constraint_lab.gradients import EXACT_METHOD, METHODS
 from constraint_lab.harness import diagnostics, sampling
+from constraint_lab.harness import document as D
 from constraint_lab.harness import run as R
 from constraint_lab.harness.gradient_error import SWEEP_STEPS
 from constraint_lab.harness.reference import compute_reference
@@ -47,7 +48,7 @@ def test_documented_constants():
 def test_harness_settings_are_the_budgets_of_the_modules():
     from constraint_lab.harness import convergence as conv
 
-    out = R.harness_settings()
+    out = D.harness_settings()
     assert list(out) == [
         "dps",
         "default_steps",
@@ -114,7 +115,7 @@ def measured(monkeypatch):
         time.sleep(0.01)
         return [{"name": c.name, "dim": d} for c, d, _ in work]
 
-    monkeypatch.setattr(R, "measure_entries", fake)
+    monkeypatch.setattr(D, "measure_entries", fake)
     return calls
 
 
@@ -122,7 +123,7 @@ def test_the_document_around_the_entries(stdlib, measured):
     from constraint_lab import __version__
 
     t0 = time.perf_counter()
-    doc = R.run_report([stdlib["distance"], stdlib["volume"]], samples=np.int64(8), seed=np.int64(3))
+    doc = D.run_report([stdlib["distance"], stdlib["volume"]], samples=np.int64(8), seed=np.int64(3))
     elapsed = time.perf_counter() - t0
     [(work, kw)] = measured
     assert [(c.name, d) for c, d, _ in work] == [("distance", 2), ("distance", 3), ("volume", 3)]
@@ -139,7 +140,7 @@ def test_the_document_around_the_entries(stdlib, measured):
     assert doc["schema_version"] == SCHEMA_VERSION and doc["constraint_lab"] == __version__
     assert doc["settings"] == {"samples": 8, "seed": 3, "dims": None, "backend": "numpy", "device": None}
     assert type(doc["settings"]["samples"]) is int and type(doc["settings"]["seed"]) is int
-    assert doc["harness"] == R.harness_settings()
+    assert doc["harness"] == D.harness_settings()
     assert 0.01 <= doc["seconds"] <= elapsed  # the wall time of the measurements
     assert doc["constraints"] == [
         {"name": "distance", "dim": 2},
@@ -151,7 +152,7 @@ def test_the_document_around_the_entries(stdlib, measured):
 
 def test_the_options_are_keyword_only(stdlib, measured, monkeypatch):
     with pytest.raises(TypeError):
-        R.run_report([stdlib["distance"]], stdlib)
+        D.run_report([stdlib["distance"]], stdlib)
     monkeypatch.setattr(R, "_measure", lambda *a: None)
     with pytest.raises(TypeError):
         R.report_entry(stdlib["distance"], 2, 4, 0)
@@ -159,18 +160,18 @@ def test_the_options_are_keyword_only(stdlib, measured, monkeypatch):
 
 
 def test_defaults(stdlib, measured):
-    doc = R.run_report([stdlib["distance"]])
+    doc = D.run_report([stdlib["distance"]])
     [(_, kw)] = measured
     assert kw["samples"] == 64 and kw["seed"] == 0 and kw["jobs"] == 1
     assert doc["settings"]["samples"] == 64
 
 
 def test_dims_select_and_are_ints(stdlib, measured):
-    doc = R.run_report([stdlib["distance"], stdlib["volume"]], dims=(np.int64(3), 3.0))
+    doc = D.run_report([stdlib["distance"], stdlib["volume"]], dims=(np.int64(3), 3.0))
     [(work, _)] = measured
     assert [(c.name, d) for c, d, _ in work] == [("distance", 3), ("volume", 3)]
     assert doc["settings"]["dims"] == [3, 3] and all(type(d) is int for d in doc["settings"]["dims"])
-    R.run_report([stdlib["volume"]], dims=[2])  # declared for none of them: left out
+    D.run_report([stdlib["volume"]], dims=[2])  # declared for none of them: left out
     assert measured[1][0] == []
 
 
@@ -184,7 +185,7 @@ def test_jobs_timeout_and_backend_reach_the_entries(stdlib, measured, monkeypatc
 
     asked = []
     monkeypatch.setattr(backends, "backend_class", lambda name: asked.append(name) or Other)
-    doc = R.run_report([stdlib["distance"]], dims=[2], jobs=3, timeout=2, backend="other", device="d0")
+    doc = D.run_report([stdlib["distance"]], dims=[2], jobs=3, timeout=2, backend="other", device="d0")
     [(_, kw)] = measured
     assert asked == ["other"]
     assert kw["jobs"] == 3 and kw["timeout"] == 2.0 and type(kw["timeout"]) is float
@@ -194,46 +195,46 @@ def test_jobs_timeout_and_backend_reach_the_entries(stdlib, measured, monkeypatc
 
 @pytest.mark.parametrize("timeout", [0.5, 1, 1e-3])
 def test_any_positive_timeout_is_taken(stdlib, measured, timeout):
-    R.run_report([stdlib["distance"]], timeout=timeout)
+    D.run_report([stdlib["distance"]], timeout=timeout)
     assert measured[0][1]["timeout"] == float(timeout)
 
 
 @pytest.mark.parametrize("timeout", [0, -1.0, float("nan"), 0.0])
 def test_a_timeout_must_be_positive(stdlib, measured, timeout):
     with pytest.raises(ValueError) as info:
-        R.run_report([stdlib["distance"]], timeout=timeout)
+        D.run_report([stdlib["distance"]], timeout=timeout)
     assert str(info.value) == f"timeout must be a positive number of seconds, got {timeout!r}"
     assert measured == []
 
 
 def test_settings_and_device_are_checked_before_anything_is_measured(stdlib, measured):
     with pytest.raises(ValueError, match="samples"):
-        R.run_report([stdlib["distance"]], samples=0)
+        D.run_report([stdlib["distance"]], samples=0)
     with pytest.raises(SceneError, match="numpy backend runs on the host"):
-        R.run_report([stdlib["distance"]], device="cpu")
+        D.run_report([stdlib["distance"]], device="cpu")
     with pytest.raises(SceneError):
-        R.run_report([stdlib["distance"]], backend="no-such-backend")
+        D.run_report([stdlib["distance"]], backend="no-such-backend")
     assert measured == []
-    assert R.check_backend("numpy", None) is None
+    assert D.check_backend("numpy", None) is None
 
 
 def test_progress_gets_the_final_call(stdlib, measured):
     calls = []
-    R.run_report([stdlib["distance"], stdlib["angle"]], dims=[2], progress=lambda *a: calls.append(a))
+    D.run_report([stdlib["distance"], stdlib["angle"]], dims=[2], progress=lambda *a: calls.append(a))
     assert calls == [(2, 2, "")]  # measure_entries makes the others
     assert measured[0][1]["progress"] is not None
 
 
 def test_a_registry_names_the_plugins(stdlib, measured):
-    R.run_report(stdlib, dims=[3])  # a registry: its plugin sources
+    D.run_report(stdlib, dims=[3])  # a registry: its plugin sources
     [(work, _)] = measured
     assert {c.name for c, _, _ in work} == {c.name for c in stdlib.values() if 3 in c.dims}
     for c, _, plugin in work:
         assert plugin == stdlib.plugin_of(c.name).source
-    R.run_report({"d": stdlib["distance"]}, dims=[2])  # a plain mapping: no plugin_of
+    D.run_report({"d": stdlib["distance"]}, dims=[2])  # a plain mapping: no plugin_of
     assert measured[1][0] == [(stdlib["distance"], 2, stdlib["distance"].fn.__module__)]
     other = {"d": stdlib["angle"]}
-    R.run_report(other, registry=stdlib, dims=[2])  # an explicit registry wins
+    D.run_report(other, registry=stdlib, dims=[2])  # an explicit registry wins
     assert measured[2][0] == [(stdlib["angle"], 2, stdlib.plugin_of("angle").source)]
 
 
@@ -243,7 +244,7 @@ def test_a_given_registry_is_not_replaced_by_the_mapping(stdlib, measured):
             return SimpleNamespace(source=f"other:{name}")
 
     other = Other(distance=stdlib["distance"])
-    R.run_report(stdlib, registry=other, dims=[2])
+    D.run_report(stdlib, registry=other, dims=[2])
     by_name = {c.name: plugin for c, _, plugin in measured[0][0]}
     assert by_name["distance"] == "other:distance"
     assert by_name["angle"] == stdlib["angle"].fn.__module__  # not in the given registry
@@ -251,14 +252,14 @@ def test_a_given_registry_is_not_replaced_by_the_mapping(stdlib, measured):
 
 def test_plugin_of_a_constraint(stdlib):
     distance = stdlib["distance"]
-    assert R._plugin(distance, stdlib) == stdlib.plugin_of("distance").source
-    assert R._plugin(distance, None) == distance.fn.__module__
-    assert R._plugin(point_on_line, stdlib) == __name__  # not in the registry
+    assert D._plugin(distance, stdlib) == stdlib.plugin_of("distance").source
+    assert D._plugin(distance, None) == distance.fn.__module__
+    assert D._plugin(point_on_line, stdlib) == __name__  # not in the registry
     impostor = cl.constraint(arity=2, name="distance")(lambda a, b, rest: ops.norm(a - b) - rest)
-    assert R._plugin(impostor, stdlib) == __name__  # the registry's 'distance' is another one
+    assert D._plugin(impostor, stdlib) == __name__  # the registry's 'distance' is another one
 
 
-# ------------------------------------------------------------------- report_entry and _fail
+# -------------------------------------------------------------------- report_entry and fail
 
 
 def test_the_skeleton(stdlib, monkeypatch):

@@ -17,7 +17,6 @@ import pytest
 from harness_cases import circle
 
 import constraint_lab as cl
-import constraint_lab.solver.backends as backends
 from constraint_lab.errors import ComplexStepWarning
 from constraint_lab.gradients.steps import length_scale
 from constraint_lab.harness import sampling
@@ -118,7 +117,7 @@ class RecordingSolver:
 @pytest.fixture
 def recorded(monkeypatch):
     RecordingSolver.built = []
-    monkeypatch.setattr(cl, "Solver", RecordingSolver)
+    monkeypatch.setattr(sc, "Solver", RecordingSolver)
     timer = []
 
     def fake_timer(fn, n, repeats):
@@ -200,7 +199,7 @@ def test_methods_the_backend_lacks_are_left_out(distance, samples, recorded, mon
         GRADIENTS = ("central", "symbolic")
 
     asked = []
-    monkeypatch.setattr(backends, "backend_class", lambda name: asked.append(name) or Partial)
+    monkeypatch.setattr(sc, "backend_class", lambda name: asked.append(name) or Partial)
     cost = sc.solver_cost(
         distance, samples, ["complex", "central", "forward", "symbolic"], 0, backend="other", device="dev0"
     )
