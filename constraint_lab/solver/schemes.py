@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 RESIDUAL_CHUNK = 4096
 """Instances per error-function call when measuring the residual (see :meth:`Batch.violation`)."""
 
-__all__ = ["Batch", "Colored", "GaussSeidel", "Jacobi", "Plan", "SCHEMES", "Scheme", "make_scheme"]
+__all__ = ["Batch", "Colored", "GaussSeidel", "Jacobi", "Plan", "SCHEMES", "Scheme", "make_scheme", "scheme_class"]
 
 
 @dataclass(eq=False)
@@ -285,13 +285,18 @@ SCHEMES: dict[str, type[Scheme]] = {s.name: s for s in (GaussSeidel, Colored, Ja
 """``name`` -> scheme class; ``Solver(scheme=...)`` and the CLI's ``--scheme`` choices."""
 
 
-def make_scheme(name: Any, **settings: Any) -> Scheme:
-    """The registered scheme ``name`` built from the solver's settings (``relaxation``)."""
+def scheme_class(name: Any) -> type[Scheme]:
+    """The registered scheme called ``name``; :class:`~constraint_lab.SceneError` (one
+    sentence with the choices) for any other value."""
     try:
-        cls = SCHEMES[name]
+        return SCHEMES[name]
     except (KeyError, TypeError):
         raise SceneError(f"unknown scheme {name!r}; choose from {', '.join(SCHEMES)}") from None
-    return cls.from_settings(**settings)
+
+
+def make_scheme(name: Any, **settings: Any) -> Scheme:
+    """The registered scheme ``name`` built from the solver's settings (``relaxation``)."""
+    return scheme_class(name).from_settings(**settings)
 
 
 # --------------------------------------------------------------------------- the plan

@@ -40,7 +40,7 @@ from ..gradients import DEFAULT_METHOD, METHODS
 from ..validation import integer, number, real_array
 from .backends import Backend, backend_class
 from .scene import Scene
-from .schemes import SCHEMES, Plan, check_relaxation, make_scheme
+from .schemes import Plan, check_relaxation, scheme_class
 
 __all__ = ["Solver"]
 
@@ -108,8 +108,7 @@ class Solver:
             raise SceneError(f"Solver needs a cl.Scene, got {type(scene).__name__}")
         if gradient not in METHODS:
             raise SceneError(METHODS.unknown(gradient))
-        if scheme not in SCHEMES:
-            raise SceneError(f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
+        scheme_type = scheme_class(scheme)
         self.scene = scene
         self.gradient = gradient
         self.scheme = scheme
@@ -119,7 +118,7 @@ class Solver:
         # the Jacobi scheme owns its relaxation (the solver passes it on); it is checked
         # whatever the scheme, so a bad value is never silently ignored
         check_relaxation(relaxation)
-        self._make_scheme = functools.partial(make_scheme, scheme, relaxation=relaxation)
+        self._make_scheme = functools.partial(scheme_type.from_settings, relaxation=relaxation)
         if step is not None:
             step = number("solver step", step, low=0.0, low_open=True)
         self.step_size = step

@@ -319,6 +319,23 @@ def test_make_scheme_names_the_choices_for_an_unknown_or_unhashable_name():
             make_scheme(bad)
 
 
+@pytest.mark.parametrize("bad", ["sor", ["colored"], None])
+def test_the_solver_refuses_an_unknown_scheme_with_the_one_sentence_of_scheme_class(bad):
+    """The scheme name is checked in one place (``scheme_class``), and the solver says what it
+    says, before any other setting is looked at."""
+    from constraint_lab.errors import SceneError
+    from constraint_lab.solver.schemes import scheme_class
+
+    with pytest.raises(SceneError) as expected:
+        scheme_class(bad)
+    with pytest.raises(SceneError) as got:
+        cl.Solver(cl.Scene(np.zeros((2, 2))), scheme=bad, iterations="many")
+    assert (
+        str(got.value) == str(expected.value) == (f"unknown scheme {bad!r}; choose from gauss-seidel, colored, jacobi")
+    )
+    assert scheme_class("jacobi") is SCHEMES["jacobi"]
+
+
 @pytest.mark.parametrize("scheme", tuple(SCHEMES))
 def test_a_scene_without_constraints_has_residual_zero(scheme):
     scene = cl.Scene(np.zeros((2, 2)))
