@@ -361,6 +361,21 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
+SOLVER_SETTINGS = tuple(p for p in inspect.signature(Solver).parameters if p != "scene")
+"""The settings a scene builder or ``simulate``'s keywords may give the solver."""
+
+
+def check_setting_names(settings: Mapping[Any, Any]) -> None:
+    """:class:`~constraint_lab.SceneError` naming every key of ``settings`` that is not a
+    keyword of :class:`~constraint_lab.Solver` (checked before the call, so that a
+    ``TypeError`` from inside the solver is never read as a misspelt setting)."""
+    unknown = [k for k in settings if k not in SOLVER_SETTINGS]
+    if unknown:
+        raise SceneError(
+            f"the solver has no setting {', '.join(map(repr, unknown))} (its settings: {', '.join(SOLVER_SETTINGS)})"
+        )
+
+
 def _check_run(frames: Any, dt: Any) -> tuple[int, float]:
     frames = integer("simulate: frames", frames, 1)
     try:
@@ -431,8 +446,9 @@ def simulate(
             0, max(frames - 1, 1), f"building the {backend} solver (its kernels compile the first time on a machine)"
         )
     try:
+        check_setting_names(settings)
         solver = Solver(built, **settings)
-    except (TypeError, ConstraintLabError) as exc:  # TypeError: a setting Solver has no keyword for
+    except ConstraintLabError as exc:
         if progress is not None:
             progress(1, 1, "")  # the line is done
         raise SceneError(f"{label}: bad solver settings: {exc}") from None

@@ -131,6 +131,29 @@ def test_bad_input_is_a_scene_error(stdlib, call, message):
     assert isinstance(info.value, ValueError)  # still a ValueError for callers that catch that
 
 
+def test_a_setting_the_solver_does_not_have_is_named(stdlib):
+    with pytest.raises(cl.SceneError) as info:
+        cl.simulate("chain", frames=2, registry=stdlib, iteration=3, colour="red")
+    assert str(info.value).startswith(
+        "scene 'chain': bad solver settings: the solver has no setting 'iteration', 'colour' "
+        "(its settings: gradient, scheme, iterations, substeps,"
+    )
+
+
+def test_a_type_error_inside_the_solver_is_not_read_as_a_misspelt_setting(monkeypatch):
+    """Only names are checked up front; a ``TypeError`` the solver raises is a bug of ours (or
+    of a backend) and comes out as itself, not as "bad solver settings"."""
+    from constraint_lab import simulation
+
+    class Broken(cl.Solver):
+        def __init__(self, scene, **settings):
+            raise TypeError("a bug in the solver")
+
+    monkeypatch.setattr(simulation, "Solver", Broken)
+    with pytest.raises(TypeError, match="a bug in the solver"):
+        cl.simulate(_falling(), frames=2, iterations=3)
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [
