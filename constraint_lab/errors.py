@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from types import FrameType
 
 _PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
@@ -96,7 +97,7 @@ def user_stacklevel() -> int:
     >>> seen[0].filename == __file__ or seen[0].filename.startswith("<doctest")
     True
     """
-    frame = sys._getframe(1)  # the function that will warn: stacklevel 1
+    frame: FrameType | None = sys._getframe(1)  # the function that will warn: stacklevel 1
     level = 1
     while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
         frame = frame.f_back

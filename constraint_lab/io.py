@@ -21,15 +21,16 @@ import errno
 import json
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-try:  # advisory locks for concurrent appends; absent on Windows
-    import fcntl
-except ImportError:  # pragma: no cover
+if sys.platform == "win32":  # pragma: no cover -- no advisory locks for concurrent appends there
     fcntl = None
+else:
+    import fcntl
 
 
 def _real_target(path: str | os.PathLike) -> Path:

@@ -36,8 +36,8 @@ def check_name(name: Any) -> str | None:
     return None
 
 
-def shown(text: str, limit: int = 60) -> str:
-    """``repr``-like quoting that is always printable ASCII (control characters, lone
+def shown(text: Any, limit: int = 60) -> str:
+    """``repr``-like quoting (of any value, a string most often) that is always printable ASCII (control characters, lone
     surrogates and invisible characters as escapes), cut to ``limit`` characters."""
     out = repr(text).encode("ascii", "backslashreplace").decode("ascii")
     return out if len(out) <= limit else out[: limit - 4] + "...'"

@@ -207,9 +207,10 @@ def nonanalytic_ops() -> Iterator[set[str]]:
     >>> sorted(used)
     ['abs']
     """
-    token = _nonanalytic.set(set())
+    used: set[str] = set()
+    token = _nonanalytic.set(used)
     try:
-        yield _nonanalytic.get()
+        yield used
     finally:
         _nonanalytic.reset(token)
 
@@ -382,8 +383,7 @@ def stack(xs: Sequence[Any], axis: int = -1):
     obj = any(a.dtype.kind == "O" for a in arrays)
     if obj:
         arrays = [a.astype(object) for a in arrays]
-    arrays = np.broadcast_arrays(*arrays, subok=True)
-    out = np.stack(arrays, axis=axis)
+    out = np.stack(np.broadcast_arrays(*arrays, subok=True), axis=axis)
     return out.view(TraceArray) if obj else out
 
 

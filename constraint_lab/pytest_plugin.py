@@ -40,11 +40,16 @@ For your own tests, the ``constraint_lab`` fixture gives the registry and the ha
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:
+    from .harness.schema import Document, Entry
+    from .registry import Registry
 
 DEFAULT_SAMPLES = 32
 """Configurations per generated test (without a baseline): medians of 32 seeded samples are
@@ -130,7 +135,7 @@ class _State:
 
     def __init__(self, config: pytest.Config):
         self.config = config
-        self._registry = None
+        self._registry: Registry | None = None
         self.baseline = None
         self.missing: list[tuple[str, int]] = []
         self.unused: list[tuple[str, int]] = []
@@ -221,7 +226,7 @@ class _State:
         base = f"; baseline {self.baseline.path}" if self.baseline is not None else ""
         return f"constraint_lab: {len(reg)} constraints, {where}{base}"
 
-    def entry(self, name: str, dim: int, samples: int | None = None, seed: int | None = None) -> dict:
+    def entry(self, name: str, dim: int, samples: int | None = None, seed: int | None = None) -> Entry:
         """The harness report entry of constraint ``name`` in ``dim``."""
         from .harness import run_report
 
@@ -284,17 +289,14 @@ class ConstraintItem(pytest.Item):
             raise AccuracyFailure(crash_message(self.constraint, self.dim, entry, base, b))
         theory = [f for f in theory_findings(entry) if f.regressed]
         regressed = []
-        if b is not None:
+        if base is not None and b is not None:
+            tolerance = functools.partial(base.tolerance, self.constraint)
             regressed = [
-                f
-                for f in compare_entry(
-                    self.constraint, self.dim, b, entry_of(entry), lambda path: base.tolerance(self.constraint, path)
-                )
-                if f.regressed
+                f for f in compare_entry(self.constraint, self.dim, b, entry_of(entry), tolerance) if f.regressed
             ]
         if theory or regressed:
             why = (["is less accurate than theory allows"] if theory else []) + (
-                [f"regressed against the baseline {base.path}"] if regressed else []
+                [f"regressed against the baseline {base.path}"] if base is not None and regressed else []
             )
             raise AccuracyFailure(
                 f"constraint '{self.constraint}' ({self.dim}D) {' and '.join(why)}:\n"
@@ -315,7 +317,7 @@ class ConstraintItem(pytest.Item):
         return where, None, f"constraint_lab {self.constraint} ({self.dim}D)"
 
 
-def crash_message(name: str, dim: int, entry: dict, base, b) -> str:
+def crash_message(name: str, dim: int, entry: "Entry", base, b) -> str:
     """A constraint that could not be measured at all: what happened, not a metrics table
     (there are no metrics, and no baseline may be involved)."""
     reason = str(entry.get("failure") or "no reason recorded")
@@ -456,13 +458,13 @@ class ConstraintLab:
             raise LookupError(self.registry.no_match_message(unmatched))
         return chosen
 
-    def report(self, names=(), *, dims=None) -> dict:
+    def report(self, names=(), *, dims=None) -> Document:
         """The harness report (JSON document) of the constraints matching ``names``."""
         from .harness import run_report
 
         return run_report(self._select(names), registry=self.registry, dims=dims, samples=self.samples, seed=self.seed)
 
-    def entry(self, name: str, dim: int) -> dict:
+    def entry(self, name: str, dim: int) -> Entry:
         """The report entry of one constraint in one dimension."""
         return self._state.entry(name, dim, samples=self.samples, seed=self.seed)
 

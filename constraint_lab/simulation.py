@@ -196,7 +196,8 @@ class Trajectory:
         ``i``, ``indices_i`` ``(k, arity)`` and ``violation_i`` ``(F, k)``."""
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as f:  # a file object: numpy would append .npz to a name
-                np.savez_compressed(f, **self.npz_arrays())
+                arrays: dict[str, Any] = self.npz_arrays()  # (numpy's stub reads ** as allow_pickle too)
+                np.savez_compressed(f, **arrays)
 
     def to_gif(self, path: str | Path, progress: Progress | None = None) -> None:
         """Write a looping GIF animation (one frame per trajectory frame), atomically.

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -33,8 +33,9 @@ REAL_KINDS = "iuf"
 ``c``, strings ``U``/``S``, objects ``O``)."""
 
 
-def is_integer(value: Any) -> bool:
-    """``value`` is a Python or numpy integer, and not a bool."""
+def is_integer(value: Any) -> TypeGuard[int]:
+    """``value`` is a Python or numpy integer, and not a bool (a type guard: where it holds,
+    the value compares and computes as an ``int``)."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
@@ -78,7 +79,7 @@ def real_array(what: str, value: Any, *, got: str = "type", error: type[Exceptio
     caller's business (NaN is a number; where it is an error the caller says where it is).
     """
 
-    def reject() -> SceneError:
+    def reject() -> Exception:
         shown = type(value).__name__ if got == "type" else repr(value)
         return error(f"{what} must be numeric, got {shown}")
 

@@ -31,7 +31,7 @@ def blame(exc: BaseException, fn: Callable | None) -> str | None:
     if not frames:
         return None
     frame = frames[-1]
-    line = (frame.line or linecache.getline(frame.filename, frame.lineno)).strip()
+    line = (frame.line or linecache.getline(frame.filename, frame.lineno or 0)).strip()
     try:
         shown = os.path.relpath(frame.filename)
         if shown.startswith(".." + os.sep + ".."):

@@ -110,17 +110,18 @@ class Constraint:
     ):
         self.fn = fn
         default = getattr(fn, "__name__", None)
-        self.name = name or ("lambda" if default == "<lambda>" else default)  # a quick lambda is fine
-        why = check_name(self.name)
+        name = name or ("lambda" if default == "<lambda>" else default)  # a quick lambda is fine
+        why = check_name(name)
         if why is not None:  # names reach generated code, file names, tables and logs
             raise TypeError(f"constraint name {why}")
+        self.name: str = str(name)  # check_name accepts only strings
         if not callable(fn):
             raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
         if not is_integer(arity) or arity < 1:
             raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
         if kind not in KINDS:
             raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
-        if rows != "d" and (not is_integer(rows) or rows < 1):
+        if rows != "d" and (not is_integer(rows) or int(rows) < 1):
             raise TypeError(
                 f"constraint '{self.name}': rows must be a positive int or 'd' (one row per coordinate), got {rows!r}"
             )
@@ -129,7 +130,7 @@ class Constraint:
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
         self.arity = int(arity)
         self.kind = kind
-        self.rows = rows if rows == "d" else int(rows)
+        self.rows: int | str = rows if rows == "d" else int(rows)
         self.dims = dims
         self.sampler = sampler
         self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)
@@ -151,7 +152,8 @@ class Constraint:
             annotations = inspect.get_annotations(fn, eval_str=True)
         except Exception:  # unresolvable string annotations: fall back to the raw strings
             annotations = getattr(fn, "__annotations__", {}) or {}
-        positional, specs = [], {}
+        positional: list[str] = []
+        specs: dict[str, ParamSpec] = {}
         for p in sig.parameters.values():
             if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
                 raise TypeError(
@@ -180,7 +182,7 @@ class Constraint:
     def rows_for(self, d: int) -> int:
         """The number of rows in dimension ``d``: ``rows``, or ``d`` for ``rows="d"`` (a
         vector-valued constraint with one row per coordinate, such as an attachment)."""
-        return d if self.rows == "d" else self.rows
+        return d if self.rows == "d" else int(self.rows)
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description (used by ``list --json``)."""
@@ -459,7 +461,8 @@ def _split(fn: Callable, arity: int) -> tuple[list[str], dict[str, tuple]] | Non
         annotations = inspect.get_annotations(fn, eval_str=True)
     except Exception:
         return None
-    points, params = [], {}
+    points: list[str] = []
+    params: dict[str, tuple] = {}
     for p in sig.parameters.values():
         if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             return None
@@ -494,7 +497,7 @@ def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *, pe
         name: 0.5 + 0.1 * rng.random(lead + tuple(d if s == "d" else int(s) for s in shape))
         for name, shape in params.items()
     }
-    expected = (n,) if rows == 1 else (n, d if rows == "d" else rows)
+    expected = (n,) if rows == 1 else (n, d if rows == "d" else int(rows))
     try:
         with np.errstate(all="ignore"), contextlib.redirect_stdout(io.StringIO()):
             out = np.asarray(fn(*args, **kwargs))

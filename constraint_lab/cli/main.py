@@ -38,10 +38,10 @@ COMMANDS: dict[str, str] = {
 class _Parser(argparse.ArgumentParser):
     """argparse that raises instead of exiting, so ``main`` returns the exit code."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         raise CLIError(ExitCode.USAGE, f"{message} (see '{self.prog} --help')")
 
-    def exit(self, status: int = 0, message: str | None = None):  # type: ignore[override]
+    def exit(self, status: int = 0, message: str | None = None):
         if message:
             (sys.stderr if status else sys.stdout).write(message)
         raise _Exit(status)

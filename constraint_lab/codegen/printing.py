@@ -4,14 +4,21 @@ backend's generated kernels write (:func:`tree_sum`)."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import sympy
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 from sympy.printing.precedence import PRECEDENCE
 
 from .program import CodegenError
 
+if TYPE_CHECKING:  # the printers mix this into a sympy CodePrinter (untyped: Any to mypy)
+    from sympy.printing.codeprinter import CodePrinter as _Printer
+else:
+    _Printer = object
 
-class KernelPrinting:
+
+class KernelPrinting(_Printer):
     """Mixin for a sympy code printer that prints one kernel.
 
     A subclass sets ``LANGUAGE``, ``NO_BRANCH`` (the value when no ``Piecewise`` condition
@@ -79,7 +86,7 @@ MAX_EXPANDED_POWER = 4  # x**n with |n| <= 4 becomes multiplications
 _ATOM = PRECEDENCE["Mul"] + 1  # parenthesize a power's base unless it is an atom or call
 
 
-class ExpandedPowers:
+class ExpandedPowers(_Printer):
     """Mixin for the C-like printers (C99, Warp): small integer and half-integer powers as
     multiplications and square roots -- exact where ``pow`` may not be inlined, and much
     faster.  A subclass names its ``ONE`` literal and its ``SQRT``, ``CBRT``, ``POW``."""

@@ -20,7 +20,7 @@ import threading
 import warnings
 import weakref
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 
@@ -164,10 +164,32 @@ def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, wi
     rows = c.rows_for(d)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((n_off, k) + batch + (rows,))
-    value, D = m.combine(f0, fv, taken, h)
+    combine = m.combine
+    if combine is None:  # only the exact method has none, and it never comes here
+        raise ValueError(f"gradient method '{m.name}' has no difference quotient")
+    value, D = combine(f0, fv, taken, h)
     return value, _to_gradient(D, batch, rows, arity, d)
 
 
+@overload
+def value_and_gradient(
+    c: "Constraint",
+    X: np.ndarray,
+    params: Mapping[str, Any],
+    method: str = ...,
+    step: float | None = ...,
+    with_value: Literal[True] = ...,
+) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def value_and_gradient(
+    c: "Constraint",
+    X: np.ndarray,
+    params: Mapping[str, Any],
+    method: str = ...,
+    step: float | None = ...,
+    *,
+    with_value: bool,
+) -> tuple[np.ndarray | None, np.ndarray]: ...
 def value_and_gradient(
     c: "Constraint",
     X: np.ndarray,

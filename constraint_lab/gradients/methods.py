@@ -65,7 +65,7 @@ class Method:
     """Legend label; the name when empty."""
     exact: bool = False
     offsets: tuple[complex, ...] = ()
-    weights: tuple[float, ...] = ()
+    weights: tuple[complex, ...] = ()  # real but for complex step's -i
     base_weight: float = 0.0
     base: bool = False
     dtype: type = float

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import threading
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -155,7 +155,7 @@ class SymbolicConstraint:
             dummify=True,
             printer=_FullPrecisionNumPyPrinter(_LAMBDIFY_SETTINGS),
         )
-        self._mpmath = None
+        self._mpmath: Callable[..., Any] | None = None
         self._outputs = outputs
 
     def _jacobian(self, E: sympy.Matrix, first: list) -> sympy.Matrix:
@@ -163,7 +163,7 @@ class SymbolicConstraint:
         ``dE/db = dE/d(db)`` and ``dE/da = dE/da|_db - sum_b dE/d(db)``.  The first term is 0
         for a function written in differences (``a`` cancelled when it was traced)."""
         c, d = self.constraint, self.d
-        by_point = [[] for _ in range(c.arity)]
+        by_point: list[list[Any]] = [[] for _ in range(c.arity)]
         deltas = list(self.differences)
         partial = {s: E.diff(s) for s in deltas}
         for i in range(1, c.arity):
@@ -249,7 +249,7 @@ class SymbolicConstraint:
         batch = np.broadcast_shapes(X.shape[:-2], *(np.shape(a) for a in args))
         flat_args = [np.broadcast_to(np.asarray(a, dtype=float), batch).reshape(-1) for a in args]
         n = int(np.prod(batch, dtype=int))
-        out = np.empty((n, len(self._outputs)), dtype=object)
+        out: np.ndarray = np.empty((n, len(self._outputs)), dtype=object)
         d, k = self.d, c.arity * self.d
         with mpmath.workdps(dps):
             for i in range(n):

@@ -30,6 +30,7 @@ Each check is a function returning a list of one-sentence warnings:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -188,7 +189,7 @@ def reference_warnings(ref) -> list[str]:
     return out
 
 
-def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
+def method_warnings(gradient: Mapping[str, Mapping[str, Any]], n: int) -> list[str]:
     out = []
     for method, e in gradient.items():
         if not e["available"]:
@@ -207,12 +208,12 @@ def method_warnings(gradient: dict[str, dict], n: int) -> list[str]:
     return out
 
 
-def expected_singularities(degenerate: dict[str, dict]) -> list[str]:
+def expected_singularities(degenerate: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """The probe kinds at which the formula itself is singular (see the module doc)."""
     return [kind for kind, p in degenerate.items() if p.get("formula_singular")]
 
 
-def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
+def probe_warnings(degenerate: Mapping[str, Mapping[str, Any]]) -> list[str]:
     out = []
     for kind, p in degenerate.items():
         if p.get("formula_singular"):

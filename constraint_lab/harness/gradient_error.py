@@ -104,6 +104,8 @@ def method_error(
     # the best step is looked for over the sweep and the default step
     steps = np.array(SWEEP_STEPS + (step,))
     medians = np.array([np.nan if e is None else e for e in [s["median_error"] for s in sweep] + [median]])
+    best_step: float | None
+    best_error: float | None
     if np.any(np.isfinite(medians)):
         best = int(np.nanargmin(medians))
         best_step, best_error = float(steps[best]), float(medians[best])

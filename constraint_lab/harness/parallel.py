@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from ..solver.cpu_team import THREADS_ENV, usable_cpus
 from . import run
 from .limits import EntryTimeout, time_limit
+from .schema import Entry
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
@@ -30,7 +31,7 @@ _WORK: list[tuple[Any, int, str | None]] = []  # what forked workers measure, by
 _SETTINGS: dict[str, Any] = {}
 
 
-def timeout_entry(c: "Constraint", d: int, plugin: str | None, seconds: float) -> dict[str, Any]:
+def timeout_entry(c: "Constraint", d: int, plugin: str | None, seconds: float) -> Entry:
     """The failed entry of a constraint whose measurement outlasted ``--timeout``."""
     entry = run.skeleton(c, d, plugin)
     run.fail(
@@ -55,7 +56,7 @@ def measure_one(
     timeout: float | None,
     backend: str = "numpy",
     device: str | None = None,
-) -> dict[str, Any]:
+) -> Entry:
     """One entry, within ``timeout`` seconds when given."""
     try:
         with time_limit(timeout):
@@ -71,12 +72,12 @@ def _share_cores(jobs: int) -> None:
     os.environ.setdefault(THREADS_ENV, str(max(1, usable_cpus() // jobs)))
 
 
-def _worker(index: int) -> tuple[int, dict[str, Any]]:
+def _worker(index: int) -> tuple[int, Entry]:
     c, d, plugin = _WORK[index]
     return index, measure_one(c, d, plugin, **_SETTINGS)
 
 
-def _finished(entry: dict[str, Any]) -> str:
+def _finished(entry: Entry) -> str:
     status = "ok" if entry.get("status") == "ok" else "FAILED"
     return f"{entry['name']} {entry['dim']}D {status} in {entry.get('seconds', 0.0):.2f} s"
 
@@ -91,7 +92,7 @@ def measure_entries(
     progress: Progress | None = None,
     backend: str = "numpy",
     device: str | None = None,
-) -> list[dict[str, Any]]:
+) -> list[Entry]:
     """The entries of ``work`` ((constraint, dim, plugin source) each), in its order.
 
     ``progress(done, total, label)`` is called before an entry starts (``label`` the entry,
@@ -100,20 +101,26 @@ def measure_entries(
     ``backend``/``device`` run the coupled-system solver (``cl.Solver``'s).
     """
     total = len(work)
-    settings = {"samples": samples, "seed": seed, "timeout": timeout, "backend": backend, "device": device}
+    settings: dict[str, Any] = {
+        "samples": samples,
+        "seed": seed,
+        "timeout": timeout,
+        "backend": backend,
+        "device": device,
+    }
     jobs = max(1, min(int(jobs), total)) if total else 1
     if jobs > 1 and "fork" not in multiprocessing.get_all_start_methods():
         jobs = 1  # no fork (Windows): a fresh interpreter could not rebuild the plugins
     if jobs > 1 and device is not None and str(device).startswith("cuda"):
         jobs = 1  # a CUDA context does not survive fork: one process drives the GPU
-    results: list[dict[str, Any] | None] = [None] * total
+    results: list[Entry | None] = [None] * total
     if jobs == 1:
         for i, (c, d, plugin) in enumerate(work):
             if progress is not None:
                 progress(i, total, f"{c.name} {d}D")
-            results[i] = measure_one(c, d, plugin, **settings)
+            results[i] = entry = measure_one(c, d, plugin, **settings)
             if progress is not None:
-                progress(i + 1, total, _finished(results[i]))
+                progress(i + 1, total, _finished(entry))
         return results  # type: ignore[return-value]
 
     global _WORK, _SETTINGS

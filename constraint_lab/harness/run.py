@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from . import diagnostics, sampling
 from .gradient_error import fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import compute_reference
-from .schema import Entry, Probe, SymbolicInfo, failed_convergence
+from .schema import ConvergenceEntry, Entry, Probe, SymbolicInfo, failed_convergence
 from .solver_cost import solver_cost
 
 if TYPE_CHECKING:
@@ -100,7 +100,7 @@ def report_entry(
 
 def fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
-    entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
+    entry["status"], entry["failure"], entry["degenerate"], entry["warnings"] = "failed", reason, {}, [reason]
     entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}
     entry["convergence"] = {m: failed_convergence() for m in METHODS.fd}
 
@@ -148,7 +148,9 @@ def _measure(
 
     methods = [m for m in METHODS.fd if gradient[m]["available"]] + ([EXACT_METHOD] if ref.available else [])
     with phase("isolated"):
-        entry["convergence"] = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
+        # the isolated half of each method's entry; _coupled and _solver_cost add the rest
+        isolated = {m: conv.isolated_projection(c, s.X, s.params, m, ref.grad) for m in methods}
+        entry["convergence"] = cast(dict[str, ConvergenceEntry], isolated)
     with phase("coupled"):
         _coupled(entry["convergence"], c, s, methods, seed, warnings, backend, device)
     with phase("solver cost"):
@@ -217,11 +219,9 @@ def _symbolic_entry(ref, s: sampling.Samples) -> SymbolicInfo:
     out = SymbolicInfo(available=ref.available, reason=ref.reason)
     if ref.symbolic is not None:
         err = relative_errors(ref.grad64, ref.grad)
-        out.update(
-            float64_median_error=finite_median(err),
-            float64_max_error=finite_max(err),
-            seconds_per_gradient=seconds_per_gradient(lambda: ref.symbolic.value_and_gradient(s.X, s.params), s.n),
-        )
+        out["float64_median_error"] = finite_median(err)
+        out["float64_max_error"] = finite_max(err)
+        out["seconds_per_gradient"] = seconds_per_gradient(lambda: ref.symbolic.value_and_gradient(s.X, s.params), s.n)
     return out
 
 

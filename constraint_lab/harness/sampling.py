@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -132,9 +133,9 @@ def random_rest_poses(rng: np.random.Generator, n: int, arity: int, d: int) -> n
     return np.concatenate(kept)[:n]
 
 
-def _from_sampler(c: "Constraint", rng: np.random.Generator, n: int, d: int):
+def _from_sampler(c: "Constraint", sampler: Callable, rng: np.random.Generator, n: int, d: int):
     try:
-        out = c.sampler(rng, n, d)
+        out = sampler(rng, n, d)
     except PASS_THROUGH:
         raise
     except BaseException as exc:  # any exception of the user's sampler fails the entry
@@ -188,7 +189,8 @@ def _default_params(c: "Constraint", rng: np.random.Generator, n: int, d: int, g
         if len(shape) == 1:
             v = rng.normal(size=(n,) + shape)
             return v / np.linalg.norm(v, axis=-1, keepdims=True)
-        return np.eye(*shape[-2:]) + 0.1 * rng.normal(size=(n,) + shape)
+        rows, cols = shape[-2:]
+        return np.eye(rows, cols) + 0.1 * rng.normal(size=(n,) + shape)
 
     order = [p for p in missing if shapes[p]] + [p for p in reversed(missing) if not shapes[p]]
     out: dict[str, Any] = {}
@@ -213,7 +215,7 @@ def draw_samples(c: "Constraint", d: int, n: int, seed: int) -> Samples:
     """Rest poses, solved params and perturbed poses for ``c`` in dimension ``d``."""
     rng = rng_for(seed, c.name, d)
     if c.sampler is not None:
-        rest, given = _from_sampler(c, rng, n, d)
+        rest, given = _from_sampler(c, c.sampler, rng, n, d)
     else:
         rest, given = random_rest_poses(rng, n, c.arity, d), {}
     rest = c.check_points(rest)

@@ -148,9 +148,10 @@ def contract_keys(schema: type) -> tuple[str, ...]:
     return tuple(k for k, v in hints.items() if CONTRACT in getattr(v, "__metadata__", ()))
 
 
-def required_keys(schema: type) -> frozenset[str]:
-    """The keys every instance of ``schema`` has (``NotRequired`` ones left out)."""
-    return schema.__required_keys__
+def required_keys(schema: Any) -> frozenset[str]:
+    """The keys every instance of ``schema`` (a TypedDict class: typing has no type for "any
+    TypedDict") has, ``NotRequired`` ones left out."""
+    return frozenset(schema.__required_keys__)
 
 
 def failed_convergence() -> ConvergenceEntry:

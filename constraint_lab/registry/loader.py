@@ -29,7 +29,7 @@ import sys
 import types
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pluggy
 
@@ -432,7 +432,7 @@ class _Loader:
 
 def load(
     plugins: Iterable[str | os.PathLike] = (),
-    plugins_dir: str | os.PathLike | None | bool = None,
+    plugins_dir: str | os.PathLike | Literal[False] | None = None,
     entry_points: bool = True,
     *,
     strict: bool = False,

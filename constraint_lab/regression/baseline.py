@@ -132,6 +132,7 @@ def environment() -> dict[str, str]:
 
 def entry_of(result: Entry) -> dict[str, Any]:
     """The baselined part of one report entry: state plus deterministic metrics only."""
+    fields: Mapping[str, Any] = result  # read by section name below
     entry: dict[str, Any] = {
         "status": result.get("status", "ok"),
         "symbolic": bool((result.get("symbolic") or {}).get("available", False)),
@@ -141,7 +142,7 @@ def entry_of(result: Entry) -> dict[str, Any]:
         entry["failure"] = result.get("failure")
     for section in tol.SECTIONS:
         methods = {}
-        for method, metrics in sorted((result.get(section) or {}).items()):
+        for method, metrics in sorted((fields.get(section) or {}).items()):
             if not isinstance(metrics, Mapping):
                 continue
             kept = {
@@ -173,7 +174,7 @@ def from_report(
     """
     measured_with = report.get("settings") or {}
     settings = {k: measured_with.get(k) for k in ("samples", "seed", "dims")}
-    metadata = environment()
+    metadata: dict[str, Any] = environment()
     metadata["report_schema_version"] = report.get("schema_version")
     constraints: dict[str, dict[str, Any]] = {}
     if previous is not None and keep_unselected:

@@ -7,7 +7,7 @@ run on them.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from .baseline import Baseline
@@ -42,7 +42,7 @@ def run_check(
         for d in c.dims
         if dims is None or d in dims
     ]
-    report: dict[str, Any] = {"constraints": []}
+    report: Mapping[str, Any] = {"constraints": []}
     if measured:
         report = run_report(
             measured,

@@ -117,11 +117,10 @@ def junit(result: Comparison, *, strict: bool = False, suite: str = "constraint_
         (result.missing, "no baseline entry", strict),
         (result.unused, "baseline entry with no constraint", strict or not result.subset),
     ):
-        for name, dim in items:
+        for name, maybe_dim in items:  # a missing entry may have no dimension
             tests += 1
-            case = ET.SubElement(
-                ts, "testcase", classname=suite, name=f"test_constraint[{name}-{'?' if dim is None else dim}]"
-            )
+            shown_dim = "?" if maybe_dim is None else maybe_dim
+            case = ET.SubElement(ts, "testcase", classname=suite, name=f"test_constraint[{name}-{shown_dim}]")
             if fails:
                 failures += 1
                 ET.SubElement(case, "failure", message=why)

@@ -47,7 +47,7 @@ def theory_findings(entry: Entry) -> list[Finding]:
     if entry.get("status", "ok") != "ok":
         return [failed_finding(name, dim, entry)]
     exact = bool((entry.get("symbolic") or {}).get("available"))
-    gradient = entry.get("gradient") or {}
+    gradient: Mapping[str, Mapping[str, Any]] = entry.get("gradient") or {}
     findings = []
     reference_floor = max(METHODS[m].error_limit for m in REFERENCE_CANDIDATES)
     for method, metrics in sorted(gradient.items()):
@@ -83,7 +83,7 @@ def theory_findings(entry: Entry) -> list[Finding]:
                 now is None or now > limit,
             )
         )
-    conv = entry.get("convergence") or {}
+    conv: Mapping[str, Mapping[str, Any]] = entry.get("convergence") or {}
     ref = (conv.get(EXACT_METHOD) or {}).get("iterations") if exact else None
     if ref is not None:
         for method, metrics in sorted(conv.items()):

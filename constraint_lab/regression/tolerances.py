@@ -69,7 +69,7 @@ class Metric:
     name: str
     scale: str
     better: str
-    default: Mapping[str, float]
+    default: Mapping[str, Any]  # factor, floor, slack: numbers
     doc: str
     optional: bool = False
     """None means "not measurable here" (too few points for a slope), not "broken": a metric
@@ -279,7 +279,7 @@ def validate_table(table: Any, where: str) -> dict[str, dict[str, Any]]:
             )
         if not isinstance(spec, dict):
             raise ValueError(f"{where}: '{key}' must be an object such as {{\"factor\": 10}}")
-        scales = {metric_of(p).scale for p in named}
+        scales = {m.scale for m in map(metric_of, named) if m is not None}
         allowed = {f for s in scales for f in _FIELDS[s]} | {"ignore"}
         for field, value in spec.items():
             if field not in allowed:

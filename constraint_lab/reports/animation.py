@@ -15,7 +15,7 @@ What is drawn comes from the trajectory, never from constraint names: its
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -27,14 +27,26 @@ Progress = Callable[[int, int, str], None]
 
 
 class Film(Protocol):
-    """What the pictures read of a trajectory (a :class:`~constraint_lab.Trajectory` is one)."""
+    """What the pictures read of a trajectory (a :class:`~constraint_lab.Trajectory` is one).
 
-    name: str
-    times: np.ndarray  # (F,)
-    positions: np.ndarray  # (F, n, d)
-    inv_mass: np.ndarray  # (n,)
-    hints: Any  # resolved drawing hints: .edges (m, 2), .planes [(point (d,), normal (d,)), ...]
-    settings: dict  # .solver.substeps and .iterations for the title, .dt for the frame delay
+    Read-only members, so a frozen dataclass satisfies it: ``times`` ``(F,)``, ``positions``
+    ``(F, n, d)``, ``inv_mass`` ``(n,)``, ``hints`` the resolved drawing hints (``.edges``
+    ``(m, 2)``, ``.planes`` ``[(point, normal), ...]``), ``settings`` the solver's substeps
+    and iterations for the title and ``dt`` for the frame delay.
+    """
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def times(self) -> np.ndarray: ...
+    @property
+    def positions(self) -> np.ndarray: ...
+    @property
+    def inv_mass(self) -> np.ndarray: ...
+    @property
+    def hints(self) -> Any: ...
+    @property
+    def settings(self) -> Mapping[str, Any]: ...
 
 
 FILMSTRIP_PANELS = 6
@@ -104,8 +116,8 @@ class Painter:
         pinned = traj.inv_mass == 0
         for p in range(panels):
             ax = self.fig.add_subplot(1, panels, p + 1)
-            ax.set_xlim(lim[:, 0])
-            ax.set_ylim(lim[:, 1])
+            ax.set_xlim(float(lim[0, 0]), float(lim[1, 0]))
+            ax.set_ylim(float(lim[0, 1]), float(lim[1, 1]))
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])
@@ -118,7 +130,8 @@ class Painter:
             ax.add_collection(lines)
             dots = ax.scatter([], [], s=6, c="tab:blue", zorder=3)
             if pinned.any():
-                ax.scatter(*self.screen[0, pinned].T, s=24, c="tab:red", marker="s", zorder=4)
+                pins = self.screen[0, pinned]
+                ax.scatter(pins[:, 0], pins[:, 1], s=24, c="tab:red", marker="s", zorder=4)
             self.axes.append(ax)
             self.lines.append(lines)
             self.dots.append(dots)

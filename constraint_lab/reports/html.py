@@ -86,7 +86,7 @@ def _gradient_table(entry: Entry) -> str:
                 fmt_sci(g["best_step"]),
                 fmt_sci(g["best_error"], 2),
                 f"{fmt_fixed(g['order'])} ({g['expected_order']})",
-                g["evaluations"],
+                str(g["evaluations"]),
                 "-" if us is None else f"{us * 1e6:.2f}",
             ]
         )
@@ -131,7 +131,7 @@ def _degenerate_table(entry: Entry) -> str:
         rows.append(
             [kind, p["samples"]]
             + [
-                fmt_sci(p["gradient"].get(m, {}).get("median_error"))
+                fmt_sci(p["gradient"][m]["median_error"] if m in p["gradient"] else None)
                 + (f" ({p['nonfinite'][m]} non-finite)" if p["nonfinite"].get(m) else "")
                 for m in METHODS.fd
             ]
@@ -148,8 +148,9 @@ def _section(entry: Entry, tolerance: float | None) -> str:
         f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
         f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(entry.get('reference') or '—')}</b>",
     ]
-    if not entry["symbolic"]["available"] and entry["symbolic"].get("reason"):
-        out.append(f" · not traceable: {escape(entry['symbolic']['reason'])}")
+    reason = entry["symbolic"].get("reason")
+    if not entry["symbolic"]["available"] and reason:
+        out.append(f" · not traceable: {escape(reason)}")
     out.append("</p>\n")
     if entry["status"] != "ok":
         out.append(f'<p class="failed">FAILED: {escape(str(entry["failure"]))}</p></section>\n')

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
+
+from ..harness.schema import Document, Entry
 
 if TYPE_CHECKING:
     from ..registry import Registry
@@ -31,11 +33,11 @@ class Report:
     """
 
     def __init__(self, doc: Mapping[str, Any]):
-        self.json: dict[str, Any] = dict(doc)
+        self.json: Document = cast(Document, dict(doc))  # run_report's, or read back from JSON
         """The JSON document (plain data: ``json.dumps`` it, or see docs/report.md)."""
 
     @property
-    def entries(self) -> list[dict[str, Any]]:
+    def entries(self) -> list[Entry]:
         """One entry per constraint and dimension (``json["constraints"]``)."""
         return self.json["constraints"]
 
@@ -44,7 +46,7 @@ class Report:
         """Whether every entry was measured (none failed)."""
         return all(e.get("status") == "ok" for e in self.entries)
 
-    def entry(self, name: str, dim: int) -> dict[str, Any]:
+    def entry(self, name: str, dim: int) -> Entry:
         """The entry of constraint ``name`` in ``dim``; KeyError naming what there is."""
         for e in self.entries:
             if e["name"] == name and int(e["dim"]) == int(dim):

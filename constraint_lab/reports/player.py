@@ -34,7 +34,7 @@ import math
 import os
 import re
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any, Protocol
@@ -52,24 +52,38 @@ _ASSETS = "player_assets"
 FORMAT_VERSION = 1
 
 
-class _Group(Protocol):
-    name: str
-    kind: str
-    arity: int
-    indices: np.ndarray  # (k, arity)
-    violation: np.ndarray  # (F, k)
+class _Group(Protocol):  # read-only members: a frozen dataclass satisfies them
+    @property
+    def name(self) -> str: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def arity(self) -> int: ...
+    @property
+    def indices(self) -> np.ndarray: ...  # (k, arity)
+    @property
+    def violation(self) -> np.ndarray: ...  # (F, k)
 
 
 class _Trajectory(Protocol):
-    name: str
-    dim: int
-    times: np.ndarray  # (F,)
-    positions: np.ndarray  # (F, n, d)
-    inv_mass: np.ndarray  # (n,)
-    residual: np.ndarray  # (F,)
-    groups: Sequence[_Group]
-    hints: Any  # .planes: [(point (d,), normal (d,)), ...]
-    settings: dict
+    @property
+    def name(self) -> str: ...
+    @property
+    def dim(self) -> int: ...
+    @property
+    def times(self) -> np.ndarray: ...  # (F,)
+    @property
+    def positions(self) -> np.ndarray: ...  # (F, n, d)
+    @property
+    def inv_mass(self) -> np.ndarray: ...  # (n,)
+    @property
+    def residual(self) -> np.ndarray: ...  # (F,)
+    @property
+    def groups(self) -> Sequence[_Group]: ...
+    @property
+    def hints(self) -> Any: ...  # .planes: [(point (d,), normal (d,)), ...]
+    @property
+    def settings(self) -> Mapping[str, Any]: ...
 
 
 # --------------------------------------------------------------------------- encoding

@@ -47,7 +47,7 @@ def _label(entry: Entry, method: str) -> str:
     return METHODS.legend(method)
 
 
-def error_vs_step(ax, entry: dict) -> None:
+def error_vs_step(ax, entry: Entry) -> None:
     for method, g in entry["gradient"].items():
         if not g.get("sweep"):
             continue
@@ -79,7 +79,7 @@ def error_vs_step(ax, entry: dict) -> None:
     ax.legend(fontsize=7)
 
 
-def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
+def residual_vs_iteration(ax, entry: Entry, tolerance: float | None) -> None:
     zeros = False
     for method, c in entry["convergence"].items():
         if not c.get("history"):
@@ -106,7 +106,7 @@ def residual_vs_iteration(ax, entry: dict, tolerance: float | None) -> None:
     ax.legend(fontsize=7)
 
 
-def coupled_vs_sweep(ax, entry: dict) -> None:
+def coupled_vs_sweep(ax, entry: Entry) -> None:
     drawn = zeros = False
     curves = [(m, c.get("coupled_history") or []) for m, c in entry["convergence"].items()]
     curves = [(m, h) for m, h in curves if h]

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS
 from ..harness.schema import Document, Entry
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
@@ -65,8 +68,8 @@ def summary_row(entry: Entry) -> list[str]:
     """The summary cells of one entry (``FAILED`` rows carry only name and dim)."""
     if entry["status"] != "ok":
         return [entry["name"], str(entry["dim"]), "FAILED"] + [""] * (len(headers()) - 3)
-    g = entry["gradient"]
-    conv = entry["convergence"]
+    g: Mapping[str, Mapping[str, Any]] = entry["gradient"]
+    conv: Mapping[str, Mapping[str, Any]] = entry["convergence"]
     central = g.get(DEFAULT_METHOD, {})
     exact = entry.get("reference_method")
     iters = (
@@ -97,7 +100,7 @@ def settings_line(doc: Document) -> str:
     )
 
 
-def backend_note(settings: dict, sep: str) -> str:
+def backend_note(settings: Mapping[str, Any], sep: str) -> str:
     """``sep + "coupled on warp (cpu)"`` when a backend other than numpy ran the coupled
     system, else ``""`` (a report of an older schema has no such setting)."""
     backend = settings.get("backend") or "numpy"
@@ -166,8 +169,8 @@ def solver_cost_lines(doc: Document) -> list[str]:
         return []
     lines = []
     for e in doc["constraints"]:
-        cost = {m: c.get("solver_seconds_per_constraint_iteration") for m, c in (e.get("convergence") or {}).items()}
-        cost = {m: v for m, v in cost.items() if v is not None}
+        timed = {m: c.get("solver_seconds_per_constraint_iteration") for m, c in (e.get("convergence") or {}).items()}
+        cost = {m: v for m, v in timed.items() if v is not None}
         if e.get("status") != "ok" or not cost:
             continue
         line = f"{e['name']} {e['dim']}D: " + ", ".join(f"{m} {v * 1e9:.0f}" for m, v in cost.items())

@@ -70,7 +70,7 @@ class Block:
     lam: np.ndarray  # (k, rows) view
     d: int
     elem: np.ndarray = field(init=False)  # (arity * d, k) flat element indices into x
-    wT: np.ndarray | None = None  # (arity * d, k) inverse mass per coordinate
+    wT: np.ndarray = field(init=False)  # (arity * d, k) inverse mass per coordinate, set by refresh
     at: np.ndarray | None = None  # (k,) alpha / dt^2, None when every alpha is 0
     scale: np.ndarray | None = None  # (k,) Jacobi under-relaxation, None for 1
     rank_checked: bool = field(default=False, init=False)  # J W J^T rank warned about once

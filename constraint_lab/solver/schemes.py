@@ -76,8 +76,8 @@ class Batch:
     indices: np.ndarray  # (K, arity)
     params: dict[str, np.ndarray]  # name -> (K, *shape)
     compliance: np.ndarray  # (K,)
-    order: np.ndarray = field(default=None)
-    lam: np.ndarray = field(default=None)
+    order: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))  # laid out by cut
+    lam: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     blocks: list[Block] = field(default_factory=list)
     chunks: list[tuple[np.ndarray, dict]] = field(default_factory=list)  # for the residual
 
@@ -212,7 +212,9 @@ class GaussSeidel(Scheme):
         # numpy may sum a block's products in another order than one instance's): a floor
         # plane under every particle, or a row of pins, is one numpy call instead of one per
         # instance.  Any shared particle starts a new block, so the serial order is kept.
-        blocks, run, used = [], [], set()
+        blocks: list = []
+        run: list[int] = []
+        used: set[int] = set()
         for j, row in enumerate(batch.indices.tolist()):
             if used.intersection(row):
                 blocks.append(np.array(run))

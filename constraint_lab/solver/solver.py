@@ -142,7 +142,7 @@ class Solver:
     def backend(self) -> Backend:
         """The backend running the plan of the current topology (both rebuilt after
         :meth:`Scene.add`)."""
-        if self._backend is None or self._plan.version != self.scene.version:
+        if self._backend is None or self._plan is None or self._plan.version != self.scene.version:
             if METHODS[self.gradient].exact:
                 for g in self.scene.groups:
                     g.constraint.symbolic(self.scene.dim)  # raises NotTraceable with the reason

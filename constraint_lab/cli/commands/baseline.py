@@ -60,7 +60,7 @@ def run(args, ctx) -> int:
     previous = _previous(args.path, args.names, ctx)
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed, "dims": chosen_dims(args)}
-    if partial:
+    if partial and previous is not None:
         kept = previous.settings
         changed = [k for k, v in given.items() if v is not None and v != kept[k]]
         if changed:
