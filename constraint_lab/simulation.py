@@ -32,6 +32,7 @@ from .errors import PASS_THROUGH, ConstraintLabError, SceneError
 from .io import atomic_path, dumps_json
 from .solver import Scene, Solver
 from .validation import integer, number
+from .version import __version__
 
 if TYPE_CHECKING:
     from .registry import Registry
@@ -195,7 +196,8 @@ class Trajectory:
         ``i``, ``indices_i`` ``(k, arity)`` and ``violation_i`` ``(F, k)``."""
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as f:  # a file object: numpy would append .npz to a name
-                np.savez_compressed(f, **self.npz_arrays())
+                arrays: dict[str, Any] = self.npz_arrays()  # (numpy's stub reads ** as allow_pickle too)
+                np.savez_compressed(f, **arrays)
 
     def to_gif(self, path: str | Path, progress: Progress | None = None) -> None:
         """Write a looping GIF animation (one frame per trajectory frame), atomically.
@@ -360,6 +362,21 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
+SOLVER_SETTINGS = tuple(p for p in inspect.signature(Solver).parameters if p != "scene")
+"""The settings a scene builder or ``simulate``'s keywords may give the solver."""
+
+
+def check_setting_names(settings: Mapping[Any, Any]) -> None:
+    """:class:`~constraint_lab.SceneError` naming every key of ``settings`` that is not a
+    keyword of :class:`~constraint_lab.Solver` (checked before the call, so that a
+    ``TypeError`` from inside the solver is never read as a misspelt setting)."""
+    unknown = [k for k in settings if k not in SOLVER_SETTINGS]
+    if unknown:
+        raise SceneError(
+            f"the solver has no setting {', '.join(map(repr, unknown))} (its settings: {', '.join(SOLVER_SETTINGS)})"
+        )
+
+
 def _check_run(frames: Any, dt: Any) -> tuple[int, float]:
     frames = integer("simulate: frames", frames, 1)
     try:
@@ -398,8 +415,6 @@ def simulate(
     solver that refuses to step (a dt out of range, a scene gone NaN) -- raises
     :class:`~constraint_lab.SceneError` naming the scene.
     """
-    from . import __version__
-
     frames, dt = _check_run(frames, dt)
     if isinstance(scene, str):
         name = scene
@@ -432,8 +447,9 @@ def simulate(
             0, max(frames - 1, 1), f"building the {backend} solver (its kernels compile the first time on a machine)"
         )
     try:
+        check_setting_names(settings)
         solver = Solver(built, **settings)
-    except (TypeError, ConstraintLabError) as exc:  # TypeError: a setting Solver has no keyword for
+    except ConstraintLabError as exc:
         if progress is not None:
             progress(1, 1, "")  # the line is done
         raise SceneError(f"{label}: bad solver settings: {exc}") from None

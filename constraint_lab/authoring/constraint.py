@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import PASS_THROUGH, ConstraintError
 from ..names import check_name
 from ..validation import is_integer
+from .delegates import CODEGEN, GRADIENT, NONANALYTIC, SYMBOLIC
 
 KINDS = ("equality", "inequality")
 
@@ -109,17 +110,18 @@ class Constraint:
     ):
         self.fn = fn
         default = getattr(fn, "__name__", None)
-        self.name = name or ("lambda" if default == "<lambda>" else default)  # a quick lambda is fine
-        why = check_name(self.name)
+        name = name or ("lambda" if default == "<lambda>" else default)  # a quick lambda is fine
+        why = check_name(name)
         if why is not None:  # names reach generated code, file names, tables and logs
             raise TypeError(f"constraint name {why}")
+        self.name: str = str(name)  # check_name accepts only strings
         if not callable(fn):
             raise TypeError(f"constraint '{self.name}': the error function {fn!r} is not callable")
         if not is_integer(arity) or arity < 1:
             raise TypeError(f"constraint '{self.name}': arity must be a positive int, got {arity!r}")
         if kind not in KINDS:
             raise TypeError(f"constraint '{self.name}': kind must be one of {KINDS}, got {kind!r}")
-        if rows != "d" and (not is_integer(rows) or rows < 1):
+        if rows != "d" and (not is_integer(rows) or int(rows) < 1):
             raise TypeError(
                 f"constraint '{self.name}': rows must be a positive int or 'd' (one row per coordinate), got {rows!r}"
             )
@@ -128,7 +130,7 @@ class Constraint:
             raise TypeError(f"constraint '{self.name}': dims must be drawn from (2, 3), got {dims!r}")
         self.arity = int(arity)
         self.kind = kind
-        self.rows = rows if rows == "d" else int(rows)
+        self.rows: int | str = rows if rows == "d" else int(rows)
         self.dims = dims
         self.sampler = sampler
         self.param_specs: dict[str, ParamSpec] = self._inspect_signature(fn)
@@ -150,7 +152,8 @@ class Constraint:
             annotations = inspect.get_annotations(fn, eval_str=True)
         except Exception:  # unresolvable string annotations: fall back to the raw strings
             annotations = getattr(fn, "__annotations__", {}) or {}
-        positional, specs = [], {}
+        positional: list[str] = []
+        specs: dict[str, ParamSpec] = {}
         for p in sig.parameters.values():
             if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
                 raise TypeError(
@@ -179,7 +182,7 @@ class Constraint:
     def rows_for(self, d: int) -> int:
         """The number of rows in dimension ``d``: ``rows``, or ``d`` for ``rows="d"`` (a
         vector-valued constraint with one row per coordinate, such as an attachment)."""
-        return d if self.rows == "d" else self.rows
+        return d if self.rows == "d" else int(self.rows)
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description (used by ``list --json``)."""
@@ -397,16 +400,12 @@ class Constraint:
         *relative* step (multiplied by the configuration's length scale, see
         ``docs/gradients.md``).
         """
-        from ..gradients import DEFAULT_METHOD
-        from ..gradients import gradient as _gradient
-
-        method = DEFAULT_METHOD if method is None else method
         X = self.check_points(X)
         params = self.resolve_params(params)
         # C itself first: where it is NaN, inf or complex the gradient means nothing, though
         # complex step would still return finite numbers there.
         self.evaluate(X, params)
-        grad = _gradient(self, X, params, method=method, step=step)
+        method, grad = GRADIENT(self, X, params, method, step)
         if not np.all(np.isfinite(grad)):
             bad = ~np.isfinite(grad).reshape(grad.shape[: X.ndim - 2] + (-1,)).all(axis=-1)
             raise ConstraintError(
@@ -422,27 +421,25 @@ class Constraint:
         Raises :class:`constraint_lab.NotTraceable` with the reason when the function cannot
         be traced with sympy.
         """
-        from ..gradients.symbolic import traced
-
-        return traced(self, d)
+        return SYMBOLIC(self, d)
 
     @property
     def nonanalytic(self) -> frozenset[str]:
         """Piecewise-analytic ops (``abs``, ``minimum``, ...) seen under complex step (the
         finite differences record them; see ``docs/gradients.md``)."""
-        from ..gradients.finite import nonanalytic_ops
-
-        return nonanalytic_ops(self)
+        return NONANALYTIC(self)
 
     def codegen(self, lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
-        """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99) or ``"python"`` (numpy).
+        """Source of the exact ``C`` and ``dC/dx``: ``lang`` ``"c"`` (C99), ``"python"``
+        (numpy) or ``"warp"`` (NVIDIA Warp), the choices of
+        :data:`constraint_lab.codegen.LANGUAGES`.
 
-        ``dim`` defaults to the last declared dim.  Raises :class:`constraint_lab.NotTraceable`
-        when the function cannot be traced.  See :mod:`constraint_lab.codegen`.
+        ``dim`` defaults to the last declared dim; ``function`` names the generated function
+        (default: the constraint's name made an identifier).  Raises
+        :class:`constraint_lab.NotTraceable` when the function cannot be traced.  The same as
+        :func:`constraint_lab.codegen.generate`.
         """
-        from ..codegen import generate
-
-        return generate(self, lang, dim, function=function)
+        return CODEGEN(self, lang, dim, function=function)
 
     def solve_params(self, X: Any, **given) -> dict[str, np.ndarray]:
         """All params, with the missing ones solved so that ``C = 0`` at pose ``X``."""
@@ -464,7 +461,8 @@ def _split(fn: Callable, arity: int) -> tuple[list[str], dict[str, tuple]] | Non
         annotations = inspect.get_annotations(fn, eval_str=True)
     except Exception:
         return None
-    points, params = [], {}
+    points: list[str] = []
+    params: dict[str, tuple] = {}
     for p in sig.parameters.values():
         if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             return None
@@ -499,7 +497,7 @@ def _probe(fn: Callable, arity: int, rows: int | str, dims: Iterable[int], *, pe
         name: 0.5 + 0.1 * rng.random(lead + tuple(d if s == "d" else int(s) for s in shape))
         for name, shape in params.items()
     }
-    expected = (n,) if rows == 1 else (n, d if rows == "d" else rows)
+    expected = (n,) if rows == 1 else (n, d if rows == "d" else int(rows))
     try:
         with np.errstate(all="ignore"), contextlib.redirect_stdout(io.StringIO()):
             out = np.asarray(fn(*args, **kwargs))

@@ -20,6 +20,7 @@ from typing import NoReturn
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
 from ..text import printable
+from ..version import __version__
 from .context import Context
 from .exitcodes import CLIError, ExitCode
 
@@ -37,10 +38,10 @@ COMMANDS: dict[str, str] = {
 class _Parser(argparse.ArgumentParser):
     """argparse that raises instead of exiting, so ``main`` returns the exit code."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         raise CLIError(ExitCode.USAGE, f"{message} (see '{self.prog} --help')")
 
-    def exit(self, status: int = 0, message: str | None = None):  # type: ignore[override]
+    def exit(self, status: int = 0, message: str | None = None):
         if message:
             (sys.stderr if status else sys.stdout).write(message)
         raise _Exit(status)
@@ -76,8 +77,6 @@ def _global_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
-
     parser = _Parser(
         prog="constraint-lab",
         description="Prototype PBD constraints from their error function and "

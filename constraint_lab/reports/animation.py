@@ -1,6 +1,9 @@
 """Pictures of a simulation: the GIF animation and the PNG filmstrip of a
-:class:`~constraint_lab.simulation.Trajectory` (matplotlib's object API and Agg: no pyplot
+:class:`~constraint_lab.Trajectory` (matplotlib's object API and Agg: no pyplot
 state, no global backend switch, safe from any program).
+
+``simulation`` sits above ``reports`` and calls these writers; what they read of a trajectory
+is the :class:`Film` protocol, so this module needs nothing from the layer above.
 
 What is drawn comes from the trajectory, never from constraint names: its
 :class:`~constraint_lab.simulation.DrawingHints` give the particle pairs drawn as lines
@@ -12,18 +15,39 @@ What is drawn comes from the trajectory, never from constraint names: its
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..text import PLAIN_TEXT, printable
 
-if TYPE_CHECKING:  # the trajectory is the layer below; only its type is needed here
-    from ..simulation import Trajectory
-
 Progress = Callable[[int, int, str], None]
+
+
+class Film(Protocol):
+    """What the pictures read of a trajectory (a :class:`~constraint_lab.Trajectory` is one).
+
+    Read-only members, so a frozen dataclass satisfies it: ``times`` ``(F,)``, ``positions``
+    ``(F, n, d)``, ``inv_mass`` ``(n,)``, ``hints`` the resolved drawing hints (``.edges``
+    ``(m, 2)``, ``.planes`` ``[(point, normal), ...]``), ``settings`` the solver's substeps
+    and iterations for the title and ``dt`` for the frame delay.
+    """
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def times(self) -> np.ndarray: ...
+    @property
+    def positions(self) -> np.ndarray: ...
+    @property
+    def inv_mass(self) -> np.ndarray: ...
+    @property
+    def hints(self) -> Any: ...
+    @property
+    def settings(self) -> Mapping[str, Any]: ...
+
 
 FILMSTRIP_PANELS = 6
 VIEW_AZIMUTH, VIEW_ELEVATION = math.radians(30.0), math.radians(20.0)  # how 3D scenes are seen
@@ -65,7 +89,7 @@ def plane_outline(point: np.ndarray, normal: np.ndarray, lo: np.ndarray, hi: np.
 class Painter:
     """Draws frames of a trajectory on one matplotlib figure of ``panels`` side-by-side axes."""
 
-    def __init__(self, traj: Trajectory, panels: int = 1):
+    def __init__(self, traj: Film, panels: int = 1):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
@@ -92,8 +116,8 @@ class Painter:
         pinned = traj.inv_mass == 0
         for p in range(panels):
             ax = self.fig.add_subplot(1, panels, p + 1)
-            ax.set_xlim(lim[:, 0])
-            ax.set_ylim(lim[:, 1])
+            ax.set_xlim(float(lim[0, 0]), float(lim[1, 0]))
+            ax.set_ylim(float(lim[0, 1]), float(lim[1, 1]))
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])
@@ -106,7 +130,8 @@ class Painter:
             ax.add_collection(lines)
             dots = ax.scatter([], [], s=6, c="tab:blue", zorder=3)
             if pinned.any():
-                ax.scatter(*self.screen[0, pinned].T, s=24, c="tab:red", marker="s", zorder=4)
+                pins = self.screen[0, pinned]
+                ax.scatter(pins[:, 0], pins[:, 1], s=24, c="tab:red", marker="s", zorder=4)
             self.axes.append(ax)
             self.lines.append(lines)
             self.dots.append(dots)
@@ -126,7 +151,7 @@ class Painter:
         return Image.fromarray(np.asarray(self.canvas.buffer_rgba())[..., :3])
 
 
-def title(traj: Trajectory) -> str:
+def title(traj: Film) -> str:
     """``NAME  (S substeps x I it.)`` from the trajectory's solver settings."""
     solver = traj.settings.get("solver", {})
     return f"{traj.name}  ({solver.get('substeps', '?')} substeps x {solver.get('iterations', '?')} it.)"
@@ -138,7 +163,7 @@ def gif_delay_ms(dt: float) -> int:
     return max(GIF_MIN_DELAY_MS, int(round(1000.0 * dt / 10.0)) * 10)
 
 
-def write_gif(traj: Trajectory, path: str | Path, progress: Progress | None = None) -> None:
+def write_gif(traj: Film, path: str | Path, progress: Progress | None = None) -> None:
     """Write the looping animation, one GIF frame per trajectory frame, to ``path`` (not
     atomic by itself: :meth:`Trajectory.to_gif` passes a temporary path)."""
     painter = Painter(traj)
@@ -153,7 +178,7 @@ def write_gif(traj: Trajectory, path: str | Path, progress: Progress | None = No
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=gif_delay_ms(dt), loop=0)
 
 
-def write_png(traj: Trajectory, path: str | Path, panels: int = FILMSTRIP_PANELS) -> None:
+def write_png(traj: Film, path: str | Path, panels: int = FILMSTRIP_PANELS) -> None:
     """Write a filmstrip of up to ``panels`` frames, evenly spaced from the first to the last,
     to ``path`` (not atomic by itself: :meth:`Trajectory.to_png` passes a temporary path)."""
     panels = min(panels, len(traj.times))

@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 RESIDUAL_CHUNK = 4096
 """Instances per error-function call when measuring the residual (see :meth:`Batch.violation`)."""
 
-__all__ = ["Batch", "Colored", "GaussSeidel", "Jacobi", "Plan", "SCHEMES", "Scheme", "make_scheme"]
+__all__ = ["Batch", "Colored", "GaussSeidel", "Jacobi", "Plan", "SCHEMES", "Scheme", "make_scheme", "scheme_class"]
 
 
 @dataclass(eq=False)
@@ -76,8 +76,8 @@ class Batch:
     indices: np.ndarray  # (K, arity)
     params: dict[str, np.ndarray]  # name -> (K, *shape)
     compliance: np.ndarray  # (K,)
-    order: np.ndarray = field(default=None)
-    lam: np.ndarray = field(default=None)
+    order: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))  # laid out by cut
+    lam: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     blocks: list[Block] = field(default_factory=list)
     chunks: list[tuple[np.ndarray, dict]] = field(default_factory=list)  # for the residual
 
@@ -216,7 +216,9 @@ class GaussSeidel(Scheme):
         # numpy may sum a block's products in another order than one instance's): a floor
         # plane under every particle, or a row of pins, is one numpy call instead of one per
         # instance.  Any shared particle starts a new block, so the serial order is kept.
-        blocks, run, used = [], [], set()
+        blocks: list = []
+        run: list[int] = []
+        used: set[int] = set()
         for j, row in enumerate(batch.indices.tolist()):
             if used.intersection(row):
                 blocks.append(np.array(run))
@@ -290,13 +292,18 @@ SCHEMES: dict[str, type[Scheme]] = {s.name: s for s in (GaussSeidel, Colored, Ja
 """``name`` -> scheme class; ``Solver(scheme=...)`` and the CLI's ``--scheme`` choices."""
 
 
-def make_scheme(name: Any, **settings: Any) -> Scheme:
-    """The registered scheme ``name`` built from the solver's settings (``relaxation``)."""
+def scheme_class(name: Any) -> type[Scheme]:
+    """The registered scheme called ``name``; :class:`~constraint_lab.SceneError` (one
+    sentence with the choices) for any other value."""
     try:
-        cls = SCHEMES[name]
+        return SCHEMES[name]
     except (KeyError, TypeError):
         raise SceneError(f"unknown scheme {name!r}; choose from {', '.join(SCHEMES)}") from None
-    return cls.from_settings(**settings)
+
+
+def make_scheme(name: Any, **settings: Any) -> Scheme:
+    """The registered scheme ``name`` built from the solver's settings (``relaxation``)."""
+    return scheme_class(name).from_settings(**settings)
 
 
 # --------------------------------------------------------------------------- the plan

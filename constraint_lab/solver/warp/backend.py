@@ -199,7 +199,7 @@ class WarpBackend(Backend):
         wp, dev, F = self.wp, self.device, self.wp.float64
         size = n * d
         self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
-        self._sync_host = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
+        self._sync_host: Any = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
         self.team = self._team(self.parties)
         self.x = wp.zeros(size, dtype=F, device=dev)
         Point = wp.types.vector(length=d, dtype=F)

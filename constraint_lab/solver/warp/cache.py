@@ -77,7 +77,7 @@ def module_options() -> dict:
     differentiated: half the compile time), loops of constant trip count unrolled (vector
     indices become constants and the vectors live in registers), :func:`cpu_compiler_flags`."""
     wp = warp_module()
-    options = {"enable_backward": False, "max_unroll": 256}
+    options: dict[str, object] = {"enable_backward": False, "max_unroll": 256}
     flags = cpu_compiler_flags(getattr(wp.config, "cpu_compiler_flags", None))
     if flags is not None:
         options["cpu_compiler_flags"] = flags
@@ -114,6 +114,7 @@ def load_source(source: str, stem: str):
             "set CONSTRAINT_LAB_WARP_CACHE to a writable folder"
         ) from None
     spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None  # a .py file: the source loader
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # Warp looks a function's module up by name
     spec.loader.exec_module(module)

@@ -140,7 +140,7 @@ def lane_projection(kind: Kind, method: str):
     Solve = solve_struct(kind.d, kind.F)
 
     @wp.func_native(snippet)
-    def lanes_project(simultaneous: int, span: wp.vec2i, b: kind.Batch, s: Solve) -> int: ...
+    def lanes_project(simultaneous: int, span: wp.vec2i, b: kind.Batch, s: Solve) -> int: ...  # type: ignore[empty-body, name-defined, valid-type]
 
     return lanes_project
 
@@ -163,6 +163,6 @@ def lane_violation(kind: Kind):
     Solve = solve_struct(kind.d, kind.F)
 
     @wp.func_native(snippet)
-    def lanes_residual(b: kind.Batch, s: Solve, out: wp.array(dtype=kind.F), slot: int) -> int: ...
+    def lanes_residual(b: kind.Batch, s: Solve, out: wp.array(dtype=kind.F), slot: int) -> int: ...  # type: ignore[empty-body, name-defined, valid-type]
 
     return lanes_residual

@@ -32,8 +32,8 @@ def warp_module():
         if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
             wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
         else:  # older Warp
-            wp.config.quiet = True
-        wp._constraint_lab_quiet = True
+            setattr(wp.config, "quiet", True)  # noqa: B010 (an attribute of older Warps only)
+        setattr(wp, "_constraint_lab_quiet", True)  # noqa: B010 (once per process)
     return wp
 
 

@@ -30,4 +30,4 @@ Team = team_struct()
 
 
 @wp.func_native((NATIVE / "barrier.h").read_text())
-def barrier(team: Team): ...
+def barrier(team: Team): ...  # type: ignore[valid-type]  # a Warp struct, built at run time

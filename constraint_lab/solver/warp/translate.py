@@ -37,7 +37,7 @@ from typing import Any
 
 from ...codegen.program import CodegenError
 
-FLOAT, INT, BOOL, VEC, ARRAY, PY, TUPLE = "float", "int", "bool", "vec", "array", "py", "tuple"
+FLOAT, INT, BOOL, VEC, ARRAY, PY, TUPLE, VOID = "float", "int", "bool", "vec", "array", "py", "tuple", "void"
 
 _LANEWISE = {
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
@@ -66,6 +66,8 @@ class LaneType:
             return f"LV{self.n}" if self.elem == FLOAT else f"LI{self.n}"
         if self.kind == TUPLE:
             return "T_" + "_".join(t.cpp for t in self.items)
+        if self.kind == VOID:
+            return "void"
         names = {FLOAT: ("double", "V"), INT: ("int", "VI"), BOOL: ("bool", "M")}
         return names[self.kind][self.varying]
 
@@ -181,7 +183,7 @@ class LaneTranslation:
     def __init__(self, constraint: str):
         self.constraint = constraint
         self.lambdas: list[str] = []
-        self.vectors: set[tuple[str, int]] = set()
+        self.vectors: set[tuple[str, Any]] = set()  # (element kind, length) or (TUPLE, items)
         self.helpers: set[str] = set()
         self._done: dict[tuple, tuple[str, LaneType]] = {}
 
@@ -227,7 +229,6 @@ class LaneTranslation:
             bound[pname] = a if _bound(a) else Value(f"a_{pname}", a.type)
         locals_ = set(py.__code__.co_varnames) - set(params)
         names = {k: v for k, v in names.items() if k not in locals_}
-        scope = None
         types: dict[str, LaneType] = {}
         for _ in range(8):  # dry runs until the variables' types are settled, then the real one
             scope = _Scope(names, dict(bound), dict(types))
@@ -238,16 +239,16 @@ class LaneTranslation:
             if not scope.changed:
                 break
             types = scope.types
-        scope = _Scope(names, dict(bound), dict(scope.types), dry=False)
+        scope = _Scope(names, dict(bound), dict(types), dry=False)
         try:
             self._block(node.body, scope)
         except _Refusal as exc:
             self.fail(f"{exc} (in {fn.key})")
         result = scope.returned
-        ret_type = result.type if result is not None else None
+        ret_type = result.type if result is not None else LaneType(VOID)
         name = f"f{len(self.lambdas)}_{py.__name__}"
         signature = ", ".join(f"{a.type.cpp} a_{p}" for p, a in zip(params, args) if not _bound(a))
-        head = f"auto {name} = [&]({signature})" + (f" -> {ret_type.cpp}" if ret_type else "") + " {"
+        head = f"auto {name} = [&]({signature}) -> {ret_type.cpp} {{"
         declarations = [f"    {t.cpp} v_{n}{self._zero(t)};" for n, t in scope.types.items()]
         body = ["    " + line for line in scope.lines]
         tail = [f"    return {result.code};"] if result is not None else []
@@ -609,7 +610,7 @@ class LaneTranslation:
 
     def _python_call(self, fn: Value, node: ast.Call, scope: _Scope) -> Value:
         args = [self._expr(a, scope) for a in node.args]
-        kwargs = {k.arg: self._expr(k.value, scope) for k in node.keywords}
+        kwargs = {str(k.arg): self._expr(k.value, scope) for k in node.keywords}
         if not all(a.known for a in [*args, *kwargs.values()]):
             raise _Refusal("a Python call on lane values")
         try:
