@@ -2,7 +2,7 @@
 
 Warp's CPU device runs a launch on the thread that calls it, one instance after the other
 (multi-threaded CPU launches are an open upstream request, NVIDIA/warp#1309).  A colored
-sweep is independent work within a color, so :class:`~.warp_backend.WarpBackend` splits every
+sweep is independent work within a color, so :class:`~.warp.WarpBackend` splits every
 block into contiguous shares, one per thread, and each thread launches the same sequence of
 kernels on its own share.  The threads never wait for each other in Python: every kernel ends
 in the in-kernel barrier (:mod:`constraint_lab.solver.warp.team`; a color must be complete before the next
