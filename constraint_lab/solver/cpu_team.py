@@ -29,7 +29,9 @@ from __future__ import annotations
 import ctypes
 import functools
 import os
+import platform
 import queue
+import sys
 import threading
 from collections.abc import Callable
 
@@ -87,12 +89,97 @@ def yield_address() -> int:
         return 0
 
 
-def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+FUTEX_NUMBERS = {"x86_64": 202, "amd64": 202, "aarch64": 98, "arm64": 98, "riscv64": 98, "i386": 240, "i686": 240,
+                 "armv7l": 240, "ppc64le": 221, "s390x": 238}  # fmt: skip
+"""Linux's ``SYS_futex`` per machine (``platform.machine()``): the barrier's sleep."""
+
+
+@functools.lru_cache(maxsize=1)
+def sleep_call() -> tuple[int, int]:
+    """``(address of the C library's syscall, SYS_futex)`` for the barrier's sleep on Linux, or
+    ``(0, 0)`` elsewhere (the barrier then spins and yields)."""
+    number = FUTEX_NUMBERS.get(platform.machine().lower())
+    if not sys.platform.startswith("linux") or number is None:
+        return 0, 0
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        fn = ctypes.CDLL(None).syscall
+        return int(ctypes.cast(fn, ctypes.c_void_p).value or 0), number
+    except (OSError, AttributeError):
+        return 0, 0
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on: its affinity mask where the OS has one (else the CPU
+    count), and no more than a cgroup's CPU quota gives it (a container limited to 1.5 CPUs of
+    a 64-core host runs one thread well, not 64)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
+        cpus = os.cpu_count() or 1
+    quota = cgroup_quota()
+    if quota is not None:
+        cpus = min(cpus, int(quota))
+    return max(1, cpus)
+
+
+CGROUP_ROOT = "/sys/fs/cgroup"
+
+
+def cgroup_quota(root: str = CGROUP_ROOT, membership: str = "/proc/self/cgroup") -> float | None:
+    """The CPUs this process's cgroups allow it, quota over period, the smallest of its own
+    cgroup and every parent (``cpu.max`` of cgroup v2; ``cpu.cfs_quota_us`` over
+    ``cpu.cfs_period_us`` of v1), or ``None`` without a quota (or without cgroups).
+    ``membership`` is the file naming the process's cgroups."""
+    try:
+        with open(membership) as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return None
+    found: list[float] = []
+    for line in lines:
+        _, controllers, path = line.split(":", 2) if line.count(":") >= 2 else ("", "", "")
+        if controllers == "":  # v2: one hierarchy
+            folders = [os.path.join(root, path.lstrip("/")), os.path.join(root, "unified", path.lstrip("/"))]
+            found += [q for f in folders for q in _parents(f, root, _v2_quota)]
+        elif "cpu" in controllers.split(","):
+            mount = os.path.join(root, controllers)
+            if not os.path.isdir(mount):
+                mount = os.path.join(root, "cpu")
+            found += _parents(os.path.join(mount, path.lstrip("/")), mount, _v1_quota)
+    return min(found) if found else None
+
+
+def _parents(folder: str, top: str, read) -> list[float]:
+    """``read(folder)`` for ``folder`` and each parent up to ``top``: the quotas found."""
+    out = []
+    folder, top = os.path.normpath(folder), os.path.normpath(top)
+    while True:
+        q = read(folder)
+        if q is not None:
+            out.append(q)
+        if folder == top or not folder.startswith(top):
+            return out
+        folder = os.path.dirname(folder)
+
+
+def _v2_quota(folder: str) -> float | None:
+    try:
+        with open(os.path.join(folder, "cpu.max")) as fh:
+            quota, period = (fh.read().split() + ["", ""])[:2]
+        return None if quota == "max" else int(quota) / int(period)
+    except (OSError, ValueError, ZeroDivisionError):
+        return None
+
+
+def _v1_quota(folder: str) -> float | None:
+    try:
+        with open(os.path.join(folder, "cpu.cfs_quota_us")) as fh:
+            quota = int(fh.read())
+        with open(os.path.join(folder, "cpu.cfs_period_us")) as fh:
+            period = int(fh.read())
+        return None if quota <= 0 else quota / period
+    except (OSError, ValueError, ZeroDivisionError):
+        return None
 
 
 def thread_count(average_block: float, whole_calls: bool = False) -> int:
@@ -113,6 +200,83 @@ def thread_count(average_block: float, whole_calls: bool = False) -> int:
         return value
     share = MIN_SHARE_WHOLE_CALL if whole_calls else MIN_SHARE
     return max(1, min(usable_cpus(), int(average_block // share)))
+
+
+def forced_thread_count() -> bool:
+    """Whether ``$CONSTRAINT_LAB_WARP_THREADS`` sets the count (then no :class:`Gauge`)."""
+    return bool(os.environ.get(THREADS_ENV, "").strip())
+
+
+QUIET_ENV = "CONSTRAINT_LAB_QUIET"
+
+
+class Gauge:
+    """Whether a solver's next call runs on its team or on one thread, from what its calls
+    take: the same bits either way, so only the time decides.
+
+    A team loses to one thread when the machine is busy: at every barrier a thread whose
+    partner was descheduled waits for the scheduler (a time slice, milliseconds), not for
+    the partner's work (microseconds).  So the first calls alternate between the team and
+    one thread until each has :data:`WINDOW` timings (seconds per coordinate-sweep, the
+    call's first one left out: it warms the caches), and the faster wins; every
+    :data:`PROBE_EVERY` calls after that one call goes the other way, so a machine that
+    becomes busy (or idle again) is followed.  Going to one thread is said once per process
+    on stderr (``$CONSTRAINT_LAB_QUIET=1`` silences it)."""
+
+    WINDOW = 3
+    PROBE_EVERY = 24
+    said = False  # the process's one notice
+
+    def __init__(self, parties: int):
+        self.parties = parties
+        self.times: dict[int, list[float]] = {parties: [], 1: []}
+        self.choice = parties
+        self.calls = 0
+
+    def next(self) -> int:
+        """The number of threads the next call runs on."""
+        if self.parties == 1:
+            return 1
+        team, solo = self.times[self.parties], self.times[1]
+        if self.calls == 0:
+            return self.parties
+        if len(team) < self.WINDOW or len(solo) < self.WINDOW:
+            return self.parties if len(team) <= len(solo) else 1
+        if self.calls % self.PROBE_EVERY == 0:
+            return 1 if self.choice == self.parties else self.parties
+        return self.choice
+
+    def record(self, parties: int, seconds: float, work: float) -> None:
+        """A call on ``parties`` threads took ``seconds`` for ``work`` coordinate-sweeps."""
+        self.calls += 1
+        if self.parties == 1 or self.calls == 1 or work <= 0:
+            return
+        times = self.times[parties]
+        times.append(seconds / work)
+        del times[: -self.WINDOW]
+        team, solo = self.times[self.parties], self.times[1]
+        if len(team) == len(solo) == self.WINDOW or (len(team) >= self.WINDOW and len(solo) >= self.WINDOW):
+            before = self.choice
+            self.choice = 1 if _median(solo) < _median(team) else self.parties
+            if self.choice == 1 and before != 1:
+                self._say(_median(team) / _median(solo))
+
+    def _say(self, ratio: float) -> None:
+        if Gauge.said or os.environ.get(QUIET_ENV, "").strip() == "1":
+            return
+        Gauge.said = True
+        print(
+            f"constraint_lab: the Warp backend's {self.parties} CPU threads took {ratio:.1f}x the time of one "
+            f"on this busy machine, so the solver runs on one thread while that lasts (the same results; "
+            f"{THREADS_ENV}=N fixes the count)",
+            file=sys.stderr,
+        )
+
+
+def _median(values: list[float]) -> float:
+    ordered = sorted(values)
+    n = len(ordered)
+    return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
 
 
 class Team:

@@ -205,3 +205,102 @@ def test_without_the_c_librarys_yield_the_address_is_zero(monkeypatch, failure):
         assert cpu_team.yield_address() == 0
     finally:
         cpu_team.yield_address.cache_clear()  # the next caller finds the real one again
+
+
+def test_the_gauge_alternates_first_then_keeps_the_faster_and_probes_again():
+    """The first call runs on the team (it is left out: it warms the caches), then calls
+    alternate until each count has ``WINDOW`` timings, the faster per coordinate-sweep wins,
+    and every ``PROBE_EVERY`` calls one call goes the other way."""
+    gauge = cpu_team.Gauge(2)
+    seconds = {2: 3.0, 1: 1.0}  # a busy machine: the team three times one thread's time
+    picks = []
+    for _ in range(2 * cpu_team.Gauge.PROBE_EVERY):
+        n = gauge.next()
+        picks.append(n)
+        gauge.record(n, seconds[n] * 100, 100)
+    assert picks[0] == 2 and picks[1 : 1 + 2 * cpu_team.Gauge.WINDOW].count(1) >= cpu_team.Gauge.WINDOW - 1
+    assert gauge.choice == 1
+    settled = picks[1 + 2 * cpu_team.Gauge.WINDOW :]
+    assert settled.count(2) >= 1 and settled.count(1) > 3 * settled.count(2)  # probes only
+    seconds[2] = 0.4  # the machine is idle again: the probes find it
+    for _ in range(4 * cpu_team.Gauge.PROBE_EVERY):
+        n = gauge.next()
+        gauge.record(n, seconds[n] * 100, 100)
+    assert gauge.choice == 2
+
+
+def test_the_gauge_says_once_and_quietly_when_asked(monkeypatch, capsys):
+    monkeypatch.setattr(cpu_team.Gauge, "said", False)
+    monkeypatch.delenv(cpu_team.QUIET_ENV, raising=False)
+    for _ in range(2):
+        gauge = cpu_team.Gauge(2)
+        for _ in range(10):
+            n = gauge.next()
+            gauge.record(n, {2: 5.0, 1: 1.0}[n], 1.0)
+    err = capsys.readouterr().err
+    assert err.count("constraint_lab: the Warp backend's 2 CPU threads took 5.0x the time of one") == 1
+    assert "CONSTRAINT_LAB_WARP_THREADS=N fixes the count" in err
+    monkeypatch.setattr(cpu_team.Gauge, "said", False)
+    monkeypatch.setenv(cpu_team.QUIET_ENV, "1")
+    gauge = cpu_team.Gauge(2)
+    for _ in range(10):
+        n = gauge.next()
+        gauge.record(n, {2: 5.0, 1: 1.0}[n], 1.0)
+    assert gauge.choice == 1 and capsys.readouterr().err == ""
+
+
+def test_one_thread_has_nothing_to_gauge():
+    gauge = cpu_team.Gauge(1)
+    assert [gauge.next() for _ in range(5)] == [1] * 5
+
+
+def _cgroup(tmp_path, membership: str, files: dict[str, str]) -> tuple[str, str]:
+    root = tmp_path / "cgroup"
+    for name, text in files.items():
+        path = root / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    proc = tmp_path / "cgroup-membership"
+    proc.write_text(membership)
+    return str(root), str(proc)
+
+
+@pytest.mark.parametrize(
+    "membership, files, expected",
+    [
+        ("0::/job\n", {"job/cpu.max": "150000 100000\n", "cpu.max": "max 100000\n"}, 1.5),  # v2, own quota
+        ("0::/a/b\n", {"a/b/cpu.max": "max 100000\n", "a/cpu.max": "100000 100000\n"}, 1.0),  # a parent's
+        ("0::/\n", {"cpu.max": "max 100000\n"}, None),  # v2, no quota
+        (
+            "4:cpu,cpuacct:/docker/x\n",
+            {"cpu,cpuacct/docker/x/cpu.cfs_quota_us": "300000\n", "cpu,cpuacct/docker/x/cpu.cfs_period_us": "100000\n"},
+            3.0,
+        ),  # v1
+        (
+            "4:cpu,cpuacct:/\n",
+            {"cpu,cpuacct/cpu.cfs_quota_us": "-1\n", "cpu,cpuacct/cpu.cfs_period_us": "100000\n"},
+            None,
+        ),
+        ("garbage\n", {}, None),
+    ],
+)
+def test_a_cgroup_quota_is_read_from_the_process_and_its_parents(tmp_path, membership, files, expected):
+    root, proc = _cgroup(tmp_path, membership, files)
+    assert cpu_team.cgroup_quota(root, proc) == expected
+
+
+def test_the_usable_cpus_are_no_more_than_the_quota(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(cpu_team, "cgroup_quota", lambda: 1.5)
+    assert cpu_team.usable_cpus() == 1
+    monkeypatch.setattr(cpu_team, "cgroup_quota", lambda: None)
+    assert cpu_team.usable_cpus() == 4
+
+
+def test_the_barrier_sleeps_through_the_c_librarys_syscall_on_linux():
+    address, number = cpu_team.sleep_call()
+    if not (os.uname().sysname == "Linux" and cpu_team.platform.machine().lower() in cpu_team.FUTEX_NUMBERS):
+        assert (address, number) == (0, 0)
+        return
+    assert address == ctypes.cast(ctypes.CDLL(None).syscall, ctypes.c_void_p).value
+    assert number == cpu_team.FUTEX_NUMBERS[cpu_team.platform.machine().lower()]

@@ -22,6 +22,7 @@ sweep.  The numpy backend stays the reference: both give the same positions to r
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -30,9 +31,9 @@ from ...errors import SceneError
 from ...gradients import EXACT_METHOD, METHODS
 from ...gradients.steps import relative_step
 from ..backends import Backend
-from ..cpu_team import TEAM, yield_address
+from ..cpu_team import TEAM, Gauge, forced_thread_count, sleep_call, yield_address
 from ..schemes import Plan
-from .cache import cache_error, load_with_mending
+from .cache import cache_error, ensure_loaded, kernel_label, load_with_mending
 from .device import device_methods
 from .kinds import kind_of, solve_struct
 from .lanes import lanes_enabled
@@ -103,6 +104,20 @@ class DeviceBatch:
         return b
 
 
+class Recording:
+    """The recorded launches of one thread count: per thread its launches by role
+    (:data:`ROLES`; with whole calls ``sweep`` is the one launch, also in ``whole`` with its
+    ``Program``), the ``Program`` of each residual launch (``None`` on CUDA: a slot argument),
+    and the ``Team`` struct its barriers meet at."""
+
+    def __init__(self, parties: int, team):
+        self.parties = parties
+        self.team = team
+        self.cmds: list[dict[str, list]] = []
+        self.whole: list[tuple] = []
+        self.residual_runs: list[list] = []
+
+
 class _Gradients:
     """``WarpBackend.GRADIENTS``, read from the method table each time: a method registered
     later with a device combine runs here too."""
@@ -163,7 +178,8 @@ class WarpBackend(Backend):
             walked=self.walked,
             block_coordinates=[n * db.kind.N for db in self.batches if not db.serial for _, n in db.blocks],
         )
-        self.parties = self.launch.parties
+        self.parties = self.launch.parties  # the team's size (what a call runs on: self.rec.parties)
+        self.gauge = Gauge(self.parties) if self.cpu and not forced_thread_count() else None
         self.steps = step_kernels(wp.float64)
         self._state_arrays(plan.n, plan.d)
         self._jacobi_arrays(scheme.simultaneous, plan.n * plan.d)
@@ -198,9 +214,8 @@ class WarpBackend(Backend):
     def _state_arrays(self, n: int, d: int) -> None:
         wp, dev, F = self.wp, self.device, self.wp.float64
         size = n * d
-        self.sync = wp.zeros(3, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort]
+        self.sync = wp.zeros(4, dtype=wp.int32, device=dev)  # the barrier's [arrived, generation, abort, sleepers]
         self._sync_host: Any = self.sync.numpy() if self.cpu else None  # the same memory on the CPU
-        self.team = self._team(self.parties)
         self.x = wp.zeros(size, dtype=F, device=dev)
         Point = wp.types.vector(length=d, dtype=F)
         # the same memory as one vector per point, for the constraint kernels (self.x owns it)
@@ -216,6 +231,7 @@ class WarpBackend(Backend):
     def _team(self, parties: int):
         team = team_struct()()
         team.sync, team.parties, team.yield_fn = self.sync, parties, yield_address() if self.cpu else 0
+        team.futex_fn, team.futex_nr = sleep_call() if self.cpu else (0, 0)
         return team
 
     def _jacobi_arrays(self, simultaneous: bool, size: int) -> None:
@@ -254,33 +270,34 @@ class WarpBackend(Backend):
     # ----------------------------------------------------------------- recording
 
     def _record(self) -> None:
-        """Record every launch of a call once per thread.  Only the ``Solve`` struct (per
-        refresh: ``inv_dt2``), the step's scalars (per step), the residual's slot (per sweep)
-        and a program's ``Program`` (per call, :meth:`_configure`) change afterwards.
-
-        ``self._cmds[me]`` is what thread ``me`` launches, by role (:data:`ROLES`); with
-        whole calls ``sweep`` is the one launch, also in ``self._whole[me]`` with its
-        ``Program``."""
+        """Record every launch of a call once per thread, for the team and (where a
+        :class:`~..cpu_team.Gauge` may pick it) for one thread: the same kernels, the same
+        bits.  Only the ``Solve`` struct (per refresh: ``inv_dt2``), the step's scalars (per
+        step), the residual's slot (per sweep) and a program's ``Program`` (per call,
+        :meth:`_configure`) change afterwards."""
         self._kept: list = []  # the device arrays and structs the recorded launches point at
-        self._cmds: list[dict[str, list]] = []
-        self._whole: list[tuple] = []
-        self._residual_runs: list[list] = []  # per thread, the Program of each residual launch (or None)
-        for me in range(self.parties):
-            cmds: dict[str, list] = {role: [] for role in ROLES}
-            coords = self.wp.vec2i(*share(0, self.x.shape[0], me, self.parties))
-            self._residual_runs.append([])
-            if self.whole_calls:
-                if self.walked:
-                    run = self._program(me, coords, gather=int(self.gather))
-                    cmd = self._program_launch(self.walked, me, run)
-                    cmds["sweep"].append(cmd)
-                    self._whole.append((cmd, run))
-            else:
-                self._record_sweeps(cmds, me, coords)
-                self._record_steps(cmds, me, coords)
-            self._cmds.append(cmds)
+        counts = [self.parties] if self.gauge is None else [self.parties, 1]
+        self.recordings = {parties: self._recording(parties) for parties in counts}
+        self.rec = self.recordings[self.parties]
 
-    def _record_sweeps(self, cmds: dict, me: int, coords) -> None:
+    def _recording(self, parties: int) -> Recording:
+        rec = Recording(parties, self._team(parties))
+        for me in range(parties):
+            cmds: dict[str, list] = {role: [] for role in ROLES}
+            coords = self.wp.vec2i(*share(0, self.x.shape[0], me, parties))
+            rec.residual_runs.append([])
+            if self.whole_calls:
+                run = self._program(me, coords, gather=int(self.gather))
+                cmd = self._program_launch(rec, self.walked, me, run)
+                cmds["sweep"].append(cmd)
+                rec.whole.append((cmd, run))
+            else:
+                self._record_sweeps(rec, cmds, me, coords)
+                self._record_steps(rec, cmds, coords)
+            rec.cmds.append(cmds)
+        return rec
+
+    def _record_sweeps(self, rec: Recording, cmds: dict, me: int, coords) -> None:
         """The launches of one sweep and of the residual, batch after batch: a CPU walk of
         each batch's own program; on CUDA a block kernel per block, or one device thread's
         walk of a serial batch."""
@@ -288,9 +305,9 @@ class WarpBackend(Backend):
         simultaneous = int(self.plan.scheme.simultaneous)
         for db in self.walked:
             if self.cpu or db.serial:
-                cmds["sweep"].append(self._program_launch([db], me, self._program(me, coords)))
+                cmds["sweep"].append(self._program_launch(rec, [db], me, self._program(me, coords)))
             else:
-                b = self._keep(db.struct(wp, dev, me, self.parties))
+                b = self._keep(db.struct(wp, dev, me, rec.parties))
                 kernel = block_kernel(db.kind, self.gradient)
                 cmds["sweep"] += [
                     self._recorded(kernel, count, [simultaneous, offset, b, self.solve]) for offset, count in db.blocks
@@ -300,32 +317,32 @@ class WarpBackend(Backend):
                 continue
             if self.cpu:
                 run = self._program(me, coords, sweeping=0, residual=1)
-                cmds["residual"].append(self._program_launch([db], me, run))
-                self._residual_runs[me].append(run)
+                cmds["residual"].append(self._program_launch(rec, [db], me, run))
+                rec.residual_runs[me].append(run)
             else:
-                b = self._keep(db.struct(wp, dev, me, self.parties))
+                b = self._keep(db.struct(wp, dev, me, rec.parties))
                 kernel = residual_kernel(db.kind)
                 cmds["residual"].append(self._recorded(kernel, db.size, [b, self.solve, self.history, 0]))
-                self._residual_runs[me].append(None)
+                rec.residual_runs[me].append(None)
 
-    def _record_steps(self, cmds: dict, me: int, coords) -> None:
+    def _record_steps(self, rec: Recording, cmds: dict, coords) -> None:
         """The launches around the sweeps of a call made sweep by sweep: the prediction and
         velocities of a step, Jacobi's apply (CUDA) or gather (the CPU)."""
-        size, steps, record = self.x.shape[0], self.steps, self._recorded
+        size, steps, record, team = self.x.shape[0], self.steps, self._recorded, rec.team
         if not size:
             return
         state = [self.x, self.v, self.x_prev, self.kick, self.movable, 1.0, 0, 1.0]
         if self.cpu:
-            cmds["predict"].append(record(steps.predict_walk, 1, [coords, self.team, *state]))
+            cmds["predict"].append(record(steps.predict_walk, 1, [coords, team, *state]))
             cmds["velocities"].append(
-                record(steps.velocities_walk, 1, [coords, self.team, self.x, self.v, self.x_prev, 1.0])
+                record(steps.velocities_walk, 1, [coords, team, self.x, self.v, self.x_prev, 1.0])
             )
         else:
             cmds["predict"].append(record(steps.predict, size, state))
             cmds["velocities"].append(record(steps.velocities, size, [self.x, self.v, self.x_prev, 1.0]))
         if self.gather:
             cmds["apply"].append(
-                record(steps.gather_walk, 1, [coords, self.team, self.x, self.first, self.source, self.acc])
+                record(steps.gather_walk, 1, [coords, team, self.x, self.first, self.source, self.acc])
             )
         elif self.plan.scheme.simultaneous:  # Jacobi's atomic sums (CUDA)
             cmds["apply"].append(record(steps.apply, size, [self.x, self.acc]))
@@ -346,13 +363,14 @@ class WarpBackend(Backend):
         run.kick, run.movable, run.first, run.source = self.kick, self.movable, self.first, self.source
         return run
 
-    def _program_launch(self, batches: list[DeviceBatch], me: int, run):
+    def _program_launch(self, rec: Recording, batches: list[DeviceBatch], me: int, run):
         """The recorded launch of the program of ``batches`` (in plan order) for thread
-        ``me``: one device thread (CUDA: serial Gauss-Seidel), or this thread of the team."""
+        ``me`` of ``rec``: one device thread (CUDA: serial Gauss-Seidel), or this thread of
+        the team."""
         wp, dev = self.wp, self.device
         kinds = tuple(db.kind for db in batches)
-        structs = [self._keep(db.struct(wp, dev, me, self.parties)) for db in batches]
-        inputs = [int(self.plan.scheme.simultaneous), self.team, self.solve, self._chained(kinds, structs), run]
+        structs = [self._keep(db.struct(wp, dev, me, rec.parties)) for db in batches]
+        inputs = [int(self.plan.scheme.simultaneous), rec.team, self.solve, self._chained(kinds, structs), run]
         return self._recorded(program_kernel(kinds, self.gradient, self.lanes), 1, inputs)
 
     def _chained(self, kinds: tuple, structs: list):
@@ -364,10 +382,20 @@ class WarpBackend(Backend):
         return c
 
     def _recorded(self, kernel, dim: int, inputs: list):
+        ensure_loaded(kernel, self.device, kernel_label(kernel))
         return self.wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 
     def _all(self, role: str):
-        return [cmd for cmds in self._cmds for cmd in cmds[role]]
+        return [cmd for rec in self.recordings.values() for cmds in rec.cmds for cmd in cmds[role]]
+
+    @property
+    def _cmds(self) -> list[dict[str, list]]:
+        """What each thread of the active recording launches, by role (:data:`ROLES`)."""
+        return self.rec.cmds
+
+    @property
+    def _whole(self) -> list[tuple]:
+        return self.rec.whole
 
     # ----------------------------------------------------------------- transfers
 
@@ -382,10 +410,8 @@ class WarpBackend(Backend):
     def refresh(self, inv_mass: np.ndarray, inv_dt2: float) -> None:
         if float(inv_dt2) != self.inv_dt2:
             self.inv_dt2 = self.solve.inv_dt2 = float(inv_dt2)
-            for cmds in self._cmds:
-                for role in ("sweep", "residual"):
-                    for cmd in cmds[role]:
-                        cmd.set_param_by_name("s", self.solve)
+            for cmd in self._all("sweep") + self._all("residual"):
+                cmd.set_param_by_name("s", self.solve)
         self._put(self.inv_mass, inv_mass)
         plan = self.plan
         if plan.scheme.scaled:  # the scheme's per-instance factors (Jacobi's relaxation)
@@ -418,7 +444,7 @@ class WarpBackend(Backend):
             self._run(lambda me: self._calls(me, 1, 1, residual=True, sweeping=False))
         else:
             self._run(lambda me: self._residual(me, 0))
-        return float(self.history.numpy()[: self.parties].max())
+        return float(self.history.numpy()[: self.rec.parties].max())
 
     def lambdas(self) -> list[np.ndarray]:
         return self.plan.lambdas([db.lam.numpy().reshape(db.size, db.rows).copy() for db in self.batches])
@@ -426,10 +452,22 @@ class WarpBackend(Backend):
     # ----------------------------------------------------------------- device loops
 
     def _run(self, program) -> None:
-        """``program(me)`` on each of the backend's threads (one: the caller; CUDA: always)."""
-        if self.parties > 1:
+        """``program(me)`` on each thread of the active recording (one: the caller; CUDA:
+        always)."""
+        if self.rec.parties > 1:
             self._sync_host[...] = 0
-        TEAM.run(self.parties, program, self._abort)
+        TEAM.run(self.rec.parties, program, self._abort)
+
+    def _gauged(self, program, work: float) -> None:
+        """:meth:`_run` of a whole call on the thread count the gauge picks (and the time it
+        took, for the gauge): the team's or one thread's launches, the same bits."""
+        if self.gauge is None:
+            self._run(program)
+            return
+        self.rec = self.recordings[self.gauge.next()]
+        start = time.perf_counter()
+        self._run(program)
+        self.gauge.record(self.rec.parties, time.perf_counter() - start, work)
 
     def _abort(self) -> None:
         self._sync_host[2] = 1  # read by every thread waiting in a barrier
@@ -453,7 +491,7 @@ class WarpBackend(Backend):
         once another failed or Ctrl-C came (the barrier's abort flag): the call raises."""
 
         def aborted() -> bool:
-            return self.parties > 1 and bool(self._sync_host[2])
+            return self.rec.parties > 1 and bool(self._sync_host[2])
 
         if self.whole_calls:
             if not self._whole:
@@ -544,21 +582,25 @@ class WarpBackend(Backend):
     def _ensure_history(self, n: int) -> None:
         if self.history.shape[0] < n * self.parties:
             self.history = self.wp.zeros(n * self.parties, dtype=self.wp.float64, device=self.device)
-            for me, cmds in enumerate(self._cmds):
-                for cmd, run in zip(cmds["residual"], self._residual_runs[me]):
-                    if run is None:
-                        cmd.set_param_by_name("out", self.history)
-                    else:
-                        run.history = self.history
-                        cmd.set_param_by_name("run", run)
-            for me in range(len(self._whole)):
-                self._configure(me, history=self.history)
+            active = self.rec
+            for rec in self.recordings.values():
+                self.rec = rec
+                for me, cmds in enumerate(rec.cmds):
+                    for cmd, run in zip(cmds["residual"], rec.residual_runs[me]):
+                        if run is None:
+                            cmd.set_param_by_name("out", self.history)
+                        else:
+                            run.history = self.history
+                            cmd.set_param_by_name("run", run)
+                for me in range(len(rec.whole)):
+                    self._configure(me, history=self.history)
+            self.rec = active
 
     def _residual(self, me: int, sweep: int) -> None:
         """Thread ``me``'s residual launches, into history slot ``sweep * parties + me``."""
-        for cmd, run in zip(self._cmds[me]["residual"], self._residual_runs[me]):
+        for cmd, run in zip(self.rec.cmds[me]["residual"], self.rec.residual_runs[me]):
             if run is None:  # CUDA: one slot per sweep
-                cmd.set_param_by_name("slot", sweep * self.parties + me)
+                cmd.set_param_by_name("slot", sweep * self.rec.parties + me)
             else:
                 run.sweep0 = sweep
                 cmd.set_param_by_name("run", run)
@@ -571,9 +613,10 @@ class WarpBackend(Backend):
         self._put(self.x, x)
         self._ensure_history(iterations)
         self.history.zero_()
-        self._run(lambda me: self._calls(me, 1, iterations, residual=True))
+        self._gauged(lambda me: self._calls(me, 1, iterations, residual=True), iterations * self.coordinates)
         self._get(self.x, x)
-        slots = self.history.numpy()[: iterations * self.parties].reshape(iterations, self.parties)
+        parties = self.rec.parties
+        slots = self.history.numpy()[: iterations * parties].reshape(iterations, parties)
         return [float(r) for r in slots.max(axis=1)]
 
     def step(
@@ -603,8 +646,14 @@ class WarpBackend(Backend):
                 cmd.set_param_by_name(name, value)
         for cmd in self._all("velocities"):
             cmd.set_param_by_name("h", h)
-        for me in range(len(self._whole)):
-            self._configure(me, **stepping)
-        self._run(lambda me: self._calls(me, substeps, iterations, stepping=True))
+        active = self.rec
+        for rec in self.recordings.values():
+            self.rec = rec
+            for me in range(len(rec.whole)):
+                self._configure(me, **stepping)
+        self.rec = active
+        self._gauged(
+            lambda me: self._calls(me, substeps, iterations, stepping=True), substeps * iterations * self.coordinates
+        )
         self._get(self.x, x)
         self._get(self.v, v)

@@ -20,10 +20,21 @@ NATIVE = Path(__file__).with_name("native")
 
 @functools.cache
 def team_struct():
-    """``Team``: the barrier's state ``sync = [arrived, generation, abort]`` (host memory the
-    caller's threads share), the number of threads meeting there, and ``yield_fn``, the
-    address of the C library's ``sched_yield`` (0: spin only)."""
-    return make_struct("Team", {"sync": wp.array(dtype=wp.int32), "parties": int, "yield_fn": wp.uint64})
+    """``Team``: the barrier's state ``sync = [arrived, generation, abort, sleepers]`` (host
+    memory the caller's threads share), the number of threads meeting there, and the C
+    library's functions it calls: ``futex_fn`` (``syscall``, with ``futex_nr`` its futex
+    number; 0 where there is none) to sleep, else ``yield_fn`` (``sched_yield``; 0: spin
+    only) -- :func:`constraint_lab.solver.cpu_team.sleep_call` and ``yield_address``."""
+    return make_struct(
+        "Team",
+        {
+            "sync": wp.array(dtype=wp.int32),
+            "parties": int,
+            "yield_fn": wp.uint64,
+            "futex_fn": wp.uint64,
+            "futex_nr": int,
+        },
+    )
 
 
 Team = team_struct()

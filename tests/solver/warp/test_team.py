@@ -24,7 +24,7 @@ from constraint_lab.solver.cpu_team import THREADS_ENV, thread_count
 
 wp = pytest.importorskip("warp")
 pytestmark = pytest.mark.xdist_group("warp")
-from warp_cases import CASES, SWEEPS, build_scene, case_id  # noqa: E402  (needs warp)
+from warp_cases import CASES, STDLIB, SWEEPS, build_scene, case_id  # noqa: E402  (needs warp)
 
 from constraint_lab.solver.warp import WarpBackend  # noqa: E402
 from constraint_lab.solver.warp.backend import share  # noqa: E402
@@ -355,7 +355,7 @@ def test_without_a_yield_function_the_barrier_only_spins(monkeypatch):
     monkeypatch.setattr(warp_backend, "yield_address", lambda: 0)
     scenes = [build_scene(distance, 3) for _ in range(2)]
     spinning = solver_with(monkeypatch, THREADS, scenes[0])
-    assert spinning.backend.team.yield_fn == 0 and spinning.backend.parties == THREADS
+    assert spinning.backend.rec.team.yield_fn == 0 and spinning.backend.parties == THREADS
     assert spinning.project(SWEEPS) == solver_with(monkeypatch, 1, scenes[1]).project(SWEEPS)
     assert np.array_equal(scenes[0].positions, scenes[1].positions)
 
@@ -567,3 +567,30 @@ def test_the_cuda_plan_run_on_the_cpu_device_gives_the_teams_bits(monkeypatch, s
     assert h1 == h2 and r1 == r2 > 0
     for a, b in zip(l1, l2):
         assert np.array_equal(a, b)
+
+
+def test_the_gauge_switches_between_the_team_and_one_thread_with_the_same_bits(monkeypatch):
+    """Without the thread variable, a solver's calls run on the team or on one thread as its
+    gauge picks (the time decides; here the picks alternate): every call gives the bits of
+    a solver on one thread, projection and step alike."""
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    monkeypatch.setattr(cpu_team, "usable_cpus", lambda: 2)
+    picks = iter([2, 1, 1, 2, 1, 2, 2, 1] * 4)
+    monkeypatch.setattr(cpu_team.Gauge, "next", lambda self: next(picks))
+    scenes = [build_scene(STDLIB["distance"], 3, instances=400) for _ in range(2)]
+    gauged = cl.Solver(scenes[0], backend="warp", device="cpu", gravity=(0.0, -9.81, 0.0))
+    assert gauged.backend.parties == 2 and gauged.backend.gauge is not None
+    monkeypatch.setenv(THREADS_ENV, "1")
+    alone = cl.Solver(scenes[1], backend="warp", device="cpu", gravity=(0.0, -9.81, 0.0))
+    assert alone.backend.gauge is None and alone.backend.parties == 1
+    used = set()
+    for k in range(8):
+        if k % 2:
+            assert gauged.project(3) == alone.project(3)
+        else:
+            gauged.step(1 / 60)
+            alone.step(1 / 60)
+        used.add(gauged.backend.rec.parties)
+        assert np.array_equal(scenes[0].positions, scenes[1].positions), k
+        assert np.array_equal(scenes[0].velocities, scenes[1].velocities), k
+    assert used == {1, 2}
