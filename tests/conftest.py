@@ -25,6 +25,11 @@ pytest_plugins = ["regression_fixtures"]
 _CHECKOUT = str(Path(__file__).resolve().parents[1])
 os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [_CHECKOUT, os.environ.get("PYTHONPATH")]))
 
+# What the library says on stderr for a person's sake -- a first Warp compile, a busy machine's
+# fall back to one thread -- stays out of the tests' streams (and their subprocesses'); the
+# tests of those notices unset it.
+os.environ["CONSTRAINT_LAB_QUIET"] = "1"
+
 
 @pytest.fixture
 def rng():

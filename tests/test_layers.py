@@ -39,7 +39,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("solver",),  # Scene, Solver, schemes, the kernel seam, solver/backends
     ("harness",),  # measuring constraints: the report document
     ("reports",),  # renderers of report documents and trajectories, formatting
-    ("simulation",),  # running scenes (cl.simulate); its trajectories are drawn by reports
+    ("simulation", "warmup"),  # running scenes (cl.simulate); compiling a backend's kernels ahead
     ("regression",),  # baselines, check, theory findings
     ("pytest_plugin", "binding", "__init__"),  # entry points of the library; binding: the delegates
     ("cli", "__main__"),  # the command line, on top of everything

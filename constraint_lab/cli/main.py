@@ -19,10 +19,12 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
+from ..solver import compile_log
 from ..text import printable
 from ..version import __version__
 from .context import Context
 from .exitcodes import CLIError, ExitCode
+from .progress import CompileLines
 
 COMMANDS: dict[str, str] = {
     "plugins": "plugins",
@@ -30,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "simulate",
     "report": "report",
     "codegen": "codegen",
+    "compile": "compile",
     "baseline": "baseline",
     "check": "check",
 }
@@ -184,7 +187,11 @@ def _run(argv: list[str]) -> int:
         ctx = Context(args)  # binds the real stdout: the command's own output goes there
         # whatever user code prints (plugins, error functions, scene builders) goes to stderr,
         # so `--json -` and `codegen` output stay clean
-        with contextlib.redirect_stdout(sys.stderr), warnings.catch_warnings():
+        with (
+            contextlib.redirect_stdout(sys.stderr),
+            warnings.catch_warnings(),
+            compile_log.listening(CompileLines(ctx.stderr)),
+        ):
             warnings.showwarning = _show_warning
             return int(args._run(args, ctx))
     except _Exit as exc:

@@ -59,3 +59,29 @@ class Progress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+class CompileLines:
+    """A :mod:`constraint_lab.solver.compile_log` listener: a line per kernel the backend
+    compiles, with its seconds.  On a terminal the line is written when the compile starts and
+    completed in place when it ends; in a log (a CI job, a pipe) the start is a line of its own
+    so a long compile is never silent, and the end another with the seconds::
+
+        constraint-lab: compiling Warp kernels for distance 3D: the solver's program, central ...
+        constraint-lab: compiled Warp kernels for distance 3D: the solver's program, central in 1.9 s
+    """
+
+    def __init__(self, stream: TextIO | None = None):
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.tty = bool(isatty and isatty())
+
+    def __call__(self, event) -> None:
+        text = f"Warp kernels for {event.what}"
+        if event.seconds is None:
+            line = f"constraint-lab: compiling {text} (once per machine) ..."
+            self.stream.write(line if self.tty else line + "\n")
+        else:
+            done = f"constraint-lab: compiled {text} in {event.seconds:.1f} s\n"
+            self.stream.write(("\r\033[K" + done) if self.tty else done)
+        self.stream.flush()

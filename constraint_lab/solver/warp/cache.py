@@ -27,9 +27,11 @@ import re
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from ...errors import SceneError
+from .. import compile_log
 from .runtime import warp_module
 
 SLP_DEPTH_FLAG = "-mllvm=-slp-recursion-max-depth="
@@ -167,6 +169,42 @@ def damaged_cache_entry(wp, exc: BaseException) -> Path | None:
         return None
     folder = Path(cache).resolve() / f"wp_{m.group(1)}_{m.group(2)}"
     return folder if folder.is_dir() and not folder.is_symlink() else None
+
+
+LABELS: dict[str, str] = {}
+"""Kernel name -> what it is for, in words (what a compile says it compiles)."""
+
+
+def kernel_label(kernel) -> str:
+    return LABELS.get(kernel.key, kernel.key)
+
+
+_LOADED: set[tuple[str, str]] = set()
+
+
+def ensure_loaded(kernel, device: str, what: str) -> None:
+    """The module of ``kernel`` loaded on ``device``, compiled first where Warp's kernel cache
+    lacks it -- the compile reported to :mod:`..compile_log` as ``what`` (a notice or the
+    command line's line per kernel, and the count of compiles).  A kernel's module is named by
+    the hash of its code, so its cache folder tells whether it was compiled before."""
+    module = kernel.module
+    key = (module.name, str(device))
+    if key in _LOADED:
+        return
+    wp = warp_module()
+    cache = str(getattr(wp.config, "kernel_cache_dir", "") or "")
+    try:
+        cached = any(p.is_dir() for p in Path(cache).glob(f"wp_{module.name}_*")) if cache else False
+    except OSError:
+        cached = False
+    timer = None if cached else compile_log.started(what, cache)
+    start = time.perf_counter()
+    try:
+        wp.load_module(module, device=device)
+    finally:
+        if not cached:
+            compile_log.finished(what, cache, time.perf_counter() - start, timer)
+    _LOADED.add(key)
 
 
 def load_with_mending(load) -> None:

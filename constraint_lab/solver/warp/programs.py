@@ -21,7 +21,7 @@ specialised for its own types, with no kernel source written as text.
 
 import functools
 
-from .cache import module_options
+from .cache import LABELS, module_options
 from .device import projection, violation
 from .kinds import Kind, make_struct, solve_struct
 from .lanes import LANES, lane_projection, lane_violation
@@ -167,6 +167,11 @@ def chain(kinds: tuple[Kind, ...], method: str, lanes: bool):
     return Chain, sweep_all, residual_all, clear_all
 
 
+def _label(kinds: tuple[Kind, ...], what: str) -> str:
+    names = ", ".join(f"{k.name} {k.d}D" for k in kinds[:3]) + (f" and {len(kinds) - 3} more" if len(kinds) > 3 else "")
+    return f"{names}: {what}"
+
+
 def _stems(kinds: tuple[Kind, ...]) -> str:
     """The kinds of a program in its name: the first three, and how many more."""
     names = "_".join(k.stem for k in kinds[:3])
@@ -207,6 +212,7 @@ def program_kernel(kinds: tuple[Kind, ...], method: str, lanes: bool):
                     velocity_at(k, run.x, run.v, run.x_prev, run.h)
                 barrier(team)
 
+    LABELS[program.key] = _label(kinds, f"the solver's program, {method}" + ("" if lanes else ", scalar"))
     return program
 
 
@@ -222,6 +228,7 @@ def block_kernel(kind: Kind, method: str):
     def block(simultaneous: int, offset: int, b: kind.Batch, s: Solve):
         project(offset + wp.tid(), simultaneous, b, s)
 
+    LABELS[block.key] = _label((kind,), f"a block of instances, {method}")
     return block
 
 
@@ -236,4 +243,5 @@ def residual_kernel(kind: Kind):
     def residual(b: kind.Batch, s: Solve, out: wp.array(dtype=F), slot: int):
         wp.atomic_max(out, slot, violation_of(wp.tid(), b, s))
 
+    LABELS[residual.key] = _label((kind,), "the residual")
     return residual

@@ -10,7 +10,7 @@ span of coordinates followed by the barrier.  The numpy reference is
 import functools
 from types import SimpleNamespace
 
-from .cache import module_options
+from .cache import LABELS, module_options
 from .runtime import warp_module
 from .team import barrier, team_struct
 
@@ -110,6 +110,8 @@ def step_kernels(F):
             gather_at(k, x, first, source, own)
         barrier(team)
 
+    for kernel in (predict, velocities, apply, predict_walk, velocities_walk, gather_walk):
+        LABELS[kernel.key] = "the time step (prediction, velocities, Jacobi's sums)"
     return SimpleNamespace(
         predict=predict,
         velocities=velocities,

@@ -312,7 +312,8 @@ def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
     """An object file cut short (a full disk, a killed process) in Warp's kernel cache made
     every later solver of that constraint an internal error: now the next run compiles the
     module again, gives the same positions and says nothing but Warp's own native line
-    about the file."""
+    about the file (and, as every first compile from the command line, a line per kernel
+    compiled)."""
     env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
 
     def simulate(name: str) -> tuple[np.ndarray, str]:
@@ -342,15 +343,19 @@ def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
         with np.load(tmp_path / f"{name}.npz") as out:
             return out["positions"], run.stderr
 
+    def others(stderr: str) -> list[str]:
+        return [line for line in stderr.splitlines() if not line.startswith("constraint-lab: compil")]
+
     first, quiet = simulate("first")
-    assert quiet == ""
+    assert "constraint-lab: compiled Warp kernels for distance 2D" in quiet and others(quiet) == []
     module = [p for p in (tmp_path / "warp").rglob("wp_cl_program_distance_2d_*") if p.is_dir()]
     assert len(module) == 1
     (obj,) = module[0].glob("*.o")
     obj.write_bytes(b"")
     again, said = simulate("cut_short")
     assert np.array_equal(again, first)
-    assert all(line.startswith("Failed to add object file") for line in said.splitlines()), said
+    assert all(line.startswith("Failed to add object file") for line in others(said)), said
+    assert "constraint-lab: compiled Warp kernels for distance 2D" in said  # compiled again
     assert obj.stat().st_size > 0  # compiled into the same place
 
 
