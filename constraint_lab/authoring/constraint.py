@@ -352,7 +352,8 @@ class Constraint:
                 # one value per configuration, broadcasting like the params do: `rest - 1.0`
                 # with a per-instance rest is (k,) against a stacked batch (m, k)
                 out = np.broadcast_to(out, batch)[..., None]
-            out = np.broadcast_to(out, expected)
+            if out.shape != expected:
+                out = np.broadcast_to(out, expected)
         except ValueError:
             want = batch if rows == 1 else expected
             raise ConstraintError(

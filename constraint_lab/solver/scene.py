@@ -27,6 +27,7 @@ array([5., 5.])
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,9 +176,11 @@ class Scene:
     def check_state(self) -> None:
         """Raise :class:`~constraint_lab.SceneError` if positions or velocities were set to NaN/inf in place."""
         for name, arr in (("positions", self._x), ("velocities", self._v), ("inv_mass", self._w)):
-            if not np.all(np.isfinite(arr)):
+            # a NaN or inf makes the sum non-finite: one reduction per array before every call
+            # (a finite sum can overflow too; then the exact test decides)
+            if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
                 raise SceneError(f"scene {name} contain NaN or inf (set in place?)")
-        if np.any(self._w < 0):
+        if self._w.size and self._w.min() < 0:
             raise SceneError("scene inv_mass must be >= 0 (set in place?)")
 
     # ----------------------------------------------------------------- constraints

@@ -44,6 +44,19 @@ from .steps import step_kernels
 from .team import team_struct
 
 ROLES = ("sweep", "apply", "residual", "predict", "velocities")
+
+_UNSET = object()
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Whether a Program field's value is the one already packed: the same number, or the
+    same object (arrays)."""
+    if a is b:
+        return True
+    numbers = (int, float)
+    return isinstance(a, numbers) and isinstance(b, numbers) and a == b and type(a) is type(b)
+
+
 """What a thread launches in a call made sweep by sweep, by role (see ``WarpBackend._calls``)."""
 
 
@@ -188,6 +201,11 @@ class WarpBackend(Backend):
         self.solve = solve_struct(plan.d, wp.float64)()
         self.solve.pos, self.solve.inv_mass, self.solve.acc = self.points, self.inv_mass, self.acc
         self.solve.inv_dt2, self.solve.rel, self.solve.scaled = 1.0, self.rel, int(scheme.scaled)
+        self._host_memory = bool(wp.get_device(dev).is_cpu)
+        self._views: dict[int, tuple] = {}
+        self._packed: dict[int, dict] = {}  # per whole-call launch: the Program fields last packed into it
+        self._kicked: tuple | None = None  # the step's kick and movable mask: for (h, gravity) and ...
+        self._kicked_w = np.zeros(0)  # ... these masses
         load_with_mending(self._record)
 
     @staticmethod
@@ -399,11 +417,38 @@ class WarpBackend(Backend):
 
     # ----------------------------------------------------------------- transfers
 
+    def _view(self, arr) -> np.ndarray | None:
+        """The numpy view of a device array's memory when it is host memory (Warp's CPU
+        device), cached: a transfer is then one ``np.copyto``.  A small scene's call is mostly
+        such transfers: through Warp's ``assign`` each made a temporary array, about 15 us."""
+        if not self._host_memory:
+            return None
+        entry = self._views.get(id(arr))
+        if entry is None or entry[0] is not arr:
+            entry = self._views[id(arr)] = (arr, arr.numpy())
+        return entry[1]
+
     def _put(self, dst, host: np.ndarray) -> None:
-        dst.assign(np.ascontiguousarray(host, dtype=float).reshape(-1))
+        view = self._view(dst)
+        if view is None:
+            dst.assign(np.ascontiguousarray(host, dtype=float).reshape(-1))
+        else:
+            np.copyto(view.reshape(-1), np.reshape(host, -1))
 
     def _get(self, src, host: np.ndarray) -> None:
-        host.reshape(-1)[...] = src.numpy()
+        view = self._view(src)
+        host.reshape(-1)[...] = src.numpy() if view is None else view.reshape(-1)
+
+    def _zero(self, arr) -> None:
+        view = self._view(arr)
+        if view is None:
+            arr.zero_()
+        else:
+            view.fill(0)
+
+    def _read(self, arr) -> np.ndarray:
+        view = self._view(arr)
+        return arr.numpy() if view is None else view
 
     # ----------------------------------------------------------------- the seam
 
@@ -429,7 +474,7 @@ class WarpBackend(Backend):
 
     def reset(self) -> None:
         for db in self.batches:
-            db.lam.zero_()
+            self._zero(db.lam)
 
     def sweep(self, x: np.ndarray) -> None:
         self._put(self.x, x)
@@ -439,15 +484,15 @@ class WarpBackend(Backend):
     def residual(self, x: np.ndarray) -> float:
         self._put(self.x, x)
         self._ensure_history(1)
-        self.history.zero_()
+        self._zero(self.history)
         if self.whole_calls:  # the program without its sweep
             self._run(lambda me: self._calls(me, 1, 1, residual=True, sweeping=False))
         else:
             self._run(lambda me: self._residual(me, 0))
-        return float(self.history.numpy()[: self.rec.parties].max())
+        return float(self._read(self.history)[: self.rec.parties].max())
 
     def lambdas(self) -> list[np.ndarray]:
-        return self.plan.lambdas([db.lam.numpy().reshape(db.size, db.rows).copy() for db in self.batches])
+        return self.plan.lambdas([self._read(db.lam).reshape(db.size, db.rows).copy() for db in self.batches])
 
     # ----------------------------------------------------------------- device loops
 
@@ -560,12 +605,19 @@ class WarpBackend(Backend):
         }
 
     def _configure(self, me: int, **fields) -> None:
-        """Write ``fields`` into thread ``me``'s whole-call Program, every call (nothing is
-        cached: an interrupted call cannot leave one thread's Program behind the others')."""
+        """Write ``fields`` into thread ``me``'s whole-call Program and its launch.  What was
+        last packed into the launch is remembered (only after the packing, so an interrupted
+        call cannot leave a thread's launch behind its Program): a call that changes nothing
+        packs nothing (a small scene's calls repeat their fields)."""
         cmd, run = self._whole[me]
-        for name, value in fields.items():
+        packed = self._packed.setdefault(id(cmd), {})
+        changed = {name: value for name, value in fields.items() if not _same(packed.get(name, _UNSET), value)}
+        if not changed:
+            return
+        for name, value in changed.items():
             setattr(run, name, value)
         cmd.set_param_by_name("run", run)
+        packed.update(changed)
 
     def _sweep(self, me: int = 0) -> None:
         if self.whole_calls:
@@ -612,11 +664,11 @@ class WarpBackend(Backend):
         self.refresh(inv_mass, inv_dt2)
         self._put(self.x, x)
         self._ensure_history(iterations)
-        self.history.zero_()
+        self._zero(self.history)
         self._gauged(lambda me: self._calls(me, 1, iterations, residual=True), iterations * self.coordinates)
         self._get(self.x, x)
         parties = self.rec.parties
-        slots = self.history.numpy()[: iterations * parties].reshape(iterations, parties)
+        slots = self._read(self.history)[: iterations * parties].reshape(iterations, parties)
         return [float(r) for r in slots.max(axis=1)]
 
     def step(
@@ -631,9 +683,12 @@ class WarpBackend(Backend):
         gravity: np.ndarray,
         damping: float,
     ) -> None:
-        movable = (inv_mass > 0)[:, None]
-        self._put(self.kick, np.broadcast_to(np.where(movable, gravity * h, 0.0), x.shape))
-        self._put(self.movable, np.broadcast_to(movable, x.shape).astype(float))
+        key = (h, np.asarray(gravity, dtype=float).tobytes())
+        if self._kicked != key or not np.array_equal(self._kicked_w, inv_mass):  # (a small scene repeats them)
+            movable = (inv_mass > 0)[:, None]
+            self._put(self.kick, np.broadcast_to(np.where(movable, gravity * h, 0.0), x.shape))
+            self._put(self.movable, np.broadcast_to(movable, x.shape).astype(float))
+            self._kicked, self._kicked_w = key, inv_mass.copy()
         decay = math.exp(-damping * h)
         self.refresh(inv_mass, 1.0 / (h * h))
         self._put(self.x, x)
