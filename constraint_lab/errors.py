@@ -35,6 +35,13 @@ class SceneError(ConstraintLabError, ValueError):
     scene (and its plugin when it has one) at fault."""
 
 
+class BackendError(SceneError):
+    """A compiled backend cannot build its kernels on this machine: its kernel cache cannot be
+    made or written (a read-only home, a full disk, a file-size limit), or an entry stays
+    damaged.  Nothing about the scene or the settings: the message names the folder and what
+    to do.  A :class:`SceneError`, exit 2 from the CLI."""
+
+
 class NotTraceable(ConstraintLabError):
     """The error function cannot be traced with sympy (a Python branch on a value, a numpy call
     that rejects symbols, ...).  ``reason`` says why; finite differences still work."""

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import PASS_THROUGH, ConstraintLabError, SceneError
+from .errors import PASS_THROUGH, BackendError, ConstraintLabError, SceneError
 from .io import atomic_path, dumps_json
 from .solver import Scene, Solver
 from .validation import integer, number
@@ -452,6 +452,8 @@ def simulate(
     except ConstraintLabError as exc:
         if progress is not None:
             progress(1, 1, "")  # the line is done
+        if isinstance(exc, BackendError):  # the machine's, not the settings' (a kernel cache it cannot write)
+            raise SceneError(f"{label}: {exc}") from None
         raise SceneError(f"{label}: bad solver settings: {exc}") from None
 
     positions = np.empty((frames,) + built.positions.shape)

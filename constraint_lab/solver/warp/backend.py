@@ -33,7 +33,7 @@ from ...gradients.steps import relative_step
 from ..backends import Backend
 from ..cpu_team import TEAM, Gauge, forced_thread_count, sleep_call, yield_address
 from ..schemes import Plan
-from .cache import cache_error, ensure_loaded, kernel_label, load_with_mending
+from .cache import UNWRITABLE, cache_error, ensure_loaded, kernel_label, write_error
 from .device import device_methods
 from .kinds import kind_of, solve_struct
 from .lanes import lanes_enabled
@@ -206,7 +206,12 @@ class WarpBackend(Backend):
         self._packed: dict[int, dict] = {}  # per whole-call launch: the Program fields last packed into it
         self._kicked: tuple | None = None  # the step's kick and movable mask: for (h, gravity) and ...
         self._kicked_w = np.zeros(0)  # ... these masses
-        load_with_mending(self._record)
+        try:
+            self._record()  # loads (compiles) each kernel's module: cache.ensure_loaded
+        except OSError as exc:  # a file the compile could not write (Warp's headers, say)
+            if exc.errno in UNWRITABLE:
+                raise write_error(wp, exc) from None
+            raise
 
     @staticmethod
     def _walks_on_host(device) -> bool:

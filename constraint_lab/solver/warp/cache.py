@@ -11,14 +11,15 @@ Two folders:
   module="unique")``, named by the hash of its code), so a process compiles only the kernels
   its solvers launch, and a second process loads them without compiling.
 
-:func:`load_kernels` loads (compiling where needed) the modules of a solver's kernels before
-anything moves, so that a failure is one sentence, not a traceback from the middle of a
-launch: a cache that cannot be written, a damaged entry (an object file cut short, a
-metadata file that is not JSON or is gone: removed and compiled again, once).
+:func:`ensure_loaded` loads (compiling where needed) the module of each kernel a solver
+records, before anything moves, so that a failure is one sentence, not a traceback from the
+middle of a launch: a cache that cannot be written, a damaged entry (an object file cut short,
+a metadata file that is not JSON or is gone: removed and compiled again, once).
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import importlib.util
@@ -30,7 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ...errors import SceneError
+from ...errors import BackendError, SceneError
+from ...io import fcntl
 from .. import compile_log
 from .runtime import warp_module
 
@@ -127,49 +129,34 @@ def load_source(source: str, stem: str):
 # --------------------------------------------------------------------------- Warp's cache
 
 
-def cache_error(wp, exc: OSError, *, starting: bool = False) -> SceneError:
+def cache_error(wp, exc: OSError, *, starting: bool = False) -> BackendError:
     """One sentence for Warp's kernel cache (``$WARP_CACHE_PATH``, else ``~/.cache/warp``)
     failing on the file system: it cannot be made (``starting``: Warp's initialisation; a
     file in the way, a read-only home) or written (the first compile: a read-only disk, no
     permission, no space left)."""
     folder = getattr(wp.config, "kernel_cache_dir", None) or exc.filename or "(unknown)"
     doing, fails = ("start Warp", "made") if starting else ("compile its kernels", "written")
-    return SceneError(
+    return BackendError(
         f"the warp backend cannot {doing}: Warp's kernel cache {folder} cannot be {fails} "
         f"({exc.strerror or exc}); set WARP_CACHE_PATH to a writable folder and run again"
     )
 
 
-def write_error(wp, exc: OSError) -> SceneError:
+def write_error(wp, exc: OSError) -> BackendError:
     """A file the first compile could not write: in Warp's kernel cache, :func:`cache_error`;
     elsewhere (a temporary folder of Warp's) one sentence naming that file."""
     cache = getattr(wp.config, "kernel_cache_dir", None)
     name = exc.filename
     if name is None or (cache and Path(os.path.abspath(name)).is_relative_to(os.path.abspath(cache))):
         return cache_error(wp, exc)
-    return SceneError(f"the warp backend cannot compile its kernels: {name} cannot be written ({exc.strerror or exc})")
+    return BackendError(
+        f"the warp backend cannot compile its kernels: {name} cannot be written ({exc.strerror or exc})"
+    )
 
 
-UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR}
-"""The errors of a kernel cache that cannot be written (a read-only or full disk, no
-permission, a file in the way)."""
-
-_LOAD_FAILURE = re.compile(r"Failed to load CPU module '([^']+)' \(.*module_hash=([0-9a-f]+)\)")
-
-
-def damaged_cache_entry(wp, exc: BaseException) -> Path | None:
-    """The folder in Warp's kernel cache of a CPU module Warp failed to load, if that is what
-    ``exc`` says (Warp 1.x: "Failed to load CPU module 'NAME' (..., module_hash=H)" when the
-    object file is not one), and it is a folder of the cache (``wp_NAME_H``, exactly: the
-    build folders of processes compiling it beside, ``wp_NAME_H_p<pid>_t<tid>``, are not);
-    else ``None``.  (A module whose metadata file is gone Warp compiles again by itself.)"""
-    cache = getattr(wp.config, "kernel_cache_dir", None)
-    m = _LOAD_FAILURE.search(str(exc))
-    if not cache or not m:
-        return None
-    folder = Path(cache).resolve() / f"wp_{m.group(1)}_{m.group(2)}"
-    return folder if folder.is_dir() and not folder.is_symlink() else None
-
+UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.ENOTDIR}
+"""The errors of a kernel cache that cannot be written (a read-only or full disk, a quota,
+a file-size limit, no permission, a file in the way)."""
 
 LABELS: dict[str, str] = {}
 """Kernel name -> what it is for, in words (what a compile says it compiles)."""
@@ -185,60 +172,109 @@ _LOADED: set[tuple[str, str]] = set()
 def ensure_loaded(kernel, device: str, what: str) -> None:
     """The module of ``kernel`` loaded on ``device``, compiled first where Warp's kernel cache
     lacks it -- the compile reported to :mod:`..compile_log` as ``what`` (a notice or the
-    command line's line per kernel, and the count of compiles).  A kernel's module is named by
-    the hash of its code, so its cache folder tells whether it was compiled before."""
+    command line's line per kernel, and the count of compiles).
+
+    A kernel's module is named by the hash of its code, so its folders in the cache tell
+    whether it was compiled before.  Loading holds a lock of that module (a file beside its
+    folders), so another process compiling it at the same time is waited for, never taken
+    for damage; a module that is there but does not load -- an object file cut short by a
+    full disk or a killed process, a metadata file that is not JSON or is gone, a CUDA binary
+    that is not one -- is a cache miss: its folders are removed and it is compiled again,
+    once (:func:`mend`).  A cache that cannot be written is one sentence (exit 2)."""
     module = kernel.module
     key = (module.name, str(device))
     if key in _LOADED:
         return
     wp = warp_module()
     cache = str(getattr(wp.config, "kernel_cache_dir", "") or "")
-    try:
-        cached = any(p.is_dir() for p in Path(cache).glob(f"wp_{module.name}_*")) if cache else False
-    except OSError:
-        cached = False
+    with _module_lock(cache, module.name):
+        try:
+            _load(wp, module, device, what, cache)
+        except Exception as exc:  # Warp raises bare Exceptions (and JSON, OS errors) for a module it cannot load
+            if isinstance(exc, OSError) and exc.errno in UNWRITABLE:
+                raise write_error(wp, exc) from None
+            folders = module_folders(cache, module.name)
+            if not folders:
+                raise
+            mend(folders, exc)
+            try:
+                _load(wp, module, device, what, cache)
+            except Exception as again:
+                if isinstance(again, OSError) and again.errno in UNWRITABLE:
+                    raise write_error(wp, again) from None
+                raise BackendError(
+                    f"{_damaged(folders[0])} and compiling it again did not mend it ({_reason(again)}); "
+                    "delete that folder or set WARP_CACHE_PATH to another one"
+                ) from None
+    _LOADED.add(key)
+
+
+def _load(wp, module, device: str, what: str, cache: str) -> None:
+    cached = bool(module_folders(cache, module.name))
     timer = None if cached else compile_log.started(what, cache)
     start = time.perf_counter()
     try:
+        if hasattr(module, "mark_modified") and getattr(module, "failed_builds", None):
+            module.mark_modified()  # a failed build is remembered per module: forget it to build again
         wp.load_module(module, device=device)
     finally:
         if not cached:
             compile_log.finished(what, cache, time.perf_counter() - start, timer)
-    _LOADED.add(key)
 
 
-def load_with_mending(load) -> None:
-    """``load()`` (whose first launches or loads compile a module or take it from Warp's
-    kernel cache), where a damaged entry of the cache (an object file cut short by a full
-    disk or a killed process) is only a cache miss: its folder is removed and the module
-    compiled again, each folder once (Warp's native linker has printed a line about the file
-    by then).  A cache Warp cannot write is one sentence."""
-    wp = warp_module()
-    removed: set[Path] = set()
-    while True:
-        try:
-            return load()
-        except Exception as exc:  # Warp raises bare Exceptions for a module it cannot load
-            damaged = damaged_cache_entry(wp, exc)
-            said = f"the warp backend cannot load its compiled kernels: {damaged} in Warp's kernel cache is damaged"
-            if damaged is None or damaged in removed:
-                if isinstance(exc, OSError) and exc.errno in UNWRITABLE:
-                    raise write_error(wp, exc) from None
-                if damaged is not None:
-                    raise SceneError(
-                        f"{said} and compiling it again did not mend it ({exc}); "
-                        "delete that folder or set WARP_CACHE_PATH to another one"
-                    ) from None
-                raise
-        problems: list[str] = []
+def module_folders(cache: str, name: str) -> list[Path]:
+    """The folders of module ``name`` in Warp's kernel cache ``cache`` (``wp_<name>_<hash>``;
+    not the build folders of a compile under way, ``..._p<pid>_t<tid>``, nor a link)."""
+    if not cache:
+        return []
+    pattern = re.compile(rf"wp_{re.escape(name)}_[0-9a-f]+")
+    try:
+        found = [p for p in Path(cache).glob(f"wp_{name}_*") if pattern.fullmatch(p.name)]
+        return sorted(p.resolve() for p in found if p.is_dir() and not p.is_symlink())
+    except OSError:
+        return []
 
-        def note(_function, path, info, problems=problems) -> None:
-            problems.append(f"{path}: {info[1]}")
 
-        shutil.rmtree(damaged, onerror=note)
-        if damaged.exists():
-            raise SceneError(
-                f"{said} and cannot be removed ({problems[0] if problems else '?'}); "
+def mend(folders: list[Path], exc: BaseException) -> None:
+    """Remove a damaged module's folders (it is compiled again next), or one sentence saying
+    they cannot be removed."""
+    problems: list[str] = []
+
+    def note(_function, path, info) -> None:
+        problems.append(f"{path}: {info[1]}")
+
+    for folder in folders:
+        shutil.rmtree(folder, onerror=note)
+        if folder.exists():
+            raise BackendError(
+                f"{_damaged(folder)} and cannot be removed ({problems[0] if problems else '?'}); "
                 "delete that folder or set WARP_CACHE_PATH to a writable one"
             )
-        removed.add(damaged)  # a cache miss now: compiled again
+
+
+def _damaged(folder: Path) -> str:
+    return f"the warp backend cannot load its compiled kernels: {folder} in Warp's kernel cache is damaged"
+
+
+def _reason(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+
+
+@contextlib.contextmanager
+def _module_lock(cache: str, name: str):
+    """An exclusive advisory lock of module ``name`` in the cache (``wp_<name>.lock``, a small
+    file kept there); none where the platform or the file system has no locks."""
+    if fcntl is None or not cache or not os.path.isdir(cache):
+        yield
+        return
+    try:
+        fd = os.open(os.path.join(cache, f"wp_{name}.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield  # a read-only cache: the load says so
+        return
+    try:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock

@@ -11,6 +11,7 @@ off a CPU-only user's stderr.  No kernel is compiled here: the sources are plain
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -308,142 +309,160 @@ def _two_points() -> cl.Scene:
     return scene
 
 
-def test_a_damaged_kernel_cache_is_compiled_again(tmp_path):
-    """An object file cut short (a full disk, a killed process) in Warp's kernel cache made
-    every later solver of that constraint an internal error: now the next run compiles the
-    module again, gives the same positions and says nothing but Warp's own native line
-    about the file (and, as every first compile from the command line, a line per kernel
-    compiled)."""
+def _simulate(tmp_path, name: str, env: dict) -> tuple[np.ndarray, str]:
+    """``simulate chain --backend warp`` in a fresh process with ``env``'s caches."""
+    run = subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain", "--frames", "2"]
+        + ["--backend", "warp", "--device", "cpu", "--out", str(tmp_path / f"{name}.npz")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert run.returncode == 0, run.stderr
+    with np.load(tmp_path / f"{name}.npz") as out:
+        return out["positions"], run.stderr
+
+
+def _others(stderr: str) -> list[str]:
+    """stderr without our lines per compiled kernel (every first compile from the CLI)."""
+    return [line for line in stderr.splitlines() if not line.startswith("constraint-lab: compil")]
+
+
+def _damage(obj: Path, meta: Path, how: str) -> None:
+    if how == "object cut short":
+        obj.write_bytes(b"")
+    elif how == "metadata not JSON":
+        meta.write_text('{"kernels": [')
+    elif how == "metadata gone":
+        meta.unlink()
+
+
+@pytest.mark.parametrize("how", ["object cut short", "metadata not JSON", "metadata gone"])
+def test_a_damaged_kernel_cache_is_compiled_again(tmp_path, how):
+    """A module of Warp's kernel cache damaged -- an object file cut short (a full disk, a
+    killed process), a metadata file that is not JSON or is gone -- made every later solver
+    of that constraint an internal error: now the next run compiles the module again (Warp
+    itself where it can: a metadata file gone), gives the same positions and says nothing
+    but Warp's own native line about a bad object file (and, as every first compile from the
+    command line, a line per kernel compiled)."""
     env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
-
-    def simulate(name: str) -> tuple[np.ndarray, str]:
-        run = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "constraint_lab",
-                "--no-entry-points",
-                "simulate",
-                "chain",
-                "--frames",
-                "2",
-                "--backend",
-                "warp",
-                "--device",
-                "cpu",
-                "--out",
-                str(tmp_path / f"{name}.npz"),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            env=env,
-        )
-        assert run.returncode == 0, run.stderr
-        with np.load(tmp_path / f"{name}.npz") as out:
-            return out["positions"], run.stderr
-
-    def others(stderr: str) -> list[str]:
-        return [line for line in stderr.splitlines() if not line.startswith("constraint-lab: compil")]
-
-    first, quiet = simulate("first")
-    assert "constraint-lab: compiled Warp kernels for distance 2D" in quiet and others(quiet) == []
-    module = [p for p in (tmp_path / "warp").rglob("wp_cl_program_distance_2d_*") if p.is_dir()]
-    assert len(module) == 1
-    (obj,) = module[0].glob("*.o")
-    obj.write_bytes(b"")
-    again, said = simulate("cut_short")
+    first, quiet = _simulate(tmp_path, "first", env)
+    assert "constraint-lab: compiled Warp kernels for distance 2D" in quiet and _others(quiet) == []
+    (module,) = [p for p in (tmp_path / "warp").rglob("wp_cl_program_distance_2d_*") if p.is_dir()]
+    (obj,) = module.glob("*.o")
+    (meta,) = module.glob("*.meta")
+    _damage(obj, meta, how)
+    again, said = _simulate(tmp_path, "damaged", env)
     assert np.array_equal(again, first)
-    assert all(line.startswith("Failed to add object file") for line in others(said)), said
-    assert "constraint-lab: compiled Warp kernels for distance 2D" in said  # compiled again
-    assert obj.stat().st_size > 0  # compiled into the same place
+    assert all(line.startswith("Failed to add object file") for line in _others(said)), said
+    assert obj.stat().st_size > 0 and meta.is_file()  # compiled again, into the same place
+    json.loads(meta.read_text())
+
+
+def test_two_processes_compiling_one_kernel_both_finish(tmp_path):
+    """Two first runs at once on one cache (a CI matrix, two terminals): the second waits for
+    the first's compile (the module's lock) instead of taking its half-built entry for
+    damage; both give the same positions."""
+    env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
+    command = [sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain", "--frames", "2"]
+    command += ["--backend", "warp", "--device", "cpu", "--out"]
+    runs = [
+        subprocess.Popen([*command, str(tmp_path / f"{k}.npz")], stderr=subprocess.PIPE, text=True, env=env)
+        for k in range(2)
+    ]
+    errs = [p.communicate(timeout=300)[1] for p in runs]
+    assert [p.returncode for p in runs] == [0, 0], errs
+    assert all(_others(err) == [] for err in errs), errs
+    with np.load(tmp_path / "0.npz") as a, np.load(tmp_path / "1.npz") as b:
+        assert np.array_equal(a["positions"], b["positions"])
+
+
+def _unloadable(monkeypatch, tmp_path, calls: list):
+    """Warp's cache in ``tmp_path``, where every load of a module fails as a damaged one does
+    (its folder re-made by each compile)."""
+    wp = runtime.warp_module()
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
+
+    def load_module(module, device=None):
+        folder = tmp_path / f"wp_{module.name}_abcdef0"
+        calls.append(folder.is_dir())
+        folder.mkdir(exist_ok=True)  # compiled (again), and again unloadable
+        raise Exception(f"Failed to load CPU module '{module.name}' (device='cpu', block_dim=1, module_hash=abcdef0)")
+
+    monkeypatch.setattr(wp, "load_module", load_module)
+    monkeypatch.setattr(cache, "_LOADED", set())
 
 
 def test_a_cache_entry_still_damaged_after_compiling_again_is_one_sentence(tmp_path, monkeypatch):
-    wp = runtime.warp_module()
-    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
-    folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
-    calls = []
-
-    def damaged(self):
-        calls.append(folder.is_dir())
-        folder.mkdir(exist_ok=True)  # as if compiled again, and again unloadable
-        raise Exception(
-            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)"
-        )
-
-    folder.mkdir()
-    monkeypatch.setattr(WarpBackend, "_record", damaged)
+    calls: list = []
+    _unloadable(monkeypatch, tmp_path, calls)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
-    assert calls == [True, False]  # removed once, then compiled again: still damaged
+    assert calls == [False, False]  # compiled, unloadable, removed, compiled again: still unloadable
+    (folder,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert str(err.value).startswith(
         f"the warp backend cannot load its compiled kernels: {folder.resolve()} in "
-        "Warp's kernel cache is damaged and compiling it again did not mend it ("
+        "Warp's kernel cache is damaged and compiling it again did not mend it (Exception: Failed to load CPU module"
     )
     assert str(err.value).endswith("delete that folder or set WARP_CACHE_PATH to another one")
 
 
 def test_a_damaged_entry_that_cannot_be_removed_says_so(tmp_path, monkeypatch):
-    wp = runtime.warp_module()
-    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
-    folder = tmp_path / "wp_cl_warp_x_2d_0123_abcdef0"
-    folder.mkdir()
-
-    def damaged(self):
-        raise Exception(
-            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)"
-        )
+    calls: list = []
+    _unloadable(monkeypatch, tmp_path, calls)
 
     def read_only(path, onerror):
         onerror(os.rmdir, str(path), (OSError, OSError(30, "Read-only file system"), None))
 
-    monkeypatch.setattr(WarpBackend, "_record", damaged)
     monkeypatch.setattr(cache.shutil, "rmtree", read_only)
     with pytest.raises(SceneError) as err:
         cl.Solver(_two_points(), backend="warp", device="cpu")
+    (folder,) = [p.resolve() for p in tmp_path.iterdir() if p.is_dir()]
     assert str(err.value) == (
-        f"the warp backend cannot load its compiled kernels: {folder.resolve()} in Warp's "
-        f"kernel cache is damaged and cannot be removed ({folder.resolve()}: [Errno 30] "
+        f"the warp backend cannot load its compiled kernels: {folder} in Warp's "
+        f"kernel cache is damaged and cannot be removed ({folder}: [Errno 30] "
         "Read-only file system); delete that folder or set WARP_CACHE_PATH to a writable one"
     )
 
 
 @pytest.mark.parametrize(
-    "message, folder, found",
+    "folder, found",
     [
-        (
-            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
-            "wp_cl_warp_x_2d_0123_abcdef0",
-            True,
-        ),
-        # another process's build folder beside it is not the module's folder
-        (
-            "Failed to load CPU module 'cl_warp_x_2d_0123' (device='cpu', block_dim=1, module_hash=abcdef0)",
-            "wp_cl_warp_x_2d_0123_abcdef0_p4242_t139",
-            False,
-        ),
-        (
-            "Failed to load CPU module 'cl_warp_y_2d_9' (device='cpu', block_dim=1, module_hash=abcdef0)",
-            "wp_cl_warp_x_2d_0123_abcdef0",
-            False,
-        ),
-        (
-            "Module metadata file /c/wp_cl_warp_x_2d_0123_abcdef0/m.meta was not found in the cache",  # Warp recompiles
-            "wp_cl_warp_x_2d_0123_abcdef0",
-            False,
-        ),
-        ("some other failure", "wp_cl_warp_x_2d_0123_abcdef0", False),
+        ("wp_cl_program_x_2d_central_0123abcd_abcdef0", True),
+        ("wp_cl_program_x_2d_central_0123abcd_abcdef0_p4242_t139", False),  # a compile under way beside it
+        ("wp_cl_program_y_2d_central_0123abcd_abcdef0", False),  # another module
     ],
 )
-def test_only_a_module_folder_of_warps_cache_is_taken_for_a_damaged_entry(
-    tmp_path, monkeypatch, message, folder, found
-):
-    wp = runtime.warp_module()
+def test_only_a_module_folder_of_warps_cache_is_the_modules(tmp_path, folder, found):
     (tmp_path / folder).mkdir()
-    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path))
-    expected = (tmp_path / folder).resolve() if found else None
-    assert cache.damaged_cache_entry(wp, Exception(message)) == expected
+    got = cache.module_folders(str(tmp_path), "cl_program_x_2d_central_0123abcd")
+    assert got == ([(tmp_path / folder).resolve()] if found else [])
+
+
+def test_a_file_size_limit_during_the_first_compile_is_one_sentence(tmp_path):
+    """``ulimit -f`` (EFBIG) while Warp writes a module is like a full disk: one sentence
+    naming the cache, exit 2, not an internal error."""
+    import resource
+
+    env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "warp"), CONSTRAINT_LAB_WARP_CACHE=str(tmp_path / "cl"))
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+    run = subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "simulate", "chain", "--frames", "2"]
+        + ["--backend", "warp", "--device", "cpu"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        preexec_fn=limit,
+    )
+    assert run.returncode == 2, run.stderr
+    err = [line for line in _others(run.stderr) if not line.startswith("Warp ")]
+    assert err[-1].startswith("constraint-lab: error: scene 'chain': the warp backend cannot compile its kernels: "), err
+    assert "File too large" in err[-1]
 
 
 def test_without_a_python_stderr_nothing_is_held_back(monkeypatch):
