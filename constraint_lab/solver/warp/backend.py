@@ -113,6 +113,7 @@ class DeviceBatch:
         b = self.kind.Batch()
         b.spans = wp.array(self.spans(me, parties), dtype=wp.vec2i, device=device)
         b.share = wp.vec2i(*share(0, self.size, me, parties))
+        b.serial = int(self.serial)
         b.idx, b.prm, b.comp, b.lam, b.scale, b.own = self.idx, self.prm, self.comp, self.lam, self.scale, self.own
         return b
 

@@ -40,13 +40,15 @@ def vector(length: int, dtype) -> Any:
 def batch_struct(arity: int, d: int, rows: int, n_params: int, F) -> Any:
     """The device arrays of one batch (see :class:`Kind`), shared by every kind of this
     layout.  ``spans`` and ``share`` are one thread's: its ``(start, stop)`` of every block,
-    and of the batch's instances (the residual's share)."""
+    and of the batch's instances (the residual's share); ``serial`` says the batch is walked
+    as one span across runs (serial Gauss-Seidel), so neighbours in it may share a particle."""
     wp = warp_module()
     return make_struct(
         f"Batch_{arity}x{d}_r{rows}_p{n_params}_{F.__name__}",
         {
             "spans": wp.array(dtype=wp.vec2i),
             "share": wp.vec2i,
+            "serial": int,  # 1: one span across runs of instances that may share particles
             "idx": wp.array(dtype=vector(arity, wp.int32)),
             "prm": wp.array(dtype=vector(max(n_params, 1), F)),
             "comp": wp.array(dtype=F),

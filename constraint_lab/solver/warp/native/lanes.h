@@ -49,14 +49,14 @@ for (int l = 0; l < LANES; ++l) lane[l] = l;
 // instance already)
 int i0 = span[0];
 for (; i0 + LANES <= span[1]; i0 += LANES) {
-    if (simultaneous == 0) {
-        // Stop before a group whose instances share a particle, outside Jacobi (whose
-        // instances write no position during the sweep: they may share).  A color's never do;
-        // a serial Gauss-Seidel batch is walked as one span across its runs, and an instance
-        // that shares a particle with an earlier one must see its correction first: the scalar
-        // loop takes that group, in order, then the lanes try the next.  Every point slot's
-        // indices against every rotation of every slot's: ARITY^2 (LANES - 1) compares of
-        // eight at once (a loop over the pairs cost a colored central sweep 15 %).
+    if (simultaneous == 0 && b.serial != 0) {
+        // Stop before a group whose instances share a particle.  Only a serial batch's can:
+        // a color's and a Gauss-Seidel run's never do, and Jacobi's write no position during
+        // the sweep.  Serial Gauss-Seidel walks a batch as one span across its runs, and an
+        // instance that shares a particle with an earlier one must see its correction first:
+        // the scalar loop takes that group, in order, then the lanes try the next.  Every
+        // point slot's indices against every rotation of every slot's: ARITY^2 (LANES - 1)
+        // compares of eight at once (a loop over the pairs cost a colored central sweep 15 %).
         const int* Q = (const int*)b.idx.data;
         VI q[@ARITY@];
         for (int a = 0; a < @ARITY@; ++a)
