@@ -142,8 +142,8 @@ def _note_nonanalytic(c: "Constraint", used: set[str]) -> None:
     )
 
 
-def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
-    """``(C or None, dC/dX)`` of one block by the stencil of ``m`` (one stacked call)."""
+def _evaluate_stencil(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
+    """``(f0, fv, taken)`` of one block, as ``m.combine`` takes them (one stacked call)."""
     k = coords.shape[0]
     d = k // arity
     complex_step = m.dtype is complex
@@ -164,8 +164,44 @@ def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, wi
     rows = c.rows_for(d)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((n_off, k) + batch + (rows,))
+    return f0, fv, taken
+
+
+def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
+    """``(C or None, dC/dX)`` of one block by the stencil of ``m`` (one stacked call)."""
+    f0, fv, taken = _evaluate_stencil(c, coords, arity, batch, params, m, h, with_value)
     value, D = m.combine(f0, fv, taken, h)
-    return value, _to_gradient(D, batch, rows, arity, d)
+    d = coords.shape[0] // arity
+    return value, _to_gradient(D, batch, c.rows_for(d), arity, d)
+
+
+def stencil(c: "Constraint", X: np.ndarray, params: Mapping[str, Any], method: str, step: float | None = None):
+    """``(f0, fv, taken, h)``: the evaluations of ``method``'s stencil at ``X`` as its combine
+    function receives them (:mod:`.quotients`), in one call -- for diagnostics that look
+    inside a method, such as where the extrapolated method fell back
+    (:func:`.quotients.extrapolation_fallbacks`).  ``fv`` is ``(offsets, k, *batch, rows)``
+    with ``k = arity * d`` the coordinates."""
+    m = METHODS.get(method)
+    if m is None or m.exact:
+        raise ValueError(METHODS.unknown(method) if m is None else f"{method} has no stencil")
+    X = np.asarray(X, dtype=float)
+    batch = X.shape[:-2]
+    arity, d = X.shape[-2:]
+    coords = np.ascontiguousarray(X.reshape((math.prod(batch), arity * d)).T)
+    with np.errstate(all="ignore"):
+        h = _step(m, relative_step(m.default_step, step), coords, arity, d, batch)
+        f0, fv, taken = _evaluate_stencil(c, coords, arity, batch, params, m, h, with_value=False)
+    return f0, np.array(fv), taken, h
+
+
+def _step(m: Method, rel: float, coords: np.ndarray, arity: int, d: int, batch: tuple) -> np.ndarray:
+    """The absolute step per configuration: ``rel`` times the length scale (a power of two
+    for a ``binary_step`` method)."""
+    h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
+    h = h.reshape(batch)
+    if m.binary_step:
+        h = np.exp2(np.round(np.log2(h)))
+    return h
 
 
 def value_and_gradient(
@@ -250,8 +286,5 @@ def _block(c: "Constraint", X: np.ndarray, params, m: Method, rel: float, with_v
     # coordinate-major (k, n) in one copy: for the solver's coordinate-major blocks, no copy
     coords = np.ascontiguousarray(X.reshape((math.prod(batch), arity * d)).T)
     with np.errstate(all="ignore"):
-        h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
-        h = h.reshape(batch)
-        if m.binary_step:
-            h = np.exp2(np.round(np.log2(h)))
+        h = _step(m, rel, coords, arity, d, batch)
         return _differences(c, coords, arity, batch, params, m, h, with_value)

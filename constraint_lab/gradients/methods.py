@@ -174,8 +174,13 @@ class MethodTable(Mapping[str, Method]):
         return f"unknown gradient method {name!r}; choose from {', '.join(self._methods)}"
 
 
-_EXTRAPOLATION_OFFSETS = tuple(o * 2.0**-i for i in range(quotients.EXTRAPOLATION_STEPS) for o in (1.0, -1.0))
-"""``+-h, +-h/2, ..., +-h/16``: the central pairs the ``extrapolated`` method combines."""
+_EXTRAPOLATION_OFFSETS = tuple(
+    o * 2.0**-i
+    for i in (*range(quotients.EXTRAPOLATION_STEPS), quotients.FALLBACK_SHIFT, quotients.FALLBACK_SHIFT + 1)
+    for o in (1.0, -1.0)
+)
+"""``+-h, +-h/2, ..., +-h/16``: the central pairs the ``extrapolated`` method combines, and
+``+-h/2^14``, its fallback where they disagree."""
 
 
 def _extrapolation_weights() -> tuple[float, ...]:
@@ -191,7 +196,7 @@ def _extrapolation_weights() -> tuple[float, ...]:
     for i in range(m):  # D_i = (f(x + h_i) - f(x - h_i)) / (2 h_i), h_i = h / 2^i
         half = T[0][i] * 2.0**i / 2.0
         w += [half, -half]
-    return tuple(w)
+    return (*w, 0.0, 0.0, 0.0, 0.0)  # the fallback pairs are not part of the table
 
 
 METHODS = MethodTable(

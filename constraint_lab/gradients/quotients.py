@@ -69,7 +69,23 @@ def complex_step(f0, fv, taken, h):
 
 
 EXTRAPOLATION_STEPS = 5
-"""Central differences at ``h, h/2, ..., h/16`` (the ``extrapolated`` method's stencil)."""
+"""Central differences at ``h, h/2, ..., h/16`` (the Neville table of the ``extrapolated``
+method's stencil)."""
+
+FALLBACK_SHIFT = 13
+"""... and two more central pairs, at ``h / 2^13`` and ``h / 2^14``: about central differences'
+own relative step (``h`` is ``L/8`` to a power of two, so ``h / 2^14`` is 5e-6 to 1.1e-5 of
+the length scale ``L``), one Richardson level on them the candidate that wins where the
+table's steps are too large for the function (a kink within ``L/8``; :func:`extrapolated`)."""
+
+LEVELS_DISAGREE = 1e-4
+"""The table's levels *disagree* where the error estimate of its best entry, or its distance
+from the small-step candidate, is above this relative to the derivative's scale (the larger
+of the candidate and ``|f| / 2h``): a smooth function's estimates stay under 1e-5 of it
+(Ridders' estimate is cautious), a kink within ``h/16`` puts them at 1e-3 to 1.  A distance
+that large beyond both estimates also hands the coordinate to the small steps (below it,
+such a distance is the small steps' own rounding, which their estimate undercounts when the
+function's terms are much larger than its value)."""
 
 ROUNDING_ULPS = 10.0
 """The rounding error of a central quotient at step ``t`` is taken as this many ulps of the
@@ -78,7 +94,8 @@ built from small steps is not picked for agreeing with its noisy neighbours by c
 
 
 def extrapolated(f0, fv, taken, h):
-    """Repeated Richardson extrapolation with a per-coordinate choice of level (Ridders).
+    """Repeated Richardson extrapolation with a per-coordinate choice of level (Ridders),
+    and small steps where the large ones straddle a kink.
 
     Central quotients ``D_i`` at steps ``h/2^i`` (``i < EXTRAPOLATION_STEPS``) have the error
     series ``c1 t^2 + c2 t^4 + ...``.  The Neville table
@@ -90,16 +107,40 @@ def extrapolated(f0, fv, taken, h):
     levels remove their truncation; where the series is not yet asymptotic (a step as large
     as the configuration) the estimate is large and a smaller step wins.
 
+    A kink (``acos`` at a straight angle, ``abs``) or a singularity closer than the table's
+    smallest step, ``h/16 ~ L/128``, leaves no entry of the table right: the levels
+    disagree, and two levels that straddle the kink alike can even agree by chance and
+    look right.  So one more candidate is built from two central pairs at steps about
+    central differences' own (:data:`FALLBACK_SHIFT`), ``T_f = (4 D(t/2) - D(t)) / 3``,
+    with the same kind of estimate.  It wins where its estimate is the smaller, and where it
+    and the table's pick differ by more than both estimates together and by more than
+    :data:`LEVELS_DISAGREE` of the derivative (one of the two estimates is then wrong, and
+    it is the table's steps that straddle something).  For a smooth function its estimate
+    (rounding over steps 2^10 times smaller) is far above the table's, which keeps the
+    coordinate.  :func:`extrapolation_fallbacks` says where the levels disagreed.
+
     The ratio of the steps must be exactly 2 for the eliminations to cancel: the method's
     absolute step is a power of two (``binary_step`` in its table entry), so ``x +- h/2^i``
     are exact in floating point at any distance from the origin.
     """
-    m = fv.shape[0] // 2
-    D = [quotient(fv[2 * i], fv[2 * i + 1], taken[2 * i] - taken[2 * i + 1]) for i in range(m)]
+    return f0, _extrapolate(fv, taken)[0]
+
+
+def extrapolation_fallbacks(fv, taken) -> np.ndarray:
+    """``(k, *batch, rows)`` booleans from the stacked values of :func:`extrapolated`: where
+    its table's levels disagreed (by more than :data:`LEVELS_DISAGREE` of the derivative)
+    and the small-step candidate was taken -- a kink or a singularity within ``L/8``, which
+    the report names."""
+    return _extrapolate(fv, taken)[1]
+
+
+def _extrapolate(fv, taken):
+    m = EXTRAPOLATION_STEPS
+    D = [quotient(fv[2 * i], fv[2 * i + 1], taken[2 * i] - taken[2 * i + 1]) for i in range(m + 2)]
     with np.errstate(all="ignore"):
         scale = np.max(np.abs(fv), axis=0)  # ~|f|, what the values are rounded against
-        best, best_err = D[-1].copy(), np.full(D[-1].shape, np.inf)
-        prev = D
+        best, best_err = D[m - 1].copy(), np.full(D[-1].shape, np.inf)
+        prev = D[:m]
         for level in range(1, m):
             r = 4.0**level
             cur = [(r * prev[i] - prev[i - 1]) / (r - 1.0) for i in range(1, len(prev))]
@@ -111,4 +152,14 @@ def extrapolated(f0, fv, taken, h):
                 np.copyto(best, T, where=better)
                 np.copyto(best_err, err, where=better)
             prev = cur
-    return f0, best
+        # the small-step candidate: one Richardson level on the fallback pairs
+        Da, Db = D[m], D[m + 1]
+        Tf = (4.0 * Db - Da) / 3.0
+        tb = np.abs(taken[2 * m + 2] - taken[2 * m + 3])[..., None]
+        err = np.maximum(np.abs(Tf - Db), np.abs(Tf - Da)) + ROUNDING_ULPS * EPS * scale / tb
+        gap = np.abs(best - Tf)
+        big = LEVELS_DISAGREE * np.maximum(np.abs(Tf), scale / np.abs(taken[0] - taken[1])[..., None])
+        fallback = (err < best_err) | ((gap > big) & (gap > best_err + err))
+        np.copyto(best, Tf, where=fallback)
+        disagree = fallback & ((best_err > big) | (gap > big))
+    return best, disagree

@@ -13,6 +13,9 @@ Each check is a function returning a list of one-sentence warnings:
   the extended-precision one by more than ``ILL_CONDITIONED``: no float64 method can be
   trusted at those poses;
 * **non-finite values** -- a method returned NaN or inf at sampled poses;
+* **extrapolation levels disagree** -- the extrapolated method's table of large steps
+  disagreed with its small steps at sampled poses and it took the small ones there (a kink
+  or a singularity within ``L/8``; :func:`extrapolation_warnings`);
 * **observed order off** -- a method's observed order is more than ``ORDER_SLACK`` away from
   its theory (a non-smooth function at the sampled poses);
 * **conditioning** -- moved ``TRANSLATION`` length scales from the origin, the same poses'
@@ -123,6 +126,33 @@ def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -
                 f"difference above {COMPLEX_TOLERANCE:g}) at {_count(bad)} of {len(diff)} poses: a "
                 "non-analytic operation"
             )
+    return out
+
+
+def extrapolation_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict) -> list[str]:
+    """Where a method extrapolating over large steps (``quotients.extrapolated``) found its
+    levels disagreeing and took its small steps: then it is only as good as central
+    differences there, and a kink or singularity lies within ``L/8`` of those poses."""
+    from ..gradients import quotients
+    from ..gradients.finite import stencil
+
+    out = []
+    for method in METHODS.fd:
+        if METHODS[method].combine is not quotients.extrapolated:
+            continue
+        for label, X in poses:
+            try:
+                _, fv, taken, _ = stencil(c, X, params, method)
+            except Exception:  # noqa: BLE001 - a method that cannot run is reported as such elsewhere
+                continue
+            flagged = quotients.extrapolation_fallbacks(fv, taken)
+            bad = np.any(flagged.reshape(flagged.shape[0], len(X), -1), axis=(0, 2))
+            if np.any(bad):
+                out.append(
+                    f"{method}: its step levels disagree at {_count(bad)} of {len(X)} {label} poses "
+                    "(a kink or a singularity within 1/8 of the length scale); it used its small "
+                    "steps there, no better than central differences"
+                )
     return out
 
 

@@ -270,6 +270,7 @@ def _measure(
             + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
             + diagnostics.complex_warnings(c, g_default)
             + diagnostics.method_warnings(gradient, s.n)
+            + diagnostics.extrapolation_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params)
             + diagnostics.translation_warnings(c, s.X, s.params, ref)
         )
         warnings += diagnostics.probe_warnings(entry["degenerate"])

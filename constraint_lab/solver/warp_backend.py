@@ -61,7 +61,7 @@ import numpy as np
 from ..codegen.printing import tree_sum
 from ..errors import NotTraceable, SceneError
 from ..gradients import EXACT_METHOD, METHODS, quotients
-from ..gradients.quotients import EXTRAPOLATION_STEPS, NOISE_ULPS, ROUNDING_ULPS
+from ..gradients.quotients import EXTRAPOLATION_STEPS, LEVELS_DISAGREE, NOISE_ULPS, ROUNDING_ULPS
 from ..gradients.steps import EPS, relative_step
 from . import warp_lanes
 from .backends import Backend
@@ -92,11 +92,12 @@ def _extrapolated_combine() -> list[str]:
     error estimate plus amplified rounding (a strict ``<``: ties keep the earlier entry, a NaN
     estimate never wins)."""
     m = EXTRAPOLATION_STEPS
-    step = [f"((y{2 * i} - xj) - (y{2 * i + 1} - xj))" for i in range(m)]
-    lines = [f"d{i} = quotient(v{2 * i}[r], v{2 * i + 1}[r], {step[i]})" for i in range(m)]
+    # the table's central pairs, then the fallback's two (gradients.quotients.FALLBACK_SHIFT)
+    step = [f"((y{2 * i} - xj) - (y{2 * i + 1} - xj))" for i in range(m + 2)]
+    lines = [f"d{i} = quotient(v{2 * i}[r], v{2 * i + 1}[r], {step[i]})" for i in range(m + 2)]
     # ~|f| over every perturbed value, what the values are rounded against (numpy: np.max)
     scale = "wp.abs(v0[r])"
-    for k in range(1, 2 * m):
+    for k in range(1, 2 * m + 4):
         scale = f"wp.max({scale}, wp.abs(v{k}[r]))"
     lines += [f"s = {scale}", f"best = d{m - 1}", "best_err = wp.float64(wp.inf)"]
     prev = [f"d{i}" for i in range(m)]
@@ -115,6 +116,17 @@ def _extrapolated_combine() -> list[str]:
             ]
             cur.append(name)
         prev = cur
+    # the fallback: one Richardson level on the two small pairs, taken where its estimate is
+    # smaller or where it and the table disagree beyond both estimates (numpy's _extrapolate)
+    lines += [
+        f"tf = (wp.float64(4.0) * d{m + 1} - d{m}) / wp.float64(3.0)",
+        f"err = wp.max(wp.abs(tf - d{m + 1}), wp.abs(tf - d{m}))"
+        f" + wp.float64({ROUNDING_ULPS * EPS!r}) * s / wp.abs({step[m + 1]})",
+        "gap = wp.abs(best - tf)",
+        f"big = wp.float64({LEVELS_DISAGREE!r}) * wp.max(wp.abs(tf), s / wp.abs({step[0]}))",
+        "better = err < best_err or (gap > big and gap > best_err + err)",
+        "best = wp.where(better, tf, best)",
+    ]
     return lines + ["g[r * N + j] = best"]
 
 

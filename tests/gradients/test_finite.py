@@ -123,7 +123,7 @@ def test_one_stacked_call_per_method(rng):
         return ops.norm(a - b) - rest
 
     X = rng.normal(size=(1000, 2, 3))
-    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24), ("extrapolated", 60)):
+    for method, k in (("forward", 7), ("central", 12), ("complex", 6), ("richardson", 24), ("extrapolated", 84)):
         calls.clear()
         counted.gradient(X, method=method, rest=1.0)
         # the public gradient first checks C itself (one plain call), then one stacked call:

@@ -105,10 +105,15 @@ def test_the_flags_of_each_method():
     assert METHODS["symbolic"].exact and not METHODS["symbolic"].offsets
 
 
-def test_the_extrapolation_stencil_is_five_central_pairs_halving_the_step():
-    h = [2.0**-i for i in range(quotients.EXTRAPOLATION_STEPS)]
-    assert quotients.EXTRAPOLATION_STEPS == 5
+def test_the_extrapolation_stencil_is_five_central_pairs_halving_the_step_and_a_fallback():
+    shift = quotients.FALLBACK_SHIFT
+    h = [2.0**-i for i in range(quotients.EXTRAPOLATION_STEPS)] + [2.0**-shift, 2.0 ** -(shift + 1)]
+    assert quotients.EXTRAPOLATION_STEPS == 5 and shift == 13
     assert METHODS["extrapolated"].offsets == tuple(o for s in h for o in (s, -s))
+    # the smaller fallback pair's relative step, h / 2^14 with h = L/8 to a power of two,
+    # brackets central differences' own (eps^(1/3) ~ 6.1e-6)
+    low, high = 0.125 / 2**0.5 / 2**14, 0.125 * 2**0.5 / 2**14
+    assert low < METHODS["central"].default_step < high
     assert METHODS["extrapolated"].default_step == 0.125
 
 

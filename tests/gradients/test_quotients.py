@@ -63,15 +63,16 @@ def _stack(f, x, h):
 
 def _documented_extrapolation(fv, taken):
     """docs/gradients.md's rule for one coordinate of one instance, in plain floats."""
-    m = len(fv) // 2
-    D = [
-        float(
+    m = quotients.EXTRAPOLATION_STEPS
+
+    def central(i):
+        return float(
             quotients.quotient(
                 np.array([[fv[2 * i]]]), np.array([[fv[2 * i + 1]]]), np.array([taken[2 * i] - taken[2 * i + 1]])
             )[0, 0]
         )
-        for i in range(m)
-    ]
+
+    D = [central(i) for i in range(m)]
     scale = max(abs(v) for v in fv)
     best, best_err = D[-1], float("inf")  # the smallest step when no estimate is finite
     prev = D
@@ -86,6 +87,14 @@ def _documented_extrapolation(fv, taken):
                 best, best_err = T, err
             cur.append(T)
         prev = cur
+    # the small-step candidate: one Richardson level on the two fallback pairs
+    Da, Db = central(m), central(m + 1)
+    Tf = (4.0 * Db - Da) / 3.0
+    err = max(abs(Tf - Db), abs(Tf - Da)) + 10.0 * EPS * scale / abs(taken[2 * m + 2] - taken[2 * m + 3])
+    gap = abs(best - Tf)
+    big = 1e-4 * max(abs(Tf), scale / abs(taken[0] - taken[1]))
+    if err < best_err or (gap > big and gap > best_err + err):
+        return Tf
     return best
 
 

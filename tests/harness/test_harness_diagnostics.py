@@ -89,3 +89,30 @@ def test_method_warnings_count_non_finite_values_and_off_orders():
     ]
     ok = {"available": True, "nonfinite": 0, "order": 1.1, "expected_order": 1}
     assert diagnostics.method_warnings({"forward": ok}, 64) == []
+
+
+def test_the_report_names_extrapolation_levels_that_disagree_near_a_kink():
+    """The standard angle sampled 0.01 rad from straight (acos's kink inside the extrapolated
+    table's steps): the report says the levels disagreed and the small steps were used, and
+    the extrapolated error stays at central differences' level instead of 90 %."""
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab import ops
+
+    def near_straight(rng, n, d):
+        turn = 0.01 * np.where(rng.random(n) < 0.5, -1.0, 1.0)
+        X = np.zeros((n, 3, d))
+        X[:, 1, 0] = 1.0
+        X[:, 2, 0] = 1.0 + np.cos(turn)
+        X[:, 2, 1] = np.sin(turn)
+        return X @ np.swapaxes(cl.sampling.random_rotation(rng, n, d), 1, 2)
+
+    @cl.constraint(arity=3, sampler=near_straight)
+    def bend(a, b, c, rest):
+        return rest - ops.acos(ops.dot(ops.normalize(b - a), ops.normalize(c - b)))
+
+    e = report_entry(bend, 2, samples=16, seed=0)
+    named = _has(e, "extrapolated: its step levels disagree at 16 of 16 rest poses")
+    assert named and "no better than central differences" in named[0]
+    assert e["gradient"]["extrapolated"]["max_error"] < 1e-8

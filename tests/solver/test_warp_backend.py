@@ -838,3 +838,39 @@ def test_fd_gradients_in_the_kernel_are_numpys_to_the_bit(compiled, method, d):
         )
         _, expected = value_and_gradient(c, X, {"rest": rest[:, 0]}, method=method, with_value=False)
         assert np.array_equal(got, expected.reshape(n, -1)), offset
+
+
+def test_extrapolated_falls_back_near_a_kink_in_the_kernel_as_numpy_does():
+    """A kink closer than the extrapolated table's smallest step (``|a_x - b_x|`` at 0.005 of
+    the length scale, inside ``h/16``): the table's levels disagree and numpy takes its
+    small-step central quotient there (gradients.quotients.extrapolated); the kernel's copy
+    of the rule does the same, to the bit, and both give the slope +-1 of the kink's side."""
+    from constraint_lab.gradients import METHODS, quotients
+    from constraint_lab.gradients.finite import stencil, value_and_gradient
+    from constraint_lab.solver.warp_backend import constraint_module
+
+    @cl.constraint(arity=2, name="kinked_gap")
+    def kinked_gap(a, b, rest):
+        return ops.abs(a[..., 0] - b[..., 0]) + (a[..., 1] - b[..., 1]) - rest
+
+    rng = np.random.default_rng(7)
+    n, d = 32, 3
+    a = rng.normal(size=(n, d))
+    sign = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+    b = a + np.stack([sign * 0.005, np.full(n, 2.0), rng.normal(size=n)], axis=-1)  # L ~ 1
+    X = np.stack([a, b], axis=1)
+    rest = np.zeros((n, 1))
+    _, expected = value_and_gradient(kinked_gap, X, {"rest": rest[:, 0]}, method="extrapolated", with_value=False)
+    got = _in_kernel(
+        constraint_module(kinked_gap, d),
+        "fd_extrapolated(x[i], p[i], m.cl_value(x[i], p[i]), rel)",
+        X,
+        rest,
+        METHODS["extrapolated"].default_step,
+        gradient=True,
+    )
+    assert np.array_equal(got, expected.reshape(n, -1))
+    # the slope of |a_x - b_x| on the side the pose is on, which the table alone misses
+    np.testing.assert_allclose(expected[:, 0, 0, 0], -sign, rtol=1e-8)
+    _, fv, taken, _ = stencil(kinked_gap, X, {"rest": rest[:, 0]}, "extrapolated")
+    assert quotients.extrapolation_fallbacks(fv, taken)[0].all()  # coordinate a_x of every pose
