@@ -149,19 +149,26 @@ def _evaluate_stencil(c: "Constraint", coords, arity, batch, params, m: Method, 
     complex_step = m.dtype is complex
     offsets = m.offsets
     n_off = len(offsets)
+    rows = c.rows_for(d)
     # the unperturbed configuration: when the quotient needs it, or the value is asked for
-    # and the stencil does not give it (complex step's real part does)
-    nb = 1 if (m.base or (with_value and not complex_step)) else 0
-    taken = None if complex_step else np.empty((n_off, k) + batch)
-    points = _stacked_points(coords, arity, batch, nb, offsets, h, m.dtype, taken)
+    nb = 1 if (m.base or with_value) else 0
     if complex_step:
+        # C from the real evaluation, not from Re f(x + ih) = f(x) - h^2 f''(x)/2 + ...: at a
+        # satisfied energy-type constraint (C = 0 and grad C = 0 at rest) that residue, 1e-40,
+        # and the gradient's of the same order made a full-size correction
+        f0 = None
+        if nb:
+            real = _stacked_points(coords, arity, batch, 1, (), h, float)
+            f0 = c.evaluate_points(real, params, check=False)[0]
+        points = _stacked_points(coords, arity, batch, 0, offsets, h, m.dtype)
         with ops.nonanalytic_ops() as used:
             vals = c.evaluate_points(points, params, check=False)
         if used:
             _note_nonanalytic(c, used)
-    else:
-        vals = c.evaluate_points(points, params, check=False)
-    rows = c.rows_for(d)
+        return f0, vals.reshape((n_off, k) + batch + (rows,)), None
+    taken = np.empty((n_off, k) + batch)
+    points = _stacked_points(coords, arity, batch, nb, offsets, h, m.dtype, taken)
+    vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((n_off, k) + batch + (rows,))
     return f0, fv, taken

@@ -63,9 +63,12 @@ def richardson(f0, fv, taken, h):
 
 
 def complex_step(f0, fv, taken, h):
-    """``Im f(x + ih) / h``; and ``Re f(x + ih) = f(x) + O(h^2)``, which with ``h ~ 1e-20`` is
-    ``f(x)`` to the last bit, so the value costs nothing."""
-    return fv[0, 0].real, fv[0].imag / h[..., None]
+    """``Im f(x + ih) / h``.  The value is ``f0``, the real evaluation, never ``Re f(x + ih)
+    = f(x) - h^2 f''(x) / 2 + ...``: the two agree to the last bit unless ``f(x)`` is far
+    below ``h^2 f''`` -- exactly at a satisfied constraint whose gradient vanishes too (an
+    energy at rest), where the residue's ``1e-40`` divided by a gradient of the same order
+    was a full-size correction."""
+    return f0, fv[0].imag / h[..., None]
 
 
 EXTRAPOLATION_STEPS = 5

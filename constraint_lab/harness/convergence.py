@@ -50,16 +50,18 @@ COUPLED_INSTANCES = 24
 COUPLED_SWEEPS = 30
 
 
-def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
+def pbd_update(values: np.ndarray, grad: np.ndarray, length: np.ndarray) -> np.ndarray:
     """``-J^T (J J^T)^-1 C`` per configuration: ``values (n, rows)``, ``grad (n, rows, arity,
-    d)`` -> ``(n, arity, d)``; zero where the step is singular or not finite.
+    d)``, ``length (n,)`` the configurations' length scales -> ``(n, arity, d)``; zero where
+    the step is singular, not finite, or the gradient zero to rounding.
 
     This is the solver kernel's own update (:func:`constraint_lab.solver.kernel.xpbd_update`)
     with unit masses, no compliance and every row active, so the report calls converged
-    exactly what the solver projects, and skips what the solver skips (a singular block)."""
+    exactly what the solver projects, and skips what the solver skips (a singular block, a
+    gradient at rounding level)."""
     n, rows = values.shape
     arity, d = grad.shape[2:]
-    dx = xpbd_update(values, grad, np.ones((arity * d, n)), np.zeros((n, rows)))
+    dx = xpbd_update(values, grad, np.ones((arity * d, n)), np.zeros((n, rows)), length=length)
     return dx.T.reshape(n, arity, d)
 
 
@@ -79,7 +81,7 @@ def isolated_projection(
     for k in range(MAX_ITERATIONS):
         values, grad = quiet_value_and_gradient(c, X, params, method)
         residuals[k] = np.linalg.norm(values, axis=-1) / denom
-        X = X + pbd_update(values, grad)
+        X = X + pbd_update(values, grad, length_scale(X))
     residuals[-1] = np.linalg.norm(c.evaluate(X, params, check=False), axis=-1) / denom  # no gradient needed
     valid = np.all(np.isfinite(residuals), axis=0)
     if not np.any(valid):

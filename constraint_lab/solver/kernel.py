@@ -23,9 +23,10 @@ of the colored scheme, one instance of serial Gauss-Seidel).  For each block the
 4. scatters ``dx_i = w_i dC/dx_i dlam``.  No particle repeats in a block, so the scatter is
    a direct fancy-index assignment, not ``np.add.at``.
 
-An instance whose ``C`` or gradient is NaN/inf, whose gradient is zero (coincident points) or
-whose particles are all pinned is skipped: its ``dlam`` and ``dx`` are zero.  Nothing
-non-finite ever reaches the positions.
+An instance whose ``C`` or gradient is NaN/inf, whose gradient is zero (coincident points, or
+zero to rounding: :func:`zero_gradient`) or whose particles are all pinned is skipped: its
+``dlam`` and ``dx`` are zero.  Nothing non-finite ever reaches the positions, and a satisfied
+constraint never moves.
 """
 
 from __future__ import annotations
@@ -36,13 +37,39 @@ import numpy as np
 
 from ..authoring.constraint import Constraint
 from ..gradients import DEFAULT_METHOD, value_and_gradient
+from ..gradients.steps import EPS, length_scale_of_points
 from .rank import warn_if_rank_deficient
 
-__all__ = ["Block", "NumpyKernel", "xpbd_update"]
+__all__ = ["Block", "NumpyKernel", "xpbd_update", "zero_gradient"]
 
-# A gradient whose weighted squared norm is below this is treated as zero: the Newton step
-# C / |grad C| would be meaningless (and overflow) there.
-DEGENERATE = 1e-300
+DEGENERATE_ULPS = 4.0
+"""A gradient is zero to rounding when moving the whole configuration, its length scale
+``L``, changes ``C`` linearly by at most this many ulps of ``C``: ``|grad C| L <=
+DEGENERATE_ULPS eps |C|`` (:func:`zero_gradient`)."""
+
+
+def zero_gradient_ratio(eps: float = EPS) -> float:
+    """``DEGENERATE_ULPS eps``, the ratio :func:`zero_gradient` compares with, for the
+    precision whose machine epsilon is ``eps`` (compiled backends embed this number)."""
+    return DEGENERATE_ULPS * eps
+
+
+def zero_gradient(g2: np.ndarray, c: np.ndarray, length: np.ndarray, eps: float = EPS) -> np.ndarray:
+    """Where a gradient is zero to rounding: ``g2 = |grad C|^2`` (unweighted, every row in
+    the system), ``c`` the largest ``|C|`` of those rows, ``length`` the configurations'
+    length scales, all ``(k,)``: ``sqrt(g2) L <= DEGENERATE_ULPS eps c``.
+
+    The one rule of "no gradient" for every backend and the harness's isolated projection.
+    Relative, not an absolute floor: the Newton step ``|C| / |grad C|`` is then longer than
+    ``L / (DEGENERATE_ULPS eps)`` -- ``C`` cannot be resolved along the gradient over the
+    whole configuration, and whatever "gradient" there is, is rounding (complex step's
+    ``O(h^2)`` residue at a satisfied energy, ``1e-40`` beside a ``C`` of ``1e-17``, used to
+    throw a particle by the triangle's size).  A zero ``C`` with a nonzero gradient is fine:
+    its step is zero.  ``|C|``, not its square: a ``C`` of ``1e300`` (an attachment that far
+    from its target) stays comparable.  NaN counts as zero (such an instance is skipped
+    either way).
+    """
+    return ~(np.sqrt(g2) * length > zero_gradient_ratio(eps) * c)
 
 
 @dataclass(eq=False)
@@ -129,7 +156,8 @@ class NumpyKernel:
             # leave a constraint with dependent rows (or rows on pinned particles) silently still
             block.rank_checked = True
             warn_if_rank_deficient(c.name, G, block.w)
-        return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality")
+        length = length_scale_of_points(XT.reshape(c.arity, block.d, -1).transpose(0, 2, 1))
+        return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality", length)
 
 
 def xpbd_update(
@@ -140,6 +168,7 @@ def xpbd_update(
     at: np.ndarray | None = None,
     scale: np.ndarray | None = None,
     inequality: bool = False,
+    length: np.ndarray | None = None,
 ) -> np.ndarray:
     """The XPBD correction of ``k`` independent instances from their values and gradients:
     steps 2 and 3 of the module docstring and the degenerate-instance rule.
@@ -147,14 +176,17 @@ def xpbd_update(
     ``C`` ``(k, rows)``, ``G`` ``(k, rows, arity, d)``, ``wT`` ``(arity * d, k)`` inverse
     masses per coordinate, ``lam`` ``(k, rows)`` multipliers (updated in place), ``at``
     ``(k,)`` alpha / dt^2 or ``None`` for 0, ``scale`` ``(k,)`` multiplier scaling or
-    ``None`` for 1.  Returns the corrections ``(arity * d, k)`` (coordinate-major, like
-    ``Block.gather``).  The harness's isolated projection uses this too (unit masses, no
-    compliance), so its report and the solver agree on which instances are projected.
+    ``None`` for 1, ``length`` ``(k,)`` the configurations' length scales (what a zero
+    gradient is relative to, :func:`zero_gradient`; ``None``: 1, for hand-made systems).
+    Returns the corrections ``(arity * d, k)`` (coordinate-major, like ``Block.gather``).
+    The harness's isolated projection uses this too (unit masses, no compliance), so its
+    report and the solver agree on which instances are projected.
     """
+    length = np.ones(C.shape[0]) if length is None else np.asarray(length, dtype=float)
     if C.shape[-1] == 1:
-        return _scalar_correction(C[:, 0], G, wT, at, lam[:, 0], scale, inequality)
+        return _scalar_correction(C[:, 0], G, wT, at, lam[:, 0], scale, inequality, length)
     d = G.shape[-1]
-    dx = _vector_correction(C, G, wT[::d].T, at, lam, scale, inequality)
+    dx = _vector_correction(C, G, wT[::d].T, at, lam, scale, inequality, length)
     return dx.reshape(C.shape[0], -1).T
 
 
@@ -166,6 +198,7 @@ def _scalar_correction(
     lam: np.ndarray,
     scale: np.ndarray | None,
     inequality: bool,
+    length: np.ndarray,
 ) -> np.ndarray:
     k = C.shape[0]
     g = np.ascontiguousarray(G.reshape(k, -1).T)  # (arity * d, k)
@@ -177,8 +210,9 @@ def _scalar_correction(
         else:
             dlam = (-C - at * lam) / (wg2 + at)
         # NaN compares False, and dlam * wg2 is finite only when C, the gradient and their
-        # product are: one test rejects NaN/inf values, zero gradients and all-pinned instances.
-        ok = (wg2 > DEGENERATE) & np.isfinite(dlam * wg2)
+        # product are: the tests reject NaN/inf values, zero gradients (also to rounding)
+        # and all-pinned instances.
+        ok = (wg2 > 0.0) & ~zero_gradient(np.einsum("jk,jk->k", g, g), np.abs(C), length) & np.isfinite(dlam * wg2)
     if inequality:
         dlam = np.maximum(lam + dlam, 0.0) - lam
     if not ok.all():
@@ -204,6 +238,7 @@ def _vector_correction(
     lam: np.ndarray,
     scale: np.ndarray | None,
     inequality: bool,
+    length: np.ndarray,
 ) -> np.ndarray:
     k, rows = C.shape
     with np.errstate(all="ignore"):
@@ -211,16 +246,19 @@ def _vector_correction(
         A = np.einsum("krad,ksad->krs", WG, G)  # J W J^T, (k, rows, rows)
         rhs = -C if at is None else -C - at[:, None] * lam
         eye = np.eye(rows)
+        Ca, Ga = C, G  # the rows in the system
         if inequality:
             # rows that are satisfied and carry no push drop out of the block system
             active = (C < 0) | (lam > 0)
             A = A * (active[:, :, None] & active[:, None, :]) + eye * ~active[:, :, None]
             rhs = np.where(active, rhs, 0.0)
             WG = WG * active[:, :, None, None]
+            Ca, Ga = np.where(active, C, 0.0), np.where(active[:, :, None, None], G, 0.0)
         if at is not None:
             A = A + at[:, None, None] * eye
         size = np.einsum("kii->k", A) / rows
-        ok = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1) & (size > DEGENERATE)
+        zero = zero_gradient(np.einsum("krad,krad->k", Ga, Ga), np.max(np.abs(Ca), axis=1), length)
+        ok = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1) & (size > 0.0) & ~zero
         A = np.where(ok[:, None, None], A, eye)
         ok &= np.abs(np.linalg.det(A)) > 1e-12 * np.where(ok, size, 1.0) ** rows
         A = np.where(ok[:, None, None], A, eye)

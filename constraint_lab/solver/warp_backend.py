@@ -66,7 +66,7 @@ from ..gradients.steps import EPS, relative_step
 from . import warp_lanes
 from .backends import Backend
 from .cpu_team import BARRIER_SOURCE, TEAM, thread_count, yield_address
-from .kernel import DEGENERATE
+from .kernel import zero_gradient_ratio
 from .schemes import Plan, Scheme
 
 __all__ = ["FD_KERNELS", "WarpBackend", "module_source", "source_folder"]
@@ -319,16 +319,20 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
         "",
         "",
         "@wp.func",
-        f"def correction(C: {F}_c, G: {F}_grad, w: {F}_w, lam: {F}_c, at: wp.float64, scale: wp.float64):",
+        f"def correction(C: {F}_c, G: {F}_grad, w: {F}_w, lam: {F}_c, at: wp.float64, scale: wp.float64,",
+        "               ls: wp.float64):",
+        "    # ls: the length scale, what a zero gradient is relative to (kernel.zero_gradient)",
     ]
+    zero_gradient = f"{f64}({zero_gradient_ratio()!r})"
     if rows == 1:
         src += [
             f"    wg = {F}_x()",
             "    for j in range(N):",
             "        wg[j] = w[j // D] * G[j]",
             f"    wg2 = {tree_sum([f'wg[{j}] * G[{j}]' for j in range(n)])}",
+            f"    g2 = {tree_sum([f'G[{j}] * G[{j}]' for j in range(n)])}",
             "    dlam = (-C[0] - at * lam[0]) / (wg2 + at)",
-            f"    ok = wg2 > {f64}({DEGENERATE!r}) and is_finite(dlam * wg2)",
+            f"    ok = wg2 > {zero} and wp.sqrt(g2) * ls > {zero_gradient} * wp.abs(C[0]) and is_finite(dlam * wg2)",
         ]
         if inequality:
             src.append(f"    dlam = wp.max(lam[0] + dlam, {zero}) - lam[0]")
@@ -380,7 +384,24 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             "    for r in range(ROWS):",
             "        size = size + A[r, r]",
             f"    size = size / {f64}({float(rows)!r})",
-            f"    ok = size > {f64}({DEGENERATE!r})",
+            "    # the rows in the system, their gradient zero to rounding? (kernel.zero_gradient)",
+            f"    g2 = {zero}",
+            f"    cmax = {zero}",
+            "    for r in range(ROWS):",
+            "        cr = C[r]",
+        ]
+        if inequality:
+            src += [f"        cr = wp.where(active[r] > {zero}, C[r], {zero})"]
+        src += [
+            "        cmax = wp.max(cmax, wp.abs(cr))",
+            "        for j in range(N):",
+            "            gr = G[r * N + j]",
+        ]
+        if inequality:
+            src += [f"            gr = wp.where(active[r] > {zero}, gr, {zero})"]
+        src += [
+            "            g2 = g2 + gr * gr",
+            f"    ok = size > {zero} and wp.sqrt(g2) * ls > {zero_gradient} * cmax",
             "    for r in range(ROWS):",
             "        if not is_finite(rhs[r]):",
             "            ok = bool(False)",
@@ -533,7 +554,7 @@ def module_source(constraint, d: int, lanes: bool = True) -> str:
             f"factor = {one}",
             "if scaled != 0:",
             "    factor = scale[i]",
-            "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, factor)",
+            "dx, dlam = correction(C, G, w, lam_i, comp[i] * inv_dt2, factor, length_scale(x))",
             "lam[i] = lam_i + dlam",
             *store,
         ]
@@ -937,7 +958,7 @@ def _lane_projection(lanes, method: str, inequality: bool) -> str | None:
     """The snippet of ``lanes_<method>``, or ``None`` (see :func:`_lane_program`)."""
     fd = None if method == EXACT_METHOD else _fd_spec(method)
     try:
-        return lanes.projection(fd, inequality=inequality, noise=NOISE, degenerate=DEGENERATE)
+        return lanes.projection(fd, inequality=inequality, noise=NOISE, zero_gradient=zero_gradient_ratio())
     except NotTraceable:
         return None
 

@@ -285,15 +285,15 @@ class LaneProgram:
             "    for (int l = 0; l < LANES; ++l) factor[l] = SC[i + l];",
         ]
 
-    def projection(self, fd: dict | None, *, inequality: bool, noise: float, degenerate: float) -> str:
+    def projection(self, fd: dict | None, *, inequality: bool, noise: float, zero_gradient: float) -> str:
         """The snippet of ``lanes_<method>`` (the module docstring): the span's instances
         projected ``LANES`` at a time while a group's instances share no particle, returning
         the first instance left for the scalar loop.
         ``fd``: the finite difference (``offsets``, ``binary_step``, the ``combine`` lines),
-        ``None`` for the exact gradient."""
+        ``None`` for the exact gradient; ``zero_gradient``: ``kernel.zero_gradient_ratio()``."""
         n = self.n
         used: set[str] = set()
-        lines = list(self.value_lines)
+        lines = list(self.value_lines) + self.length_scale()  # every method: the zero-gradient rule
         if fd is None:  # the exact gradient: the trace's, no step taken
             k = self.k
             exact, used = self.function(
@@ -305,7 +305,7 @@ class LaneProgram:
             grad = ["const V C = value_and_gradient(x, p, G);"]
         else:  # the step and the quotient of the scalar module, then its fd_<method>
             used.add("abs/1")
-            lines += self.length_scale() + [
+            lines += [
                 "auto quotient = [&](V f1, V f0, V step) -> V {",
                 "    // gradients.finite._quotient: rounding noise is no slope; no step taken is NaN",
                 "    const V num = f1 - f0;",
@@ -357,9 +357,13 @@ class LaneProgram:
             "V wg[N];",
             "for (int j = 0; j < N; ++j) wg[j] = w[j / D] * G[j];",
             f"const V wg2 = {tree_sum([f'wg[{j}] * G[{j}]' for j in range(n)])};",
+            f"const V g2 = {tree_sum([f'G[{j}] * G[{j}]' for j in range(n)])};",
+            "const V ls = length_scale(x);",
             "V dlam = (-C - at * lam_i) / (wg2 + at);",
-            f"const M ok = (wg2 > ((V)({degenerate!r}))) & L_finite(dlam * wg2);",
+            f"const M ok = (wg2 > ((V)(0.0))) & ((L_sqrt(g2) * ls) > (((V)({zero_gradient!r})) * L_abs(C)))"
+            " & L_finite(dlam * wg2);",
         ]
+        used.add("abs/1")  # the zero-gradient rule's |C|
         if inequality:
             update.append("dlam = L_max(lam_i + dlam, (V)(0.0)) - lam_i;")
             used.add("max/2")

@@ -119,10 +119,9 @@ def test_with_value_false_skips_the_unperturbed_evaluation_where_the_stencil_all
     np.testing.assert_allclose(C[:, 0], weighted.error(X, **params), rtol=1e-14)
     C2, G2 = value_and_gradient(weighted, X, params, method, with_value=False)
     np.testing.assert_array_equal(G, G2)
-    if METHODS[method].base or METHODS[method].dtype is complex:
-        # forward needs f(x) anyway; complex step's real part is f(x): both return it
+    if METHODS[method].base:  # forward needs f(x) anyway, and returns it
         np.testing.assert_allclose(C2[:, 0], weighted.error(X, **params), rtol=1e-14)
-    else:
+    else:  # complex step too: its value is the real evaluation, made only when asked for
         assert C2 is None
 
 

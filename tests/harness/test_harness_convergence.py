@@ -5,6 +5,7 @@ import pytest
 
 from constraint_lab import ops
 from constraint_lab.gradients import METHODS
+from constraint_lab.gradients.steps import length_scale
 from constraint_lab.harness import convergence as conv
 from constraint_lab.harness import sampling
 from constraint_lab.harness.reference import compute_reference
@@ -51,7 +52,7 @@ def test_a_poor_gradient_converges_linearly(stdlib):
     for _ in range(12):
         v, g = value_and_gradient(c, X, s.params, "forward", step=0.3)
         r.append(np.median(np.abs(v[:, 0])))
-        X = X + conv.pbd_update(v, g)
+        X = X + conv.pbd_update(v, g, length_scale(X))
     q = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(3, 8)]
     assert np.median(q) == pytest.approx(1.0, abs=0.3)
 
@@ -65,7 +66,7 @@ def test_update_is_zero_where_the_gradient_vanishes():
     values = np.array([[1.0], [2.0]])
     grad = np.zeros((2, 1, 2, 3))
     grad[1, 0, 0, 0] = 1.0
-    dx = conv.pbd_update(values, grad)
+    dx = conv.pbd_update(values, grad, np.ones(2))
     assert np.all(dx[0] == 0.0)
     assert dx[1, 0, 0] == -2.0
 
@@ -117,10 +118,10 @@ def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
     assert scene.positions.tolist() == [[0.0, 0.0]]
     values = np.array([[-1e-3, -2e-3]])
     grad = np.array([[[[1.0, 0.0]], [[1.0, 1e-7]]]])
-    assert np.all(conv.pbd_update(values, grad) == 0.0)
+    assert np.all(conv.pbd_update(values, grad, np.ones(1)) == 0.0)
     # a well-conditioned block of the same size is still solved exactly
     grad[0, 1, 0, 1] = 1.0
-    dx = conv.pbd_update(values, grad)
+    dx = conv.pbd_update(values, grad, np.ones(1))
     np.testing.assert_allclose(dx[0, 0], [1e-3, 1e-3], rtol=1e-12)
 
 

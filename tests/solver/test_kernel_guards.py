@@ -235,3 +235,42 @@ def test_a_vector_block_with_fewer_rows_than_dimensions():
     dx = xpbd_update(np.array([[1.0, 2.0]]), G, np.full((3, 1), 0.5), lam)
     np.testing.assert_allclose(dx[:, 0], [-1.0, -2.0, 0.0], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(lam[0], [-2.0, -4.0], rtol=1e-12)
+
+
+def test_a_zero_gradient_is_relative_to_c_and_the_length_scale():
+    """kernel.zero_gradient: ``|grad C| L <= DEGENERATE_ULPS eps |C|``, the one rule of every
+    backend.  At the boundary, one ulp either side; invariant under scaling C, the gradient
+    and L together (no absolute floor: a tiny system is projected like a unit one)."""
+    from constraint_lab.gradients.steps import EPS
+    from constraint_lab.solver.kernel import DEGENERATE_ULPS, zero_gradient
+
+    assert DEGENERATE_ULPS == 4.0
+    c = np.array([1.0, 1.0, 1.0])
+    g = np.array([4 * EPS, np.nextafter(4 * EPS, 1.0), np.nextafter(4 * EPS, 0.0)])
+    assert zero_gradient(g * g, c, np.ones(3)).tolist() == [True, False, True]
+    for s in (2.0**-200, 2.0**-60, 1.0, 2.0**60, 2.0**200):  # C and grad C L scaled alike (exactly)
+        assert zero_gradient((s * g) ** 2, s * c, np.ones(3)).tolist() == [True, False, True], s
+        assert zero_gradient(g**2, s * c, np.full(3, s)).tolist() == [True, False, True], s
+    # C = 0: any nonzero gradient is one (its step is 0); no gradient at all is none
+    assert zero_gradient(np.array([1e-300, 0.0]), np.zeros(2), np.ones(2)).tolist() == [False, True]
+
+
+def test_a_rounding_level_gradient_beside_a_rounding_level_c_is_skipped():
+    """The complex-step residue at a satisfied energy: |g| = 1e-40 beside C = 1e-17 (rounding)
+    is a step of 1e23; the old absolute floor (|g|^2 > 1e-300) let it through."""
+    C, G, wT = scalar_case(1e-17, (1e-40, 0.0), (1.0, 1.0))
+    lam = np.zeros((2, 1))
+    dx = xpbd_update(C, G, wT, lam, length=np.ones(2))
+    assert dx[:, 0].tolist() == [0.0, 0.0] and lam[0, 0] == 0.0
+    np.testing.assert_allclose(dx[:, 1], [-0.5, 0.5])
+
+
+def test_a_tiny_system_is_projected_like_a_unit_one():
+    """Everything scaled by 1e-160 (C, the gradient's length scale): |g|^2 = 1e-320 was below
+    the old absolute floor; relative to C it is a gradient, and the step is the unit system's
+    scaled back."""
+    C = np.array([[1e-160 * 1e-160]])  # C of a configuration of size 1e-160 (C ~ L^2 |g|)
+    G = np.array([[[[1e-160], [-1e-160]]]])
+    lam = np.zeros((1, 1))
+    dx = xpbd_update(C, G, np.ones((2, 1)), lam, length=np.array([1e-160]))
+    np.testing.assert_allclose(dx[:, 0], [-0.5e-160, 0.5e-160], rtol=1e-12)

@@ -96,11 +96,19 @@ def test_the_plan_follows_the_scene_after_add():
     assert [lam.shape for lam in solver.lambdas] == [(1,), (1,)]
 
 
-def test_a_step_whose_velocities_alone_overflow_is_refused_and_undone():
+def test_a_step_whose_velocities_alone_overflow_is_refused_and_undone(monkeypatch):
     """Positions stay finite, the velocity update does not: an attachment pulls a particle
     1e300 in a substep of 1e-100 s (the exact gradient: at 1e300 a finite difference of one
     point cannot step).  Refused, the scene restored, and the advice is a larger dt (the
-    test is the solver's, after any backend's step)."""
+    test is the solver's, after any backend's step).
+
+    The kernel itself skips that instance now -- a gradient of 1 beside a C of 1e300 at a
+    length scale of 1 is zero to rounding (kernel.zero_gradient): a correction 1e15 times the
+    configuration's size is never made -- so the rule is switched off here to reach the
+    solver's own guard, which stays for any backend that makes such a step."""
+    from constraint_lab.solver import kernel
+
+    monkeypatch.setattr(kernel, "zero_gradient", lambda g2, c, length, eps=None: np.zeros(np.shape(g2), dtype=bool))
     x = np.array([[1e300, 0.0], [2.0, 1.0]])
     scene = cl.Scene(x.copy())
     scene.add(cl.load(plugins_dir=False, entry_points=False)["attachment"], [[0]], target=[0.0, 0.0])
