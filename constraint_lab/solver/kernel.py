@@ -38,7 +38,7 @@ import numpy as np
 from ..authoring.constraint import Constraint
 from ..gradients import DEFAULT_METHOD, value_and_gradient
 from ..gradients.steps import EPS, length_scale_of_points
-from .rank import warn_if_rank_deficient
+from .rank import active_rows, warn_if_rank_deficient
 
 __all__ = ["Block", "NumpyKernel", "xpbd_update", "zero_gradient"]
 
@@ -153,9 +153,10 @@ class NumpyKernel:
         C, G = value_and_gradient(c, X, block.params, self.method, self.step)
         if C.shape[-1] > 1 and not block.rank_checked:
             # once per block: singular block systems are skipped below, which would otherwise
-            # leave a constraint with dependent rows (or rows on pinned particles) silently still
-            block.rank_checked = True
-            warn_if_rank_deficient(c.name, G, block.w)
+            # leave a constraint with dependent rows (or rows on pinned particles) silently
+            # still; an inequality's rows only count while active (checked once some are)
+            active = active_rows(C, block.lam) if c.kind == "inequality" else None
+            block.rank_checked = warn_if_rank_deficient(c.name, G, block.w, active)
         length = length_scale_of_points(XT.reshape(c.arity, block.d, -1).transpose(0, 2, 1))
         return xpbd_update(C, G, block.wT, block.lam, block.at, block.scale, c.kind == "inequality", length)
 
@@ -249,7 +250,7 @@ def _vector_correction(
         Ca, Ga = C, G  # the rows in the system
         if inequality:
             # rows that are satisfied and carry no push drop out of the block system
-            active = (C < 0) | (lam > 0)
+            active = active_rows(C, lam)
             A = A * (active[:, :, None] & active[:, None, :]) + eye * ~active[:, :, None]
             rhs = np.where(active, rhs, 0.0)
             WG = WG * active[:, :, None, None]

@@ -107,3 +107,20 @@ def test_the_solver_check_warns_for_a_singular_block_and_not_for_a_regular_one()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warn_if_rank_deficient("pair", G, np.ones((3, 2)))
+
+
+def test_only_the_active_rows_of_an_inequality_count():
+    """A zero row that is inactive (a box point on a mid-plane) is out of the system: no
+    warning.  The same row active is a singular system: a warning naming the active rows.
+    No active row anywhere: nothing is checked (False), so the solver checks again later."""
+    G = gradient([[1.0, 0.0]], [[0.0, 0.0]])  # row 1 is zero
+    w = np.ones((1, 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert warn_if_rank_deficient("box", G, w, active=np.array([[True, False]])) is True
+        assert warn_if_rank_deficient("box", G, w, active=np.array([[False, False]])) is False
+    with pytest.warns(RankDeficientWarning, match=r"its 2 active rows \(of 2\) have rank 1 at 1 of 1 instances"):
+        warn_if_rank_deficient("box", G, w, active=np.array([[True, True]]))
+    message = rank_message("box", 3, np.array([1, 2]), np.array([True, True]), where="x", active=np.array([1, 3]))
+    assert message.startswith("constraint 'box' x: its 3 active rows (of 3) have rank 2 at 1 of 2 configurations")
+    assert rank_message("box", 3, np.array([1, 2]), np.array([True, True]), where="x", active=np.array([1, 2])) is None

@@ -91,3 +91,46 @@ def test_a_satisfied_row_coupled_to_an_active_one_drops_out_of_the_block_system(
     dx = xpbd_update(C, G, np.ones((2, 1)), lam, inequality=True)
     np.testing.assert_allclose(dx[:, 0], [1.0, 0.0], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(lam[0], [1.0, 0.0], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("scheme", tuple(cl.solver.SCHEMES))
+@pytest.mark.parametrize("gradient", ["central", "symbolic"])
+def test_a_point_on_mid_planes_moves_correctly_and_silently(stdlib, scheme, gradient):
+    """y and z on the box's mid-planes (dC/dp = 0 there: zero rows, but satisfied ones, out of
+    the system) while x is outside: the rank counts only the active rows, so no
+    RankDeficientWarning (it used to say the point "does not move"), and x goes to its wall."""
+    import warnings
+
+    from constraint_lab.errors import RankDeficientWarning
+
+    scene, solver = one_box(stdlib, [-0.5, 1.0, 1.0], scheme=scheme, gradient=gradient)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RankDeficientWarning)
+        solver.project(iterations=30)
+    np.testing.assert_allclose(scene.positions[0], [0.0, 1.0, 1.0], atol=1e-9)
+    assert scene.positions[0, 1:].tolist() == [1.0, 1.0]
+
+
+def test_dependent_active_rows_still_warn_once_they_are_active():
+    """Two rows that are one (``p_x - a``, twice) start satisfied: nothing to check on the
+    first projection; once the point is moved out, the check runs on the active rows and
+    warns (and the instance is skipped, as it must be: J W J^T is singular)."""
+    from constraint_lab import ops
+    from constraint_lab.errors import RankDeficientWarning
+
+    @cl.constraint(arity=1, kind="inequality", rows=2, dims=(2,))
+    def twice(p, a):
+        return ops.stack([p[..., 0] - a, 2.0 * (p[..., 0] - a)], axis=-1)
+
+    scene = cl.Scene([[1.0, 0.0]])
+    scene.add(twice, [0], a=0.0)
+    solver = cl.Solver(scene, gradient="symbolic")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RankDeficientWarning)
+        solver.project(iterations=1)  # satisfied: no active row, nothing checked yet
+    scene.positions = [[-1.0, 0.0]]
+    with pytest.warns(RankDeficientWarning, match=r"'twice'.*its 2 active rows \(of 2\) have rank 1"):
+        solver.project(iterations=1)
+    assert scene.positions.tolist() == [[-1.0, 0.0]]
