@@ -228,37 +228,22 @@ class Constraint:
             X = X.astype(float)
         return X  # object arrays (sympy, mpmath) pass as they are
 
-    def resolve_params(self, params: Mapping[str, Any], *, partial: bool = False) -> dict:
-        """Fill defaults and check names; ``partial`` allows missing required params."""
-        unknown = sorted(set(params) - set(self.param_specs))
-        if unknown:
-            known = ", ".join(self.params) or "none"
-            raise ConstraintError(
-                f"constraint '{self.name}' has no param {', '.join(map(repr, unknown))} (its params: {known})",
-                constraint=self.name,
-            )
-        out = {}
-        for name, spec in self.param_specs.items():
-            if name in params:
-                out[name] = self._check_param(name, params[name])
-            elif not spec.required:
-                out[name] = spec.default
-            elif not partial:
-                raise ConstraintError(f"constraint '{self.name}' needs param '{name}'", constraint=self.name)
-        return out
+    def resolve_params(
+        self,
+        params: Mapping[str, Any],
+        *,
+        partial: bool = False,
+        X: np.ndarray | None = None,
+        error: type[Exception] = ConstraintError,
+    ) -> dict:
+        """Every param: the given ones converted and checked for the points ``X`` (their
+        dimension and batch; None: values only), defaults filled; ``partial`` allows missing
+        required params.  The one conversion of ``error``, ``gradient``, ``solve_params`` and
+        ``Scene.add`` (:func:`constraint_lab.authoring.params.convert_params`)."""
+        from .params import convert_params
 
-    def _check_param(self, name: str, value: Any) -> Any:
-        """A given param value must be numbers, and finite: a NaN rest length would otherwise
-        surface as "the error function returned NaN", blaming the wrong thing."""
-        arr = None if value is None else np.asarray(value)
-        if arr is None or arr.dtype.kind not in "fciubO":  # object: sympy or mpmath values
-            raise ConstraintError(
-                f"constraint '{self.name}': param '{name}' must be numeric, got {_brief(value)}",
-                constraint=self.name,
-            )
-        if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
-            raise ConstraintError(f"constraint '{self.name}': param '{name}' is NaN or inf", constraint=self.name)
-        return read_only(value)  # the caller's array: the error function must not edit it
+        d, batch = (None, None) if X is None else (X.shape[-1], X.shape[:-2])
+        return convert_params(self, params, d=d, batch=batch, partial=partial, error=error)
 
     def evaluate(self, X: np.ndarray, params: Mapping[str, Any], *, check: bool = True) -> np.ndarray:
         """The error as ``(..., rows)`` for checked points ``X`` and complete ``params``.
@@ -385,7 +370,7 @@ class Constraint:
     def error(self, X: Any, **params) -> np.ndarray:
         """``C(X)``: ``(...)`` for ``rows == 1``, ``(..., rows)`` otherwise."""
         X = self.check_points(X)
-        out = self.evaluate(X, self.resolve_params(params))
+        out = self.evaluate(X, self.resolve_params(params, X=X))
         return out[..., 0] if self.rows_for(X.shape[-1]) == 1 else np.array(out)
 
     def gradient(self, X: Any, method: str | None = "central", step: float | None = None, **params) -> np.ndarray:
@@ -402,7 +387,7 @@ class Constraint:
 
         method = DEFAULT_METHOD if method is None else method
         X = self.check_points(X)
-        params = self.resolve_params(params)
+        params = self.resolve_params(params, X=X)
         # C itself first: where it is NaN, inf or complex the gradient means nothing, though
         # complex step would still return finite numbers there.
         self.evaluate(X, params)
@@ -559,11 +544,6 @@ def read_only(p: Any) -> Any:
         p = p.view()
         p.flags.writeable = False
     return p
-
-
-def _brief(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def constraint(

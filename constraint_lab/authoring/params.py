@@ -1,9 +1,20 @@
-"""Solve the params a user left out so that ``C = 0`` at the current pose.
+"""Params: the values a user gives converted and checked one way, and the ones left out solved
+so that ``C = 0`` at the current pose.
 
-Rest lengths, angles, areas and volumes come free this way.  The unknowns (all missing params,
-flattened) must number exactly ``rows``.  The first Newton step uses a unit secant, which is
-the exact slope when ``C`` is affine in the params (``rest - |a - b|``), so those are solved
-exactly in one step; later steps use central differences for the nonlinear case.
+**Given params** go through :func:`convert_params` wherever they enter -- ``c.error``,
+``c.gradient``, ``c.solve_params``, ``Scene.add`` (and ``c.symbolic(d).error``): real numbers
+only (validation's one rule: no strings, bools or complex), finite, and shaped for the
+declared shape ``S`` of the param: a scalar (broadcast over ``S``, so a scalar fills a vector
+param), ``S`` itself (shared by every configuration) or ``batch + S`` (one per configuration),
+anything in between that broadcasts to ``batch + S``.  Anything else is one sentence naming
+the constraint, the param and the shapes it accepts -- never a crash inside the user's
+function (``normal[..., 0]`` of a list) or a silent broadcast of the wrong axis.
+
+**Missing params** are solved (:func:`solve_params`): rest lengths, angles, areas and
+volumes come free this way.  The unknowns (all missing params, flattened) must number
+exactly ``rows``.  The first Newton step uses a unit secant, which is the exact slope when
+``C`` is affine in the params (``rest - |a - b|``), so those are solved exactly in one step;
+later steps use central differences for the nonlinear case.
 """
 
 from __future__ import annotations
@@ -13,10 +24,100 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConstraintError
+from ..errors import ConstraintError, SceneError
+from ..validation import real_array
 
 if TYPE_CHECKING:
     from .constraint import Constraint
+
+
+def convert_params(
+    c: "Constraint",
+    params: Mapping[str, Any],
+    *,
+    d: int | None,
+    batch: tuple | None,
+    partial: bool = False,
+    error: type[Exception] = ConstraintError,
+) -> dict[str, Any]:
+    """Every param of ``c``: the given ones converted (see the module docstring), defaults
+    filled; unknown names are an error and so are missing required ones unless ``partial``.
+
+    ``d``: the point dimension (resolves ``"d"`` in a declared shape; None: no shape check,
+    values only); ``batch``: the configurations' leading shape the params must broadcast to
+    (None: any leading shape).  Values are read-only float arrays (the caller's own array is
+    never written, and an error function that edits one in place fails clearly); sympy or
+    mpmath values pass as they are (tracing).  ``error`` is the exception raised (``Scene.add``:
+    :class:`~constraint_lab.SceneError`), one sentence naming the constraint and the param.
+    """
+    from .constraint import read_only
+
+    unknown = sorted(set(params) - set(c.param_specs))
+    if unknown:
+        known = ", ".join(c.params) or "none"
+        raise error(f"constraint '{c.name}' has no param {', '.join(map(repr, unknown))} (its params: {known})")
+    out = {}
+    for name, spec in c.param_specs.items():
+        if name in params:
+            shape = None if d is None else spec.resolved_shape(d)
+            out[name] = read_only(_converted(c, name, params[name], shape, batch, error))
+        elif not spec.required:
+            out[name] = spec.default
+        elif not partial:
+            raise error(f"constraint '{c.name}' needs param '{name}'")
+    return out
+
+
+def _converted(c: "Constraint", name: str, value: Any, shape: tuple | None, batch: tuple | None, error) -> Any:
+    what = f"constraint '{c.name}': param '{name}'"
+    if _traced(value):
+        return value
+    try:
+        arr = real_array(what, value, error=SceneError)
+    except SceneError as exc:  # validation's one rule, said with the value (shortened)
+        complex_ = "complex" in str(exc)
+        raise error(str(exc) if complex_ else f"{what} must be numeric, got {_brief(value)}") from None
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{what} is NaN or inf")
+    if arr.ndim == 0:  # a number: a float for a scalar param, filling a declared shape
+        return arr[()] if not shape else np.broadcast_to(arr, shape)
+    if shape is None:
+        return arr
+    full = (() if batch is None else tuple(batch)) + shape
+    fits = arr.ndim >= len(shape) and arr.shape[arr.ndim - len(shape) :] == shape
+    if fits and batch is not None:
+        try:
+            fits = np.broadcast_shapes(arr.shape, full) == full
+        except ValueError:
+            fits = False
+    if not fits:
+        raise error(f"{what} must be {_accepted(shape, batch)}, got shape {arr.shape}")
+    return arr
+
+
+def _accepted(shape: tuple, batch: tuple | None) -> str:
+    """``a scalar or shaped (3,) or (5, 3)``: what a param of declared ``shape`` may be."""
+    if batch is None:
+        per = f"(..., {', '.join(map(str, shape))})" if shape else None
+    else:
+        per = str(tuple(batch) + shape) if batch else None
+    forms = [str(shape)] if shape else []
+    if per is not None:
+        forms.append(per)
+    return "a scalar" + (" or shaped " + " or ".join(forms) if forms else "")
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _traced(value: Any) -> bool:
+    """A sympy expression or mpmath number (or an array of them): the tracer's params."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind == "O" and value.size > 0 and _traced(value.reshape(-1)[0])
+    return type(value).__module__.split(".")[0] in ("sympy", "mpmath")
+
 
 MAX_NEWTON_STEPS = 12
 SOLVE_TOLERANCE = 1e-8
@@ -24,8 +125,9 @@ SOLVE_TOLERANCE = 1e-8
 
 
 def solve_params(c: "Constraint", X: np.ndarray, given: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """All params of ``c`` for the batch ``X``: the given ones, defaults, and solved ones."""
-    params = c.resolve_params(given, partial=True)
+    """All params of ``c`` for the batch ``X``: the given ones (converted), defaults, and
+    solved ones."""
+    params = convert_params(c, given, d=X.shape[-1], batch=X.shape[:-2], partial=True)
     missing = [name for name in c.params if name not in params]
     if not missing:
         return params

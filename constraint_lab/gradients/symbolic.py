@@ -221,12 +221,12 @@ class SymbolicConstraint:
 
     def error(self, X: np.ndarray, **params) -> np.ndarray:
         """Exact ``C`` shaped like :meth:`Constraint.error`."""
-        vals = self.value_and_gradient(X, self.constraint.resolve_params(params))[0]
+        vals = self.value_and_gradient(X, self.constraint.resolve_params(params, X=np.asarray(X)))[0]
         return vals[..., 0] if self.constraint.rows_for(self.d) == 1 else vals
 
     def gradient(self, X: np.ndarray, **params) -> np.ndarray:
         """Exact ``dC/dX`` shaped like :meth:`Constraint.gradient`."""
-        grad = self.value_and_gradient(X, self.constraint.resolve_params(params))[1]
+        grad = self.value_and_gradient(X, self.constraint.resolve_params(params, X=np.asarray(X)))[1]
         return grad[..., 0, :, :] if self.constraint.rows_for(self.d) == 1 else grad
 
     def value_and_gradient_mp(self, X: np.ndarray, params: Mapping[str, Any], dps: int = 40, as_float: bool = True):

@@ -198,10 +198,13 @@ class Scene:
         alpha = self._per_instance(name, "compliance", compliance, k, ())
         if np.any(alpha < 0) or not np.all(np.isfinite(alpha)):
             raise SceneError(f"constraint '{name}': compliance must be finite and >= 0")
-        X = constraint.check_points(self._x[idx] if k else np.zeros((1, constraint.arity, self.dim)))
-        given = constraint.resolve_params(params, partial=True)  # unknown names -> ValueError
+        X = constraint.check_points(self._x[idx] if k else np.zeros((0, constraint.arity, self.dim)))
+        # the one conversion of c.error, c.gradient and c.solve_params: declared shapes,
+        # scalars broadcast, one value per instance at most
+        given = constraint.resolve_params(params, partial=True, X=X, error=SceneError)
+        given = {p: v for p, v in given.items() if p in params}  # defaults stay the function's own
         shapes = {p: spec.resolved_shape(self.dim) for p, spec in constraint.param_specs.items()}
-        given = {p: self._per_instance(name, f"param '{p}'", v, k, shapes[p]) for p, v in given.items()}
+        given = {p: np.array(np.broadcast_to(v, (k,) + shapes[p])) for p, v in given.items()}
         if k:
             solved = constraint.solve_params(X, **given)
             full = {p: self._per_instance(name, f"param '{p}'", v, k, shapes[p]) for p, v in solved.items()}
