@@ -5,6 +5,11 @@ Each check is a function returning a list of one-sentence warnings:
 * **kinks** -- forward and backward differences disagree (by more than ``KINK_TOLERANCE``
   relative to their mean size) at sampled rest or perturbed poses, or the traced
   expression is piecewise (Abs, Min, Max, Piecewise, sign);
+* **branch cuts** -- ``C`` itself jumps between points a relative ``KINK_STEP`` apart (an
+  ``atan2`` passing +-pi, a sign flip): at sampled poses or at a degenerate probe, where the
+  central differences straddling it are wildly off although the exact gradient is defined;
+  the sentence names the jump (2 pi: an angle's wrap) and the remedy, wrapping ``theta -
+  rest`` as ``dihedral`` does (:func:`branch_jumps`);
 * **non-analytic ops under complex step** -- ``abs``/``minimum``/``maximum``/``clip``/``where``
   were called on complex input;
 * **complex step inconsistent with central differences** -- they differ by more than
@@ -75,7 +80,10 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
         central = fd_gradient(c, X, params, "central", step=KINK_STEP)
         bwd = 2.0 * central - fwd  # (f(x) - f(x - h)) / h, from the same evaluations' pair
         dis = _disagreement(fwd, bwd)
-        bad = dis > KINK_TOLERANCE
+        jumped, size = branch_jumps(c, X, params)
+        if np.any(jumped):  # a jump of C is no kink: said as what it is
+            out.append(branch_cut_sentence(f"{label} poses", _count(jumped), len(X), size))
+        bad = (dis > KINK_TOLERANCE) & ~jumped
         if np.any(bad):
             out.append(
                 f"kink: forward and backward differences disagree (by more than "
@@ -91,6 +99,81 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
                 "are undefined on the switching surface"
             )
     return out
+
+
+JUMP_SIZE = 0.5
+"""``C`` *jumps* where a one-sided difference over the step is at least this fraction of the
+largest ``|C|`` involved ..."""
+JUMP_SIDE = 1e-3
+"""... the other side's is at most this fraction of it ..."""
+JUMP_PERSISTS = 0.5
+"""... and at half the step the difference keeps at least this fraction of itself: a jump
+does not shrink with the step (a one-sided smooth kink such as ``max(0, x)^2`` does)."""
+
+
+def branch_jumps(
+    c: "Constraint", X: np.ndarray, params: dict, step: float = KINK_STEP
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(jumped, size)`` per configuration: whether ``C`` jumps between ``x`` and ``x +- h
+    e_j`` for some coordinate ``j`` (``h = step L``; the tests of ``JUMP_SIZE``,
+    ``JUMP_SIDE`` and ``JUMP_PERSISTS``), and the largest such jump (NaN where none).
+
+    The cause behind a central difference that is wildly wrong although the exact gradient is
+    defined: ``atan2`` passing +-pi jumps by 2 pi, ``sign`` or a branch flips ``C``; the two
+    evaluations of the quotient sit on either side and it divides the jump by ``2h``."""
+    from ..gradients.steps import length_scale
+
+    X = np.asarray(X, dtype=float)
+    n, arity, d = X.shape
+    k = arity * d
+    unit = np.eye(k).reshape(k, 1, arity, d)
+
+    def sides(h):
+        shift = h[None, :, None, None] * unit  # (k, n, arity, d)
+        with np.errstate(all="ignore"):
+            plus = c.evaluate(X[None] + shift, params, check=False)
+            minus = c.evaluate(X[None] - shift, params, check=False)
+        return plus, minus
+
+    with np.errstate(all="ignore"):
+        h = step * length_scale(X)
+        f0 = c.evaluate(X, params, check=False)[None]  # (1, n, rows)
+        plus, minus = sides(h)
+        fwd, bwd = np.abs(plus - f0), np.abs(f0 - minus)
+        big, small = np.maximum(fwd, bwd), np.minimum(fwd, bwd)
+        scale = np.maximum(np.maximum(np.abs(plus), np.abs(minus)), np.abs(f0))
+        jump = (big >= JUMP_SIZE * scale) & (small <= JUMP_SIDE * big) & (big > 0)
+        if np.any(jump):
+            plus2, minus2 = sides(0.5 * h)
+            big2 = np.maximum(np.abs(plus2 - f0), np.abs(f0 - minus2))
+            jump &= big2 >= JUMP_PERSISTS * big
+    jump &= np.isfinite(big)
+    jumped = jump.any(axis=(0, 2))
+    size = np.where(jump, big, -np.inf).max(axis=(0, 2))
+    return jumped, np.where(jumped, size, np.nan)
+
+
+def branch_cut_sentence(where: str, count: int, total: int, size: np.ndarray) -> str:
+    """The branch-cut warning: what jumps, by how much, and the remedy."""
+    jump = float(np.nanmedian(size))
+    two_pi = abs(jump - 2.0 * np.pi) <= 0.05 * 2.0 * np.pi
+    what = (
+        f"C jumps by {jump:.3g} (2 pi: an angle from atan2 passing +-pi)"
+        if two_pi
+        else f"C jumps by {jump:.3g} (a sign flip or a branch of the formula)"
+    )
+    remedy = (
+        "wrap the difference instead, C = atan2(sin(theta - rest), cos(theta - rest)) (or "
+        "atan2(s cos(rest) - k sin(rest), k cos(rest) + s sin(rest)) from theta = atan2(s, k)), "
+        "as the library's dihedral does"
+        if two_pi
+        else "write C without the jump (a wrapped or squared form), or keep the poses away from it"
+    )
+    return (
+        f"branch cut: {what} between points {KINK_STEP:g} of the length scale apart at {count} "
+        f"of {total} {where}; central differences straddling it are off by the jump over the "
+        f"step, though the exact gradient is defined there; {remedy}"
+    )
 
 
 def _disagreement(fwd: np.ndarray, bwd: np.ndarray) -> np.ndarray:
@@ -247,6 +330,10 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
     for kind, p in degenerate.items():
         if p.get("formula_singular"):
             continue  # expected: the exact gradient is undefined at the singular pose itself
+        jumps = p.get("jumps")
+        if jumps and jumps["count"]:  # the cause of the large errors there: said as that
+            out.append(branch_cut_sentence(f"{kind} probes", jumps["count"], p["samples"], np.array([jumps["size"]])))
+            continue
         nonfinite = {m: k for m, k in p["nonfinite"].items() if k}
         central = p["gradient"].get(DEFAULT_METHOD, {}).get("median_error")
         if nonfinite or (central is not None and central > PROBE_TOLERANCE):

@@ -429,6 +429,8 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
             continue
         probe["reference_nonfinite"] = nonfinite_count(g_ref)
         probe["formula_singular"] = _formula_singular(ref, kind, s, seed, c.name, g_ref)
+        jumped, size = diagnostics.branch_jumps(c, X, params)
+        probe["jumps"] = {"count": int(np.sum(jumped)), "size": finite_median(size)}
         for method in METHODS.fd:
             try:
                 g = fd_gradient(c, X, params, method)

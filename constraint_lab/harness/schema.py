@@ -77,6 +77,13 @@ class ProbeGradient(TypedDict):
     max_error: float | None
 
 
+class ProbeJumps(TypedDict):
+    """``degenerate.<kind>.jumps``: probes where ``C`` jumps (a branch cut), and the median jump."""
+
+    count: int
+    size: float | None
+
+
 class Probe(TypedDict):
     """``degenerate.<kind>``: the gradient error at near-singular poses."""
 
@@ -89,6 +96,9 @@ class Probe(TypedDict):
     """The formula itself is singular at this kind of pose (the exact gradient is undefined or
     varies below any FD step there): large errors are expected.  None without an exact
     gradient; absent when the reference could not be evaluated at the probes."""
+    jumps: NotRequired[ProbeJumps]
+    """Where ``C`` itself jumps at the probes (a branch cut: ``harness.diagnostics.branch_jumps``);
+    absent when the reference could not be evaluated at the probes."""
 
 
 class Entry(TypedDict):

@@ -116,3 +116,53 @@ def test_the_report_names_extrapolation_levels_that_disagree_near_a_kink():
     named = _has(e, "extrapolated: its step levels disagree at 16 of 16 rest poses")
     assert named and "no better than central differences" in named[0]
     assert e["gradient"]["extrapolated"]["max_error"] < 1e-8
+
+
+def test_an_atan2_bend_without_its_wrap_is_named_a_branch_cut():
+    """The new user's bend ``atan2(cross, dot) - rest``: at the near-collinear probes folded
+    back, atan2 passes +-pi and C jumps by 2 pi; the report used to name the symptom
+    ("central median error 1e+06 although the exact gradient is defined"), now the cause and
+    the wrap, as dihedral does."""
+    import constraint_lab as cl
+    from constraint_lab import ops
+
+    @cl.constraint(arity=3, dims=(2,))
+    def bend(a, b, c, rest):
+        u, v = b - a, c - b
+        return ops.atan2(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0], ops.dot(u, v)) - rest
+
+    e = report_entry(bend, 2, samples=32, seed=0)
+    cut = _has(e, "branch cut: C jumps by 6.28 (2 pi: an angle from atan2 passing +-pi)")
+    assert len(cut) == 1 and "near-collinear probes" in cut[0]
+    assert "C = atan2(sin(theta - rest), cos(theta - rest))" in cut[0] and "dihedral" in cut[0]
+    assert not _has(e, "singular configurations")
+    assert e["degenerate"]["near-collinear"]["jumps"]["count"] > 0
+    assert e["degenerate"]["near-collinear"]["jumps"]["size"] == pytest.approx(2 * 3.141592653589793, rel=1e-3)
+
+
+def test_branch_jumps_finds_jumps_of_c_and_not_kinks():
+    """A sign flip (C jumps by 1) is found where the step straddles it and said as such at
+    sampled poses; kinks are continuous -- |x|, and max(0, x)^2 whose one-sided difference
+    shrinks with the step -- and are not jumps."""
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab import ops
+    from constraint_lab.harness import diagnostics
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(10, 2, 2))
+    X[:4, 0, 0] = 1e-7 * rng.normal(size=4)  # four poses within the step of the cut at a_x = 0
+    flip = cl.constraint(arity=2, name="flip")(lambda a, b: ops.where(a[..., 0] > 0.0, 0.5, -0.5) + 0.0 * b[..., 0])
+    jumped, size = diagnostics.branch_jumps(flip, X, {})
+    assert jumped.tolist() == [True] * 4 + [False] * 6
+    np.testing.assert_allclose(size[:4], 1.0)
+    out = diagnostics.kink_warnings(flip, [("perturbed", X)], {}, None)
+    assert out[0].startswith("branch cut: C jumps by 1 (a sign flip or a branch of the formula)")
+    assert "at 4 of 10 perturbed poses" in out[0] and not any(w.startswith("kink") for w in out)
+    for kinked in (
+        lambda a, b: ops.abs(a[..., 0]) + b[..., 1],
+        lambda a, b: ops.maximum(a[..., 0], 0.0) ** 2 + b[..., 1],
+    ):
+        c = cl.constraint(arity=2, name="kinked")(kinked)
+        assert not diagnostics.branch_jumps(c, X, {})[0].any()

@@ -90,7 +90,7 @@ def test_contract_marks_only_keys_annotated_with_the_contract_tag():
 
 def test_required_keys_leave_out_the_not_required_ones():
     assert schema.required_keys(schema.SymbolicInfo) == frozenset({"available", "reason"})
-    assert schema.required_keys(schema.Probe) == frozenset(schema.keys(schema.Probe)) - {"formula_singular"}
+    assert schema.required_keys(schema.Probe) == frozenset(schema.keys(schema.Probe)) - {"formula_singular", "jumps"}
     assert schema.required_keys(schema.Entry) == frozenset(schema.keys(schema.Entry))
     assert isinstance(schema.required_keys(schema.Document), frozenset)
 
