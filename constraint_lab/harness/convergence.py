@@ -34,7 +34,7 @@ from ..gradients.steps import length_scale
 from ..solver.backends import backend_class
 from ..solver.kernel import xpbd_update
 from .gradient_error import quiet_value_and_gradient
-from .metrics import convergence_order, linear_rate
+from .metrics import at_noise_floor, convergence_order, linear_rate
 from .sampling import PERTURBATION, Samples, rng_for, take_params
 
 if TYPE_CHECKING:
@@ -190,9 +190,33 @@ def coupled_rates(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]
+        rounding = violation_noise(scene, rng_for(seed, c.name, rest.shape[1], stream=12))
         out[method] = {
-            "coupled_rate": linear_rate(np.array(history)),
+            "coupled_rate": linear_rate(np.array(history), rounding),
+            "coupled_at_noise_floor": at_noise_floor(np.array(history), rounding),
             "coupled_history": history,
             "coupled_backend": backend,
         }
     return out
+
+
+NOISE_ULPS = 4
+""":func:`violation_noise` moves every coordinate by this many ulps."""
+
+
+def violation_noise(scene, rng: np.random.Generator, probes: int = 3) -> float:
+    """The rounding level of the scene's largest violation at its current positions: the
+    largest change of it when every coordinate moves by ``NOISE_ULPS`` ulps (random signs,
+    ``probes`` times).  Converged or not, that change is rounding -- of ``C``'s own terms (a
+    function that cancels far from the origin) and of the positions -- so a violation within
+    reach of it carries no rate.  The scene's positions are left as they were."""
+    x = scene.positions.copy()
+    base = scene.residual()
+    worst = 0.0
+    try:
+        for _ in range(probes):
+            scene.positions = x + NOISE_ULPS * np.spacing(x) * rng.choice((-1.0, 1.0), size=x.shape)
+            worst = max(worst, abs(scene.residual() - base))
+    finally:
+        scene.positions = x
+    return worst

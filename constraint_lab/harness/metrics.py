@@ -114,23 +114,34 @@ def convergence_order(residuals: np.ndarray) -> float | None:
     return None
 
 
-def linear_rate(history: np.ndarray) -> float | None:
+NOISE_MARGIN = 10.0
+"""A violation within this factor of the scene's rounding noise (:func:`at_noise_floor`) is
+noise: it is left out of a rate."""
+
+
+def linear_rate(history: np.ndarray, noise: float = 0.0) -> float | None:
     """Asymptotic linear rate of a violation history ``v_1, v_2, ...`` (one per sweep).
 
     The geometric mean of ``v_{k+1} / v_k`` from the first sweep to the last sweep whose
-    violation (like every one before it) is above both ``RESIDUAL_FLOOR`` and
-    ``1e-12 * v_1``.  0.0 when the violation is below that floor after the second sweep
-    already (faster than linear); None when there are not two sweeps to compare.
+    violation (like every one before it) is above ``RESIDUAL_FLOOR``, ``1e-12 * v_1`` and
+    ``NOISE_MARGIN`` times ``noise`` (the scene's rounding level).  0.0 when the violation is
+    below that floor after the second sweep already (faster than linear); None when there are
+    not two sweeps to compare, or when the first sweep is at the noise floor already
+    (:func:`at_noise_floor`: a rate of the sweeps after it would measure rounding).
 
     >>> round(linear_rate(np.array([1.0, 0.5, 0.25, 0.125, 0.0625])), 6)
     0.5
+    >>> linear_rate(np.array([0.18, 0.17, 0.16, 0.18, 0.25]), noise=0.1) is None  # noise, not divergence
+    True
     """
     v = np.asarray(history, dtype=float)
     if v.size < 2 or not np.isfinite(v[0]):
         return None
+    if at_noise_floor(v, noise):
+        return None
     if v[0] <= RESIDUAL_FLOOR:
         return 0.0
-    floor = max(RESIDUAL_FLOOR, 1e-12 * v[0])
+    floor = max(RESIDUAL_FLOOR, 1e-12 * v[0], NOISE_MARGIN * noise)
     last = 0
     for k in range(1, len(v)):
         if not (np.isfinite(v[k]) and v[k] > floor):
@@ -139,3 +150,13 @@ def linear_rate(history: np.ndarray) -> float | None:
     if last == 0:
         return 0.0
     return float((v[last] / v[0]) ** (1.0 / last))
+
+
+def at_noise_floor(history: np.ndarray, noise: float) -> bool:
+    """Is the first sweep's violation already within ``NOISE_MARGIN`` of the scene's rounding
+    noise (and that noise above ``RESIDUAL_FLOOR``)?  Then the later sweeps wander on rounding
+    (far from the origin, or a function that loses digits), and a "rate" of them -- often
+    above 1 -- is no convergence rate: the report says "at noise floor" instead."""
+    v = np.asarray(history, dtype=float)
+    floor = NOISE_MARGIN * float(noise)
+    return bool(v.size and floor > RESIDUAL_FLOOR and np.isfinite(v[0]) and v[0] <= floor)

@@ -363,7 +363,12 @@ def _coupled(
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [], "coupled_backend": None}))
+        convergence[m].update(
+            coupled.get(
+                m,
+                {"coupled_rate": None, "coupled_at_noise_floor": False, "coupled_history": [], "coupled_backend": None},
+            )
+        )
 
 
 def _solver_cost(

@@ -56,6 +56,9 @@ class ConvergenceEntry(TypedDict):
     final_residual: Contract[float | None]
     history: list[float | None]
     coupled_rate: Contract[float | None]
+    coupled_at_noise_floor: Contract[bool]
+    """The coupled system's first sweep was already at the scene's rounding noise: no rate is
+    measurable (``coupled_rate`` is null; the text reads "at noise floor")."""
     coupled_history: list[float]
     coupled_backend: str | None  # what ran the coupled system (None: not measured)
     # report --backend B: B's colored solver per constraint-iteration (harness/solver_cost.py)
@@ -172,6 +175,7 @@ def failed_convergence() -> ConvergenceEntry:
         final_residual=None,
         history=[],
         coupled_rate=None,
+        coupled_at_noise_floor=False,
         coupled_history=[],
         coupled_backend=None,
         solver_seconds_per_constraint_iteration=None,

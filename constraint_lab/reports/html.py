@@ -12,6 +12,8 @@ from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 from .summary import (
     COLUMN_HELP,
     REPORT_DOC,
+    coupled_rate_text,
+    documentation_url,
     headers,
     legend_lines,
     notes,
@@ -21,18 +23,6 @@ from .summary import (
     summary_row,
     verdict,
 )
-
-
-def _report_doc_url() -> str:
-    """Where the link to docs/report.md points: the file itself in a source checkout, else
-    the path inside the constraint_lab sources (the docs are not part of the wheel)."""
-    from pathlib import Path
-
-    doc = Path(__file__).resolve().parents[2] / REPORT_DOC
-    return doc.as_uri() if doc.is_file() else REPORT_DOC
-
-
-REPORT_DOC_URL = _report_doc_url()
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
@@ -49,6 +39,15 @@ section { border-top: 2px solid #ddd; margin-top: 2em; padding-top: 0.5em; }
 img { max-width: 100%; }
 code { background: #f6f6f6; padding: 0 0.2em; }
 """
+
+
+def _doc_reference() -> str:
+    """``docs/report.md`` as a link when the installed package declares a documentation URL
+    (its ``Documentation`` project URL), else as text: a report is read on other machines,
+    where a path of the one that wrote it leads nowhere."""
+    url = documentation_url()
+    text = f"<code>{escape(REPORT_DOC)}</code> (in the constraint_lab sources)"
+    return f'<a href="{escape(url)}">{text}</a>' if url else text
 
 
 def _table(headers, rows) -> str:
@@ -115,7 +114,7 @@ def _convergence_table(entry: Entry) -> str:
             fmt_fixed(c["converged"]),
             fmt_fixed(c["order"]),
             fmt_sci(c["final_residual"]),
-            fmt_fixed(c["coupled_rate"], 3),
+            coupled_rate_text(c),
         ]
         for m, c in ((m, conv[m]) for m in METHODS if m in conv)
     ]
@@ -202,6 +201,6 @@ def render(doc: Document) -> str:
         f"<p>{escape(settings_line(doc))} · {escape(verdict(doc))}. Errors are relative, "
         "<code>||g − g_ref|| / ||g_ref||</code> per configuration; steps are relative to the "
         "configuration's length scale. Hover a column header for its meaning; "
-        f'<a href="{REPORT_DOC_URL}">{REPORT_DOC}</a> (in the constraint_lab sources) defines every metric.</p>\n'
+        f"{_doc_reference()} defines every metric.</p>\n"
         f"{summary}{legend}{note_html}{sections}</body></html>\n"
     )

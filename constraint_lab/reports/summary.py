@@ -36,6 +36,33 @@ COLUMN_HELP: dict[str, str] = {
 
 REPORT_DOC = "docs/report.md"
 
+NOISE_FLOOR_TEXT = "at noise floor"
+"""What a coupled rate reads where it was not measurable: the first sweep at the scene's
+rounding noise already (``coupled_at_noise_floor``)."""
+
+
+def coupled_rate_text(convergence: dict) -> str:
+    """A convergence entry's coupled rate as text: the number, or :data:`NOISE_FLOOR_TEXT`."""
+    if convergence.get("coupled_at_noise_floor"):
+        return NOISE_FLOOR_TEXT
+    return fmt_fixed(convergence.get("coupled_rate"), 3)
+
+
+def documentation_url() -> str | None:
+    """The installed package's documentation URL (its ``Documentation`` project URL), or None
+    when it declares none: what report links may point at on any machine."""
+    from importlib.metadata import PackageNotFoundError, metadata
+
+    try:
+        urls = metadata("constraint-lab").get_all("Project-URL") or []
+    except PackageNotFoundError:
+        return None
+    for entry in urls:
+        label, _, url = entry.partition(",")
+        if label.strip().lower() in ("documentation", "docs") and url.strip().startswith(("https://", "http://")):
+            return url.strip()
+    return None
+
 
 def legend_lines(columns) -> list[str]:
     """``column: meaning`` for each column that has a help text; columns that mean the same

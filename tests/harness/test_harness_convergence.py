@@ -331,3 +331,49 @@ def test_a_configuration_that_cannot_move_keeps_its_residual_to_the_end():
     want = 0.5 / (1.5 * np.sqrt(2.0))
     assert out["history"] == pytest.approx([want] * (conv.MAX_ITERATIONS + 1), rel=1e-12)
     assert out["final_residual"] == pytest.approx(want, rel=1e-12)
+
+
+def test_a_coupled_rate_measured_on_rounding_noise_is_flagged_not_reported():
+    """The distance in expanded form, sqrt(b.b - 2 a.b + a.a), 1e7 from the origin: C itself
+    rounds to ~0.1 there, so the coupled violation starts at its noise and wanders (rates of
+    0.99 to 1.02 before: divergence, seemingly).  Now no rate, and the flag; the same system
+    near the origin keeps its rate and no flag."""
+    import constraint_lab as cl
+
+    def sampler_at(offset):
+        def sampler(rng, n, d):
+            X = rng.normal(size=(n, 2, d))
+            X[:, 1] = X[:, 0] + rng.normal(size=(n, d))
+            return X + offset
+
+        return sampler
+
+    for offset, noisy in ((1e7, True), (0.0, False)):
+
+        @cl.constraint(arity=2, sampler=sampler_at(offset), name="expanded")
+        def expanded(a, b, rest):
+            return ops.sqrt(ops.dot(b, b) - 2.0 * ops.dot(a, b) + ops.dot(a, a)) - rest
+
+        s = sampling.draw_samples(expanded, 3, 24, seed=0)
+        out = conv.coupled_rates(expanded, s, ["central", "symbolic"], seed=0)
+        for m in ("central", "symbolic"):
+            assert out[m]["coupled_at_noise_floor"] is noisy, (offset, m)
+            if noisy:
+                assert out[m]["coupled_rate"] is None
+            else:
+                assert 0.0 < out[m]["coupled_rate"] < 1.0
+
+
+def test_violation_noise_is_the_rounding_of_the_violation_and_leaves_the_scene_alone(stdlib):
+    import constraint_lab as cl
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(6, 3))
+    scene = cl.Scene(x.copy())
+    scene.add(stdlib["distance"], [[0, 1], [2, 3], [4, 5]])  # at rest: violation 0
+    noise = conv.violation_noise(scene, np.random.default_rng(1))
+    assert 0.0 < noise < 1e-14
+    assert np.array_equal(scene.positions, x)
+    far = cl.Scene(x + 1e8)
+    far.add(stdlib["distance"], [[0, 1], [2, 3], [4, 5]])
+    assert 1e-9 < conv.violation_noise(far, np.random.default_rng(1)) < 1e-6  # ~ulp(1e8) = 1.5e-8

@@ -40,7 +40,7 @@ GRADIENT = (
     "seconds_per_gradient",
     "sweep",
 )
-CONVERGENCE = ("iterations", "converged", "order", "final_residual", "coupled_rate")
+CONVERGENCE = ("iterations", "converged", "order", "final_residual", "coupled_rate", "coupled_at_noise_floor")
 
 
 def test_contract_keys_are_the_documented_ones_in_order():
@@ -109,6 +109,7 @@ def test_a_failed_convergence_entry_has_every_key_and_no_metric():
         "final_residual": None,
         "history": [],
         "coupled_rate": None,
+        "coupled_at_noise_floor": False,
         "coupled_history": [],
         "coupled_backend": None,
         "solver_seconds_per_constraint_iteration": None,

@@ -85,10 +85,12 @@ def test_html_is_self_contained_with_a_plot_per_measured_entry(doc):
     assert len(images) == len(ok)
     for data in images:
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
-    # nothing fetched from elsewhere; the one link out is the metrics' definitions
+    # nothing fetched from elsewhere, and no link that works only on the machine that wrote
+    # it: the package declares no documentation URL, so docs/report.md is named, not linked
     assert not re.search(r'src="(?!data:)', page)
-    assert {h for h in re.findall(r'href="([^"#][^"]*)"', page)} == {html.REPORT_DOC_URL}
-    assert "http://" not in page and "https://" not in page
+    assert not re.findall(r'href="([^"#][^"]*)"', page)
+    assert "file:" not in page and "http://" not in page and "https://" not in page
+    assert "<code>docs/report.md</code> (in the constraint_lab sources) defines every metric" in page
     assert 'class="failed">FAILED: constraint &#x27;raiser&#x27;' in page
     assert "extrapolated (FD, labeled: not traceable)" in page
 
@@ -125,3 +127,33 @@ def test_json_round_trips_and_has_the_contract_keys(doc):
         "distance 2D: missing warnings",
         "distance 2D: missing gradient.central.order",
     ]
+
+
+def test_a_declared_documentation_url_is_the_one_link(doc, monkeypatch):
+    from constraint_lab.reports import summary
+
+    monkeypatch.setattr(summary, "documentation_url", lambda: "https://example.org/constraint-lab/report")
+    monkeypatch.setattr(html, "documentation_url", summary.documentation_url)
+    page = html.render(doc)
+    assert set(re.findall(r'href="([^"#][^"]*)"', page)) == {"https://example.org/constraint-lab/report"}
+
+
+def test_documentation_url_reads_the_installed_metadata(monkeypatch):
+    from email.message import Message
+
+    from constraint_lab.reports import summary
+
+    meta = Message()
+    meta["Project-URL"] = "Homepage, https://example.org"
+    meta["Project-URL"] = "Documentation, https://example.org/docs"
+    monkeypatch.setattr("importlib.metadata.metadata", lambda name: meta)
+    assert summary.documentation_url() == "https://example.org/docs"
+    monkeypatch.setattr("importlib.metadata.metadata", lambda name: Message())
+    assert summary.documentation_url() is None
+
+
+def test_a_coupled_rate_at_the_noise_floor_reads_so_and_stays_null_in_json():
+    from constraint_lab.reports.summary import coupled_rate_text
+
+    assert coupled_rate_text({"coupled_rate": None, "coupled_at_noise_floor": True}) == "at noise floor"
+    assert coupled_rate_text({"coupled_rate": 0.5071, "coupled_at_noise_floor": False}) == "0.507"
