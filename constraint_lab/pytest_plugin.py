@@ -186,6 +186,8 @@ class _State:
                 )
             except DuplicateConstraintError as exc:
                 raise pytest.UsageError(str(exc)) from None
+            if folder is None:  # where this plugin looked, for the messages that say so
+                self._registry.plugins_dir_searched = list(self.searched)
         return self._registry
 
     def plugins_dir(self) -> Path | None:
@@ -285,13 +287,19 @@ class ConstraintItem(pytest.Item):
         theory = [f for f in theory_findings(entry) if f.regressed]
         regressed = []
         if b is not None:
-            regressed = [
-                f
-                for f in compare_entry(
-                    self.constraint, self.dim, b, entry_of(entry), lambda path: base.tolerance(self.constraint, path)
-                )
-                if f.regressed
-            ]
+            from .regression import snapshot
+
+            found = compare_entry(
+                self.constraint,
+                self.dim,
+                b,
+                entry_of(entry),
+                lambda path: base.tolerance(self.constraint, path),
+                lambda finding: base.finding_tolerance(self.constraint, finding),
+            )
+            if "snapshot" in b:
+                found += snapshot.compare(state.registry[self.constraint], self.dim, b["snapshot"])
+            regressed = [f for f in found if f.regressed]
         if theory or regressed:
             why = (["is less accurate than theory allows"] if theory else []) + (
                 [f"regressed against the baseline {base.path}"] if regressed else []
@@ -338,11 +346,16 @@ class BaselineEntryItem(pytest.Item):
         self.add_marker("constraint_lab")
 
     def runtest(self) -> None:
+        from .regression.check import discovery_note
+
+        state = _state(self.config)
+        note = discovery_note(state.registry, state.baseline)
         raise AccuracyFailure(
             f"the baseline {self.baseline} has an entry for constraint '{self.constraint}' "
             f"({self.dim}D), but no such constraint is registered in {self.dim}D: it was removed "
             "or renamed, lost that dimension, or its plugin no longer loads (see the plugin "
             f"tests); if that is on purpose, re-baseline with 'constraint-lab baseline {self.baseline}'"
+            + (f"\n{note}" if note else "")
         )
 
     def repr_failure(self, excinfo, style=None):
@@ -414,19 +427,26 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     if not _enabled(config) or _STATE not in config.stash:
         return
     state = config.stash[_STATE]
-    if state.baseline is None or not (state.missing or state.unused):
+    if state.baseline is None or not (state.missing or state.unused or state.baseline.notes):
         return
     from .regression.render import entry_list
 
     tr = terminalreporter
     tr.section("constraint_lab baseline")
+    for note in state.baseline.notes:
+        tr.write_line(note)
     if state.missing:
         tr.write_line(
             f"no entry in {state.baseline.path} (not checked for regressions): {entry_list(sorted(state.missing))}"
         )
     if state.unused:
+        from .regression.check import discovery_note
+
         subset = " (not failed: -k selected a subset)" if config.getoption("keyword", "") else ""
         tr.write_line(f"entries in {state.baseline.path} with no constraint: {entry_list(state.unused)}{subset}")
+        note = discovery_note(state.registry, state.baseline)
+        if note:
+            tr.write_line(note)
 
 
 # ----------------------------------------------------------------------------- fixture

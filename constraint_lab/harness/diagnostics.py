@@ -34,6 +34,12 @@ Each check is a function returning a list of one-sentence warnings:
   collinear points) the formula is singular there and the large FD error nearby is what
   theory predicts: that is an **expected singularity** (``singularities`` in the JSON, one
   summary line in the report), not a warning.
+
+Each also records what it found, as data, in the entry's ``findings`` (the ``found`` dict it
+is given; :func:`no_findings` is its shape): the piecewise ops, the pose sets with kinks,
+branch cuts or disagreeing extrapolation levels, the non-analytic ops, the conditioning
+growth where it warns, the singular probes per kind, the rank-deficient configurations, the
+reference kind.  Baselines keep them, so ``check`` fails on a finding that is new or worse.
 """
 
 from __future__ import annotations
@@ -73,7 +79,31 @@ def _count(mask: np.ndarray) -> int:
     return int(np.sum(mask))
 
 
-def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict, symbolic: Any) -> list[str]:
+def no_findings() -> dict[str, Any]:
+    """The entry's ``findings`` before any diagnostic ran (and of a failed entry): what each
+    check records (``harness.schema.Findings``).  Sets are sorted lists."""
+    return {
+        "reference": None,
+        "piecewise": [],
+        "kinks": [],
+        "branch_cuts": [],
+        "nonanalytic": [],
+        "extrapolation": [],
+        "expected_singularities": [],
+        "singular_configurations": {},
+        "conditioning_growth": None,
+        "rank_deficient": None,
+    }
+
+
+def _add(found: dict | None, key: str, item: str) -> None:
+    if found is not None and item not in found[key]:
+        found[key] = sorted([*found[key], item])
+
+
+def kink_warnings(
+    c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict, symbolic: Any, found: dict | None = None
+) -> list[str]:
     out = []
     for label, X in poses:
         fwd = fd_gradient(c, X, params, "forward", step=KINK_STEP)
@@ -83,8 +113,10 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
         jumped, size = branch_jumps(c, X, params)
         if np.any(jumped):  # a jump of C is no kink: said as what it is
             out.append(branch_cut_sentence(f"{label} poses", _count(jumped), len(X), size))
+            _add(found, "branch_cuts", f"{label} poses")
         bad = (dis > KINK_TOLERANCE) & ~jumped
         if np.any(bad):
+            _add(found, "kinks", f"{label} poses")
             out.append(
                 f"kink: forward and backward differences disagree (by more than "
                 f"{KINK_TOLERANCE:g} relative) at {_count(bad)} of {len(X)} {label} poses"
@@ -92,12 +124,14 @@ def kink_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: 
     if symbolic is not None:
         import sympy
 
-        found = sorted({name for name in _PIECEWISE if symbolic.expr.has(getattr(sympy, name))})
-        if found:
+        ops = sorted({name for name in _PIECEWISE if symbolic.expr.has(getattr(sympy, name))})
+        if ops:
             out.append(
-                f"kink: the exact expression is piecewise ({', '.join(found)}); gradients "
+                f"kink: the exact expression is piecewise ({', '.join(ops)}); gradients "
                 "are undefined on the switching surface"
             )
+            if found is not None:
+                found["piecewise"] = ops
     return out
 
 
@@ -187,12 +221,14 @@ def _disagreement(fwd: np.ndarray, bwd: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(dis), dis, 0.0)
 
 
-def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -> list[str]:
+def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None], found: dict | None = None) -> list[str]:
     """Non-analytic ops flagged under complex step, and each method that assumes an analytic
     function (complex step) against the default method, from the gradients at the default
     steps ``g_default`` (None where a method could not run)."""
     out = []
     if c.nonanalytic:
+        if found is not None:
+            found["nonanalytic"] = sorted(c.nonanalytic)
         out.append(
             f"non-analytic ops under complex step ({', '.join(sorted(c.nonanalytic))}): the "
             "complex-step derivative is exact away from the kink, undefined on it"
@@ -212,7 +248,9 @@ def complex_warnings(c: "Constraint", g_default: dict[str, np.ndarray | None]) -
     return out
 
 
-def extrapolation_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict) -> list[str]:
+def extrapolation_warnings(
+    c: "Constraint", poses: list[tuple[str, np.ndarray]], params: dict, found: dict | None = None
+) -> list[str]:
     """Where a method extrapolating over large steps (``quotients.extrapolated``) found its
     levels disagreeing and took its small steps: then it is only as good as central
     differences there, and a kink or singularity lies within ``L/8`` of those poses."""
@@ -231,6 +269,7 @@ def extrapolation_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]],
             flagged = quotients.extrapolation_fallbacks(fv, taken)
             bad = np.any(flagged.reshape(flagged.shape[0], len(X), -1), axis=(0, 2))
             if np.any(bad):
+                _add(found, "extrapolation", f"{label} poses")
                 out.append(
                     f"{method}: its step levels disagree at {_count(bad)} of {len(X)} {label} poses "
                     "(a kink or a singularity within 1/8 of the length scale); it used its small "
@@ -239,7 +278,7 @@ def extrapolation_warnings(c: "Constraint", poses: list[tuple[str, np.ndarray]],
     return out
 
 
-def translation_warnings(c: "Constraint", X: np.ndarray, params: dict, ref) -> list[str]:
+def translation_warnings(c: "Constraint", X: np.ndarray, params: dict, ref, found: dict | None = None) -> list[str]:
     """The conditioning probe: central differences at the sampled poses and at the same poses
     moved ``TRANSLATION`` length scales from the origin, each against the reference there.
 
@@ -271,6 +310,8 @@ def translation_warnings(c: "Constraint", X: np.ndarray, params: dict, ref) -> l
     growth = e1 / max(e0, 1e-16)
     if growth <= GROWTH_LIMIT or e1 <= TRANSLATION_FLOOR:
         return []
+    if found is not None:
+        found["conditioning_growth"] = growth
     return [
         f"conditioning: constraint '{c.name}' loses digits far from the origin: moved "
         f"{TRANSLATION:g} length scales away, its {DEFAULT_METHOD} gradient error grows "
@@ -325,7 +366,7 @@ def expected_singularities(degenerate: dict[str, dict]) -> list[str]:
     return [kind for kind, p in degenerate.items() if p.get("formula_singular")]
 
 
-def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
+def probe_warnings(degenerate: dict[str, dict], found: dict | None = None) -> list[str]:
     out = []
     for kind, p in degenerate.items():
         if p.get("formula_singular"):
@@ -333,6 +374,7 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
         jumps = p.get("jumps")
         if jumps and jumps["count"]:  # the cause of the large errors there: said as that
             out.append(branch_cut_sentence(f"{kind} probes", jumps["count"], p["samples"], np.array([jumps["size"]])))
+            _add(found, "branch_cuts", f"{kind} probes")
             continue
         nonfinite = {m: k for m, k in p["nonfinite"].items() if k}
         central = p["gradient"].get(DEFAULT_METHOD, {}).get("median_error")
@@ -348,4 +390,6 @@ def probe_warnings(degenerate: dict[str, dict]) -> list[str]:
                 else "(no exact gradient to tell whether the formula is singular there)"
             )
             out.append(f"singular configurations ({kind} probes): {'; '.join(parts)} {why}")
+            if found is not None:
+                found["singular_configurations"] = {**found["singular_configurations"], kind: p.get("flagged", 0)}
     return out

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..authoring.determinism import check_batch_independent, check_deterministic
 from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError, NotTraceable
-from ..gradients import EXACT_METHOD, METHODS
+from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS
 from ..validation import is_integer
 from . import convergence as conv
 from . import diagnostics, sampling
@@ -173,6 +173,7 @@ def _skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
         degenerate={},
         warnings=[],
         singularities=[],
+        findings=diagnostics.no_findings(),
         seconds=0.0,
         seconds_by_phase={},
     )
@@ -206,7 +207,7 @@ def report_entry(
 
 def _fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
-    entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason])
+    entry.update(status="failed", failure=reason, degenerate={}, warnings=[reason], findings=diagnostics.no_findings())
     entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}
     entry["convergence"] = {m: failed_convergence() for m in METHODS.fd}
 
@@ -263,26 +264,30 @@ def _measure(
         entry["degenerate"] = _degenerate(c, s, ref, seed)
 
     with phase("warnings"):
-        warnings += _rank_warnings(c, d, ref, s)
+        found = entry["findings"]
+        found["reference"] = ref.method
+        warnings += _rank_warnings(c, d, ref, s, found)
+        poses = [("rest", s.rest), ("perturbed", s.X)]
         warnings[:0] = (
             list(s.notes)
             + diagnostics.reference_warnings(ref)
-            + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
-            + diagnostics.complex_warnings(c, g_default)
+            + diagnostics.kink_warnings(c, poses, s.params, ref.symbolic, found)
+            + diagnostics.complex_warnings(c, g_default, found)
             + diagnostics.method_warnings(gradient, s.n)
-            + diagnostics.extrapolation_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params)
-            + diagnostics.translation_warnings(c, s.X, s.params, ref)
+            + diagnostics.extrapolation_warnings(c, poses, s.params, found)
+            + diagnostics.translation_warnings(c, s.X, s.params, ref, found)
         )
-        warnings += diagnostics.probe_warnings(entry["degenerate"])
+        warnings += diagnostics.probe_warnings(entry["degenerate"], found)
     entry["warnings"] = warnings
     entry["singularities"] = diagnostics.expected_singularities(entry["degenerate"])
+    found["expected_singularities"] = sorted(entry["singularities"])
 
 
 RANK_NEWTON_STEPS = 20
 """Least-squares Newton steps that take the sampled poses to C = 0 for the rank check."""
 
 
-def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[str]:
+def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples, found: dict | None = None) -> list[str]:
     """A vector-valued constraint whose rows are not independent where it is satisfied.
 
     The rank of ``J W J^T`` (unit masses) is measured at the sampled poses taken to C = 0 by
@@ -316,6 +321,8 @@ def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[st
         sampling.length_scale(X), 1e-300
     )
     rank, measurable = block_ranks(np.asarray(G, dtype=float).reshape(n, rows, c.arity, d), rtol=1e-8)
+    if found is not None:
+        found["rank_deficient"] = int(np.sum(measurable & solved & (rank < rows)))
     message = rank_message(c.name, rows, rank, measurable & solved, where=f"({d}D) where it is satisfied")
     return [message] if message else []
 
@@ -436,6 +443,7 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
         probe["formula_singular"] = _formula_singular(ref, kind, s, seed, c.name, g_ref)
         jumped, size = diagnostics.branch_jumps(c, X, params)
         probe["jumps"] = {"count": int(np.sum(jumped)), "size": finite_median(size)}
+        flagged = np.zeros(m, dtype=bool)  # probes with a non-finite gradient or a bad central error
         for method in METHODS.fd:
             try:
                 g = fd_gradient(c, X, params, method)
@@ -444,5 +452,9 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
             err = relative_errors(g, g_ref)
             probe["nonfinite"][method] = nonfinite_count(g)
             probe["gradient"][method] = {"median_error": finite_median(err), "max_error": finite_max(err)}
+            flagged |= ~np.all(np.isfinite(g.reshape(m, -1)), axis=1)
+            if method == DEFAULT_METHOD:
+                flagged |= err > diagnostics.PROBE_TOLERANCE
+        probe["flagged"] = int(np.sum(flagged))
         out[kind] = probe
     return out

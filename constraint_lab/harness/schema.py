@@ -21,7 +21,9 @@ CONTRACT = "contract"
 Contract = Annotated[T, CONTRACT]
 """``Contract[int]``: a key of the JSON contract (``docs/report.md``)."""
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: entries carry ``findings`` (the diagnostics as data), convergence entries
+``coupled_at_noise_floor``, probes ``flagged`` and ``jumps`` (``docs/report.md``)."""
 
 
 class SweepPoint(TypedDict):
@@ -99,9 +101,40 @@ class Probe(TypedDict):
     """The formula itself is singular at this kind of pose (the exact gradient is undefined or
     varies below any FD step there): large errors are expected.  None without an exact
     gradient; absent when the reference could not be evaluated at the probes."""
+    flagged: NotRequired[int]
+    """Probes where some gradient is non-finite or the central error is above the probe
+    tolerance (``harness.diagnostics.PROBE_TOLERANCE``); absent when the reference could not
+    be evaluated at the probes."""
     jumps: NotRequired[ProbeJumps]
     """Where ``C`` itself jumps at the probes (a branch cut: ``harness.diagnostics.branch_jumps``);
     absent when the reference could not be evaluated at the probes."""
+
+
+class Findings(TypedDict):
+    """``findings``: what the diagnostics found, as data (``harness.diagnostics``); the
+    warnings say the same in sentences.  Baselines keep it (``regression``).  Lists are sorted
+    sets."""
+
+    reference: Contract[str | None]
+    """The reference kind: ``symbolic`` or the FD method of an untraceable constraint."""
+    piecewise: Contract[list[str]]
+    """Piecewise ops in the traced expression (``Abs``, ``Min``, ``Max``, ``Piecewise``, ...)."""
+    kinks: Contract[list[str]]
+    """Pose sets (``rest poses``, ``perturbed poses``) where forward and backward differences disagree."""
+    branch_cuts: Contract[list[str]]
+    """Pose sets and probe kinds (``near-collinear probes``) where ``C`` itself jumps."""
+    nonanalytic: Contract[list[str]]
+    """Ops seen to be non-analytic under complex step (``abs``, ``minimum``, ...)."""
+    extrapolation: Contract[list[str]]
+    """Pose sets where the extrapolated method's levels disagreed (a kink within its steps)."""
+    expected_singularities: Contract[list[str]]
+    """Probe kinds where the formula is singular (the entry's ``singularities``)."""
+    singular_configurations: Contract[dict[str, int]]
+    """Probe kind -> flagged probes, for the kinds warned about as singular configurations."""
+    conditioning_growth: Contract[float | None]
+    """The conditioning probe's growth of the central error, where it warns; None otherwise."""
+    rank_deficient: Contract[int | None]
+    """Configurations whose rows are rank-deficient where satisfied; None for one row."""
 
 
 class Entry(TypedDict):
@@ -127,6 +160,7 @@ class Entry(TypedDict):
     warnings: Contract[list[str]]
     singularities: list[str]
     """The degenerate kinds at which the formula is singular: expected, not warnings."""
+    findings: Contract[Findings]
     seconds: float
     seconds_by_phase: dict[str, float]
 

@@ -5,24 +5,34 @@ so regenerating it on an unchanged tree gives the same bytes and a review diff s
 numbers that moved::
 
     {
-      "schema": "constraint_lab.baseline", "schema_version": 1,
+      "schema": "constraint_lab.baseline", "schema_version": 2,
       "metadata": {"constraint_lab": "0.1.0", "numpy": ..., "sympy": ..., "python": ...,
                    "platform": ..., "report_schema_version": ...},
+      "plugins": {"folder": "plugins", "loaded": [{"name": "spring", "kind": "directory",
+                                                    "source": "plugins/spring.py",
+                                                    "constraints": ["spring"]}, ...]},
       "settings": {"samples": 64, "seed": 0, "dims": null},
       "tolerances": {"median_error": {"factor": 10.0, "floor": 1e-14}, ...},
       "constraints": {
         "distance": {
           "dims": {"2": {"status": "ok", "symbolic": true, "reference": "symbolic",
                          "gradient": {"central": {"median_error": 3.1e-11, ...}, ...},
-                         "convergence": {"central": {"iterations": 3, ...}, ...}}},
+                         "convergence": {"central": {"iterations": 3, ...}, ...},
+                         "findings": {"kinks": [], "conditioning_growth": null, ...},
+                         "snapshot": {"poses": [...], "params": {...}, "values": [...], ...}}},
           "tolerances": {"max_error": {"factor": 100}}          # optional override
         }
       }
     }
 
-Metric names are the report's own (see :mod:`.tolerances` for which are kept and why).
-``settings`` are the sampling settings ``check`` re-runs with; ``metadata`` says where the
-numbers came from and is never compared.
+Metric names are the report's own (see :mod:`.tolerances` for which are kept and why);
+``findings`` are the report's diagnostics as data, ``snapshot`` the function's values at a
+few fixed poses (:mod:`.snapshot`).  ``settings`` are the sampling settings ``check`` re-runs
+with; ``metadata`` says where the numbers came from and ``plugins`` what was loaded when the
+baseline was written (the plugins folder, each plugin's source); neither is ever compared.
+
+Version 1 baselines (no findings, snapshots or plugin record) still load, with a note that
+they guard less until re-baselined (:data:`Baseline.notes`).
 """
 
 from __future__ import annotations
@@ -51,7 +61,10 @@ from ..validation import is_integer
 from . import tolerances as tol
 
 SCHEMA = "constraint_lab.baseline"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2 adds each entry's ``findings`` and ``snapshot`` and the top-level ``plugins`` record."""
+READ_VERSIONS = (1, 2)
+"""The versions this constraint_lab reads (1: without the keys version 2 adds)."""
 
 
 class BaselineError(ConstraintLabError):
@@ -76,6 +89,10 @@ class Baseline:
     tolerances: dict[str, dict[str, Any]] = field(default_factory=tol.default_table)
     constraints: dict[str, dict[str, Any]] = field(default_factory=dict)
     path: str | None = None
+    plugins: dict[str, Any] | None = None
+    """What was loaded when it was written: ``{"folder": path or None, "loaded": [...]}``."""
+    version: int = SCHEMA_VERSION
+    """The file's schema version (an older one is upgraded when written again)."""
 
     def entry(self, name: str, dim: int) -> dict[str, Any] | None:
         """The entry of ``name`` in dimension ``dim``, or None."""
@@ -93,8 +110,32 @@ class Baseline:
         own = self.constraints.get(name, {}).get("tolerances", {})
         return tol.resolve(path, [self.tolerances, own])
 
+    def finding_tolerance(self, name: str, finding: str) -> tol.Tolerance:
+        """The tolerance of diagnostic ``finding`` for constraint ``name`` (its override wins)."""
+        own = self.constraints.get(name, {}).get("tolerances", {})
+        return tol.resolve_finding(finding, [self.tolerances, own])
+
+    @property
+    def notes(self) -> list[str]:
+        """What a reader of ``check`` should know about this file: an older version that
+        guards less, entries written before the findings and snapshots existed."""
+        where = self.path or "the baseline"
+        if self.version < SCHEMA_VERSION:
+            return [
+                f"{where} is a version {self.version} baseline: it has no diagnostic findings, value "
+                "snapshots or plugin record, so it guards accuracy only until it is re-baselined "
+                f"('constraint-lab baseline {self.path or 'PATH'}')"
+            ]
+        old = [f"{n} (dim {d})" for n, d, e in self.entries() if e.get("status") == "ok" and "findings" not in e]
+        if old:
+            return [
+                f"{where} has entries without diagnostic findings or a value snapshot ({', '.join(old[:5])}"
+                f"{', ...' if len(old) > 5 else ''}): they guard accuracy only until re-baselined"
+            ]
+        return []
+
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "schema": SCHEMA,
             "schema_version": SCHEMA_VERSION,
             "metadata": self.metadata,
@@ -102,6 +143,9 @@ class Baseline:
             "tolerances": self.tolerances,
             "constraints": self.constraints,
         }
+        if self.plugins is not None:
+            out["plugins"] = self.plugins
+        return out
 
     def dumps(self) -> str:
         """The file's text: sorted keys, round-trip floats, NaN/inf as null."""
@@ -131,7 +175,8 @@ def environment() -> dict[str, str]:
 
 
 def entry_of(result: Entry) -> dict[str, Any]:
-    """The baselined part of one report entry: state plus deterministic metrics only."""
+    """The baselined part of one report entry: state, deterministic metrics and the
+    diagnostic findings (a coupled rate measured on rounding noise is no metric: left out)."""
     entry: dict[str, Any] = {
         "status": result.get("status", "ok"),
         "symbolic": bool((result.get("symbolic") or {}).get("available", False)),
@@ -139,13 +184,17 @@ def entry_of(result: Entry) -> dict[str, Any]:
     }
     if entry["status"] != "ok":
         entry["failure"] = result.get("failure")
+    elif result.get("findings") is not None:
+        entry["findings"] = _plain_tree(result["findings"])
     for section in tol.SECTIONS:
         methods = {}
         for method, metrics in sorted((result.get(section) or {}).items()):
             if not isinstance(metrics, Mapping):
                 continue
             kept = {
-                name: _plain(metrics[name])
+                name: None
+                if name == "coupled_rate" and metrics.get("coupled_at_noise_floor")
+                else _plain(metrics[name])
                 for name in sorted(metrics)
                 if tol.metric_of(f"{section}.{method}.{name}") is not None
             }
@@ -162,14 +211,59 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _plain_tree(v: Any) -> Any:
+    """Plain JSON data (dicts, lists, Python numbers) of a findings object."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain_tree(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain_tree(x) for x in v]
+    return _plain(v)
+
+
+def plugins_record(registry, relative_to: str | os.PathLike | None = None) -> dict[str, Any]:
+    """What ``registry`` loaded besides the built-in library (whose version is in the
+    metadata), for the baseline's ``plugins``: the plugins folder and each plugin's name,
+    kind, source (a path relative to ``relative_to``, default the current folder, when it
+    lies inside) and constraints.  Informational: never compared."""
+    base = Path(relative_to) if relative_to is not None else Path.cwd()
+
+    def where(path: Any) -> str | None:
+        if path is None:
+            return None
+        p = Path(str(path))
+        try:
+            return p.absolute().relative_to(base.absolute()).as_posix()
+        except ValueError:
+            return str(path)
+
+    loaded = [
+        {
+            "name": info.name,
+            "kind": info.kind,
+            "source": info.source if info.kind == "entry point" else where(info.source),
+            "constraints": sorted(info.constraints),
+        }
+        for info in sorted(registry.plugins, key=lambda i: (i.kind, i.name))
+        if info.ok and info.kind != "builtin"
+    ]
+    return {"folder": where(registry.plugins_dir), "loaded": loaded}
+
+
 def from_report(
-    report: Mapping[str, Any], *, previous: Baseline | None = None, keep_unselected: bool = False
+    report: Mapping[str, Any],
+    *,
+    previous: Baseline | None = None,
+    keep_unselected: bool = False,
+    snapshots: Mapping[tuple[str, int], dict] | None = None,
+    plugins: dict[str, Any] | None = None,
 ) -> Baseline:
-    """A baseline holding ``report``'s metrics.
+    """A baseline holding ``report``'s metrics and findings.
 
     With ``previous`` its tolerance tables (the global one and each constraint's) carry over,
     so re-baselining never loses hand-tuned tolerances; with ``keep_unselected`` its entries
     for constraints the report does not cover are kept too (re-baselining a few constraints).
+    ``snapshots`` maps ``(name, dim)`` to the entry's value snapshot (:func:`.snapshot.take`);
+    ``plugins`` is the record of what was loaded (:func:`plugins_record`).
     """
     measured_with = report.get("settings") or {}
     settings = {k: measured_with.get(k) for k in ("samples", "seed", "dims")}
@@ -180,7 +274,11 @@ def from_report(
         constraints = copy.deepcopy(previous.constraints)
     measured: dict[str, dict[str, Any]] = {}
     for result in report.get("constraints", []):
-        measured.setdefault(result["name"], {})[str(int(result["dim"]))] = entry_of(result)
+        entry = entry_of(result)
+        snap = (snapshots or {}).get((result["name"], int(result["dim"])))
+        if snap is not None and entry["status"] == "ok":
+            entry["snapshot"] = snap
+        measured.setdefault(result["name"], {})[str(int(result["dim"]))] = entry
     for name, dims in measured.items():
         constraints[name] = {"dims": dims}
     if previous is not None:
@@ -188,7 +286,11 @@ def from_report(
             if name in constraints and spec.get("tolerances"):
                 constraints[name]["tolerances"] = spec["tolerances"]
     table = dict(previous.tolerances) if previous is not None else tol.default_table()
-    return Baseline(settings=settings, metadata=metadata, tolerances=table, constraints=constraints)
+    for key, default in tol.default_table().items():  # an older table gains the findings' defaults
+        table.setdefault(key, default)
+    if plugins is None and previous is not None and keep_unselected:
+        plugins = previous.plugins
+    return Baseline(settings=settings, metadata=metadata, tolerances=table, constraints=constraints, plugins=plugins)
 
 
 # ----------------------------------------------------------------------------- files
@@ -200,21 +302,26 @@ def write(path: str | os.PathLike, baseline: Baseline) -> None:
 
 
 MAX_BYTES = 64 * 1024 * 1024
-"""Largest baseline file read (64 MiB).  The standard library's baseline is ~30 kB, one for
-a thousand constraints a few MB; a baseline is untrusted input (a pull request can change
-it, or make it a link to ``/dev/zero``), so it is read only up to this size."""
+"""Largest baseline file read (64 MiB).  The standard library's baseline is ~150 kB (most of
+it the value snapshots), one for a thousand constraints ~15 MB; a baseline is untrusted input
+(a pull request can change it, or make it a link to ``/dev/zero``), so it is read only up to
+this size."""
 
 MAX_INT_DIGITS = 20
 """Longest integer literal accepted (2**63 has 19 digits); Python refuses to convert more
 than 4300 digits at all, and no baselined count needs more than a few."""
 
-TOP_KEYS = ("schema", "schema_version", "metadata", "settings", "tolerances", "constraints")
+TOP_KEYS = ("schema", "schema_version", "metadata", "plugins", "settings", "tolerances", "constraints")
 SETTINGS_KEYS = ("samples", "seed", "dims")
 SPEC_KEYS = ("dims", "tolerances")
 DIM_KEY = re.compile(r"[1-9][0-9]{0,2}\Z")
 """A dimension key: a canonical ASCII decimal integer (a constraint only has dims 2 and 3;
 another dimension is reported as an unused entry)."""
-ENTRY_KEYS = ("status", "symbolic", "reference", "failure", *tol.SECTIONS)
+ENTRY_KEYS = ("status", "symbolic", "reference", "failure", *tol.SECTIONS, "findings", "snapshot")
+MAX_FINDING_ITEMS = 64
+"""Most elements of a set finding, or probe kinds of a count (untrusted input: bounded)."""
+MAX_PLUGINS = 10000
+"""Most plugins a baseline's plugin record may list."""
 
 
 def read(path: str | os.PathLike) -> Baseline:
@@ -341,12 +448,15 @@ def _validate(data: Any) -> Baseline:
     if data.get("schema") != SCHEMA:
         raise ValueError(f"'schema' is {shown(data.get('schema'))}, expected {SCHEMA!r}")
     version = data.get("schema_version")
-    if not is_integer(version) or version != SCHEMA_VERSION:  # true == 1 and 1.0 == 1 in Python
+    if not is_integer(version) or version not in READ_VERSIONS:  # true == 1 and 1.0 == 1 in Python
         raise ValueError(
             f"schema_version {shown(version)} is not supported (this constraint_lab "
-            f"reads version {SCHEMA_VERSION}, an integer)"
+            f"reads versions {' and '.join(map(str, READ_VERSIONS))}, an integer)"
         )
-    _unknown(data, TOP_KEYS, "the top level")
+    _unknown(data, TOP_KEYS if version >= 2 else tuple(k for k in TOP_KEYS if k != "plugins"), "the top level")
+    plugins = data.get("plugins")
+    if plugins is not None:
+        _validate_plugins(plugins)
     settings = data.get("settings")
     if not isinstance(settings, dict):
         raise ValueError("'settings' is missing or not an object")
@@ -392,19 +502,76 @@ def _validate(data: Any) -> Baseline:
                 raise ValueError(
                     f'{where}: dimension key {shown(d)} is not a positive integer written in ASCII digits ("2", "3")'
                 )
-            _validate_entry(entry, f"{where} dim {d}")
+            _validate_entry(entry, f"{where} dim {d}", version, int(d))
     return Baseline(
         settings={"samples": samples, "seed": seed, "dims": dims},
         metadata=metadata,
         tolerances=table,
         constraints=constraints,
+        plugins=plugins,
+        version=int(version),
     )
 
 
-def _validate_entry(entry: Any, where: str) -> None:
+def _validate_plugins(plugins: Any) -> None:
+    """The ``plugins`` record: ``{"folder": str or null, "loaded": [{name, kind, source,
+    constraints}, ...]}``, plain strings, bounded."""
+    if not isinstance(plugins, dict):
+        raise ValueError("'plugins' is not an object")
+    _unknown(plugins, ("folder", "loaded"), "'plugins'")
+    if plugins.get("folder") is not None and not isinstance(plugins["folder"], str):
+        raise ValueError(f"plugins.folder must be a string or null, got {_kind(plugins['folder'])}")
+    loaded = plugins.get("loaded", [])
+    if not isinstance(loaded, list) or len(loaded) > MAX_PLUGINS:
+        raise ValueError(f"plugins.loaded must be a list of at most {MAX_PLUGINS} plugins")
+    for i, item in enumerate(loaded):
+        where = f"plugins.loaded[{i}]"
+        if not isinstance(item, dict):
+            raise ValueError(f"{where} is {_kind(item)}, not an object")
+        _unknown(item, ("name", "kind", "source", "constraints"), where)
+        for key in ("name", "kind"):
+            if not isinstance(item.get(key), str):
+                raise ValueError(f"{where}.{key} must be a string, got {_kind(item.get(key))}")
+        if item.get("source") is not None and not isinstance(item["source"], str):
+            raise ValueError(f"{where}.source must be a string or null, got {_kind(item['source'])}")
+        names = item.get("constraints", [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"{where}.constraints must be a list of names")
+
+
+def _validate_findings(found: Any, where: str) -> None:
+    """An entry's ``findings`` (``tolerances.FINDINGS``): known keys only, a set finding a
+    list of strings (the reference: a string or null), a count a number or an object of
+    numbers per probe kind, the growth a number or null; bounded."""
+    if not isinstance(found, dict):
+        raise ValueError(f"{where}: 'findings' is {_kind(found)}, not an object")
+    _unknown(found, [f.name for f in tol.FINDINGS], f"{where}: 'findings'")
+    for name, value in found.items():
+        spec = tol.FINDING_BY_NAME[name]
+        at = f"{where}: findings.{name}"
+        if spec.kind == tol.SET:
+            items = value if isinstance(value, list) else [] if value is None else [value]
+            if not all(isinstance(x, str) for x in items) or len(items) > MAX_FINDING_ITEMS:
+                raise ValueError(f"{at} must be a list of at most {MAX_FINDING_ITEMS} strings (or one string)")
+            continue
+        counts = value.values() if spec.kind == tol.COUNT and isinstance(value, dict) else [value]
+        if isinstance(value, dict) and (len(value) > MAX_FINDING_ITEMS or not all(isinstance(k, str) for k in value)):
+            raise ValueError(f"{at} must map at most {MAX_FINDING_ITEMS} probe kinds to counts")
+        for v in counts:
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0):
+                raise ValueError(f"{at} must be a non-negative number or null, got {shown(v)}")
+
+
+def _validate_entry(entry: Any, where: str, version: int = SCHEMA_VERSION, dim: int = 3) -> None:
     if not isinstance(entry, dict):
         raise ValueError(f"{where} is {_kind(entry)}, not an object")
-    _unknown(entry, ENTRY_KEYS, where)
+    _unknown(entry, ENTRY_KEYS if version >= 2 else ENTRY_KEYS[:-2], where)
+    if "findings" in entry:
+        _validate_findings(entry["findings"], where)
+    if "snapshot" in entry:
+        from .snapshot import validate
+
+        validate(entry["snapshot"], dim, where)
     compared = {}
     for section in tol.SECTIONS:
         methods = entry.get(section, {})

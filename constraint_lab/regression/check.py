@@ -7,7 +7,7 @@ run on them.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from .baseline import Baseline
@@ -54,4 +54,45 @@ def run_check(
             jobs=jobs,
             timeout=timeout,
         )
-    return compare(baseline, report, patterns=patterns, unmeasured=unmeasured, dims=only_dims)
+    result = compare(baseline, report, patterns=patterns, unmeasured=unmeasured, dims=only_dims)
+    result.findings += snapshot_findings(baseline, {c.name: c for c in measured}, result.compared, report)
+    if result.unused and registry is not None:
+        result.discovery = discovery_note(registry, baseline)
+    return result
+
+
+def snapshot_findings(baseline: Baseline, constraints: Mapping[str, Any], compared, report) -> list:
+    """The value-snapshot regressions of the compared entries (:func:`.snapshot.compare`),
+    skipping entries that failed now (their failure is the finding)."""
+    from . import snapshot
+
+    ok = {(r["name"], int(r["dim"])) for r in report.get("constraints", []) if r.get("status", "ok") == "ok"}
+    out = []
+    for name, dim in compared:
+        entry = baseline.entry(name, dim) or {}
+        if "snapshot" in entry and (name, dim) in ok and name in constraints:
+            out += snapshot.compare(constraints[name], dim, entry["snapshot"])
+    return out
+
+
+def discovery_note(registry, baseline: Baseline) -> str | None:
+    """Where discovery looked, when it found no plugins folder (the usual reason for baseline
+    entries without a constraint: ``check`` run from another folder), and the plugins folder
+    the baseline was made with; None when a folder was loaded."""
+    from ..registry.loader import describe_search
+
+    if getattr(registry, "plugins_dir", None) is not None:
+        return None
+    searched = getattr(registry, "plugins_dir_searched", None) or []
+    looked = f"searched {describe_search(searched)} for plugins/*.py" if searched else "none was given or searched"
+    record = baseline.plugins or {}
+    made = record.get("folder")
+    names = sorted({n for p in record.get("loaded", []) if p.get("kind") == "directory" for n in p["constraints"]})
+    with_ = ""
+    if made:
+        holding = f" (holding {', '.join(names[:8])}{', ...' if len(names) > 8 else ''})" if names else ""
+        with_ = f"; the baseline was made with the plugins folder {made}{holding}, relative to where it was written"
+    return (
+        f"no plugins folder was found ({looked}){with_}: run check from the project's folder, "
+        "or give --plugins-dir (pytest: the constraint_lab_plugins_dir ini option)"
+    )

@@ -27,6 +27,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..reports.formatting import format_number
 from . import tolerances as tol
 from .baseline import Baseline, entry_of
 
@@ -67,6 +68,13 @@ class Comparison:
     reference_changed: list[tuple[str, int, Any, Any]] = field(default_factory=list)
     """Entries whose reference (the truth the errors are measured against) is not the
     baseline's: (constraint, dim, baseline reference, now)."""
+    notes: list[str] = field(default_factory=list)
+    """What the reader should know beside the findings: an older baseline that guards less
+    (:attr:`.baseline.Baseline.notes`), where discovery looked when it found no plugins
+    folder and entries have no constraint (:attr:`discovery`)."""
+    discovery: str | None = None
+    """Set when entries have no constraint and no plugins folder was found: one sentence
+    saying where discovery looked and what the baseline was made with."""
 
     @property
     def constraints(self) -> list[str]:
@@ -152,9 +160,13 @@ def failed_finding(name: str, dim: int, entry: Mapping[str, Any]) -> Finding:
     return Finding(name, dim, "status", "ok", "failed", "ok", True, note=str(entry.get("failure") or ""))
 
 
-def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any], tolerance) -> list[Finding]:
+def compare_entry(
+    name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any], tolerance, finding_tolerance=None
+) -> list[Finding]:
     """Findings for one entry.  ``base`` and ``now`` are baseline-shaped entries
-    (:func:`~.baseline.entry_of`); ``tolerance(path)`` gives each metric's tolerance."""
+    (:func:`~.baseline.entry_of`); ``tolerance(path)`` gives each metric's tolerance and
+    ``finding_tolerance(name)`` each diagnostic finding's (default: the built-in ones); a base
+    without ``findings`` (an older baseline) compares none."""
     findings: list[Finding] = []
     if base.get("status", "ok") == "ok" and now.get("status", "ok") != "ok":
         return [failed_finding(name, dim, now)]  # a failed entry has no metrics to compare
@@ -177,7 +189,88 @@ def compare_entry(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str
                         name, dim, path, b, n, t.describe(b), regressed, improved=not regressed and _improved(t, b, n)
                     )
                 )
+    if base.get("findings") is not None and now.get("status", "ok") == "ok":
+        resolve = finding_tolerance or (lambda f: tol.resolve_finding(f, []))
+        found = compare_findings(name, dim, base["findings"], now.get("findings") or {}, resolve)
+        if base.get("symbolic") and not now.get("symbolic"):  # said once, as the lost exact gradient
+            found = [f for f in found if f.metric != "findings.reference"]
+        findings += found
     return findings
+
+
+def compare_findings(name: str, dim: int, base: Mapping[str, Any], now: Mapping[str, Any], tolerance) -> list[Finding]:
+    """The diagnostic findings of one entry against the baseline's (:data:`.tolerances.FINDINGS`):
+    a set finding regresses on an element that is new and improves on one that went away; a
+    numeric one regresses when new (none in the baseline) or above ``factor`` times the
+    baseline, per probe kind for the singular configurations.  The note is the report's
+    advice; ``tolerance(name)`` gives each finding's tolerance."""
+    out: list[Finding] = []
+    for spec in tol.FINDINGS:
+        if spec.name not in base:
+            continue
+        t = tolerance(spec.name)
+        if t.ignore:
+            continue
+        b, n = base.get(spec.name), now.get(spec.name)
+        path = spec.path
+        if spec.kind == tol.SET:
+            was, got = _as_set(b), _as_set(n)
+            new, gone = sorted(got - was), sorted(was - got)
+            if new or gone:
+                out.append(
+                    Finding(
+                        name,
+                        dim,
+                        path,
+                        _listed(was),
+                        _listed(got),
+                        "no new" if new else "-",
+                        bool(new),
+                        improved=not new,
+                        note=(f"new: {', '.join(new)} -- {spec.advice}" if new else f"gone: {', '.join(gone)}"),
+                    )
+                )
+            continue
+        per_kind = spec.kind == tol.COUNT and (isinstance(b, Mapping) or isinstance(n, Mapping))
+        pairs = (
+            [(f"{path}.{k}", (b or {}).get(k), (n or {}).get(k)) for k in sorted(set(b or {}) | set(n or {}))]
+            if per_kind
+            else [(path, b, n)]
+        )
+        for where, was, got in pairs:
+            found_before, found_now = bool(was), bool(got)  # 0 or None: not a finding
+            if not (found_before or found_now):
+                continue
+            limit = t.factor * float(was) if found_before else 0.0
+            regressed = found_now and (not found_before or float(got) > limit)
+            allowed = f"<= {format_number(limit)}" if found_before else "none"
+            note = ("new -- " if not found_before else "worse -- ") + spec.advice if regressed else ""
+            out.append(
+                Finding(
+                    name,
+                    dim,
+                    where,
+                    was,
+                    got,
+                    allowed,
+                    regressed,
+                    improved=found_before and not found_now,
+                    note=note,
+                )
+            )
+    return out
+
+
+def _as_set(v: Any) -> set:
+    if v is None:
+        return set()
+    if isinstance(v, (list, tuple, set)):
+        return {str(x) for x in v}
+    return {str(v)}
+
+
+def _listed(items: set) -> str:
+    return ", ".join(sorted(items)) if items else "none"
 
 
 def _improved(t: tol.Tolerance, base: Any, now: Any) -> bool:
@@ -214,7 +307,7 @@ def compare(
     dims = None if dims is None else {int(d) for d in dims}
     results = sorted(report.get("constraints", []), key=lambda r: (r["name"], int(r["dim"])))
     measured = {(r["name"], int(r["dim"])) for r in results}
-    out = Comparison(baseline_path=baseline.path, subset=bool(patterns) or dims is not None)
+    out = Comparison(baseline_path=baseline.path, subset=bool(patterns) or dims is not None, notes=list(baseline.notes))
     for r in results:
         name, dim = r["name"], int(r["dim"])
         base = baseline.entry(name, dim)
@@ -223,7 +316,14 @@ def compare(
             continue
         out.compared.append((name, dim))
         now = entry_of(r)
-        out.findings += compare_entry(name, dim, base, now, lambda path, _n=name: baseline.tolerance(_n, path))
+        out.findings += compare_entry(
+            name,
+            dim,
+            base,
+            now,
+            lambda path, _n=name: baseline.tolerance(_n, path),
+            lambda finding, _n=name: baseline.finding_tolerance(_n, finding),
+        )
         if _reference_changed(base, now):
             out.reference_changed.append((name, dim, base.get("reference"), now.get("reference")))
     out.missing += [m for m in unmeasured if m not in out.missing]

@@ -58,6 +58,9 @@ def text(result: Comparison, *, verbose: bool = False, strict: bool = False) -> 
             "constraint was removed or renamed, lost that dimension, or its plugin no longer "
             "loads)\n"
         )
+        if result.discovery:
+            out.append(result.discovery + "\n")
+    out += [note + "\n" for note in result.notes]
     for name, dim, was, now in result.reference_changed:
         out.append(
             f"{name} (dim {dim}) was baselined against the reference {was or '—'} and is now "
@@ -94,6 +97,9 @@ def markdown(result: Comparison, *, strict: bool = False) -> str:
         lines += [f"Missing from the baseline: {markdown_text(entry_list(result.missing))}", ""]
     if result.unused:
         lines += [f"Baseline entries with no constraint: {markdown_text(entry_list(result.unused))}", ""]
+        if result.discovery:
+            lines += [markdown_text(result.discovery), ""]
+    lines += [f"> {markdown_text(note)}\n" for note in result.notes]
     return "\n".join(lines).rstrip("\n") + "\n\n"
 
 

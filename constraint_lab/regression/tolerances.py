@@ -23,6 +23,14 @@ path or by its last components (``max_error``, ``central.max_error``), shell wil
 (``gradient.*.order``).  When several keys match, the more specific wins (more components, then
 fewer wildcards), and a constraint's own table wins over the global one.
 
+**Findings** (the report's diagnostics as data, ``findings.<name>``, :data:`FINDINGS`) are
+compared too: categorical ones (the piecewise ops, the pose sets with kinks, the reference
+kind, ...) as sets -- an element that is new regresses, one that went away is an improvement
+-- and numeric ones (the conditioning probe's growth, counts of singular or rank-deficient
+configurations) by a ``factor``: new (none in the baseline) regresses, and so does
+``now > factor * baseline``.  Their tolerances live in the same tables, under the same key
+rules (``conditioning_growth``, ``findings.kinks``); a set finding takes only ``ignore``.
+
 >>> t = resolve("gradient.central.median_error", [])
 >>> t.limit(1e-10), t.regressed(1e-10, 5e-10), t.regressed(1e-10, 2e-9)
 (1e-09, False, True)
@@ -38,6 +46,7 @@ import fnmatch
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
+from dataclasses import field as dataclass_field
 from typing import Any
 
 from ..gradients import METHODS
@@ -157,6 +166,97 @@ METRICS: tuple[Metric, ...] = (
     ),
 )
 
+SET, COUNT, GROWTH = "set", "count", "growth"
+
+
+@dataclass(frozen=True)
+class FindingSpec:
+    """One baselined diagnostic finding (a key of the report entry's ``findings``).
+
+    ``kind``: ``set`` (categorical: a sorted list, or one value, compared as a set), ``count``
+    (a number of configurations, or a mapping kind -> number) or ``growth`` (a factor,
+    None where the report does not warn).  ``default`` is the numeric ones' tolerance
+    (``{"factor": ..}``); ``advice`` what the report advises when it appears."""
+
+    name: str
+    kind: str
+    doc: str
+    advice: str
+    default: Mapping[str, float] = dataclass_field(default_factory=dict)
+
+    @property
+    def path(self) -> str:
+        return f"findings.{self.name}"
+
+
+FINDINGS: tuple[FindingSpec, ...] = (
+    FindingSpec(
+        "reference",
+        SET,
+        "the reference kind (symbolic, or the FD method of an untraceable constraint)",
+        "the errors are now measured against another truth: make the function traceable again",
+    ),
+    FindingSpec(
+        "piecewise",
+        SET,
+        "piecewise ops in the traced expression (Abs, Min, Max, Piecewise, sign, Heaviside)",
+        "gradients are undefined on the switching surface: keep poses away from it or use a smooth form",
+    ),
+    FindingSpec(
+        "kinks",
+        SET,
+        "pose sets where forward and backward differences disagree",
+        "the function has a kink at sampled poses: use the exact gradient or a smooth form",
+    ),
+    FindingSpec(
+        "branch_cuts",
+        SET,
+        "pose sets and probe kinds where C itself jumps (an atan2 passing +-pi, a sign flip)",
+        "wrap the angle difference, C = atan2(sin(theta - rest), cos(theta - rest)), as dihedral does",
+    ),
+    FindingSpec(
+        "nonanalytic",
+        SET,
+        "ops seen non-analytic under complex step",
+        "the complex-step derivative is undefined on the kink: prefer central or the exact gradient",
+    ),
+    FindingSpec(
+        "extrapolation",
+        SET,
+        "pose sets where the extrapolated method's levels disagree (a kink within its steps)",
+        "a kink or singularity lies within 1/8 of the length scale of those poses",
+    ),
+    FindingSpec(
+        "expected_singularities",
+        SET,
+        "probe kinds where the formula itself is singular",
+        "the formula became singular there (a normalize of a vanishing vector, acos at +-1)",
+    ),
+    FindingSpec(
+        "singular_configurations",
+        COUNT,
+        "probes (per kind) with a non-finite gradient or a central error above 1e-3 where the formula is not singular",
+        "see the report's singular-configurations warning: a branch or cancellation near that pose",
+        {"factor": 2.0},
+    ),
+    FindingSpec(
+        "conditioning_growth",
+        GROWTH,
+        "the conditioning probe's growth of the central error 1e4 length scales out, where it warns",
+        "the function loses digits far from the origin: write C in coordinate differences such as b - a",
+        {"factor": 10.0},
+    ),
+    FindingSpec(
+        "rank_deficient",
+        COUNT,
+        "configurations whose rows are rank-deficient where the constraint is satisfied",
+        "make the rows independent (fewer rows, or a scalar form)",
+        {"factor": 2.0},
+    ),
+)
+
+FINDING_BY_NAME: dict[str, FindingSpec] = {f.name: f for f in FINDINGS}
+
 _BY_NAME: dict[tuple[str, str], Metric] = {(m.section, m.name): m for m in METRICS}
 _FIELDS = {LOG: ("factor", "floor"), LINEAR: ("slack",)}
 
@@ -170,8 +270,11 @@ def metric_of(path: str) -> Metric | None:
 
 
 def default_table() -> dict[str, dict[str, float]]:
-    """The built-in tolerances, as a baseline's top-level ``tolerances`` table stores them."""
-    return {m.key: dict(m.default) for m in METRICS}
+    """The built-in tolerances, as a baseline's top-level ``tolerances`` table stores them
+    (the metrics', then the numeric findings')."""
+    table = {m.key: dict(m.default) for m in METRICS}
+    table.update({f.name: dict(f.default) for f in FINDINGS if f.default})
+    return table
 
 
 @dataclass(frozen=True)
@@ -248,6 +351,18 @@ def resolve(path: str, scopes: Iterable[Mapping[str, Mapping[str, Any]]]) -> Tol
     return tol
 
 
+def resolve_finding(name: str, scopes: Iterable[Mapping[str, Mapping[str, Any]]]) -> Tolerance:
+    """The tolerance of finding ``name`` (:data:`FINDINGS`): its default factor (or none for
+    a set finding), then each scope's matching keys (least specific first), later scopes
+    winning.  A set finding's tolerance only says whether it is ignored."""
+    spec = FINDING_BY_NAME[name]
+    t = Tolerance(LOG, LOWER, factor=float(spec.default.get("factor", 1.0)), floor=0.0)
+    for table in scopes:
+        for key in sorted((k for k in table if matches(k, spec.path)), key=_specificity):
+            t = replace(t, **{f: table[key][f] for f in ("factor", "ignore") if f in table[key]})
+    return t
+
+
 def section_methods(section: str) -> tuple[str, ...]:
     """The methods a report section has: FD methods for ``gradient``; those and
     ``symbolic`` (the exact gradient) for ``convergence``."""
@@ -264,23 +379,29 @@ def known_paths() -> list[str]:
     return [f"{m.section}.{method}.{m.name}" for m in METRICS for method in section_methods(m.section)]
 
 
+def _fields_of(path: str) -> set[str]:
+    """The tolerance fields that apply to a metric or finding path (``ignore`` aside)."""
+    if path.startswith("findings."):
+        spec = FINDING_BY_NAME[path.split(".", 1)[1]]
+        return {"factor"} if spec.kind != SET else set()
+    return set(_FIELDS[metric_of(path).scale])
+
+
 def validate_table(table: Any, where: str) -> dict[str, dict[str, Any]]:
     """Check a tolerance table; returns it as plain dicts or raises ``ValueError`` with one
     sentence naming ``where`` and the bad key."""
     if not isinstance(table, dict):
         raise ValueError(f"{where} must be an object mapping metric names to tolerances")
-    paths = known_paths()
+    paths = known_paths() + [f.path for f in FINDINGS]
     out = {}
     for key, spec in table.items():
         named = [p for p in paths if matches(key, p)]
         if not named:
-            raise ValueError(
-                f"{where}: '{key}' names no baselined metric (known: {', '.join(m.name for m in METRICS)})"
-            )
+            known = ", ".join([m.name for m in METRICS] + [f.name for f in FINDINGS])
+            raise ValueError(f"{where}: '{key}' names no baselined metric or finding (known: {known})")
         if not isinstance(spec, dict):
             raise ValueError(f"{where}: '{key}' must be an object such as {{\"factor\": 10}}")
-        scales = {metric_of(p).scale for p in named}
-        allowed = {f for s in scales for f in _FIELDS[s]} | {"ignore"}
+        allowed = {f for p in named for f in _fields_of(p)} | {"ignore"}
         for field, value in spec.items():
             if field not in allowed:
                 raise ValueError(

@@ -125,7 +125,9 @@ def test_missing_unused_and_strict(project, capsys, spring_baseline):
 def test_unused_entries_fail_without_names(project, capsys, spring_baseline, monkeypatch):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"].pop("branchy")
-    data["constraints"]["spring"]["dims"]["4"] = data["constraints"]["spring"]["dims"]["3"]
+    lost = dict(data["constraints"]["spring"]["dims"]["3"])
+    del lost["snapshot"]  # a 3D snapshot under dim 4 is a corrupt file, not a lost dimension
+    data["constraints"]["spring"]["dims"]["4"] = lost
     (project / "b.json").write_text(json.dumps(data))
     # the standard library has no entries: keep this fast by checking the plugins folder only
     import constraint_lab.registry.loader as loader
@@ -192,3 +194,76 @@ def test_baseline_of_no_declared_dim_exits_5_like_report(project, capsys):
     code, _, err = run(capsys, "baseline", "b.json", "branchy", "--dim", "3", "--samples", "2")
     assert code == 5 and "declared for dim 3" in err
     assert not (project / "b.json").exists()
+
+
+# -- what the report warns about, CI guards (diagnostic findings, value snapshots) ------------
+
+
+def _edit_spring(project, new_return: str) -> None:
+    p = project / "plugins" / "spring.py"
+    text = p.read_text()
+    old = "return ops.norm(a - b) - rest"
+    assert old in text
+    p.write_text(text.replace(old, f"return {new_return}"))
+
+
+@pytest.mark.parametrize(
+    "edit, metrics, words",
+    [
+        # a kink: the report warns "the exact expression is piecewise (Abs)"
+        ("ops.abs(ops.norm(a - b) - rest)", {"findings.piecewise", "findings.nonanalytic"}, "new: Abs"),
+        # the expanded form loses 7 digits 1e4 length scales out: the conditioning probe
+        (
+            "ops.sqrt(ops.dot(b, b) - 2.0 * ops.dot(a, b) + ops.dot(a, a)) - rest",
+            {"findings.conditioning_growth"},
+            "write C in coordinate differences",
+        ),
+        # a changed formula that stays accurate: only its values say so
+        ("2.0 * (ops.norm(a - b) - rest)", {"values.C", "values.gradient"}, "values changed at baseline poses"),
+    ],
+    ids=["kink", "conditioning", "formula"],
+)
+def test_check_fails_on_what_the_report_warns_about_and_on_changed_values(
+    project, capsys, spring_baseline, edit, metrics, words
+):
+    (project / "b.json").write_bytes(spring_baseline)
+    _edit_spring(project, edit)
+    code, out, _ = run(capsys, "check", "--baseline", "b.json", "spring")
+    assert code == 1, out
+    regressed = {line.split()[2] for line in out.splitlines() if line.startswith("spring ")}
+    assert metrics <= regressed, out
+    assert words in out
+
+
+def test_a_check_that_found_no_plugins_folder_says_where_it_looked(project, capsys, spring_baseline, tmp_path):
+    (project / "b.json").write_bytes(spring_baseline)
+    elsewhere = tmp_path.parent / f"{tmp_path.name}-elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "pyproject.toml").write_text("")  # a project root: the search stops here
+    os.chdir(elsewhere)
+    code, out, _ = run(capsys, "check", "--baseline", str(project / "b.json"))
+    assert code == 1
+    assert "baseline entries with no constraint: branchy (dim 2), spring (dim 2), spring (dim 3)" in out
+    assert (
+        f"no plugins folder was found (searched {elsewhere} for plugins/*.py); the baseline was made "
+        "with the plugins folder plugins (holding branchy, spring), relative to where it was written: run "
+        "check from the project's folder, or give --plugins-dir" in out
+    )
+
+
+def test_a_version_1_baseline_still_checks_with_a_note(project, capsys, spring_baseline):
+    data = json.loads(spring_baseline)
+    data["schema_version"] = 1
+    data.pop("plugins")
+    for spec in data["constraints"].values():
+        for entry in spec["dims"].values():
+            entry.pop("findings", None)
+            entry.pop("snapshot", None)
+    (project / "b.json").write_text(json.dumps(data))
+    _edit_spring(project, "2.0 * (ops.norm(a - b) - rest)")  # what version 1 cannot see
+    code, out, _ = run(capsys, "check", "--baseline", "b.json")
+    assert code == 0
+    assert (
+        "b.json is a version 1 baseline: it has no diagnostic findings, value snapshots or plugin record, so "
+        "it guards accuracy only until it is re-baselined ('constraint-lab baseline b.json')" in out
+    )

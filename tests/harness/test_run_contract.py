@@ -286,6 +286,7 @@ def test_the_skeleton(stdlib, monkeypatch):
         "degenerate": {},
         "warnings": [],
         "singularities": [],
+        "findings": diagnostics.no_findings(),
         "seconds_by_phase": {},
     }
     assert R.report_entry(stdlib["distance"], 2, samples=4, seed=0)["plugin"] is None
@@ -413,13 +414,15 @@ def test_the_order_of_an_entrys_warnings(stdlib, monkeypatch):
     def spring(a, b, rest, stiffness):
         return stiffness * (ops.norm(a - b) - rest)
 
-    for name in ("reference_warnings", "complex_warnings", "method_warnings"):
+    for name in ("reference_warnings", "complex_warnings", "method_warnings", "extrapolation_warnings"):
         monkeypatch.setattr(diagnostics, name, lambda *a, _n=name: [_n])
     monkeypatch.setattr(
-        diagnostics, "kink_warnings", lambda c, poses, params, symbolic: ["kink " + ",".join(p for p, _ in poses)]
+        diagnostics,
+        "kink_warnings",
+        lambda c, poses, params, symbolic, found: ["kink " + ",".join(p for p, _ in poses)],
     )
     monkeypatch.setattr(diagnostics, "translation_warnings", lambda *a: ["translation"])
-    monkeypatch.setattr(diagnostics, "probe_warnings", lambda degenerate: ["probe " + ",".join(degenerate)])
+    monkeypatch.setattr(diagnostics, "probe_warnings", lambda degenerate, found: ["probe " + ",".join(degenerate)])
     monkeypatch.setattr(diagnostics, "expected_singularities", lambda degenerate: ["sing"] + list(degenerate))
 
     def coupled(convergence, c, s, methods, seed, warnings, backend, device):
@@ -430,7 +433,7 @@ def test_the_order_of_an_entrys_warnings(stdlib, monkeypatch):
 
     monkeypatch.setattr(R, "_coupled", coupled)
     monkeypatch.setattr(R, "_solver_cost", cost)
-    monkeypatch.setattr(R, "_rank_warnings", lambda c, d, ref, s: ["rank"])
+    monkeypatch.setattr(R, "_rank_warnings", lambda c, d, ref, s, found: ["rank"])
     e = R.report_entry(spring, 2, samples=4, seed=0)
     assert e["status"] == "ok", e["failure"]
     note = sampling.draw_samples(spring, 2, 4, 0).notes[0]
@@ -440,6 +443,7 @@ def test_the_order_of_an_entrys_warnings(stdlib, monkeypatch):
         "kink rest,perturbed",
         "complex_warnings",
         "method_warnings",
+        "extrapolation_warnings",
         "translation",
         "coupled",
         "cost",

@@ -27,6 +27,19 @@ ENTRY = (
     "convergence",
     "degenerate",
     "warnings",
+    "findings",
+)
+FINDINGS = (
+    "reference",
+    "piecewise",
+    "kinks",
+    "branch_cuts",
+    "nonanalytic",
+    "extrapolation",
+    "expected_singularities",
+    "singular_configurations",
+    "conditioning_growth",
+    "rank_deficient",
 )
 SYMBOLIC = ("available", "reason")
 GRADIENT = (
@@ -49,6 +62,7 @@ def test_contract_keys_are_the_documented_ones_in_order():
     assert schema.contract_keys(schema.SymbolicInfo) == SYMBOLIC
     assert schema.contract_keys(schema.GradientEntry) == GRADIENT
     assert schema.contract_keys(schema.ConvergenceEntry) == CONVERGENCE
+    assert schema.contract_keys(schema.Findings) == FINDINGS
     assert schema.contract_keys(schema.Probe) == ()
     assert schema.contract_keys(schema.Settings) == ()
 
@@ -90,13 +104,17 @@ def test_contract_marks_only_keys_annotated_with_the_contract_tag():
 
 def test_required_keys_leave_out_the_not_required_ones():
     assert schema.required_keys(schema.SymbolicInfo) == frozenset({"available", "reason"})
-    assert schema.required_keys(schema.Probe) == frozenset(schema.keys(schema.Probe)) - {"formula_singular", "jumps"}
+    assert schema.required_keys(schema.Probe) == frozenset(schema.keys(schema.Probe)) - {
+        "formula_singular",
+        "flagged",
+        "jumps",
+    }
     assert schema.required_keys(schema.Entry) == frozenset(schema.keys(schema.Entry))
     assert isinstance(schema.required_keys(schema.Document), frozenset)
 
 
-def test_schema_version_is_1():
-    assert schema.SCHEMA_VERSION == 1 and isinstance(schema.SCHEMA_VERSION, int)
+def test_schema_version_is_2():
+    assert schema.SCHEMA_VERSION == 2 and isinstance(schema.SCHEMA_VERSION, int)
 
 
 def test_a_failed_convergence_entry_has_every_key_and_no_metric():

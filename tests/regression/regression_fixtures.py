@@ -81,6 +81,18 @@ def _make_entry(name="spring", dim=2, *, median=1e-11, iterations=3.0, status="o
             for m in ("forward", "central", "complex", "richardson", "symbolic")
         },
         "warnings": [],
+        "findings": {
+            "reference": "symbolic" if symbolic else "extrapolated",
+            "piecewise": [],
+            "kinks": [],
+            "branch_cuts": [],
+            "nonanalytic": [],
+            "extrapolation": [],
+            "expected_singularities": ["coincident"],
+            "singular_configurations": {},
+            "conditioning_growth": None,
+            "rank_deficient": None,
+        },
     }
     if status != "ok":
         entry["gradient"], entry["convergence"] = {}, {}
@@ -89,7 +101,7 @@ def _make_entry(name="spring", dim=2, *, median=1e-11, iterations=3.0, status="o
 
 def _make_report(*entries, samples=8, seed=0, dims=None):
     return {
-        "schema_version": 1,
+        "schema_version": 2,
         "settings": {"samples": samples, "seed": seed, "dims": dims},
         "constraints": [copy.deepcopy(e) for e in entries] or [_make_entry()],
     }

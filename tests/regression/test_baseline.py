@@ -43,7 +43,7 @@ def test_metadata_and_settings(make_report):
     assert b.settings == {"samples": 12, "seed": 7, "dims": [3]}
     for key in ("constraint_lab", "numpy", "sympy", "python", "platform"):
         assert b.metadata[key]
-    assert b.metadata["report_schema_version"] == 1
+    assert b.metadata["report_schema_version"] == 2
 
 
 def test_file_is_sorted_and_identical_when_regenerated(tmp_path, make_report):
@@ -197,3 +197,74 @@ def test_hand_edited_baseline_without_tolerances_uses_defaults(make_report):
     del data["tolerances"]
     b = bl.loads(json.dumps(data))
     assert b.tolerance("spring", "gradient.central.max_error").factor == 10.0
+
+
+# -- version 2: findings, snapshots, the plugin record; version 1 still read --------------------
+
+
+def _version_1(baseline: bl.Baseline) -> str:
+    """The text of ``baseline`` as constraint_lab wrote it before findings and snapshots."""
+    data = baseline.to_dict()
+    data["schema_version"] = 1
+    data.pop("plugins", None)
+    for spec in data["constraints"].values():
+        for entry in spec["dims"].values():
+            entry.pop("findings", None)
+            entry.pop("snapshot", None)
+    for key in ("singular_configurations", "conditioning_growth", "rank_deficient"):
+        data["tolerances"].pop(key)
+    return json.dumps(data)
+
+
+def test_a_version_1_baseline_loads_with_a_note_that_it_guards_less(make_entry, make_report):
+    old = bl.loads(_version_1(bl.from_report(make_report())), where="old.json")
+    assert old.version == 1 and old.plugins is None
+    assert old.notes == [
+        "old.json is a version 1 baseline: it has no diagnostic findings, value snapshots or plugin "
+        "record, so it guards accuracy only until it is re-baselined ('constraint-lab baseline old.json')"
+    ]
+    assert old.finding_tolerance("spring", "conditioning_growth").factor == 10.0  # defaults still apply
+    # written again it is version 2, its table gains the findings' defaults
+    again = json.loads(bl.from_report(make_report(), previous=old).dumps())
+    assert again["schema_version"] == 2 and again["tolerances"]["conditioning_growth"] == {"factor": 10.0}
+    assert bl.from_report(make_report()).notes == []
+
+
+def test_entries_keep_the_reports_findings_and_the_snapshot_given(make_entry, make_report):
+    from constraint_lab.harness.diagnostics import no_findings
+
+    entry = make_entry()
+    entry["findings"] = {**no_findings(), "reference": "symbolic", "kinks": ["rest poses"]}
+    snap = {"poses": [[[0.0, 0.0], [1.0, 0.0]]], "params": {"rest": [1.0]}, "values": [[0.0]], "gradient": None}
+    b = bl.from_report(make_report(entry), snapshots={("spring", 2): snap})
+    e = b.entry("spring", 2)
+    assert e["findings"]["kinks"] == ["rest poses"] and e["snapshot"] == snap
+    assert bl.loads(b.dumps()).entry("spring", 2) == e  # and it reads back as written
+    # an entry written without findings (an entry kept from an older file) is noted
+    del b.constraints["spring"]["dims"]["2"]["findings"]
+    assert (
+        "has entries without diagnostic findings or a value snapshot (spring (dim 2))" in bl.loads(b.dumps()).notes[0]
+    )
+
+
+def test_a_coupled_rate_at_the_noise_floor_is_no_metric(make_entry, make_report):
+    entry = make_entry()
+    entry["convergence"]["central"].update(coupled_rate=1.02, coupled_at_noise_floor=True)
+    assert bl.from_report(make_report(entry)).entry("spring", 2)["convergence"]["central"]["coupled_rate"] is None
+
+
+def test_the_plugin_record_is_relative_to_where_the_baseline_is_written(tmp_path, spring_source):
+    import constraint_lab as cl
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "spring.py").write_text(spring_source)
+    reg = cl.load(plugins_dir=tmp_path / "plugins", entry_points=False)
+    record = bl.plugins_record(reg, relative_to=tmp_path)
+    assert record == {
+        "folder": "plugins",
+        "loaded": [
+            {"name": "spring", "kind": "directory", "source": "plugins/spring.py", "constraints": ["branchy", "spring"]}
+        ],
+    }
+    elsewhere = bl.plugins_record(reg, relative_to=tmp_path / "sub")
+    assert elsewhere["folder"] == str(tmp_path / "plugins")  # outside: as it was given

@@ -161,10 +161,10 @@ def test_a_lone_surrogate_anywhere_is_refused(valid, inject):
 
 def test_schema_and_version(valid):
     _refused(_with(valid, ("schema",), None), "'schema' is None, expected 'constraint_lab.baseline'")
-    for version in (0, 2, "1", None):
+    for version in (0, 3, "1", "2", None):
         _refused(
             _with(valid, ("schema_version",), version),
-            "is not supported (this constraint_lab reads version 1, an integer)",
+            "is not supported (this constraint_lab reads versions 1 and 2, an integer)",
         )
     no_version = {k: v for k, v in valid.items() if k != "schema_version"}
     _refused(no_version, "schema_version None is not supported")
@@ -350,7 +350,7 @@ def test_unknown_keys_list_the_known_ones(valid):
     message = _refused(_with(valid, ("constraints", "spring", "dim"), {}), "constraint 'spring' has unknown key 'dim'")
     assert message.endswith("(known: dims, tolerances)")
     message = _refused(_with(valid, ("extra",), 1), "the top level has unknown key 'extra'")
-    assert message.endswith("(known: schema, schema_version, metadata, settings, tolerances, constraints)")
+    assert message.endswith("(known: schema, schema_version, metadata, plugins, settings, tolerances, constraints)")
 
 
 # -- what a baseline keeps from a report ------------------------------------------------------
@@ -362,7 +362,7 @@ def test_entry_of_keeps_state_and_known_metrics_only(make_entry):
     result["gradient"]["a_junk"] = "not a mapping"  # sorts first: the methods after it are kept
     result["convergence"]["richardson"] = {"seconds": 1.0}  # nothing baselined: dropped
     e = bl.entry_of(result)
-    assert list(e) == ["status", "symbolic", "reference", "gradient", "convergence"]
+    assert list(e) == ["status", "symbolic", "reference", "findings", "gradient", "convergence"]
     assert "not_a_metric" not in e["gradient"]["central"] and "a_junk" not in e["gradient"]
     assert list(e["gradient"]) == ["central", "complex", "forward", "richardson"]
     assert "richardson" not in e["convergence"] and list(e["gradient"]) == sorted(e["gradient"])
@@ -441,7 +441,7 @@ def test_to_dict_is_the_file_layout(valid):
     b = _loads(valid)
     d = b.to_dict()
     assert list(d) == ["schema", "schema_version", "metadata", "settings", "tolerances", "constraints"]
-    assert d["schema"] == "constraint_lab.baseline" and d["schema_version"] == 1
+    assert d["schema"] == "constraint_lab.baseline" and d["schema_version"] == 2
     assert json.loads(b.dumps()) == valid
 
 

@@ -120,3 +120,94 @@ def test_bools_compare_as_numbers(make_entry, make_report):
     assert {f.metric for f in compare(base, make_report(now)).regressions} == {
         f"convergence.{m}.converged" for m in ("forward", "central", "complex", "richardson", "symbolic")
     }
+
+
+# -- diagnostic findings (tolerances.FINDINGS) ---------------------------------------------------
+
+
+def _findings(**changes):
+    from constraint_lab.harness.diagnostics import no_findings
+
+    out = no_findings()
+    out.update(reference="symbolic", expected_singularities=["coincident"])
+    out.update(changes)
+    return out
+
+
+def _regressed(base, now, tolerance=None):
+    from constraint_lab.regression import tolerances as tol
+    from constraint_lab.regression.compare import compare_findings
+
+    got = compare_findings("bend", 2, base, now, tolerance or (lambda f: tol.resolve_finding(f, [])))
+    return {f.metric: f for f in got}
+
+
+def test_a_new_categorical_finding_regresses_with_the_reports_advice_and_a_gone_one_improves():
+    got = _regressed(_findings(), _findings(piecewise=["Abs"], nonanalytic=["abs"]))
+    assert set(got) == {"findings.piecewise", "findings.nonanalytic"}
+    f = got["findings.piecewise"]
+    assert f.regressed and (f.baseline, f.now) == ("none", "Abs")
+    assert f.note.startswith("new: Abs -- gradients are undefined on the switching surface")
+    back = _regressed(_findings(piecewise=["Abs"]), _findings())
+    assert back["findings.piecewise"].improved and not back["findings.piecewise"].regressed
+    assert back["findings.piecewise"].note == "gone: Abs"
+    assert _regressed(_findings(kinks=["rest poses"]), _findings(kinks=["rest poses"])) == {}
+
+
+def test_the_reference_kind_compares_as_a_set():
+    got = _regressed(_findings(), _findings(reference="extrapolated"))
+    assert got["findings.reference"].regressed and "new: extrapolated" in got["findings.reference"].note
+
+
+def test_numeric_findings_regress_when_new_or_beyond_their_factor():
+    grow = _regressed(_findings(), _findings(conditioning_growth=2.1e7))["findings.conditioning_growth"]
+    assert grow.regressed and grow.allowed == "none"
+    assert grow.note.startswith("new -- the function loses digits far from the origin")
+    # both found: worse beyond the default factor 10, not within it
+    assert not _regressed(_findings(conditioning_growth=1e3), _findings(conditioning_growth=1e4))[
+        "findings.conditioning_growth"
+    ].regressed
+    worse = _regressed(_findings(conditioning_growth=1e3), _findings(conditioning_growth=1.0001e4))
+    assert worse["findings.conditioning_growth"].regressed and worse["findings.conditioning_growth"].note.startswith(
+        "worse -- "
+    )
+    gone = _regressed(_findings(conditioning_growth=1e3), _findings())["findings.conditioning_growth"]
+    assert gone.improved and not gone.regressed
+    # counts per probe kind: a new kind regresses, more than twice as many too
+    singular = _regressed(
+        _findings(singular_configurations={"near-collinear": 2}),
+        _findings(singular_configurations={"near-collinear": 5, "coincident": 1}),
+    )
+    assert singular["findings.singular_configurations.coincident"].regressed
+    assert singular["findings.singular_configurations.near-collinear"].regressed
+    assert not _regressed(
+        _findings(singular_configurations={"near-collinear": 2}),
+        _findings(singular_configurations={"near-collinear": 4}),
+    )["findings.singular_configurations.near-collinear"].regressed
+    assert _regressed(_findings(rank_deficient=0), _findings(rank_deficient=3))["findings.rank_deficient"].regressed
+
+
+def test_a_finding_tolerance_is_overridden_per_entry_as_metrics_are(make_report, make_entry):
+    from constraint_lab.regression.baseline import from_report
+
+    base_entry, now_entry = make_entry(), make_entry()
+    base_entry["findings"] = _findings(conditioning_growth=1e3)
+    now_entry["findings"] = _findings(conditioning_growth=5e4, kinks=["perturbed poses"])
+    baseline = from_report(make_report(base_entry))
+    result = compare(baseline, make_report(now_entry))
+    assert {f.metric for f in result.regressions} == {"findings.conditioning_growth", "findings.kinks"}
+    baseline.constraints["spring"]["tolerances"] = {"conditioning_growth": {"factor": 100}, "kinks": {"ignore": True}}
+    assert compare(baseline, make_report(now_entry)).regressions == []
+    baseline.tolerances["conditioning_growth"] = {"factor": 1.0}  # the constraint's own table still wins
+    assert compare(baseline, make_report(now_entry)).regressions == []
+
+
+def test_an_entry_without_findings_compares_none(make_report, make_entry):
+    """An older baseline's entry: nothing to compare the findings with (the note says so)."""
+    from constraint_lab.regression.baseline import from_report
+
+    old_entry, now_entry = make_entry(), make_entry()
+    del old_entry["findings"]
+    now_entry["findings"] = _findings(kinks=["perturbed poses"])
+    result = compare(from_report(make_report(old_entry)), make_report(now_entry))
+    assert result.regressions == []

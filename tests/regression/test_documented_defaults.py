@@ -166,6 +166,10 @@ def test_the_defaults_table_names_shared_metrics_by_section():
         "convergence.*.order",
         "final_residual",
         "coupled_rate",
+        # the numeric diagnostic findings' factors, beside the metrics
+        "singular_configurations",
+        "conditioning_growth",
+        "rank_deficient",
     }
 
 
@@ -227,3 +231,32 @@ def test_metric_paths_have_exactly_three_parts():
 )
 def test_the_more_specific_key_wins_in_any_order(table, want):
     assert tol.resolve("gradient.central.max_error", [table]).factor == want
+
+
+def documented_findings() -> dict[str, dict]:
+    """``finding -> {kind, default}`` from docs/ci.md's "| finding | kind |" table."""
+    lines = DOC.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| finding | kind |"))
+    out = {}
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        name, kind, _, default = [c.strip() for c in line.strip("|").split("|")]
+        factor = re.findall(r"factor ([0-9.]+)", default)
+        out[name.strip("`")] = {"kind": kind, "default": {"factor": float(factor[0])} if factor else {}}
+    return out
+
+
+def test_the_findings_table_is_the_findings_of_the_code():
+    doc = documented_findings()
+    assert list(doc) == [f.name for f in tol.FINDINGS]
+    for f in tol.FINDINGS:
+        assert doc[f.name] == {"kind": f.kind, "default": dict(f.default)}, f.name
+        t = tol.resolve_finding(f.name, [])
+        assert not t.ignore and t.factor == f.default.get("factor", 1.0)
+        if f.default:
+            assert tol.default_table()[f.name] == dict(f.default)
+    # and the report's findings object has exactly these keys
+    from constraint_lab.harness.diagnostics import no_findings
+
+    assert set(no_findings()) == set(doc)

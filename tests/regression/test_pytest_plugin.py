@@ -113,6 +113,40 @@ def test_baseline_pass_and_tampered_failure(user_project, spring_baseline):
     assert (user_project.path / "t.json").read_text() == json.dumps(data)
 
 
+def test_generated_tests_fail_on_a_new_finding_and_on_changed_values(user_project, spring_baseline):
+    """The same comparison as check: the kink edit (a new piecewise op) and a formula that
+    stays accurate (its values at the baseline's poses) fail the generated tests."""
+    (user_project.path / "b.json").write_bytes(spring_baseline)
+    spring = user_project.path / "plugins" / "spring.py"
+    spring.write_text(
+        spring.read_text().replace("return ops.norm(a - b) - rest", "return ops.abs(ops.norm(a - b) - rest)")
+    )
+    kink = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring", "-p", "no:cacheprovider")
+    kink.assert_outcomes(failed=2)
+    kink.stdout.fnmatch_lines(
+        ["*spring*2*findings.piecewise*none*Abs*no new*", "*new: Abs -- gradients are undefined*"]
+    )
+    spring.write_text(spring.read_text().replace("ops.abs(ops.norm(a - b) - rest)", "2.0 * (ops.norm(a - b) - rest)"))
+    values = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring", "-p", "no:cacheprovider")
+    values.assert_outcomes(failed=2)
+    values.stdout.fnmatch_lines(
+        ["*spring*3*values.C*4 of 4 poses*", "*the error function's values changed at baseline poses*"]
+    )
+
+
+def test_an_entry_without_a_constraint_says_where_discovery_looked(pytester, spring_baseline, monkeypatch):
+    """No plugins/ anywhere the plugin looks: the gone entries' failures say where it looked
+    and what the baseline was made with."""
+    monkeypatch.delenv("GITHUB_STEP_SUMMARY", raising=False)
+    (pytester.path / "b.json").write_bytes(spring_baseline)
+    (pytester.path / "pyproject.toml").write_text("")
+    result = pytester.runpytest("--constraint-lab-baseline", "b.json", "-p", "no:cacheprovider", "-x")
+    assert result.ret == 1
+    text = result.stdout.str()
+    assert "no plugins folder was found (searched " in text
+    assert "the baseline was made with the plugins folder plugins (holding branchy, spring)" in text
+
+
 def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"].pop("branchy")

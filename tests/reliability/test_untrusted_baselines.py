@@ -126,6 +126,63 @@ CATALOGUE: dict[str, tuple[Callable[[str], str], str]] = {
     "superscript dim key": (_rename('"2": {', '"\\u00b2": {'), "dimension key"),
     "leading zero dim key": (_rename('"2": {', '"02": {'), "dimension key"),
     "arabic-indic dim key": (_rename('"2": {', '"\\u0662": {'), "dimension key"),
+    # the diagnostic findings, the value snapshot and the plugin record (baseline version 2)
+    "unknown finding": (_data(lambda d: _entry(d)["findings"].__setitem__("kinkz", [])), "unknown key 'kinkz'"),
+    "finding as number": (
+        _data(lambda d: _entry(d)["findings"].__setitem__("kinks", 3)),
+        "findings.kinks must be a list",
+    ),
+    "finding list of numbers": (
+        _data(lambda d: _entry(d)["findings"].__setitem__("piecewise", [1])),
+        "findings.piecewise must be a list",
+    ),
+    "finding list too long": (
+        _data(lambda d: _entry(d)["findings"].__setitem__("kinks", ["x"] * 65)),
+        "at most 64 strings",
+    ),
+    "negative growth": (
+        _data(lambda d: _entry(d)["findings"].__setitem__("conditioning_growth", -1.0)),
+        "findings.conditioning_growth must be a non-negative number",
+    ),
+    "count as boolean": (
+        _data(lambda d: _entry(d)["findings"].__setitem__("singular_configurations", {"coincident": True})),
+        "findings.singular_configurations must be a non-negative number",
+    ),
+    "findings as list": (_data(lambda d: _entry(d).__setitem__("findings", [])), "'findings' is a list"),
+    "snapshot unknown key": (_data(lambda d: _entry(d)["snapshot"].__setitem__("C", [])), "unknown key 'C'"),
+    "snapshot pose of strings": (
+        _data(lambda d: _entry(d)["snapshot"]["poses"][0][0].__setitem__(0, "0.5")),
+        "snapshot.poses must hold only numbers",
+    ),
+    "snapshot of another dimension": (
+        _data(lambda d: _entry(d)["snapshot"].__setitem__("poses", [[[0.0, 0.0, 0.0]] * 2] * 4)),
+        "in 2D, got shape (4, 2, 3)",
+    ),
+    "snapshot of 10000 poses": (
+        _data(lambda d: _entry(d)["snapshot"].__setitem__("poses", [[[0.0, 0.0]] * 2] * 10000)),
+        "1 to 16 poses",
+    ),
+    "snapshot values ragged": (
+        _data(lambda d: _entry(d)["snapshot"]["values"][0].append(1.0)),
+        "snapshot.values is ragged",
+    ),
+    "snapshot params per pose": (
+        _data(lambda d: _entry(d)["snapshot"]["params"].__setitem__("rest", [1.0])),
+        "one value per pose",
+    ),
+    "snapshot in a version 1 file": (
+        _data(lambda d: d.__setitem__("schema_version", 1) or d.pop("plugins")),
+        "unknown key 'findings'",
+    ),
+    "plugins as list": (_data(lambda d: d.__setitem__("plugins", [])), "'plugins' is not an object"),
+    "plugin source as number": (
+        _data(lambda d: d["plugins"].__setitem__("loaded", [{"name": "x", "kind": "file", "source": 3}])),
+        "plugins.loaded[0].source must be a string or null",
+    ),
+    "plugin unknown key": (
+        _data(lambda d: d["plugins"].__setitem__("loaded", [{"name": "x", "kind": "file", "sha": "1"}])),
+        "unknown key 'sha'",
+    ),
     # nesting
     "deep list in a metric": (_nested(500), "must be a number or null, got a list"),
     "deep metadata": (_deep_metadata(500), "metadata.'x' must be a string, number or null"),

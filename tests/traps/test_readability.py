@@ -78,11 +78,13 @@ def test_columns_are_explained_where_they_are_shown(project, tmp_path):
     assert "  best step: the relative step (h / configuration size) with the smallest central error" in r.out
     assert "  iters FD/exact: iterations of an isolated projection" in r.out
     assert "(every metric is defined in docs/report.md)" in r.out
-    # HTML: titles on the header cells, a link to docs/report.md, "—" for a missing reference
+    # HTML: titles on the header cells, docs/report.md named (a link only to a declared
+    # documentation URL: a path of this machine leads nowhere elsewhere), "—" for a missing reference
     page = html.read_text()
     assert '<th title="observed order of the error against the step' in page
     assert '<th title="linear convergence rate of a coupled random system' in page
-    assert "docs/report.md</a>" in page and "<details><summary>What the columns mean" in page
+    assert "<code>docs/report.md</code> (in the constraint_lab sources)" in page
+    assert "<details><summary>What the columns mean" in page
     assert "reference: <b>—</b>" in page and "reference: <b>None</b>" not in page
     assert "What the columns mean" in md.read_text()
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ...regression import baseline as bl
+from ...regression import snapshot
 from ..arguments import (
     DEFAULT_SAMPLES,
     DEFAULT_SEED,
@@ -89,7 +90,13 @@ def run(args, ctx) -> int:
         seed=settings["seed"],
         **run_options(args, ctx.stderr),
     )
-    result = bl.from_report(report, previous=previous, keep_unselected=partial)
+    result = bl.from_report(
+        report,
+        previous=previous,
+        keep_unselected=partial,
+        snapshots=snapshot.for_report(chosen, report),
+        plugins=bl.plugins_record(ctx.registry()),
+    )
     for r in report.get("constraints", []):
         if r.get("status") != "ok":
             ctx.warn(f"constraint '{r['name']}' (dim {r['dim']}) failed: {r.get('failure')}; baselined as failed")
