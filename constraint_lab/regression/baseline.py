@@ -45,7 +45,7 @@ import os
 import platform
 import re
 import stat
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
@@ -281,16 +281,70 @@ def from_report(
         measured.setdefault(result["name"], {})[str(int(result["dim"]))] = entry
     for name, dims in measured.items():
         constraints[name] = {"dims": dims}
+    if plugins is None and previous is not None and keep_unselected:
+        plugins = previous.plugins
+    return _assembled(previous, settings, metadata, constraints, plugins)
+
+
+def _assembled(
+    previous: Baseline | None,
+    settings: dict[str, Any],
+    metadata: dict[str, Any],
+    constraints: dict[str, dict[str, Any]],
+    plugins: dict[str, Any] | None,
+) -> Baseline:
+    """A new baseline of ``constraints`` keeping ``previous``'s tolerance tables (the global
+    one, gaining the findings' defaults an older table lacks, and each constraint's)."""
     if previous is not None:
         for name, spec in previous.constraints.items():
             if name in constraints and spec.get("tolerances"):
                 constraints[name]["tolerances"] = spec["tolerances"]
     table = dict(previous.tolerances) if previous is not None else tol.default_table()
-    for key, default in tol.default_table().items():  # an older table gains the findings' defaults
+    for key, default in tol.default_table().items():
         table.setdefault(key, default)
-    if plugins is None and previous is not None and keep_unselected:
-        plugins = previous.plugins
     return Baseline(settings=settings, metadata=metadata, tolerances=table, constraints=constraints, plugins=plugins)
+
+
+def updated(
+    previous: Baseline | None,
+    settings: dict[str, Any],
+    entries: Mapping[tuple[str, int], dict[str, Any]],
+    *,
+    drop: Iterable[tuple[str, int]] = (),
+    plugins: dict[str, Any] | None = None,
+    report_schema_version: int | None = None,
+) -> Baseline:
+    """``previous`` with ``entries`` (``(name, dim) -> baseline entry``, as :func:`entry_of`
+    makes them, snapshot included) written over its own, entry by entry, and the entries in
+    ``drop`` removed (``--constraint-lab-update``: a full run drops the entries whose
+    constraint is gone, a subset keeps every entry it did not measure).  Tolerances carry
+    over as in :func:`from_report`."""
+    constraints = copy.deepcopy(previous.constraints) if previous is not None else {}
+    for name, dim in drop:
+        dims = constraints.get(name, {}).get("dims", {})
+        dims.pop(str(dim), None)
+        if name in constraints and not dims:
+            del constraints[name]
+    for (name, dim), entry in sorted(entries.items()):
+        constraints.setdefault(name, {"dims": {}})["dims"][str(int(dim))] = copy.deepcopy(entry)
+    for spec in constraints.values():
+        spec["dims"] = dict(sorted(spec["dims"].items(), key=lambda kv: int(kv[0])))
+    metadata = environment()
+    metadata["report_schema_version"] = report_schema_version
+    return _assembled(previous, dict(settings), metadata, dict(sorted(constraints.items())), plugins)
+
+
+def changes(previous: Baseline | None, new: Baseline) -> dict[str, list[tuple[str, int]]]:
+    """``{"added", "changed", "dropped", "unchanged"}`` entries between two baselines (what an
+    update says it did)."""
+    old = {(n, d): e for n, d, e in previous.entries()} if previous is not None else {}
+    now = {(n, d): e for n, d, e in new.entries()}
+    return {
+        "added": sorted(k for k in now if k not in old),
+        "changed": sorted(k for k in now if k in old and now[k] != old[k]),
+        "dropped": sorted(k for k in old if k not in now),
+        "unchanged": sorted(k for k in now if k in old and now[k] == old[k]),
+    }
 
 
 # ----------------------------------------------------------------------------- files

@@ -147,6 +147,90 @@ def test_an_entry_without_a_constraint_says_where_discovery_looked(pytester, spr
     assert "the baseline was made with the plugins folder plugins (holding branchy, spring)" in text
 
 
+def test_update_rewrites_the_entries_that_ran_and_says_what_changed(user_project, spring_baseline):
+    """``--constraint-lab-update``: the changed formula's tests pass and their entries are
+    rewritten (a check against the file then passes), a subset keeps the other entries."""
+    b = user_project.path / "b.json"
+    b.write_bytes(spring_baseline)
+    spring = user_project.path / "plugins" / "spring.py"
+    spring.write_text(
+        spring.read_text().replace("return ops.norm(a - b) - rest", "return 2.0 * (ops.norm(a - b) - rest)")
+    )
+    before = json.loads(spring_baseline)
+    result = user_project.runpytest(
+        "--constraint-lab-baseline", "b.json", "--constraint-lab-update", "-k", "spring-2", "-p", "no:cacheprovider"
+    )
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(
+        [
+            "*constraint_lab baseline update*",
+            "updated b.json: 3 entries -- 1 changed (spring (dim 2)); 2 unchanged (a subset ran: the entries it "
+            "did not measure are kept)",
+        ]
+    )
+    after = json.loads(b.read_text())
+    assert after["constraints"]["spring"]["dims"]["3"] == before["constraints"]["spring"]["dims"]["3"]  # not measured
+    assert after["constraints"]["branchy"] == before["constraints"]["branchy"]
+    assert after["constraints"]["spring"]["dims"]["2"] != before["constraints"]["spring"]["dims"]["2"]
+    assert after["settings"] == before["settings"]  # the file's own sampling
+    check = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring-2", "-p", "no:cacheprovider")
+    check.assert_outcomes(passed=1)
+
+
+def test_a_full_update_drops_the_entries_whose_constraint_is_gone(user_project, spring_baseline):
+    data = json.loads(spring_baseline)
+    data["constraints"]["ghost"] = data["constraints"]["branchy"]
+    (user_project.path / "b.json").write_text(json.dumps(data))
+    result = user_project.runpytest(
+        "--constraint-lab-baseline", "b.json", "--constraint-lab-update", "-p", "no:cacheprovider"
+    )
+    assert result.ret == 0
+    result.stdout.fnmatch_lines(["updated b.json: * 1 dropped (ghost (dim 2))*"])
+    assert "ghost" not in json.loads((user_project.path / "b.json").read_text())["constraints"]
+
+
+def test_update_under_xdist_writes_the_file_once_merged_from_every_worker(user_project, spring_baseline):
+    """A real ``pytest -n 2``: the workers measure, the controller merges and writes once --
+    the same bytes as a serial update (a new file, so every entry comes from the workers)."""
+    serial = user_project.runpytest_subprocess(
+        "--constraint-lab-baseline",
+        "serial.json",
+        "--constraint-lab-update",
+        "-k",
+        "spring or branchy",
+        "-p",
+        "no:cacheprovider",
+    )
+    assert serial.ret == 0
+    parallel = user_project.runpytest_subprocess(
+        "-n",
+        "2",
+        "--constraint-lab-baseline",
+        "parallel.json",
+        "--constraint-lab-update",
+        "-k",
+        "spring or branchy",
+        "-p",
+        "no:cacheprovider",
+    )
+    assert parallel.ret == 0
+    parallel.stdout.fnmatch_lines(
+        ["updated parallel.json: 3 entries -- 3 added (branchy (dim 2), spring (dim 2), spring (dim 3))*"]
+    )
+    assert parallel.stdout.str().count("updated parallel.json") == 1
+    serial_data = json.loads((user_project.path / "serial.json").read_text())
+    parallel_data = json.loads((user_project.path / "parallel.json").read_text())
+    assert parallel_data["constraints"] == serial_data["constraints"]
+    assert sorted(parallel_data["constraints"]) == ["branchy", "spring"]
+    assert not list(user_project.path.glob("*.tmp*"))
+
+
+def test_update_needs_a_baseline_path(user_project):
+    result = user_project.runpytest("--constraint-lab-update")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    assert "--constraint-lab-update needs --constraint-lab-baseline PATH" in result.stderr.str()
+
+
 def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"].pop("branchy")
@@ -157,7 +241,7 @@ def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline
         [
             "*constraint_lab baseline*",
             "no entry in b.json (not checked for regressions): branchy (dim 2)",
-            "entries in b.json with no constraint: ghost (dim 2) (not failed: -k selected a subset)",
+            "entries in b.json with no constraint: ghost (dim 2) (not failed: a subset ran: -k, -m or node ids)",
         ]
     )
 
