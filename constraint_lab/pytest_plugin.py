@@ -25,8 +25,8 @@ asserts
 ``--constraint-lab-update`` (with ``--constraint-lab-baseline PATH``; the ``--snapshot-update``
 convention) rewrites the baseline entries of the tests that ran instead of failing on their
 regressions (theory still fails), and says what changed in the summary.  A full run drops the
-entries whose constraint is gone; a subset (``-k``, ``-m``, node ids, ``--deselect``) keeps every
-entry it did not measure.  Under ``pytest -n`` (xdist) each worker sends its entries with the
+entries whose constraint is gone; a subset (``-k``, node ids) keeps them, and every run keeps
+the entries it did not measure.  Under ``pytest -n`` (xdist) each worker sends its entries with the
 test's report (``user_properties``) and the controller writes the file once, merged.
 
 A failure prints the CLI's diff table (constraint, dim, metric, baseline, now, allowed), not a
@@ -472,7 +472,7 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     if state.baseline is not None:
         made = {(i.constraint, i.dim) for i in generated if isinstance(i, ConstraintItem)}
         state.unused = sorted((n, d) for n, d, _ in state.baseline.entries() if (n, d) not in made)
-        if not _subset(config):  # a subset (-k, node ids): an unused entry may be outside it
+        if not _subset(config):  # -k or node ids: an unused entry may be outside the selection
             generated += [
                 BaselineEntryItem.from_parent(
                     collector, name=f"test_baseline_entry[{n}-{d}]", constraint=n, dim=d, baseline=state.baseline.path
@@ -548,20 +548,23 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus) -> None:
     state.update_lines = [
         f"updated {path}: {sum(1 for _ in new.entries())} entries"
         + (f" -- {'; '.join(parts)}" if parts else "")
-        + ("" if not _subset(config) else " (a subset ran: the entries it did not measure are kept)")
+        + (
+            f" ({_subset(config)} selected a subset: the entries it did not measure are kept)"
+            if _subset(config)
+            else ""
+        )
     ]
 
 
-def _subset(config: pytest.Config) -> bool:
-    """Did the run select part of the generated tests (``-k``, ``-m``, node ids on the command
-    line, ``--deselect``)?  Then an entry it did not measure may simply be outside it."""
-    args = [str(a) for a in getattr(config, "args", ())]
-    return bool(
-        config.getoption("keyword", "")
-        or config.getoption("markexpr", "")
-        or config.getoption("deselect", None)
-        or any("::" in a for a in args)
-    )
+def _subset(config: pytest.Config) -> str | None:
+    """How the run selected part of the generated tests, or None: ``-k``, or node ids named on
+    the command line.  Then a baseline entry with no test may simply be outside the selection.
+    (``-m`` and ``--deselect`` apply to the gone entries' tests as to any other.)"""
+    if config.getoption("keyword", ""):
+        return "-k"
+    if any("::" in str(a) for a in getattr(config, "args", ())):
+        return "node ids"
+    return None
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
@@ -587,7 +590,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     if state.unused:
         from .regression.check import discovery_note
 
-        subset = " (not failed: a subset ran: -k, -m or node ids)" if _subset(config) else ""
+        how = _subset(config)
+        subset = f" (not failed: {how} selected a subset)" if how else ""
         tr.write_line(f"entries in {state.baseline.path} with no constraint: {entry_list(state.unused)}{subset}")
         note = discovery_note(state.registry, state.baseline)
         if note:

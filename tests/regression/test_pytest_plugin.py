@@ -164,8 +164,8 @@ def test_update_rewrites_the_entries_that_ran_and_says_what_changed(user_project
     result.stdout.fnmatch_lines(
         [
             "*constraint_lab baseline update*",
-            "updated b.json: 3 entries -- 1 changed (spring (dim 2)); 2 unchanged (a subset ran: the entries it "
-            "did not measure are kept)",
+            "updated b.json: 3 entries -- 1 changed (spring (dim 2)); 2 unchanged (-k selected a subset: the entries "
+            "it did not measure are kept)",
         ]
     )
     after = json.loads(b.read_text())
@@ -241,7 +241,7 @@ def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline
         [
             "*constraint_lab baseline*",
             "no entry in b.json (not checked for regressions): branchy (dim 2)",
-            "entries in b.json with no constraint: ghost (dim 2) (not failed: a subset ran: -k, -m or node ids)",
+            "entries in b.json with no constraint: ghost (dim 2) (not failed: -k selected a subset)",
         ]
     )
 
