@@ -142,33 +142,76 @@ def _note_nonanalytic(c: "Constraint", used: set[str]) -> None:
     )
 
 
-def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
-    """``(C or None, dC/dX)`` of one block by the stencil of ``m`` (one stacked call)."""
+def _evaluate_stencil(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
+    """``(f0, fv, taken)`` of one block, as ``m.combine`` takes them (one stacked call)."""
     k = coords.shape[0]
     d = k // arity
     complex_step = m.dtype is complex
     offsets = m.offsets
     n_off = len(offsets)
+    rows = c.rows_for(d)
     # the unperturbed configuration: when the quotient needs it, or the value is asked for
-    # and the stencil does not give it (complex step's real part does)
-    nb = 1 if (m.base or (with_value and not complex_step)) else 0
-    taken = None if complex_step else np.empty((n_off, k) + batch)
-    points = _stacked_points(coords, arity, batch, nb, offsets, h, m.dtype, taken)
+    nb = 1 if (m.base or with_value) else 0
     if complex_step:
+        # C from the real evaluation, not from Re f(x + ih) = f(x) - h^2 f''(x)/2 + ...: at a
+        # satisfied energy-type constraint (C = 0 and grad C = 0 at rest) that residue, 1e-40,
+        # and the gradient's of the same order made a full-size correction
+        f0 = None
+        if nb:
+            real = _stacked_points(coords, arity, batch, 1, (), h, float)
+            f0 = c.evaluate_points(real, params, check=False)[0]
+        points = _stacked_points(coords, arity, batch, 0, offsets, h, m.dtype)
         with ops.nonanalytic_ops() as used:
             vals = c.evaluate_points(points, params, check=False)
         if used:
             _note_nonanalytic(c, used)
-    else:
-        vals = c.evaluate_points(points, params, check=False)
-    rows = c.rows_for(d)
+        return f0, vals.reshape((n_off, k) + batch + (rows,)), None
+    taken = np.empty((n_off, k) + batch)
+    points = _stacked_points(coords, arity, batch, nb, offsets, h, m.dtype, taken)
+    vals = c.evaluate_points(points, params, check=False)
     f0 = vals[0] if nb else None
     fv = vals[nb:].reshape((n_off, k) + batch + (rows,))
+    return f0, fv, taken
+
+
+def _differences(c: "Constraint", coords, arity, batch, params, m: Method, h, with_value):
+    """``(C or None, dC/dX)`` of one block by the stencil of ``m`` (one stacked call)."""
+    f0, fv, taken = _evaluate_stencil(c, coords, arity, batch, params, m, h, with_value)
     combine = m.combine
     if combine is None:  # only the exact method has none, and it never comes here
         raise ValueError(f"gradient method '{m.name}' has no difference quotient")
     value, D = combine(f0, fv, taken, h)
-    return value, _to_gradient(D, batch, rows, arity, d)
+    d = coords.shape[0] // arity
+    return value, _to_gradient(D, batch, c.rows_for(d), arity, d)
+
+
+def stencil(c: "Constraint", X: np.ndarray, params: Mapping[str, Any], method: str, step: float | None = None):
+    """``(f0, fv, taken, h)``: the evaluations of ``method``'s stencil at ``X`` as its combine
+    function receives them (:mod:`.quotients`), in one call -- for diagnostics that look
+    inside a method, such as where the extrapolated method fell back
+    (:func:`.quotients.extrapolation_fallbacks`).  ``fv`` is ``(offsets, k, *batch, rows)``
+    with ``k = arity * d`` the coordinates."""
+    m = METHODS.get(method)
+    if m is None or m.exact:
+        raise ValueError(METHODS.unknown(method) if m is None else f"{method} has no stencil")
+    X = np.asarray(X, dtype=float)
+    batch = X.shape[:-2]
+    arity, d = X.shape[-2:]
+    coords = np.ascontiguousarray(X.reshape((math.prod(batch), arity * d)).T)
+    with np.errstate(all="ignore"):
+        h = _step(m, relative_step(m.default_step, step), coords, arity, d, batch)
+        f0, fv, taken = _evaluate_stencil(c, coords, arity, batch, params, m, h, with_value=False)
+    return f0, np.array(fv), taken, h
+
+
+def _step(m: Method, rel: float, coords: np.ndarray, arity: int, d: int, batch: tuple) -> np.ndarray:
+    """The absolute step per configuration: ``rel`` times the length scale (a power of two
+    for a ``binary_step`` method)."""
+    h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
+    h = h.reshape(batch)
+    if m.binary_step:
+        h = np.exp2(np.round(np.log2(h)))
+    return h
 
 
 @overload
@@ -272,8 +315,5 @@ def _block(c: "Constraint", X: np.ndarray, params, m: Method, rel: float, with_v
     # coordinate-major (k, n) in one copy: for the solver's coordinate-major blocks, no copy
     coords = np.ascontiguousarray(X.reshape((math.prod(batch), arity * d)).T)
     with np.errstate(all="ignore"):
-        h = rel * length_scale_of_points(coords.reshape(arity, d, -1).transpose(0, 2, 1))
-        h = h.reshape(batch)
-        if m.binary_step:
-            h = np.exp2(np.round(np.log2(h)))
+        h = _step(m, rel, coords, arity, d, batch)
         return _differences(c, coords, arity, batch, params, m, h, with_value)

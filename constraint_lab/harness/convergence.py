@@ -36,7 +36,7 @@ from ..solver.kernel import xpbd_update
 from ..solver.scene import Scene
 from ..solver.solver import Solver
 from .gradient_error import quiet_value_and_gradient
-from .metrics import convergence_order, linear_rate
+from .metrics import at_noise_floor, convergence_order, linear_rate
 from .sampling import PERTURBATION, Samples, rng_for, take_params
 
 if TYPE_CHECKING:
@@ -52,16 +52,18 @@ COUPLED_INSTANCES = 24
 COUPLED_SWEEPS = 30
 
 
-def pbd_update(values: np.ndarray, grad: np.ndarray) -> np.ndarray:
+def pbd_update(values: np.ndarray, grad: np.ndarray, length: np.ndarray) -> np.ndarray:
     """``-J^T (J J^T)^-1 C`` per configuration: ``values (n, rows)``, ``grad (n, rows, arity,
-    d)`` -> ``(n, arity, d)``; zero where the step is singular or not finite.
+    d)``, ``length (n,)`` the configurations' length scales -> ``(n, arity, d)``; zero where
+    the step is singular, not finite, or the gradient zero to rounding.
 
     This is the solver kernel's own update (:func:`constraint_lab.solver.kernel.xpbd_update`)
     with unit masses, no compliance and every row active, so the report calls converged
-    exactly what the solver projects, and skips what the solver skips (a singular block)."""
+    exactly what the solver projects, and skips what the solver skips (a singular block, a
+    gradient at rounding level)."""
     n, rows = values.shape
     arity, d = grad.shape[2:]
-    dx = xpbd_update(values, grad, np.ones((arity * d, n)), np.zeros((n, rows)))
+    dx = xpbd_update(values, grad, np.ones((arity * d, n)), np.zeros((n, rows)), length=length)
     return dx.T.reshape(n, arity, d)
 
 
@@ -81,7 +83,7 @@ def isolated_projection(
     for k in range(MAX_ITERATIONS):
         values, grad = quiet_value_and_gradient(c, X, params, method)
         residuals[k] = np.linalg.norm(values, axis=-1) / denom
-        X = X + pbd_update(values, grad)
+        X = X + pbd_update(values, grad, length_scale(X))
     residuals[-1] = np.linalg.norm(c.evaluate(X, params, check=False), axis=-1) / denom  # no gradient needed
     valid = np.all(np.isfinite(residuals), axis=0)
     if not np.any(valid):
@@ -188,9 +190,33 @@ def coupled_rates(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ComplexStepWarning)
             history = [float(v) for v in solver.project(iterations=COUPLED_SWEEPS)]
+        rounding = violation_noise(scene, rng_for(seed, c.name, rest.shape[1], stream=12))
         out[method] = {
-            "coupled_rate": linear_rate(np.array(history)),
+            "coupled_rate": linear_rate(np.array(history), rounding),
+            "coupled_at_noise_floor": at_noise_floor(np.array(history), rounding),
             "coupled_history": history,
             "coupled_backend": backend,
         }
     return out
+
+
+NOISE_ULPS = 4
+""":func:`violation_noise` moves every coordinate by this many ulps."""
+
+
+def violation_noise(scene, rng: np.random.Generator, probes: int = 3) -> float:
+    """The rounding level of the scene's largest violation at its current positions: the
+    largest change of it when every coordinate moves by ``NOISE_ULPS`` ulps (random signs,
+    ``probes`` times).  Converged or not, that change is rounding -- of ``C``'s own terms (a
+    function that cancels far from the origin) and of the positions -- so a violation within
+    reach of it carries no rate.  The scene's positions are left as they were."""
+    x = scene.positions.copy()
+    base = scene.residual()
+    worst = 0.0
+    try:
+        for _ in range(probes):
+            scene.positions = x + NOISE_ULPS * np.spacing(x) * rng.choice((-1.0, 1.0), size=x.shape)
+            worst = max(worst, abs(scene.residual() - base))
+    finally:
+        scene.positions = x
+    return worst

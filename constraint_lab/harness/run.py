@@ -17,14 +17,14 @@ import numpy as np
 
 from ..authoring.determinism import check_batch_independent, check_deterministic
 from ..errors import PASS_THROUGH, ConstraintError, ConstraintLabError, NotTraceable
-from ..gradients import EXACT_METHOD, METHODS
+from ..gradients import DEFAULT_METHOD, EXACT_METHOD, METHODS
 from ..validation import is_integer
 from . import convergence as conv
 from . import diagnostics, sampling
 from .gradient_error import fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import compute_reference
-from .schema import ConvergenceEntry, Entry, Probe, SymbolicInfo, failed_convergence
+from .schema import ConvergenceEntry, Entry, Findings, Probe, SymbolicInfo, failed_convergence
 from .solver_cost import solver_cost
 
 if TYPE_CHECKING:
@@ -67,6 +67,7 @@ def skeleton(c: "Constraint", d: int, plugin: str | None) -> Entry:
         degenerate={},
         warnings=[],
         singularities=[],
+        findings=diagnostics.no_findings(),
         seconds=0.0,
         seconds_by_phase={},
     )
@@ -101,6 +102,7 @@ def report_entry(
 def fail(entry: Entry, c: "Constraint", d: int, reason: str) -> None:
     """A failed entry keeps the document's shape: every method present, every metric null."""
     entry["status"], entry["failure"], entry["degenerate"], entry["warnings"] = "failed", reason, {}, [reason]
+    entry["findings"] = diagnostics.no_findings()
     entry["gradient"] = {m: unavailable(m, c, d, reason) for m in METHODS.fd}
     entry["convergence"] = {m: failed_convergence() for m in METHODS.fd}
 
@@ -159,25 +161,30 @@ def _measure(
         entry["degenerate"] = _degenerate(c, s, ref, seed)
 
     with phase("warnings"):
-        warnings += _rank_warnings(c, d, ref, s)
+        found = entry["findings"]
+        found["reference"] = ref.method
+        warnings += _rank_warnings(c, d, ref, s, found)
+        poses = [("rest", s.rest), ("perturbed", s.X)]
         warnings[:0] = (
             list(s.notes)
             + diagnostics.reference_warnings(ref)
-            + diagnostics.kink_warnings(c, [("rest", s.rest), ("perturbed", s.X)], s.params, ref.symbolic)
-            + diagnostics.complex_warnings(c, g_default)
+            + diagnostics.kink_warnings(c, poses, s.params, ref.symbolic, found)
+            + diagnostics.complex_warnings(c, g_default, found)
             + diagnostics.method_warnings(gradient, s.n)
-            + diagnostics.translation_warnings(c, s.X, s.params, ref)
+            + diagnostics.extrapolation_warnings(c, poses, s.params, found)
+            + diagnostics.translation_warnings(c, s.X, s.params, ref, found)
         )
-        warnings += diagnostics.probe_warnings(entry["degenerate"])
+        warnings += diagnostics.probe_warnings(entry["degenerate"], found)
     entry["warnings"] = warnings
     entry["singularities"] = diagnostics.expected_singularities(entry["degenerate"])
+    found["expected_singularities"] = sorted(entry["singularities"])
 
 
 RANK_NEWTON_STEPS = 20
 """Least-squares Newton steps that take the sampled poses to C = 0 for the rank check."""
 
 
-def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[str]:
+def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples, found: Findings | None = None) -> list[str]:
     """A vector-valued constraint whose rows are not independent where it is satisfied.
 
     The rank of ``J W J^T`` (unit masses) is measured at the sampled poses taken to C = 0 by
@@ -211,6 +218,8 @@ def _rank_warnings(c: "Constraint", d: int, ref, s: sampling.Samples) -> list[st
         sampling.length_scale(X), 1e-300
     )
     rank, measurable = block_ranks(np.asarray(G, dtype=float).reshape(n, rows, c.arity, d), rtol=1e-8)
+    if found is not None:
+        found["rank_deficient"] = int(np.sum(measurable & solved & (rank < rows)))
     message = rank_message(c.name, rows, rank, measurable & solved, where=f"({d}D) where it is satisfied")
     return [message] if message else []
 
@@ -256,7 +265,12 @@ def _coupled(
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [], "coupled_backend": None}))
+        convergence[m].update(
+            coupled.get(
+                m,
+                {"coupled_rate": None, "coupled_at_noise_floor": False, "coupled_history": [], "coupled_backend": None},
+            )
+        )
 
 
 def _solver_cost(
@@ -322,6 +336,9 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
             continue
         probe["reference_nonfinite"] = nonfinite_count(g_ref)
         probe["formula_singular"] = _formula_singular(ref, kind, s, seed, c.name, g_ref)
+        jumped, size = diagnostics.branch_jumps(c, X, params)
+        probe["jumps"] = {"count": int(np.sum(jumped)), "size": finite_median(size)}
+        flagged = np.zeros(m, dtype=bool)  # probes with a non-finite gradient or a bad central error
         for method in METHODS.fd:
             try:
                 g = fd_gradient(c, X, params, method)
@@ -330,5 +347,9 @@ def _degenerate(c, s: sampling.Samples, ref, seed: int) -> dict[str, Probe]:
             err = relative_errors(g, g_ref)
             probe["nonfinite"][method] = nonfinite_count(g)
             probe["gradient"][method] = {"median_error": finite_median(err), "max_error": finite_max(err)}
+            flagged |= ~np.all(np.isfinite(g.reshape(m, -1)), axis=1)
+            if method == DEFAULT_METHOD:
+                flagged |= err > diagnostics.PROBE_TOLERANCE
+        probe["flagged"] = int(np.sum(flagged))
         out[kind] = probe
     return out

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..authoring.constraint import read_only
+from ..authoring.params import read_only
 from ..errors import PASS_THROUGH, ConstraintError
 from ..gradients.steps import length_scale
 

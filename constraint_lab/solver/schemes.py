@@ -46,7 +46,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..authoring.constraint import Constraint, read_only
+from ..authoring.constraint import Constraint
+from ..authoring.params import read_only
 from ..errors import SceneError
 from ..validation import number
 from .coloring import color_classes, greedy_colors

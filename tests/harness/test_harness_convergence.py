@@ -5,6 +5,7 @@ import pytest
 
 from constraint_lab import ops
 from constraint_lab.gradients import METHODS
+from constraint_lab.gradients.steps import length_scale
 from constraint_lab.harness import convergence as conv
 from constraint_lab.harness import sampling
 from constraint_lab.harness.reference import compute_reference
@@ -51,7 +52,7 @@ def test_a_poor_gradient_converges_linearly(stdlib):
     for _ in range(12):
         v, g = value_and_gradient(c, X, s.params, "forward", step=0.3)
         r.append(np.median(np.abs(v[:, 0])))
-        X = X + conv.pbd_update(v, g)
+        X = X + conv.pbd_update(v, g, length_scale(X))
     q = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(3, 8)]
     assert np.median(q) == pytest.approx(1.0, abs=0.3)
 
@@ -65,7 +66,7 @@ def test_update_is_zero_where_the_gradient_vanishes():
     values = np.array([[1.0], [2.0]])
     grad = np.zeros((2, 1, 2, 3))
     grad[1, 0, 0, 0] = 1.0
-    dx = conv.pbd_update(values, grad)
+    dx = conv.pbd_update(values, grad, np.ones(2))
     assert np.all(dx[0] == 0.0)
     assert dx[1, 0, 0] == -2.0
 
@@ -117,10 +118,10 @@ def test_isolated_update_skips_the_near_singular_blocks_the_solver_skips():
     assert scene.positions.tolist() == [[0.0, 0.0]]
     values = np.array([[-1e-3, -2e-3]])
     grad = np.array([[[[1.0, 0.0]], [[1.0, 1e-7]]]])
-    assert np.all(conv.pbd_update(values, grad) == 0.0)
+    assert np.all(conv.pbd_update(values, grad, np.ones(1)) == 0.0)
     # a well-conditioned block of the same size is still solved exactly
     grad[0, 1, 0, 1] = 1.0
-    dx = conv.pbd_update(values, grad)
+    dx = conv.pbd_update(values, grad, np.ones(1))
     np.testing.assert_allclose(dx[0, 0], [1e-3, 1e-3], rtol=1e-12)
 
 
@@ -330,3 +331,49 @@ def test_a_configuration_that_cannot_move_keeps_its_residual_to_the_end():
     want = 0.5 / (1.5 * np.sqrt(2.0))
     assert out["history"] == pytest.approx([want] * (conv.MAX_ITERATIONS + 1), rel=1e-12)
     assert out["final_residual"] == pytest.approx(want, rel=1e-12)
+
+
+def test_a_coupled_rate_measured_on_rounding_noise_is_flagged_not_reported():
+    """The distance in expanded form, sqrt(b.b - 2 a.b + a.a), 1e7 from the origin: C itself
+    rounds to ~0.1 there, so the coupled violation starts at its noise and wanders (rates of
+    0.99 to 1.02 before: divergence, seemingly).  Now no rate, and the flag; the same system
+    near the origin keeps its rate and no flag."""
+    import constraint_lab as cl
+
+    def sampler_at(offset):
+        def sampler(rng, n, d):
+            X = rng.normal(size=(n, 2, d))
+            X[:, 1] = X[:, 0] + rng.normal(size=(n, d))
+            return X + offset
+
+        return sampler
+
+    for offset, noisy in ((1e7, True), (0.0, False)):
+
+        @cl.constraint(arity=2, sampler=sampler_at(offset), name="expanded")
+        def expanded(a, b, rest):
+            return ops.sqrt(ops.dot(b, b) - 2.0 * ops.dot(a, b) + ops.dot(a, a)) - rest
+
+        s = sampling.draw_samples(expanded, 3, 24, seed=0)
+        out = conv.coupled_rates(expanded, s, ["central", "symbolic"], seed=0)
+        for m in ("central", "symbolic"):
+            assert out[m]["coupled_at_noise_floor"] is noisy, (offset, m)
+            if noisy:
+                assert out[m]["coupled_rate"] is None
+            else:
+                assert 0.0 < out[m]["coupled_rate"] < 1.0
+
+
+def test_violation_noise_is_the_rounding_of_the_violation_and_leaves_the_scene_alone(stdlib):
+    import constraint_lab as cl
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(6, 3))
+    scene = cl.Scene(x.copy())
+    scene.add(stdlib["distance"], [[0, 1], [2, 3], [4, 5]])  # at rest: violation 0
+    noise = conv.violation_noise(scene, np.random.default_rng(1))
+    assert 0.0 < noise < 1e-14
+    assert np.array_equal(scene.positions, x)
+    far = cl.Scene(x + 1e8)
+    far.add(stdlib["distance"], [[0, 1], [2, 3], [4, 5]])
+    assert 1e-9 < conv.violation_noise(far, np.random.default_rng(1)) < 1e-6  # ~ulp(1e8) = 1.5e-8

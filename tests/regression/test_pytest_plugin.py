@@ -113,6 +113,124 @@ def test_baseline_pass_and_tampered_failure(user_project, spring_baseline):
     assert (user_project.path / "t.json").read_text() == json.dumps(data)
 
 
+def test_generated_tests_fail_on_a_new_finding_and_on_changed_values(user_project, spring_baseline):
+    """The same comparison as check: the kink edit (a new piecewise op) and a formula that
+    stays accurate (its values at the baseline's poses) fail the generated tests."""
+    (user_project.path / "b.json").write_bytes(spring_baseline)
+    spring = user_project.path / "plugins" / "spring.py"
+    spring.write_text(
+        spring.read_text().replace("return ops.norm(a - b) - rest", "return ops.abs(ops.norm(a - b) - rest)")
+    )
+    kink = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring", "-p", "no:cacheprovider")
+    kink.assert_outcomes(failed=2)
+    kink.stdout.fnmatch_lines(
+        ["*spring*2*findings.piecewise*none*Abs*no new*", "*new: Abs -- gradients are undefined*"]
+    )
+    spring.write_text(spring.read_text().replace("ops.abs(ops.norm(a - b) - rest)", "2.0 * (ops.norm(a - b) - rest)"))
+    values = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring", "-p", "no:cacheprovider")
+    values.assert_outcomes(failed=2)
+    values.stdout.fnmatch_lines(
+        ["*spring*3*values.C*4 of 4 poses*", "*the error function's values changed at baseline poses*"]
+    )
+
+
+def test_an_entry_without_a_constraint_says_where_discovery_looked(pytester, spring_baseline, monkeypatch):
+    """No plugins/ anywhere the plugin looks: the gone entries' failures say where it looked
+    and what the baseline was made with."""
+    monkeypatch.delenv("GITHUB_STEP_SUMMARY", raising=False)
+    (pytester.path / "b.json").write_bytes(spring_baseline)
+    (pytester.path / "pyproject.toml").write_text("")
+    result = pytester.runpytest("--constraint-lab-baseline", "b.json", "-p", "no:cacheprovider", "-x")
+    assert result.ret == 1
+    text = result.stdout.str()
+    assert "no plugins folder was found (searched " in text
+    assert "the baseline was made with the plugins folder plugins (holding branchy, spring)" in text
+
+
+def test_update_rewrites_the_entries_that_ran_and_says_what_changed(user_project, spring_baseline):
+    """``--constraint-lab-update``: the changed formula's tests pass and their entries are
+    rewritten (a check against the file then passes), a subset keeps the other entries."""
+    b = user_project.path / "b.json"
+    b.write_bytes(spring_baseline)
+    spring = user_project.path / "plugins" / "spring.py"
+    spring.write_text(
+        spring.read_text().replace("return ops.norm(a - b) - rest", "return 2.0 * (ops.norm(a - b) - rest)")
+    )
+    before = json.loads(spring_baseline)
+    result = user_project.runpytest(
+        "--constraint-lab-baseline", "b.json", "--constraint-lab-update", "-k", "spring-2", "-p", "no:cacheprovider"
+    )
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(
+        [
+            "*constraint_lab baseline update*",
+            "updated b.json: 3 entries -- 1 changed (spring (dim 2)); 2 unchanged (-k selected a subset: the entries "
+            "it did not measure are kept)",
+        ]
+    )
+    after = json.loads(b.read_text())
+    assert after["constraints"]["spring"]["dims"]["3"] == before["constraints"]["spring"]["dims"]["3"]  # not measured
+    assert after["constraints"]["branchy"] == before["constraints"]["branchy"]
+    assert after["constraints"]["spring"]["dims"]["2"] != before["constraints"]["spring"]["dims"]["2"]
+    assert after["settings"] == before["settings"]  # the file's own sampling
+    check = user_project.runpytest("--constraint-lab-baseline", "b.json", "-k", "spring-2", "-p", "no:cacheprovider")
+    check.assert_outcomes(passed=1)
+
+
+def test_a_full_update_drops_the_entries_whose_constraint_is_gone(user_project, spring_baseline):
+    data = json.loads(spring_baseline)
+    data["constraints"]["ghost"] = data["constraints"]["branchy"]
+    (user_project.path / "b.json").write_text(json.dumps(data))
+    result = user_project.runpytest(
+        "--constraint-lab-baseline", "b.json", "--constraint-lab-update", "-p", "no:cacheprovider"
+    )
+    assert result.ret == 0
+    result.stdout.fnmatch_lines(["updated b.json: * 1 dropped (ghost (dim 2))*"])
+    assert "ghost" not in json.loads((user_project.path / "b.json").read_text())["constraints"]
+
+
+def test_update_under_xdist_writes_the_file_once_merged_from_every_worker(user_project, spring_baseline):
+    """A real ``pytest -n 2``: the workers measure, the controller merges and writes once --
+    the same bytes as a serial update (a new file, so every entry comes from the workers)."""
+    serial = user_project.runpytest_subprocess(
+        "--constraint-lab-baseline",
+        "serial.json",
+        "--constraint-lab-update",
+        "-k",
+        "spring or branchy",
+        "-p",
+        "no:cacheprovider",
+    )
+    assert serial.ret == 0
+    parallel = user_project.runpytest_subprocess(
+        "-n",
+        "2",
+        "--constraint-lab-baseline",
+        "parallel.json",
+        "--constraint-lab-update",
+        "-k",
+        "spring or branchy",
+        "-p",
+        "no:cacheprovider",
+    )
+    assert parallel.ret == 0
+    parallel.stdout.fnmatch_lines(
+        ["updated parallel.json: 3 entries -- 3 added (branchy (dim 2), spring (dim 2), spring (dim 3))*"]
+    )
+    assert parallel.stdout.str().count("updated parallel.json") == 1
+    serial_data = json.loads((user_project.path / "serial.json").read_text())
+    parallel_data = json.loads((user_project.path / "parallel.json").read_text())
+    assert parallel_data["constraints"] == serial_data["constraints"]
+    assert sorted(parallel_data["constraints"]) == ["branchy", "spring"]
+    assert not list(user_project.path.glob("*.tmp*"))
+
+
+def test_update_needs_a_baseline_path(user_project):
+    result = user_project.runpytest("--constraint-lab-update")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    assert "--constraint-lab-update needs --constraint-lab-baseline PATH" in result.stderr.str()
+
+
 def test_missing_and_unused_entries_are_summarised(user_project, spring_baseline):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"].pop("branchy")

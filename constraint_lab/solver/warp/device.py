@@ -16,7 +16,8 @@ here                          numpy
 :func:`finite_difference`     :func:`constraint_lab.gradients.finite.value_and_gradient`
                               (the stencil and step of the method table, the method's own
                               device combine from :mod:`constraint_lab.gradients.quotients`)
-:func:`correction`            :func:`constraint_lab.solver.kernel.xpbd_update`
+:func:`correction`            :func:`constraint_lab.solver.kernel.xpbd_update` (and its
+                              :func:`~constraint_lab.solver.kernel.zero_gradient` rule)
 :func:`projection`            :meth:`constraint_lab.solver.kernel.NumpyKernel.project`
 :func:`violation`             :func:`constraint_lab.solver.scene.violation_of`
 ============================  ==============================================================
@@ -33,7 +34,7 @@ from typing import Any
 from ...gradients import EXACT_METHOD, METHODS
 from ...gradients.quotients import NOISE_ULPS
 from ...gradients.steps import EPS
-from ..kernel import DEGENERATE
+from ..kernel import zero_gradient_ratio
 from .kinds import Kind, solve_struct, vector
 from .runtime import warp_module
 
@@ -236,27 +237,33 @@ def overflowed(total):
 
 @functools.cache
 def correction(kind: Kind):
-    """``(dx, dlam) = correct(C, G, w, lam, at, scale)``: the XPBD update of one instance
-    (:func:`constraint_lab.solver.kernel.xpbd_update`): one row's closed form, or the block
-    system of a vector-valued constraint."""
+    """``(dx, dlam) = correct(C, G, w, lam, at, scale, ls)``: the XPBD update of one
+    instance (:func:`constraint_lab.solver.kernel.xpbd_update`): one row's closed form, or
+    the block system of a vector-valued constraint.  ``ls`` is the instance's length scale,
+    what a gradient zero to rounding is relative to (:func:`~constraint_lab.solver.kernel.zero_gradient`)."""
     if kind.rows > 1:
         return block_correction(kind)
     F, N, D, INEQUALITY = kind.F, kind.N, kind.d, kind.inequality
     total = pairwise_sum(0, N)
     overflow = overflowed(total)
+    RATIO = zero_gradient_ratio()
 
     @wp.func
-    def one_row(C: kind.Vc, G: kind.Vgrad, w: kind.Vw, lam: kind.Vc, at: F, scale: F):
+    def one_row(C: kind.Vc, G: kind.Vgrad, w: kind.Vw, lam: kind.Vc, at: F, scale: F, ls: F):
         wg = kind.Vx()
         products = kind.Vx()
+        squares = kind.Vx()
         for j in range(N):
             wg[j] = w[j // D] * G[j]
             products[j] = wg[j] * G[j]
+            squares[j] = G[j] * G[j]
         wg2 = total(products)
         dlam = (-C[0] - at * lam[0]) / (wg2 + at)
         # NaN compares False, and dlam * wg2 is finite only when C, the gradient and their
-        # product are: one test rejects NaN/inf values, zero gradients and all-pinned instances
-        ok = wg2 > F(DEGENERATE) and is_finite(dlam * wg2)
+        # product are: the tests reject NaN/inf values, zero gradients (also to rounding
+        # against C over the length scale) and all-pinned instances
+        resolved = wp.sqrt(total(squares)) * ls > F(RATIO) * wp.abs(C[0])
+        ok = wg2 > F(0.0) and resolved and is_finite(dlam * wg2)
         if wp.static(INEQUALITY):
             dlam = wp.max(lam[0] + dlam, F(0.0)) - lam[0]  # it can push, never pull
         if not ok:
@@ -283,9 +290,10 @@ def block_correction(kind: Kind):
     Matrix = wp.types.matrix(shape=(ROWS, ROWS), dtype=F)
     total = pairwise_sum(0, N)
     overflow, solve = overflowed(total), gaussian_elimination(kind)
+    RATIO = zero_gradient_ratio()
 
     @wp.func
-    def rows(C: kind.Vc, G: kind.Vgrad, w: kind.Vw, lam: kind.Vc, at: F, scale: F):
+    def rows(C: kind.Vc, G: kind.Vgrad, w: kind.Vw, lam: kind.Vc, at: F, scale: F, ls: F):
         WG = kind.Vgrad()
         for r in range(ROWS):
             for j in range(N):
@@ -300,10 +308,12 @@ def block_correction(kind: Kind):
         rhs = kind.Vc()
         for r in range(ROWS):
             rhs[r] = -C[r] - at * lam[r]
+        active = kind.Vc()  # 1 for the rows in the system
+        for r in range(ROWS):
+            active[r] = F(1.0)
         if wp.static(INEQUALITY):
             # rows that are satisfied and carry no push drop out of the block system (as
             # numpy: multiplied by 0, so a non-finite entry still fails the test below)
-            active = kind.Vc()
             for r in range(ROWS):
                 active[r] = wp.where(C[r] < F(0.0) or lam[r] > F(0.0), F(1.0), F(0.0))
             for r in range(ROWS):
@@ -317,7 +327,15 @@ def block_correction(kind: Kind):
             A[r, r] = A[r, r] + at
             size = size + A[r, r]
         size = size / F(float(ROWS))
-        ok = size > F(DEGENERATE)
+        # the rows in the system: their gradient zero to rounding against their largest |C|?
+        g2 = F(0.0)
+        cmax = F(0.0)
+        for r in range(ROWS):
+            if active[r] > F(0.0):
+                cmax = wp.max(cmax, wp.abs(C[r]))
+                for j in range(N):
+                    g2 = g2 + G[r * N + j] * G[r * N + j]
+        ok = size > F(0.0) and wp.sqrt(g2) * ls > F(RATIO) * cmax
         for r in range(ROWS):
             if not is_finite(rhs[r]):
                 ok = False
@@ -414,7 +432,7 @@ def projection(kind: Kind, method: str, atomic: bool):
     fixed order: Warp's CPU atomics are plain adds, and the order gives every team the bits
     of one thread)."""
     F, N, D, ARITY = kind.F, kind.N, kind.d, kind.arity
-    grad, correct = gradient(kind, method), correction(kind)
+    grad, correct, scale_of = gradient(kind, method), correction(kind), length_scale(kind)
     Solve = solve_struct(D, F)
 
     @wp.func
@@ -433,7 +451,7 @@ def projection(kind: Kind, method: str, atomic: bool):
         factor = F(1.0)  # the scheme's factor (Jacobi's relaxation): no array read without one
         if s.scaled != 0:
             factor = b.scale[i]
-        dx, dlam = correct(C, G, w, lam_i, b.comp[i] * s.inv_dt2, factor)
+        dx, dlam = correct(C, G, w, lam_i, b.comp[i] * s.inv_dt2, factor, scale_of(x))
         b.lam[i] = lam_i + dlam
         if simultaneous != 0:
             if wp.static(atomic):

@@ -568,3 +568,42 @@ def test_a_method_registered_with_its_device_combine_runs_on_warp():
         assert not np.array_equal(b.positions, build_scene(c, 3).positions)
     finally:
         METHODS.unregister("backward")
+
+
+@pytest.mark.parametrize("gradient", ["central", "symbolic"])
+def test_a_tiny_system_is_projected_on_warp_like_a_unit_one(compiled, gradient):
+    """2D triangles of size 1e-152 (signed areas ~1e-304, ``|grad C|^2 ~ 1e-304``; 2D, whose
+    area is a polynomial: the 3D norm would underflow): a zero gradient is relative to ``C``
+    and the length scale (``kernel.zero_gradient``), not an absolute floor, so the device
+    projects them as numpy does -- the unit scene's corrections scaled back."""
+    area = STDLIB["area"]
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(9, 2))
+    tris = np.arange(9).reshape(3, 3)
+    u, v = x[1::3] - x[0::3], x[2::3] - x[0::3]
+    rest = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]) * 1.2
+    moved = []
+    for scale, backend in [(1.0, "numpy"), (1e-152, "numpy"), (1e-152, "warp")]:
+        scene = cl.Scene(x * scale)
+        scene.add(area, tris, rest=rest * scale**2)
+        on_device = {"device": "cpu"} if backend == "warp" else {}
+        cl.Solver(scene, gradient=gradient, backend=backend, **on_device).project(3)
+        moved.append((scene.positions - x * scale) / scale)
+    unit, tiny, on_warp = moved
+    assert np.max(np.abs(unit)) > 1e-3  # the areas grow by 20 %: the points move
+    np.testing.assert_allclose(tiny, unit, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(on_warp, tiny, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("gradient", ["central", "symbolic"])
+def test_a_point_on_the_box_mid_planes_moves_on_warp_as_on_numpy(compiled, scheme, gradient):
+    """y and z on the box's mid-planes (their rows satisfied, with zero gradients: out of the
+    system) while x is outside: only the active rows count toward the zero-gradient test, so
+    the point goes to its wall and y, z stay to the bit -- the numpy case of
+    ``test_vector_inequality`` on the device."""
+    scene = cl.Scene([[-0.5, 1.0, 1.0]])
+    scene.add(STDLIB["box"], [[0]], lower=[0.0, 0.0, 0.0], upper=[2.0, 2.0, 2.0])
+    cl.Solver(scene, scheme=scheme, gradient=gradient, backend="warp", device="cpu").project(30)
+    np.testing.assert_allclose(scene.positions[0], [0.0, 1.0, 1.0], atol=1e-9)
+    assert scene.positions[0, 1:].tolist() == [1.0, 1.0]

@@ -461,7 +461,9 @@ def test_a_file_size_limit_during_the_first_compile_is_one_sentence(tmp_path):
     )
     assert run.returncode == 2, run.stderr
     err = [line for line in _others(run.stderr) if not line.startswith("Warp ")]
-    assert err[-1].startswith("constraint-lab: error: scene 'chain': the warp backend cannot compile its kernels: "), err
+    assert err[-1].startswith("constraint-lab: error: scene 'chain': the warp backend cannot compile its kernels: "), (
+        err
+    )
     assert "File too large" in err[-1]
 
 
