@@ -161,6 +161,68 @@ def append_once(path: str | os.PathLike, data: bytes | Callable[[bytes], bytes],
         os.close(fd)  # closing releases the lock
 
 
+def lock_path(path: str | os.PathLike) -> Path:
+    """The sidecar :func:`exclusive` locks for ``path``: ``.NAME.lock`` beside the file the
+    bytes end up in (through a symlink), hidden, and there only while it is held."""
+    target = _real_target(path)
+    return target.with_name(f".{target.name}.lock")
+
+
+@contextlib.contextmanager
+def exclusive(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on ``path`` for a read-merge-write: two processes updating one
+    file (two ``baseline FILE NAME`` runs in a CI matrix) each see the other's result.
+
+    The lock cannot be taken on the file itself: :func:`atomic_path` renames a new file over
+    it, and a waiter would then hold a lock on the old, unlinked one.  It is an advisory
+    ``flock`` on a sidecar (:func:`lock_path`) that does not linger in the user's tree: the
+    holder removes it before letting go, and a waiter that then wakes up on the removed
+    sidecar sees that its path names another file (or none) and locks again.  A sidecar left
+    by a killed process (``SIGKILL``) is not held by anyone and is taken and removed by the
+    next writer.  Special files (a FIFO, a device) are written through, never merged: no lock.
+    Without ``fcntl`` (Windows) there is no lock.
+    """
+    target = _real_target(path)
+    if fcntl is None or _is_special(target):
+        yield
+        return
+    sidecar = lock_path(path)
+    fd = _lock(sidecar)
+    try:
+        yield
+    finally:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(sidecar)  # before the release: a waiter then finds its file gone
+            os.close(fd)
+
+
+def _lock(sidecar: Path) -> int | None:
+    """The descriptor of ``sidecar``, created if need be and exclusively locked, once it is
+    the file the path names; None on a file system without locks (the update goes ahead
+    unguarded, as a write did before)."""
+    while True:
+        fd = os.open(sidecar, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)  # interruptible: Ctrl-C unwinds out of the wait
+        except OSError:  # ENOLCK, EOPNOTSUPP: no locks here
+            os.close(fd)
+            with contextlib.suppress(OSError):
+                os.unlink(sidecar)
+            return None
+        except BaseException:
+            os.close(fd)
+            raise
+        held = os.fstat(fd)
+        try:
+            now = os.stat(sidecar)
+        except FileNotFoundError:
+            now = None
+        if now is not None and (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino):
+            return fd
+        os.close(fd)  # the previous holder removed it while this one waited: lock anew
+
+
 def _tail(fd: int, size: int) -> bytes:
     info = os.fstat(fd)
     if size <= 0 or not stat.S_ISREG(info.st_mode):

@@ -35,7 +35,7 @@ import os
 import platform
 import re
 import stat
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
@@ -45,7 +45,7 @@ from typing import Any
 from ..errors import ConstraintLabError
 from ..harness.run import MAX_SAMPLES, MAX_SEED
 from ..harness.schema import Entry
-from ..io import dumps_json, write_text
+from ..io import dumps_json, exclusive, write_text
 from ..names import check_name, shown
 from ..validation import is_integer
 from . import tolerances as tol
@@ -198,6 +198,36 @@ def from_report(
 def write(path: str | os.PathLike, baseline: Baseline) -> None:
     """Write ``baseline`` to ``path`` atomically (a reader sees the old file or the new one)."""
     write_text(path, baseline.dumps())
+
+
+def update(
+    path: str | os.PathLike,
+    merge: Callable[[Baseline | None], Baseline],
+    *,
+    on_invalid: Callable[[BaselineError], None] | None = None,
+) -> Baseline:
+    """Read-merge-write ``path``: ``merge(current)`` -> the baseline written, where
+    ``current`` is the file as it is now (None when there is none), read and written under
+    :func:`constraint_lab.io.exclusive`.
+
+    Every writer of a baseline that keeps entries it did not measure goes through here (the
+    ``baseline`` command; the pytest plugin's updates): measure first, outside the lock, then
+    merge into what the file holds *now*.  Two runs updating different constraints of one
+    file at once (a CI matrix, two terminals) then both land; read-measure-write would keep
+    only the last.  ``merge`` may raise to write nothing.  A file that is not a valid
+    baseline raises its :class:`BaselineError` (``merge`` is not called), or with
+    ``on_invalid`` is told to it and replaced (``merge(None)``)."""
+    with exclusive(path):
+        try:
+            current = read(path) if Path(path).exists() else None
+        except BaselineError as exc:
+            if on_invalid is None:
+                raise
+            on_invalid(exc)
+            current = None
+        result = merge(current)
+        write(path, result)
+    return result
 
 
 MAX_BYTES = 64 * 1024 * 1024

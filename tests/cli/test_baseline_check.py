@@ -192,3 +192,59 @@ def test_baseline_of_no_declared_dim_exits_5_like_report(project, capsys):
     code, _, err = run(capsys, "baseline", "b.json", "branchy", "--dim", "3", "--samples", "2")
     assert code == 5 and "declared for dim 3" in err
     assert not (project / "b.json").exists()
+
+
+def _meanwhile(monkeypatch, edit):
+    """``run_report`` that measures, then lets ``edit()`` change the baseline file the way
+    another run finishing in the meantime would."""
+    import constraint_lab.harness as harness
+
+    measure = harness.run_report
+
+    def measured_while_another_run_wrote(*args, **kwargs):
+        report = measure(*args, **kwargs)
+        edit()
+        return report
+
+    monkeypatch.setattr(harness, "run_report", measured_while_another_run_wrote)
+
+
+def test_names_merge_into_the_file_as_it_is_after_measuring(project, capsys, spring_baseline, monkeypatch):
+    """Another run re-baselined spring (and tuned a tolerance) while this one measured
+    branchy: the file keeps that run's spring, tolerance and all, and gets this run's branchy."""
+    b = project / "b.json"
+    b.write_bytes(spring_baseline)
+    theirs = json.loads(spring_baseline)
+    theirs["constraints"]["spring"]["tolerances"] = {"max_error": {"factor": 30.0}}
+    theirs["constraints"]["spring"]["dims"]["2"]["gradient"]["central"]["median_error"] = 0.5
+    _meanwhile(monkeypatch, lambda: b.write_text(json.dumps(theirs)))
+    code, out, err = run(capsys, "baseline", "b.json", "branchy")
+    assert code == 0, err
+    new = json.loads(b.read_text())
+    assert new["constraints"]["spring"] == theirs["constraints"]["spring"]
+    assert new["constraints"]["branchy"] == json.loads(spring_baseline)["constraints"]["branchy"]
+
+
+def test_names_measured_with_other_settings_than_the_file_has_now_write_nothing(project, capsys, monkeypatch):
+    """This run created the file's settings (none existed) while another one wrote it with
+    other samples: mixing both would make one file of two samplings, so nothing is written."""
+    b = project / "b.json"
+    _meanwhile(
+        monkeypatch,
+        lambda: main(["baseline", "b.json", "spring", "--samples", "3", "--dim", "2", "--no-entry-points"]),
+    )
+    code, _, err = run(capsys, "baseline", "b.json", "branchy", "--samples", "2")
+    assert code == 2
+    assert "b.json was written with samples=3, seed=0, dims=2 by another run while branchy were measured with " in err
+    assert "samples=2, seed=0, dims=declared; nothing was written: run this command again" in err
+    assert list(json.loads(b.read_text())["constraints"]) == ["spring"]
+
+
+def test_a_file_damaged_while_measuring_names_is_refused_and_left_alone(project, capsys, spring_baseline, monkeypatch):
+    b = project / "b.json"
+    b.write_bytes(spring_baseline)
+    _meanwhile(monkeypatch, lambda: b.write_text("<<<<<<< HEAD"))
+    code, _, err = run(capsys, "baseline", "b.json", "branchy")
+    assert code == 2 and "not valid JSON" in err and "re-baselining only branchy would lose its other entries" in err
+    assert b.read_text() == "<<<<<<< HEAD"
+    assert sorted(p.name for p in project.iterdir()) == ["b.json", "plugins"]

@@ -135,6 +135,46 @@ def test_atomic_write_leaves_the_old_file_on_failure(tmp_path, monkeypatch, make
     assert sorted(x.name for x in tmp_path.iterdir()) == ["b.json"]
 
 
+def test_update_merges_into_the_file_as_it_is_and_leaves_no_lock(tmp_path, make_entry, make_report):
+    p = tmp_path / "b.json"
+    assert bl.update(p, lambda current: bl.from_report(make_report(make_entry("rod")))).entry("rod", 2)
+    seen = []
+
+    def merge(current):
+        seen.append(current)
+        return bl.from_report(make_report(make_entry("spring")), previous=current, keep_unselected=True)
+
+    result = bl.update(p, merge)
+    assert seen[0].entry("rod", 2) is not None and seen[0].path == str(p)
+    assert sorted(bl.read(p).constraints) == sorted(result.constraints) == ["rod", "spring"]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.json"]
+
+
+def test_update_writes_nothing_when_merge_raises(tmp_path, make_report):
+    p = tmp_path / "b.json"
+    bl.write(p, bl.from_report(make_report()))
+    before = p.read_bytes()
+
+    def refuse(current):
+        raise RuntimeError("settings changed")
+
+    with pytest.raises(RuntimeError):
+        bl.update(p, refuse)
+    assert p.read_bytes() == before and sorted(x.name for x in tmp_path.iterdir()) == ["b.json"]
+
+
+def test_update_of_an_invalid_file_raises_or_replaces_it_when_told(tmp_path, make_report):
+    p = tmp_path / "b.json"
+    p.write_text("garbage")
+    with pytest.raises(bl.BaselineError, match="not valid JSON"):
+        bl.update(p, lambda current: pytest.fail("merged into a corrupt file"))
+    assert p.read_text() == "garbage"
+    told = []
+    bl.update(p, lambda current: told.append(current) or bl.from_report(make_report()), on_invalid=told.append)
+    assert isinstance(told[0], bl.BaselineError) and told[1] is None
+    assert bl.read(p).settings["samples"] == make_report()["settings"]["samples"]
+
+
 # ----------------------------------------------------------------------------- bad files
 
 

@@ -73,3 +73,22 @@ def read_fifo(path: Path, into: list) -> threading.Thread:
     t = threading.Thread(target=read, daemon=True)
     t.start()
     return t
+
+
+def cli_process(*argv: str, cwd: Path, env: dict | None = None, timeout: float = 300) -> Result:
+    """``python -m constraint_lab ARGV`` in a real process (from ``cwd``), as a user's shell
+    runs it: its own file descriptors, signals and exit status."""
+    import subprocess
+    import sys
+
+    run_env = dict(os.environ if env is None else env)
+    run_env.pop("GITHUB_STEP_SUMMARY", None)
+    proc = subprocess.run(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", *argv],
+        cwd=cwd,
+        env=run_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return Result(proc.returncode, proc.stdout, proc.stderr)

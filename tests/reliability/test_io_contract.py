@@ -444,3 +444,82 @@ def test_short_writes_to_a_special_file_lose_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr("builtins.open", fake_open)
     cio._write_through(source, target)
     assert b"".join(taken) == data
+
+
+# -- exclusive: the read-merge-write lock -----------------------------------------------------
+
+_INCREMENT = """
+import json, sys
+from pathlib import Path
+from constraint_lab.io import exclusive, write_text
+
+path = Path(sys.argv[1])
+for _ in range(int(sys.argv[2])):
+    with exclusive(path):
+        count = json.loads(path.read_text())["count"] if path.exists() else 0
+        write_text(path, json.dumps({"count": count + 1}))
+"""
+
+
+def test_exclusive_serializes_read_merge_writes_of_real_processes(tmp_path):
+    """Four processes each read-increment-write one file 40 times under the lock: no update is
+    lost (without it most are), and no sidecar or temporary is left in the folder."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "counter.json"
+    procs = [
+        subprocess.Popen([sys.executable, "-c", _INCREMENT, str(path), "40"], stderr=subprocess.PIPE, text=True)
+        for _ in range(4)
+    ]
+    errors = [p.communicate(timeout=120)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0, 0], errors
+    assert json.loads(path.read_text()) == {"count": 160}
+    assert listing(tmp_path) == ["counter.json"]
+
+
+def test_exclusive_holds_the_sidecar_and_removes_it_when_done(tmp_path):
+    path = tmp_path / "b.json"
+    sidecar = cio.lock_path(path)
+    assert sidecar == tmp_path / ".b.json.lock"
+    with cio.exclusive(path):
+        fd = os.open(sidecar, os.O_RDONLY)
+        try:
+            with pytest.raises(BlockingIOError):
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        finally:
+            os.close(fd)
+    assert listing(tmp_path) == []
+
+
+def test_exclusive_takes_and_removes_a_sidecar_left_by_a_killed_process(tmp_path):
+    path = tmp_path / "b.json"
+    cio.lock_path(path).write_text("")  # SIGKILL while holding it: the lock went, the file stayed
+    with cio.exclusive(path):
+        write_text(path, "{}")
+    assert listing(tmp_path) == ["b.json"]
+
+
+def test_exclusive_locks_beside_a_symlink_s_target(tmp_path):
+    (tmp_path / "real").mkdir()
+    link = tmp_path / "b.json"
+    link.symlink_to(tmp_path / "real" / "b.json")
+    assert cio.lock_path(link) == tmp_path / "real" / ".b.json.lock"
+
+
+@needs_fifo
+def test_exclusive_takes_no_lock_on_a_special_file(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with cio.exclusive(fifo):
+        assert listing(tmp_path) == ["pipe"]
+
+
+def test_exclusive_goes_ahead_where_the_file_system_has_no_locks(tmp_path, monkeypatch):
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(cio.fcntl, "flock", no_locks)
+    with cio.exclusive(tmp_path / "b.json"):
+        write_text(tmp_path / "b.json", "{}")
+    assert listing(tmp_path) == ["b.json"]

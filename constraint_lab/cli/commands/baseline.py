@@ -5,6 +5,10 @@ other entries are kept (with the file's own sampling settings, so the file stays
 an existing file that is not a valid baseline is then refused, since its other entries could
 not be kept (without NAMES it is replaced, with a warning).  Hand-tuned tolerances in an
 existing file are always kept.
+
+The entries are measured first and merged into the file as it is when the measuring is done,
+under the file's lock (:func:`constraint_lab.regression.baseline.update`): two runs for
+different constraints on one file at once both land.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ def add_arguments(parser) -> None:
 
 
 def _previous(path: str, names: list[str], ctx) -> bl.Baseline | None:
+    """The baseline at ``path`` before measuring (None: none, or stdout); a file that is not
+    a valid baseline is refused when NAMES would keep its other entries, else replaced (with
+    a warning)."""
     if path == STDOUT or not Path(path).exists():
         return None
     try:
@@ -44,20 +51,24 @@ def _previous(path: str, names: list[str], ctx) -> bl.Baseline | None:
         if names:
             # a merge conflict in the file, then "baseline PATH my_new_constraint": replacing it
             # would drop every other entry, and `check` would stop guarding those constraints
-            raise CLIError(
-                ExitCode.USAGE,
-                (
-                    f"{exc}; re-baselining only {', '.join(names)} would lose its other entries: "
-                    "restore the file, or re-baseline all of it (give no NAMES)"
-                ),
-            ) from None
+            raise _would_lose(exc, names) from None
         ctx.warn(f"{exc}; writing a new one in its place")
         return None
 
 
+def _would_lose(exc: bl.BaselineError, names: list[str]) -> CLIError:
+    return CLIError(
+        ExitCode.USAGE,
+        (
+            f"{exc}; re-baselining only {', '.join(names)} would lose its other entries: "
+            "restore the file, or re-baseline all of it (give no NAMES)"
+        ),
+    )
+
+
 def run(args, ctx) -> int:
     ctx.check_outputs({"the baseline": args.path})  # before measuring, which takes a while
-    previous = _previous(args.path, args.names, ctx)
+    previous = _previous(args.path, args.names, ctx)  # refused now, not after measuring
     partial = bool(args.names) and previous is not None
     given = {"samples": args.samples, "seed": args.seed, "dims": chosen_dims(args)}
     if partial and previous is not None:
@@ -89,11 +100,10 @@ def run(args, ctx) -> int:
         seed=settings["seed"],
         **run_options(args, ctx.stderr),
     )
-    result = bl.from_report(report, previous=previous, keep_unselected=partial)
     for r in report.get("constraints", []):
         if r.get("status") != "ok":
             ctx.warn(f"constraint '{r['name']}' (dim {r['dim']}) failed: {r.get('failure')}; baselined as failed")
-    ctx.write_file(args.path, result.dumps())
+    result = _write(args, ctx, report, settings, previous_existed=previous is not None)
     n_entries = sum(1 for _ in result.entries())
     told = ctx.stderr if args.path == STDOUT else ctx.stdout  # stdout holds only the baseline
     told.write(
@@ -101,6 +111,38 @@ def run(args, ctx) -> int:
         f"constraints ({_describe(result.settings)})\n"
     )
     return ExitCode.OK
+
+
+def _write(args, ctx, report, settings: dict, *, previous_existed: bool) -> bl.Baseline:
+    """Merge the measured entries into the file as it is *now* and write it, under the
+    file's lock (:func:`constraint_lab.regression.baseline.update`): another run may have
+    updated it while this one measured; with NAMES its entries are kept."""
+    if args.path == STDOUT:
+        result = bl.from_report(report)
+        ctx.write_file(args.path, result.dumps())
+        return result
+
+    def merge(current: bl.Baseline | None) -> bl.Baseline:
+        if args.names and current is not None and current.settings != settings:
+            raise CLIError(
+                ExitCode.USAGE,
+                (
+                    f"{args.path} was written with {_describe(current.settings)} by another run while "
+                    f"{', '.join(args.names)} were measured with {_describe(settings)}; nothing was "
+                    "written: run this command again"
+                ),
+            )
+        return bl.from_report(report, previous=current, keep_unselected=bool(args.names))
+
+    def replaced(exc: bl.BaselineError) -> None:  # damaged by another run while this one measured
+        if previous_existed:  # the warning before measuring was about a valid file
+            ctx.warn(f"{exc}; writing a new one in its place")
+
+    with ctx.writing(args.path):
+        try:
+            return bl.update(args.path, merge, on_invalid=None if args.names else replaced)
+        except bl.BaselineError as exc:
+            raise _would_lose(exc, args.names) from None
 
 
 def _describe(settings: dict) -> str:

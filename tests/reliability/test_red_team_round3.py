@@ -1,0 +1,81 @@
+"""The red team's third round (issue 30): each finding reproduced the way a user meets it --
+a real ``constraint-lab`` process where concurrency, file descriptors or crashes are
+involved -- and held to the contract: one sentence, the documented exit code, nothing lost
+or corrupted, stdout holding only the command's output.  Variants of each finding are
+tested beside the code they exercise (see each test's docstring)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from reliability_helpers import cli_process
+
+# --------------------------------------------------------------------------- 1. lost updates
+
+BARRIER_SPRINGS = """
+import os, pathlib, time
+import constraint_lab as cl
+from constraint_lab import ops
+
+# Every process waits here until all of them have started (and so have read the baseline
+# file as it was): the runs then measure and write at once, as in a CI matrix.
+folder = os.environ.get("BARRIER_DIR")
+if folder:
+    pathlib.Path(folder, str(os.getpid())).touch()
+    deadline = time.monotonic() + 120
+    while len(os.listdir(folder)) < int(os.environ["BARRIER_N"]) and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def make(name):
+    @cl.constraint(arity=2, name=name, dims=(2,))
+    def spring(a, b, rest):
+        return ops.norm(a - b) - rest
+    return spring
+
+
+SPRINGS = [make(f"spring_{i}") for i in range(3)]
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return SPRINGS
+"""
+
+
+@pytest.mark.parametrize("existing", [True, False], ids=["into-a-file", "a-new-file"])
+def test_concurrent_baseline_runs_for_different_constraints_all_land(tmp_path, existing):
+    """Three ``baseline b.json spring_I`` processes at once, on a file that already holds
+    ``distance`` or on no file yet: each measures while the others do, and every entry is in
+    the file at the end (read-measure-write kept only the last one's); no lock file or
+    temporary is left."""
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "springs.py").write_text(BARRIER_SPRINGS)
+    if existing:
+        first = cli_process("baseline", "b.json", "distance", "--samples", "2", "--dim", "2", cwd=tmp_path)
+        assert first.code == 0, first
+    barrier = tmp_path / "barrier"
+    barrier.mkdir()
+    env = dict(os.environ, BARRIER_DIR=str(barrier), BARRIER_N="3")
+    env.pop("GITHUB_STEP_SUMMARY", None)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "constraint_lab", "--no-entry-points", "baseline", "b.json", f"spring_{i}"],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(3)
+    ]
+    outcomes = [(p.communicate(timeout=300), p.returncode) for p in procs]
+    assert [code for _, code in outcomes] == [0, 0, 0], outcomes
+    assert all("wrote b.json" in out for (out, _), _ in outcomes)
+    data = json.loads((tmp_path / "b.json").read_text())
+    assert sorted(data["constraints"]) == ["distance"] * existing + ["spring_0", "spring_1", "spring_2"]
+    assert sorted(os.listdir(tmp_path)) == ["b.json", "barrier", "plugins"]
