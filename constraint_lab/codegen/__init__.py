@@ -42,32 +42,91 @@ void distance(const double *x, const double *p, double *c, double *grad)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from . import c99, numpy_module, warp_module
+from .check import GeneratedCodeMismatch
 from .program import CodegenError
 
 if TYPE_CHECKING:
     from ..authoring.constraint import Constraint
 
-LANGUAGES = {"c": c99.generate, "python": numpy_module.generate, "warp": warp_module.generate}
-"""``lang`` -> generator; the CLI's ``--lang`` choices."""
 
-__all__ = ["CodegenError", "LANGUAGES", "generate"]
+@dataclass(frozen=True)
+class Language:
+    """A codegen target: ``generate(c, dim, function) -> str`` (checked source, see
+    :mod:`.check`), ``function_name(constraint name) -> str`` (the function it generates when
+    ``function`` is not given) and ``label`` (its name in messages)."""
+
+    generate: Callable[..., str]
+    function_name: Callable[[str], str]
+    label: str
 
 
-def generate(c: "Constraint", lang: str = "c", dim: int | None = None, *, function: str | None = None) -> str:
+LANGUAGES = {
+    "c": Language(c99.generate, c99.function_name, c99.LANGUAGE),
+    "python": Language(numpy_module.generate, numpy_module.function_name, numpy_module.LANGUAGE),
+    "warp": Language(warp_module.generate, warp_module.function_name, warp_module.LANGUAGE),
+}
+"""``lang`` -> :class:`Language`; the CLI's ``--lang`` choices."""
+
+__all__ = ["CodegenError", "GeneratedCodeMismatch", "LANGUAGES", "Language", "generate", "name_clash"]
+
+
+def _language(lang: str) -> Language:
+    try:
+        return LANGUAGES[lang]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown codegen language {lang!r}; choose from {', '.join(LANGUAGES)}") from None
+
+
+def name_clash(c: "Constraint", lang: str, registry: Mapping[str, "Constraint"]) -> str | None:
+    """Why ``c``'s default function name is not its own in ``registry``, or None.
+
+    Names become identifiers by a rule that is not one-to-one (``spring-v1``, ``spring.v1``
+    and ``spring_v1`` all become ``spring_v1``): two such functions in one engine do not link,
+    two such modules shadow each other.  The constraint whose name *is* the identifier keeps
+    it; any other constraint that would generate it is told which one takes it."""
+    language = _language(lang)
+    mine = language.function_name(c.name)
+    if mine == c.name:
+        return None
+    same = [name for name, other in registry.items() if other is not c and language.function_name(name) == mine]
+    for name in sorted(same, key=lambda name: name != mine):  # the one that keeps it, first
+        where = registry.plugin_of(name).source if hasattr(registry, "plugin_of") else None
+        return (
+            f"constraint '{c.name}' would generate the {language.label} function {mine}, which "
+            f"constraint '{name}'{f' ({where})' if where else ''} generates too (two functions of one "
+            "name do not link in one engine); name this one with --function IDENT"
+        )
+    return None
+
+
+def generate(
+    c: "Constraint",
+    lang: str = "c",
+    dim: int | None = None,
+    *,
+    function: str | None = None,
+    registry: Mapping[str, "Constraint"] | None = None,
+) -> str:
     """Source of the exact ``C`` and ``dC/dx`` of ``c`` in ``lang`` (``"c"``, ``"python"`` or
-    ``"warp"``).
+    ``"warp"``), run and checked against ``c`` before it is returned (:mod:`.check`).
 
     ``dim`` defaults to the constraint's last declared dim; ``function`` names the generated
-    function (default: the constraint's name made a valid identifier).  Raises
-    :class:`constraint_lab.NotTraceable` when the function cannot be traced (or printed: a
-    :class:`CodegenError`), :class:`constraint_lab.ConstraintError` for an undeclared dim and
-    ``ValueError`` for an unknown language or an unusable ``function``.
+    function (default: the constraint's name made a valid identifier; with ``registry``, a
+    ``ValueError`` when another registered constraint would generate the same name, see
+    :func:`name_clash`).  Raises :class:`constraint_lab.NotTraceable` when the function
+    cannot be traced (or printed: a :class:`CodegenError`), :class:`constraint_lab.ConstraintError`
+    for an undeclared dim, ``ValueError`` for an unknown language or an unusable
+    ``function``, and :class:`GeneratedCodeMismatch` when the printed program does not
+    compute ``c`` (a bug of constraint_lab).
     """
-    try:
-        gen = LANGUAGES[lang]
-    except KeyError:
-        raise ValueError(f"unknown codegen language {lang!r}; choose from {', '.join(LANGUAGES)}") from None
-    return gen(c, dim, function)
+    language = _language(lang)
+    if function is None and registry is not None:
+        clash = name_clash(c, lang, registry)
+        if clash:
+            raise ValueError(clash)
+    return language.generate(c, dim, function)

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 from sympy.printing.c import C99CodePrinter
 
+from .check import checked, run_c
 from .printing import ExpandedPowers, KernelPrinting
-from .program import Kernel, header_lines, make_kernel
+from .program import Kernel, default_function, header_lines, make_kernel
 
 LANGUAGE = "C99"
 
@@ -166,4 +167,10 @@ def render(k: Kernel) -> str:
 
 def generate(c, d: int | None = None, function: str | None = None) -> str:
     """C99 source of ``c`` in ``d`` dims (see :func:`constraint_lab.codegen.generate`)."""
-    return render(make_kernel(c, d, function, LANGUAGE, RESERVED, ascii_only=True))
+    k = make_kernel(c, d, function, LANGUAGE, RESERVED, ascii_only=True)
+    return checked(k, render(k), LANGUAGE, run_c)
+
+
+def function_name(name: str) -> str:
+    """The function a constraint named ``name`` generates by default."""
+    return default_function(name, RESERVED, ascii_only=True)

@@ -19,8 +19,9 @@ import keyword
 
 from sympy.printing.numpy import NumPyPrinter
 
+from .check import checked, run_python
 from .printing import KernelPrinting
-from .program import Kernel, header_lines, make_kernel, plural
+from .program import Kernel, default_function, header_lines, make_kernel, plural
 
 LANGUAGE = "numpy"
 
@@ -127,4 +128,10 @@ def render(k: Kernel) -> str:
 
 def generate(c, d: int | None = None, function: str | None = None) -> str:
     """numpy module source of ``c`` in ``d`` dims (see :func:`constraint_lab.codegen.generate`)."""
-    return render(make_kernel(c, d, function, LANGUAGE, RESERVED, ascii_only=False))
+    k = make_kernel(c, d, function, LANGUAGE, RESERVED, ascii_only=False)
+    return checked(k, render(k), LANGUAGE, run_python)
+
+
+def function_name(name: str) -> str:
+    """The function a constraint named ``name`` generates by default."""
+    return default_function(name, RESERVED, ascii_only=False)

@@ -202,6 +202,14 @@ def identifier(text: str, taken: set[str], *, ascii_only: bool) -> str:
     return text
 
 
+def default_function(name: str, reserved: frozenset[str], ascii_only: bool) -> str:
+    """The generated function's name when ``--function`` does not give one: the constraint's
+    name made an identifier of the language (``spring-v1`` -> ``spring_v1``, ``sin`` -> ``sin_``
+    in C).  Not injective: :func:`constraint_lab.codegen.name_clash` finds the registered
+    constraint that would generate the same name."""
+    return identifier(name, set(reserved), ascii_only=ascii_only)
+
+
 def make_kernel(
     c: "Constraint", d: int | None, function: str | None, language: str, reserved: frozenset[str], ascii_only: bool
 ) -> Kernel:
@@ -214,7 +222,8 @@ def make_kernel(
     prog = program(c, d)
     taken = set(reserved)
     if function is None:
-        function = identifier(c.name, taken, ascii_only=ascii_only)
+        function = default_function(c.name, reserved, ascii_only)
+        taken.add(function)
     elif identifier(function, set(reserved), ascii_only=ascii_only) != function:
         raise ValueError(
             f"'{function}' cannot name the generated {language} function (not a valid identifier, or a reserved word)"

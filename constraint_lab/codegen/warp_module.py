@@ -23,9 +23,10 @@ import keyword
 
 from sympy.printing.pycode import PythonCodePrinter
 
+from .check import checked, run_warp
 from .numpy_module import argument_lines
 from .printing import ExpandedPowers, KernelPrinting
-from .program import Kernel, header_lines, make_kernel, plural
+from .program import Kernel, default_function, header_lines, make_kernel, plural
 
 LANGUAGE = "Warp"
 
@@ -303,5 +304,13 @@ def make(c, d: int | None = None, function: str | None = None) -> Kernel:
 
 
 def generate(c, d: int | None = None, function: str | None = None) -> str:
-    """Warp module source of ``c`` in ``d`` dims (see :func:`constraint_lab.codegen.generate`)."""
-    return render(make(c, d, function))
+    """Warp module source of ``c`` in ``d`` dims (see :func:`constraint_lab.codegen.generate`),
+    built and run on Warp's CPU device before it is returned where ``warp`` imports
+    (:mod:`.check`)."""
+    k = make(c, d, function)
+    return checked(k, render(k), LANGUAGE, run_warp)
+
+
+def function_name(name: str) -> str:
+    """The function a constraint named ``name`` generates by default."""
+    return default_function(name, RESERVED, ascii_only=True)

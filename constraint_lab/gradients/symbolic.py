@@ -264,12 +264,25 @@ class SymbolicConstraint:
         return out[..., :rows], out[..., rows:].reshape(batch + (rows, c.arity, self.d))
 
 
-def _symbols(prefix: str, shape: tuple[int, ...]):
+def _symbol(name: str, taken: set[str]) -> sympy.Symbol:
+    """A real symbol named ``name``, or ``name`` with ``_`` appended until no symbol of the
+    trace has it yet.  sympy takes two symbols of one name (and assumptions) for one: the
+    element ``k[0]`` of a vector param ``k`` (``k_0``) and a scalar param ``k_0`` would be a
+    single variable, and the trace, its gradient and every program printed from it wrong.
+    Every symbol of a trace -- param elements, coordinates, coordinate differences -- is made
+    here, from one ``taken`` set, so no two share a name whatever the user calls them."""
+    while name in taken:
+        name += "_"
+    taken.add(name)
+    return sympy.Symbol(name, real=True)
+
+
+def _symbols(prefix: str, shape: tuple[int, ...], taken: set[str]):
     if not shape:
-        return sympy.Symbol(prefix, real=True)
+        return _symbol(prefix, taken)
     arr = np.empty(shape, dtype=object)
     for idx in np.ndindex(*shape):
-        arr[idx] = sympy.Symbol(prefix + "_" + "_".join(map(str, idx)), real=True)
+        arr[idx] = _symbol(prefix + "_" + "_".join(map(str, idx)), taken)
     return arr.view(TraceArray)
 
 
@@ -303,26 +316,18 @@ def trace(c: "Constraint", d: int) -> SymbolicConstraint:
         raise ValueError(f"constraint '{c.name}' is declared for dims {c.dims}, not {d}")
     register_sympy_pi()
     rows = c.rows_for(d)
-    params = {name: _symbols(name, spec.resolved_shape(d)) for name, spec in c.param_specs.items()}
-    taken = {str(s) for v in params.values() for s in np.asarray(v, dtype=object).reshape(-1)}
+    taken: set[str] = set()  # every symbol's name, params first: they keep the names they were given
+    params = {name: _symbols(name, spec.resolved_shape(d), taken) for name, spec in c.param_specs.items()}
     points = np.empty((c.arity, d), dtype=object)
     for i, pname in enumerate(c.point_names):
         for j in range(d):
-            name = f"{pname}_{AXES[j]}"
-            while name in taken:  # a param named like a coordinate ('a_x') must stay distinct
-                name += "_"
-            taken.add(name)
-            points[i, j] = sympy.Symbol(name, real=True)
+            points[i, j] = _symbol(f"{pname}_{AXES[j]}", taken)  # a param 'a_x' keeps its name
     # every point after the first is traced as a + db (see the module docstring)
     differences: dict = {}
     traced = points.copy()
     for i in range(1, c.arity):
         for j in range(d):
-            name = "d" + points[i, j].name
-            while name in taken:
-                name += "_"
-            taken.add(name)
-            db = sympy.Symbol(name, real=True)
+            db = _symbol("d" + points[i, j].name, taken)
             differences[db] = (points[i, j], points[0, j])
             traced[i, j] = points[0, j] + db
     points = points.view(TraceArray)

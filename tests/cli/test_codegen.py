@@ -84,3 +84,28 @@ def test_warp_module(capsys):
     assert code == ExitCode.OK and err == ""
     assert out == codegen_cases.quadric.codegen("warp", 2)
     assert "@wp.func\ndef quadric_value(x: quadric_x, p: quadric_p):" in out
+
+
+def test_a_function_name_another_constraint_generates_is_refused(capsys, tmp_path):
+    plugin = tmp_path / "versions.py"
+    plugin.write_text(
+        "import constraint_lab as cl\n\n"
+        "def make(name):\n"
+        "    @cl.constraint(arity=2, name=name, dims=(2,))\n"
+        "    def spring(a, b, rest):\n"
+        "        return cl.ops.norm(a - b) - rest\n"
+        "    return spring\n\n"
+        "ALL = [make(n) for n in ('spring-v1', 'spring.v1', 'spring_v1')]\n\n"
+        "@cl.hookimpl\ndef constraint_lab_constraints():\n    return ALL\n"
+    )
+    code, out, err = run(capsys, "--plugin", str(plugin), "codegen", "spring.v1", "--lang", "python")
+    assert code == ExitCode.USAGE and out == ""
+    assert err == (
+        "constraint-lab: error: constraint 'spring.v1' would generate the numpy function spring_v1, which "
+        f"constraint 'spring_v1' ({plugin}) generates too (two functions of one name do not link in one "
+        "engine); name this one with --function IDENT\n"
+    )
+    code, out, _ = run(capsys, "--plugin", str(plugin), "codegen", "spring.v1", "--function", "spring_dot_v1")
+    assert code == ExitCode.OK and "void spring_dot_v1(" in out
+    code, out, _ = run(capsys, "--plugin", str(plugin), "codegen", "spring_v1")
+    assert code == ExitCode.OK and "void spring_v1(" in out

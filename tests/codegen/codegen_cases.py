@@ -100,7 +100,8 @@ def every_op(a, b, c, gain):
     trig = ops.sin(u[..., 0]) * ops.cos(v[..., 1]) + ops.tan(0.3 * u[..., 1])
     inverse = ops.asin(squash) + ops.acos(0.5 * squash) + ops.atan(v[..., 0])
     hyper = ops.sinh(0.5 * u[..., 0]) + ops.cosh(0.25 * v[..., 0])
-    logs = ops.log(1 + ops.norm(w)) + ops.exp(-ops.dot(u, u)) + ops.sqrt(1 + twist)
+    logs = ops.log(1 + ops.norm(u)) + ops.exp(-ops.dot(u, u)) + ops.sqrt(1 + twist)  # norm of a vector:
+    # in 2D w is one number per configuration, and norm(w) would reduce over the batch
     picks = ops.clip(ops.abs(u[..., 0]) - ops.minimum(v[..., 1], ops.maximum(u[..., 1], 0.0)), -1, 1)
     angle = ops.atan2(v[..., 1], v[..., 0]) * ops.pi
     rows = ops.stack([trig, inverse, hyper])

@@ -138,3 +138,53 @@ def test_sympy_failing_past_the_tracer_is_not_traceable():
 
     with pytest.raises(cl.NotTraceable, match="'stepped'"):
         stepped.codegen("c")
+
+
+def _named(*names: str) -> cl.Registry:
+    """A registry of one-line springs under ``names`` (plugin sources named after them)."""
+
+    def make(name):
+        @cl.constraint(arity=2, name=name, dims=(2,))
+        def spring(a, b, rest):
+            return cl.ops.norm(a - b) - rest
+
+        return spring
+
+    reg = cl.load(plugins_dir=False, entry_points=False)
+    return {name: make(name) for name in names} | {"distance": reg["distance"]}
+
+
+@pytest.mark.parametrize("lang", list(LANGUAGES))
+@pytest.mark.parametrize("names", [("spring-v1", "spring.v1", "spring_v1"), ("hinge.2", "hinge-2"), ("a-b_c", "a_b-c")])
+def test_default_function_names_are_one_constraint_s_each(lang, names):
+    """Names that become one identifier (``-`` and ``.`` are ``_``): the constraint whose name
+    is the identifier keeps it; every other is refused, told which constraint takes it and to
+    give --function -- never two functions of one name, silently."""
+    registry = _named(*names)
+    ident = LANGUAGES[lang].function_name(names[0])
+    for name in names:
+        c = registry[name]
+        if name == ident:
+            assert re.search(rf"\b{re.escape(ident)}\(", generate(c, lang, registry=registry))
+            continue
+        with pytest.raises(ValueError) as caught:
+            generate(c, lang, registry=registry)
+        owner = ident if ident in names else next(n for n in names if n != name)
+        assert str(caught.value) == (
+            f"constraint '{name}' would generate the {LANGUAGES[lang].label} function {ident}, which "
+            f"constraint '{owner}' generates too (two functions of one name do not link in one engine); "
+            "name this one with --function IDENT"
+        )
+        assert re.search(r"\bmine\(", generate(c, lang, function="mine", registry=registry))
+
+
+def test_a_name_the_language_reserves_clashes_only_where_it_is_reserved():
+    """``sin`` is ``sin_`` in C (math.h's sin) and ``sin`` in Python: beside a constraint
+    named ``sin_`` it clashes in C only."""
+    registry = _named("sin", "sin_")
+    with pytest.raises(
+        ValueError, match="constraint 'sin' would generate the C99 function sin_, which constraint 'sin_'"
+    ):
+        generate(registry["sin"], "c", registry=registry)
+    assert "def sin(" in generate(registry["sin"], "python", registry=registry)
+    assert "void sin_(" in generate(registry["sin_"], "c", registry=registry)

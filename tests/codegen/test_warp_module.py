@@ -4,6 +4,9 @@ callable from a user's own kernel.
 Warp compiles one module at a time (seconds each), so every case goes into ONE module: the
 generated sources, each with its own function name, concatenated into one file, plus a user
 kernel that calls the ``@wp.func``s directly.  The compiled module is disk-cached by Warp.
+The sources come from the printer itself (:func:`printed`): ``c.codegen("warp")`` would build
+and run each one on its own first (``codegen.check``), a compile per case; that it returns
+the printer's text is tested once here, the check itself in ``test_check.py``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from codegen_support import (
 )
 
 import constraint_lab as cl
+from constraint_lab.codegen import warp_module
 from constraint_lab.codegen.program import identifier
 
 wp = pytest.importorskip("warp")
@@ -35,6 +39,12 @@ pytestmark = pytest.mark.xdist_group("warp")  # with -n --dist loadgroup one wor
 # the Warp modules (once each) instead of every worker compiling all of them at once
 
 CASES = all_cases()
+
+
+def printed(c: cl.Constraint, d: int, function: str | None = None) -> str:
+    """What ``c.codegen("warp", d, function=...)`` returns once its check has passed."""
+    return warp_module.render(warp_module.make(c, d, function))
+
 
 USER_KERNEL = '''
 
@@ -57,7 +67,7 @@ def generated(tmp_path_factory):
     names, parts = {}, []
     for c, d in CASES:
         names[c.name, d] = identifier(f"{c.name}_{d}d", taken, ascii_only=True)
-        parts.append(c.codegen("warp", d, function=names[c.name, d]))
+        parts.append(printed(c, d, function=names[c.name, d]))
     parts.append(USER_KERNEL.format(f=names["pair_rows", 3]))
     path = tmp_path_factory.mktemp("warp_codegen") / "cl_codegen_cases.py"
     path.write_text("\n\n".join(parts))
@@ -101,7 +111,7 @@ def test_the_generated_module_compiles_for_cuda(generated):
 
 def test_only_warp_and_numpy_are_imported():
     for c, d in CASES:
-        tree = ast.parse(c.codegen("warp", d))
+        tree = ast.parse(printed(c, d))
         imports = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
         assert sorted(a.name for n in imports for a in n.names) == ["numpy", "warp"], c.name
 
@@ -109,7 +119,7 @@ def test_only_warp_and_numpy_are_imported():
 def test_source_is_deterministic():
     """The same (constraint, dim) always gives the same text: Warp's kernel cache keys on it."""
     c = codegen_cases.every_op
-    assert c.codegen("warp", 3) == c.codegen("warp", 3)
+    assert c.codegen("warp", 3) == c.codegen("warp", 3) == printed(c, 3)
 
 
 def test_funcs_from_a_user_kernel(generated):

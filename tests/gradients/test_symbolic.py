@@ -138,6 +138,45 @@ def test_param_named_like_a_coordinate_stays_distinct(rng):
     np.testing.assert_allclose(offset_x.symbolic(2).error(X, a_x=0.3), X[:, 0, 0] - 0.3)
 
 
+def _vector_and_element(a, b, k: cl.Vector, k_0: cl.Scalar):
+    return ops.dot(b - a, k) - k_0  # k[0] traced as k_0 collided with the param k_0
+
+
+def _element_first(a, b, k_0: cl.Scalar, k: cl.Vector):
+    return ops.dot(b - a, k) * k_0
+
+
+def _matrix_and_vector(a, b, m: cl.Matrix, m_0: cl.Vector):
+    return ops.dot((m @ (b - a)[..., :, None])[..., 0], m_0)  # m[0, 0] against m_0[0]: m_0_0
+
+
+def _deep(a, b, k: cl.Vector, k_0: cl.Vector, k_0_0: cl.Scalar, k_0_: cl.Scalar):
+    return ops.dot(b - a, k) + ops.dot(a, k_0) * k_0_0 - k_0_
+
+
+def _coordinates_and_differences(a, b, a_x, db_x, b_x_):
+    return (b[..., 0] - a[..., 0]) * a_x + db_x * b[..., 1] - b_x_
+
+
+@pytest.mark.parametrize(
+    "fn", [_vector_and_element, _element_first, _matrix_and_vector, _deep, _coordinates_and_differences]
+)
+def test_symbols_are_unique_whatever_the_params_are_called(fn, rng):
+    """Params, their elements, coordinates and coordinate differences are one sympy symbol
+    each (two of one name are one variable to sympy), and the trace computes what the
+    function does, value and gradient."""
+    c = cl.constraint(arity=2, dims=(3,), name=fn.__name__.strip("_"))(fn)
+    sym = c.symbolic(3)
+    names = [s.name for s in [*sym.args, *sym.differences]]
+    assert len(set(names)) == len(names) == 2 * 3 + 3 + len(sym.param_args)
+    X = rng.normal(size=(6, 2, 3))
+    params = {p: rng.normal(size=(6, *spec.resolved_shape(3))) for p, spec in c.param_specs.items()}
+    np.testing.assert_allclose(sym.error(X, **params), c.error(X, **params), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        sym.gradient(X, **params), c.gradient(X, method="central", **params), rtol=1e-6, atol=1e-7
+    )
+
+
 def test_sympy_failure_after_tracing_is_not_traceable():
     @cl.constraint(arity=1, dims=(2,))
     def floored(a):

@@ -43,7 +43,7 @@ def run(args, ctx) -> int:
         )
     c = chosen[0]
     try:
-        source = generate(c, args.lang, args.dim, function=args.function)
+        source = generate(c, args.lang, args.dim, function=args.function, registry=ctx.registry())
     except (NotTraceable, ConstraintError, ValueError) as exc:
         raise CLIError(ExitCode.USAGE, " ".join(str(exc).split())) from None
     if args.out is not None:
