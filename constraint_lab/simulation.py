@@ -151,7 +151,8 @@ class Trajectory:
 
     ``times`` ``(F,)`` in seconds, frame 0 the initial pose; ``positions`` ``(F, n, d)``;
     ``inv_mass`` ``(n,)`` (0: pinned); ``residual`` ``(F,)`` the scene residual (largest
-    violation) per frame; ``groups`` one :class:`TrackedGroup` per constraint group;
+    violation) per frame, ``inf`` where an instance's C overflowed, its NaN instances left out
+    (:attr:`nonfinite` counts them); ``groups`` one :class:`TrackedGroup` per constraint group;
     ``hints`` the :class:`DrawingHints` (``edges`` always filled in); ``settings`` a JSON-able
     record: scene, params, frames, dt, the solver settings used, backend, device, version.
     """
@@ -171,6 +172,25 @@ class Trajectory:
         frames, n = self.positions.shape[:2]
         return f"<Trajectory {self.name!r}: {frames} frames, {n} particles in {self.dim}D ({groups})>"
 
+    @property
+    def nonfinite(self) -> np.ndarray:
+        """``(F,)``: how many instances have a NaN C in each frame (degenerate: the solver skips
+        them and :attr:`residual` leaves them out)."""
+        counts = np.zeros(len(self.times), dtype=np.int64)
+        for g in self.groups:
+            counts += np.count_nonzero(np.isnan(g.violation), axis=1)
+        return counts
+
+    def overflowed(self, frame: int = -1) -> dict[str, int]:
+        """``{constraint name: instances}`` whose violation is infinite at ``frame`` (C
+        overflowed there, e.g. ``exp`` of a large stretch: the solver cannot project them)."""
+        out: dict[str, int] = {}
+        for g in self.groups:
+            k = int(np.count_nonzero(np.isinf(g.violation[frame])))
+            if k:
+                out[g.name] = out.get(g.name, 0) + k
+        return out
+
     # ----------------------------------------------------------------- files
 
     def npz_arrays(self) -> dict[str, np.ndarray]:
@@ -179,6 +199,7 @@ class Trajectory:
             "positions": self.positions,
             "time": self.times,
             "residual": self.residual,
+            "nonfinite": self.nonfinite,
             "inv_mass": self.inv_mass,
             "edges": self.hints.edges,
             "settings": np.array(dumps_json(self.settings)),
@@ -191,7 +212,8 @@ class Trajectory:
 
     def to_npz(self, path: str | Path) -> None:
         """Write a compressed ``.npz``, atomically: ``positions`` ``(F, n, d)``, ``time``,
-        ``residual`` ``(F,)``, ``inv_mass`` ``(n,)``, ``edges`` ``(m, 2)``, ``settings`` (a
+        ``residual`` ``(F,)`` (``inf`` where a C overflowed), ``nonfinite`` ``(F,)`` (NaN
+        instances), ``inv_mass`` ``(n,)``, ``edges`` ``(m, 2)``, ``settings`` (a
         JSON string), ``groups`` (a JSON list of ``{name, kind, arity}``) and, for group
         ``i``, ``indices_i`` ``(k, arity)`` and ``violation_i`` ``(F, k)``."""
         with atomic_path(path) as tmp:

@@ -83,13 +83,18 @@ def isolated_projection(
         residuals[k] = np.linalg.norm(values, axis=-1) / denom
         X = X + pbd_update(values, grad)
     residuals[-1] = np.linalg.norm(c.evaluate(X, params, check=False), axis=-1) / denom  # no gradient needed
-    valid = np.all(np.isfinite(residuals), axis=0)
+    # a configuration whose C became NaN (degenerate) is left out and counted; one whose C
+    # overflowed stays in: its residual is inf (never converged), not 0 and not dropped
+    valid = ~np.any(np.isnan(residuals), axis=0)
+    nonfinite = int(n - np.count_nonzero(valid))
     if not np.any(valid):
         return {
             "iterations": None,
             "converged": 0.0,
             "order": None,
             "final_residual": None,
+            "final_residual_infinite": False,
+            "nonfinite": nonfinite,
             "history": [None] * (MAX_ITERATIONS + 1),
         }
     r = residuals[:, valid]
@@ -97,11 +102,14 @@ def isolated_projection(
     converged = hit.any(axis=0)
     first = np.where(converged, np.argmax(hit, axis=0), MAX_ITERATIONS)
     orders = [q for q in (convergence_order(r[:, i]) for i in range(r.shape[1])) if q is not None]
+    final = float(np.median(r[-1]))
     return {
         "iterations": float(np.median(first)),
         "converged": float(np.sum(converged) / n),
         "order": float(np.median(orders)) if orders else None,
-        "final_residual": float(np.median(r[-1])),
+        "final_residual": final,
+        "final_residual_infinite": final == np.inf,
+        "nonfinite": nonfinite,
         "history": [float(v) for v in np.median(r, axis=1)],
     }
 
@@ -165,8 +173,10 @@ def coupled_rates(
     backend: str = "numpy",
     device: str | None = None,
 ) -> dict[str, dict]:
-    """``{method: {"coupled_rate", "coupled_history", "coupled_backend"}}`` from the real
-    colored solver.
+    """``{method: {"coupled_rate", "coupled_history", "coupled_infinite", "coupled_nonfinite",
+    "coupled_backend"}}`` from the real colored solver (``coupled_infinite``: a sweep left an
+    infinite violation, null in JSON; ``coupled_nonfinite``: instances whose C is NaN after
+    the last sweep, left out of the history).
 
     Every method starts from the same perturbed positions of the same scene.  ``backend``
     and ``device`` choose what runs it (``cl.Solver``'s); a method the backend does not
@@ -191,6 +201,8 @@ def coupled_rates(
         out[method] = {
             "coupled_rate": linear_rate(np.array(history)),
             "coupled_history": history,
+            "coupled_infinite": np.inf in history,
+            "coupled_nonfinite": scene.nonfinite(),
             "coupled_backend": backend,
         }
     return out

@@ -24,7 +24,7 @@ from . import diagnostics, sampling
 from .gradient_error import fd_gradient, method_error, seconds_per_gradient, unavailable
 from .metrics import finite_max, finite_median, nonfinite_count, relative_errors
 from .reference import compute_reference
-from .schema import ConvergenceEntry, Entry, Probe, SymbolicInfo, failed_convergence
+from .schema import ConvergenceEntry, Entry, Probe, SymbolicInfo, failed_convergence, not_coupled
 from .solver_cost import solver_cost
 
 if TYPE_CHECKING:
@@ -256,7 +256,7 @@ def _coupled(
         coupled = {}
         warnings.append(f"coupled system not measured: {exc}")
     for m in methods:
-        convergence[m].update(coupled.get(m, {"coupled_rate": None, "coupled_history": [], "coupled_backend": None}))
+        convergence[m].update(coupled.get(m) or not_coupled())
 
 
 def _solver_cost(

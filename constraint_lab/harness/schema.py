@@ -21,7 +21,9 @@ CONTRACT = "contract"
 Contract = Annotated[T, CONTRACT]
 """``Contract[int]``: a key of the JSON contract (``docs/report.md``)."""
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: infinite residuals are ``null`` with a flag beside them (``final_residual_infinite``,
+``coupled_infinite``) and NaN instances are counted (``nonfinite``, ``coupled_nonfinite``)."""
 
 
 class SweepPoint(TypedDict):
@@ -48,15 +50,22 @@ class GradientEntry(TypedDict):
 
 
 class ConvergenceEntry(TypedDict):
-    """``convergence.<method or "symbolic">``: isolated projection and the coupled system."""
+    """``convergence.<method or "symbolic">``: isolated projection and the coupled system.
+
+    JSON has no infinity: an infinite residual (a C that overflowed) is written ``null``, and
+    its flag says it was inf rather than not measured."""
 
     iterations: Contract[float | None]
     converged: Contract[float | None]
     order: Contract[float | None]
     final_residual: Contract[float | None]
+    final_residual_infinite: bool  # final_residual is inf (null in JSON)
+    nonfinite: int | None  # configurations left out of the isolated projection: C became NaN
     history: list[float | None]
     coupled_rate: Contract[float | None]
     coupled_history: list[float]
+    coupled_infinite: bool  # a sweep of the coupled system left an infinite violation (null in JSON)
+    coupled_nonfinite: int | None  # coupled instances whose C is NaN after the last sweep
     coupled_backend: str | None  # what ran the coupled system (None: not measured)
     # report --backend B: B's colored solver per constraint-iteration (harness/solver_cost.py)
     solver_seconds_per_constraint_iteration: float | None
@@ -154,6 +163,17 @@ def required_keys(schema: Any) -> frozenset[str]:
     return frozenset(schema.__required_keys__)
 
 
+def not_coupled() -> dict[str, Any]:
+    """The coupled-system keys of a method whose coupled system was not measured."""
+    return {
+        "coupled_rate": None,
+        "coupled_history": [],
+        "coupled_infinite": False,
+        "coupled_nonfinite": None,
+        "coupled_backend": None,
+    }
+
+
 def failed_convergence() -> ConvergenceEntry:
     """The convergence entry of a method that was not measured (every metric ``None``)."""
     return ConvergenceEntry(
@@ -161,9 +181,9 @@ def failed_convergence() -> ConvergenceEntry:
         converged=None,
         order=None,
         final_residual=None,
+        final_residual_infinite=False,
+        nonfinite=None,
         history=[],
-        coupled_rate=None,
-        coupled_history=[],
-        coupled_backend=None,
+        **not_coupled(),
         solver_seconds_per_constraint_iteration=None,
     )

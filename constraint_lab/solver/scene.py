@@ -70,7 +70,8 @@ class ConstraintGroup:
 def violation_of(kind: str, C: np.ndarray) -> np.ndarray:
     """How far values ``C`` of one constraint kind are from satisfied, entry by entry:
     ``|C|`` for an equality, ``max(0, -C)`` for an inequality (satisfied when ``C >= 0``).
-    NaN stays NaN (a degenerate instance)."""
+    NaN stays NaN (a degenerate instance); an infinite ``C`` (an overflow: ``exp`` of a large
+    stretch) is an infinite violation (``C = +inf`` satisfies an inequality)."""
     return np.maximum(-C, 0.0) if kind == "inequality" else np.abs(C)
 
 
@@ -83,13 +84,12 @@ def instance_violations(kind: str, C: np.ndarray) -> np.ndarray:
 
 def largest_violation(kind: str, C: np.ndarray) -> float:
     """The largest violation among values ``C`` ``(k, rows)`` of one constraint kind.
-    Non-finite values (degenerate instances, which the solver skips too) are left out."""
+    NaN values (degenerate instances, which the solver skips too) are left out -- counted by
+    :meth:`Scene.nonfinite` instead; an infinite violation is ``inf``: an instance that
+    overflowed is as far from satisfied as can be, never 0."""
     v = violation_of(kind, C)
     worst = np.fmax.reduce(v, axis=None) if v.size else 0.0  # fmax ignores NaN, no warning
-    if not np.isfinite(worst):
-        v = v[np.isfinite(v)]
-        worst = v.max() if v.size else 0.0
-    return max(float(worst), 0.0)
+    return 0.0 if np.isnan(worst) else max(float(worst), 0.0)
 
 
 def _finite_array(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -272,13 +272,19 @@ class Scene:
 
     def residual(self) -> float:
         """The largest violation over all instances: ``|C|`` (max over rows) for equalities,
-        ``max(0, -C)`` for inequalities.  Degenerate instances whose ``C`` is NaN are left out."""
+        ``max(0, -C)`` for inequalities; ``inf`` when an instance's ``C`` overflowed.
+        Degenerate instances whose ``C`` is NaN are left out (:meth:`nonfinite` counts them)."""
         worst = 0.0
         for g in self.groups:
             if len(g):
                 C = g.constraint.evaluate(self._x[g.indices], g.params, check=False)
                 worst = max(worst, largest_violation(g.constraint.kind, C))
         return worst
+
+    def nonfinite(self) -> int:
+        """How many instances have a NaN ``C`` at the current positions (degenerate: skipped
+        by the solver and left out of :meth:`residual`)."""
+        return sum(int(np.count_nonzero(np.isnan(v))) for v in self.violations())
 
     def __repr__(self) -> str:
         groups = ", ".join(f"{g.constraint.name} x{len(g)}" for g in self.groups) or "no constraints"

@@ -103,7 +103,15 @@ def test_isolated_projection_with_nothing_valid():
     X0 = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 2)
     g_ref = np.full((2, 1, 2, 2), np.nan)
     out = conv.isolated_projection(gap, X0, {"rest": 1.0}, "central", g_ref)
-    assert out == {"iterations": None, "converged": 0.0, "order": None, "final_residual": None, "history": [None] * 21}
+    assert out == {
+        "iterations": None,
+        "converged": 0.0,
+        "order": None,
+        "final_residual": None,
+        "final_residual_infinite": False,
+        "nonfinite": 2,
+        "history": [None] * 21,
+    }
 
 
 def test_a_configuration_that_never_converges_counts_max_iterations():

@@ -330,3 +330,43 @@ def test_a_configuration_that_cannot_move_keeps_its_residual_to_the_end():
     want = 0.5 / (1.5 * np.sqrt(2.0))
     assert out["history"] == pytest.approx([want] * (conv.MAX_ITERATIONS + 1), rel=1e-12)
     assert out["final_residual"] == pytest.approx(want, rel=1e-12)
+
+
+def test_isolated_projection_keeps_overflowed_configurations_and_counts_nan_ones():
+    """Configurations whose C overflows to inf stay in (never converged: an infinite
+    residual), ones whose C is NaN are left out and counted; with most of them infinite the
+    median is inf, and the JSON writes null beside a true flag."""
+    import json
+
+    import constraint_lab as cl
+    from constraint_lab.io import dumps_json
+
+    @cl.constraint(arity=2)
+    def stiff(a, b, rest):
+        return ops.exp(50 * (ops.norm(a - b) - rest)) - 1
+
+    far, near = [[0.0, 0.0], [16.0, 0.0]], [[0.0, 0.0], [1.01, 0.0]]
+    X0 = np.array([far, far, far, near, near])
+    g_ref = np.ones((5, 1, 2, 2))  # (the residual's scale)
+    g_ref[4] = np.nan  # no reference there: that configuration's residual is NaN
+    out = conv.isolated_projection(stiff, X0, {"rest": 1.0}, "symbolic", g_ref)
+    assert out["nonfinite"] == 1
+    assert out["converged"] == pytest.approx(1 / 5)  # the near one with a reference
+    assert out["iterations"] == conv.MAX_ITERATIONS and out["final_residual"] == np.inf
+    assert out["final_residual_infinite"] is True
+    written = json.loads(dumps_json(out))
+    assert written["final_residual"] is None and written["final_residual_infinite"] is True
+
+
+def test_coupled_rates_flag_an_infinite_history_and_count_nan_instances(monkeypatch, stdlib):
+    import constraint_lab as cl
+
+    s = sampling.draw_samples(stdlib["distance"], 2, 24, seed=0)
+    history = [1.0, np.inf, np.inf]
+    monkeypatch.setattr(cl.Solver, "project", lambda self, iterations=None, dt=1.0: list(history))
+    monkeypatch.setattr(cl.Scene, "nonfinite", lambda self: 3)
+    out = conv.coupled_rates(stdlib["distance"], s, ["central"], seed=0)["central"]
+    assert out["coupled_infinite"] is True and out["coupled_nonfinite"] == 3 and out["coupled_history"] == history
+    history[1:] = [0.5, 0.25]
+    out = conv.coupled_rates(stdlib["distance"], s, ["central"], seed=0)["central"]
+    assert out["coupled_infinite"] is False and out["coupled_rate"] == pytest.approx(0.5)

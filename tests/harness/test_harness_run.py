@@ -34,7 +34,7 @@ def _strip_timings(obj):
 
 def test_document_has_every_contract_key_and_is_json(doc):
     assert check_document(doc) == []
-    assert doc["schema_version"] == SCHEMA_VERSION == 1
+    assert doc["schema_version"] == SCHEMA_VERSION == 2
     assert doc["constraint_lab"] == cl.__version__
     assert doc["settings"] == {"samples": 12, "seed": 0, "dims": [2], "backend": "numpy", "device": None}
     again = json.loads(dumps_json(doc))

@@ -713,7 +713,14 @@ def test_a_refused_coupled_scene_is_a_warning(monkeypatch, exc, backend):
     R._coupled(conv, "c", "s", METHODS3, 0, warnings, backend, None)
     assert warnings == [f"coupled system not measured: {exc}"]
     for m in METHODS3:
-        assert conv[m] == {"iterations": 1.0, "coupled_rate": None, "coupled_history": [], "coupled_backend": None}
+        assert conv[m] == {
+            "iterations": 1.0,
+            "coupled_rate": None,
+            "coupled_history": [],
+            "coupled_infinite": False,
+            "coupled_nonfinite": None,
+            "coupled_backend": None,
+        }
 
 
 def test_a_numpy_failure_after_the_other_backend_is_a_warning(monkeypatch):

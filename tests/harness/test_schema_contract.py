@@ -95,8 +95,8 @@ def test_required_keys_leave_out_the_not_required_ones():
     assert isinstance(schema.required_keys(schema.Document), frozenset)
 
 
-def test_schema_version_is_1():
-    assert schema.SCHEMA_VERSION == 1 and isinstance(schema.SCHEMA_VERSION, int)
+def test_schema_version_is_2():
+    assert schema.SCHEMA_VERSION == 2 and isinstance(schema.SCHEMA_VERSION, int)
 
 
 def test_a_failed_convergence_entry_has_every_key_and_no_metric():
@@ -107,12 +107,17 @@ def test_a_failed_convergence_entry_has_every_key_and_no_metric():
         "converged": None,
         "order": None,
         "final_residual": None,
+        "final_residual_infinite": False,
+        "nonfinite": None,
         "history": [],
         "coupled_rate": None,
         "coupled_history": [],
+        "coupled_infinite": False,
+        "coupled_nonfinite": None,
         "coupled_backend": None,
         "solver_seconds_per_constraint_iteration": None,
     }
     json.dumps(entry)  # plain JSON data
     again = schema.failed_convergence()
     assert again == entry and again is not entry and again["history"] is not entry["history"]
+    assert again["coupled_history"] is not entry["coupled_history"]

@@ -79,3 +79,62 @@ def test_concurrent_baseline_runs_for_different_constraints_all_land(tmp_path, e
     data = json.loads((tmp_path / "b.json").read_text())
     assert sorted(data["constraints"]) == ["distance"] * existing + ["spring_0", "spring_1", "spring_2"]
     assert sorted(os.listdir(tmp_path)) == ["b.json", "barrier", "plugins"]
+
+
+# --------------------------------------------------------------------------- 3. inf read as 0
+
+STIFF_SCENE = '''
+import numpy as np
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+@cl.constraint(arity=2)
+def stiff(a, b, rest):
+    """Stretched far, exp(50 (|a - b| - rest)) overflows."""
+    return ops.exp(50 * (ops.norm(a - b) - rest)) - 1
+
+
+@cl.constraint(arity=2)
+def heading(a, b):
+    """NaN where the points coincide."""
+    return ops.normalize(b - a)[..., 0] - 1.0
+
+
+def flung():
+    scene = cl.Scene(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 3.0], [3.0, 3.0]]), inv_mass=[0.0, 1.0, 0.0, 0.0])
+    scene.add(stiff, [[0, 1]], rest=1.0)
+    scene.add(heading, [[2, 3]])
+    scene.velocities[1] = [0.0, -200.0]  # flung away faster than the projection can follow
+    return scene, {"gravity": [0.0, -9.81]}
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [stiff, heading]
+
+
+@cl.hookimpl
+def constraint_lab_scenes():
+    return {"flung": flung}
+'''
+
+
+def test_an_overflowed_constraint_is_an_infinite_residual_not_zero(tmp_path):
+    """``simulate``'s summary said 'final residual 0' while the particle flew away: now it
+    says inf, a warning names the constraint, the NaN instance is counted, and the .npz
+    holds both."""
+    import numpy as np
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "stiff.py").write_text(STIFF_SCENE)
+    r = cli_process("simulate", "flung", "--frames", "30", "--out", "run.npz", cwd=tmp_path)
+    assert r.code == 0, r
+    assert "; final residual inf (nonfinite: 1, instances whose C is NaN, left out); " in r.out
+    assert (
+        "constraint-lab: warning: scene 'flung': constraint 'stiff' has 1 instance(s) whose C is infinite at the "
+        "last frame (it overflowed, so the solver cannot project them): the final residual is inf"
+    ) in r.err
+    with np.load(tmp_path / "run.npz") as run:
+        assert run["residual"][-1] == np.inf and run["nonfinite"].tolist() == [1] * 30
+        assert np.isinf(run["violation_0"][-1, 0]) and np.isnan(run["violation_1"]).all()

@@ -108,7 +108,46 @@ def test_violation_helpers():
     assert largest_violation("equality", C) == 2.0
     assert largest_violation("inequality", np.array([[0.5], [3.0]])) == 0.0
     assert largest_violation("equality", np.zeros((0, 1))) == 0.0
-    assert largest_violation("equality", np.array([[np.nan], [np.inf], [1.5]])) == 1.5
+    # NaN is a degenerate instance, left out; an infinite C is an infinite violation, never 0
+    assert largest_violation("equality", np.array([[np.nan], [1.5]])) == 1.5
+    assert largest_violation("equality", np.array([[np.nan], [np.nan]])) == 0.0
+    assert largest_violation("equality", np.array([[np.nan], [np.inf], [1.5]])) == np.inf
+    assert largest_violation("equality", np.array([[-np.inf], [1.5]])) == np.inf
+    assert largest_violation("inequality", np.array([[-np.inf], [0.5]])) == np.inf
+    assert largest_violation("inequality", np.array([[np.inf], [-0.5]])) == 0.5  # C = +inf holds
+
+
+@cl.constraint(arity=2)
+def stiff(a, b, rest):
+    """A spring that overflows when stretched: exp(50 * 15) is inf in float64."""
+    return cl.ops.exp(50 * (cl.ops.norm(a - b) - rest)) - 1
+
+
+@cl.constraint(arity=2)
+def heading(a, b):
+    """NaN where the points coincide (the direction of a zero vector)."""
+    return cl.ops.normalize(b - a)[..., 0] - 1.0
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "colored", "jacobi"])
+def test_an_overflowed_instance_is_an_infinite_residual_and_a_nan_one_is_counted(scheme):
+    """Issue 30: C = exp(50 (|a - b| - rest)) - 1 stretched far is inf, and the residual said 0.
+    Now the scene, the solver's history and the per-instance violations say inf; an instance
+    whose C is NaN stays out of the residual and is counted by ``nonfinite``."""
+    x = np.array([[0.0, 0.0], [16.0, 0.0], [5.0, 5.0], [5.0, 5.0], [9.0, 9.0], [9.5, 9.0]])
+    scene = cl.Scene(x)
+    scene.add(stiff, [[0, 1]], rest=1.0)  # stretched by 15: C overflows
+    scene.add(heading, [[2, 3]])  # coincident: NaN
+    scene.add(distance, [[4, 5]], rest=1.0)  # an ordinary violation of 0.5
+    assert scene.residual() == np.inf and scene.nonfinite() == 1
+    violations = scene.violations()
+    assert violations[0].tolist() == [np.inf] and np.isnan(violations[1]).all() and violations[2].tolist() == [0.5]
+    history = cl.Solver(scene, scheme=scheme).project(iterations=3)
+    assert history == [np.inf] * 3  # the solver cannot project it: it stays where it is
+    assert scene.positions[1].tolist() == [16.0, 0.0]
+
+    scene.positions[1] = [1.5, 0.0]  # within range again: finite
+    assert scene.residual() == pytest.approx(np.expm1(25.0)) and scene.nonfinite() == 1
 
 
 def test_points_of_one_dimension_but_not_of_none():

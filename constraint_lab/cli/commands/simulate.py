@@ -149,11 +149,19 @@ def run(args, ctx) -> int:
             + (f" ({threads} threads)" if threads > 1 else "")
         )
     groups = ", ".join(f"{g.name} x{len(g.indices)}" for g in traj.groups) or "no constraints"
+    for name, k in traj.overflowed().items():
+        ctx.warn(
+            f"scene '{args.scene}': constraint '{name}' has {k} instance(s) whose C is infinite at the "
+            "last frame (it overflowed, so the solver cannot project them): the final residual is inf"
+        )
+    nonfinite = int(traj.nonfinite[-1])
     ctx.stdout.write(
         f"{args.scene}: {traj.positions.shape[1]} particles in {traj.dim}D ({groups}); {args.frames} frames of "
         f"{args.dt:.4g} s, {used['substeps']} substeps x {used['iterations']} iterations, "
         f"{used['gradient']} gradient, {used['scheme']}{ran_on}"
-        f"; final residual {traj.residual[-1]:.3g}; "
+        f"; final residual {traj.residual[-1]:.3g}"
+        + (f" (nonfinite: {nonfinite}, instances whose C is NaN, left out)" if nonfinite else "")
+        + "; "
         f"{seconds:.2f} s" + (f"; wrote {out}" if out is not None else "") + "\n"
     )
     return ExitCode.OK
