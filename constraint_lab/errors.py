@@ -77,6 +77,12 @@ class ComplexStepWarning(UserWarning):
     where) under complex step: the derivative is right away from the kink, wrong on it."""
 
 
+class OutputSizeWarning(UserWarning):
+    """A file was written larger than the size it was asked to stay under (the player page of
+    a very large scene, whose fixed part alone is larger): the warning and the file say how
+    large it is."""
+
+
 class StopMeasuring(BaseException):
     """Base of the exceptions constraint_lab raises to stop work (an entry's ``--timeout``).
 

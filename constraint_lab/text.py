@@ -13,6 +13,12 @@ backtick.  Each writer passes such text through the function of its format:
   file stays well-formed);
 * :func:`markdown_text` -- Markdown and ``$GITHUB_STEP_SUMMARY``: Markdown and HTML syntax is
   escaped (no fake heading, link, image or table cell), and :func:`printable` applied;
+* :func:`html_text` -- HTML pages (the report, notebook cells): markup escaped and
+  :func:`printable` applied (a lone surrogate from a file name is shown, never an encoding
+  error);
+* :func:`script_json` -- JSON data inlined in an HTML ``<script>`` (the player): ``<``, ``>``
+  and ``&`` written as JSON's ``\u003c`` escapes, so no text can close the element, open a
+  comment or start a tag, and the data still parses as the same JSON;
 * matplotlib labels: :data:`PLAIN_TEXT` (keyword arguments of a ``Text``: no math markup,
   no TeX, whatever the user's matplotlibrc says) with :func:`printable`.
 
@@ -24,6 +30,7 @@ backtick.  Each writer passes such text through the function of its format:
 
 from __future__ import annotations
 
+import html
 import re
 import unicodedata
 from typing import Any
@@ -99,3 +106,25 @@ def markdown_code(text: Any) -> str:
     backtick that would end the span."""
     text = printable(" ".join(str(text).splitlines()))
     return f"`{text}`" if "`" not in text else markdown_text(text)
+
+
+def html_text(text: Any, *, quote: bool = True) -> str:
+    """``text`` for an HTML page: control, format and surrogate characters shown as escapes
+    (:func:`printable`, newlines kept), then ``& < > " '`` escaped."""
+    return html.escape(printable(text, newlines=True), quote=quote)
+
+
+_SCRIPT_UNSAFE = {"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028", "\u2029": "\\u2029"}
+
+
+def script_json(text: str) -> str:
+    """JSON text made safe inside ``<script type="application/json">``: every ``<``, ``>``,
+    ``&`` (and the line separators U+2028/U+2029) becomes its ``\\uXXXX`` escape.  Outside
+    strings JSON has none of these characters, inside them the escape means the same
+    character, so ``JSON.parse`` reads the very same data -- and no ``</script``, ``<!--`` or
+    tag can appear (``<\\!--``, the escape this replaces, is not valid JSON).
+
+    >>> script_json('{"a": "</script><!--"}')
+    '{"a": "\\\\u003c/script\\\\u003e\\\\u003c!--"}'
+    """
+    return re.sub("[<>&\u2028\u2029]", lambda m: _SCRIPT_UNSAFE[m.group()], text)

@@ -18,7 +18,7 @@ import warnings
 from collections.abc import Sequence
 from typing import NoReturn
 
-from ..errors import ComplexStepWarning, ConstraintLabError, PluginError, RankDeficientWarning
+from ..errors import ComplexStepWarning, ConstraintLabError, OutputSizeWarning, PluginError, RankDeficientWarning
 from ..solver import compile_log
 from ..text import printable
 from ..version import __version__
@@ -220,7 +220,7 @@ def _run(argv: list[str]) -> int:
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Python warnings (ours already read as sentences; numpy's, a plugin's) as one line, like
     every other warning of the CLI."""
-    ours = issubclass(category, (ComplexStepWarning, RankDeficientWarning))
+    ours = issubclass(category, (ComplexStepWarning, OutputSizeWarning, RankDeficientWarning))
     text = str(message) if ours else f"{category.__name__}: {message}"
     print(f"constraint-lab: warning: {printable(' '.join(text.split()))}", file=sys.stderr)
 

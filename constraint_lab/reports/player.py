@@ -15,7 +15,15 @@ The data travel as JSON with base64 typed arrays (little-endian):
   levels, the legend three digits, and 16 bits keep the relative error below 3e-4 over twelve
   decades while halving the size of float32;
 * when the whole run would make the file larger than ``max_bytes`` (3 MB by default), evenly
-  spaced frames (the first and the last among them) are kept and the page says so.
+  spaced frames (the first and the last among them) are kept and the page says so; the page
+  is measured, so the bound holds -- unless even the first and the last frame exceed it (a
+  scene of hundreds of thousands of particles, whose constraint indices alone are megabytes):
+  then the page and an :class:`~constraint_lab.errors.OutputSizeWarning` state its real size.
+
+The data are JSON inside ``<script type="application/json">``, with ``<``, ``>`` and ``&``
+written as ``\\u003c``-style escapes (:func:`constraint_lab.text.script_json`): a scene
+param or a label holding ``</script>`` or ``<!--`` cannot end or corrupt the element, and the
+JSON stays valid.
 
 >>> import numpy as np
 >>> codes, lo, hi = encode_violation(np.array([0.0, 1e-3, 1.0, np.nan]))
@@ -34,6 +42,7 @@ import math
 import os
 import re
 import uuid
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -41,7 +50,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..errors import OutputSizeWarning
 from ..io import write_text
+from ..text import html_text, script_json
 
 MAX_BYTES = 3_000_000  # default bound on the whole file
 DECADES = 12  # violations below max * 1e-12 are stored as that floor
@@ -102,22 +113,23 @@ def encode_violation(values: np.ndarray, hi: float | None = None) -> tuple[np.nd
 
     0 is exactly zero, 65535 is NaN (a degenerate instance, drawn grey), 1..65534 are
     ``log10 |v|`` spaced evenly from ``log10(hi) - 12`` to ``log10(hi)``; ``hi`` defaults to the
-    largest finite value (values below the floor get code 1, values above ``hi`` code 65534).
+    largest finite value (values below the floor get code 1, values above ``hi`` -- an
+    infinite violation, a C that overflowed, among them -- the top code, ``hi``'s).
     """
     v = np.abs(np.asarray(values, dtype=np.float64))
     finite = np.isfinite(v)
     if hi is None:
         hi = float(v[finite].max()) if finite.any() else 0.0
     if not (hi > 0.0 and math.isfinite(hi)):  # all zero (or none finite): nothing to scale
-        codes = np.where(finite, 0, _NAN_CODE).astype(np.uint16)
+        codes = np.where(np.isnan(v), _NAN_CODE, np.where(v > 0, _LEVELS, 0)).astype(np.uint16)
         return codes, 0.0, 0.0
     b = math.log10(hi)
     a = b - DECADES
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (np.log10(np.where(v > 0, v, 1.0)) - a) / (b - a)
-    codes = 1 + np.rint(np.clip(t, 0.0, 1.0) * (_LEVELS - 1))
+    codes = 1 + np.rint(np.clip(t, 0.0, 1.0) * (_LEVELS - 1))  # inf: t = inf, the top code
     codes = np.where(v > 0, codes, 0)
-    codes = np.where(finite, codes, _NAN_CODE)
+    codes = np.where(np.isnan(v), _NAN_CODE, codes)
     return codes.astype(np.uint16), a, b
 
 
@@ -127,15 +139,6 @@ def decode_violation(codes: np.ndarray, lo: float, hi: float) -> np.ndarray:
     out = 10.0 ** (lo + (c - 1.0) * (hi - lo) / (_LEVELS - 1))
     out = np.where(c == 0, 0.0, out)
     return np.where(c == _NAN_CODE, np.nan, out)
-
-
-def _frame_selection(frames: int, per_frame: int, fixed: int, max_bytes: int) -> np.ndarray:
-    """Evenly spaced frame indices (first and last included) whose data fit ``max_bytes``."""
-    room = max_bytes - fixed
-    keep = frames if per_frame <= 0 else max(room // per_frame, 2)
-    if keep >= frames:
-        return np.arange(frames)
-    return np.unique(np.rint(np.linspace(0, frames - 1, int(keep))).astype(np.intp))
 
 
 def _check(traj: _Trajectory) -> tuple[np.ndarray, list[tuple[Any, np.ndarray, np.ndarray]]]:
@@ -192,19 +195,32 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
-def encode(
-    traj: _Trajectory, *, max_bytes: int = MAX_BYTES, color_range: tuple[float, float] | None = None, scale: str = "log"
-) -> dict[str, Any]:
-    """The player's data document (JSON-ready) for ``traj``.
+def _nonfinite(traj: _Trajectory, groups) -> np.ndarray:
+    """Per frame, the instances whose violation is NaN (degenerate, left out of the residual)."""
+    counts = np.zeros(np.shape(traj.times)[0], dtype=np.int64)
+    for _, _, viol in groups:
+        counts += np.count_nonzero(np.isnan(viol), axis=1)
+    return counts
 
-    ``color_range=(lo, hi)`` fixes the colour bar (pass the same range to compare two runs);
-    by default it spans the run's largest violation and, in log scale, six decades below it.
-    ``scale`` is the initial colour scale, ``"log"`` or ``"linear"`` (the page can toggle).
-    """
+
+@dataclass(frozen=True)
+class _Prepared:
+    """A trajectory checked and scaled once, so documents of any frame selection can be made
+    from it cheaply (:func:`_fitted` tries a few)."""
+
+    traj: Any
+    x: np.ndarray
+    groups: list
+    lo: float
+    hi: float
+    code_hi: float
+    scale: str
+
+
+def _prepare(traj: _Trajectory, color_range, scale: str) -> _Prepared:
     if scale not in ("log", "linear"):
         raise ValueError(f"scale must be 'log' or 'linear', got {scale!r}")
     x, groups = _check(traj)
-    frames, n, d = x.shape
     all_v = [v[np.isfinite(v)] for _, _, v in groups]
     finite = np.concatenate(all_v) if all_v else np.zeros(0)
     vmax = float(np.abs(finite).max()) if finite.size else 0.0
@@ -218,23 +234,19 @@ def encode(
         if not (0 <= lo < hi and math.isfinite(hi)):
             raise ValueError(f"color_range must be (lo, hi) with 0 <= lo < hi, got {color_range!r}")
     # one code scale for every group, so one colour bar reads them all
-    code_hi = max(vmax, hi)
-    _, a, b = encode_violation(np.array([code_hi]))
+    return _Prepared(traj, x, groups, lo, hi, max(vmax, hi), scale)
 
-    per_frame = 4 * (n * d * 4 + sum(idx.shape[0] * 2 for _, idx, _ in groups)) // 3 + 48
-    fixed = 4 * sum(idx.size * 4 for _, idx, _ in groups) // 3 + 4 * n // 3 + len(_asset("player.js")) + 20_000
-    keep = _frame_selection(frames, per_frame, fixed, max_bytes)
-    note = None
-    if len(keep) < frames:
-        note = (
-            f"Showing {len(keep)} of {frames} frames, evenly spaced, to keep this file under "
-            f"{max_bytes / 1e6:.1f} MB; the full trajectory is in to_npz / --out run.npz."
-        )
 
+def _document(p: _Prepared, keep: np.ndarray, note: str | None) -> dict[str, Any]:
+    """The data document of the frames ``keep``."""
+    traj, x, groups = p.traj, p.x, p.groups
+    frames, n, d = x.shape
+    _, a, b = encode_violation(np.array([p.code_hi]))
+    residual = np.asarray(traj.residual, dtype=float)[keep]
     bounds_lo, bounds_hi = x.reshape(-1, d).min(axis=0), x.reshape(-1, d).max(axis=0)
     doc_groups = []
     for g, idx, viol in groups:
-        codes, _, _ = encode_violation(viol[keep], hi=code_hi)
+        codes, _, _ = encode_violation(viol[keep], hi=p.code_hi)
         gmax = viol[np.isfinite(viol)]
         doc_groups.append(
             {
@@ -255,17 +267,102 @@ def encode(
         "frames_total": int(frames),
         "frames": keep.tolist(),
         "times": [float(t) for t in np.asarray(traj.times, dtype=float)[keep]],
-        "residual": [_finite_or_none(r) for r in np.asarray(traj.residual, dtype=float)[keep]],
+        "residual": [_finite_or_none(r) for r in residual],  # JSON has no inf: null and a flag
+        "residual_infinite": [bool(r == math.inf) for r in residual],
+        "nonfinite": [int(k) for k in _nonfinite(traj, groups)[keep]],
         "positions": _b64(x[keep].reshape(-1), "<f4"),
         "pinned": np.flatnonzero(np.asarray(traj.inv_mass) == 0).tolist(),
         "groups": doc_groups,
         "violation_code": {"log10_lo": a, "log10_hi": b, "levels": _LEVELS, "nan": _NAN_CODE},
-        "color": {"scale": scale, "range": [lo, hi], "map": _colormap()},
+        "color": {"scale": p.scale, "range": [p.lo, p.hi], "map": _colormap()},
         "planes": _planes(traj, d),
         "bounds": {"lo": bounds_lo.tolist(), "hi": bounds_hi.tolist()},
         "note": note,
         "settings": _jsonable(getattr(traj, "settings", {}) or {}),
     }
+
+
+MIN_FRAMES = 2
+"""A page always keeps the first and the last frame."""
+
+
+def _evenly(frames: int, count: int) -> np.ndarray:
+    """``count`` evenly spaced frame indices, the first and the last among them."""
+    if count >= frames:
+        return np.arange(frames)
+    return np.unique(np.rint(np.linspace(0, frames - 1, max(int(count), MIN_FRAMES))).astype(np.intp))
+
+
+def _mb(size: int) -> str:
+    return f"{size / 1e6:.1f} MB"
+
+
+def _fitted(p: _Prepared, max_bytes: int, title: str | None) -> tuple[dict[str, Any], str]:
+    """The document and page of the most evenly spaced frames that fit ``max_bytes``.
+
+    The first guess comes from the arrays' sizes; the page is then measured, and while it is
+    too large the frame count is cut by what one frame really costs (two pages of different
+    counts tell).  Where even the first and the last frame do not fit -- the fixed part of
+    the page, every particle once and every constraint index, is larger than the bound --
+    the page and an :class:`~constraint_lab.errors.OutputSizeWarning` state its real size."""
+    frames, n, d = p.x.shape
+    per_frame = 4 * (n * d * 4 + sum(idx.shape[0] * 2 for _, idx, _ in p.groups)) // 3 + 96
+    fixed = 4 * sum(idx.size * 4 for _, idx, _ in p.groups) // 3 + 4 * n // 3 + len(_asset("player.js")) + 20_000
+    count = frames if per_frame <= 0 else max((max_bytes - fixed) // per_frame, MIN_FRAMES)
+
+    def build(count: int, oversize: int | None = None) -> tuple[dict[str, Any], str, int]:
+        keep = _evenly(frames, count)
+        note = None
+        if oversize is not None:
+            note = (
+                f"This file is {_mb(oversize)}, over the {_mb(max_bytes)} it was to stay under: even "
+                f"{len(keep)} of {frames} frames take that much ({n} particles and every constraint "
+                "index are stored once); the full trajectory is in to_npz / --out run.npz."
+            )
+        elif len(keep) < frames:
+            note = (
+                f"Showing {len(keep)} of {frames} frames, evenly spaced, to keep this file under "
+                f"{_mb(max_bytes)}; the full trajectory is in to_npz / --out run.npz."
+            )
+        doc = _document(p, keep, note)
+        page = _page(doc, p.traj, title)
+        return doc, page, len(page.encode("utf-8"))
+
+    doc, page, size = build(count)
+    if (size > max_bytes or len(doc["frames"]) < frames) and len(doc["frames"]) != MIN_FRAMES:
+        # measured: what the page costs with the fewest frames, and per frame beyond those
+        _, _, smallest = build(MIN_FRAMES)
+        cost = max((size - smallest) / (len(doc["frames"]) - MIN_FRAMES), 1.0)
+        count = MIN_FRAMES + int(max(max_bytes - smallest, 0) // cost)
+        doc, page, size = build(count)
+        while size > max_bytes and len(doc["frames"]) > MIN_FRAMES:
+            count = max(MIN_FRAMES, len(doc["frames"]) - 1 - int((size - max_bytes) // cost))
+            doc, page, size = build(count)
+    if size > max_bytes:
+        doc, page, size = build(len(doc["frames"]), oversize=size)
+        doc, page, size = build(len(doc["frames"]), oversize=size)  # the note's own bytes counted
+        warnings.warn(
+            OutputSizeWarning(
+                f"trajectory '{p.traj.name}': the player page is {_mb(size)}, over its {_mb(max_bytes)} bound "
+                f"(max_bytes): even {len(doc['frames'])} of {frames} frames take that much ({n} particles and "
+                "every constraint index are stored once); the page says so; --out run.npz keeps the whole run"
+            ),
+            stacklevel=3,
+        )
+    return doc, page
+
+
+def encode(
+    traj: _Trajectory, *, max_bytes: int = MAX_BYTES, color_range: tuple[float, float] | None = None, scale: str = "log"
+) -> dict[str, Any]:
+    """The player's data document (JSON-ready) for ``traj``: the page of :func:`render` holds
+    exactly this.
+
+    ``color_range=(lo, hi)`` fixes the colour bar (pass the same range to compare two runs);
+    by default it spans the run's largest violation and, in log scale, six decades below it.
+    ``scale`` is the initial colour scale, ``"log"`` or ``"linear"`` (the page can toggle).
+    """
+    return _fitted(_prepare(traj, color_range, scale), max_bytes, None)[0]
 
 
 def _jsonable(obj: Any) -> Any:
@@ -316,11 +413,6 @@ def _asset(name: str) -> str:
     return resources.files(__package__).joinpath(_ASSETS, name).read_text(encoding="utf-8")
 
 
-def _script_safe(text: str) -> str:
-    """Text that cannot end its ``<script>`` element early (``</script``, ``<!--``)."""
-    return text.replace("</", "<\\/").replace("<!--", "<\\!--")
-
-
 def render(
     traj: _Trajectory,
     *,
@@ -329,13 +421,18 @@ def render(
     color_range: tuple[float, float] | None = None,
     scale: str = "log",
 ) -> str:
-    """The self-contained HTML document of the player for ``traj`` (see :func:`encode`)."""
-    doc = encode(traj, max_bytes=max_bytes, color_range=color_range, scale=scale)
+    """The self-contained HTML document of the player for ``traj`` (see :func:`encode`),
+    at most ``max_bytes`` long (UTF-8) unless even two frames are larger: then the page and
+    an :class:`~constraint_lab.errors.OutputSizeWarning` say how large it is."""
+    return _fitted(_prepare(traj, color_range, scale), max_bytes, title)[1]
+
+
+def _page(doc: dict[str, Any], traj: _Trajectory, title: str | None) -> str:
     uid = "clp-" + uuid.uuid4().hex[:12]
-    data = _script_safe(json.dumps(doc, separators=(",", ":"), allow_nan=False))
+    data = script_json(json.dumps(doc, separators=(",", ":"), allow_nan=False))
     page = _asset("template.html")
     replacements = {
-        "TITLE": html.escape(title or f"{traj.name} — constraint_lab player"),
+        "TITLE": html_text(title or f"{traj.name} — constraint_lab player"),
         "CSS": _asset("player.css"),
         "ID": uid,
         "DATA": data,
@@ -350,7 +447,7 @@ def notebook_html(traj: _Trajectory, *, height: int = 600, **options: Any) -> st
     several players in one notebook keep their own ids, styles and scripts."""
     page = render(traj, **options)
     return (
-        f'<iframe class="constraint-lab-player" title="{html.escape(str(traj.name))} player" '
+        f'<iframe class="constraint-lab-player" title="{html_text(traj.name)} player" '
         f'style="width:100%;height:{int(height)}px;border:0" srcdoc="{html.escape(page, quote=True)}">'
         f"</iframe>"
     )

@@ -229,3 +229,73 @@ def test_a_bare_scene_of_one_frame_still_makes_a_page():
     assert doc["groups"] == [] and doc["frames"] == [0] and doc["planes"] == []
     assert doc["color"]["range"][1] > doc["color"]["range"][0] > 0
     np.testing.assert_array_equal(player.decode(doc).positions, traj.positions.astype(np.float32))
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["<!--", "-->", "a <!-- b --> c", "</script>", "</SCRIPT >", "<script>alert(1)</script>", "&amp; <b>", "\u2028"],
+)
+def test_text_that_html_would_read_is_escaped_and_the_data_still_parse(chain2d, text):
+    """Issue 30: a scene param holding ``<!--`` was escaped as ``<\\!--``, which is not JSON:
+    the page showed only an error.  Now ``<``, ``>`` and ``&`` are JSON escapes inside the
+    data: the page parses back to the same document and holds no tag or comment of its own."""
+    traj = replace(chain2d, name=f"chain{text}", settings={"params": {"label": text, "list": [text, {text: 1}]}})
+    page = player.render(traj)
+    body = page[page.index("<body>") :]
+    assert "<!--" not in body and "-->" not in body.replace("--&gt;", "")
+    assert page.count("</script>") == 2 and body.count("<script") == 2
+    doc = _data(page)  # json.loads: valid JSON
+    assert doc["settings"] == {"params": {"label": text, "list": [text, {text: 1}]}} and doc["name"] == f"chain{text}"
+    assert doc == player.encode(traj)
+
+
+def test_the_size_bound_holds_for_every_bound_the_first_and_last_frame_fit(recwarn):
+    """The page is measured: at every bound from the smallest page of two frames up, it is
+    at most that large, and keeps nearly as many frames as fit (each costs the same)."""
+    traj = _synthetic_cloth(16, 120)
+    two = len(player.render(traj, max_bytes=1).encode())  # two frames, whatever the bound
+    whole = len(player.render(traj).encode())
+    cost = (whole - two) / 118
+    for bound in np.linspace(two, whole, 9).astype(int)[1:-1]:
+        page = player.render(traj, max_bytes=int(bound))
+        kept = _data(page)["frames"]
+        assert len(page.encode()) <= bound
+        assert len(kept) >= 2 + (bound - two) / cost - 3  # a frame's cost varies by a few bytes
+    assert not [
+        w for w in recwarn if w.category is cl.errors.OutputSizeWarning and "bound (max_bytes)" in str(w.message)
+    ][1:]
+
+
+def test_a_page_whose_first_and_last_frame_exceed_the_bound_says_how_large_it_is():
+    """The fixed part (every particle, every constraint index) is larger than the bound: the
+    page keeps two frames, and it and the warning give its real size (the banner used to
+    claim 'under 3.0 MB' for a 14.4 MB file)."""
+    traj = _synthetic_cloth(16, 120)
+    with pytest.warns(cl.errors.OutputSizeWarning) as seen:
+        page = player.render(traj, max_bytes=50_000)
+    size = len(page.encode())
+    doc = _data(page)
+    assert len(doc["frames"]) == 2 and size > 50_000
+    assert doc["note"].startswith(f"This file is {size / 1e6:.1f} MB, over the 0.1 MB it was to stay under")
+    assert "under 0.1 MB; the full" not in page
+    [warning] = seen
+    assert str(warning.message).startswith(
+        f"trajectory 'cloth': the player page is {size / 1e6:.1f} MB, over its 0.1 MB bound (max_bytes): even 2 of 120"
+    )
+
+
+def test_an_infinite_violation_is_the_top_of_the_scale_and_the_residual_flags_it(chain2d):
+    """JSON has no inf: the residual is null beside a flag, the instance drawn at the top of
+    the colour scale (not grey, which is a NaN instance), and NaN instances are counted."""
+    codes, lo, hi = player.encode_violation(np.array([1e-3, np.inf, np.nan, 1.0]))
+    assert codes[1] == codes[3] == codes.max(where=codes != 65535, initial=0) and codes[2] == 65535
+    violation = chain2d.groups[0].violation.copy()
+    violation[-1, 0], violation[-1, 1] = np.inf, np.nan
+    residual = chain2d.residual.copy()
+    residual[-1] = np.inf
+    traj = replace(chain2d, residual=residual, groups=[replace(chain2d.groups[0], violation=violation)])
+    doc = _data(player.render(traj))
+    assert doc["residual"][-1] is None and doc["residual_infinite"][-1] is True
+    assert not any(doc["residual_infinite"][:-1]) and None not in doc["residual"][:-1]
+    assert doc["nonfinite"][-1] == 1 and doc["nonfinite"][0] == 0
+    assert player.decode(doc).violation[0][-1, 0] == pytest.approx(10 ** doc["violation_code"]["log10_hi"])

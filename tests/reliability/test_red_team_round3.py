@@ -138,3 +138,83 @@ def test_an_overflowed_constraint_is_an_infinite_residual_not_zero(tmp_path):
     with np.load(tmp_path / "run.npz") as run:
         assert run["residual"][-1] == np.inf and run["nonfinite"].tolist() == [1] * 30
         assert np.isinf(run["violation_0"][-1, 0]) and np.isnan(run["violation_1"]).all()
+
+
+# --------------------------------------------------------------------------- 6. <!-- in the player
+
+LABELLED_SCENE = '''
+import numpy as np
+import constraint_lab as cl
+
+
+def labelled(label="plain"):
+    """A pendulum whose label (any text) travels with the run's settings."""
+    scene = cl.Scene(np.array([[0.0, 0.0], [1.0, 0.0]]), inv_mass=[0.0, 1.0])
+    scene.add(cl.load(plugins_dir=False, entry_points=False)["distance"], [[0, 1]])
+    return scene, {"gravity": [0.0, -9.81]}
+
+
+@cl.hookimpl
+def constraint_lab_scenes():
+    return {"labelled": labelled}
+'''
+
+
+def _player_data(page: str) -> dict:
+    import re
+
+    return json.loads(re.search(r'<script type="application/json" id="[^"]+">(.*?)</script>', page, re.S).group(1))
+
+
+def test_a_scene_param_holding_html_comment_or_tag_markup_keeps_the_player_working(tmp_path):
+    """``-p label='<!-- x -->'`` was written into the page as ``<\\!--``, not JSON: the page
+    showed only an error, exit 0.  Now the data parse, hold the text as given, and the page
+    holds no comment or tag that came from it."""
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "labelled.py").write_text(LABELLED_SCENE)
+    label = "<!-- a --> </script><script>alert(1)</script> & <b>"
+    r = cli_process("simulate", "labelled", "-p", f"label={label}", "--frames", "5", "--out", "run.html", cwd=tmp_path)
+    assert r.code == 0, r
+    page = (tmp_path / "run.html").read_text()
+    body = page[page.index("<body>") :]
+    assert "<!--" not in body and body.count("<script") == 2 and page.count("</script>") == 2
+    assert _player_data(page)["settings"]["params"] == {"label": label}
+
+
+# --------------------------------------------------------------------------- 7. the player's size bound
+
+
+def test_a_300k_particle_run_states_the_real_size_of_its_page(tmp_path):
+    """A 300,000-particle run: its indices alone are megabytes, so no frame selection fits
+    3 MB.  The banner said 'under 3.0 MB' for a 14.4 MB file; now the page and a warning
+    give its real size."""
+    import warnings
+
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab.reports import player
+
+    n, frames = 300_000, 4
+    x = np.zeros((frames, n, 3))
+    x[:, :, 0] = np.arange(n) * 0.01
+    pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    traj = cl.Trajectory(
+        name="rope",
+        dim=3,
+        times=np.arange(frames) / 60,
+        positions=x,
+        inv_mass=np.ones(n),
+        residual=np.full(frames, 1e-3),
+        groups=[cl.TrackedGroup("distance", "equality", 2, pairs, np.full((frames, n - 1), 1e-3))],
+        hints=cl.DrawingHints(edges=pairs),
+    )
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        traj.to_html(tmp_path / "rope.html")
+    size = (tmp_path / "rope.html").stat().st_size
+    assert size > player.MAX_BYTES
+    note = _player_data((tmp_path / "rope.html").read_text())["note"]
+    assert note.startswith(f"This file is {size / 1e6:.1f} MB, over the 3.0 MB it was to stay under")
+    [warning] = [w for w in seen if issubclass(w.category, cl.errors.OutputSizeWarning)]
+    assert f"the player page is {size / 1e6:.1f} MB, over its 3.0 MB bound" in str(warning.message)

@@ -434,12 +434,15 @@ var ConstraintLabPlayer = (function () {
   Player.prototype.updateControls = function () {
     this.playButton.textContent = this.playing ? "\u275a\u275a" : "\u25b6";
     this.slider.value = this.frame;
-    var res = this.data.residual[this.frame];
+    var res = this.data.residual_infinite && this.data.residual_infinite[this.frame] ? Infinity :
+      this.data.residual[this.frame];
+    var nan = this.data.nonfinite ? this.data.nonfinite[this.frame] : 0;
     var total = this.data.frames_total, kept = this.m;
     this.timeLabel.textContent = "frame " + (this.frame + 1) + " / " + kept +
       (kept < total ? " (recorded " + (this.data.frames[this.frame] + 1) + " / " + total + ")" : "") +
       " \u00b7 t = " + this.times[this.frame].toFixed(3) + " s";
-    this.hud.textContent = "residual (max |C|) " + fmt(res);
+    this.hud.textContent = "residual (max |C|) " + (res === Infinity ? "\u221e (a C overflowed)" : fmt(res)) +
+      (nan ? " \u00b7 " + nan + " NaN instance" + (nan > 1 ? "s" : "") + " left out" : "");
   };
 
   Player.prototype.draw = function () {
