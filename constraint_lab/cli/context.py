@@ -6,7 +6,7 @@ import argparse
 import contextlib
 import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -91,6 +91,28 @@ class Context:
             write_text(dest, text)
         except OSError as exc:
             raise _cannot_write(dest, exc) from None
+
+    def write_outputs(self, outputs: Sequence[tuple[str, str]]) -> None:
+        """Write every ``(dest, text)`` of one run, all or none: each file is written to its
+        hidden temporary first and the temporaries are renamed only once every one of them
+        is complete (a full disk, a text that cannot be encoded leaves every target as it
+        was); ``-`` (stdout, at most one) is written after the files are in place.  The
+        texts are rendered by the caller before this is called, so a renderer that fails
+        writes nothing either."""
+        files = [(dest, text.encode("utf-8")) for dest, text in outputs if dest != STDOUT]
+        current = None
+        try:
+            with contextlib.ExitStack() as stack:
+                for dest, data in files:
+                    current = dest
+                    tmp = stack.enter_context(atomic_path(dest))
+                    tmp.write_bytes(data)
+                current = None  # the renames, on leaving the stack
+        except OSError as exc:
+            raise _cannot_write(current or files[-1][0], exc) from None
+        for dest, text in outputs:
+            if dest == STDOUT:
+                self.stdout.write(text)
 
     def check_destination(self, dest: str, what: str | None = None) -> None:
         """Fail now (exit 2) when ``dest`` cannot be written -- its folder is missing or it is

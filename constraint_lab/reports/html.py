@@ -1,12 +1,17 @@
-"""The report as one self-contained HTML file: inline CSS, plots embedded as base64 PNG."""
+"""The report as one self-contained HTML file: inline CSS, plots embedded as base64 PNG.
+
+Every piece of text (names, plugin paths, failure reasons, warnings) goes through
+:func:`constraint_lab.text.html_text`, like the other formats' escapes: markup escaped, and
+control characters and lone surrogates (a plugin file whose name is not UTF-8, an exception
+message holding ``\\udc80``) shown as escapes -- the page always encodes as UTF-8."""
 
 from __future__ import annotations
 
 import base64
-from html import escape
 
 from ..gradients import METHODS
 from ..harness.schema import Document, Entry
+from ..text import html_text
 from . import plots
 from .formatting import fmt_fixed, fmt_iterations, fmt_sci
 from .summary import (
@@ -54,17 +59,17 @@ code { background: #f6f6f6; padding: 0 0.2em; }
 def _table(headers, rows) -> str:
     """A table whose header cells carry what the column means as a ``title`` (hover)."""
     head = "".join(
-        f'<th title="{escape(COLUMN_HELP[h])}">{escape(str(h))}</th>'
+        f'<th title="{html_text(COLUMN_HELP[h])}">{html_text(str(h))}</th>'
         if h in COLUMN_HELP
-        else f"<th>{escape(str(h))}</th>"
+        else f"<th>{html_text(str(h))}</th>"
         for h in headers
     )
-    body = "".join("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+    body = "".join("<tr>" + "".join(f"<td>{html_text(str(c))}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
 
 
 def _anchor(entry: Entry) -> str:
-    return escape(f"{entry['name']}-{entry['dim']}")
+    return html_text(f"{entry['name']}-{entry['dim']}")
 
 
 def _gradient_table(entry: Entry) -> str:
@@ -144,25 +149,25 @@ def _degenerate_table(entry: Entry) -> str:
 def _section(entry: Entry, tolerance: float | None) -> str:
     title = f"{entry['name']} {entry['dim']}D"
     out = [
-        f'<section id="{_anchor(entry)}"><h2>{escape(title)}</h2>\n',
-        f"<p>plugin <code>{escape(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
-        f"{entry['rows']} · {escape(entry['kind'])} · reference: <b>{escape(entry.get('reference') or '—')}</b>",
+        f'<section id="{_anchor(entry)}"><h2>{html_text(title)}</h2>\n',
+        f"<p>plugin <code>{html_text(str(entry['plugin']))}</code> · arity {entry['arity']} · rows "
+        f"{entry['rows']} · {html_text(entry['kind'])} · reference: <b>{html_text(entry.get('reference') or '—')}</b>",
     ]
     reason = entry["symbolic"].get("reason")
     if not entry["symbolic"]["available"] and reason:
-        out.append(f" · not traceable: {escape(reason)}")
+        out.append(f" · not traceable: {html_text(reason)}")
     out.append("</p>\n")
     if entry["status"] != "ok":
-        out.append(f'<p class="failed">FAILED: {escape(str(entry["failure"]))}</p></section>\n')
+        out.append(f'<p class="failed">FAILED: {html_text(str(entry["failure"]))}</p></section>\n')
         return "".join(out)
     out.append(_gradient_table(entry))
     out.append(_convergence_table(entry))
     out.append(_degenerate_table(entry))
     if entry["warnings"]:
-        out.append("<ul>" + "".join(f'<li class="warn">{escape(w)}</li>' for w in entry["warnings"]) + "</ul>\n")
+        out.append("<ul>" + "".join(f'<li class="warn">{html_text(w)}</li>' for w in entry["warnings"]) + "</ul>\n")
     png = base64.b64encode(plots.entry_figure(entry, tolerance)).decode("ascii")
     out.append(
-        f'<img alt="{escape(title)}: error vs step, residual vs iteration" '
+        f'<img alt="{html_text(title)}: error vs step, residual vs iteration" '
         f'src="data:image/png;base64,{png}">\n</section>\n'
     )
     return "".join(out)
@@ -174,22 +179,22 @@ def render(doc: Document) -> str:
     summary = _table(headers(), [summary_row(e) for e in doc["constraints"]])
     listed = notes(doc)
     note_html = (
-        "<ul>" + "".join(f"<li><b>{escape(label)}</b>: {escape(m)}</li>" for label, m in listed) + "</ul>\n"
+        "<ul>" + "".join(f"<li><b>{html_text(label)}</b>: {html_text(m)}</li>" for label, m in listed) + "</ul>\n"
         if listed
         else ""
     )
     singular = singularity_note(doc)
     if singular:
-        note_html += f'<p class="note">{escape(singular)}</p>\n'
+        note_html += f'<p class="note">{html_text(singular)}</p>\n'
     cost = solver_cost_lines(doc)
     if cost:
         note_html += (
-            f"<p>{escape(cost[0])}</p><ul>" + "".join(f"<li>{escape(line)}</li>" for line in cost[1:]) + "</ul>\n"
+            f"<p>{html_text(cost[0])}</p><ul>" + "".join(f"<li>{html_text(line)}</li>" for line in cost[1:]) + "</ul>\n"
         )
     legend = (
         "<details><summary>What the columns mean</summary><dl>"
         + "".join(
-            f"<dt>{escape(line.split(': ', 1)[0])}</dt><dd>{escape(line.split(': ', 1)[1])}</dd>"
+            f"<dt>{html_text(line.split(': ', 1)[0])}</dt><dd>{html_text(line.split(': ', 1)[1])}</dd>"
             for line in legend_lines(headers()[2:])
         )
         + "</dl></details>\n"
@@ -200,7 +205,7 @@ def render(doc: Document) -> str:
         "<title>constraint_lab report</title>"
         f"<style>{_CSS}</style></head><body>\n"
         "<h1>constraint_lab report</h1>\n"
-        f"<p>{escape(settings_line(doc))} · {escape(verdict(doc))}. Errors are relative, "
+        f"<p>{html_text(settings_line(doc))} · {html_text(verdict(doc))}. Errors are relative, "
         "<code>||g − g_ref|| / ||g_ref||</code> per configuration; steps are relative to the "
         "configuration's length scale. Hover a column header for its meaning; "
         f'<a href="{REPORT_DOC_URL}">{REPORT_DOC}</a> (in the constraint_lab sources) defines every metric.</p>\n'

@@ -225,3 +225,66 @@ def test_a_non_utf8_step_summary_is_a_warning(tmp_path, cli, monkeypatch):
     assert json.loads(Path("r.json").read_text())["constraints"] and Path("r.xml").exists()
     data = summary.read_bytes()
     assert data.startswith(b"earlier \xff\xfe step\n") and b"## constraint_lab report" in data
+
+
+OUTPUTS = ["--json", "r.json", "--markdown", "r.md", "--html", "r.html", "--junit", "r.xml"]
+
+
+def test_a_renderer_that_fails_leaves_every_output_as_it_was(tmp_path, cli, monkeypatch):
+    """Issue 30: ``--html`` died after the JSON and the Markdown of the run were written.
+    Every output is rendered before any is written: none appears, an old one stays."""
+    import constraint_lab.reports.html as html_report
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "r.json").write_text("old")
+
+    def broken(doc):
+        raise RuntimeError("renderer bug")
+
+    monkeypatch.setattr(html_report, "render", broken)
+    r = cli(*REPORT, *OUTPUTS)
+    assert r.code == 4 and "RuntimeError: renderer bug" in r.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"] and (tmp_path / "r.json").read_text() == "old"
+
+
+def test_a_write_that_fails_leaves_every_output_as_it_was(tmp_path, cli, monkeypatch):
+    """The disk fills while the third output is written: the two before it were only
+    temporaries, removed with it; exit 2 naming the file that could not be written."""
+    import errno
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "r.md").write_text("old")
+    written = []
+    real = Path.write_bytes
+
+    def fills_up(self, data):
+        written.append(self.name)
+        if len(written) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, data)
+
+    monkeypatch.setattr(Path, "write_bytes", fills_up)
+    r = cli(*REPORT, *OUTPUTS)
+    assert r.code == 2 and r.err.strip().endswith("cannot write r.html: No space left on device"), r.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.md"] and (tmp_path / "r.md").read_text() == "old"
+
+
+def test_every_output_escapes_a_lone_surrogate(tmp_path, cli, monkeypatch):
+    """A plugin file whose name is not UTF-8 (its path holds ``\\udc80``) and an error message
+    holding one: every format shows an escape, none fails to encode, all are written."""
+    monkeypatch.chdir(tmp_path)
+    name = os.fsdecode(b"bad\x80name.py")
+    (tmp_path / name).write_text(
+        "import constraint_lab as cl\n\n"
+        "@cl.constraint(arity=2, dims=(2,))\n"
+        "def broken(a, b):\n"
+        "    raise ValueError('not text: \\udc80')\n\n"
+        "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [broken]\n"
+    )
+    r = cli("--no-entry-points", "--plugin", name, "report", "broken", "--samples", "2", *OUTPUTS)
+    assert_clean(r, codes={1})
+    for out in ("r.json", "r.md", "r.html", "r.xml"):
+        text = (tmp_path / out).read_bytes().decode("utf-8")  # valid UTF-8, every one
+        assert "\\udc80" in text or "\\\\udc80" in text, out
+    page = (tmp_path / "r.html").read_text()
+    assert "bad\\x80name.py" not in page and "bad\\udc80name.py" in page and "not text: \\udc80" in page

@@ -218,3 +218,26 @@ def test_a_300k_particle_run_states_the_real_size_of_its_page(tmp_path):
     assert note.startswith(f"This file is {size / 1e6:.1f} MB, over the 3.0 MB it was to stay under")
     [warning] = [w for w in seen if issubclass(w.category, cl.errors.OutputSizeWarning)]
     assert f"the player page is {size / 1e6:.1f} MB, over its 3.0 MB bound" in str(warning.message)
+
+
+# --------------------------------------------------------------------------- 12. the HTML writer
+
+
+def test_report_html_escapes_a_lone_surrogate_like_every_other_format(tmp_path):
+    """A plugin file whose name is not UTF-8, an error message holding ``\\udc80``: ``--html``
+    died with UnicodeEncodeError (exit 4) after the JSON and Markdown were written.  Now
+    every output is written, each valid UTF-8 showing the escape."""
+    name = os.fsdecode(b"caf\xe9.py")  # a Latin-1 file name: not UTF-8
+    (tmp_path / name).write_text(
+        "import constraint_lab as cl\nfrom constraint_lab import ops\n\n"
+        "@cl.constraint(arity=2, dims=(2,))\ndef spring(a, b, rest):\n    return ops.norm(a - b) - rest\n\n"
+        "@cl.constraint(arity=2, dims=(2,))\ndef broken(a, b):\n    raise ValueError('bad byte \\udc80')\n\n"
+        "@cl.hookimpl\ndef constraint_lab_constraints():\n    return [spring, broken]\n"
+    )
+    outputs = ["--json", "r.json", "--markdown", "r.md", "--html", "r.html", "--junit", "r.xml"]
+    r = cli_process("--plugin", name, "report", "spring", "broken", "--samples", "4", *outputs, cwd=tmp_path)
+    assert r.code == 1 and "Traceback" not in r.err and "internal error" not in r.err, r
+    for out in ("r.json", "r.md", "r.html", "r.xml"):
+        (tmp_path / out).read_bytes().decode("utf-8")
+    page = (tmp_path / "r.html").read_text()
+    assert "caf\\udce9.py" in page and "bad byte \\udc80" in page

@@ -61,12 +61,13 @@ def run(args, ctx) -> int:
 
     # with an output on stdout the diff table goes to stderr, still in the log
     told = ctx.stderr if stdout_taken else ctx.stdout
-    told.write(render.text(result, verbose=args.verbose, strict=args.strict))
+    text = render.text(result, verbose=args.verbose, strict=args.strict)
     md = render.markdown(result, strict=args.strict)
-    if args.markdown:
-        ctx.write_file(args.markdown, md)
+    outputs = [(args.markdown, md)] if args.markdown else []
     if args.junit:
-        ctx.write_file(args.junit, render.junit(result, strict=args.strict))
+        outputs.append((args.junit, render.junit(result, strict=args.strict)))
+    told.write(text)
+    ctx.write_outputs(outputs)  # all or none, after every one is rendered
     ctx.append_step_summary(md)
 
     if not result.compared:

@@ -51,10 +51,14 @@ def run(args, ctx) -> int:
         **run_options(args, ctx.stderr),
     )
 
-    for f, dest in formats:
-        ctx.write_file(dest, f.render(doc))  # '-' is stdout
-    ctx.append_step_summary(markdown.render(doc))
-    if not to_stdout:
-        ctx.stdout.write(terminal.render(doc))
+    # every output rendered before any is written, and all written or none: a renderer that
+    # fails, or a full disk, leaves no JSON of a run whose HTML is missing
+    rendered = [(dest, f.render(doc)) for f, dest in formats]
+    summary = markdown.render(doc)
+    table = None if to_stdout else terminal.render(doc)
+    ctx.write_outputs(rendered)  # '-' is stdout
+    ctx.append_step_summary(summary)
+    if table is not None:
+        ctx.stdout.write(table)
     failed = [e for e in doc["constraints"] if e["status"] != "ok"]
     return ExitCode.FAILED if failed else ExitCode.OK
