@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NoReturn
 
 from ..errors import ComplexStepWarning, ConstraintLabError, OutputSizeWarning, PluginError, RankDeficientWarning
@@ -112,12 +112,66 @@ def main(argv: Sequence[str] | None = None) -> int:
         threading.excepthook = previous_hook
 
 
+@contextlib.contextmanager
+def stdout_for_output_only() -> Iterator[None]:
+    """File descriptor 1 carries only what the command itself writes.
+
+    Redirecting Python's ``print`` is not enough: a plugin that runs a subprocess at import,
+    an error function calling ``os.write(1, ...)`` or writing to ``sys.__stdout__``, a C
+    extension's ``printf`` -- all write to descriptor 1, and would land in ``report --json
+    -``, ``codegen`` or ``baseline -``.  So for the whole run descriptor 1 is made a copy of
+    descriptor 2 (``os.dup2``; subprocesses and forked ``--jobs`` workers inherit that), and
+    ``sys.stdout`` becomes a stream on a saved copy of the real standard output, which only
+    the command writes to.  Descriptor 1 is left on stderr until the process ends, so what a
+    C library still holds in its buffers is flushed there at exit, never into the output.
+    Without a descriptor 2 nothing is changed; without a descriptor 1 (``>&-``) the output
+    goes to ``os.devnull``, as the shell asked.  Only the console script does
+    this: in-process callers (``main(argv)`` from tests, notebooks, pytest) own their
+    descriptors, and only ``print`` is redirected there."""
+    original = sys.stdout
+    if original is None:  # started with descriptor 1 closed (>&-): the output goes nowhere
+        with open(os.devnull, "w") as nowhere:
+            sys.stdout = nowhere
+            try:
+                yield
+            finally:
+                sys.stdout = original
+        return
+    try:
+        original.flush()
+        saved = os.dup(1)  # non-inheritable: a plugin's subprocess never gets it
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+    except OSError:
+        os.close(saved)
+        yield
+        return
+    sys.stdout = open(  # noqa: SIM115 -- closed below, after the command's last write
+        saved,
+        "w",
+        buffering=1 if getattr(original, "line_buffering", False) else -1,  # a terminal's: by line
+        encoding=getattr(original, "encoding", None) or "utf-8",
+        errors=getattr(original, "errors", None) or "strict",
+    )
+    try:
+        yield
+    finally:
+        reserved, sys.stdout = sys.stdout, original
+        with contextlib.suppress(OSError, ValueError):  # a reader that went away (| head)
+            reserved.close()
+
+
 def console_main() -> NoReturn:
-    """The ``constraint-lab`` script and ``python -m constraint_lab``: :func:`main`, then exit
+    """The ``constraint-lab`` script and ``python -m constraint_lab``: :func:`main` with
+    descriptor 1 kept for the command's output (:func:`stdout_for_output_only`), then exit
     without waiting for threads a plugin left running.  Python would wait for every
     non-daemon thread at exit, so a plugin's stray worker kept the finished CLI alive; here
     the command's output is flushed and the process ends (a warning names the threads)."""
-    code = main()
+    with stdout_for_output_only():
+        code = main()
     threading.excepthook = _thread_failed  # threads that fail after main() returned
     stray = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive() and not t.daemon]
     if not stray:

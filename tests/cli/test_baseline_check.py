@@ -203,6 +203,7 @@ def _meanwhile(monkeypatch, edit):
 
     def measured_while_another_run_wrote(*args, **kwargs):
         report = measure(*args, **kwargs)
+        monkeypatch.setattr(harness, "run_report", measure)  # once: edit() may measure too
         edit()
         return report
 

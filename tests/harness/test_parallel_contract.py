@@ -191,3 +191,74 @@ def test_forked_workers_share_the_cores_among_their_warp_threads(fake_entries, m
     assert os.environ.get("CONSTRAINT_LAB_WARP_THREADS") == chosen
     serial = parallel.measure_entries(WORK[:1], samples=7, seed=11, jobs=1)
     assert serial[0]["threads"] == chosen  # one process: the backend's own choice
+
+
+def _dies(how):
+    """report_entry that ends its process ``how`` for c1 (a fork of this test's process)."""
+    import faulthandler
+    import signal
+
+    def measure(c, d, *, samples, seed, plugin=None, backend="numpy", device=None):
+        if c.name == "c1":
+            if how == "exit":
+                os._exit(0)
+            faulthandler.disable()  # pytest's, inherited: no stack dump in the test's output
+            os.kill(os.getpid(), how)
+        return {"name": c.name, "dim": d, "plugin": plugin, "status": "ok", "seconds": 0.0, "pid": os.getpid()}
+
+    return measure, {"exit": None, signal.SIGSEGV: "SIGSEGV", signal.SIGKILL: "SIGKILL", signal.SIGABRT: "SIGABRT"}[how]
+
+
+@pytest.mark.parametrize("how", ["exit", 11, 9, 6], ids=["os._exit", "SIGSEGV", "SIGKILL", "SIGABRT"])
+@pytest.mark.parametrize("jobs", [2, 4])
+def test_a_worker_that_dies_is_a_failed_entry_and_the_others_are_measured(monkeypatch, how, jobs):
+    measure, signal_name = _dies(how)
+    monkeypatch.setattr(run, "report_entry", measure)
+    calls = []
+    out = parallel.measure_entries(WORK, samples=7, seed=11, jobs=jobs, progress=lambda *a: calls.append(a))
+    assert [e["name"] for e in out] == [c.name for c, _, _ in WORK]
+    assert [e["status"] for e in out] == ["ok", "failed", "ok", "ok", "ok"]
+    died = out[1]
+    expected = "the process measuring 'c1' (3D) died: " + (
+        signal_name or "it exited with status 0 before sending its result (os._exit? sys.exit in a thread?)"
+    )
+    assert died["failure"] == expected and died["warnings"] == [expected] and died["plugin"] == "plugin1.py"
+    assert parallel.worker_died(died) and not any(parallel.worker_died(e) for e in out if e is not died)
+    assert set(died["gradient"]) == set(cl.gradients.METHODS.fd) and died["seconds"] >= 0
+    assert [c[0] for c in calls[1:]] == [1, 2, 3, 4, 5] and "c1 3D FAILED in" in " ".join(c[2] for c in calls)
+
+
+def test_one_entry_with_jobs_is_isolated_too(monkeypatch):
+    """``--jobs 2`` asks for isolation even when only one entry is measured."""
+    measure, _ = _dies("exit")
+    monkeypatch.setattr(run, "report_entry", measure)
+    [entry] = parallel.measure_entries(WORK[1:2], samples=7, seed=11, jobs=2)
+    assert parallel.worker_died(entry)
+
+
+def test_an_error_of_ours_in_a_worker_is_raised_here(monkeypatch):
+    """Not a dead process: an exception the harness did not turn into a failed entry (our
+    bug) is raised in the parent, like a serial run's, after the other workers are stopped."""
+
+    def buggy(c, d, **kw):
+        if c.name == "c2":
+            raise ZeroDivisionError("bug of ours")
+        time.sleep(0.05)
+        return {"name": c.name, "dim": d, "status": "ok", "seconds": 0.0}
+
+    monkeypatch.setattr(run, "report_entry", buggy)
+    with pytest.raises(ZeroDivisionError, match="bug of ours"):
+        parallel.measure_entries(WORK, samples=7, seed=11, jobs=2)
+    assert parallel._WORK == []
+
+
+def test_a_worker_s_descriptor_1_is_its_stderr(monkeypatch, capfd):
+    def writes(c, d, **kw):
+        os.write(1, b"to descriptor 1\n")
+        print("to print")
+        return {"name": c.name, "dim": d, "status": "ok", "seconds": 0.0}
+
+    monkeypatch.setattr(run, "report_entry", writes)
+    parallel.measure_entries(WORK[:2], samples=7, seed=11, jobs=2)
+    out, err = capfd.readouterr()
+    assert out == "" and err.count("to descriptor 1") == 2 and err.count("to print") == 2

@@ -241,3 +241,203 @@ def test_report_html_escapes_a_lone_surrogate_like_every_other_format(tmp_path):
         (tmp_path / out).read_bytes().decode("utf-8")
     page = (tmp_path / "r.html").read_text()
     assert "caf\\udce9.py" in page and "bad byte \\udc80" in page
+
+
+# --------------------------------------------------------------------------- 5. stdout is output
+
+NOISY = r'''
+import ctypes, os, subprocess, sys
+import constraint_lab as cl
+from constraint_lab import ops
+
+subprocess.run([sys.executable, "-c", "print('a subprocess at import')"])
+os.write(1, b"os.write at import\n")
+sys.__stdout__.write("sys.__stdout__ at import\n")
+sys.__stdout__.flush()
+print("print at import")
+LIBC = ctypes.CDLL(None)
+LIBC.printf(b"printf at import, never flushed by us\n")
+
+
+@cl.constraint(arity=2, dims=(2,))
+def noisy(a, b, rest):
+    """Writes to descriptor 1 every way there is, every time it is called."""
+    os.write(1, b"os.write in the error function\n")
+    LIBC.printf(b"printf in the error function\n")
+    print("print in the error function")
+    return ops.norm(a - b) - rest
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [noisy]
+'''
+
+NOISE = ("subprocess", "os.write", "__stdout__", "print", "printf")
+
+
+def _noisy_project(tmp_path: Path) -> Path:
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "noisy.py").write_text(NOISY)
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    "argv, parse",
+    [
+        (["report", "noisy", "--samples", "2", "--json", "-"], json.loads),
+        (["report", "noisy", "--samples", "2", "--json", "-", "--jobs", "2"], json.loads),
+        (["baseline", "-", "noisy", "--samples", "2"], json.loads),
+        (["baseline", "-", "noisy", "--samples", "2", "--jobs", "2"], json.loads),
+        (["codegen", "noisy", "--lang", "python"], lambda text: compile(text, "generated", "exec")),
+        (["list", "--json"], json.loads),
+    ],
+    ids=["report", "report-jobs", "baseline", "baseline-jobs", "codegen", "list"],
+)
+def test_stdout_holds_only_the_command_s_output(tmp_path, argv, parse):
+    """A plugin that writes to descriptor 1 at import (a subprocess, os.write, sys.__stdout__,
+    a C printf left in its buffer) and an error function doing it on every call: stdout
+    parses as the output alone; what they wrote is on stderr."""
+    r = cli_process(*argv, cwd=_noisy_project(tmp_path))
+    assert r.code == 0, r
+    parse(r.out)
+    assert not [word for word in NOISE if word in r.out], r.out[:500]
+    assert "a subprocess at import" in r.err and "printf at import" in r.err and "os.write at import" in r.err
+
+
+# --------------------------------------------------------------------------- 8. dead workers
+
+DYING = """
+import ctypes, os, signal
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+def measuring(a):  # not the decoration-time probe (5 configurations) nor the trace
+    return os.environ.get("DIE") and a.dtype.kind == "f" and a.ndim == 2 and a.shape[0] > 5
+
+
+def make(name, die):
+    @cl.constraint(arity=2, dims=(2,), name=name)
+    def fn(a, b, rest):
+        if measuring(a):
+            die()
+        return ops.norm(a - b) - rest
+    return fn
+
+
+ALL = [
+    make("segfaults", lambda: ctypes.string_at(0)),
+    make("exits", lambda: os._exit(0)),
+    make("killed", lambda: os.kill(os.getpid(), signal.SIGKILL)),
+    make("aborts", os.abort),
+    make("fine", lambda: None),
+]
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return ALL
+"""
+
+DEATHS = {
+    "segfaults": "SIGSEGV",
+    "exits": "it exited with status 0 before sending its result (os._exit? sys.exit in a thread?)",
+    "killed": "SIGKILL",
+    "aborts": "SIGABRT",
+}
+
+
+def test_workers_that_die_are_failed_entries_and_the_others_are_reported(tmp_path):
+    """``--jobs N`` when a worker dies (a segfault in a C extension, os._exit, SIGKILL, abort):
+    ``BrokenProcessPool``, exit 4 and every measured entry lost.  Now each is a failed entry
+    naming how it died, the others are reported, exit 1 -- report, baseline and check."""
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "dying.py").write_text(DYING)
+    names, die = [*DEATHS, "fine"], dict(os.environ, DIE="1")
+    r = cli_process("report", *names, "--samples", "8", "--jobs", "2", "--json", "r.json", cwd=tmp_path, env=die)
+    assert r.code == 1 and "Traceback" not in r.err and "internal error" not in r.err, r
+    entries = {e["name"]: e for e in json.loads((tmp_path / "r.json").read_text())["constraints"]}
+    assert entries["fine"]["status"] == "ok"
+    for name, how in DEATHS.items():
+        assert entries[name]["failure"] == f"the process measuring '{name}' (2D) died: {how}"
+
+    r = cli_process("baseline", "died.json", *names, "--samples", "8", "--jobs", "3", cwd=tmp_path, env=die)
+    assert r.code == 1 and "wrote died.json: 5 entries" in r.out, r
+    assert "the process measuring 'segfaults' (2D) died: SIGSEGV; baselined as failed" in r.err
+
+    assert cli_process("baseline", "b.json", *names, "--samples", "8", cwd=tmp_path).code == 0
+    r = cli_process("check", "--baseline", "b.json", *names, "--jobs", "2", cwd=tmp_path, env=die)
+    assert r.code == 1 and "Traceback" not in r.err, r
+    assert "segfaults (dim 2) status: the process measuring 'segfaults' (2D) died: SIGSEGV" in r.out
+    assert r.out.strip().splitlines()[-1].startswith("4 regressions in 5 constraints")  # fine: compared, no regression
+
+
+def test_serially_a_dying_constraint_ends_the_run_as_documented(tmp_path):
+    """What ``--jobs`` isolates (docs/cli.md): without it the entries share this process, and
+    one that calls os._exit takes the run with it."""
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "dying.py").write_text(DYING)
+    r = cli_process(
+        "report", "exits", "fine", "--samples", "8", "--json", "r.json", cwd=tmp_path, env=dict(os.environ, DIE="1")
+    )
+    assert r.code == 0 and not (tmp_path / "r.json").exists()
+
+
+SLOW = """
+import os, pathlib, time
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+@cl.constraint(arity=2, dims=(2,))
+def slow(a, b, rest):
+    if a.shape[:-1] != (5,):  # measuring, not the decoration-time probe
+        pathlib.Path(f"measuring.{os.getpid()}").touch()
+        time.sleep(0.05)
+    return ops.norm(a - b) - rest
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [slow]
+"""
+
+
+def test_ctrl_c_stops_every_worker_and_writes_nothing(tmp_path):
+    """Ctrl-C while workers measure: exit 130 with one line, no traceback from any worker,
+    no output file, and no worker left running."""
+    import signal
+    import time
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "slow.py").write_text(SLOW)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "constraint_lab", "--no-entry-points", "report", "slow", "--samples", "400"]
+        + ["--dim", "2", "--jobs", "2", "--json", "r.json"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not list(tmp_path.glob("measuring.*")):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, (out, err)
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "constraint-lab: error: interrupted"
+    assert not (tmp_path / "r.json").exists()
+    workers = [int(p.name.split(".")[1]) for p in tmp_path.glob("measuring.*")]
+    assert workers and proc.pid not in workers
+    time.sleep(0.5)
+    for pid in workers:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        pytest.fail(f"worker {pid} still running")

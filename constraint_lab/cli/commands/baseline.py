@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ...harness.parallel import worker_died
 from ...regression import baseline as bl
 from ..arguments import (
     DEFAULT_SAMPLES,
@@ -110,7 +111,8 @@ def run(args, ctx) -> int:
         f"wrote {args.path}: {n_entries} entries for {len(result.constraints)} "
         f"constraints ({_describe(result.settings)})\n"
     )
-    return ExitCode.OK
+    # a process that died measured nothing: the run is not a clean baseline, whatever it wrote
+    return ExitCode.FAILED if any(worker_died(r) for r in report.get("constraints", [])) else ExitCode.OK
 
 
 def _write(args, ctx, report, settings: dict, *, previous_existed: bool) -> bl.Baseline:
