@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -399,6 +400,59 @@ def check_setting_names(settings: Mapping[Any, Any]) -> None:
         )
 
 
+def machine_memory() -> int | None:
+    """This machine's physical memory in bytes, or None where it cannot be read."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+FALLBACK_MEMORY_LIMIT = 4 * 1024**3
+"""The memory limit where the machine's memory cannot be read (4 GiB)."""
+
+
+def default_memory_limit() -> tuple[int, str]:
+    """The memory a recording may take when none is given -- half of this machine's memory --
+    and how to say where the figure comes from."""
+    total = machine_memory()
+    if total is None:
+        return FALLBACK_MEMORY_LIMIT, "the default where the machine's memory cannot be read"
+    return total // 2, f"half of this machine's {_size(total)}"
+
+
+def _size(n: int) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n} bytes"
+
+
+def recording_bytes(frames: int, scene: Scene) -> int:
+    """What recording ``frames`` frames of ``scene`` allocates: positions ``(F, n, d)``, one
+    violation per instance and frame, the residual and the time of each frame (float64)."""
+    instances = sum(len(g) for g in scene.groups)
+    return 8 * int(frames) * (scene.n * scene.dim + instances + 2)
+
+
+def _check_memory(label: str, frames: int, scene: Scene, memory_limit: Any) -> None:
+    """A :class:`SceneError` stating the size when the recording would not fit the limit --
+    raised before anything is allocated (numpy would raise MemoryError, or refuse a
+    30-digit frame count with "maximum allowed dimension exceeded")."""
+    if memory_limit is None:
+        limit, why = default_memory_limit()
+    else:
+        limit, why = integer("simulate: memory_limit", memory_limit, 1), "the limit given"
+    need = recording_bytes(frames, scene)
+    if need > limit:
+        instances = sum(len(g) for g in scene.groups)
+        raise SceneError(
+            f"{label}: recording {frames} frames of {scene.n} particles in {scene.dim}D and {instances} "
+            f"constraint instances needs {_size(need)}, more than the memory limit of {_size(limit)} "
+            f"({why}); record fewer frames, or raise the limit (--memory-limit, memory_limit=)"
+        )
+
+
 def _check_run(frames: Any, dt: Any) -> tuple[int, float]:
     frames = integer("simulate: frames", frames, 1)
     try:
@@ -421,6 +475,7 @@ def simulate(
     params: Mapping[str, Any] | None = None,
     hints: DrawingHints | None = None,
     progress: Progress | None = None,
+    memory_limit: int | None = None,
     **solver_settings: Any,
 ) -> Trajectory:
     """Run a scene for ``frames`` frames of ``dt`` seconds and record it.
@@ -432,9 +487,13 @@ def simulate(
     :class:`~constraint_lab.Solver`.  ``hints`` replaces the builder's drawing hints.
     ``progress(done, total, label)`` is called after every frame (and, on a device backend,
     once before its solver is built: that compiles the kernels the first time on a machine).
+    ``memory_limit`` bounds what the recording may allocate, in bytes (default: half of this
+    machine's memory, :func:`default_memory_limit`); a run that needs more is refused before
+    anything is allocated or stepped.
 
     Bad input -- an unknown scene or parameter, a failing builder, bad solver settings, a
-    solver that refuses to step (a dt out of range, a scene gone NaN) -- raises
+    recording larger than the memory limit, a solver that refuses to step (a dt out of range,
+    a scene gone NaN) -- raises
     :class:`~constraint_lab.SceneError` naming the scene.
     """
     frames, dt = _check_run(frames, dt)
@@ -462,6 +521,7 @@ def simulate(
     settings.update(solver_settings)
     settings.update(backend=backend, device=device)
     label = "scene" if name == "scene" else f"scene '{name}'"
+    _check_memory(label, frames, built, memory_limit)
     if progress is not None and backend != "numpy":
         # building a device backend's solver compiles its kernels (seconds per constraint, the
         # first time on a machine): say so rather than sit silent before the first frame
@@ -478,9 +538,15 @@ def simulate(
             raise SceneError(f"{label}: {exc}") from None
         raise SceneError(f"{label}: bad solver settings: {exc}") from None
 
-    positions = np.empty((frames,) + built.positions.shape)
-    residual = np.empty(frames)
-    violations = [np.empty((frames, len(g))) for g in built.groups]
+    try:
+        positions = np.empty((frames,) + built.positions.shape)
+        residual = np.empty(frames)
+        violations = [np.empty((frames, len(g))) for g in built.groups]
+    except MemoryError:  # within the limit, but not free now
+        raise SceneError(
+            f"{label}: recording {frames} frames needs {_size(recording_bytes(frames, built))}, which this "
+            "machine cannot allocate now; record fewer frames"
+        ) from None
 
     def record(i: int) -> None:
         positions[i], residual[i] = built.positions, built.residual()

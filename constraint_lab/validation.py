@@ -39,11 +39,20 @@ def is_integer(value: Any) -> TypeGuard[int]:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def integer(what: str, value: Any, minimum: int | None = None, *, error: type[Exception] = SceneError) -> int:
-    """``value`` as an ``int`` (``>= minimum`` when given), or ``error``."""
+def integer(
+    what: str,
+    value: Any,
+    minimum: int | None = None,
+    *,
+    maximum: int | None = None,
+    error: type[Exception] = SceneError,
+) -> int:
+    """``value`` as an ``int`` (``>= minimum``, ``<= maximum`` when given), or ``error``."""
     if not is_integer(value) or (minimum is not None and value < minimum):
         bound = "" if minimum is None else f" >= {minimum}"
         raise error(f"{what} must be an integer{bound}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise error(f"{what} must be at most {maximum}, got {value!r}")
     return int(value)
 
 

@@ -42,8 +42,15 @@ from .backends import Backend, backend_class
 from .scene import Scene
 from .schemes import Plan, check_relaxation, scheme_class
 
-__all__ = ["Solver"]
+__all__ = ["MAX_ITERATIONS", "MAX_SUBSTEPS", "Solver"]
 
+
+MAX_SUBSTEPS = 10_000
+"""Most substeps per step: ``h = dt / 10000`` is already far below what XPBD's small-steps
+schemes use (tens to a hundred), and a number like ``1e23`` would make one step run forever."""
+
+MAX_ITERATIONS = 100_000
+"""Most sweeps per substep (or per :meth:`Solver.project`); the harness uses 30."""
 
 DT_RANGE = (1e-100, 1e100)
 """Substep lengths allowed: outside, ``1 / h**2`` (XPBD's compliance scale) or ``g h**2``
@@ -112,8 +119,8 @@ class Solver:
         self.scene = scene
         self.gradient = gradient
         self.scheme = scheme
-        self.iterations = integer("solver iterations", iterations, 0)
-        self.substeps = integer("solver substeps", substeps, 1)
+        self.iterations = integer("solver iterations", iterations, 0, maximum=MAX_ITERATIONS)
+        self.substeps = integer("solver substeps", substeps, 1, maximum=MAX_SUBSTEPS)
         self.damping = number("solver damping", damping, low=0.0)
         # the Jacobi scheme owns its relaxation (the solver passes it on); it is checked
         # whatever the scheme, so a bad value is never silently ignored
@@ -171,7 +178,11 @@ class Solver:
 
         Returns the scene residual (largest violation) after each sweep.
         """
-        n_iter = self.iterations if iterations is None else integer("solver iterations", iterations, 0)
+        n_iter = (
+            self.iterations
+            if iterations is None
+            else integer("solver iterations", iterations, 0, maximum=MAX_ITERATIONS)
+        )
         dt = _time_step(dt, 1)
         scene = self.scene
         scene.check_state()

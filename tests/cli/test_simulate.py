@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import constraint_lab as cl
 from constraint_lab.cli.main import main
 
 
@@ -186,3 +187,96 @@ def test_list_shows_the_scenes(cli):
     scenes = {s["name"]: s for s in json.loads(out)["scenes"]}
     assert {"chain", "pendulum", "cloth", "softbody"} <= set(scenes)
     assert scenes["chain"]["doc"].startswith("A hanging chain")
+
+
+MEMORY = "more than the memory limit of"
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (
+            ["--frames", "100000000000"],
+            "recording 100000000000 frames of 20 particles in 2D and 19 constraint instances needs 48.8 TB, ",
+        ),
+        (["--frames", "9" * 30], f"recording {'9' * 30} frames of 20 particles"),
+        (
+            ["--frames", "1000", "--memory-limit", "64K"],
+            "needs 488000 bytes, more than the memory limit of 65536 bytes (the limit given)",
+        ),
+        (
+            ["--substeps", "100000000000000000000000"],
+            "--substeps must be between 1 and 10000, got 100000000000000000000000",
+        ),
+        (["--substeps", "1e23"], "--substeps must be an integer, got '1e23'"),
+        (["--substeps", "10001"], "--substeps must be between 1 and 10000"),
+        (["--iterations", "100001"], "--iterations must be between 1 and 100000"),
+        (["--memory-limit", "lots"], "--memory-limit must be a size such as 2G, 500M or 1000000 (bytes), got 'lots'"),
+        (["--memory-limit", "0"], "--memory-limit must be a size"),
+    ],
+    ids=[
+        "1e11-frames",
+        "30-digit-frames",
+        "memory-limit",
+        "1e23-substeps",
+        "float-substeps",
+        "substeps",
+        "iterations",
+        "bad-size",
+        "zero-size",
+    ],
+)
+def test_runs_beyond_the_limits_are_refused_before_anything_runs(cli, tmp_path, argv, message):
+    """``--frames 1e11`` was a MemoryError, a 30-digit count "maximum allowed dimension
+    exceeded", both exit 4; ``--substeps 1e23`` ran forever.  Each is one sentence, exit 2,
+    stating the size or the bound, and nothing is written."""
+    code, out, err = cli("simulate", "chain", *argv, "--out", "x.npz")
+    assert code == 2 and message in err, err
+    _no_traceback(err)
+    assert list(tmp_path.iterdir()) == []
+    if "frames of" in message and "limit given" not in message:
+        assert "(half of this machine's " in err and "raise the limit (--memory-limit, memory_limit=)" in err
+
+
+def test_the_memory_limit_can_be_raised_and_sizes_read_as_binary_units(cli, tmp_path):
+    from constraint_lab.cli.commands.simulate import byte_size
+
+    assert [byte_size(t) for t in ("1000", "64K", "1.5G", "512MiB", "2gb", " 3 M ")] == [
+        1000,
+        65536,
+        3 * 2**29,
+        2**29,
+        2 * 2**30,
+        3 * 2**20,
+    ]
+    code, _, err = cli("simulate", "chain", "--frames", "1000", "--memory-limit", "1M", "--out", "x.npz")
+    assert code == 0, err
+
+
+def test_the_default_memory_limit_is_half_the_machine_s(monkeypatch):
+    import constraint_lab.simulation as sim
+
+    monkeypatch.setattr(sim, "machine_memory", lambda: 8 * 10**9)
+    assert sim.default_memory_limit() == (4 * 10**9, "half of this machine's 8 GB")
+    monkeypatch.setattr(sim, "machine_memory", lambda: None)
+    assert sim.default_memory_limit()[0] == sim.FALLBACK_MEMORY_LIMIT == 4 * 1024**3
+    scene = cl.Scene(np.zeros((10, 3)))
+    assert sim.recording_bytes(7, scene) == 8 * 7 * (10 * 3 + 0 + 2)
+    with pytest.raises(cl.SceneError, match=r"^scene: recording 7 frames of 10 particles in 3D and 0 constraint"):
+        cl.simulate(scene, frames=7, memory_limit=100)
+    assert cl.simulate(scene, frames=7, memory_limit=sim.recording_bytes(7, scene)).positions.shape == (7, 10, 3)
+
+
+def test_solver_substeps_and_iterations_are_bounded_wherever_they_come_from():
+    scene = cl.Scene(np.zeros((2, 2)))
+    for kw, message in (
+        ({"substeps": 10**23}, "solver substeps must be at most 10000, got 100000000000000000000000"),
+        ({"iterations": 100_001}, "solver iterations must be at most 100000, got 100001"),
+    ):
+        with pytest.raises(cl.SceneError, match=message):
+            cl.Solver(scene, **kw)
+        with pytest.raises(cl.SceneError, match=f"scene: bad solver settings: {message}"):
+            cl.simulate(scene, frames=2, **kw)
+    with pytest.raises(cl.SceneError, match="solver iterations must be at most 100000"):
+        cl.Solver(scene).project(iterations=10**9)
+    assert cl.Solver(scene, substeps=10_000, iterations=100_000).substeps == 10_000

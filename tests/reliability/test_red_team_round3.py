@@ -441,3 +441,24 @@ def test_ctrl_c_stops_every_worker_and_writes_nothing(tmp_path):
         except ProcessLookupError:
             continue
         pytest.fail(f"worker {pid} still running")
+
+
+# --------------------------------------------------------------------------- 11. runs beyond bounds
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--frames", "100000000000"], "needs 48.8 TB, more than the memory limit of"),
+        (["--frames", "1" * 30], "more than the memory limit of"),
+        (["--substeps", "100000000000000000000000"], "--substeps must be between 1 and 10000"),
+        (["--iterations", "1000000"], "--iterations must be between 1 and 100000"),
+    ],
+    ids=["1e11-frames", "30-digit-frames", "1e23-substeps", "1e6-iterations"],
+)
+def test_simulate_refuses_what_it_could_not_finish(tmp_path, argv, says):
+    """MemoryError and "maximum allowed dimension exceeded" were exit 4; ``--substeps 1e23``
+    ran forever.  Each is one sentence and exit 2 now, at once."""
+    r = cli_process("simulate", "chain", *argv, cwd=tmp_path, timeout=120)
+    assert r.code == 2 and says in r.err and r.out == "", r
+    assert len(r.err.strip().splitlines()) == 1 and "Traceback" not in r.err

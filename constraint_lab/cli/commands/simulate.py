@@ -20,8 +20,10 @@ arguments are usage errors (exit 2).
 
 from __future__ import annotations
 
+import argparse
 import ast
 import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,8 @@ from ...gradients import METHODS
 from ...reports.terminal import ProgressBar
 from ...simulation import WRITERS, simulate
 from ...solver import SCHEMES
-from ..arguments import add_backend_arguments
+from ...solver.solver import MAX_ITERATIONS, MAX_SUBSTEPS
+from ..arguments import add_backend_arguments, int_in
 from ..exitcodes import CLIError, ExitCode
 
 HELP = (
@@ -61,6 +64,25 @@ def _positive_float(text: str) -> float:
 _positive_float.__name__ = "positive number"
 
 
+_UNITS = {"": 1, "K": 1024, "M": 1024**2, "G": 1024**3, "T": 1024**4}
+
+
+def byte_size(text: str) -> int:
+    """``--memory-limit``: bytes, or a number with K, M, G or T (binary: 1K = 1024 bytes, an
+    optional trailing B or iB).
+
+    >>> byte_size("1.5G"), byte_size("512MiB"), byte_size("1000")
+    (1610612736, 536870912, 1000)
+    """
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([KMGT]?)(?:I?B)?\s*", text.upper())
+    value = float(match.group(1)) * _UNITS[match.group(2)] if match else 0.0
+    if not match or not 1 <= value < 2**63:
+        raise argparse.ArgumentTypeError(
+            f"--memory-limit must be a size such as 2G, 500M or 1000000 (bytes), got {text!r}"
+        )
+    return int(value)
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("scene", help="scene name (see 'constraint-lab list')")
     parser.add_argument(
@@ -73,9 +95,23 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--dt", type=_positive_float, default=1.0 / 60.0, metavar="SECONDS", help="time step per frame (default 1/60)"
     )
-    parser.add_argument("--substeps", type=_count(1), metavar="N", help="substeps per step (default: the scene's)")
     parser.add_argument(
-        "--iterations", type=_count(1), metavar="N", help="solver iterations per substep (default: the scene's)"
+        "--substeps",
+        type=int_in("--substeps", 1, MAX_SUBSTEPS),
+        metavar="N",
+        help=f"substeps per step, 1 to {MAX_SUBSTEPS} (default: the scene's)",
+    )
+    parser.add_argument(
+        "--iterations",
+        type=int_in("--iterations", 1, MAX_ITERATIONS),
+        metavar="N",
+        help=f"solver iterations per substep, 1 to {MAX_ITERATIONS} (default: the scene's)",
+    )
+    parser.add_argument(
+        "--memory-limit",
+        type=byte_size,
+        metavar="SIZE",
+        help="most memory the recording may take, e.g. 2G, 500M or bytes (default: half of this machine's)",
     )
     parser.add_argument("--gradient", choices=METHODS, help="gradient method (default: central)")
     parser.add_argument("--scheme", choices=SCHEMES, help="iteration scheme (default: colored)")
@@ -133,6 +169,7 @@ def run(args, ctx) -> int:
         progress=progress,
         backend=args.backend,
         device=args.device,
+        memory_limit=args.memory_limit,
         **flags,
     )
     seconds = time.perf_counter() - started
