@@ -81,6 +81,114 @@ def test_concurrent_baseline_runs_for_different_constraints_all_land(tmp_path, e
     assert sorted(os.listdir(tmp_path)) == ["b.json", "barrier", "plugins"]
 
 
+# --------------------------------------------------------------------------- 2. colliding symbols
+
+COLLIDING = """
+import constraint_lab as cl
+from constraint_lab import ops
+
+
+@cl.constraint(arity=2, dims=(3,))
+def kk(a, b, k: cl.Vector, k_0: cl.Scalar):
+    return ops.dot(b - a, k) - k_0
+
+
+@cl.constraint(arity=2, dims=(3,))
+def mm(a, b, m: cl.Matrix, m_0: cl.Vector):
+    return ops.dot((m @ (b - a)[..., :, None])[..., 0], m_0)
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return [kk, mm]
+"""
+
+
+def _has(module: str) -> bool:
+    import importlib.util
+    import shutil
+
+    return shutil.which("cc") is not None if module == "cc" else importlib.util.find_spec(module) is not None
+
+
+@pytest.mark.parametrize(
+    "lang",
+    [
+        "python",
+        pytest.param("c", marks=pytest.mark.skipif(not _has("cc"), reason="no C compiler")),
+        pytest.param(
+            "warp", marks=[pytest.mark.skipif(not _has("warp"), reason="no warp"), pytest.mark.xdist_group("warp")]
+        ),
+    ],
+)
+@pytest.mark.parametrize("name", ["kk", "mm"])
+def test_params_that_collide_as_symbols_generate_code_that_computes_c_error(tmp_path, lang, name):
+    """``k: Vector`` beside ``k_0: Scalar`` (and ``m: Matrix`` beside ``m_0: Vector``) traced
+    k[0] and k_0 as one symbol: python code computing -5 where c.error gives -1, C that did
+    not compile, Warp dying in clang.  Now each language is written (exit 0), and the python
+    module computes c.error at fresh poses."""
+    import numpy as np
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "colliding.py").write_text(COLLIDING)
+    r = cli_process("codegen", name, "--lang", lang, "--out", f"{name}.out", cwd=tmp_path)
+    assert r.code == 0, r
+    if lang != "python":
+        return
+    namespace: dict = {}
+    exec((tmp_path / f"{name}.out").read_text(), namespace)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("colliding_plugin", tmp_path / "plugins" / "colliding.py")
+    plugin = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plugin)
+    c = getattr(plugin, name)
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(5, 2, 3))
+    params = {p: rng.normal(size=(5, *spec_.resolved_shape(3))) for p, spec_ in c.param_specs.items()}
+    p = np.concatenate([params[q].reshape(5, -1) for q in c.params], axis=1)
+    values, _ = namespace[name](X.reshape(5, -1), p)
+    np.testing.assert_allclose(values[:, 0], c.error(X, **params), rtol=1e-13, atol=1e-13)
+
+
+# --------------------------------------------------------------------------- 4. one identifier, two constraints
+
+VERSIONS = """
+import constraint_lab as cl
+
+
+def make(name):
+    @cl.constraint(arity=2, name=name, dims=(2,))
+    def spring(a, b, rest):
+        return cl.ops.norm(a - b) - rest
+    return spring
+
+
+ALL = [make(n) for n in ("spring-v1", "spring.v1", "spring_v1")]
+
+
+@cl.hookimpl
+def constraint_lab_constraints():
+    return ALL
+"""
+
+
+@pytest.mark.parametrize("lang", ["c", "python"])
+def test_names_that_become_one_identifier_are_not_generated_silently(tmp_path, lang):
+    """``spring-v1``, ``spring.v1`` and ``spring_v1`` all generated ``spring_v1``: now the one
+    whose name it is keeps it, the others are refused naming it, and --function names them."""
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "versions.py").write_text(VERSIONS)
+    assert cli_process("codegen", "spring_v1", "--lang", lang, cwd=tmp_path).code == 0
+    for name in ("spring-v1", "spring.v1"):
+        r = cli_process("codegen", name, "--lang", lang, cwd=tmp_path)
+        assert r.code == 2 and r.out == "", r
+        assert f"constraint '{name}' would generate the " in r.err and "which constraint 'spring_v1'" in r.err
+        assert "name this one with --function IDENT" in r.err
+    r = cli_process("codegen", "spring-v1", "--lang", lang, "--function", "spring_dash_v1", cwd=tmp_path)
+    assert r.code == 0 and "spring_dash_v1(" in r.out
+
+
 # --------------------------------------------------------------------------- 3. inf read as 0
 
 STIFF_SCENE = '''
