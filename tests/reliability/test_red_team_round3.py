@@ -151,6 +151,31 @@ def test_params_that_collide_as_symbols_generate_code_that_computes_c_error(tmp_
     np.testing.assert_allclose(values[:, 0], c.error(X, **params), rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.skipif(not _has("warp"), reason="no warp")
+@pytest.mark.xdist_group("warp")
+def test_the_warp_backend_compiles_params_that_collided_and_agrees_with_numpy():
+    """The Warp backend died in clang (exit 4) on the colliding params; it now builds the
+    constraint's kernels and projects as numpy does."""
+    import numpy as np
+
+    import constraint_lab as cl
+    from constraint_lab import ops
+
+    @cl.constraint(arity=2, dims=(3,))
+    def kk(a, b, k: cl.Vector, k_0: cl.Scalar):
+        return ops.dot(b - a, k) - k_0
+
+    x = np.random.default_rng(0).normal(size=(6, 3))
+    ends = {}
+    for backend, device in (("numpy", None), ("warp", "cpu")):
+        scene = cl.Scene(x.copy())
+        scene.add(kk, [[0, 1], [2, 3], [4, 5]], k=[1.0, 2.0, 0.5], k_0=0.3)
+        cl.Solver(scene, backend=backend, device=device).project(iterations=5)
+        ends[backend] = scene.positions
+        assert scene.residual() < 1e-12
+    np.testing.assert_allclose(ends["warp"], ends["numpy"], rtol=0, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- 4. one identifier, two constraints
 
 VERSIONS = """
