@@ -122,7 +122,7 @@ def script_json(text: str) -> str:
     ``&`` (and the line separators U+2028/U+2029) becomes its ``\\uXXXX`` escape.  Outside
     strings JSON has none of these characters, inside them the escape means the same
     character, so ``JSON.parse`` reads the very same data -- and no ``</script``, ``<!--`` or
-    tag can appear (``<\\!--``, the escape this replaces, is not valid JSON).
+    tag can appear (escaping it as ``<\\!--`` instead would not be valid JSON).
 
     >>> script_json('{"a": "</script><!--"}')
     '{"a": "\\\\u003c/script\\\\u003e\\\\u003c!--"}'
