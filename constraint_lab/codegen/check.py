@@ -15,8 +15,8 @@ Warp module built and launched on Warp's CPU device where ``warp`` imports -- at
 
 and where either is off, against the trace's exact (40-digit) values: a formula that loses
 digits in float64 (written expanded, far from the origin) is accepted when the program, and
-``c.error``, are as close to the exact value as the trace's own float64 evaluation is, to a
-factor :data:`NOISE`.  A wrong program is off by the size of the values, not by rounding.
+``c.error``, are within :data:`NOISE` times the trace's own float64 rounding noise of the
+exact value.  A wrong program is off by the size of the values, not by rounding.
 A function that mixes its batch or is not deterministic is refused with the harness's
 ``ConstraintError`` first: no trace can reproduce it, and that is not our bug.
 
@@ -48,6 +48,7 @@ import numpy as np
 
 from ..authoring.determinism import check_batch_independent, check_deterministic
 from ..errors import ConstraintError
+from ..scale import length_scale
 from .program import Kernel
 
 if TYPE_CHECKING:
@@ -63,9 +64,13 @@ RTOL = 1e-12
 """Relative agreement required of the generated values and gradients."""
 
 NOISE = 100.0
-"""A generated program may differ from the exact value by this many times what the trace's
-own float64 evaluation does (the rounding any float64 program of an ill-conditioned formula
-has), on top of :data:`RTOL`."""
+"""A generated program may differ from the exact value by this many times the rounding noise
+of the trace's own float64 evaluation (how far it is off the exact value, and how far a few
+ulps of the inputs move it: what any float64 program of an ill-conditioned formula has), on
+top of :data:`RTOL`."""
+
+NOISE_PROBES = 8
+"""Evaluations at inputs moved by a few ulps that measure that noise."""
 
 Run = Callable[[str, Kernel, np.ndarray, np.ndarray], "tuple[np.ndarray, np.ndarray] | None"]
 """``run(source, kernel, x (n, arity*d), p (n, n_params)) -> (c (n, rows), grad (n, rows*arity*d))``,
@@ -97,19 +102,44 @@ def checked(k: Kernel, source: str, language: str, run: Run) -> str:
     return source
 
 
-def _poses(c: "Constraint", d: int) -> tuple[np.ndarray, dict]:
-    """The harness's perturbed poses (the constraint's sampler, params solved from the rest
-    pose); where those cannot be drawn (no param value makes ``C = 0``, a failing sampler),
-    the default sampler's poses with every param drawn from [0.5, 1.5)."""
-    from ..harness.sampling import draw_samples, random_rest_poses
+PERTURBATION = 0.05
+"""The poses are rest poses moved by this many length scales (``N(0, 1)`` per coordinate),
+as the report's are: C is not 0 there, so a wrong program cannot hide behind a zero."""
 
+
+def _poses(c: "Constraint", d: int) -> tuple[np.ndarray, dict]:
+    """Perturbed poses and their params: rest poses from the constraint's own ``sampler``
+    (``X`` or ``(X, params)``) where it has one that works, else standard normal points; the
+    params the sampler did not give solved so that C = 0 at the rest pose, or -- where that
+    cannot be done (C does not depend on them, more unknowns than rows) -- drawn from
+    [0.5, 1.5).  (The report's sampling lives above this layer; these need not be its poses,
+    only well inside the function's domain.)"""
+    rng = np.random.default_rng(SEED)
+    rest, given = _rest_poses(c, d, rng)
     try:
-        s = draw_samples(c, d, POSES, SEED)
-        return s.X, s.params
+        params = c.solve_params(rest, **given)
     except ConstraintError:
-        rng = np.random.default_rng(SEED)
-        X = random_rest_poses(rng, POSES, c.arity, d)
-        return X, {p: 0.5 + rng.random((POSES, *spec.resolved_shape(d))) for p, spec in c.param_specs.items()}
+        params = dict(given)
+        for p, spec in c.param_specs.items():
+            if p not in params and spec.required:
+                params[p] = 0.5 + rng.random((POSES, *spec.resolved_shape(d)))
+    X = rest + PERTURBATION * length_scale(rest)[:, None, None] * rng.normal(size=rest.shape)
+    return X, params
+
+
+def _rest_poses(c: "Constraint", d: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    if c.sampler is not None:
+        try:
+            out = c.sampler(rng, POSES, d)
+            given = {}
+            if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict):
+                out, given = out
+            X = np.asarray(out, dtype=float)
+            if X.shape == (POSES, c.arity, d) and np.all(np.isfinite(X)):
+                return X, dict(given)
+        except Exception:  # noqa: S110 -- a broken sampler is the report's to say; any poses do here
+            pass
+    return rng.normal(size=(POSES, c.arity, d)), {}
 
 
 def flat_inputs(c: "Constraint", d: int, X: np.ndarray, params: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -127,6 +157,11 @@ def flat_inputs(c: "Constraint", d: int, X: np.ndarray, params: dict) -> tuple[n
 
 def _disagreement(c, d: int, X, params, values, grad) -> str | None:
     """What the generated values and gradient get wrong at the poses, or None."""
+    with np.errstate(all="ignore"):  # inf - inf where the function itself overflows: not valid
+        return _compare(c, d, X, params, values, grad)
+
+
+def _compare(c, d: int, X, params, values, grad) -> str | None:
     n, rows = len(X), c.rows_for(d)
     if values.shape != (n, rows) or grad.shape != (n, rows * c.arity * d):
         return f"returns C shaped {values.shape} and dC/dx shaped {grad.shape} for {n} poses"
@@ -147,13 +182,20 @@ def _disagreement(c, d: int, X, params, values, grad) -> str | None:
     # that is the constraint's error (ConstraintError, naming it), not ours
     check_deterministic(c, X, params)
     check_batch_independent(c, X, params)
-    # Rounding, or a wrong program?  The exact value of the trace tells: a formula that loses
-    # digits in float64 (expanded far from the origin) loses about as many in the trace's
-    # own float64 evaluation -- that difference is the noise every float64 program of it has.
+    # Rounding, or a wrong program?  A formula that loses digits in float64 (expanded far from
+    # the origin) loses about as many in every float64 program of it: the trace's own float64
+    # evaluation, off its exact value and moved by a few ulps of the inputs, shows how many.
     ev, ge = sym.value_and_gradient_mp(X, params)
     ev, ge = ev.reshape(n, rows), ge.reshape(n, rows, -1)
-    value_tol = value_tol + NOISE * np.abs(v64 - ev)
-    grad_tol = grad_tol + NOISE * np.abs(g64 - ge)
+    value_noise, grad_noise = np.abs(v64 - ev), np.abs(g64 - ge)
+    rng = np.random.default_rng(SEED)
+    for _ in range(NOISE_PROBES):
+        nudged = X * (1.0 + 4.0 * np.finfo(float).eps * rng.uniform(-1.0, 1.0, X.shape))
+        v, g_ = sym.value_and_gradient(nudged, params)
+        value_noise = np.fmax(value_noise, np.abs(v.reshape(n, rows) - v64))
+        grad_noise = np.fmax(grad_noise, np.abs(g_.reshape(n, rows, -1) - g64))
+    value_tol = value_tol + NOISE * value_noise
+    grad_tol = grad_tol + NOISE * grad_noise
     value_off &= ~((np.abs(fn - ev) <= value_tol) & (np.abs(values - ev) <= value_tol))
     grad_off &= ~(np.abs(g - ge) <= grad_tol)
     poses = int(valid.sum())
