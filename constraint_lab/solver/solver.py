@@ -49,8 +49,9 @@ MAX_SUBSTEPS = 10_000
 """Most substeps per step: ``h = dt / 10000`` is already far below what XPBD's small-steps
 schemes use (tens to a hundred), and a number like ``1e23`` would make one step run forever."""
 
-MAX_ITERATIONS = 100_000
-"""Most sweeps per substep (or per :meth:`Solver.project`); the harness uses 30."""
+MAX_ITERATIONS = 10_000_000
+"""Most sweeps per substep (or per :meth:`Solver.project`): the harness uses 30, a test of
+Ctrl-C in a long call a million; ``1e23`` would run forever."""
 
 DT_RANGE = (1e-100, 1e100)
 """Substep lengths allowed: outside, ``1 / h**2`` (XPBD's compliance scale) or ``g h**2``

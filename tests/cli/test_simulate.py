@@ -210,7 +210,7 @@ MEMORY = "more than the memory limit of"
         ),
         (["--substeps", "1e23"], "--substeps must be an integer, got '1e23'"),
         (["--substeps", "10001"], "--substeps must be between 1 and 10000"),
-        (["--iterations", "100001"], "--iterations must be between 1 and 100000"),
+        (["--iterations", "10000001"], "--iterations must be between 1 and 10000000"),
         (["--memory-limit", "lots"], "--memory-limit must be a size such as 2G, 500M or 1000000 (bytes), got 'lots'"),
         (["--memory-limit", "0"], "--memory-limit must be a size"),
     ],
@@ -271,12 +271,12 @@ def test_solver_substeps_and_iterations_are_bounded_wherever_they_come_from():
     scene = cl.Scene(np.zeros((2, 2)))
     for kw, message in (
         ({"substeps": 10**23}, "solver substeps must be at most 10000, got 100000000000000000000000"),
-        ({"iterations": 100_001}, "solver iterations must be at most 100000, got 100001"),
+        ({"iterations": 10_000_001}, "solver iterations must be at most 10000000, got 10000001"),
     ):
         with pytest.raises(cl.SceneError, match=message):
             cl.Solver(scene, **kw)
         with pytest.raises(cl.SceneError, match=f"scene: bad solver settings: {message}"):
             cl.simulate(scene, frames=2, **kw)
-    with pytest.raises(cl.SceneError, match="solver iterations must be at most 100000"):
+    with pytest.raises(cl.SceneError, match="solver iterations must be at most 10000000"):
         cl.Solver(scene).project(iterations=10**9)
-    assert cl.Solver(scene, substeps=10_000, iterations=100_000).substeps == 10_000
+    assert cl.Solver(scene, substeps=10_000, iterations=10_000_000).substeps == 10_000

@@ -585,9 +585,9 @@ def test_ctrl_c_stops_every_worker_and_writes_nothing(tmp_path):
         (["--frames", "100000000000"], "needs 48.8 TB, more than the memory limit of"),
         (["--frames", "1" * 30], "more than the memory limit of"),
         (["--substeps", "100000000000000000000000"], "--substeps must be between 1 and 10000"),
-        (["--iterations", "1000000"], "--iterations must be between 1 and 100000"),
+        (["--iterations", "100000000"], "--iterations must be between 1 and 10000000"),
     ],
-    ids=["1e11-frames", "30-digit-frames", "1e23-substeps", "1e6-iterations"],
+    ids=["1e11-frames", "30-digit-frames", "1e23-substeps", "1e8-iterations"],
 )
 def test_simulate_refuses_what_it_could_not_finish(tmp_path, argv, says):
     """MemoryError and "maximum allowed dimension exceeded" were exit 4; ``--substeps 1e23``
