@@ -17,7 +17,14 @@ from constraint_lab.cli.exitcodes import ExitCode
 
 ROOT = Path(constraint_lab.__file__).parent
 DOC = ROOT.parent / "docs" / "errors.md"
-PYTHON_SAYS = ("No module named",)  # quoted from Python's own exceptions
+PYTHON_SAYS = (  # quoted from Python, the OS (strerror reasons) and the shell (ulimit -f)
+    "No module named",
+    "No space left on device",
+    "Disk quota exceeded",
+    "File too large",
+    "ulimit -f",
+    "Read-only file system",
+)
 WINDOW = 3  # consecutive words of a message that must appear in one string of the code
 
 # placeholders in the doc's patterns (NAME, SRC, PATH, X, K, ...), ellipses and doc shorthand
