@@ -525,40 +525,50 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus) -> None:
         return
     from .regression import baseline as bl
 
-    gone = []
-    if not _subset(config):
-        registered = {(n, d) for n, c in state.registry.items() for d in c.dims}
-        dims = state.settings.get("dims")
-        registered = {(n, d) for n, d in registered if dims is None or d in dims}
-        previous = state.baseline
-        gone = [(n, d) for n, d, _ in previous.entries() if (n, d) not in registered] if previous is not None else []
-    new = bl.updated(
-        state.baseline,
-        state.settings,
-        state.updates,
-        drop=gone,
-        plugins=bl.plugins_record(state.registry, config.invocation_params.dir),
-        report_schema_version=entry_version(),
-    )
+    subset = _subset(config)
+    registered = {(n, d) for n, c in state.registry.items() for d in c.dims}
+    dims = state.settings.get("dims")
+    registered = {(n, d) for n, d in registered if dims is None or d in dims}
+    before: list[bl.Baseline | None] = [state.baseline]
+
+    def merge(current: bl.Baseline | None) -> bl.Baseline:
+        # the file as it is now: another run may have updated it while the tests measured
+        if subset and current is not None and current.settings != state.settings:
+            raise bl.BaselineError(
+                f"{path} was rewritten with other sampling settings while the tests measured; run them again"
+            )
+        before[0] = current
+        gone = (
+            [] if subset or current is None else [(n, d) for n, d, _ in current.entries() if (n, d) not in registered]
+        )
+        return bl.updated(
+            current,
+            state.settings,
+            state.updates,
+            drop=gone,
+            plugins=bl.plugins_record(state.registry, config.invocation_params.dir),
+            report_schema_version=entry_version(),
+        )
+
     path = state.baseline_path
     full = state._full(path)
     try:
-        bl.write(full, new)
+        # a full update replaces a file damaged meanwhile; a subset would lose its other entries
+        new = bl.update(full, merge, on_invalid=None if subset else (lambda exc: None))
     except OSError as exc:
         state.update_lines = [f"could not write {path}: {exc.strerror or exc} (nothing updated)"]
         return
-    done = bl.changes(state.baseline, new)
+    except bl.BaselineError as exc:
+        state.update_lines = [f"could not update {path}: {exc} (nothing updated)"]
+        return
+    done = bl.changes(before[0], new)
     from .regression.render import entry_list
 
     parts = [f"{len(v)} {k}" + (f" ({entry_list(v)})" if v and k != "unchanged" else "") for k, v in done.items() if v]
     state.update_lines = [
         f"updated {path}: {sum(1 for _ in new.entries())} entries"
         + (f" -- {'; '.join(parts)}" if parts else "")
-        + (
-            f" ({_subset(config)} selected a subset: the entries it did not measure are kept)"
-            if _subset(config)
-            else ""
-        )
+        + (f" ({subset} selected a subset: the entries it did not measure are kept)" if subset else "")
     ]
 
 

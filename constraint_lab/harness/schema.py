@@ -13,7 +13,7 @@ special case; ``status`` says whether the numbers mean anything.
 
 # No ``from __future__ import annotations``: TypedDict reads ``NotRequired`` from evaluated
 # annotations (``__required_keys__``).
-from typing import Annotated, Any, NotRequired, TypedDict, TypeVar, get_type_hints
+from typing import Annotated, Any, NotRequired, TypedDict, TypeVar, cast, get_type_hints
 
 T = TypeVar("T")
 
@@ -23,7 +23,9 @@ Contract = Annotated[T, CONTRACT]
 
 SCHEMA_VERSION = 2
 """2: entries carry ``findings`` (the diagnostics as data), convergence entries
-``coupled_at_noise_floor``, probes ``flagged`` and ``jumps`` (``docs/report.md``)."""
+``coupled_at_noise_floor``, probes ``flagged`` and ``jumps``; infinite residuals are ``null``
+with a flag beside them (``final_residual_infinite``, ``coupled_infinite``) and NaN
+instances are counted (``nonfinite``, ``coupled_nonfinite``) (``docs/report.md``)."""
 
 
 class SweepPoint(TypedDict):
@@ -50,18 +52,25 @@ class GradientEntry(TypedDict):
 
 
 class ConvergenceEntry(TypedDict):
-    """``convergence.<method or "symbolic">``: isolated projection and the coupled system."""
+    """``convergence.<method or "symbolic">``: isolated projection and the coupled system.
+
+    JSON has no infinity: an infinite residual (a C that overflowed) is written ``null``, and
+    its flag says it was inf rather than not measured."""
 
     iterations: Contract[float | None]
     converged: Contract[float | None]
     order: Contract[float | None]
     final_residual: Contract[float | None]
+    final_residual_infinite: bool  # final_residual is inf (null in JSON)
+    nonfinite: int | None  # configurations left out of the isolated projection: C became NaN
     history: list[float | None]
     coupled_rate: Contract[float | None]
     coupled_at_noise_floor: Contract[bool]
     """The coupled system's first sweep was already at the scene's rounding noise: no rate is
     measurable (``coupled_rate`` is null; the text reads "at noise floor")."""
     coupled_history: list[float]
+    coupled_infinite: bool  # a sweep of the coupled system left an infinite violation (null in JSON)
+    coupled_nonfinite: int | None  # coupled instances whose C is NaN after the last sweep
     coupled_backend: str | None  # what ran the coupled system (None: not measured)
     # report --backend B: B's colored solver per constraint-iteration (harness/solver_cost.py)
     solver_seconds_per_constraint_iteration: float | None
@@ -201,17 +210,29 @@ def required_keys(schema: Any) -> frozenset[str]:
     return frozenset(schema.__required_keys__)
 
 
+def not_coupled() -> dict[str, Any]:
+    """The coupled-system keys of a method whose coupled system was not measured."""
+    return {
+        "coupled_rate": None,
+        "coupled_at_noise_floor": False,
+        "coupled_history": [],
+        "coupled_infinite": False,
+        "coupled_nonfinite": None,
+        "coupled_backend": None,
+    }
+
+
 def failed_convergence() -> ConvergenceEntry:
     """The convergence entry of a method that was not measured (every metric ``None``)."""
-    return ConvergenceEntry(
+    entry = dict(
         iterations=None,
         converged=None,
         order=None,
         final_residual=None,
+        final_residual_infinite=False,
+        nonfinite=None,
         history=[],
-        coupled_rate=None,
-        coupled_at_noise_floor=False,
-        coupled_history=[],
-        coupled_backend=None,
+        **not_coupled(),
         solver_seconds_per_constraint_iteration=None,
     )
+    return cast(ConvergenceEntry, entry)  # the coupled keys are not_coupled()'s

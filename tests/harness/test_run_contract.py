@@ -722,6 +722,8 @@ def test_a_refused_coupled_scene_is_a_warning(monkeypatch, exc, backend):
             "coupled_rate": None,
             "coupled_at_noise_floor": False,
             "coupled_history": [],
+            "coupled_infinite": False,
+            "coupled_nonfinite": None,
             "coupled_backend": None,
         }
 

@@ -125,13 +125,18 @@ def test_a_failed_convergence_entry_has_every_key_and_no_metric():
         "converged": None,
         "order": None,
         "final_residual": None,
+        "final_residual_infinite": False,
+        "nonfinite": None,
         "history": [],
         "coupled_rate": None,
         "coupled_at_noise_floor": False,
         "coupled_history": [],
+        "coupled_infinite": False,
+        "coupled_nonfinite": None,
         "coupled_backend": None,
         "solver_seconds_per_constraint_iteration": None,
     }
     json.dumps(entry)  # plain JSON data
     again = schema.failed_convergence()
     assert again == entry and again is not entry and again["history"] is not entry["history"]
+    assert again["coupled_history"] is not entry["coupled_history"]

@@ -177,6 +177,35 @@ def test_update_rewrites_the_entries_that_ran_and_says_what_changed(user_project
     check.assert_outcomes(passed=1)
 
 
+def test_update_merges_into_the_file_as_another_run_left_it(user_project, spring_baseline):
+    """Another run tuned branchy's tolerance while these tests measured spring (a conftest
+    rewrites the file just before the update): the update re-reads the file under its lock
+    and keeps that change -- reading it at the start and writing at the end would drop it."""
+    b = user_project.path / "b.json"
+    b.write_bytes(spring_baseline)
+    theirs = json.loads(spring_baseline)
+    theirs["constraints"]["branchy"]["tolerances"] = {"max_error": {"factor": 30.0}}
+    (user_project.path / "theirs.json").write_text(json.dumps(theirs))
+    user_project.makeconftest(
+        """
+import pathlib
+import pytest
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionfinish(session):
+    root = pathlib.Path(str(session.config.rootpath))
+    (root / "b.json").write_text((root / "theirs.json").read_text())
+"""
+    )
+    result = user_project.runpytest(
+        "--constraint-lab-baseline", "b.json", "--constraint-lab-update", "-k", "spring-2", "-p", "no:cacheprovider"
+    )
+    result.assert_outcomes(passed=1)
+    after = json.loads(b.read_text())
+    assert after["constraints"]["branchy"] == theirs["constraints"]["branchy"]
+    assert not list(user_project.path.glob(".*.lock"))
+
+
 def test_a_full_update_drops_the_entries_whose_constraint_is_gone(user_project, spring_baseline):
     data = json.loads(spring_baseline)
     data["constraints"]["ghost"] = data["constraints"]["branchy"]

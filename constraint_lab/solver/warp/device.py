@@ -474,8 +474,10 @@ def projection(kind: Kind, method: str, atomic: bool):
 @functools.cache
 def violation(kind: Kind):
     """``violation_of(i, batch, solve)``: the largest violation of instance ``i``'s rows,
-    ``|C|`` (an inequality: ``max(0, -C)``), or -1 for a non-finite instance, which the
-    residual leaves out (:func:`constraint_lab.solver.scene.largest_violation`)."""
+    ``|C|`` (an inequality: ``max(0, -C)``), as
+    :func:`constraint_lab.solver.scene.largest_violation` counts them: an overflowed ``C`` is
+    an infinite violation, a NaN row is left out (``Scene.nonfinite`` counts those), so an
+    instance of NaN rows only is 0, which no residual's max sees."""
     F, D, ARITY, ROWS, INEQUALITY = kind.F, kind.d, kind.arity, kind.rows, kind.inequality
     value = kind.value
     Solve = solve_struct(D, F)
@@ -490,16 +492,12 @@ def violation(kind: Kind):
                 x[a * D + c] = pa[c]
         C = value(x, b.prm[i])
         v = F(0.0)
-        finite = True
         for r in range(ROWS):
             if wp.static(INEQUALITY):
                 e = wp.max(-C[r], F(0.0))
             else:
                 e = wp.abs(C[r])
-            finite = finite and is_finite(C[r])
-            v = wp.max(v, e)
-        if not finite:
-            v = F(-1.0)
+            v = wp.where(C[r] == C[r], wp.max(v, e), v)  # NaN == NaN is false: the row is left out
         return v
 
     return violation_of

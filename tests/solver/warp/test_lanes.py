@@ -261,3 +261,51 @@ def test_the_lanes_do_run(monkeypatch, scheme, order):
         assert in_lanes < 0.1
     else:
         assert in_lanes > 0.9, f"{in_lanes:.0%} of the instances went through the lanes"
+
+
+@cl.constraint(arity=2)
+def stiff(a, b, rest):
+    """A spring that overflows when stretched: exp(50 * 15) is inf in float64."""
+    return ops.exp(50 * (ops.norm(a - b) - rest)) - 1
+
+
+@cl.constraint(arity=2)
+def heading(a, b):
+    """NaN where the points coincide (the direction of a zero vector)."""
+    return ops.normalize(b - a)[..., 0] - 1.0
+
+
+@pytest.mark.parametrize("lanes", [True, False])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_an_overflowed_instance_is_an_infinite_residual_on_warp_and_nan_is_left_out(monkeypatch, scheme, lanes):
+    """``device.violation`` counts as ``scene.largest_violation`` does, in the lanes and the
+    scalar code: ``C = inf`` (an overflow) is an infinite violation, never left out, while a
+    NaN ``C`` (coincident points) is left out -- the history of the numpy backend, sweep by
+    sweep, with enough instances of each for whole groups of lanes and a tail."""
+    n = INSTANCES
+    rng = np.random.default_rng(2)
+
+    def scene_of(overflow: bool) -> cl.Scene:
+        a = rng.normal(size=(n, 2))
+        stretch = np.where(np.arange(n) == n - 2, 16.0, 1.01) if overflow else np.full(n, 1.01)
+        spring = [a, a + np.stack([stretch, np.zeros(n)], axis=-1)]
+        b = rng.normal(size=(n, 2))
+        coincident = [b, np.where((np.arange(n) % 3 == 0)[:, None], b, b + 1.0)]
+        x = np.concatenate([np.stack(spring, 1), np.stack(coincident, 1)]).reshape(-1, 2)
+        scene = cl.Scene(x)
+        scene.add(stiff, np.arange(2 * n).reshape(n, 2), rest=1.0)
+        scene.add(heading, np.arange(2 * n, 4 * n).reshape(n, 2))
+        return scene
+
+    monkeypatch.setenv(warp_lanes.LANES_ENV, "1" if lanes else "0")
+    for overflow in (True, False):
+        state = rng.bit_generator.state
+        on_numpy = cl.Solver(scene_of(overflow), scheme=scheme).project(3)
+        rng.bit_generator.state = state
+        scene = scene_of(overflow)
+        on_warp = cl.Solver(scene, scheme=scheme, backend="warp", device="cpu").project(3)
+        if overflow:
+            assert on_warp == on_numpy == [np.inf] * 3
+        else:
+            assert np.all(np.isfinite(on_warp)) and scene.nonfinite() == len(range(0, n, 3))
+            np.testing.assert_allclose(on_warp, on_numpy, rtol=1e-9)

@@ -78,8 +78,8 @@ return i0;
 
 //@@ residual
 // the largest violation of the share's instances LANES at a time, into out[slot]; returns the
-// first instance left for the scalar loop (a non-finite instance counts -1: no NaN reaches
-// a maximum)
+// first instance left for the scalar loop (device.violation leaves NaN rows out: no NaN
+// reaches a maximum; an overflowed C counts inf)
 int i0 = b.share[0];
 V most = (V)(0.0);
 for (; i0 + LANES <= b.share[1]; i0 += LANES) {
