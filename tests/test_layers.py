@@ -30,7 +30,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "constraint_lab"
 
 LAYERS: list[tuple[str, ...]] = [
-    ("errors", "validation", "io", "names", "text", "version"),  # foundations: no constraint_lab imports but each other
+    ("errors", "validation", "io", "names", "text", "version", "precision"),  # foundations: no imports of ours
     ("ops", "sampling", "scale"),  # what error functions, samplers and step rules are written with
     ("authoring",),  # Constraint, params, @cl.constraint (its upper-layer methods are delegates)
     ("registry",),  # plugin discovery: yields constraints and scene builders

@@ -23,6 +23,11 @@ complex       ``1e-20``                    O(h^2), no cancellation        ~ eps
 ``error_limit`` is the largest acceptable median relative error at the default step: about
 300 times the attainable error above, for conditioning (an error function that loses two or
 three digits on its own is still a good constraint).
+
+Both are float64's; in another :class:`~constraint_lab.precision.Precision` the step is
+``eps**step_exponent`` of that precision (:meth:`Method.step_for`) and the limit scales as
+the attainable error does, ``eps**error_exponent`` (:meth:`Method.error_limit_for`) -- in
+float32 central differences attain ~``eps**(2/3)`` ~ 2.4e-5, not 4e-11.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from ..precision import Precision, precision_of
 from . import quotients
 from .steps import EPS
 
@@ -70,6 +76,16 @@ class Method:
     base: bool = False
     dtype: type = float
     default_step: float = float("nan")
+    """The default relative step in float64 (with ``step_exponent``: ``EPS**step_exponent``,
+    filled in)."""
+    step_exponent: float | None = None
+    """The default step is ``eps**step_exponent`` of the precision solved in (the balance of
+    truncation against rounding); None: ``default_step`` in every precision (complex step's
+    ``1e-20``, which has no rounding to balance, and extrapolated's power of two)."""
+    error_exponent: float = 0.0
+    """The attainable error scales as ``eps**error_exponent`` (``order / (order + 1)`` for a
+    plain difference at its balanced step): ``error_limit`` in float64 scales by it to
+    another precision."""
     order: int = 0
     """Truncation order ``p``: the error is ``O(h^p)``."""
     error_limit: float = float("nan")
@@ -90,6 +106,8 @@ class Method:
     def __post_init__(self) -> None:
         if self.exact:
             return
+        if self.step_exponent is not None and not np.isfinite(self.default_step):
+            object.__setattr__(self, "default_step", EPS**self.step_exponent)
         # An FD method lacking one of these would be skipped silently downstream (no theory
         # limit, no default step); refuse it here instead.
         problems = [
@@ -115,6 +133,25 @@ class Method:
     def style(self) -> dict[str, str]:
         """matplotlib keyword arguments of the method's lines."""
         return {"color": self.color, "marker": self.marker, "linestyle": self.linestyle}
+
+    def step_for(self, precision: str | Precision | None = None) -> float:
+        """The default relative step in ``precision`` (None: float64, :attr:`default_step`).
+
+        >>> f"{METHODS['central'].step_for('float32'):.3g}"  # (2**-23)**(1/3)
+        '0.00492'
+        >>> METHODS["central"].step_for() == METHODS["central"].default_step
+        True
+        """
+        p = precision_of(precision)
+        if self.step_exponent is None or p.eps == EPS:
+            return self.default_step
+        return p.eps**self.step_exponent
+
+    def error_limit_for(self, precision: str | Precision | None = None) -> float:
+        """The largest acceptable median relative error at the default step in ``precision``:
+        :attr:`error_limit` scaled as the attainable error, ``(eps / EPS)**error_exponent``."""
+        p = precision_of(precision)
+        return self.error_limit * (p.eps / EPS) ** self.error_exponent
 
     def evaluations(self, arity: int, d: int) -> int:
         """Error-function evaluations per gradient of ``arity`` points in ``d`` dimensions."""
@@ -214,7 +251,8 @@ METHODS = MethodTable(
             offsets=(1.0,),
             weights=(1.0,),
             base_weight=-1.0,
-            default_step=EPS**0.5,
+            step_exponent=0.5,
+            error_exponent=0.5,
             order=1,
             error_limit=1e-5,
             combine=quotients.forward,
@@ -227,7 +265,8 @@ METHODS = MethodTable(
             marker="s",
             offsets=(1.0, -1.0),
             weights=(0.5, -0.5),
-            default_step=EPS ** (1.0 / 3.0),
+            step_exponent=1.0 / 3.0,
+            error_exponent=2.0 / 3.0,
             order=2,
             error_limit=1e-8,
             combine=quotients.central,
@@ -242,6 +281,7 @@ METHODS = MethodTable(
             offsets=(1j,),
             weights=(-1j,),  # Im f(x + ih) / h = Re(-i f(x + ih)) / h
             default_step=1e-20,
+            error_exponent=1.0,  # no cancellation: the rounding of C itself
             order=2,
             error_limit=1e-12,
             analytic_only=True,
@@ -254,7 +294,8 @@ METHODS = MethodTable(
             marker="D",
             offsets=(1.0, -1.0, 0.5, -0.5),
             weights=(-1.0 / 6.0, 1.0 / 6.0, 4.0 / 3.0, -4.0 / 3.0),
-            default_step=EPS**0.2,
+            step_exponent=0.2,
+            error_exponent=0.8,
             order=4,
             error_limit=1e-10,
             combine=quotients.richardson,
@@ -268,6 +309,7 @@ METHODS = MethodTable(
             offsets=_EXTRAPOLATION_OFFSETS,
             weights=_extrapolation_weights(),
             default_step=0.125,
+            error_exponent=1.0,  # the table removes truncation: what is left is rounding
             order=2 * quotients.EXTRAPOLATION_STEPS,
             error_limit=1e-11,
             adaptive_order=True,
